@@ -1,0 +1,118 @@
+// Fused multi-head scaled-dot-product attention, flash-attention style (Dao et al. 2022):
+// the forward pass runs an online softmax and keeps only the per-row log-sum-exp; the
+// backward pass recomputes probabilities from it and the dropout mask from the RNG, so
+// no [lq, lk] matrix is stored. Q/K/V/O are [batch, len, heads*dh] (Linear layout).
+// P = [batch, heads, lq, lk, dh, causal, dropout, seed, scale]
+// One invocation per query row (forward, dQ) or key row (dK, dV); 64 per workgroup:
+// rows are few (B·D·H·L), and each invocation keeps dh-long accumulators in registers.
+@group(0) @binding(1) var<storage, read> Q: array<f32>;
+@group(0) @binding(2) var<storage, read> K: array<f32>;
+@group(0) @binding(3) var<storage, read> V: array<f32>;
+@group(0) @binding(4) var<storage, read> O: array<f32>;
+@group(0) @binding(5) var<storage, read> LSE: array<f32>;
+@group(0) @binding(6) var<storage, read> DO: array<f32>;
+@group(0) @binding(9) var<storage, read_write> R1: array<f32>;
+@group(0) @binding(10) var<storage, read_write> R2: array<f32>;
+@group(0) @binding(11) var<storage, read_write> R3: array<f32>;
+
+const MAX_DH: u32 = 128u;
+
+fn visible(i: u32, j: u32) -> bool { return pu(5u) == 0u || j + pu(2u) <= i + pu(3u); }
+fn mask(b: u32, h: u32, i: u32, j: u32) -> f32 {
+    let p = pf(6u);
+    if (p <= 0.0) { return 1.0; }
+    return dropout_scale(pu(7u), ((b * pu(1u) + h) * pu(2u) + i) * pu(3u) + j, p);
+}
+fn q_at(b: u32, i: u32, h: u32) -> u32 { return (b * pu(2u) + i) * pu(1u) * pu(4u) + h * pu(4u); }
+fn k_at(b: u32, j: u32, h: u32) -> u32 { return (b * pu(3u) + j) * pu(1u) * pu(4u) + h * pu(4u); }
+
+// attention_forward: R1 = out, R2 = lse.
+@compute @workgroup_size(64)
+fn attention_forward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                     @builtin(local_invocation_index) lid: u32) {
+    let row = linear_group(wid, nwg) * 64u + lid;
+    let heads = pu(1u); let lq = pu(2u); let lk = pu(3u); let dh = pu(4u);
+    if (row >= pu(0u) * heads * lq) { return; }
+    let i = row % lq; let h = (row / lq) % heads; let b = row / (lq * heads);
+    let qa = q_at(b, i, h);
+    let scale = pf(8u);
+    var acc: array<f32, MAX_DH>;
+    var m = -3.4e38;
+    var l = 0.0;
+    for (var j = 0u; j < lk; j++) {
+        if (!visible(i, j)) { continue; }
+        let ka = k_at(b, j, h);
+        var s = 0.0;
+        for (var d = 0u; d < dh; d++) { s += Q[qa + d] * K[ka + d]; }
+        s *= scale;
+        let m_new = max(m, s);
+        let corr = exp(m - m_new);
+        let e = exp(s - m_new);
+        l = l * corr + e;
+        let w = e * mask(b, h, i, j);
+        for (var d = 0u; d < dh; d++) { acc[d] = acc[d] * corr + w * V[ka + d]; }
+        m = m_new;
+    }
+    let inv = select(0.0, 1.0 / l, l > 0.0);
+    for (var d = 0u; d < dh; d++) { R1[qa + d] = acc[d] * inv; }
+    R2[row] = select(0.0, m + log(l), l > 0.0);
+}
+
+// attention_backward_dq: R1 = dq. D_i = dO_i·O_i replaces Σ_j P_ij dP_ij (dropout too).
+@compute @workgroup_size(64)
+fn attention_backward_dq(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                         @builtin(local_invocation_index) lid: u32) {
+    let row = linear_group(wid, nwg) * 64u + lid;
+    let heads = pu(1u); let lq = pu(2u); let lk = pu(3u); let dh = pu(4u);
+    if (row >= pu(0u) * heads * lq) { return; }
+    let i = row % lq; let h = (row / lq) % heads; let b = row / (lq * heads);
+    let qa = q_at(b, i, h);
+    let scale = pf(8u);
+    var di = 0.0;
+    for (var d = 0u; d < dh; d++) { di += DO[qa + d] * O[qa + d]; }
+    let lse = LSE[row];
+    var acc: array<f32, MAX_DH>;
+    for (var j = 0u; j < lk; j++) {
+        if (!visible(i, j)) { continue; }
+        let ka = k_at(b, j, h);
+        var s = 0.0;
+        var dp = 0.0;
+        for (var d = 0u; d < dh; d++) { s += Q[qa + d] * K[ka + d]; dp += DO[qa + d] * V[ka + d]; }
+        let p = exp(s * scale - lse);
+        let ds = p * (mask(b, h, i, j) * dp - di) * scale;
+        for (var d = 0u; d < dh; d++) { acc[d] += ds * K[ka + d]; }
+    }
+    for (var d = 0u; d < dh; d++) { R1[qa + d] = acc[d]; }
+}
+
+// attention_backward_dkdv: R2 = dk, R3 = dv; one invocation per key row.
+@compute @workgroup_size(64)
+fn attention_backward_dkdv(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                           @builtin(local_invocation_index) lid: u32) {
+    let row = linear_group(wid, nwg) * 64u + lid;
+    let heads = pu(1u); let lq = pu(2u); let lk = pu(3u); let dh = pu(4u);
+    if (row >= pu(0u) * heads * lk) { return; }
+    let j = row % lk; let h = (row / lk) % heads; let b = row / (lk * heads);
+    let ka = k_at(b, j, h);
+    let scale = pf(8u);
+    var dk: array<f32, MAX_DH>;
+    var dv: array<f32, MAX_DH>;
+    for (var i = 0u; i < lq; i++) {
+        if (!visible(i, j)) { continue; }
+        let qa = q_at(b, i, h);
+        var s = 0.0; var dp = 0.0; var di = 0.0;
+        for (var d = 0u; d < dh; d++) {
+            s += Q[qa + d] * K[ka + d];
+            dp += DO[qa + d] * V[ka + d];
+            di += DO[qa + d] * O[qa + d];
+        }
+        let p = exp(s * scale - LSE[(b * heads + h) * lq + i]);
+        let mk = mask(b, h, i, j);
+        let ds = p * (mk * dp - di) * scale;
+        for (var d = 0u; d < dh; d++) {
+            dk[d] += ds * Q[qa + d];
+            dv[d] += p * mk * DO[qa + d];
+        }
+    }
+    for (var d = 0u; d < dh; d++) { R2[ka + d] = dk[d]; R3[ka + d] = dv[d]; }
+}

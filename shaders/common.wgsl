@@ -1,0 +1,57 @@
+// Prepended to every kernel file. Binding 0 of every kernel is this 32-word parameter
+// block (one 128-byte slot of the per-step uniform arena); fields are read by index
+// through pu()/pf() so that host launchers and kernels share one layout per kernel,
+// documented at each entry point.
+struct Params { w: array<vec4<u32>, 8> }
+@group(0) @binding(0) var<uniform> P: Params;
+
+fn pu(i: u32) -> u32 { return P.w[i / 4u][i % 4u]; }
+fn pf(i: u32) -> f32 { return bitcast<f32>(pu(i)); }
+
+// Linear workgroup index of a launch folded into 2-D (more than 65,535 groups).
+fn linear_group(wid: vec3<u32>, nwg: vec3<u32>) -> u32 { return wid.y * nwg.x + wid.x; }
+
+// PCG hash; bit-identical to src/rng.rs (counter-based dropout, no stored mask).
+fn pcg(v: u32) -> u32 {
+    let state = v * 747796405u + 2891336453u;
+    let word = ((state >> ((state >> 28u) + 4u)) ^ state) * 277803737u;
+    return (word >> 22u) ^ word;
+}
+fn uniform01(seed: u32, i: u32) -> f32 { return f32(pcg(i ^ pcg(seed)) >> 8u) * (1.0 / 16777216.0); }
+fn dropout_scale(seed: u32, i: u32, p: f32) -> f32 {
+    if (uniform01(seed, i) >= p) { return 1.0 / (1.0 - p); }
+    return 0.0;
+}
+
+// erf by Abramowitz & Stegun 7.1.26 (|err| < 1.5e-7), as in src/cpu/pointwise.rs.
+fn erf(x: f32) -> f32 {
+    let a = abs(x);
+    let t = 1.0 / (1.0 + 0.3275911 * a);
+    let y = 1.0 - (((((1.0614054 * t - 1.4531521) * t) + 1.4214138) * t - 0.28449674) * t + 0.2548296) * t * exp(-a * a);
+    return sign(x) * y;
+}
+
+// Workgroup tree reductions for 256-invocation kernels; call from uniform control flow.
+var<workgroup> red: array<f32, 256>;
+fn wg_sum(lid: u32, v: f32) -> f32 {
+    red[lid] = v;
+    workgroupBarrier();
+    for (var s = 128u; s > 0u; s >>= 1u) {
+        if (lid < s) { red[lid] += red[lid + s]; }
+        workgroupBarrier();
+    }
+    let r = red[0];
+    workgroupBarrier();
+    return r;
+}
+fn wg_max(lid: u32, v: f32) -> f32 {
+    red[lid] = v;
+    workgroupBarrier();
+    for (var s = 128u; s > 0u; s >>= 1u) {
+        if (lid < s) { red[lid] = max(red[lid], red[lid + s]); }
+        workgroupBarrier();
+    }
+    let r = red[0];
+    workgroupBarrier();
+    return r;
+}

@@ -1,0 +1,182 @@
+// Softmax over the last axis, LayerNorm (per row) and BatchNorm1d (per channel of
+// [n, c]), forward and backward. Row kernels use one 256-wide workgroup per row: rows
+// here are d_model long (64-256), so a row fits one pass of the workgroup.
+@group(0) @binding(1) var<storage, read> I1: array<f32>;
+@group(0) @binding(2) var<storage, read> I2: array<f32>;
+@group(0) @binding(3) var<storage, read> I3: array<f32>;
+@group(0) @binding(4) var<storage, read> I4: array<f32>;
+@group(0) @binding(5) var<storage, read> I5: array<f32>;
+@group(0) @binding(9) var<storage, read_write> O1: array<f32>;
+@group(0) @binding(10) var<storage, read_write> O2: array<f32>;
+@group(0) @binding(11) var<storage, read_write> O3: array<f32>;
+@group(0) @binding(12) var<storage, read_write> O4: array<f32>;
+
+// softmax: P = [rows, cols]; I1 = x, O1 = y.
+@compute @workgroup_size(256)
+fn softmax(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+           @builtin(local_invocation_index) lid: u32) {
+    let row = linear_group(wid, nwg);
+    if (row >= pu(0u)) { return; }
+    let c = pu(1u);
+    let base = row * c;
+    var m = -3.4e38;
+    for (var j = lid; j < c; j += 256u) { m = max(m, I1[base + j]); }
+    m = wg_max(lid, m);
+    var s = 0.0;
+    for (var j = lid; j < c; j += 256u) { s += exp(I1[base + j] - m); }
+    s = wg_sum(lid, s);
+    for (var j = lid; j < c; j += 256u) { O1[base + j] = exp(I1[base + j] - m) / s; }
+}
+
+// softmax_backward: P = [rows, cols]; I1 = y, I2 = dy, O1 = dx = y (dy - Σ y dy).
+@compute @workgroup_size(256)
+fn softmax_backward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                    @builtin(local_invocation_index) lid: u32) {
+    let row = linear_group(wid, nwg);
+    if (row >= pu(0u)) { return; }
+    let c = pu(1u);
+    let base = row * c;
+    var d = 0.0;
+    for (var j = lid; j < c; j += 256u) { d += I1[base + j] * I2[base + j]; }
+    d = wg_sum(lid, d);
+    for (var j = lid; j < c; j += 256u) { O1[base + j] = I1[base + j] * (I2[base + j] - d); }
+}
+
+// layernorm_forward: P = [rows, cols, eps]; I1 = x, I2 = gamma, I3 = beta;
+// O1 = y, O2 = mean, O3 = rstd. Two passes (mean, then centred variance) for accuracy.
+@compute @workgroup_size(256)
+fn layernorm_forward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                     @builtin(local_invocation_index) lid: u32) {
+    let row = linear_group(wid, nwg);
+    if (row >= pu(0u)) { return; }
+    let c = pu(1u);
+    let base = row * c;
+    var s = 0.0;
+    for (var j = lid; j < c; j += 256u) { s += I1[base + j]; }
+    let mean = wg_sum(lid, s) / f32(c);
+    var v = 0.0;
+    for (var j = lid; j < c; j += 256u) { let d = I1[base + j] - mean; v += d * d; }
+    let rstd = inverseSqrt(wg_sum(lid, v) / f32(c) + pf(2u));
+    for (var j = lid; j < c; j += 256u) {
+        O1[base + j] = (I1[base + j] - mean) * rstd * I2[j] + I3[j];
+    }
+    if (lid == 0u) { O2[row] = mean; O3[row] = rstd; }
+}
+
+// Backward kernels share one binding set: I1 = x, I2 = gamma, I3 = mean, I4 = rstd,
+// I5 = dy; O1 = dx, O2 = dgamma, O3 = dbeta.
+
+// layernorm_backward_dx: P = [rows, cols]; one workgroup per row.
+@compute @workgroup_size(256)
+fn layernorm_backward_dx(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                         @builtin(local_invocation_index) lid: u32) {
+    let row = linear_group(wid, nwg);
+    if (row >= pu(0u)) { return; }
+    let c = pu(1u);
+    let base = row * c;
+    let m = I3[row];
+    let r = I4[row];
+    var a = 0.0;
+    var b = 0.0;
+    for (var j = lid; j < c; j += 256u) {
+        let dxhat = I5[base + j] * I2[j];
+        a += dxhat;
+        b += dxhat * (I1[base + j] - m) * r;
+    }
+    a = wg_sum(lid, a) / f32(c);
+    b = wg_sum(lid, b) / f32(c);
+    for (var j = lid; j < c; j += 256u) {
+        let xhat = (I1[base + j] - m) * r;
+        O1[base + j] = r * (I5[base + j] * I2[j] - a - xhat * b);
+    }
+}
+
+// layernorm_backward_params: P = [rows, cols]; one invocation per column, looping over
+// rows (coalesced across lanes). TODO(perf): split rows across workgroups on big GPUs.
+@compute @workgroup_size(256)
+fn layernorm_backward_params(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                             @builtin(local_invocation_index) lid: u32) {
+    let j = linear_group(wid, nwg) * 256u + lid;
+    let rows = pu(0u);
+    let c = pu(1u);
+    if (j >= c) { return; }
+    var dg = 0.0;
+    var db = 0.0;
+    for (var r = 0u; r < rows; r++) {
+        let dy = I5[r * c + j];
+        dg += dy * (I1[r * c + j] - I3[r]) * I4[r];
+        db += dy;
+    }
+    O2[j] = dg;
+    O3[j] = db;
+}
+
+// batchnorm_stats: P = [n, c, eps, momentum]; I1 = x; O1 = mean, O2 = rstd,
+// O3 = running_mean, O4 = running_var (updated in place with the unbiased variance,
+// as torch.nn.BatchNorm1d does). One invocation per channel.
+@compute @workgroup_size(256)
+fn batchnorm_stats(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                   @builtin(local_invocation_index) lid: u32) {
+    let j = linear_group(wid, nwg) * 256u + lid;
+    let n = pu(0u);
+    let c = pu(1u);
+    if (j >= c) { return; }
+    var s = 0.0;
+    for (var i = 0u; i < n; i++) { s += I1[i * c + j]; }
+    let mean = s / f32(n);
+    var v = 0.0;
+    for (var i = 0u; i < n; i++) { let d = I1[i * c + j] - mean; v += d * d; }
+    v = v / f32(n);
+    O1[j] = mean;
+    O2[j] = inverseSqrt(v + pf(2u));
+    let mom = pf(3u);
+    let unbias = select(1.0, f32(n) / (f32(n) - 1.0), n > 1u);
+    O3[j] = (1.0 - mom) * O3[j] + mom * mean;
+    O4[j] = (1.0 - mom) * O4[j] + mom * v * unbias;
+}
+
+// batchnorm_apply: P = [n, c, eps, eval]; I1 = x, I2 = gamma, I3 = beta, I4 = mean (or
+// running mean), I5 = rstd (or, in eval mode, the running variance); O1 = y.
+@compute @workgroup_size(256)
+fn batchnorm_apply(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                   @builtin(local_invocation_index) lid: u32) {
+    let i = linear_group(wid, nwg) * 256u + lid;
+    let c = pu(1u);
+    if (i >= pu(0u) * c) { return; }
+    let j = i % c;
+    var rstd = I5[j];
+    if (pu(3u) == 1u) { rstd = 1.0 / sqrt(I5[j] + pf(2u)); }
+    O1[i] = (I1[i] - I4[j]) * rstd * I2[j] + I3[j];
+}
+
+// batchnorm_backward_params: P = [n, c]; the LayerNorm binding set, per channel.
+@compute @workgroup_size(256)
+fn batchnorm_backward_params(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                             @builtin(local_invocation_index) lid: u32) {
+    let j = linear_group(wid, nwg) * 256u + lid;
+    let n = pu(0u);
+    let c = pu(1u);
+    if (j >= c) { return; }
+    var dg = 0.0;
+    var db = 0.0;
+    for (var i = 0u; i < n; i++) {
+        let dy = I5[i * c + j];
+        dg += dy * (I1[i * c + j] - I3[j]) * I4[j];
+        db += dy;
+    }
+    O2[j] = dg;
+    O3[j] = db;
+}
+
+// batchnorm_backward_dx: P = [n, c]; reads dgamma/dbeta written by the kernel above.
+@compute @workgroup_size(256)
+fn batchnorm_backward_dx(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                         @builtin(local_invocation_index) lid: u32) {
+    let i = linear_group(wid, nwg) * 256u + lid;
+    let n = pu(0u);
+    let c = pu(1u);
+    if (i >= n * c) { return; }
+    let j = i % c;
+    let xhat = (I1[i] - I3[j]) * I4[j];
+    O1[i] = I4[j] * I2[j] * (I5[i] - O3[j] / f32(n) - xhat * O2[j] / f32(n));
+}

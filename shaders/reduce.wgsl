@@ -1,0 +1,45 @@
+// Sums over one axis of [outer, n, inner]. Two shapes of work:
+// rows (inner == 1): one 256-wide workgroup per output, a tree reduction in workgroup
+// memory, so a long row is read by 256 lanes in parallel and coalesced;
+// cols (inner > 1): one invocation per output, looping over n; neighbouring lanes read
+// neighbouring addresses, which is coalesced without any workgroup memory.
+@group(0) @binding(1) var<storage, read> X: array<f32>;
+@group(0) @binding(9) var<storage, read_write> Y: array<f32>;
+
+// reduce_rows: P = [outer, n]
+@compute @workgroup_size(256)
+fn reduce_rows(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+               @builtin(local_invocation_index) lid: u32) {
+    let row = linear_group(wid, nwg);
+    if (row >= pu(0u)) { return; }
+    let n = pu(1u);
+    var acc = 0.0;
+    for (var j = lid; j < n; j += 256u) { acc += X[row * n + j]; }
+    let s = wg_sum(lid, acc);
+    if (lid == 0u) { Y[row] = s; }
+}
+
+// reduce_cols: P = [outer, n, inner]
+@compute @workgroup_size(256)
+fn reduce_cols(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+               @builtin(local_invocation_index) lid: u32) {
+    let idx = linear_group(wid, nwg) * 256u + lid;
+    let n = pu(1u);
+    let inner = pu(2u);
+    if (idx >= pu(0u) * inner) { return; }
+    let base = (idx / inner) * n * inner + idx % inner;
+    var acc = 0.0;
+    for (var r = 0u; r < n; r++) { acc += X[base + r * inner]; }
+    Y[idx] = acc;
+}
+
+// sumsq_into: P = [n, slot]; Y[slot] = Σ X². One workgroup: it runs once per
+// parameter tensor per step, into the global gradient-norm accumulator.
+@compute @workgroup_size(256)
+fn sumsq_into(@builtin(local_invocation_index) lid: u32) {
+    let n = pu(0u);
+    var acc = 0.0;
+    for (var j = lid; j < n; j += 256u) { let v = X[j]; acc += v * v; }
+    let s = wg_sum(lid, acc);
+    if (lid == 0u) { Y[pu(1u)] = s; }
+}

@@ -1,0 +1,7 @@
+//! Reverse-mode automatic differentiation over the backend ops.
+mod nn_ops;
+mod ops;
+mod shape_ops;
+mod tensor;
+
+pub use tensor::{grad_enabled, no_grad, Tensor};

@@ -1,0 +1,233 @@
+//! The op interface both backends implement (Burn-style): the autograd layer and every
+//! model call these primitives and never know which device runs them.
+//!
+//! Each primitive writes a fresh output (or updates optimizer state in place) and takes
+//! its sizes from a small spec struct, so the CPU reference and the WGSL launcher of a
+//! kernel read the same parameters.
+use crate::error::Result;
+use crate::shape::StridedView;
+use std::sync::{Arc, RwLock};
+
+/// A flat f32 buffer living on one device.
+#[derive(Clone)]
+pub enum Storage {
+    Cpu(Arc<RwLock<Vec<f32>>>),
+    Gpu(Arc<crate::gpu::GpuBuffer>),
+}
+
+impl Storage {
+    pub fn len(&self) -> usize {
+        match self {
+            Storage::Cpu(v) => v.read().map(|v| v.len()).unwrap_or(0),
+            Storage::Gpu(b) => b.len,
+        }
+    }
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+/// `C[b] = op(A[b]) · op(B[b]) (+ bias)`, row-major; `A` is `[m, k]` (or `[k, m]` when
+/// `trans_a`), `B` is `[k, n]` (or `[n, k]`). A batch stride of 0 reuses one matrix
+/// for every batch (weights).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct MatmulSpec {
+    pub batch: usize,
+    pub m: usize,
+    pub n: usize,
+    pub k: usize,
+    pub trans_a: bool,
+    pub trans_b: bool,
+    pub a_batch_stride: usize,
+    pub b_batch_stride: usize,
+}
+
+impl MatmulSpec {
+    pub fn plain(m: usize, n: usize, k: usize) -> Self {
+        Self {
+            batch: 1,
+            m,
+            n,
+            k,
+            trans_a: false,
+            trans_b: false,
+            a_batch_stride: m * k,
+            b_batch_stride: k * n,
+        }
+    }
+    pub fn flops(&self) -> f64 {
+        2.0 * (self.batch * self.m * self.n * self.k) as f64
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum BinaryOp {
+    Add,
+    Sub,
+    Mul,
+    Div,
+}
+
+/// Pointwise maps. `Affine(a, b)` is `a·x + b` (scale, shift, negate).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum UnaryOp {
+    Affine(f32, f32),
+    Relu,
+    Gelu,
+    Sqrt,
+    Exp,
+    Square,
+}
+
+/// Fused multi-head scaled-dot-product attention. Q is `[batch, lq, heads·dh]`,
+/// K and V are `[batch, lk, heads·dh]` — the layout a Linear layer produces, so no
+/// permute is needed on either side. Dropout acts on the attention weights, with its
+/// mask drawn from a counter-based RNG, never stored.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AttnSpec {
+    pub batch: usize,
+    pub heads: usize,
+    pub lq: usize,
+    pub lk: usize,
+    pub dh: usize,
+    pub causal: bool,
+    pub dropout: f32,
+    pub seed: u32,
+}
+
+impl AttnSpec {
+    pub fn scale(&self) -> f32 {
+        1.0 / (self.dh as f32).sqrt()
+    }
+}
+
+/// AdamW hyper-parameters for one step (Loshchilov & Hutter: decoupled weight decay).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct AdamWStep {
+    pub lr: f32,
+    pub beta1: f32,
+    pub beta2: f32,
+    pub eps: f32,
+    pub weight_decay: f32,
+    /// 1-based step count, for bias correction.
+    pub t: u32,
+    /// Global-norm clip threshold; `<= 0` disables clipping.
+    pub max_norm: f32,
+}
+
+impl AdamWStep {
+    /// (1 - beta1^t, 1 - beta2^t), computed once on the host for both backends.
+    pub fn bias_corrections(&self) -> (f32, f32) {
+        (1.0 - self.beta1.powi(self.t as i32), 1.0 - self.beta2.powi(self.t as i32))
+    }
+}
+
+/// Counters a test or benchmark reads to prove "one submit per step".
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Counters {
+    pub dispatches: u64,
+    pub submits: u64,
+    pub bytes_uploaded: u64,
+    pub bytes_downloaded: u64,
+    pub buffers_created: u64,
+}
+
+impl std::ops::Sub for Counters {
+    type Output = Counters;
+    fn sub(self, o: Counters) -> Counters {
+        Counters {
+            dispatches: self.dispatches - o.dispatches,
+            submits: self.submits - o.submits,
+            bytes_uploaded: self.bytes_uploaded - o.bytes_uploaded,
+            bytes_downloaded: self.bytes_downloaded - o.bytes_downloaded,
+            buffers_created: self.buffers_created - o.buffers_created,
+        }
+    }
+}
+
+pub struct LayerNormOut {
+    pub y: Storage,
+    pub mean: Storage,
+    pub rstd: Storage,
+}
+
+pub struct NormGrads {
+    pub dx: Storage,
+    pub dgamma: Storage,
+    pub dbeta: Storage,
+}
+
+/// The primitives. Row counts/columns are passed explicitly; tensors are contiguous
+/// unless a `StridedView` says otherwise.
+pub trait Backend: Send + Sync {
+    /// Human-readable identity: "cpu (rayon, 2 threads)" or the adapter name.
+    fn name(&self) -> String;
+    fn is_gpu(&self) -> bool;
+    fn upload(&self, data: &[f32]) -> Result<Storage>;
+    fn download(&self, s: &Storage) -> Result<Vec<f32>>;
+    fn fill(&self, n: usize, value: f32) -> Result<Storage>;
+
+    fn matmul(&self, a: &Storage, b: &Storage, bias: Option<&Storage>, s: &MatmulSpec)
+        -> Result<Storage>;
+    /// `out = a ∘ b`, each read through its (broadcast) view of the output shape.
+    fn binary(&self, op: BinaryOp, a: &Storage, av: &StridedView, b: &Storage, bv: &StridedView)
+        -> Result<Storage>;
+    fn unary(&self, op: UnaryOp, x: &Storage) -> Result<Storage>;
+    /// `dx = dy · f'(x)` for the non-affine unary maps.
+    fn unary_backward(&self, op: UnaryOp, x: &Storage, dy: &Storage) -> Result<Storage>;
+    /// Gather `src` through `view` into a fresh contiguous buffer.
+    fn copy_view(&self, src: &Storage, view: &StridedView) -> Result<Storage>;
+    /// Scatter contiguous `src` into `dst` through `view` of `dst` (for concat and the
+    /// backward of slicing). `dst` is updated in place.
+    fn copy_into(&self, src: &Storage, dst: &Storage, view: &StridedView) -> Result<()>;
+    /// Sum `[outer, n, inner]` over `n`.
+    fn reduce_sum(&self, x: &Storage, outer: usize, n: usize, inner: usize) -> Result<Storage>;
+
+    fn softmax(&self, x: &Storage, rows: usize, cols: usize) -> Result<Storage>;
+    fn softmax_backward(&self, y: &Storage, dy: &Storage, rows: usize, cols: usize)
+        -> Result<Storage>;
+
+    #[allow(clippy::too_many_arguments)]
+    fn layernorm(&self, x: &Storage, gamma: &Storage, beta: &Storage, rows: usize, cols: usize,
+        eps: f32) -> Result<LayerNormOut>;
+    #[allow(clippy::too_many_arguments)]
+    fn layernorm_backward(&self, x: &Storage, gamma: &Storage, mean: &Storage, rstd: &Storage,
+        dy: &Storage, rows: usize, cols: usize) -> Result<NormGrads>;
+
+    /// BatchNorm1d over `[n, c]`: statistics over `n` per channel. In training it returns
+    /// batch mean and rstd and updates `running_mean/var` in place (momentum, unbiased var).
+    #[allow(clippy::too_many_arguments)]
+    fn batchnorm_train(&self, x: &Storage, gamma: &Storage, beta: &Storage,
+        running_mean: &Storage, running_var: &Storage, n: usize, c: usize, eps: f32,
+        momentum: f32) -> Result<LayerNormOut>;
+    #[allow(clippy::too_many_arguments)]
+    fn batchnorm_eval(&self, x: &Storage, gamma: &Storage, beta: &Storage,
+        running_mean: &Storage, running_var: &Storage, n: usize, c: usize, eps: f32)
+        -> Result<Storage>;
+    #[allow(clippy::too_many_arguments)]
+    fn batchnorm_backward(&self, x: &Storage, gamma: &Storage, mean: &Storage, rstd: &Storage,
+        dy: &Storage, n: usize, c: usize) -> Result<NormGrads>;
+
+    /// Inverted dropout with a counter-based mask: element `i` survives when
+    /// `hash(seed, i) >= p`; the backward pass calls the same kernel on `dy`.
+    fn dropout(&self, x: &Storage, p: f32, seed: u32) -> Result<Storage>;
+
+    /// Returns `(out, lse)`; `lse` is the per-row log-sum-exp the backward pass reuses.
+    fn attention(&self, q: &Storage, k: &Storage, v: &Storage, s: &AttnSpec)
+        -> Result<(Storage, Storage)>;
+    #[allow(clippy::too_many_arguments)]
+    fn attention_backward(&self, q: &Storage, k: &Storage, v: &Storage, o: &Storage,
+        lse: &Storage, dout: &Storage, s: &AttnSpec) -> Result<(Storage, Storage, Storage)>;
+
+    /// `out[slot] = Σ x²`; `out` is updated in place (the global-norm accumulator).
+    fn sumsq_into(&self, x: &Storage, out: &Storage, slot: usize) -> Result<()>;
+    /// One AdamW update of `param` in place. `sumsq` is a 1-element buffer holding the
+    /// global squared gradient norm; the clip factor is computed on the device from it.
+    #[allow(clippy::too_many_arguments)]
+    fn adamw(&self, param: &Storage, grad: &Storage, m: &Storage, v: &Storage,
+        sumsq: &Storage, h: &AdamWStep) -> Result<()>;
+
+    /// Submit recorded work (no-op on the CPU backend). Returns after queueing.
+    fn flush(&self) -> Result<()>;
+    fn counters(&self) -> Counters;
+}

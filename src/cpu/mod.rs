@@ -1,0 +1,241 @@
+//! The native CPU backend: rayon over rows/batches, the `gemm` crate (AVX-512/AVX2/FMA
+//! micro-kernels, runtime-detected) for matmul. It is also the reference every WGSL
+//! kernel is tested against, so each kernel here is the plain algorithm.
+mod attention;
+mod matmul;
+mod norm;
+pub mod pointwise;
+
+use crate::backend::*;
+use crate::error::{Error, Result};
+use crate::shape::StridedView;
+use rayon::prelude::*;
+use std::sync::{Arc, RwLock, RwLockReadGuard, RwLockWriteGuard};
+
+/// Below this many elements a pointwise op runs on one thread: rayon's fork/join costs
+/// more than it saves.
+pub(crate) const PAR_MIN: usize = 1 << 15;
+
+#[derive(Default)]
+pub struct CpuBackend;
+
+pub(crate) fn read(s: &Storage) -> Result<RwLockReadGuard<'_, Vec<f32>>> {
+    match s {
+        Storage::Cpu(v) => v
+            .read()
+            .map_err(|_| Error::Invalid("cpu buffer lock poisoned".into())),
+        Storage::Gpu(_) => Err(Error::DeviceMismatch {
+            op: "cpu kernel",
+            a: "cpu".into(),
+            b: "wgpu".into(),
+        }),
+    }
+}
+
+pub(crate) fn write(s: &Storage) -> Result<RwLockWriteGuard<'_, Vec<f32>>> {
+    match s {
+        Storage::Cpu(v) => v
+            .write()
+            .map_err(|_| Error::Invalid("cpu buffer lock poisoned".into())),
+        Storage::Gpu(_) => Err(Error::DeviceMismatch {
+            op: "cpu kernel",
+            a: "cpu".into(),
+            b: "wgpu".into(),
+        }),
+    }
+}
+
+pub(crate) fn wrap(v: Vec<f32>) -> Storage {
+    Storage::Cpu(Arc::new(RwLock::new(v)))
+}
+
+/// `out[i] = f(i)`, in parallel when it pays.
+pub(crate) fn generate(n: usize, f: impl Fn(usize) -> f32 + Sync + Send) -> Vec<f32> {
+    if n >= PAR_MIN {
+        (0..n).into_par_iter().map(f).collect()
+    } else {
+        (0..n).map(f).collect()
+    }
+}
+
+impl Backend for CpuBackend {
+    fn name(&self) -> String {
+        format!("cpu (rayon, {} threads)", rayon::current_num_threads())
+    }
+    fn is_gpu(&self) -> bool {
+        false
+    }
+    fn upload(&self, data: &[f32]) -> Result<Storage> {
+        Ok(wrap(data.to_vec()))
+    }
+    fn download(&self, s: &Storage) -> Result<Vec<f32>> {
+        Ok(read(s)?.clone())
+    }
+    fn fill(&self, n: usize, value: f32) -> Result<Storage> {
+        Ok(wrap(vec![value; n]))
+    }
+
+    fn matmul(&self, a: &Storage, b: &Storage, bias: Option<&Storage>, s: &MatmulSpec)
+        -> Result<Storage> {
+        let bias = match bias {
+            Some(b) => Some(read(b)?),
+            None => None,
+        };
+        Ok(wrap(matmul::matmul(&read(a)?, &read(b)?, bias.as_deref().map(|v| &v[..]), s)))
+    }
+
+    fn binary(&self, op: BinaryOp, a: &Storage, av: &StridedView, b: &Storage, bv: &StridedView)
+        -> Result<Storage> {
+        let (a, b) = (read(a)?, read(b)?);
+        let contiguous = |v: &StridedView, len: usize| v.offset == 0 && v.numel() == len
+            && *v == StridedView::contiguous(&v.shape);
+        let n = av.numel();
+        let out = if contiguous(av, a.len()) && contiguous(bv, b.len()) {
+            generate(n, |i| pointwise::binary(op, a[i], b[i]))
+        } else {
+            generate(n, |i| pointwise::binary(op, a[av.src_index(i)], b[bv.src_index(i)]))
+        };
+        Ok(wrap(out))
+    }
+
+    fn unary(&self, op: UnaryOp, x: &Storage) -> Result<Storage> {
+        let x = read(x)?;
+        Ok(wrap(generate(x.len(), |i| pointwise::unary(op, x[i]))))
+    }
+
+    fn unary_backward(&self, op: UnaryOp, x: &Storage, dy: &Storage) -> Result<Storage> {
+        let (x, dy) = (read(x)?, read(dy)?);
+        Ok(wrap(generate(x.len(), |i| dy[i] * pointwise::unary_grad(op, x[i]))))
+    }
+
+    fn copy_view(&self, src: &Storage, view: &StridedView) -> Result<Storage> {
+        let src = read(src)?;
+        Ok(wrap(generate(view.numel(), |i| src[view.src_index(i)])))
+    }
+
+    fn copy_into(&self, src: &Storage, dst: &Storage, view: &StridedView) -> Result<()> {
+        let src = read(src)?.clone();
+        let mut dst = write(dst)?;
+        for (i, v) in src.iter().enumerate().take(view.numel()) {
+            dst[view.src_index(i)] = *v;
+        }
+        Ok(())
+    }
+
+    fn reduce_sum(&self, x: &Storage, outer: usize, n: usize, inner: usize) -> Result<Storage> {
+        let x = read(x)?;
+        Ok(wrap(generate(outer * inner, |o| {
+            let (i, j) = (o / inner, o % inner);
+            let base = i * n * inner + j;
+            // f64 accumulation: full-tensor sums (losses, norms) run over ~1e6 terms.
+            (0..n).map(|r| x[base + r * inner] as f64).sum::<f64>() as f32
+        })))
+    }
+
+    fn softmax(&self, x: &Storage, rows: usize, cols: usize) -> Result<Storage> {
+        Ok(wrap(norm::softmax(&read(x)?, rows, cols)))
+    }
+    fn softmax_backward(&self, y: &Storage, dy: &Storage, rows: usize, cols: usize)
+        -> Result<Storage> {
+        Ok(wrap(norm::softmax_backward(&read(y)?, &read(dy)?, rows, cols)))
+    }
+
+    fn layernorm(&self, x: &Storage, gamma: &Storage, beta: &Storage, rows: usize, cols: usize,
+        eps: f32) -> Result<LayerNormOut> {
+        let (y, mean, rstd) = norm::layernorm(&read(x)?, &read(gamma)?, &read(beta)?, rows, cols, eps);
+        Ok(LayerNormOut { y: wrap(y), mean: wrap(mean), rstd: wrap(rstd) })
+    }
+    fn layernorm_backward(&self, x: &Storage, gamma: &Storage, mean: &Storage, rstd: &Storage,
+        dy: &Storage, rows: usize, cols: usize) -> Result<NormGrads> {
+        let (dx, dg, db) = norm::layernorm_backward(&read(x)?, &read(gamma)?, &read(mean)?,
+            &read(rstd)?, &read(dy)?, rows, cols);
+        Ok(NormGrads { dx: wrap(dx), dgamma: wrap(dg), dbeta: wrap(db) })
+    }
+
+    fn batchnorm_train(&self, x: &Storage, gamma: &Storage, beta: &Storage,
+        running_mean: &Storage, running_var: &Storage, n: usize, c: usize, eps: f32,
+        momentum: f32) -> Result<LayerNormOut> {
+        let (y, mean, rstd, var) = norm::batchnorm_train(&read(x)?, &read(gamma)?, &read(beta)?, n, c, eps);
+        let unbias = if n > 1 { n as f32 / (n as f32 - 1.0) } else { 1.0 };
+        let mut rm = write(running_mean)?;
+        let mut rv = write(running_var)?;
+        for j in 0..c {
+            rm[j] = (1.0 - momentum) * rm[j] + momentum * mean[j];
+            rv[j] = (1.0 - momentum) * rv[j] + momentum * var[j] * unbias;
+        }
+        Ok(LayerNormOut { y: wrap(y), mean: wrap(mean), rstd: wrap(rstd) })
+    }
+    fn batchnorm_eval(&self, x: &Storage, gamma: &Storage, beta: &Storage,
+        running_mean: &Storage, running_var: &Storage, n: usize, c: usize, eps: f32)
+        -> Result<Storage> {
+        let (x, g, b) = (read(x)?, read(gamma)?, read(beta)?);
+        let (rm, rv) = (read(running_mean)?, read(running_var)?);
+        Ok(wrap(generate(n * c, |i| {
+            let j = i % c;
+            (x[i] - rm[j]) / (rv[j] + eps).sqrt() * g[j] + b[j]
+        })))
+    }
+    fn batchnorm_backward(&self, x: &Storage, gamma: &Storage, mean: &Storage, rstd: &Storage,
+        dy: &Storage, n: usize, c: usize) -> Result<NormGrads> {
+        let (dx, dg, db) = norm::batchnorm_backward(&read(x)?, &read(gamma)?, &read(mean)?,
+            &read(rstd)?, &read(dy)?, n, c);
+        Ok(NormGrads { dx: wrap(dx), dgamma: wrap(dg), dbeta: wrap(db) })
+    }
+
+    fn dropout(&self, x: &Storage, p: f32, seed: u32) -> Result<Storage> {
+        let x = read(x)?;
+        Ok(wrap(generate(x.len(), |i| x[i] * crate::rng::dropout_scale(seed, i as u32, p))))
+    }
+
+    fn attention(&self, q: &Storage, k: &Storage, v: &Storage, s: &AttnSpec)
+        -> Result<(Storage, Storage)> {
+        let (o, lse) = attention::forward(&read(q)?, &read(k)?, &read(v)?, s);
+        Ok((wrap(o), wrap(lse)))
+    }
+    fn attention_backward(&self, q: &Storage, k: &Storage, v: &Storage, o: &Storage,
+        lse: &Storage, dout: &Storage, s: &AttnSpec) -> Result<(Storage, Storage, Storage)> {
+        let (dq, dk, dv) = attention::backward(&read(q)?, &read(k)?, &read(v)?, &read(o)?,
+            &read(lse)?, &read(dout)?, s);
+        Ok((wrap(dq), wrap(dk), wrap(dv)))
+    }
+
+    fn sumsq_into(&self, x: &Storage, out: &Storage, slot: usize) -> Result<()> {
+        let ss = read(x)?.iter().map(|&v| (v as f64) * (v as f64)).sum::<f64>();
+        write(out)?[slot] = ss as f32;
+        Ok(())
+    }
+
+    fn adamw(&self, param: &Storage, grad: &Storage, m: &Storage, v: &Storage,
+        sumsq: &Storage, h: &AdamWStep) -> Result<()> {
+        let clip = clip_factor(read(sumsq)?[0], h.max_norm);
+        let g = read(grad)?;
+        let (mut p, mut m, mut v) = (write(param)?, write(m)?, write(v)?);
+        let (bc1, bc2) = h.bias_corrections();
+        p.par_iter_mut().zip(m.par_iter_mut()).zip(v.par_iter_mut()).zip(g.par_iter())
+            .with_min_len(4096)
+            .for_each(|(((p, m), v), &g)| {
+                let g = g * clip;
+                *m = h.beta1 * *m + (1.0 - h.beta1) * g;
+                *v = h.beta2 * *v + (1.0 - h.beta2) * g * g;
+                let step = (*m / bc1) / ((*v / bc2).sqrt() + h.eps);
+                *p = *p * (1.0 - h.lr * h.weight_decay) - h.lr * step;
+            });
+        Ok(())
+    }
+
+    fn flush(&self) -> Result<()> {
+        Ok(())
+    }
+    fn counters(&self) -> Counters {
+        Counters::default()
+    }
+}
+
+/// `torch.nn.utils.clip_grad_norm_`'s factor: min(1, max_norm / (‖g‖ + 1e-6)).
+pub fn clip_factor(sumsq: f32, max_norm: f32) -> f32 {
+    if max_norm > 0.0 {
+        (max_norm / (sumsq.sqrt() + 1e-6)).min(1.0)
+    } else {
+        1.0
+    }
+}

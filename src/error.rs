@@ -1,0 +1,43 @@
+//! One error type for the whole crate: every message names what failed and how to fix it.
+use thiserror::Error;
+
+#[derive(Debug, Error)]
+pub enum Error {
+    #[error("{op}: shape mismatch: {lhs:?} vs {rhs:?} ({why})")]
+    Shape {
+        op: &'static str,
+        lhs: Vec<usize>,
+        rhs: Vec<usize>,
+        why: String,
+    },
+    #[error("{op}: tensors live on different devices ({a} vs {b}); move one with .to_device()")]
+    DeviceMismatch {
+        op: &'static str,
+        a: String,
+        b: String,
+    },
+    #[error("{0}")]
+    NoAdapter(String),
+    #[error("wgpu error in {context}: {message}")]
+    Gpu { context: String, message: String },
+    #[error("non-finite value (NaN/Inf) first produced by op `{op}` at element {index}: {value}")]
+    NonFinite { op: String, index: usize, value: f32 },
+    #[error("{0}")]
+    Invalid(String),
+}
+
+pub type Result<T> = std::result::Result<T, Error>;
+
+pub(crate) fn shape_err<T>(
+    op: &'static str,
+    lhs: &[usize],
+    rhs: &[usize],
+    why: impl Into<String>,
+) -> Result<T> {
+    Err(Error::Shape {
+        op,
+        lhs: lhs.to_vec(),
+        rhs: rhs.to_vec(),
+        why: why.into(),
+    })
+}

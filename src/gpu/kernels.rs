@@ -1,0 +1,314 @@
+//! The op interface on wgpu: each method records its kernels into the open pass.
+//! Parameter words are laid out exactly as the comment above each WGSL entry says.
+use super::{groups_for, GpuBackend, Kernel};
+use crate::backend::*;
+use crate::cpu::pointwise::{binary_code, unary_code};
+use crate::error::{Error, Result};
+use crate::shape::{StridedView, MAX_RANK};
+
+macro_rules! kernels {
+    ($($name:ident = $file:literal :: $entry:literal ($ins:literal -> $outs:literal);)*) => {
+        $(pub(crate) const $name: Kernel = Kernel {
+            file: $file,
+            src: include_str!(concat!("../../shaders/", $file)),
+            entry: $entry,
+            inputs: $ins,
+            outputs: $outs,
+        };)*
+    };
+}
+
+kernels! {
+    UNARY = "elementwise.wgsl" :: "unary" (1 -> 1);
+    UNARY_BACKWARD = "elementwise.wgsl" :: "unary_backward" (2 -> 1);
+    BINARY = "elementwise.wgsl" :: "binary" (2 -> 1);
+    DROPOUT = "elementwise.wgsl" :: "dropout" (1 -> 1);
+    FILL = "elementwise.wgsl" :: "fill" (0 -> 1);
+    COPY_VIEW = "elementwise.wgsl" :: "copy_view" (1 -> 1);
+    COPY_INTO = "elementwise.wgsl" :: "copy_into" (1 -> 1);
+    REDUCE_ROWS = "reduce.wgsl" :: "reduce_rows" (1 -> 1);
+    REDUCE_COLS = "reduce.wgsl" :: "reduce_cols" (1 -> 1);
+    SUMSQ_INTO = "reduce.wgsl" :: "sumsq_into" (1 -> 1);
+    SOFTMAX = "norm.wgsl" :: "softmax" (1 -> 1);
+    SOFTMAX_BACKWARD = "norm.wgsl" :: "softmax_backward" (2 -> 1);
+    LAYERNORM = "norm.wgsl" :: "layernorm_forward" (3 -> 3);
+    LAYERNORM_BACKWARD_DX = "norm.wgsl" :: "layernorm_backward_dx" (5 -> 3);
+    LAYERNORM_BACKWARD_PARAMS = "norm.wgsl" :: "layernorm_backward_params" (5 -> 3);
+    BATCHNORM_STATS = "norm.wgsl" :: "batchnorm_stats" (1 -> 4);
+    BATCHNORM_APPLY = "norm.wgsl" :: "batchnorm_apply" (5 -> 1);
+    BATCHNORM_BACKWARD_PARAMS = "norm.wgsl" :: "batchnorm_backward_params" (5 -> 3);
+    BATCHNORM_BACKWARD_DX = "norm.wgsl" :: "batchnorm_backward_dx" (5 -> 3);
+    MATMUL_TILED = "matmul.wgsl" :: "matmul_tiled" (3 -> 1);
+    ATTENTION = "attention.wgsl" :: "attention_forward" (3 -> 2);
+    ATTENTION_BACKWARD_DQ = "attention.wgsl" :: "attention_backward_dq" (6 -> 3);
+    ATTENTION_BACKWARD_DKDV = "attention.wgsl" :: "attention_backward_dkdv" (6 -> 3);
+    ADAMW = "optim.wgsl" :: "adamw" (2 -> 3);
+}
+
+fn u(x: usize) -> u32 {
+    x as u32
+}
+fn f(x: f32) -> u32 {
+    x.to_bits()
+}
+
+/// Elementwise launch: 256 invocations per workgroup, one element each.
+fn ew(n: usize) -> [u32; 3] {
+    groups_for(n.div_ceil(256))
+}
+
+/// Push a strided view as [offset, shape[6], strides[6]] (see `view_index` in WGSL).
+fn push_view(p: &mut Vec<u32>, v: &StridedView) -> Result<()> {
+    if v.shape.len() > MAX_RANK {
+        return Err(Error::Invalid(format!("view of rank {} exceeds {MAX_RANK}", v.shape.len())));
+    }
+    p.push(u(v.offset));
+    for d in 0..MAX_RANK {
+        p.push(v.shape.get(d).map_or(1, |&e| u(e)));
+    }
+    for d in 0..MAX_RANK {
+        p.push(v.strides.get(d).map_or(0, |&e| u(e)));
+    }
+    Ok(())
+}
+
+impl GpuBackend {
+    fn dummy(&self) -> Storage {
+        self.alloc(1)
+    }
+}
+
+impl Backend for GpuBackend {
+    fn name(&self) -> String {
+        format!("{} ({}, {})", self.report.name, self.report.backend, self.report.driver_info)
+    }
+    fn is_gpu(&self) -> bool {
+        true
+    }
+    fn upload(&self, data: &[f32]) -> Result<Storage> {
+        Ok(self.upload_words(bytemuck::cast_slice(data), data.len()))
+    }
+    fn download(&self, s: &Storage) -> Result<Vec<f32>> {
+        match s {
+            Storage::Gpu(b) => self.read(b),
+            Storage::Cpu(_) => Err(Error::DeviceMismatch { op: "download", a: "wgpu".into(), b: "cpu".into() }),
+        }
+    }
+    fn fill(&self, n: usize, value: f32) -> Result<Storage> {
+        let y = self.alloc(n);
+        self.dispatch(&FILL, &[u(n), f(value)], &[], &[&y], ew(n))?;
+        Ok(y)
+    }
+
+    fn matmul(&self, a: &Storage, b: &Storage, bias: Option<&Storage>, s: &MatmulSpec)
+        -> Result<Storage> {
+        if s.batch > 65_535 {
+            return Err(Error::Invalid(format!("matmul batch {} exceeds 65535", s.batch)));
+        }
+        let c = self.alloc(s.batch * s.m * s.n);
+        let dummy;
+        let bias_buf = match bias {
+            Some(b) => b,
+            None => {
+                dummy = self.dummy();
+                &dummy
+            }
+        };
+        let p = [u(s.m), u(s.n), u(s.k), s.trans_a as u32, s.trans_b as u32,
+            u(s.a_batch_stride), u(s.b_batch_stride), bias.is_some() as u32];
+        let groups = [u(s.n.div_ceil(64)), u(s.m.div_ceil(64)), u(s.batch)];
+        self.dispatch(&MATMUL_TILED, &p, &[a, b, bias_buf], &[&c], groups)?;
+        Ok(c)
+    }
+
+    fn binary(&self, op: BinaryOp, a: &Storage, av: &StridedView, b: &Storage, bv: &StridedView)
+        -> Result<Storage> {
+        let n = av.numel();
+        let y = self.alloc(n);
+        let plain = |v: &StridedView| *v == StridedView::contiguous(&v.shape);
+        let contiguous = plain(av) && plain(bv);
+        // Merge dims jointly: simplify a view of (a, b) stacked as one shape.
+        let (av, bv) = (av.clone(), bv.clone());
+        if av.shape.len() > MAX_RANK {
+            return Err(Error::Invalid(format!("binary op of rank {} exceeds {MAX_RANK}", av.shape.len())));
+        }
+        let mut p = vec![u(n), binary_code(op), u(av.shape.len()), u(av.offset), u(bv.offset)];
+        for d in 0..MAX_RANK {
+            p.push(av.shape.get(d).map_or(1, |&e| u(e)));
+        }
+        for v in [&av, &bv] {
+            for d in 0..MAX_RANK {
+                p.push(v.strides.get(d).map_or(0, |&e| u(e)));
+            }
+        }
+        p.push(contiguous as u32);
+        self.dispatch(&BINARY, &p, &[a, b], &[&y], ew(n))?;
+        Ok(y)
+    }
+
+    fn unary(&self, op: UnaryOp, x: &Storage) -> Result<Storage> {
+        let n = x.len();
+        let y = self.alloc(n);
+        let (code, a, b) = unary_code(op);
+        self.dispatch(&UNARY, &[u(n), code, f(a), f(b)], &[x], &[&y], ew(n))?;
+        Ok(y)
+    }
+
+    fn unary_backward(&self, op: UnaryOp, x: &Storage, dy: &Storage) -> Result<Storage> {
+        let n = x.len();
+        let y = self.alloc(n);
+        let (code, a, _) = unary_code(op);
+        self.dispatch(&UNARY_BACKWARD, &[u(n), code, f(a)], &[x, dy], &[&y], ew(n))?;
+        Ok(y)
+    }
+
+    fn copy_view(&self, src: &Storage, view: &StridedView) -> Result<Storage> {
+        let view = view.simplified();
+        let n = view.numel();
+        let y = self.alloc(n);
+        let mut p = vec![u(n), u(view.shape.len())];
+        push_view(&mut p, &view)?;
+        self.dispatch(&COPY_VIEW, &p, &[src], &[&y], ew(n))?;
+        Ok(y)
+    }
+
+    fn copy_into(&self, src: &Storage, dst: &Storage, view: &StridedView) -> Result<()> {
+        let view = view.simplified();
+        let n = view.numel();
+        let mut p = vec![u(n), u(view.shape.len())];
+        push_view(&mut p, &view)?;
+        self.dispatch(&COPY_INTO, &p, &[src], &[dst], ew(n))
+    }
+
+    fn reduce_sum(&self, x: &Storage, outer: usize, n: usize, inner: usize) -> Result<Storage> {
+        let y = self.alloc(outer * inner);
+        if inner == 1 {
+            self.dispatch(&REDUCE_ROWS, &[u(outer), u(n)], &[x], &[&y], groups_for(outer))?;
+        } else {
+            self.dispatch(&REDUCE_COLS, &[u(outer), u(n), u(inner)], &[x], &[&y], ew(outer * inner))?;
+        }
+        Ok(y)
+    }
+
+    fn softmax(&self, x: &Storage, rows: usize, cols: usize) -> Result<Storage> {
+        let y = self.alloc(rows * cols);
+        self.dispatch(&SOFTMAX, &[u(rows), u(cols)], &[x], &[&y], groups_for(rows))?;
+        Ok(y)
+    }
+    fn softmax_backward(&self, y: &Storage, dy: &Storage, rows: usize, cols: usize)
+        -> Result<Storage> {
+        let dx = self.alloc(rows * cols);
+        self.dispatch(&SOFTMAX_BACKWARD, &[u(rows), u(cols)], &[y, dy], &[&dx], groups_for(rows))?;
+        Ok(dx)
+    }
+
+    fn layernorm(&self, x: &Storage, gamma: &Storage, beta: &Storage, rows: usize, cols: usize,
+        eps: f32) -> Result<LayerNormOut> {
+        let (y, mean, rstd) = (self.alloc(rows * cols), self.alloc(rows), self.alloc(rows));
+        self.dispatch(&LAYERNORM, &[u(rows), u(cols), f(eps)], &[x, gamma, beta],
+            &[&y, &mean, &rstd], groups_for(rows))?;
+        Ok(LayerNormOut { y, mean, rstd })
+    }
+    fn layernorm_backward(&self, x: &Storage, gamma: &Storage, mean: &Storage, rstd: &Storage,
+        dy: &Storage, rows: usize, cols: usize) -> Result<NormGrads> {
+        let (dx, dgamma, dbeta) = (self.alloc(rows * cols), self.alloc(cols), self.alloc(cols));
+        let ins = [x, gamma, mean, rstd, dy];
+        let outs = [&dx, &dgamma, &dbeta];
+        self.dispatch(&LAYERNORM_BACKWARD_DX, &[u(rows), u(cols)], &ins, &outs, groups_for(rows))?;
+        self.dispatch(&LAYERNORM_BACKWARD_PARAMS, &[u(rows), u(cols)], &ins, &outs, ew(cols))?;
+        Ok(NormGrads { dx, dgamma, dbeta })
+    }
+
+    fn batchnorm_train(&self, x: &Storage, gamma: &Storage, beta: &Storage,
+        running_mean: &Storage, running_var: &Storage, n: usize, c: usize, eps: f32,
+        momentum: f32) -> Result<LayerNormOut> {
+        let (y, mean, rstd) = (self.alloc(n * c), self.alloc(c), self.alloc(c));
+        self.dispatch(&BATCHNORM_STATS, &[u(n), u(c), f(eps), f(momentum)], &[x],
+            &[&mean, &rstd, running_mean, running_var], ew(c))?;
+        self.dispatch(&BATCHNORM_APPLY, &[u(n), u(c), f(eps), 0], &[x, gamma, beta, &mean, &rstd],
+            &[&y], ew(n * c))?;
+        Ok(LayerNormOut { y, mean, rstd })
+    }
+    fn batchnorm_eval(&self, x: &Storage, gamma: &Storage, beta: &Storage,
+        running_mean: &Storage, running_var: &Storage, n: usize, c: usize, eps: f32)
+        -> Result<Storage> {
+        let y = self.alloc(n * c);
+        self.dispatch(&BATCHNORM_APPLY, &[u(n), u(c), f(eps), 1],
+            &[x, gamma, beta, running_mean, running_var], &[&y], ew(n * c))?;
+        Ok(y)
+    }
+    fn batchnorm_backward(&self, x: &Storage, gamma: &Storage, mean: &Storage, rstd: &Storage,
+        dy: &Storage, n: usize, c: usize) -> Result<NormGrads> {
+        let (dx, dgamma, dbeta) = (self.alloc(n * c), self.alloc(c), self.alloc(c));
+        let ins = [x, gamma, mean, rstd, dy];
+        let outs = [&dx, &dgamma, &dbeta];
+        self.dispatch(&BATCHNORM_BACKWARD_PARAMS, &[u(n), u(c)], &ins, &outs, ew(c))?;
+        self.dispatch(&BATCHNORM_BACKWARD_DX, &[u(n), u(c)], &ins, &outs, ew(n * c))?;
+        Ok(NormGrads { dx, dgamma, dbeta })
+    }
+
+    fn dropout(&self, x: &Storage, p: f32, seed: u32) -> Result<Storage> {
+        let n = x.len();
+        let y = self.alloc(n);
+        self.dispatch(&DROPOUT, &[u(n), f(p), seed], &[x], &[&y], ew(n))?;
+        Ok(y)
+    }
+
+    fn attention(&self, q: &Storage, k: &Storage, v: &Storage, s: &AttnSpec)
+        -> Result<(Storage, Storage)> {
+        check_dh(s)?;
+        let o = self.alloc(s.batch * s.lq * s.heads * s.dh);
+        let lse = self.alloc(s.batch * s.heads * s.lq);
+        let rows = s.batch * s.heads * s.lq;
+        self.dispatch(&ATTENTION, &attn_params(s), &[q, k, v], &[&o, &lse], groups_for(rows.div_ceil(64)))?;
+        Ok((o, lse))
+    }
+    fn attention_backward(&self, q: &Storage, k: &Storage, v: &Storage, o: &Storage,
+        lse: &Storage, dout: &Storage, s: &AttnSpec) -> Result<(Storage, Storage, Storage)> {
+        check_dh(s)?;
+        let dq = self.alloc(q.len());
+        let dk = self.alloc(k.len());
+        let dv = self.alloc(v.len());
+        let p = attn_params(s);
+        let ins = [q, k, v, o, lse, dout];
+        let outs = [&dq, &dk, &dv];
+        let qrows = s.batch * s.heads * s.lq;
+        let krows = s.batch * s.heads * s.lk;
+        self.dispatch(&ATTENTION_BACKWARD_DQ, &p, &ins, &outs, groups_for(qrows.div_ceil(64)))?;
+        self.dispatch(&ATTENTION_BACKWARD_DKDV, &p, &ins, &outs, groups_for(krows.div_ceil(64)))?;
+        Ok((dq, dk, dv))
+    }
+
+    fn sumsq_into(&self, x: &Storage, out: &Storage, slot: usize) -> Result<()> {
+        self.dispatch(&SUMSQ_INTO, &[u(x.len()), u(slot)], &[x], &[out], [1, 1, 1])
+    }
+
+    fn adamw(&self, param: &Storage, grad: &Storage, m: &Storage, v: &Storage,
+        sumsq: &Storage, h: &AdamWStep) -> Result<()> {
+        let n = param.len();
+        let (bc1, bc2) = h.bias_corrections();
+        let p = [u(n), f(h.lr), f(h.beta1), f(h.beta2), f(h.eps), f(h.weight_decay), f(bc1),
+            f(bc2), f(h.max_norm)];
+        self.dispatch(&ADAMW, &p, &[grad, sumsq], &[param, m, v], ew(n))
+    }
+
+    fn flush(&self) -> Result<()> {
+        self.submit(|_| {}).map(|_| ())
+    }
+    fn counters(&self) -> Counters {
+        self.counters_now()
+    }
+}
+
+/// The attention kernels keep dh-long accumulators in registers (MAX_DH in WGSL).
+fn check_dh(s: &AttnSpec) -> Result<()> {
+    if s.dh > 128 {
+        return Err(Error::Invalid(format!("attention head dim {} exceeds 128", s.dh)));
+    }
+    Ok(())
+}
+
+fn attn_params(s: &AttnSpec) -> [u32; 9] {
+    [u(s.batch), u(s.heads), u(s.lq), u(s.lk), u(s.dh), s.causal as u32, f(s.dropout), s.seed,
+        f(s.scale())]
+}

@@ -1,0 +1,375 @@
+//! The wgpu backend. A training step is *recorded*: every kernel launch appends a
+//! dispatch to one open compute pass of one command encoder, and nothing reaches the
+//! GPU until `flush()` (one submit) or a read-back. SPEC §4 measured why: a submit+wait
+//! costs 60-90 µs on lavapipe, a dispatch inside an open pass 10-15 µs.
+pub mod context;
+mod kernels;
+mod pool;
+
+pub use context::{AdapterChoice, AdapterReport};
+pub use pool::GpuBuffer;
+
+use crate::backend::{Counters, Storage};
+use crate::error::{Error, Result};
+use pool::{size_class, Pool, USAGE};
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+/// Bytes of kernel parameters per dispatch: 32 words, read as `array<vec4<u32>, 8>`.
+const PARAM_BYTES: u64 = 128;
+/// One uniform arena chunk; a step with more dispatches than fit uses several chunks.
+const ARENA_CHUNK: u64 = 1 << 16;
+/// A read-back that takes longer than this is reported as a hung device.
+const WAIT_LIMIT: Duration = Duration::from_secs(120);
+
+#[derive(Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Access {
+    Read,
+    ReadWrite,
+}
+
+/// One WGSL entry point. Binding convention of every shader file: 0 = parameter block,
+/// 1..=8 = read-only inputs, 9..=12 = read-write outputs (updated in place or written).
+pub(crate) struct Kernel {
+    pub file: &'static str,
+    pub src: &'static str,
+    pub entry: &'static str,
+    pub inputs: u32,
+    pub outputs: u32,
+}
+
+const FIRST_OUTPUT: u32 = 9;
+
+impl Kernel {
+    fn bindings(&self) -> impl Iterator<Item = (u32, Access)> {
+        (1..=self.inputs)
+            .map(|b| (b, Access::Read))
+            .chain((0..self.outputs).map(|o| (FIRST_OUTPUT + o, Access::ReadWrite)))
+    }
+}
+
+struct Pipe {
+    pipeline: wgpu::ComputePipeline,
+    layout: wgpu::BindGroupLayout,
+}
+
+struct ArenaChunk {
+    buf: wgpu::Buffer,
+    bytes: Vec<u8>,
+}
+
+#[derive(Default)]
+struct Recorder {
+    encoder: Option<wgpu::CommandEncoder>,
+    pass: Option<wgpu::ComputePass<'static>>,
+    chunks: Vec<ArenaChunk>,
+    chunk: usize,
+    counters: Counters,
+}
+
+pub struct GpuBackend {
+    device: wgpu::Device,
+    queue: wgpu::Queue,
+    pub report: AdapterReport,
+    pool: Arc<Pool>,
+    rec: Mutex<Recorder>,
+    pipes: Mutex<HashMap<(&'static str, &'static str), Arc<Pipe>>>,
+    modules: Mutex<HashMap<&'static str, wgpu::ShaderModule>>,
+    errors: Arc<Mutex<Vec<String>>>,
+    param_align: u64,
+    /// lavapipe runs invocations as SIMD lanes on CPU cores: kernels with a CPU-shaped
+    /// variant pick it there.
+    pub(crate) software: bool,
+}
+
+fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
+    // A panic while holding a lock leaves plain data behind; keep going.
+    m.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+impl GpuBackend {
+    pub fn new(choice: AdapterChoice) -> Result<Self> {
+        let (_inst, adapters) = context::enumerate();
+        let adapter = context::pick(adapters, choice)?;
+        Self::from_adapter(&adapter)
+    }
+
+    pub fn from_adapter(adapter: &wgpu::Adapter) -> Result<Self> {
+        let report = AdapterReport::of(adapter);
+        let (device, queue) = context::open(adapter)?;
+        let errors: Arc<Mutex<Vec<String>>> = Arc::default();
+        let sink = errors.clone();
+        // Validation/OOM errors arrive here instead of panicking; `check()` turns them
+        // into `Error::Gpu` at the next flush or read-back.
+        device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
+            lock(&sink).push(e.to_string());
+        }));
+        let sink = errors.clone();
+        device.set_device_lost_callback(move |reason, msg| {
+            lock(&sink).push(format!("device lost ({reason:?}): {msg}"));
+        });
+        let param_align = (device.limits().min_uniform_buffer_offset_alignment as u64).max(PARAM_BYTES);
+        Ok(Self {
+            software: report.is_software,
+            report,
+            device,
+            queue,
+            pool: Arc::default(),
+            rec: Mutex::default(),
+            pipes: Mutex::default(),
+            modules: Mutex::default(),
+            errors,
+            param_align,
+        })
+    }
+
+    fn check(&self, context: &str) -> Result<()> {
+        let mut errs = lock(&self.errors);
+        if errs.is_empty() {
+            return Ok(());
+        }
+        let message = errs.join("; ");
+        errs.clear();
+        Err(Error::Gpu { context: context.to_string(), message })
+    }
+
+    fn pipe(&self, k: &Kernel) -> Result<Arc<Pipe>> {
+        if let Some(p) = lock(&self.pipes).get(&(k.file, k.entry)) {
+            return Ok(p.clone());
+        }
+        let module = {
+            let mut modules = lock(&self.modules);
+            modules
+                .entry(k.file)
+                .or_insert_with(|| {
+                    let src = format!("{}\n{}", include_str!("../../shaders/common.wgsl"), k.src);
+                    self.device.create_shader_module(wgpu::ShaderModuleDescriptor {
+                        label: Some(k.file),
+                        source: wgpu::ShaderSource::Wgsl(src.into()),
+                    })
+                })
+                .clone()
+        };
+        let mut entries = vec![wgpu::BindGroupLayoutEntry {
+            binding: 0,
+            visibility: wgpu::ShaderStages::COMPUTE,
+            ty: wgpu::BindingType::Buffer {
+                ty: wgpu::BufferBindingType::Uniform,
+                has_dynamic_offset: false,
+                min_binding_size: None,
+            },
+            count: None,
+        }];
+        for (binding, a) in k.bindings() {
+            entries.push(wgpu::BindGroupLayoutEntry {
+                binding,
+                visibility: wgpu::ShaderStages::COMPUTE,
+                ty: wgpu::BindingType::Buffer {
+                    ty: wgpu::BufferBindingType::Storage { read_only: a == Access::Read },
+                    has_dynamic_offset: false,
+                    min_binding_size: None,
+                },
+                count: None,
+            });
+        }
+        let layout = self.device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some(k.entry),
+            entries: &entries,
+        });
+        let pl = self.device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some(k.entry),
+            bind_group_layouts: &[Some(&layout)],
+            immediate_size: 0,
+        });
+        let pipeline = self.device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+            label: Some(k.entry),
+            layout: Some(&pl),
+            module: &module,
+            entry_point: Some(k.entry),
+            compilation_options: Default::default(),
+            cache: None,
+        });
+        self.check(&format!("compiling {}::{}", k.file, k.entry))?;
+        let p = Arc::new(Pipe { pipeline, layout });
+        lock(&self.pipes).insert((k.file, k.entry), p.clone());
+        Ok(p)
+    }
+
+    /// A fresh output buffer for `len` f32s (contents undefined).
+    pub(crate) fn alloc(&self, len: usize) -> Storage {
+        self.alloc_for(len, false)
+    }
+
+    fn alloc_for(&self, len: usize, for_upload: bool) -> Storage {
+        let class = size_class(len as u64 * 4);
+        let buf = self.pool.take(class, for_upload).unwrap_or_else(|| {
+            lock(&self.rec).counters.buffers_created += 1;
+            self.device.create_buffer(&wgpu::BufferDescriptor {
+                label: None,
+                size: class,
+                usage: USAGE,
+                mapped_at_creation: false,
+            })
+        });
+        Storage::Gpu(Arc::new(GpuBuffer { buf: Some(buf), len, pool: self.pool.clone() }))
+    }
+
+    pub(crate) fn upload_words(&self, data: &[u8], len: usize) -> Storage {
+        let s = self.alloc_for(len, true);
+        if let Storage::Gpu(b) = &s {
+            if !data.is_empty() {
+                self.queue.write_buffer(b.raw(), 0, data);
+            }
+        }
+        lock(&self.rec).counters.bytes_uploaded += data.len() as u64;
+        s
+    }
+
+    /// Record one dispatch. `bufs` bind to bindings 1.. in the kernel's order.
+    pub(crate) fn dispatch(&self, k: &Kernel, params: &[u32], inputs: &[&Storage],
+        outputs: &[&Storage], groups: [u32; 3]) -> Result<()> {
+        debug_assert_eq!(inputs.len(), k.inputs as usize, "{}: inputs", k.entry);
+        debug_assert_eq!(outputs.len(), k.outputs as usize, "{}: outputs", k.entry);
+        let bufs: Vec<&Storage> = inputs.iter().chain(outputs).copied().collect();
+        if groups.contains(&0) {
+            return Ok(());
+        }
+        let pipe = self.pipe(k)?;
+        let mut raw = Vec::with_capacity(bufs.len());
+        for b in bufs {
+            match b {
+                Storage::Gpu(g) => raw.push(g.clone()),
+                Storage::Cpu(_) => {
+                    return Err(Error::DeviceMismatch { op: k.entry, a: "wgpu".into(), b: "cpu".into() })
+                }
+            }
+        }
+        let mut rec = lock(&self.rec);
+        // Parameters go to the uniform arena; the whole arena is written once per flush.
+        if rec.chunk >= rec.chunks.len() {
+            let buf = self.device.create_buffer(&wgpu::BufferDescriptor {
+                label: Some("params"),
+                size: ARENA_CHUNK,
+                usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
+                mapped_at_creation: false,
+            });
+            rec.chunks.push(ArenaChunk { buf, bytes: Vec::new() });
+        }
+        let ci = rec.chunk;
+        let offset = rec.chunks[ci].bytes.len() as u64;
+        let mut block = [0u32; (PARAM_BYTES / 4) as usize];
+        block[..params.len()].copy_from_slice(params);
+        let chunk = &mut rec.chunks[ci];
+        chunk.bytes.extend_from_slice(bytemuck::cast_slice(&block));
+        chunk.bytes.resize((offset + self.param_align) as usize, 0);
+        if chunk.bytes.len() as u64 + self.param_align > ARENA_CHUNK {
+            rec.chunk += 1;
+        }
+        let mut entries = vec![wgpu::BindGroupEntry {
+            binding: 0,
+            resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
+                buffer: &rec.chunks[ci].buf,
+                offset,
+                size: wgpu::BufferSize::new(PARAM_BYTES),
+            }),
+        }];
+        for ((binding, _), g) in k.bindings().zip(&raw) {
+            entries.push(wgpu::BindGroupEntry { binding, resource: g.raw().as_entire_binding() });
+        }
+        let bg = self.device.create_bind_group(&wgpu::BindGroupDescriptor {
+            label: None,
+            layout: &pipe.layout,
+            entries: &entries,
+        });
+        if rec.pass.is_none() {
+            if rec.encoder.is_none() {
+                rec.encoder = Some(self.device.create_command_encoder(&Default::default()));
+            }
+            let enc = rec.encoder.as_mut().expect("encoder just created");
+            let pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor::default());
+            rec.pass = Some(pass.forget_lifetime());
+        }
+        let pass = rec.pass.as_mut().expect("pass just opened");
+        pass.set_pipeline(&pipe.pipeline);
+        pass.set_bind_group(0, &bg, &[]);
+        pass.dispatch_workgroups(groups[0], groups[1], groups[2]);
+        rec.counters.dispatches += 1;
+        Ok(())
+    }
+
+    /// Submit everything recorded so far as one command buffer.
+    pub(crate) fn submit(&self, extra: impl FnOnce(&mut wgpu::CommandEncoder)) -> Result<wgpu::SubmissionIndex> {
+        let mut rec = lock(&self.rec);
+        rec.pass = None; // ends the compute pass
+        let mut enc = rec
+            .encoder
+            .take()
+            .unwrap_or_else(|| self.device.create_command_encoder(&Default::default()));
+        extra(&mut enc);
+        for c in rec.chunks.iter_mut() {
+            if !c.bytes.is_empty() {
+                self.queue.write_buffer(&c.buf, 0, &c.bytes);
+                c.bytes.clear();
+            }
+        }
+        rec.chunk = 0;
+        let idx = self.queue.submit([enc.finish()]);
+        rec.counters.submits += 1;
+        self.pool.epoch.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        drop(rec);
+        self.check("submitting recorded kernels")?;
+        Ok(idx)
+    }
+
+    pub(crate) fn read(&self, s: &GpuBuffer) -> Result<Vec<f32>> {
+        let bytes = (s.len as u64 * 4).max(4);
+        let staging = self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: Some("readback"),
+            size: bytes,
+            usage: wgpu::BufferUsages::MAP_READ | wgpu::BufferUsages::COPY_DST,
+            mapped_at_creation: false,
+        });
+        let idx = self.submit(|enc| enc.copy_buffer_to_buffer(s.raw(), 0, &staging, 0, bytes))?;
+        let slice = staging.slice(..);
+        let (tx, rx) = std::sync::mpsc::channel();
+        slice.map_async(wgpu::MapMode::Read, move |r| {
+            let _ = tx.send(r);
+        });
+        self.device
+            .poll(wgpu::PollType::Wait { submission_index: Some(idx), timeout: Some(WAIT_LIMIT) })
+            .map_err(|e| Error::Gpu { context: "waiting for the GPU".into(), message: e.to_string() })?;
+        match rx.recv_timeout(WAIT_LIMIT) {
+            Ok(Ok(())) => {}
+            Ok(Err(e)) => return Err(Error::Gpu { context: "mapping a read-back buffer".into(), message: e.to_string() }),
+            Err(_) => return Err(Error::Gpu { context: "mapping a read-back buffer".into(), message: "timed out".into() }),
+        }
+        let out: Vec<f32> = {
+            let view = slice.get_mapped_range().map_err(|e| Error::Gpu {
+                context: "mapping a read-back buffer".into(),
+                message: format!("{e:?}"),
+            })?;
+            bytemuck::cast_slice::<u8, f32>(&view[..])[..s.len].to_vec()
+        };
+        staging.unmap();
+        lock(&self.rec).counters.bytes_downloaded += s.len as u64 * 4;
+        self.check("reading back a tensor")?;
+        Ok(out)
+    }
+
+    pub(crate) fn counters_now(&self) -> Counters {
+        lock(&self.rec).counters
+    }
+
+    pub fn pooled_bytes(&self) -> u64 {
+        self.pool.bytes_free()
+    }
+}
+
+/// 1-D launch of `n` workgroups, folded into 2-D past the 65,535-per-dimension limit;
+/// kernels rebuild the linear id with `linear_group()` and bounds-check it.
+pub(crate) fn groups_for(n: usize) -> [u32; 3] {
+    let n = n.max(1) as u32;
+    let x = n.min(65_535);
+    [x, n.div_ceil(x), 1]
+}

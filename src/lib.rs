@@ -1,0 +1,21 @@
+//! zlik: a training framework for the ZLIK damage-conditioned kinodynamics model whose
+//! compute runs as hand-written WGSL compute shaders through `wgpu`, with a native CPU
+//! backend behind the same op interface.
+//!
+//! Shape letters, fixed everywhere: B batch, D channels (6 pose deltas + 2 commands),
+//! L segments, C segment width, H heads, dh head width, d model width.
+pub mod autograd;
+pub mod backend;
+pub mod bench;
+pub mod cli;
+pub mod cpu;
+pub mod device;
+pub mod error;
+pub mod gpu;
+pub mod nn;
+pub mod rng;
+pub mod shape;
+
+pub use autograd::{no_grad, Tensor};
+pub use device::{Device, DeviceKind};
+pub use error::{Error, Result};

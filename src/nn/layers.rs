@@ -1,0 +1,134 @@
+//! Linear, LayerNorm, BatchNorm1d and multi-head attention with PyTorch's layouts and
+//! default initialisations, so weights copied from the reference code give identical
+//! outputs.
+use super::Module;
+use crate::autograd::Tensor;
+use crate::device::Device;
+use crate::error::Result;
+use crate::rng::SplitMix64;
+
+fn param(t: Tensor) -> Tensor {
+    t.set_requires_grad(true);
+    t
+}
+
+pub struct Linear {
+    pub w: Tensor,
+    pub b: Option<Tensor>,
+}
+
+impl Linear {
+    /// `torch.nn.Linear` init: U(±1/√in) for weight and bias.
+    pub fn new(inp: usize, out: usize, bias: bool, rng: &mut SplitMix64, dev: &Device) -> Result<Self> {
+        let bound = 1.0 / (inp as f32).sqrt();
+        let w = param(Tensor::uniform(&[out, inp], bound, rng, dev)?);
+        let b = if bias { Some(param(Tensor::uniform(&[out], bound, rng, dev)?)) } else { None };
+        Ok(Self { w, b })
+    }
+    pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        x.linear(&self.w, self.b.as_ref())
+    }
+}
+
+impl Module for Linear {
+    fn params(&self) -> Vec<Tensor> {
+        std::iter::once(self.w.clone()).chain(self.b.clone()).collect()
+    }
+}
+
+pub struct LayerNorm {
+    pub gamma: Tensor,
+    pub beta: Tensor,
+    pub eps: f32,
+}
+
+impl LayerNorm {
+    pub fn new(d: usize, dev: &Device) -> Result<Self> {
+        Ok(Self {
+            gamma: param(Tensor::full(&[d], 1.0, dev)?),
+            beta: param(Tensor::zeros(&[d], dev)?),
+            eps: 1e-5,
+        })
+    }
+    pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        x.layernorm(&self.gamma, &self.beta, self.eps)
+    }
+}
+
+impl Module for LayerNorm {
+    fn params(&self) -> Vec<Tensor> {
+        vec![self.gamma.clone(), self.beta.clone()]
+    }
+}
+
+/// BatchNorm1d over `[n, c]` (momentum 0.1, eps 1e-5 as in PyTorch).
+pub struct BatchNorm1d {
+    pub gamma: Tensor,
+    pub beta: Tensor,
+    pub running_mean: Tensor,
+    pub running_var: Tensor,
+    pub eps: f32,
+    pub momentum: f32,
+}
+
+impl BatchNorm1d {
+    pub fn new(c: usize, dev: &Device) -> Result<Self> {
+        Ok(Self {
+            gamma: param(Tensor::full(&[c], 1.0, dev)?),
+            beta: param(Tensor::zeros(&[c], dev)?),
+            running_mean: Tensor::zeros(&[c], dev)?,
+            running_var: Tensor::full(&[c], 1.0, dev)?,
+            eps: 1e-5,
+            momentum: 0.1,
+        })
+    }
+    pub fn forward(&self, x: &Tensor, training: bool) -> Result<Tensor> {
+        x.batchnorm1d(&self.gamma, &self.beta, &self.running_mean, &self.running_var, training,
+            self.eps, self.momentum)
+    }
+}
+
+impl Module for BatchNorm1d {
+    fn params(&self) -> Vec<Tensor> {
+        vec![self.gamma.clone(), self.beta.clone()]
+    }
+}
+
+/// Separate Q, K, V, O projections (SPEC §1.3: "separate Q, K, V, O Linear(d→d)") around
+/// the fused attention kernel; inputs are `[B, L, d]`.
+pub struct MultiHeadAttention {
+    pub q: Linear,
+    pub k: Linear,
+    pub v: Linear,
+    pub o: Linear,
+    pub heads: usize,
+    pub dropout: f32,
+}
+
+impl MultiHeadAttention {
+    pub fn new(d: usize, heads: usize, dropout: f32, rng: &mut SplitMix64, dev: &Device) -> Result<Self> {
+        Ok(Self {
+            q: Linear::new(d, d, true, rng, dev)?,
+            k: Linear::new(d, d, true, rng, dev)?,
+            v: Linear::new(d, d, true, rng, dev)?,
+            o: Linear::new(d, d, true, rng, dev)?,
+            heads,
+            dropout,
+        })
+    }
+
+    /// `seed` drives the attention-weight dropout mask (ignored when not training).
+    pub fn forward(&self, xq: &Tensor, xkv: &Tensor, causal: bool, training: bool, seed: u32)
+        -> Result<Tensor> {
+        let p = if training { self.dropout } else { 0.0 };
+        let a = Tensor::attention(&self.q.forward(xq)?, &self.k.forward(xkv)?, &self.v.forward(xkv)?,
+            self.heads, causal, p, seed)?;
+        self.o.forward(&a)
+    }
+}
+
+impl Module for MultiHeadAttention {
+    fn params(&self) -> Vec<Tensor> {
+        [&self.q, &self.k, &self.v, &self.o].iter().flat_map(|l| l.params()).collect()
+    }
+}

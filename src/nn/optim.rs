@@ -1,0 +1,76 @@
+//! AdamW with global gradient-norm clipping, entirely on the device: the squared norm
+//! of every gradient is accumulated into a small buffer, summed, and read by the AdamW
+//! kernel, so a step costs no read-back (PyTorch's `clip_grad_norm_` syncs).
+use crate::autograd::{no_grad, Tensor};
+use crate::backend::AdamWStep;
+use crate::error::Result;
+
+pub struct AdamW {
+    pub lr: f32,
+    pub beta1: f32,
+    pub beta2: f32,
+    pub eps: f32,
+    pub weight_decay: f32,
+    /// Global-norm clip threshold (SPEC §1.3: 1.0); `<= 0` disables it.
+    pub max_norm: f32,
+    pub t: u32,
+    params: Vec<Tensor>,
+    moments: Vec<(Tensor, Tensor)>,
+    last_sumsq: Option<Tensor>,
+}
+
+impl AdamW {
+    /// PyTorch defaults for betas/eps; lr and weight decay from the caller's config.
+    pub fn new(params: Vec<Tensor>, lr: f32, weight_decay: f32) -> Result<Self> {
+        let moments = params
+            .iter()
+            .map(|p| Ok((Tensor::zeros(p.shape(), p.device())?, Tensor::zeros(p.shape(), p.device())?)))
+            .collect::<Result<_>>()?;
+        Ok(Self {
+            lr, beta1: 0.9, beta2: 0.999, eps: 1e-8, weight_decay, max_norm: 0.0, t: 0,
+            params, moments, last_sumsq: None,
+        })
+    }
+
+    /// One update of every parameter that has a gradient and is not frozen.
+    pub fn step(&mut self) -> Result<()> {
+        let Some(first) = self.params.first() else { return Ok(()) };
+        let dev = first.device().clone();
+        self.t += 1;
+        no_grad(|| {
+            let slots = Tensor::zeros(&[self.params.len()], &dev)?;
+            for (i, p) in self.params.iter().enumerate() {
+                if let (true, Some(g)) = (p.requires_grad(), p.grad()) {
+                    dev.0.sumsq_into(g.data(), slots.data(), i)?;
+                }
+            }
+            let sumsq = slots.sum_all()?;
+            let h = AdamWStep {
+                lr: self.lr, beta1: self.beta1, beta2: self.beta2, eps: self.eps,
+                weight_decay: self.weight_decay, t: self.t, max_norm: self.max_norm,
+            };
+            for (p, (m, v)) in self.params.iter().zip(&self.moments) {
+                if let (true, Some(g)) = (p.requires_grad(), p.grad()) {
+                    dev.0.adamw(p.data(), g.data(), m.data(), v.data(), sumsq.data(), &h)?;
+                }
+            }
+            self.last_sumsq = Some(sumsq);
+            Ok(())
+        })
+    }
+
+    pub fn zero_grad(&self) {
+        for p in &self.params {
+            p.zero_grad();
+        }
+    }
+
+    /// The global gradient norm before clipping, of the last step (a read-back).
+    pub fn last_grad_norm(&self) -> Result<Option<f32>> {
+        self.last_sumsq.as_ref().map(|s| s.item().map(f32::sqrt)).transpose()
+    }
+
+    pub fn params(&self) -> &[Tensor] {
+        &self.params
+    }
+}

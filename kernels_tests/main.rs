@@ -1,1 +1,8 @@
-
+//! Kernel tests: every WGSL kernel against the CPU backend (forward and backward),
+//! every CPU backward against central finite differences, tiny models trained on both
+//! backends, the one-submit-per-step counter, and error messages.
+mod common;
+mod cross_backend;
+mod errors;
+mod gradcheck;
+mod training;

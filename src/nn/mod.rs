@@ -5,6 +5,11 @@ mod optim;
 
 pub use layers::{BatchNorm1d, LayerNorm, Linear, MultiHeadAttention};
 pub use loss::{vicreg, VicregTerms, VicregWeights};
+
+/// The individual VICReg terms of one branch.
+pub mod loss_terms {
+    pub use super::loss::{covariance_term as covariance, variance_term as variance};
+}
 pub use optim::AdamW;
 
 use crate::autograd::Tensor;

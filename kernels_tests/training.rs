@@ -1,0 +1,144 @@
+//! Tiny models trained for 50 steps on both backends: the loss curves must agree within
+//! 1e-3 relative. Also: one submit per training step on wgpu.
+use crate::common::*;
+use zlik::nn::{AdamW, LayerNorm, Linear, Module, MultiHeadAttention};
+use zlik::rng::SplitMix64;
+use zlik::{Device, Result, Tensor};
+
+struct Mlp {
+    l1: Linear,
+    l2: Linear,
+}
+
+impl Mlp {
+    fn new(dev: &Device) -> Result<Self> {
+        let mut rng = SplitMix64(7);
+        Ok(Self { l1: Linear::new(8, 32, true, &mut rng, dev)?, l2: Linear::new(32, 3, true, &mut rng, dev)? })
+    }
+    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        self.l2.forward(&self.l1.forward(x)?.gelu()?)
+    }
+}
+
+impl Module for Mlp {
+    fn params(&self) -> Vec<Tensor> {
+        [self.l1.params(), self.l2.params()].concat()
+    }
+}
+
+struct Block {
+    attn: MultiHeadAttention,
+    norm: LayerNorm,
+    head: Linear,
+}
+
+impl Block {
+    fn new(dev: &Device) -> Result<Self> {
+        let mut rng = SplitMix64(11);
+        Ok(Self {
+            attn: MultiHeadAttention::new(16, 2, 0.1, &mut rng, dev)?,
+            norm: LayerNorm::new(16, dev)?,
+            head: Linear::new(16, 2, true, &mut rng, dev)?,
+        })
+    }
+    fn forward(&self, x: &Tensor, step: u32) -> Result<Tensor> {
+        let a = self.attn.forward(x, x, false, true, step)?;
+        let h = self.norm.forward(&x.add(&a)?)?.dropout(0.1, 1000 + step, true)?;
+        self.head.forward(&h)
+    }
+}
+
+impl Module for Block {
+    fn params(&self) -> Vec<Tensor> {
+        [self.attn.params(), self.norm.params(), self.head.params()].concat()
+    }
+}
+
+fn mlp_curve(dev: &Device) -> Vec<f32> {
+    let m = Mlp::new(dev).unwrap();
+    let x = tensor(&randv(64 * 8, 1), &[64, 8], dev);
+    let y = tensor(&randv(64 * 3, 2), &[64, 3], dev);
+    let mut opt = AdamW::new(m.params(), 1e-2, 0.03).unwrap();
+    opt.max_norm = 1.0;
+    (0..50)
+        .map(|_| {
+            opt.zero_grad();
+            let loss = m.forward(&x).unwrap().mse(&y).unwrap();
+            loss.backward().unwrap();
+            opt.step().unwrap();
+            loss.item().unwrap()
+        })
+        .collect()
+}
+
+fn block_curve(dev: &Device) -> Vec<f32> {
+    let m = Block::new(dev).unwrap();
+    let x = tensor(&randv(4 * 7 * 16, 3), &[4, 7, 16], dev);
+    let y = tensor(&randv(4 * 7 * 2, 4), &[4, 7, 2], dev);
+    let mut opt = AdamW::new(m.params(), 3e-3, 0.03).unwrap();
+    opt.max_norm = 1.0;
+    (0..50)
+        .map(|s| {
+            opt.zero_grad();
+            let loss = m.forward(&x, s).unwrap().mse(&y).unwrap();
+            loss.backward().unwrap();
+            opt.step().unwrap();
+            loss.item().unwrap()
+        })
+        .collect()
+}
+
+fn compare_curves(name: &str, f: fn(&Device) -> Vec<f32>) {
+    let Some(gpu) = gpu() else { return };
+    let c = f(&cpu());
+    let g = f(&gpu);
+    assert!(c[49] < c[0] * 0.9, "{name}: the CPU run did not learn: {} -> {}", c[0], c[49]);
+    assert_close(&format!("{name} loss curve (wgpu vs cpu)"), &g, &c, 0.0, 1e-3);
+}
+
+#[test]
+fn mlp_trains_identically_on_both_backends() {
+    compare_curves("mlp", mlp_curve);
+}
+
+#[test]
+fn attention_block_trains_identically_on_both_backends() {
+    compare_curves("attention block", block_curve);
+}
+
+#[test]
+fn one_submit_per_training_step() {
+    // A private device: the shared one interleaves other tests' work.
+    let Some(_) = gpu() else { return };
+    let g = zlik::gpu::GpuBackend::new(zlik::gpu::AdapterChoice::Gpu)
+        .or_else(|_| zlik::gpu::GpuBackend::new(zlik::gpu::AdapterChoice::Software))
+        .unwrap();
+    let dev = Device(std::sync::Arc::new(g));
+    let m = Block::new(&dev).unwrap();
+    let x = tensor(&randv(4 * 7 * 16, 3), &[4, 7, 16], &dev);
+    let y = tensor(&randv(4 * 7 * 2, 4), &[4, 7, 2], &dev);
+    let mut opt = AdamW::new(m.params(), 3e-3, 0.03).unwrap();
+    opt.max_norm = 1.0;
+    let mut losses = Vec::new();
+    for s in 0..3 {
+        dev.flush().unwrap();
+        let before = dev.counters();
+        opt.zero_grad();
+        let loss = m.forward(&x, s).unwrap().mse(&y).unwrap();
+        loss.backward().unwrap();
+        opt.step().unwrap();
+        dev.flush().unwrap();
+        let d = dev.counters() - before;
+        eprintln!("step {s}: {d:?}");
+        assert_eq!(d.submits, 1, "one submit per training step");
+        assert_eq!(d.bytes_downloaded, 0, "no read-back inside a step");
+        assert!(d.dispatches > 20, "the step really ran kernels");
+        if s > 0 {
+            assert_eq!(d.buffers_created, 0, "steady-state steps reuse pooled buffers");
+        }
+        losses.push(loss.detach());
+    }
+    // Scalars are read only when asked: three losses, three read-backs.
+    let vals: Vec<f32> = losses.iter().map(|l| l.item().unwrap()).collect();
+    assert!(vals.iter().all(|v| v.is_finite()));
+}

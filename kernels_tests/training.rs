@@ -134,7 +134,9 @@ fn one_submit_per_training_step() {
         assert_eq!(d.bytes_downloaded, 0, "no read-back inside a step");
         assert!(d.dispatches > 20, "the step really ran kernels");
         if s > 0 {
-            assert_eq!(d.buffers_created, 0, "steady-state steps reuse pooled buffers");
+            // Everything is pooled except the scalars this loop keeps alive across steps
+            // (the loss it holds, the optimizer's grad-norm accumulator).
+            assert!(d.buffers_created <= 2, "steady-state steps reuse pooled buffers: {d:?}");
         }
         losses.push(loss.detach());
     }

@@ -229,5 +229,7 @@ pub trait Backend: Send + Sync {
 
     /// Submit recorded work (no-op on the CPU backend). Returns after queueing.
     fn flush(&self) -> Result<()>;
+    /// Submit and wait until the device is idle (benchmarks, timing).
+    fn sync(&self) -> Result<()>;
     fn counters(&self) -> Counters;
 }

@@ -72,6 +72,10 @@ impl Device {
     pub fn flush(&self) -> Result<()> {
         self.0.flush()
     }
+    /// Submit and wait for the device to go idle.
+    pub fn sync(&self) -> Result<()> {
+        self.0.sync()
+    }
     pub fn same(&self, other: &Device) -> bool {
         Arc::ptr_eq(&self.0, &other.0)
     }

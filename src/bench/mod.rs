@@ -1,1 +1,193 @@
-//! Benchmarks.
+//! `zlik bench kernels`: throughput of the kernels that dominate a training step, per
+//! backend, next to a baseline measured in the same run (numpy/OpenBLAS for matmul).
+//! Benchmarks, not tests: no assertion depends on a time.
+use crate::autograd::{no_grad, Tensor};
+use crate::backend::AttnSpec;
+use crate::device::{Device, DeviceKind};
+use crate::error::Result;
+use crate::gpu::{AdapterChoice, GpuBackend};
+use serde::Serialize;
+use std::sync::Arc;
+use std::time::Instant;
+
+#[derive(Serialize)]
+pub struct Measurement {
+    pub bench: &'static str,
+    pub backend: String,
+    pub adapter: String,
+    pub shape: Vec<usize>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub gflops: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub gbps: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub us: Option<f64>,
+}
+
+/// Seconds per call of `f` (device-synchronised), after one warm-up call that also
+/// compiles pipelines. Runs at least `min_reps` calls and at least `min_secs`.
+fn time_per_call(dev: &Device, min_reps: usize, min_secs: f64, mut f: impl FnMut() -> Result<()>)
+    -> Result<f64> {
+    f()?;
+    dev.sync()?;
+    let t0 = Instant::now();
+    let mut reps = 0;
+    while reps < min_reps || t0.elapsed().as_secs_f64() < min_secs {
+        f()?;
+        dev.sync()?;
+        reps += 1;
+    }
+    Ok(t0.elapsed().as_secs_f64() / reps as f64)
+}
+
+fn open_devices(kind: DeviceKind) -> Vec<(String, Device)> {
+    let gpu = |c| GpuBackend::new(c).map(|g| Device(Arc::new(g)));
+    let mut out = Vec::new();
+    if matches!(kind, DeviceKind::Cpu | DeviceKind::Auto) {
+        out.push(("cpu".to_string(), Device::cpu()));
+    }
+    let wgpu = match kind {
+        DeviceKind::Gpu => Some(gpu(AdapterChoice::Gpu)),
+        DeviceKind::Lavapipe => Some(gpu(AdapterChoice::Software)),
+        DeviceKind::Auto => Some(gpu(AdapterChoice::Gpu).or_else(|_| gpu(AdapterChoice::Software))),
+        DeviceKind::Cpu => None,
+    };
+    match wgpu {
+        Some(Ok(d)) => out.push(("wgpu".to_string(), d)),
+        Some(Err(e)) => eprintln!("wgpu backend skipped: {e}"),
+        None => {}
+    }
+    out
+}
+
+fn python() -> String {
+    if let Ok(p) = std::env::var("ZLIK_PYTHON") {
+        return p;
+    }
+    if std::path::Path::new(".venv/bin/python3").exists() {
+        return ".venv/bin/python3".into();
+    }
+    "python3".into()
+}
+
+/// numpy's GFLOP/s at each size, from `scripts/numpy_matmul.py`.
+fn numpy_baseline(sizes: &[usize]) -> Vec<Measurement> {
+    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/scripts/numpy_matmul.py");
+    let out = std::process::Command::new(python())
+        .arg(script)
+        .args(sizes.iter().map(|n| n.to_string()))
+        .output();
+    let Ok(out) = out.map_err(|e| eprintln!("numpy baseline skipped: {e}")) else { return vec![] };
+    if !out.status.success() {
+        eprintln!(
+            "numpy baseline skipped ({}); install it with `python3 -m venv .venv && .venv/bin/pip install numpy`",
+            String::from_utf8_lossy(&out.stderr).lines().last().unwrap_or("no output")
+        );
+        return vec![];
+    }
+    String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+        .map(|v| {
+            let n = v["n"].as_u64().unwrap_or(0) as usize;
+            Measurement {
+                bench: "matmul",
+                backend: "numpy".into(),
+                adapter: format!("OpenBLAS via numpy {}", v["numpy"].as_str().unwrap_or("?")),
+                shape: vec![n, n, n],
+                gflops: v["gflops"].as_f64(),
+                gbps: None,
+                us: None,
+            }
+        })
+        .collect()
+}
+
+fn randn(shape: &[usize], dev: &Device) -> Result<Tensor> {
+    let mut rng = crate::rng::SplitMix64(1);
+    Tensor::randn(shape, 1.0, &mut rng, dev)
+}
+
+fn bench_device(backend: &str, dev: &Device, quick: bool, out: &mut Vec<Measurement>) -> Result<()> {
+    let adapter = dev.name();
+    let m = |bench, shape: Vec<usize>| Measurement {
+        bench, backend: backend.to_string(), adapter: adapter.clone(), shape, gflops: None, gbps: None, us: None,
+    };
+    let min_secs = if quick { 0.2 } else { 1.0 };
+    let sizes: &[usize] = if quick { &[256, 1024] } else { &[256, 512, 1024, 2048] };
+    no_grad(|| -> Result<()> {
+        for &n in sizes {
+            let (a, b) = (randn(&[n, n], dev)?, randn(&[n, n], dev)?);
+            let t = time_per_call(dev, 2, min_secs, || a.bmm(&b, false, false).map(|_| ()))?;
+            out.push(Measurement { gflops: Some(2.0 * (n * n * n) as f64 / t / 1e9), ..m("matmul", vec![n, n, n]) });
+        }
+        // SPEC §5's attention shape: B·D = 512 sequences of L = 10 segments, d 256, 4 heads.
+        let (bd, l, d, h) = (512, 10, 256, 4);
+        let (q, k, v) = (randn(&[bd, l, d], dev)?, randn(&[bd, l, d], dev)?, randn(&[bd, l, d], dev)?);
+        let spec = AttnSpec { batch: bd, heads: h, lq: l, lk: l, dh: d / h, causal: false, dropout: 0.2, seed: 1 };
+        let be = &*dev.0;
+        let t = time_per_call(dev, 3, min_secs, || be.attention(q.data(), k.data(), v.data(), &spec).map(|_| ()))?;
+        out.push(Measurement { us: Some(t * 1e6), ..m("attention_forward", vec![bd, l, d, h]) });
+        let (o, lse) = be.attention(q.data(), k.data(), v.data(), &spec)?;
+        let t = time_per_call(dev, 3, min_secs, || {
+            be.attention_backward(q.data(), k.data(), v.data(), &o, &lse, q.data(), &spec).map(|_| ())
+        })?;
+        out.push(Measurement { us: Some(t * 1e6), ..m("attention_backward", vec![bd, l, d, h]) });
+        // LayerNorm over B·D·L rows of d_model: bytes moved = read x + write y.
+        let (rows, cols) = (16_384, 256);
+        let (x, g, bt) = (randn(&[rows, cols], dev)?, randn(&[cols], dev)?, randn(&[cols], dev)?);
+        let t = time_per_call(dev, 3, min_secs, || be.layernorm(x.data(), g.data(), bt.data(), rows, cols, 1e-5).map(|_| ()))?;
+        out.push(Measurement { gbps: Some(2.0 * (rows * cols * 4) as f64 / t / 1e9), ..m("layernorm_forward", vec![rows, cols]) });
+        if dev.is_gpu() {
+            let t = time_per_call(dev, 20, min_secs, || be.fill(1, 0.0).map(|_| ()))?;
+            out.push(Measurement { us: Some(t * 1e6), ..m("submit_wait_1_dispatch", vec![1]) });
+            let n = 1000;
+            let t = time_per_call(dev, 2, min_secs, || {
+                for _ in 0..n {
+                    be.fill(1, 0.0)?;
+                }
+                Ok(())
+            })?;
+            out.push(Measurement { us: Some(t * 1e6 / n as f64), ..m("dispatch_in_open_pass", vec![n]) });
+        }
+        Ok(())
+    })
+}
+
+pub fn kernels(kind: DeviceKind, json: bool, quick: bool) -> anyhow::Result<()> {
+    let sizes: &[usize] = if quick { &[256, 1024] } else { &[256, 512, 1024, 2048] };
+    let mut out = numpy_baseline(sizes);
+    for (backend, dev) in open_devices(kind) {
+        eprintln!("benchmarking {backend}: {}", dev.name());
+        bench_device(&backend, &dev, quick, &mut out)?;
+    }
+    if json {
+        for m in &out {
+            println!("{}", serde_json::to_string(m)?);
+        }
+        return Ok(());
+    }
+    print_table(&out);
+    Ok(())
+}
+
+fn print_table(out: &[Measurement]) {
+    let numpy_at = |shape: &[usize]| {
+        out.iter().find(|m| m.backend == "numpy" && m.shape == shape).and_then(|m| m.gflops)
+    };
+    println!("{:<24} {:<6} {:<22} {:>14}  {:<44}", "bench", "backend", "shape", "value", "adapter");
+    for m in out {
+        let value = match (m.gflops, m.gbps, m.us) {
+            (Some(g), _, _) => format!("{g:.1} GFLOP/s"),
+            (_, Some(g), _) => format!("{g:.1} GB/s"),
+            (_, _, Some(u)) => format!("{u:.1} µs"),
+            _ => "-".into(),
+        };
+        let vs = match (m.backend.as_str(), m.gflops, numpy_at(&m.shape)) {
+            ("numpy", _, _) | (_, None, _) | (_, _, None) => String::new(),
+            (_, Some(g), Some(np)) => format!(" ({:.0}% of numpy)", 100.0 * g / np),
+        };
+        let adapter: String = m.adapter.chars().take(44).collect();
+        println!("{:<24} {:<6} {:<22} {:>14}  {adapter}{vs}", m.bench, m.backend, format!("{:?}", m.shape), value);
+    }
+}

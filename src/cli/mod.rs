@@ -1,1 +1,49 @@
-//! CLI.
+//! The `zlik` command line.
+mod doctor;
+
+use crate::device::DeviceKind;
+use clap::{Parser, Subcommand};
+
+#[derive(Parser)]
+#[command(name = "zlik", version, about = "ZLIK kinodynamics training on wgpu (WGSL) and a native CPU backend")]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand)]
+pub enum Command {
+    /// List every wgpu adapter, its limits, and which device `auto` picks and why.
+    Doctor,
+    /// Benchmarks (a baseline is measured in the same run).
+    Bench {
+        #[command(subcommand)]
+        what: BenchWhat,
+    },
+}
+
+#[derive(Subcommand)]
+pub enum BenchWhat {
+    /// Matmul GFLOP/s, fused attention, LayerNorm GB/s and dispatch/submit overhead,
+    /// per backend, with numpy/OpenBLAS as the CPU baseline.
+    Kernels {
+        /// Print JSON Lines (one object per measurement) instead of a table.
+        #[arg(long)]
+        json: bool,
+        /// Backends to measure: cpu, gpu, lavapipe, or auto (cpu + the best wgpu adapter).
+        #[arg(long, env = "ZLIK_DEVICE", default_value = "auto")]
+        device: DeviceKind,
+        /// Fewer sizes and repetitions (CI smoke run).
+        #[arg(long)]
+        quick: bool,
+    },
+}
+
+pub fn run(cli: Cli) -> anyhow::Result<()> {
+    match cli.command {
+        Command::Doctor => doctor::run(),
+        Command::Bench { what: BenchWhat::Kernels { json, device, quick } } => {
+            crate::bench::kernels(device, json, quick)
+        }
+    }
+}

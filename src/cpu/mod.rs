@@ -226,6 +226,9 @@ impl Backend for CpuBackend {
     fn flush(&self) -> Result<()> {
         Ok(())
     }
+    fn sync(&self) -> Result<()> {
+        Ok(())
+    }
     fn counters(&self) -> Counters {
         Counters::default()
     }

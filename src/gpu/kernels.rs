@@ -127,12 +127,11 @@ impl Backend for GpuBackend {
         let y = self.alloc(n);
         let plain = |v: &StridedView| *v == StridedView::contiguous(&v.shape);
         let contiguous = plain(av) && plain(bv);
-        // Merge dims jointly: simplify a view of (a, b) stacked as one shape.
-        let (av, bv) = (av.clone(), bv.clone());
         if av.shape.len() > MAX_RANK {
             return Err(Error::Invalid(format!("binary op of rank {} exceeds {MAX_RANK}", av.shape.len())));
         }
         let mut p = vec![u(n), binary_code(op), u(av.shape.len()), u(av.offset), u(bv.offset)];
+        let (av, bv) = (av.clone(), bv.clone());
         for d in 0..MAX_RANK {
             p.push(av.shape.get(d).map_or(1, |&e| u(e)));
         }
@@ -294,6 +293,10 @@ impl Backend for GpuBackend {
 
     fn flush(&self) -> Result<()> {
         self.submit(|_| {}).map(|_| ())
+    }
+    fn sync(&self) -> Result<()> {
+        let idx = self.submit(|_| {})?;
+        self.wait(idx)
     }
     fn counters(&self) -> Counters {
         self.counters_now()

@@ -336,9 +336,7 @@ impl GpuBackend {
         slice.map_async(wgpu::MapMode::Read, move |r| {
             let _ = tx.send(r);
         });
-        self.device
-            .poll(wgpu::PollType::Wait { submission_index: Some(idx), timeout: Some(WAIT_LIMIT) })
-            .map_err(|e| Error::Gpu { context: "waiting for the GPU".into(), message: e.to_string() })?;
+        self.wait(idx)?;
         match rx.recv_timeout(WAIT_LIMIT) {
             Ok(Ok(())) => {}
             Ok(Err(e)) => return Err(Error::Gpu { context: "mapping a read-back buffer".into(), message: e.to_string() }),
@@ -355,6 +353,14 @@ impl GpuBackend {
         lock(&self.rec).counters.bytes_downloaded += s.len as u64 * 4;
         self.check("reading back a tensor")?;
         Ok(out)
+    }
+
+    /// Block until submission `idx` has finished; a hung device becomes an error.
+    pub(crate) fn wait(&self, idx: wgpu::SubmissionIndex) -> Result<()> {
+        self.device
+            .poll(wgpu::PollType::Wait { submission_index: Some(idx), timeout: Some(WAIT_LIMIT) })
+            .map_err(|e| Error::Gpu { context: "waiting for the GPU".into(), message: e.to_string() })?;
+        self.check("waiting for the GPU")
     }
 
     pub(crate) fn counters_now(&self) -> Counters {

@@ -27,6 +27,13 @@ pub fn gpu() -> Option<Device> {
     .clone()
 }
 
+/// A private wgpu device forced to the given matmul kernel.
+pub fn gpu_with(k: zlik::gpu::MatmulKernel) -> Option<Device> {
+    gpu()?;
+    let g = GpuBackend::new(AdapterChoice::Gpu).or_else(|_| GpuBackend::new(AdapterChoice::Software)).ok()?;
+    Some(Device(std::sync::Arc::new(g.with_matmul(k))))
+}
+
 pub fn cpu() -> Device {
     Device::cpu()
 }

@@ -28,8 +28,12 @@ fn run(dev: &Device, inputs: &[(Vec<f32>, Vec<usize>)], f: &Op<'_>) -> (Vec<f32>
 /// Compare `f` on the CPU and wgpu backends, forward and backward.
 pub fn check(name: &str, inputs: &[(Vec<f32>, Vec<usize>)], f: &Op<'_>, atol: f32, rtol: f32) {
     let Some(gpu) = gpu() else { return };
+    check_on(&gpu, name, inputs, f, atol, rtol);
+}
+
+fn check_on(gpu: &Device, name: &str, inputs: &[(Vec<f32>, Vec<usize>)], f: &Op<'_>, atol: f32, rtol: f32) {
     let (yc, gc) = run(&cpu(), inputs, f);
-    let (yg, gg) = run(&gpu, inputs, f);
+    let (yg, gg) = run(gpu, inputs, f);
     assert_close(&format!("{name} forward"), &yg, &yc, atol, rtol);
     for (i, (a, b)) in gg.iter().zip(&gc).enumerate() {
         assert_close(&format!("{name} grad of input {i}"), a, b, atol, rtol);
@@ -50,15 +54,20 @@ const SIZES: [(usize, usize, usize); 7] =
 
 #[test]
 fn matmul_all_layouts() {
+    use zlik::gpu::MatmulKernel;
+    // Both WGSL designs, whichever the adapter would pick by default.
+    let devs: Vec<Device> = [MatmulKernel::Tiled, MatmulKernel::Lanes].into_iter().filter_map(gpu_with).collect();
+    for gpu in &devs {
     for &(m, n, k) in &SIZES {
         for (ta, tb) in [(false, false), (true, false), (false, true), (true, true)] {
             for batch in [1, 3] {
                 let sa = if ta { [batch, k, m] } else { [batch, m, k] };
                 let sb = if tb { [batch, n, k] } else { [batch, k, n] };
                 let name = format!("bmm b{batch} m{m} n{n} k{k} ta{ta} tb{tb}");
-                check(&name, &[inp(&sa, 1), inp(&sb, 2)], &|t| t[0].bmm(&t[1], ta, tb), 1e-4, 1e-4);
+                check_on(gpu, &name, &[inp(&sa, 1), inp(&sb, 2)], &|t| t[0].bmm(&t[1], ta, tb), 1e-4, 1e-4);
             }
         }
+    }
     }
 }
 

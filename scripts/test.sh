@@ -11,4 +11,12 @@ if ! ls /usr/share/vulkan/icd.d/*.json >/dev/null 2>&1 && ! ls /etc/vulkan/icd.d
 fi
 cargo build --locked --tests --bins
 cargo run --locked --quiet -- doctor
-cargo test --locked "$@"
+# --tests: unit + integration tests (doc-tests add only an empty summary). The log is
+# kept to print one closing total.
+log=$(mktemp)
+status=0
+cargo test --locked --tests "$@" -- --show-output 2>&1 | tee "$log" || status=$?
+awk '/^test result:/ { for (i = 1; i <= NF; i++) { if ($(i+1) ~ /^passed/) p += $i; if ($(i+1) ~ /^failed/) f += $i } }
+     END { printf "tests: %d passed, %d failed\n", p, f }' "$log"
+rm -f "$log"
+exit $status

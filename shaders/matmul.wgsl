@@ -91,3 +91,67 @@ fn matmul_tiled(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation
         }
     }
 }
+
+// matmul_lanes (lavapipe and other CPU-hosted Vulkan): no workgroup memory and no
+// barriers (on llvmpipe a barrier switches every coroutine of the workgroup). Each
+// invocation owns an 8x4 block of C in eight vec4 registers, so each k step costs 12
+// loads for 32 FMAs; a 64-invocation workgroup (8x8) covers 64x32. Out-of-range
+// rows/columns are clamped for loads and skipped for stores.
+@compute @workgroup_size(64)
+fn matmul_lanes(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    let m = pu(0u);
+    let n = pu(1u);
+    let k = pu(2u);
+    let ta = pu(3u) == 1u;
+    let tb = pu(4u) == 1u;
+    let a_base = wid.z * pu(5u);
+    let b_base = wid.z * pu(6u);
+    let row0 = wid.y * 64u + (lid / 8u) * 8u;
+    let col0 = wid.x * 32u + (lid % 8u) * 4u;
+    // Element strides of A along (row, k) and of B along (k, col) for either layout.
+    let a_rs = select(k, 1u, ta);
+    let a_ks = select(1u, m, ta);
+    let b_ks = select(n, 1u, tb);
+    let b_cs = select(1u, k, tb);
+    let q = vec4<u32>(0u, 1u, 2u, 3u);
+    let ra = a_base + min(vec4<u32>(row0) + q, vec4<u32>(m - 1u)) * a_rs;
+    let rb = a_base + min(vec4<u32>(row0 + 4u) + q, vec4<u32>(m - 1u)) * a_rs;
+    let cb = b_base + min(vec4<u32>(col0) + q, vec4<u32>(n - 1u)) * b_cs;
+    var acc0 = vec4<f32>(0.0);
+    var acc1 = vec4<f32>(0.0);
+    var acc2 = vec4<f32>(0.0);
+    var acc3 = vec4<f32>(0.0);
+    var acc4 = vec4<f32>(0.0);
+    var acc5 = vec4<f32>(0.0);
+    var acc6 = vec4<f32>(0.0);
+    var acc7 = vec4<f32>(0.0);
+    for (var kk = 0u; kk < k; kk++) {
+        let ak = kk * a_ks;
+        let bk = kk * b_ks;
+        let b = vec4<f32>(B[cb.x + bk], B[cb.y + bk], B[cb.z + bk], B[cb.w + bk]);
+        acc0 += A[ra.x + ak] * b;
+        acc1 += A[ra.y + ak] * b;
+        acc2 += A[ra.z + ak] * b;
+        acc3 += A[ra.w + ak] * b;
+        acc4 += A[rb.x + ak] * b;
+        acc5 += A[rb.y + ak] * b;
+        acc6 += A[rb.z + ak] * b;
+        acc7 += A[rb.w + ak] * b;
+    }
+    let c_base = wid.z * m * n;
+    let has_bias = pu(7u) == 1u;
+    for (var j = 0u; j < 4u; j++) {
+        let col = col0 + j;
+        if (col >= n) { break; }
+        var bias = 0.0;
+        if (has_bias) { bias = BIAS[col]; }
+        if (row0 < m) { C[c_base + row0 * n + col] = acc0[j] + bias; }
+        if (row0 + 1u < m) { C[c_base + (row0 + 1u) * n + col] = acc1[j] + bias; }
+        if (row0 + 2u < m) { C[c_base + (row0 + 2u) * n + col] = acc2[j] + bias; }
+        if (row0 + 3u < m) { C[c_base + (row0 + 3u) * n + col] = acc3[j] + bias; }
+        if (row0 + 4u < m) { C[c_base + (row0 + 4u) * n + col] = acc4[j] + bias; }
+        if (row0 + 5u < m) { C[c_base + (row0 + 5u) * n + col] = acc5[j] + bias; }
+        if (row0 + 6u < m) { C[c_base + (row0 + 6u) * n + col] = acc6[j] + bias; }
+        if (row0 + 7u < m) { C[c_base + (row0 + 7u) * n + col] = acc7[j] + bias; }
+    }
+}

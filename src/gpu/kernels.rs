@@ -39,6 +39,7 @@ kernels! {
     BATCHNORM_BACKWARD_PARAMS = "norm.wgsl" :: "batchnorm_backward_params" (5 -> 3);
     BATCHNORM_BACKWARD_DX = "norm.wgsl" :: "batchnorm_backward_dx" (5 -> 3);
     MATMUL_TILED = "matmul.wgsl" :: "matmul_tiled" (3 -> 1);
+    MATMUL_LANES = "matmul.wgsl" :: "matmul_lanes" (3 -> 1);
     ATTENTION = "attention.wgsl" :: "attention_forward" (3 -> 2);
     ATTENTION_BACKWARD_DQ = "attention.wgsl" :: "attention_backward_dq" (6 -> 3);
     ATTENTION_BACKWARD_DKDV = "attention.wgsl" :: "attention_backward_dkdv" (6 -> 3);
@@ -116,8 +117,14 @@ impl Backend for GpuBackend {
         };
         let p = [u(s.m), u(s.n), u(s.k), s.trans_a as u32, s.trans_b as u32,
             u(s.a_batch_stride), u(s.b_batch_stride), bias.is_some() as u32];
-        let groups = [u(s.n.div_ceil(64)), u(s.m.div_ceil(64)), u(s.batch)];
-        self.dispatch(&MATMUL_TILED, &p, &[a, b, bias_buf], &[&c], groups)?;
+        // Software Vulkan runs invocations as SIMD lanes of CPU threads: it gets the
+        // barrier-free variant (see matmul.wgsl for both designs).
+        let (kernel, groups) = if self.matmul == super::MatmulKernel::Lanes {
+            (&MATMUL_LANES, [u(s.n.div_ceil(32)), u(s.m.div_ceil(64)), u(s.batch)])
+        } else {
+            (&MATMUL_TILED, [u(s.n.div_ceil(64)), u(s.m.div_ceil(64)), u(s.batch)])
+        };
+        self.dispatch(kernel, &p, &[a, b, bias_buf], &[&c], groups)?;
         Ok(c)
     }
 

@@ -7,6 +7,14 @@ mod kernels;
 mod pool;
 
 pub use context::{AdapterChoice, AdapterReport};
+
+impl GpuBackend {
+    /// The same device with another matmul kernel (tests hold both against the CPU).
+    pub fn with_matmul(mut self, k: MatmulKernel) -> Self {
+        self.matmul = k;
+        self
+    }
+}
 pub use pool::GpuBuffer;
 
 use crate::backend::{Counters, Storage};
@@ -78,9 +86,29 @@ pub struct GpuBackend {
     modules: Mutex<HashMap<&'static str, wgpu::ShaderModule>>,
     errors: Arc<Mutex<Vec<String>>>,
     param_align: u64,
-    /// lavapipe runs invocations as SIMD lanes on CPU cores: kernels with a CPU-shaped
-    /// variant pick it there.
-    pub(crate) software: bool,
+    /// Which matmul kernel this device runs (see `shaders/matmul.wgsl`).
+    pub matmul: MatmulKernel,
+}
+
+/// The two WGSL matmul designs: workgroup-memory tiles for GPUs, a barrier-free
+/// lane-per-column kernel for software Vulkan (lavapipe runs invocations as SIMD lanes
+/// of CPU threads, where barriers are coroutine switches).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum MatmulKernel {
+    Tiled,
+    Lanes,
+}
+
+impl MatmulKernel {
+    /// `ZLIK_WGSL_MATMUL=tiled|lanes` overrides the per-adapter default.
+    fn choose(software: bool) -> Self {
+        match std::env::var("ZLIK_WGSL_MATMUL").as_deref() {
+            Ok("tiled") => Self::Tiled,
+            Ok("lanes") => Self::Lanes,
+            _ if software => Self::Lanes,
+            _ => Self::Tiled,
+        }
+    }
 }
 
 fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
@@ -111,7 +139,7 @@ impl GpuBackend {
         });
         let param_align = (device.limits().min_uniform_buffer_offset_alignment as u64).max(PARAM_BYTES);
         Ok(Self {
-            software: report.is_software,
+            matmul: MatmulKernel::choose(report.is_software),
             report,
             device,
             queue,

@@ -17,10 +17,19 @@ fn run(dev: &Device, inputs: &[(Vec<f32>, Vec<usize>)], f: &Op<'_>) -> (Vec<f32>
         .collect();
     let y = f(&ts).expect("forward");
     let w = tensor(&randv(y.numel(), 99), y.shape(), dev);
-    y.mul(&w).expect("mul").sum_all().expect("sum").backward().expect("backward");
+    y.mul(&w)
+        .expect("mul")
+        .sum_all()
+        .expect("sum")
+        .backward()
+        .expect("backward");
     let grads = ts
         .iter()
-        .map(|t| t.grad().map(|g| g.to_vec().expect("grad")).unwrap_or_default())
+        .map(|t| {
+            t.grad()
+                .map(|g| g.to_vec().expect("grad"))
+                .unwrap_or_default()
+        })
         .collect();
     (y.to_vec().expect("y"), grads)
 }
@@ -31,7 +40,14 @@ pub fn check(name: &str, inputs: &[(Vec<f32>, Vec<usize>)], f: &Op<'_>, atol: f3
     check_on(&gpu, name, inputs, f, atol, rtol);
 }
 
-fn check_on(gpu: &Device, name: &str, inputs: &[(Vec<f32>, Vec<usize>)], f: &Op<'_>, atol: f32, rtol: f32) {
+fn check_on(
+    gpu: &Device,
+    name: &str,
+    inputs: &[(Vec<f32>, Vec<usize>)],
+    f: &Op<'_>,
+    atol: f32,
+    rtol: f32,
+) {
     let (yc, gc) = run(&cpu(), inputs, f);
     let (yg, gg) = run(gpu, inputs, f);
     assert_close(&format!("{name} forward"), &yg, &yc, atol, rtol);
@@ -49,35 +65,62 @@ fn positive(shape: &[usize], seed: u64) -> (Vec<f32>, Vec<usize>) {
     (v.into_iter().map(|x| x.abs() + 0.2).collect(), s)
 }
 
-const SIZES: [(usize, usize, usize); 7] =
-    [(1, 1, 1), (7, 33, 257), (33, 7, 1), (257, 33, 7), (64, 64, 64), (65, 130, 17), (1, 257, 33)];
+const SIZES: [(usize, usize, usize); 7] = [
+    (1, 1, 1),
+    (7, 33, 257),
+    (33, 7, 1),
+    (257, 33, 7),
+    (64, 64, 64),
+    (65, 130, 17),
+    (1, 257, 33),
+];
 
 #[test]
 fn matmul_all_layouts() {
     use zlik::gpu::MatmulKernel;
     // Both WGSL designs, whichever the adapter would pick by default.
-    let devs: Vec<Device> = [MatmulKernel::Tiled, MatmulKernel::Lanes].into_iter().filter_map(gpu_with).collect();
+    let devs: Vec<Device> = [MatmulKernel::Tiled, MatmulKernel::Lanes]
+        .into_iter()
+        .filter_map(gpu_with)
+        .collect();
     for gpu in &devs {
-    for &(m, n, k) in &SIZES {
-        for (ta, tb) in [(false, false), (true, false), (false, true), (true, true)] {
-            for batch in [1, 3] {
-                let sa = if ta { [batch, k, m] } else { [batch, m, k] };
-                let sb = if tb { [batch, n, k] } else { [batch, k, n] };
-                let name = format!("bmm b{batch} m{m} n{n} k{k} ta{ta} tb{tb}");
-                check_on(gpu, &name, &[inp(&sa, 1), inp(&sb, 2)], &|t| t[0].bmm(&t[1], ta, tb), 1e-4, 1e-4);
+        for &(m, n, k) in &SIZES {
+            for (ta, tb) in [(false, false), (true, false), (false, true), (true, true)] {
+                for batch in [1, 3] {
+                    let sa = if ta { [batch, k, m] } else { [batch, m, k] };
+                    let sb = if tb { [batch, n, k] } else { [batch, k, n] };
+                    let name = format!("bmm b{batch} m{m} n{n} k{k} ta{ta} tb{tb}");
+                    check_on(
+                        gpu,
+                        &name,
+                        &[inp(&sa, 1), inp(&sb, 2)],
+                        &|t| t[0].bmm(&t[1], ta, tb),
+                        1e-4,
+                        1e-4,
+                    );
+                }
             }
         }
-    }
     }
 }
 
 #[test]
 fn linear_fused_bias() {
-    for (lead, i, o) in [(vec![7], 33, 257), (vec![2, 3], 5, 7), (vec![1], 1, 1), (vec![257], 64, 33)] {
+    for (lead, i, o) in [
+        (vec![7], 33, 257),
+        (vec![2, 3], 5, 7),
+        (vec![1], 1, 1),
+        (vec![257], 64, 33),
+    ] {
         let mut xs = lead.clone();
         xs.push(i);
-        check(&format!("linear {xs:?}->{o}"), &[inp(&xs, 3), inp(&[o, i], 4), inp(&[o], 5)],
-            &|t| t[0].linear(&t[1], Some(&t[2])), 1e-4, 1e-4);
+        check(
+            &format!("linear {xs:?}->{o}"),
+            &[inp(&xs, 3), inp(&[o, i], 4), inp(&[o], 5)],
+            &|t| t[0].linear(&t[1], Some(&t[2])),
+            1e-4,
+            1e-4,
+        );
     }
 }
 
@@ -91,10 +134,34 @@ fn binary_broadcasting() {
         ("col", vec![33, 257], vec![33, 1]),
     ];
     for (name, a, b) in cases {
-        check(&format!("add {name}"), &[inp(&a, 6), inp(&b, 7)], &|t| t[0].add(&t[1]), 1e-5, 1e-5);
-        check(&format!("sub {name}"), &[inp(&a, 6), inp(&b, 7)], &|t| t[0].sub(&t[1]), 1e-5, 1e-5);
-        check(&format!("mul {name}"), &[inp(&a, 6), inp(&b, 7)], &|t| t[0].mul(&t[1]), 1e-5, 1e-5);
-        check(&format!("div {name}"), &[inp(&a, 6), positive(&b, 7)], &|t| t[0].div(&t[1]), 1e-4, 1e-4);
+        check(
+            &format!("add {name}"),
+            &[inp(&a, 6), inp(&b, 7)],
+            &|t| t[0].add(&t[1]),
+            1e-5,
+            1e-5,
+        );
+        check(
+            &format!("sub {name}"),
+            &[inp(&a, 6), inp(&b, 7)],
+            &|t| t[0].sub(&t[1]),
+            1e-5,
+            1e-5,
+        );
+        check(
+            &format!("mul {name}"),
+            &[inp(&a, 6), inp(&b, 7)],
+            &|t| t[0].mul(&t[1]),
+            1e-5,
+            1e-5,
+        );
+        check(
+            &format!("div {name}"),
+            &[inp(&a, 6), positive(&b, 7)],
+            &|t| t[0].div(&t[1]),
+            1e-4,
+            1e-4,
+        );
     }
 }
 
@@ -102,11 +169,35 @@ fn binary_broadcasting() {
 fn unary_maps() {
     for shape in [vec![1], vec![7], vec![33, 257]] {
         let x = inp(&shape, 8);
-        check("relu", &[x.clone()], &|t| t[0].relu(), 1e-6, 1e-5);
-        check("gelu", &[x.clone()], &|t| t[0].gelu(), 1e-6, 1e-5);
-        check("exp", &[x.clone()], &|t| t[0].exp(), 1e-6, 1e-5);
-        check("square", &[x.clone()], &|t| t[0].square(), 1e-6, 1e-5);
-        check("affine", &[x.clone()], &|t| t[0].affine(-2.5, 0.5), 1e-6, 1e-5);
+        check(
+            "relu",
+            std::slice::from_ref(&x),
+            &|t| t[0].relu(),
+            1e-6,
+            1e-5,
+        );
+        check(
+            "gelu",
+            std::slice::from_ref(&x),
+            &|t| t[0].gelu(),
+            1e-6,
+            1e-5,
+        );
+        check("exp", std::slice::from_ref(&x), &|t| t[0].exp(), 1e-6, 1e-5);
+        check(
+            "square",
+            std::slice::from_ref(&x),
+            &|t| t[0].square(),
+            1e-6,
+            1e-5,
+        );
+        check(
+            "affine",
+            std::slice::from_ref(&x),
+            &|t| t[0].affine(-2.5, 0.5),
+            1e-6,
+            1e-5,
+        );
         check("sqrt", &[positive(&shape, 9)], &|t| t[0].sqrt(), 1e-6, 1e-5);
     }
 }
@@ -114,27 +205,74 @@ fn unary_maps() {
 #[test]
 fn reductions() {
     for axis in 0..3 {
-        check(&format!("sum axis {axis}"), &[inp(&[7, 33, 5], 10)], &|t| t[0].sum(axis), 1e-5, 1e-5);
+        check(
+            &format!("sum axis {axis}"),
+            &[inp(&[7, 33, 5], 10)],
+            &|t| t[0].sum(axis),
+            1e-5,
+            1e-5,
+        );
     }
-    check("sum rows 257", &[inp(&[33, 257], 11)], &|t| t[0].sum(1), 1e-4, 1e-5);
-    check("mean", &[inp(&[257, 33], 11)], &|t| t[0].mean(0), 1e-5, 1e-5);
-    check("sum_all 1", &[inp(&[1], 12)], &|t| t[0].sum_all(), 1e-5, 1e-5);
-    check("sum_all big", &[inp(&[257, 33, 7], 13)], &|t| t[0].sum_all(), 1e-3, 1e-4);
-    check("expand", &[inp(&[7, 1, 3], 14)], &|t| t[0].expand(&[2, 7, 33, 3]), 1e-5, 1e-5);
+    check(
+        "sum rows 257",
+        &[inp(&[33, 257], 11)],
+        &|t| t[0].sum(1),
+        1e-4,
+        1e-5,
+    );
+    check(
+        "mean",
+        &[inp(&[257, 33], 11)],
+        &|t| t[0].mean(0),
+        1e-5,
+        1e-5,
+    );
+    check(
+        "sum_all 1",
+        &[inp(&[1], 12)],
+        &|t| t[0].sum_all(),
+        1e-5,
+        1e-5,
+    );
+    check(
+        "sum_all big",
+        &[inp(&[257, 33, 7], 13)],
+        &|t| t[0].sum_all(),
+        1e-3,
+        1e-4,
+    );
+    check(
+        "expand",
+        &[inp(&[7, 1, 3], 14)],
+        &|t| t[0].expand(&[2, 7, 33, 3]),
+        1e-5,
+        1e-5,
+    );
 }
 
 #[test]
 fn softmax_rows() {
     for shape in [vec![7, 33], vec![1, 1], vec![3, 257], vec![5, 1000]] {
-        check(&format!("softmax {shape:?}"), &[inp(&shape, 15)], &|t| t[0].softmax(), 1e-6, 1e-4);
+        check(
+            &format!("softmax {shape:?}"),
+            &[inp(&shape, 15)],
+            &|t| t[0].softmax(),
+            1e-6,
+            1e-4,
+        );
     }
 }
 
 #[test]
 fn layernorm_rows() {
     for (r, c) in [(7, 33), (257, 256), (1, 7), (33, 1000)] {
-        check(&format!("layernorm {r}x{c}"), &[inp(&[r, c], 16), inp(&[c], 17), inp(&[c], 18)],
-            &|t| t[0].layernorm(&t[1], &t[2], 1e-5), 1e-4, 1e-4);
+        check(
+            &format!("layernorm {r}x{c}"),
+            &[inp(&[r, c], 16), inp(&[c], 17), inp(&[c], 18)],
+            &|t| t[0].layernorm(&t[1], &t[2], 1e-5),
+            1e-4,
+            1e-4,
+        );
     }
 }
 
@@ -144,14 +282,20 @@ fn batchnorm_train_and_eval() {
         for training in [true, false] {
             let dev_stats = |t: &[Tensor]| -> Result<Tensor> {
                 let dev = t[0].device();
-                let rm = Tensor::from_vec(randv(c, 20).iter().map(|x| x * 0.1).collect(), &[c], dev)?;
+                let rm =
+                    Tensor::from_vec(randv(c, 20).iter().map(|x| x * 0.1).collect(), &[c], dev)?;
                 let rv = Tensor::from_vec(vec![0.8; c], &[c], dev)?;
                 let y = t[0].batchnorm1d(&t[1], &t[2], &rm, &rv, training, 1e-5, 0.1)?;
                 // Fold the updated running statistics into the output so they are compared too.
                 y.add(&rm.mul(&rv)?.expand(&[n, c])?.detach())
             };
-            check(&format!("batchnorm {n}x{c} training={training}"),
-                &[inp(&[n, c], 19), inp(&[c], 21), inp(&[c], 22)], &dev_stats, 1e-4, 1e-4);
+            check(
+                &format!("batchnorm {n}x{c} training={training}"),
+                &[inp(&[n, c], 19), inp(&[c], 21), inp(&[c], 22)],
+                &dev_stats,
+                1e-4,
+                1e-4,
+            );
         }
     }
 }
@@ -159,20 +303,42 @@ fn batchnorm_train_and_eval() {
 #[test]
 fn dropout_masks_match() {
     for shape in [vec![1], vec![257, 33]] {
-        check("dropout", &[inp(&shape, 23)], &|t| t[0].dropout(0.3, 1234, true), 1e-6, 1e-5);
+        check(
+            "dropout",
+            &[inp(&shape, 23)],
+            &|t| t[0].dropout(0.3, 1234, true),
+            1e-6,
+            1e-5,
+        );
     }
 }
 
 #[test]
 fn attention_fused() {
     // (B, Lq, Lk, H, dh)
-    for (b, lq, lk, h, dh) in [(1, 1, 1, 1, 1), (2, 7, 7, 2, 4), (3, 10, 10, 4, 16), (2, 33, 33, 1, 8),
-        (1, 7, 33, 2, 8), (2, 5, 3, 2, 64)] {
+    for (b, lq, lk, h, dh) in [
+        (1, 1, 1, 1, 1),
+        (2, 7, 7, 2, 4),
+        (3, 10, 10, 4, 16),
+        (2, 33, 33, 1, 8),
+        (1, 7, 33, 2, 8),
+        (2, 5, 3, 2, 64),
+    ] {
         for causal in [false, true] {
             for p in [0.0, 0.2] {
-                let name = format!("attention B{b} Lq{lq} Lk{lk} H{h} dh{dh} causal={causal} p={p}");
-                check(&name, &[inp(&[b, lq, h * dh], 24), inp(&[b, lk, h * dh], 25), inp(&[b, lk, h * dh], 26)],
-                    &|t| Tensor::attention(&t[0], &t[1], &t[2], h, causal, p, 77), 1e-5, 1e-4);
+                let name =
+                    format!("attention B{b} Lq{lq} Lk{lk} H{h} dh{dh} causal={causal} p={p}");
+                check(
+                    &name,
+                    &[
+                        inp(&[b, lq, h * dh], 24),
+                        inp(&[b, lk, h * dh], 25),
+                        inp(&[b, lk, h * dh], 26),
+                    ],
+                    &|t| Tensor::attention(&t[0], &t[1], &t[2], h, causal, p, 77),
+                    1e-5,
+                    1e-4,
+                );
             }
         }
     }
@@ -180,19 +346,71 @@ fn attention_fused() {
 
 #[test]
 fn data_movement() {
-    check("permute", &[inp(&[2, 3, 4, 5], 27)], &|t| t[0].permute(&[0, 2, 1, 3]), 0.0, 0.0);
-    check("permute2", &[inp(&[7, 33, 2], 28)], &|t| t[0].permute(&[2, 0, 1]), 0.0, 0.0);
-    check("narrow", &[inp(&[7, 33, 3], 29)], &|t| t[0].narrow(1, 5, 20), 0.0, 0.0);
-    check("repeat", &[inp(&[3, 7, 2], 30)], &|t| t[0].repeat(1, 3), 1e-6, 0.0);
-    check("pad_repeat_last", &[inp(&[2, 8, 5, 4], 31)], &|t| t[0].pad_repeat_last(2, 1), 1e-6, 0.0);
-    check("concat", &[inp(&[2, 3, 4], 32), inp(&[2, 5, 4], 33)],
-        &|t| Tensor::concat(&[&t[0], &t[1]], 1), 0.0, 0.0);
-    check("reshape", &[inp(&[6, 4], 34)], &|t| t[0].reshape(&[2, 12])?.scale(2.0), 0.0, 0.0);
+    check(
+        "permute",
+        &[inp(&[2, 3, 4, 5], 27)],
+        &|t| t[0].permute(&[0, 2, 1, 3]),
+        0.0,
+        0.0,
+    );
+    check(
+        "permute2",
+        &[inp(&[7, 33, 2], 28)],
+        &|t| t[0].permute(&[2, 0, 1]),
+        0.0,
+        0.0,
+    );
+    check(
+        "narrow",
+        &[inp(&[7, 33, 3], 29)],
+        &|t| t[0].narrow(1, 5, 20),
+        0.0,
+        0.0,
+    );
+    check(
+        "repeat",
+        &[inp(&[3, 7, 2], 30)],
+        &|t| t[0].repeat(1, 3),
+        1e-6,
+        0.0,
+    );
+    check(
+        "pad_repeat_last",
+        &[inp(&[2, 8, 5, 4], 31)],
+        &|t| t[0].pad_repeat_last(2, 1),
+        1e-6,
+        0.0,
+    );
+    check(
+        "concat",
+        &[inp(&[2, 3, 4], 32), inp(&[2, 5, 4], 33)],
+        &|t| Tensor::concat(&[&t[0], &t[1]], 1),
+        0.0,
+        0.0,
+    );
+    check(
+        "reshape",
+        &[inp(&[6, 4], 34)],
+        &|t| t[0].reshape(&[2, 12])?.scale(2.0),
+        0.0,
+        0.0,
+    );
 }
 
 #[test]
 fn losses() {
-    check("mse", &[inp(&[33, 6], 35), inp(&[33, 6], 36)], &|t| t[0].mse(&t[1]), 1e-6, 1e-4);
-    check("vicreg", &[inp(&[64, 16], 37), inp(&[64, 16], 38)],
-        &|t| Ok(zlik::nn::vicreg(&t[0], &t[1], Default::default())?.total), 1e-4, 1e-4);
+    check(
+        "mse",
+        &[inp(&[33, 6], 35), inp(&[33, 6], 36)],
+        &|t| t[0].mse(&t[1]),
+        1e-6,
+        1e-4,
+    );
+    check(
+        "vicreg",
+        &[inp(&[64, 16], 37), inp(&[64, 16], 38)],
+        &|t| Ok(zlik::nn::vicreg(&t[0], &t[1], Default::default())?.total),
+        1e-4,
+        1e-4,
+    );
 }

@@ -118,7 +118,10 @@ pub struct AdamWStep {
 impl AdamWStep {
     /// (1 - beta1^t, 1 - beta2^t), computed once on the host for both backends.
     pub fn bias_corrections(&self) -> (f32, f32) {
-        (1.0 - self.beta1.powi(self.t as i32), 1.0 - self.beta2.powi(self.t as i32))
+        (
+            1.0 - self.beta1.powi(self.t as i32),
+            1.0 - self.beta2.powi(self.t as i32),
+        )
     }
 }
 
@@ -167,11 +170,22 @@ pub trait Backend: Send + Sync {
     fn download(&self, s: &Storage) -> Result<Vec<f32>>;
     fn fill(&self, n: usize, value: f32) -> Result<Storage>;
 
-    fn matmul(&self, a: &Storage, b: &Storage, bias: Option<&Storage>, s: &MatmulSpec)
-        -> Result<Storage>;
+    fn matmul(
+        &self,
+        a: &Storage,
+        b: &Storage,
+        bias: Option<&Storage>,
+        s: &MatmulSpec,
+    ) -> Result<Storage>;
     /// `out = a ∘ b`, each read through its (broadcast) view of the output shape.
-    fn binary(&self, op: BinaryOp, a: &Storage, av: &StridedView, b: &Storage, bv: &StridedView)
-        -> Result<Storage>;
+    fn binary(
+        &self,
+        op: BinaryOp,
+        a: &Storage,
+        av: &StridedView,
+        b: &Storage,
+        bv: &StridedView,
+    ) -> Result<Storage>;
     fn unary(&self, op: UnaryOp, x: &Storage) -> Result<Storage>;
     /// `dx = dy · f'(x)` for the non-affine unary maps.
     fn unary_backward(&self, op: UnaryOp, x: &Storage, dy: &Storage) -> Result<Storage>;
@@ -184,48 +198,113 @@ pub trait Backend: Send + Sync {
     fn reduce_sum(&self, x: &Storage, outer: usize, n: usize, inner: usize) -> Result<Storage>;
 
     fn softmax(&self, x: &Storage, rows: usize, cols: usize) -> Result<Storage>;
-    fn softmax_backward(&self, y: &Storage, dy: &Storage, rows: usize, cols: usize)
-        -> Result<Storage>;
+    fn softmax_backward(
+        &self,
+        y: &Storage,
+        dy: &Storage,
+        rows: usize,
+        cols: usize,
+    ) -> Result<Storage>;
 
     #[allow(clippy::too_many_arguments)]
-    fn layernorm(&self, x: &Storage, gamma: &Storage, beta: &Storage, rows: usize, cols: usize,
-        eps: f32) -> Result<LayerNormOut>;
+    fn layernorm(
+        &self,
+        x: &Storage,
+        gamma: &Storage,
+        beta: &Storage,
+        rows: usize,
+        cols: usize,
+        eps: f32,
+    ) -> Result<LayerNormOut>;
     #[allow(clippy::too_many_arguments)]
-    fn layernorm_backward(&self, x: &Storage, gamma: &Storage, mean: &Storage, rstd: &Storage,
-        dy: &Storage, rows: usize, cols: usize) -> Result<NormGrads>;
+    fn layernorm_backward(
+        &self,
+        x: &Storage,
+        gamma: &Storage,
+        mean: &Storage,
+        rstd: &Storage,
+        dy: &Storage,
+        rows: usize,
+        cols: usize,
+    ) -> Result<NormGrads>;
 
     /// BatchNorm1d over `[n, c]`: statistics over `n` per channel. In training it returns
     /// batch mean and rstd and updates `running_mean/var` in place (momentum, unbiased var).
     #[allow(clippy::too_many_arguments)]
-    fn batchnorm_train(&self, x: &Storage, gamma: &Storage, beta: &Storage,
-        running_mean: &Storage, running_var: &Storage, n: usize, c: usize, eps: f32,
-        momentum: f32) -> Result<LayerNormOut>;
+    fn batchnorm_train(
+        &self,
+        x: &Storage,
+        gamma: &Storage,
+        beta: &Storage,
+        running_mean: &Storage,
+        running_var: &Storage,
+        n: usize,
+        c: usize,
+        eps: f32,
+        momentum: f32,
+    ) -> Result<LayerNormOut>;
     #[allow(clippy::too_many_arguments)]
-    fn batchnorm_eval(&self, x: &Storage, gamma: &Storage, beta: &Storage,
-        running_mean: &Storage, running_var: &Storage, n: usize, c: usize, eps: f32)
-        -> Result<Storage>;
+    fn batchnorm_eval(
+        &self,
+        x: &Storage,
+        gamma: &Storage,
+        beta: &Storage,
+        running_mean: &Storage,
+        running_var: &Storage,
+        n: usize,
+        c: usize,
+        eps: f32,
+    ) -> Result<Storage>;
     #[allow(clippy::too_many_arguments)]
-    fn batchnorm_backward(&self, x: &Storage, gamma: &Storage, mean: &Storage, rstd: &Storage,
-        dy: &Storage, n: usize, c: usize) -> Result<NormGrads>;
+    fn batchnorm_backward(
+        &self,
+        x: &Storage,
+        gamma: &Storage,
+        mean: &Storage,
+        rstd: &Storage,
+        dy: &Storage,
+        n: usize,
+        c: usize,
+    ) -> Result<NormGrads>;
 
     /// Inverted dropout with a counter-based mask: element `i` survives when
     /// `hash(seed, i) >= p`; the backward pass calls the same kernel on `dy`.
     fn dropout(&self, x: &Storage, p: f32, seed: u32) -> Result<Storage>;
 
     /// Returns `(out, lse)`; `lse` is the per-row log-sum-exp the backward pass reuses.
-    fn attention(&self, q: &Storage, k: &Storage, v: &Storage, s: &AttnSpec)
-        -> Result<(Storage, Storage)>;
+    fn attention(
+        &self,
+        q: &Storage,
+        k: &Storage,
+        v: &Storage,
+        s: &AttnSpec,
+    ) -> Result<(Storage, Storage)>;
     #[allow(clippy::too_many_arguments)]
-    fn attention_backward(&self, q: &Storage, k: &Storage, v: &Storage, o: &Storage,
-        lse: &Storage, dout: &Storage, s: &AttnSpec) -> Result<(Storage, Storage, Storage)>;
+    fn attention_backward(
+        &self,
+        q: &Storage,
+        k: &Storage,
+        v: &Storage,
+        o: &Storage,
+        lse: &Storage,
+        dout: &Storage,
+        s: &AttnSpec,
+    ) -> Result<(Storage, Storage, Storage)>;
 
     /// `out[slot] = Σ x²`; `out` is updated in place (the global-norm accumulator).
     fn sumsq_into(&self, x: &Storage, out: &Storage, slot: usize) -> Result<()>;
     /// One AdamW update of `param` in place. `sumsq` is a 1-element buffer holding the
     /// global squared gradient norm; the clip factor is computed on the device from it.
     #[allow(clippy::too_many_arguments)]
-    fn adamw(&self, param: &Storage, grad: &Storage, m: &Storage, v: &Storage,
-        sumsq: &Storage, h: &AdamWStep) -> Result<()>;
+    fn adamw(
+        &self,
+        param: &Storage,
+        grad: &Storage,
+        m: &Storage,
+        v: &Storage,
+        sumsq: &Storage,
+        h: &AdamWStep,
+    ) -> Result<()>;
 
     /// Submit recorded work (no-op on the CPU backend). Returns after queueing.
     fn flush(&self) -> Result<()>;

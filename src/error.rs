@@ -21,7 +21,11 @@ pub enum Error {
     #[error("wgpu error in {context}: {message}")]
     Gpu { context: String, message: String },
     #[error("non-finite value (NaN/Inf) first produced by op `{op}` at element {index}: {value}")]
-    NonFinite { op: String, index: usize, value: f32 },
+    NonFinite {
+        op: String,
+        index: usize,
+        value: f32,
+    },
     #[error("{0}")]
     Invalid(String),
 }

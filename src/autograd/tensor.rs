@@ -62,7 +62,12 @@ fn check_nan() -> bool {
 }
 
 impl Tensor {
-    pub(crate) fn make(device: &Device, data: Storage, shape: Vec<usize>, node: Option<Node>) -> Tensor {
+    pub(crate) fn make(
+        device: &Device,
+        data: Storage,
+        shape: Vec<usize>,
+        node: Option<Node>,
+    ) -> Tensor {
         let requires_grad = node.is_some();
         Tensor(Arc::new(Inner {
             id: NEXT_ID.fetch_add(1, Ordering::Relaxed),
@@ -77,14 +82,22 @@ impl Tensor {
 
     /// Wrap an op's output; records `backward` when grad mode is on and any input
     /// requires a gradient.
-    pub(crate) fn from_op(op: &'static str, data: Storage, shape: Vec<usize>, inputs: &[&Tensor],
-        backward: impl Fn(&Tensor) -> Result<Vec<Option<Tensor>>> + Send + Sync + 'static)
-        -> Result<Tensor> {
+    pub(crate) fn from_op(
+        op: &'static str,
+        data: Storage,
+        shape: Vec<usize>,
+        inputs: &[&Tensor],
+        backward: impl Fn(&Tensor) -> Result<Vec<Option<Tensor>>> + Send + Sync + 'static,
+    ) -> Result<Tensor> {
         let device = inputs[0].device().clone();
         if check_nan() {
             let v = device.0.download(&data)?;
             if let Some((index, &value)) = v.iter().enumerate().find(|(_, x)| !x.is_finite()) {
-                return Err(Error::NonFinite { op: op.to_string(), index, value });
+                return Err(Error::NonFinite {
+                    op: op.to_string(),
+                    index,
+                    value,
+                });
             }
         }
         let record = grad_enabled() && inputs.iter().any(|t| t.requires_grad());
@@ -104,11 +117,21 @@ impl Tensor {
                 numel(shape)
             )));
         }
-        Ok(Tensor::make(device, device.0.upload(&data)?, shape.to_vec(), None))
+        Ok(Tensor::make(
+            device,
+            device.0.upload(&data)?,
+            shape.to_vec(),
+            None,
+        ))
     }
 
     pub fn full(shape: &[usize], value: f32, device: &Device) -> Result<Tensor> {
-        Ok(Tensor::make(device, device.0.fill(numel(shape), value)?, shape.to_vec(), None))
+        Ok(Tensor::make(
+            device,
+            device.0.fill(numel(shape), value)?,
+            shape.to_vec(),
+            None,
+        ))
     }
 
     pub fn zeros(shape: &[usize], device: &Device) -> Result<Tensor> {
@@ -116,16 +139,26 @@ impl Tensor {
     }
 
     /// N(0, std²) from a seeded host generator (parameter initialisation).
-    pub fn randn(shape: &[usize], std: f32, rng: &mut crate::rng::SplitMix64, device: &Device)
-        -> Result<Tensor> {
+    pub fn randn(
+        shape: &[usize],
+        std: f32,
+        rng: &mut crate::rng::SplitMix64,
+        device: &Device,
+    ) -> Result<Tensor> {
         let v = (0..numel(shape)).map(|_| rng.normal() * std).collect();
         Self::from_vec(v, shape, device)
     }
 
     /// U(-bound, bound), PyTorch's Linear init with bound = 1/sqrt(fan_in).
-    pub fn uniform(shape: &[usize], bound: f32, rng: &mut crate::rng::SplitMix64, device: &Device)
-        -> Result<Tensor> {
-        let v = (0..numel(shape)).map(|_| (rng.next_f32() * 2.0 - 1.0) * bound).collect();
+    pub fn uniform(
+        shape: &[usize],
+        bound: f32,
+        rng: &mut crate::rng::SplitMix64,
+        device: &Device,
+    ) -> Result<Tensor> {
+        let v = (0..numel(shape))
+            .map(|_| (rng.next_f32() * 2.0 - 1.0) * bound)
+            .collect();
         Self::from_vec(v, shape, device)
     }
 
@@ -162,7 +195,10 @@ impl Tensor {
     /// The single value of a 1-element tensor (a sync point on wgpu).
     pub fn item(&self) -> Result<f32> {
         if self.numel() != 1 {
-            return Err(Error::Invalid(format!("item() on a tensor of shape {:?}", self.shape())));
+            return Err(Error::Invalid(format!(
+                "item() on a tensor of shape {:?}",
+                self.shape()
+            )));
         }
         Ok(self.to_vec()?[0])
     }
@@ -171,7 +207,12 @@ impl Tensor {
     }
     /// A new leaf sharing this tensor's storage, cut from the graph.
     pub fn detach(&self) -> Tensor {
-        Tensor::make(self.device(), self.data().clone(), self.shape().to_vec(), None)
+        Tensor::make(
+            self.device(),
+            self.data().clone(),
+            self.shape().to_vec(),
+            None,
+        )
     }
     /// The accumulated gradient of a leaf, if any.
     pub fn grad(&self) -> Option<Tensor> {
@@ -201,7 +242,9 @@ impl Tensor {
         grads.insert(self.id(), Tensor::full(self.shape(), 1.0, self.device())?);
         no_grad(|| -> Result<()> {
             for t in order.iter().rev() {
-                let Some(g) = grads.remove(&t.id()) else { continue };
+                let Some(g) = grads.remove(&t.id()) else {
+                    continue;
+                };
                 match &t.0.node {
                     Some(node) => {
                         let gs = (node.backward)(&g)?;
@@ -233,7 +276,11 @@ impl Tensor {
     }
 
     fn accumulate_grad(&self, g: Tensor) -> Result<()> {
-        let mut slot = self.0.grad.lock().map_err(|_| Error::Invalid("grad lock poisoned".into()))?;
+        let mut slot = self
+            .0
+            .grad
+            .lock()
+            .map_err(|_| Error::Invalid("grad lock poisoned".into()))?;
         *slot = Some(match slot.take() {
             Some(prev) => prev.add(&g)?,
             None => g,
@@ -270,7 +317,13 @@ impl Tensor {
 
 impl std::fmt::Debug for Tensor {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "Tensor({:?}, op={}, {})", self.shape(), self.op_name(), self.device().name())
+        write!(
+            f,
+            "Tensor({:?}, op={}, {})",
+            self.shape(),
+            self.op_name(),
+            self.device().name()
+        )
     }
 }
 
@@ -279,6 +332,10 @@ pub(crate) fn same_device(op: &'static str, a: &Tensor, b: &Tensor) -> Result<()
     if a.device().same(b.device()) {
         Ok(())
     } else {
-        Err(Error::DeviceMismatch { op, a: a.device().name(), b: b.device().name() })
+        Err(Error::DeviceMismatch {
+            op,
+            a: a.device().name(),
+            b: b.device().name(),
+        })
     }
 }

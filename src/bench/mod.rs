@@ -26,8 +26,12 @@ pub struct Measurement {
 
 /// Seconds per call of `f` (device-synchronised), after one warm-up call that also
 /// compiles pipelines. Runs at least `min_reps` calls and at least `min_secs`.
-fn time_per_call(dev: &Device, min_reps: usize, min_secs: f64, mut f: impl FnMut() -> Result<()>)
-    -> Result<f64> {
+fn time_per_call(
+    dev: &Device,
+    min_reps: usize,
+    min_secs: f64,
+    mut f: impl FnMut() -> Result<()>,
+) -> Result<f64> {
     f()?;
     dev.sync()?;
     let t0 = Instant::now();
@@ -77,7 +81,9 @@ fn numpy_baseline(sizes: &[usize]) -> Vec<Measurement> {
         .arg(script)
         .args(sizes.iter().map(|n| n.to_string()))
         .output();
-    let Ok(out) = out.map_err(|e| eprintln!("numpy baseline skipped: {e}")) else { return vec![] };
+    let Ok(out) = out.map_err(|e| eprintln!("numpy baseline skipped: {e}")) else {
+        return vec![];
+    };
     if !out.status.success() {
         eprintln!(
             "numpy baseline skipped ({}); install it with `python3 -m venv .venv && .venv/bin/pip install numpy`",
@@ -108,39 +114,93 @@ fn randn(shape: &[usize], dev: &Device) -> Result<Tensor> {
     Tensor::randn(shape, 1.0, &mut rng, dev)
 }
 
-fn bench_device(backend: &str, dev: &Device, quick: bool, out: &mut Vec<Measurement>) -> Result<()> {
+fn bench_device(
+    backend: &str,
+    dev: &Device,
+    quick: bool,
+    out: &mut Vec<Measurement>,
+) -> Result<()> {
     let adapter = dev.name();
     let m = |bench, shape: Vec<usize>| Measurement {
-        bench, backend: backend.to_string(), adapter: adapter.clone(), shape, gflops: None, gbps: None, us: None,
+        bench,
+        backend: backend.to_string(),
+        adapter: adapter.clone(),
+        shape,
+        gflops: None,
+        gbps: None,
+        us: None,
     };
     let min_secs = if quick { 0.2 } else { 1.0 };
-    let sizes: &[usize] = if quick { &[256, 1024] } else { &[256, 512, 1024, 2048] };
+    let sizes: &[usize] = if quick {
+        &[256, 1024]
+    } else {
+        &[256, 512, 1024, 2048]
+    };
     no_grad(|| -> Result<()> {
         for &n in sizes {
             let (a, b) = (randn(&[n, n], dev)?, randn(&[n, n], dev)?);
             let t = time_per_call(dev, 2, min_secs, || a.bmm(&b, false, false).map(|_| ()))?;
-            out.push(Measurement { gflops: Some(2.0 * (n * n * n) as f64 / t / 1e9), ..m("matmul", vec![n, n, n]) });
+            out.push(Measurement {
+                gflops: Some(2.0 * (n * n * n) as f64 / t / 1e9),
+                ..m("matmul", vec![n, n, n])
+            });
         }
         // SPEC §5's attention shape: B·D = 512 sequences of L = 10 segments, d 256, 4 heads.
         let (bd, l, d, h) = (512, 10, 256, 4);
-        let (q, k, v) = (randn(&[bd, l, d], dev)?, randn(&[bd, l, d], dev)?, randn(&[bd, l, d], dev)?);
-        let spec = AttnSpec { batch: bd, heads: h, lq: l, lk: l, dh: d / h, causal: false, dropout: 0.2, seed: 1 };
+        let (q, k, v) = (
+            randn(&[bd, l, d], dev)?,
+            randn(&[bd, l, d], dev)?,
+            randn(&[bd, l, d], dev)?,
+        );
+        let spec = AttnSpec {
+            batch: bd,
+            heads: h,
+            lq: l,
+            lk: l,
+            dh: d / h,
+            causal: false,
+            dropout: 0.2,
+            seed: 1,
+        };
         let be = &*dev.0;
-        let t = time_per_call(dev, 3, min_secs, || be.attention(q.data(), k.data(), v.data(), &spec).map(|_| ()))?;
-        out.push(Measurement { us: Some(t * 1e6), ..m("attention_forward", vec![bd, l, d, h]) });
+        let t = time_per_call(dev, 3, min_secs, || {
+            be.attention(q.data(), k.data(), v.data(), &spec)
+                .map(|_| ())
+        })?;
+        out.push(Measurement {
+            us: Some(t * 1e6),
+            ..m("attention_forward", vec![bd, l, d, h])
+        });
         let (o, lse) = be.attention(q.data(), k.data(), v.data(), &spec)?;
         let t = time_per_call(dev, 3, min_secs, || {
-            be.attention_backward(q.data(), k.data(), v.data(), &o, &lse, q.data(), &spec).map(|_| ())
+            be.attention_backward(q.data(), k.data(), v.data(), &o, &lse, q.data(), &spec)
+                .map(|_| ())
         })?;
-        out.push(Measurement { us: Some(t * 1e6), ..m("attention_backward", vec![bd, l, d, h]) });
+        out.push(Measurement {
+            us: Some(t * 1e6),
+            ..m("attention_backward", vec![bd, l, d, h])
+        });
         // LayerNorm over B·D·L rows of d_model: bytes moved = read x + write y.
         let (rows, cols) = (16_384, 256);
-        let (x, g, bt) = (randn(&[rows, cols], dev)?, randn(&[cols], dev)?, randn(&[cols], dev)?);
-        let t = time_per_call(dev, 3, min_secs, || be.layernorm(x.data(), g.data(), bt.data(), rows, cols, 1e-5).map(|_| ()))?;
-        out.push(Measurement { gbps: Some(2.0 * (rows * cols * 4) as f64 / t / 1e9), ..m("layernorm_forward", vec![rows, cols]) });
+        let (x, g, bt) = (
+            randn(&[rows, cols], dev)?,
+            randn(&[cols], dev)?,
+            randn(&[cols], dev)?,
+        );
+        let t = time_per_call(dev, 3, min_secs, || {
+            be.layernorm(x.data(), g.data(), bt.data(), rows, cols, 1e-5)
+                .map(|_| ())
+        })?;
+        out.push(Measurement {
+            gbps: Some(2.0 * (rows * cols * 4) as f64 / t / 1e9),
+            ..m("layernorm_forward", vec![rows, cols])
+        });
         if dev.is_gpu() {
             let t = time_per_call(dev, 20, min_secs, || be.fill(1, 0.0).map(|_| ()))?;
-            out.push(Measurement { us: Some(t * 1e6), ..m("submit_wait_1_dispatch", vec![1]) });
+            out.push(Measurement {
+                us: Some(t * 1e6),
+                ..m("submit_wait_1_dispatch", vec![1])
+            });
             let n = 1000;
             let t = time_per_call(dev, 2, min_secs, || {
                 for _ in 0..n {
@@ -148,14 +208,21 @@ fn bench_device(backend: &str, dev: &Device, quick: bool, out: &mut Vec<Measurem
                 }
                 Ok(())
             })?;
-            out.push(Measurement { us: Some(t * 1e6 / n as f64), ..m("dispatch_in_open_pass", vec![n]) });
+            out.push(Measurement {
+                us: Some(t * 1e6 / n as f64),
+                ..m("dispatch_in_open_pass", vec![n])
+            });
         }
         Ok(())
     })
 }
 
 pub fn kernels(kind: DeviceKind, json: bool, quick: bool) -> anyhow::Result<()> {
-    let sizes: &[usize] = if quick { &[256, 1024] } else { &[256, 512, 1024, 2048] };
+    let sizes: &[usize] = if quick {
+        &[256, 1024]
+    } else {
+        &[256, 512, 1024, 2048]
+    };
     let mut out = numpy_baseline(sizes);
     for (backend, dev) in open_devices(kind) {
         eprintln!("benchmarking {backend}: {}", dev.name());
@@ -173,9 +240,14 @@ pub fn kernels(kind: DeviceKind, json: bool, quick: bool) -> anyhow::Result<()> 
 
 fn print_table(out: &[Measurement]) {
     let numpy_at = |shape: &[usize]| {
-        out.iter().find(|m| m.backend == "numpy" && m.shape == shape).and_then(|m| m.gflops)
+        out.iter()
+            .find(|m| m.backend == "numpy" && m.shape == shape)
+            .and_then(|m| m.gflops)
     };
-    println!("{:<24} {:<6} {:<22} {:>14}  {:<44}", "bench", "backend", "shape", "value", "adapter");
+    println!(
+        "{:<24} {:<6} {:<22} {:>14}  {:<44}",
+        "bench", "backend", "shape", "value", "adapter"
+    );
     for m in out {
         let value = match (m.gflops, m.gbps, m.us) {
             (Some(g), _, _) => format!("{g:.1} GFLOP/s"),
@@ -188,6 +260,12 @@ fn print_table(out: &[Measurement]) {
             (_, Some(g), Some(np)) => format!(" ({:.0}% of numpy)", 100.0 * g / np),
         };
         let adapter: String = m.adapter.chars().take(44).collect();
-        println!("{:<24} {:<6} {:<22} {:>14}  {adapter}{vs}", m.bench, m.backend, format!("{:?}", m.shape), value);
+        println!(
+            "{:<24} {:<6} {:<22} {:>14}  {adapter}{vs}",
+            m.bench,
+            m.backend,
+            format!("{:?}", m.shape),
+            value
+        );
     }
 }

@@ -28,7 +28,10 @@ pub fn run() -> anyhow::Result<()> {
     for (i, a) in adapters.iter().enumerate() {
         let r = AdapterReport::of(a);
         println!("adapter {i}: {}", r.name);
-        println!("  backend {} | type {} | driver {} {}", r.backend, r.device_type, r.driver, r.driver_info);
+        println!(
+            "  backend {} | type {} | driver {} {}",
+            r.backend, r.device_type, r.driver, r.driver_info
+        );
         let (x, y, z) = r.max_workgroup_size;
         println!(
             "  max workgroup {x}x{y}x{z}, {} invocations | workgroup memory {} KiB | storage buffer {} MiB",
@@ -38,7 +41,10 @@ pub fn run() -> anyhow::Result<()> {
         );
         println!(
             "  subgroup size {}..{} | shader f16 {} | timestamps {}",
-            r.subgroup_sizes.0, r.subgroup_sizes.1, yes(r.shader_f16), yes(r.timestamps)
+            r.subgroup_sizes.0,
+            r.subgroup_sizes.1,
+            yes(r.shader_f16),
+            yes(r.timestamps)
         );
     }
     let gpu = context::pick(adapters, AdapterChoice::Gpu);

@@ -5,7 +5,11 @@ use crate::device::DeviceKind;
 use clap::{Parser, Subcommand};
 
 #[derive(Parser)]
-#[command(name = "zlik", version, about = "ZLIK kinodynamics training on wgpu (WGSL) and a native CPU backend")]
+#[command(
+    name = "zlik",
+    version,
+    about = "ZLIK kinodynamics training on wgpu (WGSL) and a native CPU backend"
+)]
 pub struct Cli {
     #[command(subcommand)]
     pub command: Command,
@@ -42,8 +46,13 @@ pub enum BenchWhat {
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Doctor => doctor::run(),
-        Command::Bench { what: BenchWhat::Kernels { json, device, quick } } => {
-            crate::bench::kernels(device, json, quick)
-        }
+        Command::Bench {
+            what:
+                BenchWhat::Kernels {
+                    json,
+                    device,
+                    quick,
+                },
+        } => crate::bench::kernels(device, json, quick),
     }
 }

@@ -23,7 +23,11 @@ fn dot(a: &[f32], b: &[f32]) -> f32 {
 
 #[inline]
 fn keep(s: &AttnSpec, idx: u32) -> f32 {
-    if s.dropout > 0.0 { dropout_scale(s.seed, idx, s.dropout) } else { 1.0 }
+    if s.dropout > 0.0 {
+        dropout_scale(s.seed, idx, s.dropout)
+    } else {
+        1.0
+    }
 }
 
 pub fn forward(q: &[f32], k: &[f32], v: &[f32], s: &AttnSpec) -> (Vec<f32>, Vec<f32>) {
@@ -31,7 +35,9 @@ pub fn forward(q: &[f32], k: &[f32], v: &[f32], s: &AttnSpec) -> (Vec<f32>, Vec<
     let mut o = vec![0.0f32; s.batch * s.lq * hd];
     let mut lse = vec![0.0f32; s.batch * s.heads * s.lq];
     let scale = s.scale();
-    o.par_chunks_mut(s.lq * hd).zip(lse.par_chunks_mut(s.heads * s.lq)).enumerate()
+    o.par_chunks_mut(s.lq * hd)
+        .zip(lse.par_chunks_mut(s.heads * s.lq))
+        .enumerate()
         .for_each(|(b, (ob, lb))| {
             let mut p = vec![0.0f32; s.lk];
             for h in 0..s.heads {
@@ -68,15 +74,24 @@ pub fn forward(q: &[f32], k: &[f32], v: &[f32], s: &AttnSpec) -> (Vec<f32>, Vec<
     (o, lse)
 }
 
-pub fn backward(q: &[f32], k: &[f32], v: &[f32], o: &[f32], lse: &[f32], dout: &[f32],
-    s: &AttnSpec) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
+pub fn backward(
+    q: &[f32],
+    k: &[f32],
+    v: &[f32],
+    o: &[f32],
+    lse: &[f32],
+    dout: &[f32],
+    s: &AttnSpec,
+) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
     let (hd, dh) = (s.heads * s.dh, s.dh);
     let scale = s.scale();
     let mut dq = vec![0.0f32; q.len()];
     let mut dk = vec![0.0f32; k.len()];
     let mut dv = vec![0.0f32; v.len()];
-    dq.par_chunks_mut(s.lq * hd).zip(dk.par_chunks_mut(s.lk * hd))
-        .zip(dv.par_chunks_mut(s.lk * hd)).enumerate()
+    dq.par_chunks_mut(s.lq * hd)
+        .zip(dk.par_chunks_mut(s.lk * hd))
+        .zip(dv.par_chunks_mut(s.lk * hd))
+        .enumerate()
         .for_each(|(b, ((dqb, dkb), dvb))| {
             for h in 0..s.heads {
                 for i in 0..s.lq {

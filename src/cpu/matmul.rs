@@ -31,24 +31,47 @@ pub fn matmul(a: &[f32], b: &[f32], bias: Option<&[f32]>, s: &MatmulSpec) -> Vec
         // operand lengths against the spec (autograd::ops::matmul).
         unsafe {
             gemm::gemm(
-                s.m, s.n, s.k,
-                c.as_mut_ptr(), 1, s.n as isize,
+                s.m,
+                s.n,
+                s.k,
+                c.as_mut_ptr(),
+                1,
+                s.n as isize,
                 bias.is_some(),
-                a.as_ptr(), a_cs as isize, a_rs as isize,
-                b.as_ptr(), b_cs as isize, b_rs as isize,
-                1.0, 1.0, false, false, false, par,
+                a.as_ptr(),
+                a_cs as isize,
+                a_rs as isize,
+                b.as_ptr(),
+                b_cs as isize,
+                b_rs as isize,
+                1.0,
+                1.0,
+                false,
+                false,
+                false,
+                par,
             );
         }
     };
     let work = s.m * s.n * s.k;
     if s.batch == 1 || work >= PAR_GEMM_MIN {
-        let threads = if work >= PAR_GEMM_MIN { rayon::current_num_threads() } else { 1 };
-        let par = if threads > 1 { Parallelism::Rayon(threads) } else { Parallelism::None };
+        let threads = if work >= PAR_GEMM_MIN {
+            rayon::current_num_threads()
+        } else {
+            1
+        };
+        let par = if threads > 1 {
+            Parallelism::Rayon(threads)
+        } else {
+            Parallelism::None
+        };
         for (bi, c) in out.chunks_mut(mn).enumerate() {
             run(bi, c, par);
         }
     } else {
-        out.par_chunks_mut(mn).enumerate().for_each(|(bi, c)| run(bi, c, Parallelism::None));
+        out.par_chunks_mut(mn)
+            .enumerate()
+            .for_each(|(bi, c)| run(bi, c, Parallelism::None));
     }
     out
 }

@@ -75,25 +75,44 @@ impl Backend for CpuBackend {
         Ok(wrap(vec![value; n]))
     }
 
-    fn matmul(&self, a: &Storage, b: &Storage, bias: Option<&Storage>, s: &MatmulSpec)
-        -> Result<Storage> {
+    fn matmul(
+        &self,
+        a: &Storage,
+        b: &Storage,
+        bias: Option<&Storage>,
+        s: &MatmulSpec,
+    ) -> Result<Storage> {
         let bias = match bias {
             Some(b) => Some(read(b)?),
             None => None,
         };
-        Ok(wrap(matmul::matmul(&read(a)?, &read(b)?, bias.as_deref().map(|v| &v[..]), s)))
+        Ok(wrap(matmul::matmul(
+            &read(a)?,
+            &read(b)?,
+            bias.as_deref().map(|v| &v[..]),
+            s,
+        )))
     }
 
-    fn binary(&self, op: BinaryOp, a: &Storage, av: &StridedView, b: &Storage, bv: &StridedView)
-        -> Result<Storage> {
+    fn binary(
+        &self,
+        op: BinaryOp,
+        a: &Storage,
+        av: &StridedView,
+        b: &Storage,
+        bv: &StridedView,
+    ) -> Result<Storage> {
         let (a, b) = (read(a)?, read(b)?);
-        let contiguous = |v: &StridedView, len: usize| v.offset == 0 && v.numel() == len
-            && *v == StridedView::contiguous(&v.shape);
+        let contiguous = |v: &StridedView, len: usize| {
+            v.offset == 0 && v.numel() == len && *v == StridedView::contiguous(&v.shape)
+        };
         let n = av.numel();
         let out = if contiguous(av, a.len()) && contiguous(bv, b.len()) {
             generate(n, |i| pointwise::binary(op, a[i], b[i]))
         } else {
-            generate(n, |i| pointwise::binary(op, a[av.src_index(i)], b[bv.src_index(i)]))
+            generate(n, |i| {
+                pointwise::binary(op, a[av.src_index(i)], b[bv.src_index(i)])
+            })
         };
         Ok(wrap(out))
     }
@@ -105,7 +124,9 @@ impl Backend for CpuBackend {
 
     fn unary_backward(&self, op: UnaryOp, x: &Storage, dy: &Storage) -> Result<Storage> {
         let (x, dy) = (read(x)?, read(dy)?);
-        Ok(wrap(generate(x.len(), |i| dy[i] * pointwise::unary_grad(op, x[i]))))
+        Ok(wrap(generate(x.len(), |i| {
+            dy[i] * pointwise::unary_grad(op, x[i])
+        })))
     }
 
     fn copy_view(&self, src: &Storage, view: &StridedView) -> Result<Storage> {
@@ -135,39 +156,106 @@ impl Backend for CpuBackend {
     fn softmax(&self, x: &Storage, rows: usize, cols: usize) -> Result<Storage> {
         Ok(wrap(norm::softmax(&read(x)?, rows, cols)))
     }
-    fn softmax_backward(&self, y: &Storage, dy: &Storage, rows: usize, cols: usize)
-        -> Result<Storage> {
-        Ok(wrap(norm::softmax_backward(&read(y)?, &read(dy)?, rows, cols)))
+    fn softmax_backward(
+        &self,
+        y: &Storage,
+        dy: &Storage,
+        rows: usize,
+        cols: usize,
+    ) -> Result<Storage> {
+        Ok(wrap(norm::softmax_backward(
+            &read(y)?,
+            &read(dy)?,
+            rows,
+            cols,
+        )))
     }
 
-    fn layernorm(&self, x: &Storage, gamma: &Storage, beta: &Storage, rows: usize, cols: usize,
-        eps: f32) -> Result<LayerNormOut> {
-        let (y, mean, rstd) = norm::layernorm(&read(x)?, &read(gamma)?, &read(beta)?, rows, cols, eps);
-        Ok(LayerNormOut { y: wrap(y), mean: wrap(mean), rstd: wrap(rstd) })
+    fn layernorm(
+        &self,
+        x: &Storage,
+        gamma: &Storage,
+        beta: &Storage,
+        rows: usize,
+        cols: usize,
+        eps: f32,
+    ) -> Result<LayerNormOut> {
+        let (y, mean, rstd) =
+            norm::layernorm(&read(x)?, &read(gamma)?, &read(beta)?, rows, cols, eps);
+        Ok(LayerNormOut {
+            y: wrap(y),
+            mean: wrap(mean),
+            rstd: wrap(rstd),
+        })
     }
-    fn layernorm_backward(&self, x: &Storage, gamma: &Storage, mean: &Storage, rstd: &Storage,
-        dy: &Storage, rows: usize, cols: usize) -> Result<NormGrads> {
-        let (dx, dg, db) = norm::layernorm_backward(&read(x)?, &read(gamma)?, &read(mean)?,
-            &read(rstd)?, &read(dy)?, rows, cols);
-        Ok(NormGrads { dx: wrap(dx), dgamma: wrap(dg), dbeta: wrap(db) })
+    fn layernorm_backward(
+        &self,
+        x: &Storage,
+        gamma: &Storage,
+        mean: &Storage,
+        rstd: &Storage,
+        dy: &Storage,
+        rows: usize,
+        cols: usize,
+    ) -> Result<NormGrads> {
+        let (dx, dg, db) = norm::layernorm_backward(
+            &read(x)?,
+            &read(gamma)?,
+            &read(mean)?,
+            &read(rstd)?,
+            &read(dy)?,
+            rows,
+            cols,
+        );
+        Ok(NormGrads {
+            dx: wrap(dx),
+            dgamma: wrap(dg),
+            dbeta: wrap(db),
+        })
     }
 
-    fn batchnorm_train(&self, x: &Storage, gamma: &Storage, beta: &Storage,
-        running_mean: &Storage, running_var: &Storage, n: usize, c: usize, eps: f32,
-        momentum: f32) -> Result<LayerNormOut> {
-        let (y, mean, rstd, var) = norm::batchnorm_train(&read(x)?, &read(gamma)?, &read(beta)?, n, c, eps);
-        let unbias = if n > 1 { n as f32 / (n as f32 - 1.0) } else { 1.0 };
+    fn batchnorm_train(
+        &self,
+        x: &Storage,
+        gamma: &Storage,
+        beta: &Storage,
+        running_mean: &Storage,
+        running_var: &Storage,
+        n: usize,
+        c: usize,
+        eps: f32,
+        momentum: f32,
+    ) -> Result<LayerNormOut> {
+        let (y, mean, rstd, var) =
+            norm::batchnorm_train(&read(x)?, &read(gamma)?, &read(beta)?, n, c, eps);
+        let unbias = if n > 1 {
+            n as f32 / (n as f32 - 1.0)
+        } else {
+            1.0
+        };
         let mut rm = write(running_mean)?;
         let mut rv = write(running_var)?;
         for j in 0..c {
             rm[j] = (1.0 - momentum) * rm[j] + momentum * mean[j];
             rv[j] = (1.0 - momentum) * rv[j] + momentum * var[j] * unbias;
         }
-        Ok(LayerNormOut { y: wrap(y), mean: wrap(mean), rstd: wrap(rstd) })
+        Ok(LayerNormOut {
+            y: wrap(y),
+            mean: wrap(mean),
+            rstd: wrap(rstd),
+        })
     }
-    fn batchnorm_eval(&self, x: &Storage, gamma: &Storage, beta: &Storage,
-        running_mean: &Storage, running_var: &Storage, n: usize, c: usize, eps: f32)
-        -> Result<Storage> {
+    fn batchnorm_eval(
+        &self,
+        x: &Storage,
+        gamma: &Storage,
+        beta: &Storage,
+        running_mean: &Storage,
+        running_var: &Storage,
+        n: usize,
+        c: usize,
+        eps: f32,
+    ) -> Result<Storage> {
         let (x, g, b) = (read(x)?, read(gamma)?, read(beta)?);
         let (rm, rv) = (read(running_mean)?, read(running_var)?);
         Ok(wrap(generate(n * c, |i| {
@@ -175,43 +263,97 @@ impl Backend for CpuBackend {
             (x[i] - rm[j]) / (rv[j] + eps).sqrt() * g[j] + b[j]
         })))
     }
-    fn batchnorm_backward(&self, x: &Storage, gamma: &Storage, mean: &Storage, rstd: &Storage,
-        dy: &Storage, n: usize, c: usize) -> Result<NormGrads> {
-        let (dx, dg, db) = norm::batchnorm_backward(&read(x)?, &read(gamma)?, &read(mean)?,
-            &read(rstd)?, &read(dy)?, n, c);
-        Ok(NormGrads { dx: wrap(dx), dgamma: wrap(dg), dbeta: wrap(db) })
+    fn batchnorm_backward(
+        &self,
+        x: &Storage,
+        gamma: &Storage,
+        mean: &Storage,
+        rstd: &Storage,
+        dy: &Storage,
+        n: usize,
+        c: usize,
+    ) -> Result<NormGrads> {
+        let (dx, dg, db) = norm::batchnorm_backward(
+            &read(x)?,
+            &read(gamma)?,
+            &read(mean)?,
+            &read(rstd)?,
+            &read(dy)?,
+            n,
+            c,
+        );
+        Ok(NormGrads {
+            dx: wrap(dx),
+            dgamma: wrap(dg),
+            dbeta: wrap(db),
+        })
     }
 
     fn dropout(&self, x: &Storage, p: f32, seed: u32) -> Result<Storage> {
         let x = read(x)?;
-        Ok(wrap(generate(x.len(), |i| x[i] * crate::rng::dropout_scale(seed, i as u32, p))))
+        Ok(wrap(generate(x.len(), |i| {
+            x[i] * crate::rng::dropout_scale(seed, i as u32, p)
+        })))
     }
 
-    fn attention(&self, q: &Storage, k: &Storage, v: &Storage, s: &AttnSpec)
-        -> Result<(Storage, Storage)> {
+    fn attention(
+        &self,
+        q: &Storage,
+        k: &Storage,
+        v: &Storage,
+        s: &AttnSpec,
+    ) -> Result<(Storage, Storage)> {
         let (o, lse) = attention::forward(&read(q)?, &read(k)?, &read(v)?, s);
         Ok((wrap(o), wrap(lse)))
     }
-    fn attention_backward(&self, q: &Storage, k: &Storage, v: &Storage, o: &Storage,
-        lse: &Storage, dout: &Storage, s: &AttnSpec) -> Result<(Storage, Storage, Storage)> {
-        let (dq, dk, dv) = attention::backward(&read(q)?, &read(k)?, &read(v)?, &read(o)?,
-            &read(lse)?, &read(dout)?, s);
+    fn attention_backward(
+        &self,
+        q: &Storage,
+        k: &Storage,
+        v: &Storage,
+        o: &Storage,
+        lse: &Storage,
+        dout: &Storage,
+        s: &AttnSpec,
+    ) -> Result<(Storage, Storage, Storage)> {
+        let (dq, dk, dv) = attention::backward(
+            &read(q)?,
+            &read(k)?,
+            &read(v)?,
+            &read(o)?,
+            &read(lse)?,
+            &read(dout)?,
+            s,
+        );
         Ok((wrap(dq), wrap(dk), wrap(dv)))
     }
 
     fn sumsq_into(&self, x: &Storage, out: &Storage, slot: usize) -> Result<()> {
-        let ss = read(x)?.iter().map(|&v| (v as f64) * (v as f64)).sum::<f64>();
+        let ss = read(x)?
+            .iter()
+            .map(|&v| (v as f64) * (v as f64))
+            .sum::<f64>();
         write(out)?[slot] = ss as f32;
         Ok(())
     }
 
-    fn adamw(&self, param: &Storage, grad: &Storage, m: &Storage, v: &Storage,
-        sumsq: &Storage, h: &AdamWStep) -> Result<()> {
+    fn adamw(
+        &self,
+        param: &Storage,
+        grad: &Storage,
+        m: &Storage,
+        v: &Storage,
+        sumsq: &Storage,
+        h: &AdamWStep,
+    ) -> Result<()> {
         let clip = clip_factor(read(sumsq)?[0], h.max_norm);
         let g = read(grad)?;
         let (mut p, mut m, mut v) = (write(param)?, write(m)?, write(v)?);
         let (bc1, bc2) = h.bias_corrections();
-        p.par_iter_mut().zip(m.par_iter_mut()).zip(v.par_iter_mut()).zip(g.par_iter())
+        p.par_iter_mut()
+            .zip(m.par_iter_mut())
+            .zip(v.par_iter_mut())
+            .zip(g.par_iter())
             .with_min_len(4096)
             .for_each(|(((p, m), v), &g)| {
                 let g = g * clip;

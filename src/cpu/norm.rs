@@ -4,93 +4,129 @@ use rayon::prelude::*;
 
 pub fn softmax(x: &[f32], rows: usize, cols: usize) -> Vec<f32> {
     let mut y = vec![0.0; rows * cols];
-    y.par_chunks_mut(cols.max(1)).enumerate().for_each(|(r, yr)| {
-        let xr = &x[r * cols..(r + 1) * cols];
-        let m = xr.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b));
-        let mut sum = 0.0;
-        for (o, &v) in yr.iter_mut().zip(xr) {
-            *o = (v - m).exp();
-            sum += *o;
-        }
-        yr.iter_mut().for_each(|o| *o /= sum);
-    });
+    y.par_chunks_mut(cols.max(1))
+        .enumerate()
+        .for_each(|(r, yr)| {
+            let xr = &x[r * cols..(r + 1) * cols];
+            let m = xr.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b));
+            let mut sum = 0.0;
+            for (o, &v) in yr.iter_mut().zip(xr) {
+                *o = (v - m).exp();
+                sum += *o;
+            }
+            yr.iter_mut().for_each(|o| *o /= sum);
+        });
     y
 }
 
 /// dx = y ∘ (dy − Σ dy∘y).
 pub fn softmax_backward(y: &[f32], dy: &[f32], rows: usize, cols: usize) -> Vec<f32> {
     let mut dx = vec![0.0; rows * cols];
-    dx.par_chunks_mut(cols.max(1)).enumerate().for_each(|(r, dxr)| {
-        let (yr, dyr) = (&y[r * cols..(r + 1) * cols], &dy[r * cols..(r + 1) * cols]);
-        let dot: f32 = yr.iter().zip(dyr).map(|(a, b)| a * b).sum();
-        for i in 0..cols {
-            dxr[i] = yr[i] * (dyr[i] - dot);
-        }
-    });
+    dx.par_chunks_mut(cols.max(1))
+        .enumerate()
+        .for_each(|(r, dxr)| {
+            let (yr, dyr) = (&y[r * cols..(r + 1) * cols], &dy[r * cols..(r + 1) * cols]);
+            let dot: f32 = yr.iter().zip(dyr).map(|(a, b)| a * b).sum();
+            for i in 0..cols {
+                dxr[i] = yr[i] * (dyr[i] - dot);
+            }
+        });
     dx
 }
 
 /// Returns (y, mean, rstd); biased variance as in `torch.nn.LayerNorm`.
-pub fn layernorm(x: &[f32], g: &[f32], b: &[f32], rows: usize, cols: usize, eps: f32)
-    -> (Vec<f32>, Vec<f32>, Vec<f32>) {
-    let stats: Vec<(f32, f32)> = (0..rows).into_par_iter().map(|r| {
-        let xr = &x[r * cols..(r + 1) * cols];
-        let mean = xr.iter().sum::<f32>() / cols as f32;
-        let var = xr.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / cols as f32;
-        (mean, 1.0 / (var + eps).sqrt())
-    }).collect();
+pub fn layernorm(
+    x: &[f32],
+    g: &[f32],
+    b: &[f32],
+    rows: usize,
+    cols: usize,
+    eps: f32,
+) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
+    let stats: Vec<(f32, f32)> = (0..rows)
+        .into_par_iter()
+        .map(|r| {
+            let xr = &x[r * cols..(r + 1) * cols];
+            let mean = xr.iter().sum::<f32>() / cols as f32;
+            let var = xr.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / cols as f32;
+            (mean, 1.0 / (var + eps).sqrt())
+        })
+        .collect();
     let mut y = vec![0.0; rows * cols];
-    y.par_chunks_mut(cols.max(1)).enumerate().for_each(|(r, yr)| {
-        let (mean, rstd) = stats[r];
-        for i in 0..cols {
-            yr[i] = (x[r * cols + i] - mean) * rstd * g[i] + b[i];
-        }
-    });
+    y.par_chunks_mut(cols.max(1))
+        .enumerate()
+        .for_each(|(r, yr)| {
+            let (mean, rstd) = stats[r];
+            for i in 0..cols {
+                yr[i] = (x[r * cols + i] - mean) * rstd * g[i] + b[i];
+            }
+        });
     let (mean, rstd) = stats.into_iter().unzip();
     (y, mean, rstd)
 }
 
 /// Per-row: dx = rstd·(dx̂ − mean(dx̂) − x̂·mean(dx̂∘x̂)), dx̂ = dy∘γ; dγ = Σ dy∘x̂, dβ = Σ dy.
-pub fn layernorm_backward(x: &[f32], g: &[f32], mean: &[f32], rstd: &[f32], dy: &[f32],
-    rows: usize, cols: usize) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
+pub fn layernorm_backward(
+    x: &[f32],
+    g: &[f32],
+    mean: &[f32],
+    rstd: &[f32],
+    dy: &[f32],
+    rows: usize,
+    cols: usize,
+) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
     let mut dx = vec![0.0; rows * cols];
-    dx.par_chunks_mut(cols.max(1)).enumerate().for_each(|(r, dxr)| {
-        let (m, s) = (mean[r], rstd[r]);
-        let (mut a, mut bsum) = (0.0f32, 0.0f32);
-        for i in 0..cols {
-            let xhat = (x[r * cols + i] - m) * s;
-            let dxhat = dy[r * cols + i] * g[i];
-            a += dxhat;
-            bsum += dxhat * xhat;
-        }
-        let (a, bsum) = (a / cols as f32, bsum / cols as f32);
-        for i in 0..cols {
-            let xhat = (x[r * cols + i] - m) * s;
-            dxr[i] = s * (dy[r * cols + i] * g[i] - a - xhat * bsum);
-        }
-    });
-    let (dg, db) = (0..rows).into_par_iter().fold(
-        || (vec![0.0f32; cols], vec![0.0f32; cols]),
-        |(mut dg, mut db), r| {
+    dx.par_chunks_mut(cols.max(1))
+        .enumerate()
+        .for_each(|(r, dxr)| {
+            let (m, s) = (mean[r], rstd[r]);
+            let (mut a, mut bsum) = (0.0f32, 0.0f32);
             for i in 0..cols {
-                let xhat = (x[r * cols + i] - mean[r]) * rstd[r];
-                dg[i] += dy[r * cols + i] * xhat;
-                db[i] += dy[r * cols + i];
+                let xhat = (x[r * cols + i] - m) * s;
+                let dxhat = dy[r * cols + i] * g[i];
+                a += dxhat;
+                bsum += dxhat * xhat;
             }
-            (dg, db)
-        },
-    ).reduce(|| (vec![0.0; cols], vec![0.0; cols]), |(mut a, mut b), (c, d)| {
-        a.iter_mut().zip(c).for_each(|(x, y)| *x += y);
-        b.iter_mut().zip(d).for_each(|(x, y)| *x += y);
-        (a, b)
-    });
+            let (a, bsum) = (a / cols as f32, bsum / cols as f32);
+            for i in 0..cols {
+                let xhat = (x[r * cols + i] - m) * s;
+                dxr[i] = s * (dy[r * cols + i] * g[i] - a - xhat * bsum);
+            }
+        });
+    let (dg, db) = (0..rows)
+        .into_par_iter()
+        .fold(
+            || (vec![0.0f32; cols], vec![0.0f32; cols]),
+            |(mut dg, mut db), r| {
+                for i in 0..cols {
+                    let xhat = (x[r * cols + i] - mean[r]) * rstd[r];
+                    dg[i] += dy[r * cols + i] * xhat;
+                    db[i] += dy[r * cols + i];
+                }
+                (dg, db)
+            },
+        )
+        .reduce(
+            || (vec![0.0; cols], vec![0.0; cols]),
+            |(mut a, mut b), (c, d)| {
+                a.iter_mut().zip(c).for_each(|(x, y)| *x += y);
+                b.iter_mut().zip(d).for_each(|(x, y)| *x += y);
+                (a, b)
+            },
+        );
     (dx, dg, db)
 }
 
 /// BatchNorm1d forward over `[n, c]` with batch statistics.
 /// Returns (y, mean, rstd, biased var).
-pub fn batchnorm_train(x: &[f32], g: &[f32], b: &[f32], n: usize, c: usize, eps: f32)
-    -> (Vec<f32>, Vec<f32>, Vec<f32>, Vec<f32>) {
+pub fn batchnorm_train(
+    x: &[f32],
+    g: &[f32],
+    b: &[f32],
+    n: usize,
+    c: usize,
+    eps: f32,
+) -> (Vec<f32>, Vec<f32>, Vec<f32>, Vec<f32>) {
     let mut mean = vec![0.0f32; c];
     let mut var = vec![0.0f32; c];
     for j in 0..c {
@@ -99,16 +135,25 @@ pub fn batchnorm_train(x: &[f32], g: &[f32], b: &[f32], n: usize, c: usize, eps:
         var[j] = (0..n).map(|i| (x[i * c + j] - m).powi(2)).sum::<f32>() / n as f32;
     }
     let rstd: Vec<f32> = var.iter().map(|v| 1.0 / (v + eps).sqrt()).collect();
-    let y = (0..n * c).map(|i| {
-        let j = i % c;
-        (x[i] - mean[j]) * rstd[j] * g[j] + b[j]
-    }).collect();
+    let y = (0..n * c)
+        .map(|i| {
+            let j = i % c;
+            (x[i] - mean[j]) * rstd[j] * g[j] + b[j]
+        })
+        .collect();
     (y, mean, rstd, var)
 }
 
 /// The LayerNorm backward formula with rows and columns swapped.
-pub fn batchnorm_backward(x: &[f32], g: &[f32], mean: &[f32], rstd: &[f32], dy: &[f32],
-    n: usize, c: usize) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
+pub fn batchnorm_backward(
+    x: &[f32],
+    g: &[f32],
+    mean: &[f32],
+    rstd: &[f32],
+    dy: &[f32],
+    n: usize,
+    c: usize,
+) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
     let mut dg = vec![0.0f32; c];
     let mut db = vec![0.0f32; c];
     for i in 0..n {
@@ -118,10 +163,12 @@ pub fn batchnorm_backward(x: &[f32], g: &[f32], mean: &[f32], rstd: &[f32], dy: 
             db[j] += dy[i * c + j];
         }
     }
-    let dx = (0..n * c).map(|i| {
-        let j = i % c;
-        let xhat = (x[i] - mean[j]) * rstd[j];
-        rstd[j] * g[j] * (dy[i] - db[j] / n as f32 - xhat * dg[j] / n as f32)
-    }).collect();
+    let dx = (0..n * c)
+        .map(|i| {
+            let j = i % c;
+            let xhat = (x[i] - mean[j]) * rstd[j];
+            rstd[j] * g[j] * (dy[i] - db[j] / n as f32 - xhat * dg[j] / n as f32)
+        })
+        .collect();
     (dx, dg, db)
 }

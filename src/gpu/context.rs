@@ -38,7 +38,7 @@ impl AdapterReport {
             ),
             max_invocations: l.max_compute_invocations_per_workgroup,
             shared_memory_bytes: l.max_compute_workgroup_storage_size,
-            max_storage_buffer_bytes: l.max_storage_buffer_binding_size as u64,
+            max_storage_buffer_bytes: l.max_storage_buffer_binding_size,
             subgroup_sizes: (info.subgroup_min_size, info.subgroup_max_size),
             shader_f16: f.contains(wgpu::Features::SHADER_F16),
             timestamps: f.contains(wgpu::Features::TIMESTAMP_QUERY),

@@ -61,7 +61,10 @@ fn ew(n: usize) -> [u32; 3] {
 /// Push a strided view as [offset, shape[6], strides[6]] (see `view_index` in WGSL).
 fn push_view(p: &mut Vec<u32>, v: &StridedView) -> Result<()> {
     if v.shape.len() > MAX_RANK {
-        return Err(Error::Invalid(format!("view of rank {} exceeds {MAX_RANK}", v.shape.len())));
+        return Err(Error::Invalid(format!(
+            "view of rank {} exceeds {MAX_RANK}",
+            v.shape.len()
+        )));
     }
     p.push(u(v.offset));
     for d in 0..MAX_RANK {
@@ -81,7 +84,10 @@ impl GpuBackend {
 
 impl Backend for GpuBackend {
     fn name(&self) -> String {
-        format!("{} ({}, {})", self.report.name, self.report.backend, self.report.driver_info)
+        format!(
+            "{} ({}, {})",
+            self.report.name, self.report.backend, self.report.driver_info
+        )
     }
     fn is_gpu(&self) -> bool {
         true
@@ -92,7 +98,11 @@ impl Backend for GpuBackend {
     fn download(&self, s: &Storage) -> Result<Vec<f32>> {
         match s {
             Storage::Gpu(b) => self.read(b),
-            Storage::Cpu(_) => Err(Error::DeviceMismatch { op: "download", a: "wgpu".into(), b: "cpu".into() }),
+            Storage::Cpu(_) => Err(Error::DeviceMismatch {
+                op: "download",
+                a: "wgpu".into(),
+                b: "cpu".into(),
+            }),
         }
     }
     fn fill(&self, n: usize, value: f32) -> Result<Storage> {
@@ -101,10 +111,18 @@ impl Backend for GpuBackend {
         Ok(y)
     }
 
-    fn matmul(&self, a: &Storage, b: &Storage, bias: Option<&Storage>, s: &MatmulSpec)
-        -> Result<Storage> {
+    fn matmul(
+        &self,
+        a: &Storage,
+        b: &Storage,
+        bias: Option<&Storage>,
+        s: &MatmulSpec,
+    ) -> Result<Storage> {
         if s.batch > 65_535 {
-            return Err(Error::Invalid(format!("matmul batch {} exceeds 65535", s.batch)));
+            return Err(Error::Invalid(format!(
+                "matmul batch {} exceeds 65535",
+                s.batch
+            )));
         }
         let c = self.alloc(s.batch * s.m * s.n);
         let dummy;
@@ -115,29 +133,58 @@ impl Backend for GpuBackend {
                 &dummy
             }
         };
-        let p = [u(s.m), u(s.n), u(s.k), s.trans_a as u32, s.trans_b as u32,
-            u(s.a_batch_stride), u(s.b_batch_stride), bias.is_some() as u32];
+        let p = [
+            u(s.m),
+            u(s.n),
+            u(s.k),
+            s.trans_a as u32,
+            s.trans_b as u32,
+            u(s.a_batch_stride),
+            u(s.b_batch_stride),
+            bias.is_some() as u32,
+        ];
         // Software Vulkan runs invocations as SIMD lanes of CPU threads: it gets the
         // barrier-free variant (see matmul.wgsl for both designs).
         let (kernel, groups) = if self.matmul == super::MatmulKernel::Lanes {
-            (&MATMUL_LANES, [u(s.n.div_ceil(32)), u(s.m.div_ceil(64)), u(s.batch)])
+            (
+                &MATMUL_LANES,
+                [u(s.n.div_ceil(32)), u(s.m.div_ceil(64)), u(s.batch)],
+            )
         } else {
-            (&MATMUL_TILED, [u(s.n.div_ceil(64)), u(s.m.div_ceil(64)), u(s.batch)])
+            (
+                &MATMUL_TILED,
+                [u(s.n.div_ceil(64)), u(s.m.div_ceil(64)), u(s.batch)],
+            )
         };
         self.dispatch(kernel, &p, &[a, b, bias_buf], &[&c], groups)?;
         Ok(c)
     }
 
-    fn binary(&self, op: BinaryOp, a: &Storage, av: &StridedView, b: &Storage, bv: &StridedView)
-        -> Result<Storage> {
+    fn binary(
+        &self,
+        op: BinaryOp,
+        a: &Storage,
+        av: &StridedView,
+        b: &Storage,
+        bv: &StridedView,
+    ) -> Result<Storage> {
         let n = av.numel();
         let y = self.alloc(n);
         let plain = |v: &StridedView| *v == StridedView::contiguous(&v.shape);
         let contiguous = plain(av) && plain(bv);
         if av.shape.len() > MAX_RANK {
-            return Err(Error::Invalid(format!("binary op of rank {} exceeds {MAX_RANK}", av.shape.len())));
+            return Err(Error::Invalid(format!(
+                "binary op of rank {} exceeds {MAX_RANK}",
+                av.shape.len()
+            )));
         }
-        let mut p = vec![u(n), binary_code(op), u(av.shape.len()), u(av.offset), u(bv.offset)];
+        let mut p = vec![
+            u(n),
+            binary_code(op),
+            u(av.shape.len()),
+            u(av.offset),
+            u(bv.offset),
+        ];
         let (av, bv) = (av.clone(), bv.clone());
         for d in 0..MAX_RANK {
             p.push(av.shape.get(d).map_or(1, |&e| u(e)));
@@ -189,9 +236,21 @@ impl Backend for GpuBackend {
     fn reduce_sum(&self, x: &Storage, outer: usize, n: usize, inner: usize) -> Result<Storage> {
         let y = self.alloc(outer * inner);
         if inner == 1 {
-            self.dispatch(&REDUCE_ROWS, &[u(outer), u(n)], &[x], &[&y], groups_for(outer))?;
+            self.dispatch(
+                &REDUCE_ROWS,
+                &[u(outer), u(n)],
+                &[x],
+                &[&y],
+                groups_for(outer),
+            )?;
         } else {
-            self.dispatch(&REDUCE_COLS, &[u(outer), u(n), u(inner)], &[x], &[&y], ew(outer * inner))?;
+            self.dispatch(
+                &REDUCE_COLS,
+                &[u(outer), u(n), u(inner)],
+                &[x],
+                &[&y],
+                ew(outer * inner),
+            )?;
         }
         Ok(y)
     }
@@ -201,55 +260,150 @@ impl Backend for GpuBackend {
         self.dispatch(&SOFTMAX, &[u(rows), u(cols)], &[x], &[&y], groups_for(rows))?;
         Ok(y)
     }
-    fn softmax_backward(&self, y: &Storage, dy: &Storage, rows: usize, cols: usize)
-        -> Result<Storage> {
+    fn softmax_backward(
+        &self,
+        y: &Storage,
+        dy: &Storage,
+        rows: usize,
+        cols: usize,
+    ) -> Result<Storage> {
         let dx = self.alloc(rows * cols);
-        self.dispatch(&SOFTMAX_BACKWARD, &[u(rows), u(cols)], &[y, dy], &[&dx], groups_for(rows))?;
+        self.dispatch(
+            &SOFTMAX_BACKWARD,
+            &[u(rows), u(cols)],
+            &[y, dy],
+            &[&dx],
+            groups_for(rows),
+        )?;
         Ok(dx)
     }
 
-    fn layernorm(&self, x: &Storage, gamma: &Storage, beta: &Storage, rows: usize, cols: usize,
-        eps: f32) -> Result<LayerNormOut> {
+    fn layernorm(
+        &self,
+        x: &Storage,
+        gamma: &Storage,
+        beta: &Storage,
+        rows: usize,
+        cols: usize,
+        eps: f32,
+    ) -> Result<LayerNormOut> {
         let (y, mean, rstd) = (self.alloc(rows * cols), self.alloc(rows), self.alloc(rows));
-        self.dispatch(&LAYERNORM, &[u(rows), u(cols), f(eps)], &[x, gamma, beta],
-            &[&y, &mean, &rstd], groups_for(rows))?;
+        self.dispatch(
+            &LAYERNORM,
+            &[u(rows), u(cols), f(eps)],
+            &[x, gamma, beta],
+            &[&y, &mean, &rstd],
+            groups_for(rows),
+        )?;
         Ok(LayerNormOut { y, mean, rstd })
     }
-    fn layernorm_backward(&self, x: &Storage, gamma: &Storage, mean: &Storage, rstd: &Storage,
-        dy: &Storage, rows: usize, cols: usize) -> Result<NormGrads> {
+    fn layernorm_backward(
+        &self,
+        x: &Storage,
+        gamma: &Storage,
+        mean: &Storage,
+        rstd: &Storage,
+        dy: &Storage,
+        rows: usize,
+        cols: usize,
+    ) -> Result<NormGrads> {
         let (dx, dgamma, dbeta) = (self.alloc(rows * cols), self.alloc(cols), self.alloc(cols));
         let ins = [x, gamma, mean, rstd, dy];
         let outs = [&dx, &dgamma, &dbeta];
-        self.dispatch(&LAYERNORM_BACKWARD_DX, &[u(rows), u(cols)], &ins, &outs, groups_for(rows))?;
-        self.dispatch(&LAYERNORM_BACKWARD_PARAMS, &[u(rows), u(cols)], &ins, &outs, ew(cols))?;
+        self.dispatch(
+            &LAYERNORM_BACKWARD_DX,
+            &[u(rows), u(cols)],
+            &ins,
+            &outs,
+            groups_for(rows),
+        )?;
+        self.dispatch(
+            &LAYERNORM_BACKWARD_PARAMS,
+            &[u(rows), u(cols)],
+            &ins,
+            &outs,
+            ew(cols),
+        )?;
         Ok(NormGrads { dx, dgamma, dbeta })
     }
 
-    fn batchnorm_train(&self, x: &Storage, gamma: &Storage, beta: &Storage,
-        running_mean: &Storage, running_var: &Storage, n: usize, c: usize, eps: f32,
-        momentum: f32) -> Result<LayerNormOut> {
+    fn batchnorm_train(
+        &self,
+        x: &Storage,
+        gamma: &Storage,
+        beta: &Storage,
+        running_mean: &Storage,
+        running_var: &Storage,
+        n: usize,
+        c: usize,
+        eps: f32,
+        momentum: f32,
+    ) -> Result<LayerNormOut> {
         let (y, mean, rstd) = (self.alloc(n * c), self.alloc(c), self.alloc(c));
-        self.dispatch(&BATCHNORM_STATS, &[u(n), u(c), f(eps), f(momentum)], &[x],
-            &[&mean, &rstd, running_mean, running_var], ew(c))?;
-        self.dispatch(&BATCHNORM_APPLY, &[u(n), u(c), f(eps), 0], &[x, gamma, beta, &mean, &rstd],
-            &[&y], ew(n * c))?;
+        self.dispatch(
+            &BATCHNORM_STATS,
+            &[u(n), u(c), f(eps), f(momentum)],
+            &[x],
+            &[&mean, &rstd, running_mean, running_var],
+            ew(c),
+        )?;
+        self.dispatch(
+            &BATCHNORM_APPLY,
+            &[u(n), u(c), f(eps), 0],
+            &[x, gamma, beta, &mean, &rstd],
+            &[&y],
+            ew(n * c),
+        )?;
         Ok(LayerNormOut { y, mean, rstd })
     }
-    fn batchnorm_eval(&self, x: &Storage, gamma: &Storage, beta: &Storage,
-        running_mean: &Storage, running_var: &Storage, n: usize, c: usize, eps: f32)
-        -> Result<Storage> {
+    fn batchnorm_eval(
+        &self,
+        x: &Storage,
+        gamma: &Storage,
+        beta: &Storage,
+        running_mean: &Storage,
+        running_var: &Storage,
+        n: usize,
+        c: usize,
+        eps: f32,
+    ) -> Result<Storage> {
         let y = self.alloc(n * c);
-        self.dispatch(&BATCHNORM_APPLY, &[u(n), u(c), f(eps), 1],
-            &[x, gamma, beta, running_mean, running_var], &[&y], ew(n * c))?;
+        self.dispatch(
+            &BATCHNORM_APPLY,
+            &[u(n), u(c), f(eps), 1],
+            &[x, gamma, beta, running_mean, running_var],
+            &[&y],
+            ew(n * c),
+        )?;
         Ok(y)
     }
-    fn batchnorm_backward(&self, x: &Storage, gamma: &Storage, mean: &Storage, rstd: &Storage,
-        dy: &Storage, n: usize, c: usize) -> Result<NormGrads> {
+    fn batchnorm_backward(
+        &self,
+        x: &Storage,
+        gamma: &Storage,
+        mean: &Storage,
+        rstd: &Storage,
+        dy: &Storage,
+        n: usize,
+        c: usize,
+    ) -> Result<NormGrads> {
         let (dx, dgamma, dbeta) = (self.alloc(n * c), self.alloc(c), self.alloc(c));
         let ins = [x, gamma, mean, rstd, dy];
         let outs = [&dx, &dgamma, &dbeta];
-        self.dispatch(&BATCHNORM_BACKWARD_PARAMS, &[u(n), u(c)], &ins, &outs, ew(c))?;
-        self.dispatch(&BATCHNORM_BACKWARD_DX, &[u(n), u(c)], &ins, &outs, ew(n * c))?;
+        self.dispatch(
+            &BATCHNORM_BACKWARD_PARAMS,
+            &[u(n), u(c)],
+            &ins,
+            &outs,
+            ew(c),
+        )?;
+        self.dispatch(
+            &BATCHNORM_BACKWARD_DX,
+            &[u(n), u(c)],
+            &ins,
+            &outs,
+            ew(n * c),
+        )?;
         Ok(NormGrads { dx, dgamma, dbeta })
     }
 
@@ -260,17 +414,36 @@ impl Backend for GpuBackend {
         Ok(y)
     }
 
-    fn attention(&self, q: &Storage, k: &Storage, v: &Storage, s: &AttnSpec)
-        -> Result<(Storage, Storage)> {
+    fn attention(
+        &self,
+        q: &Storage,
+        k: &Storage,
+        v: &Storage,
+        s: &AttnSpec,
+    ) -> Result<(Storage, Storage)> {
         check_dh(s)?;
         let o = self.alloc(s.batch * s.lq * s.heads * s.dh);
         let lse = self.alloc(s.batch * s.heads * s.lq);
         let rows = s.batch * s.heads * s.lq;
-        self.dispatch(&ATTENTION, &attn_params(s), &[q, k, v], &[&o, &lse], groups_for(rows.div_ceil(64)))?;
+        self.dispatch(
+            &ATTENTION,
+            &attn_params(s),
+            &[q, k, v],
+            &[&o, &lse],
+            groups_for(rows.div_ceil(64)),
+        )?;
         Ok((o, lse))
     }
-    fn attention_backward(&self, q: &Storage, k: &Storage, v: &Storage, o: &Storage,
-        lse: &Storage, dout: &Storage, s: &AttnSpec) -> Result<(Storage, Storage, Storage)> {
+    fn attention_backward(
+        &self,
+        q: &Storage,
+        k: &Storage,
+        v: &Storage,
+        o: &Storage,
+        lse: &Storage,
+        dout: &Storage,
+        s: &AttnSpec,
+    ) -> Result<(Storage, Storage, Storage)> {
         check_dh(s)?;
         let dq = self.alloc(q.len());
         let dk = self.alloc(k.len());
@@ -280,8 +453,20 @@ impl Backend for GpuBackend {
         let outs = [&dq, &dk, &dv];
         let qrows = s.batch * s.heads * s.lq;
         let krows = s.batch * s.heads * s.lk;
-        self.dispatch(&ATTENTION_BACKWARD_DQ, &p, &ins, &outs, groups_for(qrows.div_ceil(64)))?;
-        self.dispatch(&ATTENTION_BACKWARD_DKDV, &p, &ins, &outs, groups_for(krows.div_ceil(64)))?;
+        self.dispatch(
+            &ATTENTION_BACKWARD_DQ,
+            &p,
+            &ins,
+            &outs,
+            groups_for(qrows.div_ceil(64)),
+        )?;
+        self.dispatch(
+            &ATTENTION_BACKWARD_DKDV,
+            &p,
+            &ins,
+            &outs,
+            groups_for(krows.div_ceil(64)),
+        )?;
         Ok((dq, dk, dv))
     }
 
@@ -289,12 +474,28 @@ impl Backend for GpuBackend {
         self.dispatch(&SUMSQ_INTO, &[u(x.len()), u(slot)], &[x], &[out], [1, 1, 1])
     }
 
-    fn adamw(&self, param: &Storage, grad: &Storage, m: &Storage, v: &Storage,
-        sumsq: &Storage, h: &AdamWStep) -> Result<()> {
+    fn adamw(
+        &self,
+        param: &Storage,
+        grad: &Storage,
+        m: &Storage,
+        v: &Storage,
+        sumsq: &Storage,
+        h: &AdamWStep,
+    ) -> Result<()> {
         let n = param.len();
         let (bc1, bc2) = h.bias_corrections();
-        let p = [u(n), f(h.lr), f(h.beta1), f(h.beta2), f(h.eps), f(h.weight_decay), f(bc1),
-            f(bc2), f(h.max_norm)];
+        let p = [
+            u(n),
+            f(h.lr),
+            f(h.beta1),
+            f(h.beta2),
+            f(h.eps),
+            f(h.weight_decay),
+            f(bc1),
+            f(bc2),
+            f(h.max_norm),
+        ];
         self.dispatch(&ADAMW, &p, &[grad, sumsq], &[param, m, v], ew(n))
     }
 
@@ -313,12 +514,24 @@ impl Backend for GpuBackend {
 /// The attention kernels keep dh-long accumulators in registers (MAX_DH in WGSL).
 fn check_dh(s: &AttnSpec) -> Result<()> {
     if s.dh > 128 {
-        return Err(Error::Invalid(format!("attention head dim {} exceeds 128", s.dh)));
+        return Err(Error::Invalid(format!(
+            "attention head dim {} exceeds 128",
+            s.dh
+        )));
     }
     Ok(())
 }
 
 fn attn_params(s: &AttnSpec) -> [u32; 9] {
-    [u(s.batch), u(s.heads), u(s.lq), u(s.lk), u(s.dh), s.causal as u32, f(s.dropout), s.seed,
-        f(s.scale())]
+    [
+        u(s.batch),
+        u(s.heads),
+        u(s.lq),
+        u(s.lk),
+        u(s.dh),
+        s.causal as u32,
+        f(s.dropout),
+        s.seed,
+        f(s.scale()),
+    ]
 }

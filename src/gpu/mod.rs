@@ -137,7 +137,8 @@ impl GpuBackend {
         device.set_device_lost_callback(move |reason, msg| {
             lock(&sink).push(format!("device lost ({reason:?}): {msg}"));
         });
-        let param_align = (device.limits().min_uniform_buffer_offset_alignment as u64).max(PARAM_BYTES);
+        let param_align =
+            (device.limits().min_uniform_buffer_offset_alignment as u64).max(PARAM_BYTES);
         Ok(Self {
             matmul: MatmulKernel::choose(report.is_software),
             report,
@@ -159,7 +160,10 @@ impl GpuBackend {
         }
         let message = errs.join("; ");
         errs.clear();
-        Err(Error::Gpu { context: context.to_string(), message })
+        Err(Error::Gpu {
+            context: context.to_string(),
+            message,
+        })
     }
 
     fn pipe(&self, k: &Kernel) -> Result<Arc<Pipe>> {
@@ -172,10 +176,11 @@ impl GpuBackend {
                 .entry(k.file)
                 .or_insert_with(|| {
                     let src = format!("{}\n{}", include_str!("../../shaders/common.wgsl"), k.src);
-                    self.device.create_shader_module(wgpu::ShaderModuleDescriptor {
-                        label: Some(k.file),
-                        source: wgpu::ShaderSource::Wgsl(src.into()),
-                    })
+                    self.device
+                        .create_shader_module(wgpu::ShaderModuleDescriptor {
+                            label: Some(k.file),
+                            source: wgpu::ShaderSource::Wgsl(src.into()),
+                        })
                 })
                 .clone()
         };
@@ -194,30 +199,38 @@ impl GpuBackend {
                 binding,
                 visibility: wgpu::ShaderStages::COMPUTE,
                 ty: wgpu::BindingType::Buffer {
-                    ty: wgpu::BufferBindingType::Storage { read_only: a == Access::Read },
+                    ty: wgpu::BufferBindingType::Storage {
+                        read_only: a == Access::Read,
+                    },
                     has_dynamic_offset: false,
                     min_binding_size: None,
                 },
                 count: None,
             });
         }
-        let layout = self.device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-            label: Some(k.entry),
-            entries: &entries,
-        });
-        let pl = self.device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-            label: Some(k.entry),
-            bind_group_layouts: &[Some(&layout)],
-            immediate_size: 0,
-        });
-        let pipeline = self.device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-            label: Some(k.entry),
-            layout: Some(&pl),
-            module: &module,
-            entry_point: Some(k.entry),
-            compilation_options: Default::default(),
-            cache: None,
-        });
+        let layout = self
+            .device
+            .create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+                label: Some(k.entry),
+                entries: &entries,
+            });
+        let pl = self
+            .device
+            .create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+                label: Some(k.entry),
+                bind_group_layouts: &[Some(&layout)],
+                immediate_size: 0,
+            });
+        let pipeline = self
+            .device
+            .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+                label: Some(k.entry),
+                layout: Some(&pl),
+                module: &module,
+                entry_point: Some(k.entry),
+                compilation_options: Default::default(),
+                cache: None,
+            });
         self.check(&format!("compiling {}::{}", k.file, k.entry))?;
         let p = Arc::new(Pipe { pipeline, layout });
         lock(&self.pipes).insert((k.file, k.entry), p.clone());
@@ -240,7 +253,11 @@ impl GpuBackend {
                 mapped_at_creation: false,
             })
         });
-        Storage::Gpu(Arc::new(GpuBuffer { buf: Some(buf), len, pool: self.pool.clone() }))
+        Storage::Gpu(Arc::new(GpuBuffer {
+            buf: Some(buf),
+            len,
+            pool: self.pool.clone(),
+        }))
     }
 
     pub(crate) fn upload_words(&self, data: &[u8], len: usize) -> Storage {
@@ -255,8 +272,14 @@ impl GpuBackend {
     }
 
     /// Record one dispatch. `bufs` bind to bindings 1.. in the kernel's order.
-    pub(crate) fn dispatch(&self, k: &Kernel, params: &[u32], inputs: &[&Storage],
-        outputs: &[&Storage], groups: [u32; 3]) -> Result<()> {
+    pub(crate) fn dispatch(
+        &self,
+        k: &Kernel,
+        params: &[u32],
+        inputs: &[&Storage],
+        outputs: &[&Storage],
+        groups: [u32; 3],
+    ) -> Result<()> {
         debug_assert_eq!(inputs.len(), k.inputs as usize, "{}: inputs", k.entry);
         debug_assert_eq!(outputs.len(), k.outputs as usize, "{}: outputs", k.entry);
         let bufs: Vec<&Storage> = inputs.iter().chain(outputs).copied().collect();
@@ -269,7 +292,11 @@ impl GpuBackend {
             match b {
                 Storage::Gpu(g) => raw.push(g.clone()),
                 Storage::Cpu(_) => {
-                    return Err(Error::DeviceMismatch { op: k.entry, a: "wgpu".into(), b: "cpu".into() })
+                    return Err(Error::DeviceMismatch {
+                        op: k.entry,
+                        a: "wgpu".into(),
+                        b: "cpu".into(),
+                    })
                 }
             }
         }
@@ -282,7 +309,10 @@ impl GpuBackend {
                 usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
                 mapped_at_creation: false,
             });
-            rec.chunks.push(ArenaChunk { buf, bytes: Vec::new() });
+            rec.chunks.push(ArenaChunk {
+                buf,
+                bytes: Vec::new(),
+            });
         }
         let ci = rec.chunk;
         let offset = rec.chunks[ci].bytes.len() as u64;
@@ -303,7 +333,10 @@ impl GpuBackend {
             }),
         }];
         for ((binding, _), g) in k.bindings().zip(&raw) {
-            entries.push(wgpu::BindGroupEntry { binding, resource: g.raw().as_entire_binding() });
+            entries.push(wgpu::BindGroupEntry {
+                binding,
+                resource: g.raw().as_entire_binding(),
+            });
         }
         let bg = self.device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: None,
@@ -327,7 +360,10 @@ impl GpuBackend {
     }
 
     /// Submit everything recorded so far as one command buffer.
-    pub(crate) fn submit(&self, extra: impl FnOnce(&mut wgpu::CommandEncoder)) -> Result<wgpu::SubmissionIndex> {
+    pub(crate) fn submit(
+        &self,
+        extra: impl FnOnce(&mut wgpu::CommandEncoder),
+    ) -> Result<wgpu::SubmissionIndex> {
         let mut rec = lock(&self.rec);
         rec.pass = None; // ends the compute pass
         let mut enc = rec
@@ -344,7 +380,9 @@ impl GpuBackend {
         rec.chunk = 0;
         let idx = self.queue.submit([enc.finish()]);
         rec.counters.submits += 1;
-        self.pool.epoch.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        self.pool
+            .epoch
+            .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         drop(rec);
         self.check("submitting recorded kernels")?;
         Ok(idx)
@@ -367,8 +405,18 @@ impl GpuBackend {
         self.wait(idx)?;
         match rx.recv_timeout(WAIT_LIMIT) {
             Ok(Ok(())) => {}
-            Ok(Err(e)) => return Err(Error::Gpu { context: "mapping a read-back buffer".into(), message: e.to_string() }),
-            Err(_) => return Err(Error::Gpu { context: "mapping a read-back buffer".into(), message: "timed out".into() }),
+            Ok(Err(e)) => {
+                return Err(Error::Gpu {
+                    context: "mapping a read-back buffer".into(),
+                    message: e.to_string(),
+                })
+            }
+            Err(_) => {
+                return Err(Error::Gpu {
+                    context: "mapping a read-back buffer".into(),
+                    message: "timed out".into(),
+                })
+            }
         }
         let out: Vec<f32> = {
             let view = slice.get_mapped_range().map_err(|e| Error::Gpu {
@@ -386,8 +434,14 @@ impl GpuBackend {
     /// Block until submission `idx` has finished; a hung device becomes an error.
     pub(crate) fn wait(&self, idx: wgpu::SubmissionIndex) -> Result<()> {
         self.device
-            .poll(wgpu::PollType::Wait { submission_index: Some(idx), timeout: Some(WAIT_LIMIT) })
-            .map_err(|e| Error::Gpu { context: "waiting for the GPU".into(), message: e.to_string() })?;
+            .poll(wgpu::PollType::Wait {
+                submission_index: Some(idx),
+                timeout: Some(WAIT_LIMIT),
+            })
+            .map_err(|e| Error::Gpu {
+                context: "waiting for the GPU".into(),
+                message: e.to_string(),
+            })?;
         self.check("waiting for the GPU")
     }
 

@@ -18,7 +18,11 @@ pub(crate) const USAGE: wgpu::BufferUsages = wgpu::BufferUsages::STORAGE
 pub(crate) fn size_class(bytes: u64) -> u64 {
     let b = bytes.max(256);
     let p = b.next_power_of_two();
-    if b <= p / 4 * 3 { p / 4 * 3 } else { p }
+    if b <= p / 4 * 3 {
+        p / 4 * 3
+    } else {
+        p
+    }
 }
 
 #[derive(Default)]

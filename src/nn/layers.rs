@@ -19,10 +19,20 @@ pub struct Linear {
 
 impl Linear {
     /// `torch.nn.Linear` init: U(±1/√in) for weight and bias.
-    pub fn new(inp: usize, out: usize, bias: bool, rng: &mut SplitMix64, dev: &Device) -> Result<Self> {
+    pub fn new(
+        inp: usize,
+        out: usize,
+        bias: bool,
+        rng: &mut SplitMix64,
+        dev: &Device,
+    ) -> Result<Self> {
         let bound = 1.0 / (inp as f32).sqrt();
         let w = param(Tensor::uniform(&[out, inp], bound, rng, dev)?);
-        let b = if bias { Some(param(Tensor::uniform(&[out], bound, rng, dev)?)) } else { None };
+        let b = if bias {
+            Some(param(Tensor::uniform(&[out], bound, rng, dev)?))
+        } else {
+            None
+        };
         Ok(Self { w, b })
     }
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
@@ -32,7 +42,9 @@ impl Linear {
 
 impl Module for Linear {
     fn params(&self) -> Vec<Tensor> {
-        std::iter::once(self.w.clone()).chain(self.b.clone()).collect()
+        std::iter::once(self.w.clone())
+            .chain(self.b.clone())
+            .collect()
     }
 }
 
@@ -83,8 +95,15 @@ impl BatchNorm1d {
         })
     }
     pub fn forward(&self, x: &Tensor, training: bool) -> Result<Tensor> {
-        x.batchnorm1d(&self.gamma, &self.beta, &self.running_mean, &self.running_var, training,
-            self.eps, self.momentum)
+        x.batchnorm1d(
+            &self.gamma,
+            &self.beta,
+            &self.running_mean,
+            &self.running_var,
+            training,
+            self.eps,
+            self.momentum,
+        )
     }
 }
 
@@ -106,7 +125,13 @@ pub struct MultiHeadAttention {
 }
 
 impl MultiHeadAttention {
-    pub fn new(d: usize, heads: usize, dropout: f32, rng: &mut SplitMix64, dev: &Device) -> Result<Self> {
+    pub fn new(
+        d: usize,
+        heads: usize,
+        dropout: f32,
+        rng: &mut SplitMix64,
+        dev: &Device,
+    ) -> Result<Self> {
         Ok(Self {
             q: Linear::new(d, d, true, rng, dev)?,
             k: Linear::new(d, d, true, rng, dev)?,
@@ -118,17 +143,33 @@ impl MultiHeadAttention {
     }
 
     /// `seed` drives the attention-weight dropout mask (ignored when not training).
-    pub fn forward(&self, xq: &Tensor, xkv: &Tensor, causal: bool, training: bool, seed: u32)
-        -> Result<Tensor> {
+    pub fn forward(
+        &self,
+        xq: &Tensor,
+        xkv: &Tensor,
+        causal: bool,
+        training: bool,
+        seed: u32,
+    ) -> Result<Tensor> {
         let p = if training { self.dropout } else { 0.0 };
-        let a = Tensor::attention(&self.q.forward(xq)?, &self.k.forward(xkv)?, &self.v.forward(xkv)?,
-            self.heads, causal, p, seed)?;
+        let a = Tensor::attention(
+            &self.q.forward(xq)?,
+            &self.k.forward(xkv)?,
+            &self.v.forward(xkv)?,
+            self.heads,
+            causal,
+            p,
+            seed,
+        )?;
         self.o.forward(&a)
     }
 }
 
 impl Module for MultiHeadAttention {
     fn params(&self) -> Vec<Tensor> {
-        [&self.q, &self.k, &self.v, &self.o].iter().flat_map(|l| l.params()).collect()
+        [&self.q, &self.k, &self.v, &self.o]
+            .iter()
+            .flat_map(|l| l.params())
+            .collect()
     }
 }

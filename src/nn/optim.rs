@@ -24,17 +24,32 @@ impl AdamW {
     pub fn new(params: Vec<Tensor>, lr: f32, weight_decay: f32) -> Result<Self> {
         let moments = params
             .iter()
-            .map(|p| Ok((Tensor::zeros(p.shape(), p.device())?, Tensor::zeros(p.shape(), p.device())?)))
+            .map(|p| {
+                Ok((
+                    Tensor::zeros(p.shape(), p.device())?,
+                    Tensor::zeros(p.shape(), p.device())?,
+                ))
+            })
             .collect::<Result<_>>()?;
         Ok(Self {
-            lr, beta1: 0.9, beta2: 0.999, eps: 1e-8, weight_decay, max_norm: 0.0, t: 0,
-            params, moments, last_sumsq: None,
+            lr,
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-8,
+            weight_decay,
+            max_norm: 0.0,
+            t: 0,
+            params,
+            moments,
+            last_sumsq: None,
         })
     }
 
     /// One update of every parameter that has a gradient and is not frozen.
     pub fn step(&mut self) -> Result<()> {
-        let Some(first) = self.params.first() else { return Ok(()) };
+        let Some(first) = self.params.first() else {
+            return Ok(());
+        };
         let dev = first.device().clone();
         self.t += 1;
         no_grad(|| {
@@ -46,12 +61,18 @@ impl AdamW {
             }
             let sumsq = slots.sum_all()?;
             let h = AdamWStep {
-                lr: self.lr, beta1: self.beta1, beta2: self.beta2, eps: self.eps,
-                weight_decay: self.weight_decay, t: self.t, max_norm: self.max_norm,
+                lr: self.lr,
+                beta1: self.beta1,
+                beta2: self.beta2,
+                eps: self.eps,
+                weight_decay: self.weight_decay,
+                t: self.t,
+                max_norm: self.max_norm,
             };
             for (p, (m, v)) in self.params.iter().zip(&self.moments) {
                 if let (true, Some(g)) = (p.requires_grad(), p.grad()) {
-                    dev.0.adamw(p.data(), g.data(), m.data(), v.data(), sumsq.data(), &h)?;
+                    dev.0
+                        .adamw(p.data(), g.data(), m.data(), v.data(), sumsq.data(), &h)?;
                 }
             }
             self.last_sumsq = Some(sumsq);
@@ -67,7 +88,10 @@ impl AdamW {
 
     /// The global gradient norm before clipping, of the last step (a read-back).
     pub fn last_grad_norm(&self) -> Result<Option<f32>> {
-        self.last_sumsq.as_ref().map(|s| s.item().map(f32::sqrt)).transpose()
+        self.last_sumsq
+            .as_ref()
+            .map(|s| s.item().map(f32::sqrt))
+            .transpose()
     }
 
     pub fn params(&self) -> &[Tensor] {

@@ -77,12 +77,8 @@ const SIZES: [(usize, usize, usize); 7] = [
 
 #[test]
 fn matmul_all_layouts() {
-    use zlik::gpu::MatmulKernel;
     // Both WGSL designs, whichever the adapter would pick by default.
-    let devs: Vec<Device> = [MatmulKernel::Tiled, MatmulKernel::Lanes]
-        .into_iter()
-        .filter_map(gpu_with)
-        .collect();
+    let devs = both_shapes();
     for gpu in &devs {
         for &(m, n, k) in &SIZES {
             for (ta, tb) in [(false, false), (true, false), (false, true), (true, true)] {
@@ -250,29 +246,44 @@ fn reductions() {
     );
 }
 
+/// Both kernel shapes (workgroup-per-row for GPUs, lane-per-row for lavapipe).
+fn both_shapes() -> Vec<Device> {
+    use zlik::gpu::MatmulKernel;
+    [MatmulKernel::Tiled, MatmulKernel::Lanes]
+        .into_iter()
+        .filter_map(gpu_with)
+        .collect()
+}
+
 #[test]
 fn softmax_rows() {
-    for shape in [vec![7, 33], vec![1, 1], vec![3, 257], vec![5, 1000]] {
-        check(
-            &format!("softmax {shape:?}"),
-            &[inp(&shape, 15)],
-            &|t| t[0].softmax(),
-            1e-6,
-            1e-4,
-        );
+    for gpu in &both_shapes() {
+        for shape in [vec![7, 33], vec![1, 1], vec![3, 257], vec![5, 1000]] {
+            check_on(
+                gpu,
+                &format!("softmax {shape:?}"),
+                &[inp(&shape, 15)],
+                &|t| t[0].softmax(),
+                1e-6,
+                1e-4,
+            );
+        }
     }
 }
 
 #[test]
 fn layernorm_rows() {
-    for (r, c) in [(7, 33), (257, 256), (1, 7), (33, 1000)] {
-        check(
-            &format!("layernorm {r}x{c}"),
-            &[inp(&[r, c], 16), inp(&[c], 17), inp(&[c], 18)],
-            &|t| t[0].layernorm(&t[1], &t[2], 1e-5),
-            1e-4,
-            1e-4,
-        );
+    for gpu in &both_shapes() {
+        for (r, c) in [(7, 33), (257, 256), (1, 7), (33, 1000)] {
+            check_on(
+                gpu,
+                &format!("layernorm {r}x{c}"),
+                &[inp(&[r, c], 16), inp(&[c], 17), inp(&[c], 18)],
+                &|t| t[0].layernorm(&t[1], &t[2], 1e-5),
+                1e-4,
+                1e-4,
+            );
+        }
     }
 }
 

@@ -180,3 +180,77 @@ fn batchnorm_backward_dx(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_wor
     let xhat = (I1[i] - I3[j]) * I4[j];
     O1[i] = I4[j] * I2[j] * (I5[i] - O3[j] / f32(n) - xhat * O2[j] / f32(n));
 }
+
+// *_lanes variants (software Vulkan): one invocation per row, no workgroup memory or
+// barriers; rows are d_model long, so a serial loop over a row is cheap on a CPU core.
+
+// layernorm_forward_lanes: as layernorm_forward.
+@compute @workgroup_size(64)
+fn layernorm_forward_lanes(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                           @builtin(local_invocation_index) lid: u32) {
+    let row = linear_group(wid, nwg) * 64u + lid;
+    if (row >= pu(0u)) { return; }
+    let c = pu(1u);
+    let base = row * c;
+    var s = 0.0;
+    for (var j = 0u; j < c; j++) { s += I1[base + j]; }
+    let mean = s / f32(c);
+    var v = 0.0;
+    for (var j = 0u; j < c; j++) { let d = I1[base + j] - mean; v += d * d; }
+    let rstd = inverseSqrt(v / f32(c) + pf(2u));
+    for (var j = 0u; j < c; j++) { O1[base + j] = (I1[base + j] - mean) * rstd * I2[j] + I3[j]; }
+    O2[row] = mean;
+    O3[row] = rstd;
+}
+
+// layernorm_backward_dx_lanes: as layernorm_backward_dx.
+@compute @workgroup_size(64)
+fn layernorm_backward_dx_lanes(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                               @builtin(local_invocation_index) lid: u32) {
+    let row = linear_group(wid, nwg) * 64u + lid;
+    if (row >= pu(0u)) { return; }
+    let c = pu(1u);
+    let base = row * c;
+    let m = I3[row];
+    let r = I4[row];
+    var a = 0.0;
+    var b = 0.0;
+    for (var j = 0u; j < c; j++) {
+        let dxhat = I5[base + j] * I2[j];
+        a += dxhat;
+        b += dxhat * (I1[base + j] - m) * r;
+    }
+    a = a / f32(c);
+    b = b / f32(c);
+    for (var j = 0u; j < c; j++) {
+        O1[base + j] = r * (I5[base + j] * I2[j] - a - (I1[base + j] - m) * r * b);
+    }
+}
+
+// softmax_lanes: as softmax.
+@compute @workgroup_size(64)
+fn softmax_lanes(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                 @builtin(local_invocation_index) lid: u32) {
+    let row = linear_group(wid, nwg) * 64u + lid;
+    if (row >= pu(0u)) { return; }
+    let c = pu(1u);
+    let base = row * c;
+    var m = -3.4e38;
+    for (var j = 0u; j < c; j++) { m = max(m, I1[base + j]); }
+    var s = 0.0;
+    for (var j = 0u; j < c; j++) { s += exp(I1[base + j] - m); }
+    for (var j = 0u; j < c; j++) { O1[base + j] = exp(I1[base + j] - m) / s; }
+}
+
+// softmax_backward_lanes: as softmax_backward.
+@compute @workgroup_size(64)
+fn softmax_backward_lanes(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                          @builtin(local_invocation_index) lid: u32) {
+    let row = linear_group(wid, nwg) * 64u + lid;
+    if (row >= pu(0u)) { return; }
+    let c = pu(1u);
+    let base = row * c;
+    var d = 0.0;
+    for (var j = 0u; j < c; j++) { d += I1[base + j] * I2[base + j]; }
+    for (var j = 0u; j < c; j++) { O1[base + j] = I1[base + j] * (I2[base + j] - d); }
+}

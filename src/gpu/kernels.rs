@@ -30,6 +30,10 @@ kernels! {
     REDUCE_COLS = "reduce.wgsl" :: "reduce_cols" (1 -> 1);
     SUMSQ_INTO = "reduce.wgsl" :: "sumsq_into" (1 -> 1);
     SOFTMAX = "norm.wgsl" :: "softmax" (1 -> 1);
+    SOFTMAX_LANES = "norm.wgsl" :: "softmax_lanes" (1 -> 1);
+    SOFTMAX_BACKWARD_LANES = "norm.wgsl" :: "softmax_backward_lanes" (2 -> 1);
+    LAYERNORM_LANES = "norm.wgsl" :: "layernorm_forward_lanes" (3 -> 3);
+    LAYERNORM_BACKWARD_DX_LANES = "norm.wgsl" :: "layernorm_backward_dx_lanes" (5 -> 3);
     SOFTMAX_BACKWARD = "norm.wgsl" :: "softmax_backward" (2 -> 1);
     LAYERNORM = "norm.wgsl" :: "layernorm_forward" (3 -> 3);
     LAYERNORM_BACKWARD_DX = "norm.wgsl" :: "layernorm_backward_dx" (5 -> 3);
@@ -79,6 +83,21 @@ fn push_view(p: &mut Vec<u32>, v: &StridedView) -> Result<()> {
 impl GpuBackend {
     fn dummy(&self) -> Storage {
         self.alloc(1)
+    }
+
+    /// Row kernels: a workgroup per row on GPUs, an invocation per row (64 per
+    /// workgroup) on software Vulkan.
+    fn row_kernel<'k>(
+        &self,
+        gpu: &'k Kernel,
+        lanes: &'k Kernel,
+        rows: usize,
+    ) -> (&'k Kernel, [u32; 3]) {
+        if self.matmul == super::MatmulKernel::Lanes {
+            (lanes, groups_for(rows.div_ceil(64)))
+        } else {
+            (gpu, groups_for(rows))
+        }
     }
 }
 
@@ -257,7 +276,8 @@ impl Backend for GpuBackend {
 
     fn softmax(&self, x: &Storage, rows: usize, cols: usize) -> Result<Storage> {
         let y = self.alloc(rows * cols);
-        self.dispatch(&SOFTMAX, &[u(rows), u(cols)], &[x], &[&y], groups_for(rows))?;
+        let (k, groups) = self.row_kernel(&SOFTMAX, &SOFTMAX_LANES, rows);
+        self.dispatch(k, &[u(rows), u(cols)], &[x], &[&y], groups)?;
         Ok(y)
     }
     fn softmax_backward(
@@ -268,13 +288,8 @@ impl Backend for GpuBackend {
         cols: usize,
     ) -> Result<Storage> {
         let dx = self.alloc(rows * cols);
-        self.dispatch(
-            &SOFTMAX_BACKWARD,
-            &[u(rows), u(cols)],
-            &[y, dy],
-            &[&dx],
-            groups_for(rows),
-        )?;
+        let (k, groups) = self.row_kernel(&SOFTMAX_BACKWARD, &SOFTMAX_BACKWARD_LANES, rows);
+        self.dispatch(k, &[u(rows), u(cols)], &[y, dy], &[&dx], groups)?;
         Ok(dx)
     }
 
@@ -288,12 +303,13 @@ impl Backend for GpuBackend {
         eps: f32,
     ) -> Result<LayerNormOut> {
         let (y, mean, rstd) = (self.alloc(rows * cols), self.alloc(rows), self.alloc(rows));
+        let (k, groups) = self.row_kernel(&LAYERNORM, &LAYERNORM_LANES, rows);
         self.dispatch(
-            &LAYERNORM,
+            k,
             &[u(rows), u(cols), f(eps)],
             &[x, gamma, beta],
             &[&y, &mean, &rstd],
-            groups_for(rows),
+            groups,
         )?;
         Ok(LayerNormOut { y, mean, rstd })
     }
@@ -310,13 +326,9 @@ impl Backend for GpuBackend {
         let (dx, dgamma, dbeta) = (self.alloc(rows * cols), self.alloc(cols), self.alloc(cols));
         let ins = [x, gamma, mean, rstd, dy];
         let outs = [&dx, &dgamma, &dbeta];
-        self.dispatch(
-            &LAYERNORM_BACKWARD_DX,
-            &[u(rows), u(cols)],
-            &ins,
-            &outs,
-            groups_for(rows),
-        )?;
+        let (k, groups) =
+            self.row_kernel(&LAYERNORM_BACKWARD_DX, &LAYERNORM_BACKWARD_DX_LANES, rows);
+        self.dispatch(k, &[u(rows), u(cols)], &ins, &outs, groups)?;
         self.dispatch(
             &LAYERNORM_BACKWARD_PARAMS,
             &[u(rows), u(cols)],

@@ -114,10 +114,35 @@ fn randn(shape: &[usize], dev: &Device) -> Result<Tensor> {
     Tensor::randn(shape, 1.0, &mut rng, dev)
 }
 
+/// What to measure and how to print it.
+#[derive(Clone, Debug, Default)]
+pub struct BenchOptions {
+    /// JSON Lines instead of a table.
+    pub json: bool,
+    /// Fewer sizes, shorter timing windows.
+    pub quick: bool,
+    /// Only the sections whose name starts with this (matmul, attention, layernorm,
+    /// overhead).
+    pub only: Option<String>,
+}
+
+impl BenchOptions {
+    fn sizes(&self) -> &'static [usize] {
+        if self.quick {
+            &[256, 1024]
+        } else {
+            &[256, 512, 1024, 2048]
+        }
+    }
+    fn wants(&self, section: &str) -> bool {
+        self.only.as_deref().is_none_or(|o| section.starts_with(o))
+    }
+}
+
 fn bench_device(
     backend: &str,
     dev: &Device,
-    quick: bool,
+    o: &BenchOptions,
     out: &mut Vec<Measurement>,
 ) -> Result<()> {
     let adapter = dev.name();
@@ -130,72 +155,75 @@ fn bench_device(
         gbps: None,
         us: None,
     };
-    let min_secs = if quick { 0.2 } else { 1.0 };
-    let sizes: &[usize] = if quick {
-        &[256, 1024]
-    } else {
-        &[256, 512, 1024, 2048]
-    };
+    let min_secs = if o.quick { 0.2 } else { 1.0 };
+    let be = &*dev.0;
     no_grad(|| -> Result<()> {
-        for &n in sizes {
-            let (a, b) = (randn(&[n, n], dev)?, randn(&[n, n], dev)?);
-            let t = time_per_call(dev, 2, min_secs, || a.bmm(&b, false, false).map(|_| ()))?;
+        if o.wants("matmul") {
+            for &n in o.sizes() {
+                let (a, b) = (randn(&[n, n], dev)?, randn(&[n, n], dev)?);
+                let t = time_per_call(dev, 2, min_secs, || a.bmm(&b, false, false).map(|_| ()))?;
+                let gflops = Some(2.0 * (n * n * n) as f64 / t / 1e9);
+                out.push(Measurement {
+                    gflops,
+                    ..m("matmul", vec![n, n, n])
+                });
+            }
+        }
+        if o.wants("attention") {
+            // SPEC §5's shape: B·D = 512 sequences of L = 10 segments, d 256, 4 heads.
+            let (bd, l, d, h) = (512, 10, 256, 4);
+            let (q, k, v) = (
+                randn(&[bd, l, d], dev)?,
+                randn(&[bd, l, d], dev)?,
+                randn(&[bd, l, d], dev)?,
+            );
+            let spec = AttnSpec {
+                batch: bd,
+                heads: h,
+                lq: l,
+                lk: l,
+                dh: d / h,
+                causal: false,
+                dropout: 0.2,
+                seed: 1,
+            };
+            let t = time_per_call(dev, 3, min_secs, || {
+                be.attention(q.data(), k.data(), v.data(), &spec)
+                    .map(|_| ())
+            })?;
             out.push(Measurement {
-                gflops: Some(2.0 * (n * n * n) as f64 / t / 1e9),
-                ..m("matmul", vec![n, n, n])
+                us: Some(t * 1e6),
+                ..m("attention_forward", vec![bd, l, d, h])
+            });
+            let (o, lse) = be.attention(q.data(), k.data(), v.data(), &spec)?;
+            let t = time_per_call(dev, 3, min_secs, || {
+                be.attention_backward(q.data(), k.data(), v.data(), &o, &lse, q.data(), &spec)
+                    .map(|_| ())
+            })?;
+            out.push(Measurement {
+                us: Some(t * 1e6),
+                ..m("attention_backward", vec![bd, l, d, h])
             });
         }
-        // SPEC §5's attention shape: B·D = 512 sequences of L = 10 segments, d 256, 4 heads.
-        let (bd, l, d, h) = (512, 10, 256, 4);
-        let (q, k, v) = (
-            randn(&[bd, l, d], dev)?,
-            randn(&[bd, l, d], dev)?,
-            randn(&[bd, l, d], dev)?,
-        );
-        let spec = AttnSpec {
-            batch: bd,
-            heads: h,
-            lq: l,
-            lk: l,
-            dh: d / h,
-            causal: false,
-            dropout: 0.2,
-            seed: 1,
-        };
-        let be = &*dev.0;
-        let t = time_per_call(dev, 3, min_secs, || {
-            be.attention(q.data(), k.data(), v.data(), &spec)
-                .map(|_| ())
-        })?;
-        out.push(Measurement {
-            us: Some(t * 1e6),
-            ..m("attention_forward", vec![bd, l, d, h])
-        });
-        let (o, lse) = be.attention(q.data(), k.data(), v.data(), &spec)?;
-        let t = time_per_call(dev, 3, min_secs, || {
-            be.attention_backward(q.data(), k.data(), v.data(), &o, &lse, q.data(), &spec)
-                .map(|_| ())
-        })?;
-        out.push(Measurement {
-            us: Some(t * 1e6),
-            ..m("attention_backward", vec![bd, l, d, h])
-        });
-        // LayerNorm over B·D·L rows of d_model: bytes moved = read x + write y.
-        let (rows, cols) = (16_384, 256);
-        let (x, g, bt) = (
-            randn(&[rows, cols], dev)?,
-            randn(&[cols], dev)?,
-            randn(&[cols], dev)?,
-        );
-        let t = time_per_call(dev, 3, min_secs, || {
-            be.layernorm(x.data(), g.data(), bt.data(), rows, cols, 1e-5)
-                .map(|_| ())
-        })?;
-        out.push(Measurement {
-            gbps: Some(2.0 * (rows * cols * 4) as f64 / t / 1e9),
-            ..m("layernorm_forward", vec![rows, cols])
-        });
-        if dev.is_gpu() {
+        if o.wants("layernorm") {
+            // B·D·L rows of d_model; bytes moved = read x + write y.
+            let (rows, cols) = (16_384, 256);
+            let (x, g, bt) = (
+                randn(&[rows, cols], dev)?,
+                randn(&[cols], dev)?,
+                randn(&[cols], dev)?,
+            );
+            let t = time_per_call(dev, 3, min_secs, || {
+                be.layernorm(x.data(), g.data(), bt.data(), rows, cols, 1e-5)
+                    .map(|_| ())
+            })?;
+            let gbps = Some(2.0 * (rows * cols * 4) as f64 / t / 1e9);
+            out.push(Measurement {
+                gbps,
+                ..m("layernorm_forward", vec![rows, cols])
+            });
+        }
+        if o.wants("overhead") && dev.is_gpu() {
             let t = time_per_call(dev, 20, min_secs, || be.fill(1, 0.0).map(|_| ()))?;
             out.push(Measurement {
                 us: Some(t * 1e6),
@@ -203,10 +231,7 @@ fn bench_device(
             });
             let n = 1000;
             let t = time_per_call(dev, 2, min_secs, || {
-                for _ in 0..n {
-                    be.fill(1, 0.0)?;
-                }
-                Ok(())
+                (0..n).try_for_each(|_| be.fill(1, 0.0).map(|_| ()))
             })?;
             out.push(Measurement {
                 us: Some(t * 1e6 / n as f64),
@@ -217,18 +242,17 @@ fn bench_device(
     })
 }
 
-pub fn kernels(kind: DeviceKind, json: bool, quick: bool) -> anyhow::Result<()> {
-    let sizes: &[usize] = if quick {
-        &[256, 1024]
+pub fn kernels(kind: DeviceKind, o: &BenchOptions) -> anyhow::Result<()> {
+    let mut out = if o.wants("matmul") && matches!(kind, DeviceKind::Cpu | DeviceKind::Auto) {
+        numpy_baseline(o.sizes())
     } else {
-        &[256, 512, 1024, 2048]
+        vec![]
     };
-    let mut out = numpy_baseline(sizes);
     for (backend, dev) in open_devices(kind) {
         eprintln!("benchmarking {backend}: {}", dev.name());
-        bench_device(&backend, &dev, quick, &mut out)?;
+        bench_device(&backend, &dev, o, &mut out)?;
     }
-    if json {
+    if o.json {
         for m in &out {
             println!("{}", serde_json::to_string(m)?);
         }

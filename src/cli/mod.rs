@@ -40,6 +40,9 @@ pub enum BenchWhat {
         /// Fewer sizes and repetitions (CI smoke run).
         #[arg(long)]
         quick: bool,
+        /// Only sections starting with this: matmul, attention, layernorm, overhead.
+        #[arg(long)]
+        only: Option<String>,
     },
 }
 
@@ -52,7 +55,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
                     json,
                     device,
                     quick,
+                    only,
                 },
-        } => crate::bench::kernels(device, json, quick),
+        } => crate::bench::kernels(device, &crate::bench::BenchOptions { json, quick, only }),
     }
 }

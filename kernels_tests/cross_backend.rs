@@ -65,7 +65,8 @@ fn positive(shape: &[usize], seed: u64) -> (Vec<f32>, Vec<usize>) {
     (v.into_iter().map(|x| x.abs() + 0.2).collect(), s)
 }
 
-const SIZES: [(usize, usize, usize); 7] = [
+// (m, n, k); the last three are 4-aligned in k and n (the vec4 lavapipe path).
+const SIZES: [(usize, usize, usize); 10] = [
     (1, 1, 1),
     (7, 33, 257),
     (33, 7, 1),
@@ -73,6 +74,9 @@ const SIZES: [(usize, usize, usize); 7] = [
     (64, 64, 64),
     (65, 130, 17),
     (1, 257, 33),
+    (33, 36, 20),
+    (7, 4, 8),
+    (130, 68, 36),
 ];
 
 #[test]

@@ -44,6 +44,7 @@ kernels! {
     BATCHNORM_BACKWARD_DX = "norm.wgsl" :: "batchnorm_backward_dx" (5 -> 3);
     MATMUL_TILED = "matmul.wgsl" :: "matmul_tiled" (3 -> 1);
     MATMUL_LANES = "matmul.wgsl" :: "matmul_lanes" (3 -> 1);
+    MATMUL_LANES_VEC4 = "matmul.wgsl" :: "matmul_lanes_vec4" (5 -> 1);
     ATTENTION = "attention.wgsl" :: "attention_forward" (3 -> 2);
     ATTENTION_BACKWARD_DQ = "attention.wgsl" :: "attention_backward_dq" (6 -> 3);
     ATTENTION_BACKWARD_DKDV = "attention.wgsl" :: "attention_backward_dkdv" (6 -> 3);
@@ -164,18 +165,28 @@ impl Backend for GpuBackend {
         ];
         // Software Vulkan runs invocations as SIMD lanes of CPU threads: it gets the
         // barrier-free variant (see matmul.wgsl for both designs).
-        let (kernel, groups) = if self.matmul == super::MatmulKernel::Lanes {
-            (
-                &MATMUL_LANES,
-                [u(s.n.div_ceil(32)), u(s.m.div_ceil(64)), u(s.batch)],
-            )
-        } else {
-            (
-                &MATMUL_TILED,
-                [u(s.n.div_ceil(64)), u(s.m.div_ceil(64)), u(s.batch)],
-            )
-        };
-        self.dispatch(kernel, &p, &[a, b, bias_buf], &[&c], groups)?;
+        let lanes = [u(s.n.div_ceil(32)), u(s.m.div_ceil(64)), u(s.batch)];
+        let aligned = !s.trans_a
+            && s.k % 4 == 0
+            && (s.trans_b || s.n % 4 == 0)
+            && s.a_batch_stride % 4 == 0
+            && s.b_batch_stride % 4 == 0;
+        match self.matmul {
+            super::MatmulKernel::Lanes if aligned => self.dispatch(
+                &MATMUL_LANES_VEC4,
+                &p,
+                &[a, b, bias_buf, a, b],
+                &[&c],
+                lanes,
+            )?,
+            super::MatmulKernel::Lanes => {
+                self.dispatch(&MATMUL_LANES, &p, &[a, b, bias_buf], &[&c], lanes)?
+            }
+            super::MatmulKernel::Tiled => {
+                let groups = [u(s.n.div_ceil(64)), u(s.m.div_ceil(64)), u(s.batch)];
+                self.dispatch(&MATMUL_TILED, &p, &[a, b, bias_buf], &[&c], groups)?
+            }
+        }
         Ok(c)
     }
 

@@ -155,3 +155,79 @@ fn matmul_lanes(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation
         if (row0 + 7u < m) { C[c_base + (row0 + 7u) * n + col] = acc7[j] + bias; }
     }
 }
+
+// matmul_lanes_vec4: matmul_lanes for the common aligned case (A not transposed, k and
+// the B row length multiples of 4, batch strides too): A is read as vec4 along k and B
+// as vec4 along k (B transposed, the Linear layout x·Wᵀ) or along columns, so one
+// 16-byte load replaces four scalar ones. I4 = A and I5 = B viewed as vec4 arrays.
+@group(0) @binding(4) var<storage, read> A4: array<vec4<f32>>;
+@group(0) @binding(5) var<storage, read> B4: array<vec4<f32>>;
+
+@compute @workgroup_size(64)
+fn matmul_lanes_vec4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+    let m = pu(0u);
+    let n = pu(1u);
+    let k = pu(2u);
+    let tb = pu(4u) == 1u;
+    let a_base = wid.z * pu(5u);
+    let b_base = wid.z * pu(6u);
+    let row0 = wid.y * 64u + (lid / 8u) * 8u;
+    let col0 = wid.x * 32u + (lid % 8u) * 4u;
+    let q = vec4<u32>(0u, 1u, 2u, 3u);
+    // vec4 indices of the start of each of the 8 A rows.
+    let ra = (a_base + min(vec4<u32>(row0) + q, vec4<u32>(m - 1u)) * k) / 4u;
+    let rb = (a_base + min(vec4<u32>(row0 + 4u) + q, vec4<u32>(m - 1u)) * k) / 4u;
+    // B transposed: vec4 index of each column's start; else of the 4-column group
+    // (n is a multiple of 4, so a group is either wholly inside or wholly outside).
+    let cb = (b_base + min(vec4<u32>(col0) + q, vec4<u32>(n - 1u)) * k) / 4u;
+    let cg = (b_base + min(col0, n - 4u)) / 4u;
+    let n4 = n / 4u;
+    var acc0 = vec4<f32>(0.0);
+    var acc1 = vec4<f32>(0.0);
+    var acc2 = vec4<f32>(0.0);
+    var acc3 = vec4<f32>(0.0);
+    var acc4 = vec4<f32>(0.0);
+    var acc5 = vec4<f32>(0.0);
+    var acc6 = vec4<f32>(0.0);
+    var acc7 = vec4<f32>(0.0);
+    for (var k4 = 0u; k4 < k / 4u; k4++) {
+        let a0 = A4[ra.x + k4]; let a1 = A4[ra.y + k4]; let a2 = A4[ra.z + k4]; let a3 = A4[ra.w + k4];
+        let a4 = A4[rb.x + k4]; let a5 = A4[rb.y + k4]; let a6 = A4[rb.z + k4]; let a7 = A4[rb.w + k4];
+        var b0: vec4<f32>; var b1: vec4<f32>; var b2: vec4<f32>; var b3: vec4<f32>;
+        if (tb) {
+            // Columns along k: transpose the 4x4 block so b_j holds step j for 4 columns.
+            let c0 = B4[cb.x + k4]; let c1 = B4[cb.y + k4]; let c2 = B4[cb.z + k4]; let c3 = B4[cb.w + k4];
+            b0 = vec4<f32>(c0.x, c1.x, c2.x, c3.x);
+            b1 = vec4<f32>(c0.y, c1.y, c2.y, c3.y);
+            b2 = vec4<f32>(c0.z, c1.z, c2.z, c3.z);
+            b3 = vec4<f32>(c0.w, c1.w, c2.w, c3.w);
+        } else {
+            let kb = k4 * 4u * n4 + cg;
+            b0 = B4[kb]; b1 = B4[kb + n4]; b2 = B4[kb + 2u * n4]; b3 = B4[kb + 3u * n4];
+        }
+        acc0 += a0.x * b0 + a0.y * b1 + a0.z * b2 + a0.w * b3;
+        acc1 += a1.x * b0 + a1.y * b1 + a1.z * b2 + a1.w * b3;
+        acc2 += a2.x * b0 + a2.y * b1 + a2.z * b2 + a2.w * b3;
+        acc3 += a3.x * b0 + a3.y * b1 + a3.z * b2 + a3.w * b3;
+        acc4 += a4.x * b0 + a4.y * b1 + a4.z * b2 + a4.w * b3;
+        acc5 += a5.x * b0 + a5.y * b1 + a5.z * b2 + a5.w * b3;
+        acc6 += a6.x * b0 + a6.y * b1 + a6.z * b2 + a6.w * b3;
+        acc7 += a7.x * b0 + a7.y * b1 + a7.z * b2 + a7.w * b3;
+    }
+    let c_base = wid.z * m * n;
+    let has_bias = pu(7u) == 1u;
+    for (var j = 0u; j < 4u; j++) {
+        let col = col0 + j;
+        if (col >= n) { break; }
+        var bias = 0.0;
+        if (has_bias) { bias = BIAS[col]; }
+        if (row0 < m) { C[c_base + row0 * n + col] = acc0[j] + bias; }
+        if (row0 + 1u < m) { C[c_base + (row0 + 1u) * n + col] = acc1[j] + bias; }
+        if (row0 + 2u < m) { C[c_base + (row0 + 2u) * n + col] = acc2[j] + bias; }
+        if (row0 + 3u < m) { C[c_base + (row0 + 3u) * n + col] = acc3[j] + bias; }
+        if (row0 + 4u < m) { C[c_base + (row0 + 4u) * n + col] = acc4[j] + bias; }
+        if (row0 + 5u < m) { C[c_base + (row0 + 5u) * n + col] = acc5[j] + bias; }
+        if (row0 + 6u < m) { C[c_base + (row0 + 6u) * n + col] = acc6[j] + bias; }
+        if (row0 + 7u < m) { C[c_base + (row0 + 7u) * n + col] = acc7[j] + bias; }
+    }
+}

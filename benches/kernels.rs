@@ -2,10 +2,7 @@
 //! (flags: --json, --quick, --only SECTION; device from ZLIK_DEVICE).
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().collect();
-    let only = args
-        .iter()
-        .position(|a| a == "--only")
-        .and_then(|i| args.get(i + 1).cloned());
+    let only = args.iter().position(|a| a == "--only").and_then(|i| args.get(i + 1).cloned());
     let opts = zlik::bench::BenchOptions {
         json: args.iter().any(|a| a == "--json"),
         quick: args.iter().any(|a| a == "--quick"),

@@ -9,14 +9,11 @@ use zlik::{Device, Tensor};
 pub fn gpu() -> Option<Device> {
     static GPU: OnceLock<Option<Device>> = OnceLock::new();
     GPU.get_or_init(|| {
-        let opened = GpuBackend::new(AdapterChoice::Gpu)
-            .or_else(|_| GpuBackend::new(AdapterChoice::Software));
+        let opened =
+            GpuBackend::new(AdapterChoice::Gpu).or_else(|_| GpuBackend::new(AdapterChoice::Software));
         match opened {
             Ok(g) => {
-                eprintln!(
-                    "kernel tests run on adapter: {} [{}]",
-                    g.report.name, g.report.driver_info
-                );
+                eprintln!("kernel tests run on adapter: {} [{}]", g.report.name, g.report.driver_info);
                 Some(Device(std::sync::Arc::new(g)))
             }
             Err(e) if std::env::var("CI").is_ok_and(|v| v == "true") => {
@@ -34,9 +31,7 @@ pub fn gpu() -> Option<Device> {
 /// A private wgpu device forced to the given matmul kernel.
 pub fn gpu_with(k: zlik::gpu::MatmulKernel) -> Option<Device> {
     gpu()?;
-    let g = GpuBackend::new(AdapterChoice::Gpu)
-        .or_else(|_| GpuBackend::new(AdapterChoice::Software))
-        .ok()?;
+    let g = GpuBackend::new(AdapterChoice::Gpu).or_else(|_| GpuBackend::new(AdapterChoice::Software)).ok()?;
     Some(Device(std::sync::Arc::new(g.with_matmul(k))))
 }
 
@@ -56,30 +51,18 @@ pub fn tensor(data: &[f32], shape: &[usize], dev: &Device) -> Tensor {
 /// llm.c-style check: every |got − want| ≤ atol + rtol·|want|; on failure print the
 /// worst element and a few mismatches.
 pub fn assert_close(what: &str, got: &[f32], want: &[f32], atol: f32, rtol: f32) {
-    assert_eq!(
-        got.len(),
-        want.len(),
-        "{what}: lengths {} vs {}",
-        got.len(),
-        want.len()
-    );
+    assert_eq!(got.len(), want.len(), "{what}: lengths {} vs {}", got.len(), want.len());
     let mut worst = (0usize, 0.0f32);
     let mut bad = Vec::new();
     for (i, (&g, &w)) in got.iter().zip(want).enumerate() {
         let err = (g - w).abs();
         let tol = atol + rtol * w.abs();
-        let excess = if err.is_nan() {
-            f32::INFINITY
-        } else {
-            err / tol
-        };
+        let excess = if err.is_nan() { f32::INFINITY } else { err / tol };
         if excess > worst.1 {
             worst = (i, excess);
         }
         if (err.is_nan() || err > tol) && bad.len() < 5 {
-            bad.push(format!(
-                "  [{i}] got {g} want {w} (|Δ| {err:.3e} > tol {tol:.3e})"
-            ));
+            bad.push(format!("  [{i}] got {g} want {w} (|Δ| {err:.3e} > tol {tol:.3e})"));
         }
     }
     let (i, x) = worst;

@@ -17,20 +17,8 @@ fn run(dev: &Device, inputs: &[(Vec<f32>, Vec<usize>)], f: &Op<'_>) -> (Vec<f32>
         .collect();
     let y = f(&ts).expect("forward");
     let w = tensor(&randv(y.numel(), 99), y.shape(), dev);
-    y.mul(&w)
-        .expect("mul")
-        .sum_all()
-        .expect("sum")
-        .backward()
-        .expect("backward");
-    let grads = ts
-        .iter()
-        .map(|t| {
-            t.grad()
-                .map(|g| g.to_vec().expect("grad"))
-                .unwrap_or_default()
-        })
-        .collect();
+    y.mul(&w).expect("mul").sum_all().expect("sum").backward().expect("backward");
+    let grads = ts.iter().map(|t| t.grad().map(|g| g.to_vec().expect("grad")).unwrap_or_default()).collect();
     (y.to_vec().expect("y"), grads)
 }
 
@@ -40,14 +28,7 @@ pub fn check(name: &str, inputs: &[(Vec<f32>, Vec<usize>)], f: &Op<'_>, atol: f3
     check_on(&gpu, name, inputs, f, atol, rtol);
 }
 
-fn check_on(
-    gpu: &Device,
-    name: &str,
-    inputs: &[(Vec<f32>, Vec<usize>)],
-    f: &Op<'_>,
-    atol: f32,
-    rtol: f32,
-) {
+fn check_on(gpu: &Device, name: &str, inputs: &[(Vec<f32>, Vec<usize>)], f: &Op<'_>, atol: f32, rtol: f32) {
     let (yc, gc) = run(&cpu(), inputs, f);
     let (yg, gg) = run(gpu, inputs, f);
     assert_close(&format!("{name} forward"), &yg, &yc, atol, rtol);
@@ -106,12 +87,7 @@ fn matmul_all_layouts() {
 
 #[test]
 fn linear_fused_bias() {
-    for (lead, i, o) in [
-        (vec![7], 33, 257),
-        (vec![2, 3], 5, 7),
-        (vec![1], 1, 1),
-        (vec![257], 64, 33),
-    ] {
+    for (lead, i, o) in [(vec![7], 33, 257), (vec![2, 3], 5, 7), (vec![1], 1, 1), (vec![257], 64, 33)] {
         let mut xs = lead.clone();
         xs.push(i);
         check(
@@ -134,34 +110,10 @@ fn binary_broadcasting() {
         ("col", vec![33, 257], vec![33, 1]),
     ];
     for (name, a, b) in cases {
-        check(
-            &format!("add {name}"),
-            &[inp(&a, 6), inp(&b, 7)],
-            &|t| t[0].add(&t[1]),
-            1e-5,
-            1e-5,
-        );
-        check(
-            &format!("sub {name}"),
-            &[inp(&a, 6), inp(&b, 7)],
-            &|t| t[0].sub(&t[1]),
-            1e-5,
-            1e-5,
-        );
-        check(
-            &format!("mul {name}"),
-            &[inp(&a, 6), inp(&b, 7)],
-            &|t| t[0].mul(&t[1]),
-            1e-5,
-            1e-5,
-        );
-        check(
-            &format!("div {name}"),
-            &[inp(&a, 6), positive(&b, 7)],
-            &|t| t[0].div(&t[1]),
-            1e-4,
-            1e-4,
-        );
+        check(&format!("add {name}"), &[inp(&a, 6), inp(&b, 7)], &|t| t[0].add(&t[1]), 1e-5, 1e-5);
+        check(&format!("sub {name}"), &[inp(&a, 6), inp(&b, 7)], &|t| t[0].sub(&t[1]), 1e-5, 1e-5);
+        check(&format!("mul {name}"), &[inp(&a, 6), inp(&b, 7)], &|t| t[0].mul(&t[1]), 1e-5, 1e-5);
+        check(&format!("div {name}"), &[inp(&a, 6), positive(&b, 7)], &|t| t[0].div(&t[1]), 1e-4, 1e-4);
     }
 }
 
@@ -169,35 +121,11 @@ fn binary_broadcasting() {
 fn unary_maps() {
     for shape in [vec![1], vec![7], vec![33, 257]] {
         let x = inp(&shape, 8);
-        check(
-            "relu",
-            std::slice::from_ref(&x),
-            &|t| t[0].relu(),
-            1e-6,
-            1e-5,
-        );
-        check(
-            "gelu",
-            std::slice::from_ref(&x),
-            &|t| t[0].gelu(),
-            1e-6,
-            1e-5,
-        );
+        check("relu", std::slice::from_ref(&x), &|t| t[0].relu(), 1e-6, 1e-5);
+        check("gelu", std::slice::from_ref(&x), &|t| t[0].gelu(), 1e-6, 1e-5);
         check("exp", std::slice::from_ref(&x), &|t| t[0].exp(), 1e-6, 1e-5);
-        check(
-            "square",
-            std::slice::from_ref(&x),
-            &|t| t[0].square(),
-            1e-6,
-            1e-5,
-        );
-        check(
-            "affine",
-            std::slice::from_ref(&x),
-            &|t| t[0].affine(-2.5, 0.5),
-            1e-6,
-            1e-5,
-        );
+        check("square", std::slice::from_ref(&x), &|t| t[0].square(), 1e-6, 1e-5);
+        check("affine", std::slice::from_ref(&x), &|t| t[0].affine(-2.5, 0.5), 1e-6, 1e-5);
         check("sqrt", &[positive(&shape, 9)], &|t| t[0].sqrt(), 1e-6, 1e-5);
     }
 }
@@ -205,72 +133,26 @@ fn unary_maps() {
 #[test]
 fn reductions() {
     for axis in 0..3 {
-        check(
-            &format!("sum axis {axis}"),
-            &[inp(&[7, 33, 5], 10)],
-            &|t| t[0].sum(axis),
-            1e-5,
-            1e-5,
-        );
+        check(&format!("sum axis {axis}"), &[inp(&[7, 33, 5], 10)], &|t| t[0].sum(axis), 1e-5, 1e-5);
     }
-    check(
-        "sum rows 257",
-        &[inp(&[33, 257], 11)],
-        &|t| t[0].sum(1),
-        1e-4,
-        1e-5,
-    );
-    check(
-        "mean",
-        &[inp(&[257, 33], 11)],
-        &|t| t[0].mean(0),
-        1e-5,
-        1e-5,
-    );
-    check(
-        "sum_all 1",
-        &[inp(&[1], 12)],
-        &|t| t[0].sum_all(),
-        1e-5,
-        1e-5,
-    );
-    check(
-        "sum_all big",
-        &[inp(&[257, 33, 7], 13)],
-        &|t| t[0].sum_all(),
-        1e-3,
-        1e-4,
-    );
-    check(
-        "expand",
-        &[inp(&[7, 1, 3], 14)],
-        &|t| t[0].expand(&[2, 7, 33, 3]),
-        1e-5,
-        1e-5,
-    );
+    check("sum rows 257", &[inp(&[33, 257], 11)], &|t| t[0].sum(1), 1e-4, 1e-5);
+    check("mean", &[inp(&[257, 33], 11)], &|t| t[0].mean(0), 1e-5, 1e-5);
+    check("sum_all 1", &[inp(&[1], 12)], &|t| t[0].sum_all(), 1e-5, 1e-5);
+    check("sum_all big", &[inp(&[257, 33, 7], 13)], &|t| t[0].sum_all(), 1e-3, 1e-4);
+    check("expand", &[inp(&[7, 1, 3], 14)], &|t| t[0].expand(&[2, 7, 33, 3]), 1e-5, 1e-5);
 }
 
 /// Both kernel shapes (workgroup-per-row for GPUs, lane-per-row for lavapipe).
 fn both_shapes() -> Vec<Device> {
     use zlik::gpu::MatmulKernel;
-    [MatmulKernel::Tiled, MatmulKernel::Lanes]
-        .into_iter()
-        .filter_map(gpu_with)
-        .collect()
+    [MatmulKernel::Tiled, MatmulKernel::Lanes].into_iter().filter_map(gpu_with).collect()
 }
 
 #[test]
 fn softmax_rows() {
     for gpu in &both_shapes() {
         for shape in [vec![7, 33], vec![1, 1], vec![3, 257], vec![5, 1000]] {
-            check_on(
-                gpu,
-                &format!("softmax {shape:?}"),
-                &[inp(&shape, 15)],
-                &|t| t[0].softmax(),
-                1e-6,
-                1e-4,
-            );
+            check_on(gpu, &format!("softmax {shape:?}"), &[inp(&shape, 15)], &|t| t[0].softmax(), 1e-6, 1e-4);
         }
     }
 }
@@ -297,8 +179,7 @@ fn batchnorm_train_and_eval() {
         for training in [true, false] {
             let dev_stats = |t: &[Tensor]| -> Result<Tensor> {
                 let dev = t[0].device();
-                let rm =
-                    Tensor::from_vec(randv(c, 20).iter().map(|x| x * 0.1).collect(), &[c], dev)?;
+                let rm = Tensor::from_vec(randv(c, 20).iter().map(|x| x * 0.1).collect(), &[c], dev)?;
                 let rv = Tensor::from_vec(vec![0.8; c], &[c], dev)?;
                 let y = t[0].batchnorm1d(&t[1], &t[2], &rm, &rv, training, 1e-5, 0.1)?;
                 // Fold the updated running statistics into the output so they are compared too.
@@ -318,13 +199,7 @@ fn batchnorm_train_and_eval() {
 #[test]
 fn dropout_masks_match() {
     for shape in [vec![1], vec![257, 33]] {
-        check(
-            "dropout",
-            &[inp(&shape, 23)],
-            &|t| t[0].dropout(0.3, 1234, true),
-            1e-6,
-            1e-5,
-        );
+        check("dropout", &[inp(&shape, 23)], &|t| t[0].dropout(0.3, 1234, true), 1e-6, 1e-5);
     }
 }
 
@@ -341,15 +216,10 @@ fn attention_fused() {
     ] {
         for causal in [false, true] {
             for p in [0.0, 0.2] {
-                let name =
-                    format!("attention B{b} Lq{lq} Lk{lk} H{h} dh{dh} causal={causal} p={p}");
+                let name = format!("attention B{b} Lq{lq} Lk{lk} H{h} dh{dh} causal={causal} p={p}");
                 check(
                     &name,
-                    &[
-                        inp(&[b, lq, h * dh], 24),
-                        inp(&[b, lk, h * dh], 25),
-                        inp(&[b, lk, h * dh], 26),
-                    ],
+                    &[inp(&[b, lq, h * dh], 24), inp(&[b, lk, h * dh], 25), inp(&[b, lk, h * dh], 26)],
                     &|t| Tensor::attention(&t[0], &t[1], &t[2], h, causal, p, 77),
                     1e-5,
                     1e-4,
@@ -361,41 +231,11 @@ fn attention_fused() {
 
 #[test]
 fn data_movement() {
-    check(
-        "permute",
-        &[inp(&[2, 3, 4, 5], 27)],
-        &|t| t[0].permute(&[0, 2, 1, 3]),
-        0.0,
-        0.0,
-    );
-    check(
-        "permute2",
-        &[inp(&[7, 33, 2], 28)],
-        &|t| t[0].permute(&[2, 0, 1]),
-        0.0,
-        0.0,
-    );
-    check(
-        "narrow",
-        &[inp(&[7, 33, 3], 29)],
-        &|t| t[0].narrow(1, 5, 20),
-        0.0,
-        0.0,
-    );
-    check(
-        "repeat",
-        &[inp(&[3, 7, 2], 30)],
-        &|t| t[0].repeat(1, 3),
-        1e-6,
-        0.0,
-    );
-    check(
-        "pad_repeat_last",
-        &[inp(&[2, 8, 5, 4], 31)],
-        &|t| t[0].pad_repeat_last(2, 1),
-        1e-6,
-        0.0,
-    );
+    check("permute", &[inp(&[2, 3, 4, 5], 27)], &|t| t[0].permute(&[0, 2, 1, 3]), 0.0, 0.0);
+    check("permute2", &[inp(&[7, 33, 2], 28)], &|t| t[0].permute(&[2, 0, 1]), 0.0, 0.0);
+    check("narrow", &[inp(&[7, 33, 3], 29)], &|t| t[0].narrow(1, 5, 20), 0.0, 0.0);
+    check("repeat", &[inp(&[3, 7, 2], 30)], &|t| t[0].repeat(1, 3), 1e-6, 0.0);
+    check("pad_repeat_last", &[inp(&[2, 8, 5, 4], 31)], &|t| t[0].pad_repeat_last(2, 1), 1e-6, 0.0);
     check(
         "concat",
         &[inp(&[2, 3, 4], 32), inp(&[2, 5, 4], 33)],
@@ -403,24 +243,12 @@ fn data_movement() {
         0.0,
         0.0,
     );
-    check(
-        "reshape",
-        &[inp(&[6, 4], 34)],
-        &|t| t[0].reshape(&[2, 12])?.scale(2.0),
-        0.0,
-        0.0,
-    );
+    check("reshape", &[inp(&[6, 4], 34)], &|t| t[0].reshape(&[2, 12])?.scale(2.0), 0.0, 0.0);
 }
 
 #[test]
 fn losses() {
-    check(
-        "mse",
-        &[inp(&[33, 6], 35), inp(&[33, 6], 36)],
-        &|t| t[0].mse(&t[1]),
-        1e-6,
-        1e-4,
-    );
+    check("mse", &[inp(&[33, 6], 35), inp(&[33, 6], 36)], &|t| t[0].mse(&t[1]), 1e-6, 1e-4);
     check(
         "vicreg",
         &[inp(&[64, 16], 37), inp(&[64, 16], 38)],

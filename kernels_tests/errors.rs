@@ -8,15 +8,10 @@ fn shape_mismatch_names_op_and_shapes() {
     let a = tensor(&randv(6, 1), &[2, 3], &dev);
     let b = tensor(&randv(8, 2), &[2, 4], &dev);
     let e = a.add(&b).unwrap_err().to_string();
-    assert!(
-        e.contains("add") && e.contains("[2, 3]") && e.contains("[2, 4]"),
-        "{e}"
-    );
+    assert!(e.contains("add") && e.contains("[2, 3]") && e.contains("[2, 4]"), "{e}");
     let e = a.bmm(&b, false, false).unwrap_err().to_string();
     assert!(e.contains("bmm") && e.contains("inner dims"), "{e}");
-    let e = Tensor::from_vec(vec![1.0; 5], &[2, 3], &dev)
-        .unwrap_err()
-        .to_string();
+    let e = Tensor::from_vec(vec![1.0; 5], &[2, 3], &dev).unwrap_err().to_string();
     assert!(e.contains("5 values") && e.contains("[2, 3]"), "{e}");
 }
 
@@ -42,13 +37,7 @@ fn frozen_parameters_get_no_gradient_and_no_grad_records_nothing() {
     let g1 = a.grad().unwrap().to_vec().unwrap();
     a.mul(&b).unwrap().sum_all().unwrap().backward().unwrap();
     let g2 = a.grad().unwrap().to_vec().unwrap();
-    assert_close(
-        "accumulated grad",
-        &g2,
-        &g1.iter().map(|x| 2.0 * x).collect::<Vec<_>>(),
-        1e-6,
-        1e-6,
-    );
+    assert_close("accumulated grad", &g2, &g1.iter().map(|x| 2.0 * x).collect::<Vec<_>>(), 1e-6, 1e-6);
     let y = zlik::no_grad(|| a.mul(&b).unwrap());
     assert!(!y.requires_grad());
 }

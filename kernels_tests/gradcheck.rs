@@ -25,23 +25,12 @@ fn gradcheck(name: &str, inputs: &[(Vec<f32>, Vec<usize>)], f: &Op<'_>, tol: f32
     let w = randv(y.numel(), 4242);
     let loss_of = |y: &Tensor| -> f64 {
         let v = y.to_vec().expect("y");
-        v.iter()
-            .zip(&w)
-            .map(|(a, b)| (*a as f64) * (*b as f64))
-            .sum()
+        v.iter().zip(&w).map(|(a, b)| (*a as f64) * (*b as f64)).sum()
     };
     let wt = tensor(&w, y.shape(), &dev);
-    y.mul(&wt)
-        .unwrap()
-        .sum_all()
-        .unwrap()
-        .backward()
-        .expect("backward");
+    y.mul(&wt).unwrap().sum_all().unwrap().backward().expect("backward");
     for (i, t) in ts.iter().enumerate() {
-        let analytic = t
-            .grad()
-            .map(|g| g.to_vec().unwrap())
-            .unwrap_or_else(|| vec![0.0; t.numel()]);
+        let analytic = t.grad().map(|g| g.to_vec().unwrap()).unwrap_or_else(|| vec![0.0; t.numel()]);
         let mut numeric = vec![0.0f32; t.numel()];
         for j in 0..t.numel() {
             let at = |delta: f32| {
@@ -51,13 +40,7 @@ fn gradcheck(name: &str, inputs: &[(Vec<f32>, Vec<usize>)], f: &Op<'_>, tol: f32
             };
             numeric[j] = ((at(EPS) - at(-EPS)) / (2.0 * EPS as f64)) as f32;
         }
-        assert_close(
-            &format!("{name}: d/d input {i}"),
-            &analytic,
-            &numeric,
-            tol,
-            tol,
-        );
+        assert_close(&format!("{name}: d/d input {i}"), &analytic, &numeric, tol, tol);
     }
 }
 
@@ -68,40 +51,15 @@ fn inp(shape: &[usize], seed: u64) -> (Vec<f32>, Vec<usize>) {
 /// Values bounded away from 0 (for relu's kink, sqrt and division).
 fn away(shape: &[usize], seed: u64) -> (Vec<f32>, Vec<usize>) {
     let (v, s) = inp(shape, seed);
-    (
-        v.into_iter()
-            .map(|x| x.signum() * (x.abs() + 0.3))
-            .collect(),
-        s,
-    )
+    (v.into_iter().map(|x| x.signum() * (x.abs() + 0.3)).collect(), s)
 }
 
 #[test]
 fn pointwise_and_broadcast() {
-    gradcheck(
-        "add",
-        &[inp(&[3, 4], 1), inp(&[4], 2)],
-        &|t| t[0].add(&t[1]),
-        1e-2,
-    );
-    gradcheck(
-        "sub",
-        &[inp(&[3, 1], 1), inp(&[1, 4], 2)],
-        &|t| t[0].sub(&t[1]),
-        1e-2,
-    );
-    gradcheck(
-        "mul",
-        &[inp(&[2, 3, 4], 3), inp(&[3, 1], 4)],
-        &|t| t[0].mul(&t[1]),
-        1e-2,
-    );
-    gradcheck(
-        "div",
-        &[inp(&[3, 4], 5), away(&[4], 6)],
-        &|t| t[0].div(&t[1]),
-        2e-2,
-    );
+    gradcheck("add", &[inp(&[3, 4], 1), inp(&[4], 2)], &|t| t[0].add(&t[1]), 1e-2);
+    gradcheck("sub", &[inp(&[3, 1], 1), inp(&[1, 4], 2)], &|t| t[0].sub(&t[1]), 1e-2);
+    gradcheck("mul", &[inp(&[2, 3, 4], 3), inp(&[3, 1], 4)], &|t| t[0].mul(&t[1]), 1e-2);
+    gradcheck("div", &[inp(&[3, 4], 5), away(&[4], 6)], &|t| t[0].div(&t[1]), 2e-2);
     gradcheck("relu", &[away(&[5, 3], 7)], &|t| t[0].relu(), 1e-2);
     gradcheck("gelu", &[inp(&[5, 3], 8)], &|t| t[0].gelu(), 1e-2);
     gradcheck(
@@ -112,24 +70,14 @@ fn pointwise_and_broadcast() {
     );
     gradcheck("exp", &[inp(&[6], 10)], &|t| t[0].exp(), 1e-2);
     gradcheck("square", &[inp(&[6], 11)], &|t| t[0].square(), 1e-2);
-    gradcheck(
-        "affine",
-        &[inp(&[6], 12)],
-        &|t| t[0].affine(3.0, -1.0),
-        1e-2,
-    );
+    gradcheck("affine", &[inp(&[6], 12)], &|t| t[0].affine(3.0, -1.0), 1e-2);
 }
 
 #[test]
 fn reductions_and_matmul() {
     gradcheck("sum", &[inp(&[3, 4, 2], 13)], &|t| t[0].sum(1), 1e-2);
     gradcheck("mean", &[inp(&[3, 4], 14)], &|t| t[0].mean(0), 1e-2);
-    gradcheck(
-        "expand",
-        &[inp(&[3, 1], 15)],
-        &|t| t[0].expand(&[2, 3, 4]),
-        1e-2,
-    );
+    gradcheck("expand", &[inp(&[3, 1], 15)], &|t| t[0].expand(&[2, 3, 4]), 1e-2);
     gradcheck(
         "linear",
         &[inp(&[2, 3, 4], 16), inp(&[5, 4], 17), inp(&[5], 18)],
@@ -169,12 +117,7 @@ fn normalisation_and_softmax() {
             2e-2,
         );
     }
-    gradcheck(
-        "dropout",
-        &[inp(&[4, 5], 28)],
-        &|t| t[0].dropout(0.4, 9, true),
-        1e-2,
-    );
+    gradcheck("dropout", &[inp(&[4, 5], 28)], &|t| t[0].dropout(0.4, 9, true), 1e-2);
 }
 
 #[test]
@@ -183,11 +126,7 @@ fn attention_backward() {
         for p in [0.0, 0.25] {
             gradcheck(
                 &format!("attention causal={causal} p={p}"),
-                &[
-                    inp(&[2, 3, 4], 29),
-                    inp(&[2, 4, 4], 30),
-                    inp(&[2, 4, 4], 31),
-                ],
+                &[inp(&[2, 3, 4], 29), inp(&[2, 4, 4], 30), inp(&[2, 4, 4], 31)],
                 &|t| Tensor::attention(&t[0], &t[1], &t[2], 2, causal, p, 5),
                 2e-2,
             );
@@ -197,53 +136,18 @@ fn attention_backward() {
 
 #[test]
 fn data_movement() {
-    gradcheck(
-        "permute",
-        &[inp(&[2, 3, 4], 32)],
-        &|t| t[0].permute(&[2, 0, 1]),
-        1e-2,
-    );
-    gradcheck(
-        "narrow",
-        &[inp(&[2, 5], 33)],
-        &|t| t[0].narrow(1, 1, 3),
-        1e-2,
-    );
-    gradcheck(
-        "concat",
-        &[inp(&[2, 2], 34), inp(&[2, 3], 35)],
-        &|t| Tensor::concat(&[&t[0], &t[1]], 1),
-        1e-2,
-    );
+    gradcheck("permute", &[inp(&[2, 3, 4], 32)], &|t| t[0].permute(&[2, 0, 1]), 1e-2);
+    gradcheck("narrow", &[inp(&[2, 5], 33)], &|t| t[0].narrow(1, 1, 3), 1e-2);
+    gradcheck("concat", &[inp(&[2, 2], 34), inp(&[2, 3], 35)], &|t| Tensor::concat(&[&t[0], &t[1]], 1), 1e-2);
     gradcheck("repeat", &[inp(&[2, 3], 36)], &|t| t[0].repeat(0, 3), 1e-2);
-    gradcheck(
-        "pad_repeat_last",
-        &[inp(&[2, 3, 2], 37)],
-        &|t| t[0].pad_repeat_last(1, 1),
-        1e-2,
-    );
+    gradcheck("pad_repeat_last", &[inp(&[2, 3, 2], 37)], &|t| t[0].pad_repeat_last(1, 1), 1e-2);
 }
 
 #[test]
 fn losses() {
-    gradcheck(
-        "mse",
-        &[inp(&[4, 3], 38), inp(&[4, 3], 39)],
-        &|t| t[0].mse(&t[1]),
-        1e-2,
-    );
-    gradcheck(
-        "vicreg variance",
-        &[inp(&[6, 3], 40)],
-        &|t| zlik::nn::loss_terms::variance(&t[0]),
-        2e-2,
-    );
-    gradcheck(
-        "vicreg covariance",
-        &[inp(&[6, 3], 41)],
-        &|t| zlik::nn::loss_terms::covariance(&t[0]),
-        2e-2,
-    );
+    gradcheck("mse", &[inp(&[4, 3], 38), inp(&[4, 3], 39)], &|t| t[0].mse(&t[1]), 1e-2);
+    gradcheck("vicreg variance", &[inp(&[6, 3], 40)], &|t| zlik::nn::loss_terms::variance(&t[0]), 2e-2);
+    gradcheck("vicreg covariance", &[inp(&[6, 3], 41)], &|t| zlik::nn::loss_terms::covariance(&t[0]), 2e-2);
     gradcheck(
         "vicreg total",
         &[inp(&[6, 3], 42), inp(&[6, 3], 43)],

@@ -46,10 +46,7 @@ impl Block {
     }
     fn forward(&self, x: &Tensor, step: u32) -> Result<Tensor> {
         let a = self.attn.forward(x, x, false, true, step)?;
-        let h = self
-            .norm
-            .forward(&x.add(&a)?)?
-            .dropout(0.1, 1000 + step, true)?;
+        let h = self.norm.forward(&x.add(&a)?)?.dropout(0.1, 1000 + step, true)?;
         self.head.forward(&h)
     }
 }
@@ -98,19 +95,8 @@ fn compare_curves(name: &str, f: fn(&Device) -> Vec<f32>) {
     let Some(gpu) = gpu() else { return };
     let c = f(&cpu());
     let g = f(&gpu);
-    assert!(
-        c[49] < c[0] * 0.9,
-        "{name}: the CPU run did not learn: {} -> {}",
-        c[0],
-        c[49]
-    );
-    assert_close(
-        &format!("{name} loss curve (wgpu vs cpu)"),
-        &g,
-        &c,
-        0.0,
-        1e-3,
-    );
+    assert!(c[49] < c[0] * 0.9, "{name}: the CPU run did not learn: {} -> {}", c[0], c[49]);
+    assert_close(&format!("{name} loss curve (wgpu vs cpu)"), &g, &c, 0.0, 1e-3);
 }
 
 #[test]
@@ -153,10 +139,7 @@ fn one_submit_per_training_step() {
         if s > 0 {
             // Everything is pooled except the scalars this loop keeps alive across steps
             // (the loss it holds, the optimizer's grad-norm accumulator).
-            assert!(
-                d.buffers_created <= 2,
-                "steady-state steps reuse pooled buffers: {d:?}"
-            );
+            assert!(d.buffers_created <= 2, "steady-state steps reuse pooled buffers: {d:?}");
         }
         losses.push(loss.detach());
     }

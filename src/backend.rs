@@ -118,10 +118,7 @@ pub struct AdamWStep {
 impl AdamWStep {
     /// (1 - beta1^t, 1 - beta2^t), computed once on the host for both backends.
     pub fn bias_corrections(&self) -> (f32, f32) {
-        (
-            1.0 - self.beta1.powi(self.t as i32),
-            1.0 - self.beta2.powi(self.t as i32),
-        )
+        (1.0 - self.beta1.powi(self.t as i32), 1.0 - self.beta2.powi(self.t as i32))
     }
 }
 
@@ -170,13 +167,7 @@ pub trait Backend: Send + Sync {
     fn download(&self, s: &Storage) -> Result<Vec<f32>>;
     fn fill(&self, n: usize, value: f32) -> Result<Storage>;
 
-    fn matmul(
-        &self,
-        a: &Storage,
-        b: &Storage,
-        bias: Option<&Storage>,
-        s: &MatmulSpec,
-    ) -> Result<Storage>;
+    fn matmul(&self, a: &Storage, b: &Storage, bias: Option<&Storage>, s: &MatmulSpec) -> Result<Storage>;
     /// `out = a ∘ b`, each read through its (broadcast) view of the output shape.
     fn binary(
         &self,
@@ -198,13 +189,7 @@ pub trait Backend: Send + Sync {
     fn reduce_sum(&self, x: &Storage, outer: usize, n: usize, inner: usize) -> Result<Storage>;
 
     fn softmax(&self, x: &Storage, rows: usize, cols: usize) -> Result<Storage>;
-    fn softmax_backward(
-        &self,
-        y: &Storage,
-        dy: &Storage,
-        rows: usize,
-        cols: usize,
-    ) -> Result<Storage>;
+    fn softmax_backward(&self, y: &Storage, dy: &Storage, rows: usize, cols: usize) -> Result<Storage>;
 
     #[allow(clippy::too_many_arguments)]
     fn layernorm(
@@ -272,13 +257,7 @@ pub trait Backend: Send + Sync {
     fn dropout(&self, x: &Storage, p: f32, seed: u32) -> Result<Storage>;
 
     /// Returns `(out, lse)`; `lse` is the per-row log-sum-exp the backward pass reuses.
-    fn attention(
-        &self,
-        q: &Storage,
-        k: &Storage,
-        v: &Storage,
-        s: &AttnSpec,
-    ) -> Result<(Storage, Storage)>;
+    fn attention(&self, q: &Storage, k: &Storage, v: &Storage, s: &AttnSpec) -> Result<(Storage, Storage)>;
     #[allow(clippy::too_many_arguments)]
     fn attention_backward(
         &self,

@@ -4,28 +4,15 @@ use thiserror::Error;
 #[derive(Debug, Error)]
 pub enum Error {
     #[error("{op}: shape mismatch: {lhs:?} vs {rhs:?} ({why})")]
-    Shape {
-        op: &'static str,
-        lhs: Vec<usize>,
-        rhs: Vec<usize>,
-        why: String,
-    },
+    Shape { op: &'static str, lhs: Vec<usize>, rhs: Vec<usize>, why: String },
     #[error("{op}: tensors live on different devices ({a} vs {b}); move one with .to_device()")]
-    DeviceMismatch {
-        op: &'static str,
-        a: String,
-        b: String,
-    },
+    DeviceMismatch { op: &'static str, a: String, b: String },
     #[error("{0}")]
     NoAdapter(String),
     #[error("wgpu error in {context}: {message}")]
     Gpu { context: String, message: String },
     #[error("non-finite value (NaN/Inf) first produced by op `{op}` at element {index}: {value}")]
-    NonFinite {
-        op: String,
-        index: usize,
-        value: f32,
-    },
+    NonFinite { op: String, index: usize, value: f32 },
     #[error("{0}")]
     Invalid(String),
 }
@@ -38,10 +25,5 @@ pub(crate) fn shape_err<T>(
     rhs: &[usize],
     why: impl Into<String>,
 ) -> Result<T> {
-    Err(Error::Shape {
-        op,
-        lhs: lhs.to_vec(),
-        rhs: rhs.to_vec(),
-        why: why.into(),
-    })
+    Err(Error::Shape { op, lhs: lhs.to_vec(), rhs: rhs.to_vec(), why: why.into() })
 }

@@ -29,11 +29,7 @@ pub struct StridedView {
 
 impl StridedView {
     pub fn contiguous(shape: &[usize]) -> Self {
-        Self {
-            shape: shape.to_vec(),
-            strides: contiguous_strides(shape),
-            offset: 0,
-        }
+        Self { shape: shape.to_vec(), strides: contiguous_strides(shape), offset: 0 }
     }
 
     pub fn numel(&self) -> usize {
@@ -74,11 +70,7 @@ impl StridedView {
             shape.push(1);
             strides.push(1);
         }
-        Self {
-            shape,
-            strides,
-            offset: self.offset,
-        }
+        Self { shape, strides, offset: self.offset }
     }
 }
 
@@ -87,16 +79,8 @@ pub fn broadcast_shapes(a: &[usize], b: &[usize]) -> Option<Vec<usize>> {
     let r = a.len().max(b.len());
     let mut out = vec![0; r];
     for i in 0..r {
-        let da = if i + a.len() >= r {
-            a[i + a.len() - r]
-        } else {
-            1
-        };
-        let db = if i + b.len() >= r {
-            b[i + b.len() - r]
-        } else {
-            1
-        };
+        let da = if i + a.len() >= r { a[i + a.len() - r] } else { 1 };
+        let db = if i + b.len() >= r { b[i + b.len() - r] } else { 1 };
         out[i] = match (da, db) {
             (x, y) if x == y => x,
             (1, y) => y,
@@ -112,35 +96,19 @@ pub fn broadcast_view(shape: &[usize], out: &[usize]) -> StridedView {
     let strides_in = contiguous_strides(shape);
     let lead = out.len() - shape.len();
     let strides = (0..out.len())
-        .map(|i| {
-            if i < lead || shape[i - lead] == 1 {
-                0
-            } else {
-                strides_in[i - lead]
-            }
-        })
+        .map(|i| if i < lead || shape[i - lead] == 1 { 0 } else { strides_in[i - lead] })
         .collect();
-    StridedView {
-        shape: out.to_vec(),
-        strides,
-        offset: 0,
-    }
+    StridedView { shape: out.to_vec(), strides, offset: 0 }
 }
 
 /// Dims of `out` along which `shape` was broadcast, to sum a gradient back.
 pub fn reduced_dims(shape: &[usize], out: &[usize]) -> Vec<usize> {
     let lead = out.len() - shape.len();
-    (0..out.len())
-        .filter(|&i| i < lead || (shape[i - lead] == 1 && out[i] != 1))
-        .collect()
+    (0..out.len()).filter(|&i| i < lead || (shape[i - lead] == 1 && out[i] != 1)).collect()
 }
 
 /// `[outer, n, inner]` factorisation of `shape` around `axis`, the layout every
 /// axis-reduction kernel takes.
 pub fn split_at_axis(shape: &[usize], axis: usize) -> (usize, usize, usize) {
-    (
-        shape[..axis].iter().product(),
-        shape[axis],
-        shape[axis + 1..].iter().product(),
-    )
+    (shape[..axis].iter().product(), shape[axis], shape[axis + 1..].iter().product())
 }

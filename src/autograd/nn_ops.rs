@@ -16,15 +16,8 @@ impl Tensor {
         let y = self.backend().softmax(self.data(), rows, cols)?;
         let yt = Tensor::make(self.device(), y.clone(), self.shape().to_vec(), None);
         Tensor::from_op("softmax", y, self.shape().to_vec(), &[self], move |g| {
-            let dx = yt
-                .backend()
-                .softmax_backward(yt.data(), g.data(), rows, cols)?;
-            Ok(vec![Some(Tensor::make(
-                yt.device(),
-                dx,
-                yt.shape().to_vec(),
-                None,
-            ))])
+            let dx = yt.backend().softmax_backward(yt.data(), g.data(), rows, cols)?;
+            Ok(vec![Some(Tensor::make(yt.device(), dx, yt.shape().to_vec(), None))])
         })
     }
 
@@ -32,41 +25,21 @@ impl Tensor {
     pub fn layernorm(&self, gamma: &Tensor, beta: &Tensor, eps: f32) -> Result<Tensor> {
         let (rows, cols) = self.rows_cols();
         if gamma.shape() != [cols] || beta.shape() != [cols] {
-            return shape_err(
-                "layernorm",
-                self.shape(),
-                gamma.shape(),
-                "gamma/beta must be [last dim]",
-            );
+            return shape_err("layernorm", self.shape(), gamma.shape(), "gamma/beta must be [last dim]");
         }
-        let out =
-            self.backend()
-                .layernorm(self.data(), gamma.data(), beta.data(), rows, cols, eps)?;
+        let out = self.backend().layernorm(self.data(), gamma.data(), beta.data(), rows, cols, eps)?;
         let (x, g0) = (self.clone(), gamma.clone());
         let (mean, rstd) = (out.mean, out.rstd);
-        Tensor::from_op(
-            "layernorm",
-            out.y,
-            self.shape().to_vec(),
-            &[self, gamma, beta],
-            move |g| {
-                let r = x.backend().layernorm_backward(
-                    x.data(),
-                    g0.data(),
-                    &mean,
-                    &rstd,
-                    g.data(),
-                    rows,
-                    cols,
-                )?;
-                let dev = x.device();
-                Ok(vec![
-                    Some(Tensor::make(dev, r.dx, x.shape().to_vec(), None)),
-                    Some(Tensor::make(dev, r.dgamma, vec![cols], None)),
-                    Some(Tensor::make(dev, r.dbeta, vec![cols], None)),
-                ])
-            },
-        )
+        Tensor::from_op("layernorm", out.y, self.shape().to_vec(), &[self, gamma, beta], move |g| {
+            let r =
+                x.backend().layernorm_backward(x.data(), g0.data(), &mean, &rstd, g.data(), rows, cols)?;
+            let dev = x.device();
+            Ok(vec![
+                Some(Tensor::make(dev, r.dx, x.shape().to_vec(), None)),
+                Some(Tensor::make(dev, r.dgamma, vec![cols], None)),
+                Some(Tensor::make(dev, r.dbeta, vec![cols], None)),
+            ])
+        })
     }
 
     /// BatchNorm1d on `[n, c]`. Training: batch statistics, running statistics updated in
@@ -85,12 +58,7 @@ impl Tensor {
     ) -> Result<Tensor> {
         let s = self.shape();
         if s.len() != 2 || gamma.shape() != [s[1]] || beta.shape() != [s[1]] {
-            return shape_err(
-                "batchnorm1d",
-                s,
-                gamma.shape(),
-                "x is [n, c]; gamma/beta are [c]",
-            );
+            return shape_err("batchnorm1d", s, gamma.shape(), "x is [n, c]; gamma/beta are [c]");
         }
         let (n, c) = (s[0], s[1]);
         if !training {
@@ -106,23 +74,13 @@ impl Tensor {
             )?;
             let (g0, rv) = (gamma.clone(), running_var.clone());
             let (x, b0, rm) = (self.clone(), beta.clone(), running_mean.clone());
-            return Tensor::from_op(
-                "batchnorm1d(eval)",
-                y,
-                s.to_vec(),
-                &[self, gamma, beta],
-                move |g| {
-                    // y = (x - rm) * k + beta with k = gamma / sqrt(rv + eps).
-                    let k = g0.div(&rv.affine(1.0, eps)?.sqrt()?)?;
-                    let xhat = x.sub(&rm)?.div(&rv.affine(1.0, eps)?.sqrt()?)?;
-                    let _ = &b0;
-                    Ok(vec![
-                        Some(g.mul(&k)?),
-                        Some(g.mul(&xhat)?.sum(0)?),
-                        Some(g.sum(0)?),
-                    ])
-                },
-            );
+            return Tensor::from_op("batchnorm1d(eval)", y, s.to_vec(), &[self, gamma, beta], move |g| {
+                // y = (x - rm) * k + beta with k = gamma / sqrt(rv + eps).
+                let k = g0.div(&rv.affine(1.0, eps)?.sqrt()?)?;
+                let xhat = x.sub(&rm)?.div(&rv.affine(1.0, eps)?.sqrt()?)?;
+                let _ = &b0;
+                Ok(vec![Some(g.mul(&k)?), Some(g.mul(&xhat)?.sum(0)?), Some(g.sum(0)?)])
+            });
         }
         let out = self.backend().batchnorm_train(
             self.data(),
@@ -137,29 +95,15 @@ impl Tensor {
         )?;
         let (x, g0) = (self.clone(), gamma.clone());
         let (mean, rstd) = (out.mean, out.rstd);
-        Tensor::from_op(
-            "batchnorm1d",
-            out.y,
-            s.to_vec(),
-            &[self, gamma, beta],
-            move |g| {
-                let r = x.backend().batchnorm_backward(
-                    x.data(),
-                    g0.data(),
-                    &mean,
-                    &rstd,
-                    g.data(),
-                    n,
-                    c,
-                )?;
-                let dev = x.device();
-                Ok(vec![
-                    Some(Tensor::make(dev, r.dx, vec![n, c], None)),
-                    Some(Tensor::make(dev, r.dgamma, vec![c], None)),
-                    Some(Tensor::make(dev, r.dbeta, vec![c], None)),
-                ])
-            },
-        )
+        Tensor::from_op("batchnorm1d", out.y, s.to_vec(), &[self, gamma, beta], move |g| {
+            let r = x.backend().batchnorm_backward(x.data(), g0.data(), &mean, &rstd, g.data(), n, c)?;
+            let dev = x.device();
+            Ok(vec![
+                Some(Tensor::make(dev, r.dx, vec![n, c], None)),
+                Some(Tensor::make(dev, r.dgamma, vec![c], None)),
+                Some(Tensor::make(dev, r.dbeta, vec![c], None)),
+            ])
+        })
     }
 
     /// Inverted dropout; the mask is a hash of `(seed, index)`, recomputed backward.
@@ -170,12 +114,7 @@ impl Tensor {
         let data = self.backend().dropout(self.data(), p, seed)?;
         Tensor::from_op("dropout", data, self.shape().to_vec(), &[self], move |g| {
             let dx = g.backend().dropout(g.data(), p, seed)?;
-            Ok(vec![Some(Tensor::make(
-                g.device(),
-                dx,
-                g.shape().to_vec(),
-                None,
-            ))])
+            Ok(vec![Some(Tensor::make(g.device(), dx, g.shape().to_vec(), None))])
         })
     }
 
@@ -201,23 +140,10 @@ impl Tensor {
             || heads == 0
             || qs[2] % heads != 0
         {
-            return shape_err(
-                "attention",
-                qs,
-                ks,
-                format!("q [B,Lq,H*dh], k/v [B,Lk,H*dh], H={heads}"),
-            );
+            return shape_err("attention", qs, ks, format!("q [B,Lq,H*dh], k/v [B,Lk,H*dh], H={heads}"));
         }
-        let spec = AttnSpec {
-            batch: qs[0],
-            heads,
-            lq: qs[1],
-            lk: ks[1],
-            dh: qs[2] / heads,
-            causal,
-            dropout,
-            seed,
-        };
+        let spec =
+            AttnSpec { batch: qs[0], heads, lq: qs[1], lk: ks[1], dh: qs[2] / heads, causal, dropout, seed };
         let (o, lse) = q.backend().attention(q.data(), k.data(), v.data(), &spec)?;
         let ot = Tensor::make(q.device(), o.clone(), qs.to_vec(), None);
         let (qc, kc, vc) = (q.clone(), k.clone(), v.clone());
@@ -243,12 +169,7 @@ impl Tensor {
     /// Mean squared error over all elements, shape `[1]`.
     pub fn mse(&self, target: &Tensor) -> Result<Tensor> {
         if self.shape() != target.shape() {
-            return shape_err(
-                "mse",
-                self.shape(),
-                target.shape(),
-                "prediction and target differ",
-            );
+            return shape_err("mse", self.shape(), target.shape(), "prediction and target differ");
         }
         self.sub(target)?.square()?.mean_all()
     }

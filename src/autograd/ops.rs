@@ -13,9 +13,7 @@ impl Tensor {
         };
         let av = broadcast_view(self.shape(), &out);
         let bv = broadcast_view(other.shape(), &out);
-        let data = self
-            .backend()
-            .binary(op, self.data(), &av, other.data(), &bv)?;
+        let data = self.backend().binary(op, self.data(), &av, other.data(), &bv)?;
         let (a, b) = (self.clone(), other.clone());
         Tensor::from_op(name, data, out, &[self, other], move |g| {
             let (ga, gb) = match op {
@@ -29,10 +27,7 @@ impl Tensor {
                     (ga, gb)
                 }
             };
-            Ok(vec![
-                Some(ga.sum_to_shape(a.shape())?),
-                Some(gb.sum_to_shape(b.shape())?),
-            ])
+            Ok(vec![Some(ga.sum_to_shape(a.shape())?), Some(gb.sum_to_shape(b.shape())?)])
         })
     }
 
@@ -98,9 +93,7 @@ impl Tensor {
         let mut shape = self.shape().to_vec();
         shape[axis] = 1;
         let in_shape = self.shape().to_vec();
-        Tensor::from_op("sum", data, shape, &[self], move |g| {
-            Ok(vec![Some(g.expand(&in_shape)?)])
-        })
+        Tensor::from_op("sum", data, shape, &[self], move |g| Ok(vec![Some(g.expand(&in_shape)?)]))
     }
 
     /// Sum over `axis`, removing it.
@@ -160,12 +153,7 @@ impl Tensor {
         same_device("linear", self, w)?;
         let (&inp, lead) = self.shape().split_last().unwrap_or((&0, &[]));
         if w.shape().len() != 2 || w.shape()[1] != inp {
-            return shape_err(
-                "linear",
-                self.shape(),
-                w.shape(),
-                "x is [..., in], w is [out, in]",
-            );
+            return shape_err("linear", self.shape(), w.shape(), "x is [..., in], w is [out, in]");
         }
         let out = w.shape()[0];
         if let Some(b) = b {
@@ -174,13 +162,8 @@ impl Tensor {
             }
         }
         let rows: usize = lead.iter().product();
-        let spec = MatmulSpec {
-            trans_b: true,
-            ..MatmulSpec::plain(rows, out, inp)
-        };
-        let data = self
-            .backend()
-            .matmul(self.data(), w.data(), b.map(|b| b.data()), &spec)?;
+        let spec = MatmulSpec { trans_b: true, ..MatmulSpec::plain(rows, out, inp) };
+        let data = self.backend().matmul(self.data(), w.data(), b.map(|b| b.data()), &spec)?;
         let mut shape = lead.to_vec();
         shape.push(out);
         let (x, wc, has_b) = (self.clone(), w.clone(), b.is_some());
@@ -191,13 +174,8 @@ impl Tensor {
         Tensor::from_op("linear", data, shape, &inputs, move |g| {
             let g2 = g.reshape(&[rows, out])?;
             let x2 = x.reshape(&[rows, inp])?;
-            let dx = g2
-                .matmul_spec(&wc, MatmulSpec::plain(rows, inp, out))?
-                .reshape(x.shape())?;
-            let dw_spec = MatmulSpec {
-                trans_a: true,
-                ..MatmulSpec::plain(out, inp, rows)
-            };
+            let dx = g2.matmul_spec(&wc, MatmulSpec::plain(rows, inp, out))?.reshape(x.shape())?;
+            let dw_spec = MatmulSpec { trans_a: true, ..MatmulSpec::plain(out, inp, rows) };
             let dw = g2.matmul_spec(&x2, dw_spec)?;
             let mut gs = vec![Some(dx), Some(dw)];
             if has_b {
@@ -217,16 +195,8 @@ impl Tensor {
         }
         let r = a.len();
         let batch = if r == 3 { a[0] } else { 1 };
-        let (m, ka) = if trans_a {
-            (a[r - 1], a[r - 2])
-        } else {
-            (a[r - 2], a[r - 1])
-        };
-        let (kb, n) = if trans_b {
-            (b[r - 1], b[r - 2])
-        } else {
-            (b[r - 2], b[r - 1])
-        };
+        let (m, ka) = if trans_a { (a[r - 1], a[r - 2]) } else { (a[r - 2], a[r - 1]) };
+        let (kb, n) = if trans_b { (b[r - 1], b[r - 2]) } else { (b[r - 2], b[r - 1]) };
         if ka != kb {
             return shape_err("bmm", a, b, format!("inner dims differ ({ka} vs {kb})"));
         }
@@ -248,19 +218,11 @@ impl Tensor {
         let need_a = (s.batch - 1) * s.a_batch_stride + s.m * s.k;
         let need_b = (s.batch - 1) * s.b_batch_stride + s.k * s.n;
         if self.numel() < need_a || other.numel() < need_b {
-            return shape_err(
-                "matmul",
-                self.shape(),
-                other.shape(),
-                format!("too small for {s:?}"),
-            );
+            return shape_err("matmul", self.shape(), other.shape(), format!("too small for {s:?}"));
         }
         let data = self.backend().matmul(self.data(), other.data(), None, &s)?;
-        let shape = if s.batch == 1 && self.shape().len() < 3 {
-            vec![s.m, s.n]
-        } else {
-            vec![s.batch, s.m, s.n]
-        };
+        let shape =
+            if s.batch == 1 && self.shape().len() < 3 { vec![s.m, s.n] } else { vec![s.batch, s.m, s.n] };
         let (a, b) = (self.clone(), other.clone());
         Tensor::from_op("matmul", data, shape, &[self, other], move |g| {
             // C = op(A)·op(B):  d op(A) = dC·op(B)ᵀ,  d op(B) = op(A)ᵀ·dC; undo the op by
@@ -323,20 +285,13 @@ impl Tensor {
                     },
                 )?
             };
-            Ok(vec![
-                Some(fold_batch(da, &a, s.a_batch_stride)?),
-                Some(fold_batch(db, &b, s.b_batch_stride)?),
-            ])
+            Ok(vec![Some(fold_batch(da, &a, s.a_batch_stride)?), Some(fold_batch(db, &b, s.b_batch_stride)?)])
         })
     }
 }
 
 /// A batch stride of 0 means one matrix served every batch: sum its per-batch grads.
 fn fold_batch(g: Tensor, like: &Tensor, stride: usize) -> Result<Tensor> {
-    let g = if stride == 0 && g.shape().len() == 3 {
-        g.sum(0)?
-    } else {
-        g
-    };
+    let g = if stride == 0 && g.shape().len() == 3 { g.sum(0)? } else { g };
     g.reshape(like.shape())
 }

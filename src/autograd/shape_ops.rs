@@ -16,30 +16,17 @@ impl Tensor {
             return Ok(self.clone());
         }
         let in_shape = self.shape().to_vec();
-        Tensor::from_op(
-            "reshape",
-            self.data().clone(),
-            shape.to_vec(),
-            &[self],
-            move |g| Ok(vec![Some(g.reshape(&in_shape)?)]),
-        )
+        Tensor::from_op("reshape", self.data().clone(), shape.to_vec(), &[self], move |g| {
+            Ok(vec![Some(g.reshape(&in_shape)?)])
+        })
     }
 
     /// Reorder axes: output axis `i` is input axis `dims[i]`.
     pub fn permute(&self, dims: &[usize]) -> Result<Tensor> {
         let r = self.shape().len();
         let mut seen = vec![false; r];
-        if dims.len() != r
-            || dims
-                .iter()
-                .any(|&d| d >= r || std::mem::replace(&mut seen[d], true))
-        {
-            return shape_err(
-                "permute",
-                self.shape(),
-                dims,
-                "not a permutation of the axes",
-            );
+        if dims.len() != r || dims.iter().any(|&d| d >= r || std::mem::replace(&mut seen[d], true)) {
+            return shape_err("permute", self.shape(), dims, "not a permutation of the axes");
         }
         let strides = contiguous_strides(self.shape());
         let view = StridedView {
@@ -52,9 +39,7 @@ impl Tensor {
         for (i, &d) in dims.iter().enumerate() {
             inverse[d] = i;
         }
-        Tensor::from_op("permute", data, view.shape, &[self], move |g| {
-            Ok(vec![Some(g.permute(&inverse)?)])
-        })
+        Tensor::from_op("permute", data, view.shape, &[self], move |g| Ok(vec![Some(g.permute(&inverse)?)]))
     }
 
     /// Swap two axes.
@@ -68,21 +53,13 @@ impl Tensor {
     pub fn narrow(&self, axis: usize, start: usize, len: usize) -> Result<Tensor> {
         let shape = self.shape().to_vec();
         if axis >= shape.len() || start + len > shape[axis] {
-            return shape_err(
-                "narrow",
-                &shape,
-                &[axis, start, len],
-                "range outside the axis",
-            );
+            return shape_err("narrow", &shape, &[axis, start, len], "range outside the axis");
         }
         let strides = contiguous_strides(&shape);
         let mut out = shape.clone();
         out[axis] = len;
-        let view = StridedView {
-            shape: out.clone(),
-            strides: strides.clone(),
-            offset: start * strides[axis],
-        };
+        let view =
+            StridedView { shape: out.clone(), strides: strides.clone(), offset: start * strides[axis] };
         let data = self.backend().copy_view(self.data(), &view)?;
         let dev = self.device().clone();
         Tensor::from_op("narrow", data, out, &[self], move |g| {
@@ -95,9 +72,7 @@ impl Tensor {
 
     /// Join tensors along `axis`.
     pub fn concat(parts: &[&Tensor], axis: usize) -> Result<Tensor> {
-        let first = parts
-            .first()
-            .ok_or_else(|| Error::Invalid("concat of no tensors".into()))?;
+        let first = parts.first().ok_or_else(|| Error::Invalid("concat of no tensors".into()))?;
         let mut out = first.shape().to_vec();
         if axis >= out.len() {
             return shape_err("concat", &out, &[axis], "axis out of range");
@@ -131,10 +106,7 @@ impl Tensor {
             start += p.shape()[axis];
         }
         Tensor::from_op("concat", y.data().clone(), out, parts, move |g| {
-            spans
-                .iter()
-                .map(|&(s, l)| g.narrow(axis, s, l).map(Some))
-                .collect()
+            spans.iter().map(|&(s, l)| g.narrow(axis, s, l).map(Some)).collect()
         })
     }
 
@@ -146,11 +118,7 @@ impl Tensor {
         }
         let outer: usize = shape[..axis].iter().product();
         let block: usize = shape[axis..].iter().product();
-        let view = StridedView {
-            shape: vec![outer, times, block],
-            strides: vec![block, 0, 1],
-            offset: 0,
-        };
+        let view = StridedView { shape: vec![outer, times, block], strides: vec![block, 0, 1], offset: 0 };
         let data = self.backend().copy_view(self.data(), &view)?;
         let mut out = shape.clone();
         out[axis] *= times;

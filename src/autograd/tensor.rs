@@ -62,12 +62,7 @@ fn check_nan() -> bool {
 }
 
 impl Tensor {
-    pub(crate) fn make(
-        device: &Device,
-        data: Storage,
-        shape: Vec<usize>,
-        node: Option<Node>,
-    ) -> Tensor {
+    pub(crate) fn make(device: &Device, data: Storage, shape: Vec<usize>, node: Option<Node>) -> Tensor {
         let requires_grad = node.is_some();
         Tensor(Arc::new(Inner {
             id: NEXT_ID.fetch_add(1, Ordering::Relaxed),
@@ -93,11 +88,7 @@ impl Tensor {
         if check_nan() {
             let v = device.0.download(&data)?;
             if let Some((index, &value)) = v.iter().enumerate().find(|(_, x)| !x.is_finite()) {
-                return Err(Error::NonFinite {
-                    op: op.to_string(),
-                    index,
-                    value,
-                });
+                return Err(Error::NonFinite { op: op.to_string(), index, value });
             }
         }
         let record = grad_enabled() && inputs.iter().any(|t| t.requires_grad());
@@ -117,21 +108,11 @@ impl Tensor {
                 numel(shape)
             )));
         }
-        Ok(Tensor::make(
-            device,
-            device.0.upload(&data)?,
-            shape.to_vec(),
-            None,
-        ))
+        Ok(Tensor::make(device, device.0.upload(&data)?, shape.to_vec(), None))
     }
 
     pub fn full(shape: &[usize], value: f32, device: &Device) -> Result<Tensor> {
-        Ok(Tensor::make(
-            device,
-            device.0.fill(numel(shape), value)?,
-            shape.to_vec(),
-            None,
-        ))
+        Ok(Tensor::make(device, device.0.fill(numel(shape), value)?, shape.to_vec(), None))
     }
 
     pub fn zeros(shape: &[usize], device: &Device) -> Result<Tensor> {
@@ -156,9 +137,7 @@ impl Tensor {
         rng: &mut crate::rng::SplitMix64,
         device: &Device,
     ) -> Result<Tensor> {
-        let v = (0..numel(shape))
-            .map(|_| (rng.next_f32() * 2.0 - 1.0) * bound)
-            .collect();
+        let v = (0..numel(shape)).map(|_| (rng.next_f32() * 2.0 - 1.0) * bound).collect();
         Self::from_vec(v, shape, device)
     }
 
@@ -195,10 +174,7 @@ impl Tensor {
     /// The single value of a 1-element tensor (a sync point on wgpu).
     pub fn item(&self) -> Result<f32> {
         if self.numel() != 1 {
-            return Err(Error::Invalid(format!(
-                "item() on a tensor of shape {:?}",
-                self.shape()
-            )));
+            return Err(Error::Invalid(format!("item() on a tensor of shape {:?}", self.shape())));
         }
         Ok(self.to_vec()?[0])
     }
@@ -207,12 +183,7 @@ impl Tensor {
     }
     /// A new leaf sharing this tensor's storage, cut from the graph.
     pub fn detach(&self) -> Tensor {
-        Tensor::make(
-            self.device(),
-            self.data().clone(),
-            self.shape().to_vec(),
-            None,
-        )
+        Tensor::make(self.device(), self.data().clone(), self.shape().to_vec(), None)
     }
     /// The accumulated gradient of a leaf, if any.
     pub fn grad(&self) -> Option<Tensor> {
@@ -276,11 +247,7 @@ impl Tensor {
     }
 
     fn accumulate_grad(&self, g: Tensor) -> Result<()> {
-        let mut slot = self
-            .0
-            .grad
-            .lock()
-            .map_err(|_| Error::Invalid("grad lock poisoned".into()))?;
+        let mut slot = self.0.grad.lock().map_err(|_| Error::Invalid("grad lock poisoned".into()))?;
         *slot = Some(match slot.take() {
             Some(prev) => prev.add(&g)?,
             None => g,
@@ -317,13 +284,7 @@ impl Tensor {
 
 impl std::fmt::Debug for Tensor {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(
-            f,
-            "Tensor({:?}, op={}, {})",
-            self.shape(),
-            self.op_name(),
-            self.device().name()
-        )
+        write!(f, "Tensor({:?}, op={}, {})", self.shape(), self.op_name(), self.device().name())
     }
 }
 
@@ -332,10 +293,6 @@ pub(crate) fn same_device(op: &'static str, a: &Tensor, b: &Tensor) -> Result<()
     if a.device().same(b.device()) {
         Ok(())
     } else {
-        Err(Error::DeviceMismatch {
-            op,
-            a: a.device().name(),
-            b: b.device().name(),
-        })
+        Err(Error::DeviceMismatch { op, a: a.device().name(), b: b.device().name() })
     }
 }

@@ -77,10 +77,8 @@ fn python() -> String {
 /// numpy's GFLOP/s at each size, from `scripts/numpy_matmul.py`.
 fn numpy_baseline(sizes: &[usize]) -> Vec<Measurement> {
     let script = concat!(env!("CARGO_MANIFEST_DIR"), "/scripts/numpy_matmul.py");
-    let out = std::process::Command::new(python())
-        .arg(script)
-        .args(sizes.iter().map(|n| n.to_string()))
-        .output();
+    let out =
+        std::process::Command::new(python()).arg(script).args(sizes.iter().map(|n| n.to_string())).output();
     let Ok(out) = out.map_err(|e| eprintln!("numpy baseline skipped: {e}")) else {
         return vec![];
     };
@@ -139,12 +137,7 @@ impl BenchOptions {
     }
 }
 
-fn bench_device(
-    backend: &str,
-    dev: &Device,
-    o: &BenchOptions,
-    out: &mut Vec<Measurement>,
-) -> Result<()> {
+fn bench_device(backend: &str, dev: &Device, o: &BenchOptions, out: &mut Vec<Measurement>) -> Result<()> {
     let adapter = dev.name();
     let m = |bench, shape: Vec<usize>| Measurement {
         bench,
@@ -161,22 +154,18 @@ fn bench_device(
         if o.wants("matmul") {
             for &n in o.sizes() {
                 let (a, b) = (randn(&[n, n], dev)?, randn(&[n, n], dev)?);
-                let t = time_per_call(dev, 2, min_secs, || a.bmm(&b, false, false).map(|_| ()))?;
-                let gflops = Some(2.0 * (n * n * n) as f64 / t / 1e9);
-                out.push(Measurement {
-                    gflops,
-                    ..m("matmul", vec![n, n, n])
-                });
+                // Plain A·B, and x·Wᵀ: the layout every Linear layer runs.
+                for (bench, tb) in [("matmul", false), ("matmul_bt", true)] {
+                    let t = time_per_call(dev, 2, min_secs, || a.bmm(&b, false, tb).map(|_| ()))?;
+                    let gflops = Some(2.0 * (n * n * n) as f64 / t / 1e9);
+                    out.push(Measurement { gflops, ..m(bench, vec![n, n, n]) });
+                }
             }
         }
         if o.wants("attention") {
             // SPEC §5's shape: B·D = 512 sequences of L = 10 segments, d 256, 4 heads.
             let (bd, l, d, h) = (512, 10, 256, 4);
-            let (q, k, v) = (
-                randn(&[bd, l, d], dev)?,
-                randn(&[bd, l, d], dev)?,
-                randn(&[bd, l, d], dev)?,
-            );
+            let (q, k, v) = (randn(&[bd, l, d], dev)?, randn(&[bd, l, d], dev)?, randn(&[bd, l, d], dev)?);
             let spec = AttnSpec {
                 batch: bd,
                 heads: h,
@@ -188,55 +177,31 @@ fn bench_device(
                 seed: 1,
             };
             let t = time_per_call(dev, 3, min_secs, || {
-                be.attention(q.data(), k.data(), v.data(), &spec)
-                    .map(|_| ())
+                be.attention(q.data(), k.data(), v.data(), &spec).map(|_| ())
             })?;
-            out.push(Measurement {
-                us: Some(t * 1e6),
-                ..m("attention_forward", vec![bd, l, d, h])
-            });
+            out.push(Measurement { us: Some(t * 1e6), ..m("attention_forward", vec![bd, l, d, h]) });
             let (o, lse) = be.attention(q.data(), k.data(), v.data(), &spec)?;
             let t = time_per_call(dev, 3, min_secs, || {
-                be.attention_backward(q.data(), k.data(), v.data(), &o, &lse, q.data(), &spec)
-                    .map(|_| ())
+                be.attention_backward(q.data(), k.data(), v.data(), &o, &lse, q.data(), &spec).map(|_| ())
             })?;
-            out.push(Measurement {
-                us: Some(t * 1e6),
-                ..m("attention_backward", vec![bd, l, d, h])
-            });
+            out.push(Measurement { us: Some(t * 1e6), ..m("attention_backward", vec![bd, l, d, h]) });
         }
         if o.wants("layernorm") {
             // B·D·L rows of d_model; bytes moved = read x + write y.
             let (rows, cols) = (16_384, 256);
-            let (x, g, bt) = (
-                randn(&[rows, cols], dev)?,
-                randn(&[cols], dev)?,
-                randn(&[cols], dev)?,
-            );
+            let (x, g, bt) = (randn(&[rows, cols], dev)?, randn(&[cols], dev)?, randn(&[cols], dev)?);
             let t = time_per_call(dev, 3, min_secs, || {
-                be.layernorm(x.data(), g.data(), bt.data(), rows, cols, 1e-5)
-                    .map(|_| ())
+                be.layernorm(x.data(), g.data(), bt.data(), rows, cols, 1e-5).map(|_| ())
             })?;
             let gbps = Some(2.0 * (rows * cols * 4) as f64 / t / 1e9);
-            out.push(Measurement {
-                gbps,
-                ..m("layernorm_forward", vec![rows, cols])
-            });
+            out.push(Measurement { gbps, ..m("layernorm_forward", vec![rows, cols]) });
         }
         if o.wants("overhead") && dev.is_gpu() {
             let t = time_per_call(dev, 20, min_secs, || be.fill(1, 0.0).map(|_| ()))?;
-            out.push(Measurement {
-                us: Some(t * 1e6),
-                ..m("submit_wait_1_dispatch", vec![1])
-            });
+            out.push(Measurement { us: Some(t * 1e6), ..m("submit_wait_1_dispatch", vec![1]) });
             let n = 1000;
-            let t = time_per_call(dev, 2, min_secs, || {
-                (0..n).try_for_each(|_| be.fill(1, 0.0).map(|_| ()))
-            })?;
-            out.push(Measurement {
-                us: Some(t * 1e6 / n as f64),
-                ..m("dispatch_in_open_pass", vec![n])
-            });
+            let t = time_per_call(dev, 2, min_secs, || (0..n).try_for_each(|_| be.fill(1, 0.0).map(|_| ())))?;
+            out.push(Measurement { us: Some(t * 1e6 / n as f64), ..m("dispatch_in_open_pass", vec![n]) });
         }
         Ok(())
     })
@@ -264,14 +229,9 @@ pub fn kernels(kind: DeviceKind, o: &BenchOptions) -> anyhow::Result<()> {
 
 fn print_table(out: &[Measurement]) {
     let numpy_at = |shape: &[usize]| {
-        out.iter()
-            .find(|m| m.backend == "numpy" && m.shape == shape)
-            .and_then(|m| m.gflops)
+        out.iter().find(|m| m.backend == "numpy" && m.shape == shape).and_then(|m| m.gflops)
     };
-    println!(
-        "{:<24} {:<6} {:<22} {:>14}  {:<44}",
-        "bench", "backend", "shape", "value", "adapter"
-    );
+    println!("{:<24} {:<6} {:<22} {:>14}  {:<44}", "bench", "backend", "shape", "value", "adapter");
     for m in out {
         let value = match (m.gflops, m.gbps, m.us) {
             (Some(g), _, _) => format!("{g:.1} GFLOP/s"),

@@ -28,10 +28,7 @@ pub fn run() -> anyhow::Result<()> {
     for (i, a) in adapters.iter().enumerate() {
         let r = AdapterReport::of(a);
         println!("adapter {i}: {}", r.name);
-        println!(
-            "  backend {} | type {} | driver {} {}",
-            r.backend, r.device_type, r.driver, r.driver_info
-        );
+        println!("  backend {} | type {} | driver {} {}", r.backend, r.device_type, r.driver, r.driver_info);
         let (x, y, z) = r.max_workgroup_size;
         println!(
             "  max workgroup {x}x{y}x{z}, {} invocations | workgroup memory {} KiB | storage buffer {} MiB",

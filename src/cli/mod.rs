@@ -49,14 +49,8 @@ pub enum BenchWhat {
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Doctor => doctor::run(),
-        Command::Bench {
-            what:
-                BenchWhat::Kernels {
-                    json,
-                    device,
-                    quick,
-                    only,
-                },
-        } => crate::bench::kernels(device, &crate::bench::BenchOptions { json, quick, only }),
+        Command::Bench { what: BenchWhat::Kernels { json, device, quick, only } } => {
+            crate::bench::kernels(device, &crate::bench::BenchOptions { json, quick, only })
+        }
     }
 }

@@ -35,10 +35,8 @@ pub fn forward(q: &[f32], k: &[f32], v: &[f32], s: &AttnSpec) -> (Vec<f32>, Vec<
     let mut o = vec![0.0f32; s.batch * s.lq * hd];
     let mut lse = vec![0.0f32; s.batch * s.heads * s.lq];
     let scale = s.scale();
-    o.par_chunks_mut(s.lq * hd)
-        .zip(lse.par_chunks_mut(s.heads * s.lq))
-        .enumerate()
-        .for_each(|(b, (ob, lb))| {
+    o.par_chunks_mut(s.lq * hd).zip(lse.par_chunks_mut(s.heads * s.lq)).enumerate().for_each(
+        |(b, (ob, lb))| {
             let mut p = vec![0.0f32; s.lk];
             for h in 0..s.heads {
                 for i in 0..s.lq {
@@ -70,7 +68,8 @@ pub fn forward(q: &[f32], k: &[f32], v: &[f32], s: &AttnSpec) -> (Vec<f32>, Vec<
                     }
                 }
             }
-        });
+        },
+    );
     (o, lse)
 }
 

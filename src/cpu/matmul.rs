@@ -55,23 +55,13 @@ pub fn matmul(a: &[f32], b: &[f32], bias: Option<&[f32]>, s: &MatmulSpec) -> Vec
     };
     let work = s.m * s.n * s.k;
     if s.batch == 1 || work >= PAR_GEMM_MIN {
-        let threads = if work >= PAR_GEMM_MIN {
-            rayon::current_num_threads()
-        } else {
-            1
-        };
-        let par = if threads > 1 {
-            Parallelism::Rayon(threads)
-        } else {
-            Parallelism::None
-        };
+        let threads = if work >= PAR_GEMM_MIN { rayon::current_num_threads() } else { 1 };
+        let par = if threads > 1 { Parallelism::Rayon(threads) } else { Parallelism::None };
         for (bi, c) in out.chunks_mut(mn).enumerate() {
             run(bi, c, par);
         }
     } else {
-        out.par_chunks_mut(mn)
-            .enumerate()
-            .for_each(|(bi, c)| run(bi, c, Parallelism::None));
+        out.par_chunks_mut(mn).enumerate().for_each(|(bi, c)| run(bi, c, Parallelism::None));
     }
     out
 }

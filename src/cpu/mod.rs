@@ -21,27 +21,15 @@ pub struct CpuBackend;
 
 pub(crate) fn read(s: &Storage) -> Result<RwLockReadGuard<'_, Vec<f32>>> {
     match s {
-        Storage::Cpu(v) => v
-            .read()
-            .map_err(|_| Error::Invalid("cpu buffer lock poisoned".into())),
-        Storage::Gpu(_) => Err(Error::DeviceMismatch {
-            op: "cpu kernel",
-            a: "cpu".into(),
-            b: "wgpu".into(),
-        }),
+        Storage::Cpu(v) => v.read().map_err(|_| Error::Invalid("cpu buffer lock poisoned".into())),
+        Storage::Gpu(_) => Err(Error::DeviceMismatch { op: "cpu kernel", a: "cpu".into(), b: "wgpu".into() }),
     }
 }
 
 pub(crate) fn write(s: &Storage) -> Result<RwLockWriteGuard<'_, Vec<f32>>> {
     match s {
-        Storage::Cpu(v) => v
-            .write()
-            .map_err(|_| Error::Invalid("cpu buffer lock poisoned".into())),
-        Storage::Gpu(_) => Err(Error::DeviceMismatch {
-            op: "cpu kernel",
-            a: "cpu".into(),
-            b: "wgpu".into(),
-        }),
+        Storage::Cpu(v) => v.write().map_err(|_| Error::Invalid("cpu buffer lock poisoned".into())),
+        Storage::Gpu(_) => Err(Error::DeviceMismatch { op: "cpu kernel", a: "cpu".into(), b: "wgpu".into() }),
     }
 }
 
@@ -75,23 +63,12 @@ impl Backend for CpuBackend {
         Ok(wrap(vec![value; n]))
     }
 
-    fn matmul(
-        &self,
-        a: &Storage,
-        b: &Storage,
-        bias: Option<&Storage>,
-        s: &MatmulSpec,
-    ) -> Result<Storage> {
+    fn matmul(&self, a: &Storage, b: &Storage, bias: Option<&Storage>, s: &MatmulSpec) -> Result<Storage> {
         let bias = match bias {
             Some(b) => Some(read(b)?),
             None => None,
         };
-        Ok(wrap(matmul::matmul(
-            &read(a)?,
-            &read(b)?,
-            bias.as_deref().map(|v| &v[..]),
-            s,
-        )))
+        Ok(wrap(matmul::matmul(&read(a)?, &read(b)?, bias.as_deref().map(|v| &v[..]), s)))
     }
 
     fn binary(
@@ -110,9 +87,7 @@ impl Backend for CpuBackend {
         let out = if contiguous(av, a.len()) && contiguous(bv, b.len()) {
             generate(n, |i| pointwise::binary(op, a[i], b[i]))
         } else {
-            generate(n, |i| {
-                pointwise::binary(op, a[av.src_index(i)], b[bv.src_index(i)])
-            })
+            generate(n, |i| pointwise::binary(op, a[av.src_index(i)], b[bv.src_index(i)]))
         };
         Ok(wrap(out))
     }
@@ -124,9 +99,7 @@ impl Backend for CpuBackend {
 
     fn unary_backward(&self, op: UnaryOp, x: &Storage, dy: &Storage) -> Result<Storage> {
         let (x, dy) = (read(x)?, read(dy)?);
-        Ok(wrap(generate(x.len(), |i| {
-            dy[i] * pointwise::unary_grad(op, x[i])
-        })))
+        Ok(wrap(generate(x.len(), |i| dy[i] * pointwise::unary_grad(op, x[i]))))
     }
 
     fn copy_view(&self, src: &Storage, view: &StridedView) -> Result<Storage> {
@@ -156,19 +129,8 @@ impl Backend for CpuBackend {
     fn softmax(&self, x: &Storage, rows: usize, cols: usize) -> Result<Storage> {
         Ok(wrap(norm::softmax(&read(x)?, rows, cols)))
     }
-    fn softmax_backward(
-        &self,
-        y: &Storage,
-        dy: &Storage,
-        rows: usize,
-        cols: usize,
-    ) -> Result<Storage> {
-        Ok(wrap(norm::softmax_backward(
-            &read(y)?,
-            &read(dy)?,
-            rows,
-            cols,
-        )))
+    fn softmax_backward(&self, y: &Storage, dy: &Storage, rows: usize, cols: usize) -> Result<Storage> {
+        Ok(wrap(norm::softmax_backward(&read(y)?, &read(dy)?, rows, cols)))
     }
 
     fn layernorm(
@@ -180,13 +142,8 @@ impl Backend for CpuBackend {
         cols: usize,
         eps: f32,
     ) -> Result<LayerNormOut> {
-        let (y, mean, rstd) =
-            norm::layernorm(&read(x)?, &read(gamma)?, &read(beta)?, rows, cols, eps);
-        Ok(LayerNormOut {
-            y: wrap(y),
-            mean: wrap(mean),
-            rstd: wrap(rstd),
-        })
+        let (y, mean, rstd) = norm::layernorm(&read(x)?, &read(gamma)?, &read(beta)?, rows, cols, eps);
+        Ok(LayerNormOut { y: wrap(y), mean: wrap(mean), rstd: wrap(rstd) })
     }
     fn layernorm_backward(
         &self,
@@ -207,11 +164,7 @@ impl Backend for CpuBackend {
             rows,
             cols,
         );
-        Ok(NormGrads {
-            dx: wrap(dx),
-            dgamma: wrap(dg),
-            dbeta: wrap(db),
-        })
+        Ok(NormGrads { dx: wrap(dx), dgamma: wrap(dg), dbeta: wrap(db) })
     }
 
     fn batchnorm_train(
@@ -226,24 +179,15 @@ impl Backend for CpuBackend {
         eps: f32,
         momentum: f32,
     ) -> Result<LayerNormOut> {
-        let (y, mean, rstd, var) =
-            norm::batchnorm_train(&read(x)?, &read(gamma)?, &read(beta)?, n, c, eps);
-        let unbias = if n > 1 {
-            n as f32 / (n as f32 - 1.0)
-        } else {
-            1.0
-        };
+        let (y, mean, rstd, var) = norm::batchnorm_train(&read(x)?, &read(gamma)?, &read(beta)?, n, c, eps);
+        let unbias = if n > 1 { n as f32 / (n as f32 - 1.0) } else { 1.0 };
         let mut rm = write(running_mean)?;
         let mut rv = write(running_var)?;
         for j in 0..c {
             rm[j] = (1.0 - momentum) * rm[j] + momentum * mean[j];
             rv[j] = (1.0 - momentum) * rv[j] + momentum * var[j] * unbias;
         }
-        Ok(LayerNormOut {
-            y: wrap(y),
-            mean: wrap(mean),
-            rstd: wrap(rstd),
-        })
+        Ok(LayerNormOut { y: wrap(y), mean: wrap(mean), rstd: wrap(rstd) })
     }
     fn batchnorm_eval(
         &self,
@@ -273,36 +217,17 @@ impl Backend for CpuBackend {
         n: usize,
         c: usize,
     ) -> Result<NormGrads> {
-        let (dx, dg, db) = norm::batchnorm_backward(
-            &read(x)?,
-            &read(gamma)?,
-            &read(mean)?,
-            &read(rstd)?,
-            &read(dy)?,
-            n,
-            c,
-        );
-        Ok(NormGrads {
-            dx: wrap(dx),
-            dgamma: wrap(dg),
-            dbeta: wrap(db),
-        })
+        let (dx, dg, db) =
+            norm::batchnorm_backward(&read(x)?, &read(gamma)?, &read(mean)?, &read(rstd)?, &read(dy)?, n, c);
+        Ok(NormGrads { dx: wrap(dx), dgamma: wrap(dg), dbeta: wrap(db) })
     }
 
     fn dropout(&self, x: &Storage, p: f32, seed: u32) -> Result<Storage> {
         let x = read(x)?;
-        Ok(wrap(generate(x.len(), |i| {
-            x[i] * crate::rng::dropout_scale(seed, i as u32, p)
-        })))
+        Ok(wrap(generate(x.len(), |i| x[i] * crate::rng::dropout_scale(seed, i as u32, p))))
     }
 
-    fn attention(
-        &self,
-        q: &Storage,
-        k: &Storage,
-        v: &Storage,
-        s: &AttnSpec,
-    ) -> Result<(Storage, Storage)> {
+    fn attention(&self, q: &Storage, k: &Storage, v: &Storage, s: &AttnSpec) -> Result<(Storage, Storage)> {
         let (o, lse) = attention::forward(&read(q)?, &read(k)?, &read(v)?, s);
         Ok((wrap(o), wrap(lse)))
     }
@@ -316,23 +241,13 @@ impl Backend for CpuBackend {
         dout: &Storage,
         s: &AttnSpec,
     ) -> Result<(Storage, Storage, Storage)> {
-        let (dq, dk, dv) = attention::backward(
-            &read(q)?,
-            &read(k)?,
-            &read(v)?,
-            &read(o)?,
-            &read(lse)?,
-            &read(dout)?,
-            s,
-        );
+        let (dq, dk, dv) =
+            attention::backward(&read(q)?, &read(k)?, &read(v)?, &read(o)?, &read(lse)?, &read(dout)?, s);
         Ok((wrap(dq), wrap(dk), wrap(dv)))
     }
 
     fn sumsq_into(&self, x: &Storage, out: &Storage, slot: usize) -> Result<()> {
-        let ss = read(x)?
-            .iter()
-            .map(|&v| (v as f64) * (v as f64))
-            .sum::<f64>();
+        let ss = read(x)?.iter().map(|&v| (v as f64) * (v as f64)).sum::<f64>();
         write(out)?[slot] = ss as f32;
         Ok(())
     }

@@ -4,33 +4,29 @@ use rayon::prelude::*;
 
 pub fn softmax(x: &[f32], rows: usize, cols: usize) -> Vec<f32> {
     let mut y = vec![0.0; rows * cols];
-    y.par_chunks_mut(cols.max(1))
-        .enumerate()
-        .for_each(|(r, yr)| {
-            let xr = &x[r * cols..(r + 1) * cols];
-            let m = xr.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b));
-            let mut sum = 0.0;
-            for (o, &v) in yr.iter_mut().zip(xr) {
-                *o = (v - m).exp();
-                sum += *o;
-            }
-            yr.iter_mut().for_each(|o| *o /= sum);
-        });
+    y.par_chunks_mut(cols.max(1)).enumerate().for_each(|(r, yr)| {
+        let xr = &x[r * cols..(r + 1) * cols];
+        let m = xr.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b));
+        let mut sum = 0.0;
+        for (o, &v) in yr.iter_mut().zip(xr) {
+            *o = (v - m).exp();
+            sum += *o;
+        }
+        yr.iter_mut().for_each(|o| *o /= sum);
+    });
     y
 }
 
 /// dx = y ∘ (dy − Σ dy∘y).
 pub fn softmax_backward(y: &[f32], dy: &[f32], rows: usize, cols: usize) -> Vec<f32> {
     let mut dx = vec![0.0; rows * cols];
-    dx.par_chunks_mut(cols.max(1))
-        .enumerate()
-        .for_each(|(r, dxr)| {
-            let (yr, dyr) = (&y[r * cols..(r + 1) * cols], &dy[r * cols..(r + 1) * cols]);
-            let dot: f32 = yr.iter().zip(dyr).map(|(a, b)| a * b).sum();
-            for i in 0..cols {
-                dxr[i] = yr[i] * (dyr[i] - dot);
-            }
-        });
+    dx.par_chunks_mut(cols.max(1)).enumerate().for_each(|(r, dxr)| {
+        let (yr, dyr) = (&y[r * cols..(r + 1) * cols], &dy[r * cols..(r + 1) * cols]);
+        let dot: f32 = yr.iter().zip(dyr).map(|(a, b)| a * b).sum();
+        for i in 0..cols {
+            dxr[i] = yr[i] * (dyr[i] - dot);
+        }
+    });
     dx
 }
 
@@ -53,14 +49,12 @@ pub fn layernorm(
         })
         .collect();
     let mut y = vec![0.0; rows * cols];
-    y.par_chunks_mut(cols.max(1))
-        .enumerate()
-        .for_each(|(r, yr)| {
-            let (mean, rstd) = stats[r];
-            for i in 0..cols {
-                yr[i] = (x[r * cols + i] - mean) * rstd * g[i] + b[i];
-            }
-        });
+    y.par_chunks_mut(cols.max(1)).enumerate().for_each(|(r, yr)| {
+        let (mean, rstd) = stats[r];
+        for i in 0..cols {
+            yr[i] = (x[r * cols + i] - mean) * rstd * g[i] + b[i];
+        }
+    });
     let (mean, rstd) = stats.into_iter().unzip();
     (y, mean, rstd)
 }
@@ -76,23 +70,21 @@ pub fn layernorm_backward(
     cols: usize,
 ) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
     let mut dx = vec![0.0; rows * cols];
-    dx.par_chunks_mut(cols.max(1))
-        .enumerate()
-        .for_each(|(r, dxr)| {
-            let (m, s) = (mean[r], rstd[r]);
-            let (mut a, mut bsum) = (0.0f32, 0.0f32);
-            for i in 0..cols {
-                let xhat = (x[r * cols + i] - m) * s;
-                let dxhat = dy[r * cols + i] * g[i];
-                a += dxhat;
-                bsum += dxhat * xhat;
-            }
-            let (a, bsum) = (a / cols as f32, bsum / cols as f32);
-            for i in 0..cols {
-                let xhat = (x[r * cols + i] - m) * s;
-                dxr[i] = s * (dy[r * cols + i] * g[i] - a - xhat * bsum);
-            }
-        });
+    dx.par_chunks_mut(cols.max(1)).enumerate().for_each(|(r, dxr)| {
+        let (m, s) = (mean[r], rstd[r]);
+        let (mut a, mut bsum) = (0.0f32, 0.0f32);
+        for i in 0..cols {
+            let xhat = (x[r * cols + i] - m) * s;
+            let dxhat = dy[r * cols + i] * g[i];
+            a += dxhat;
+            bsum += dxhat * xhat;
+        }
+        let (a, bsum) = (a / cols as f32, bsum / cols as f32);
+        for i in 0..cols {
+            let xhat = (x[r * cols + i] - m) * s;
+            dxr[i] = s * (dy[r * cols + i] * g[i] - a - xhat * bsum);
+        }
+    });
     let (dg, db) = (0..rows)
         .into_par_iter()
         .fold(

@@ -109,11 +109,7 @@ pub fn pick(adapters: Vec<wgpu::Adapter>, choice: AdapterChoice) -> Result<wgpu:
             AdapterChoice::Gpu => "a hardware GPU adapter",
             AdapterChoice::Software => "the lavapipe software adapter",
         };
-        let tried = if found.is_empty() {
-            "no Vulkan adapters at all".to_string()
-        } else {
-            found.join(", ")
-        };
+        let tried = if found.is_empty() { "no Vulkan adapters at all".to_string() } else { found.join(", ") };
         Error::NoAdapter(format!(
             "no wgpu adapter: wanted {what} through Vulkan; found: {tried}. To fix: {INSTALL_HINT}"
         ))

@@ -66,10 +66,7 @@ fn ew(n: usize) -> [u32; 3] {
 /// Push a strided view as [offset, shape[6], strides[6]] (see `view_index` in WGSL).
 fn push_view(p: &mut Vec<u32>, v: &StridedView) -> Result<()> {
     if v.shape.len() > MAX_RANK {
-        return Err(Error::Invalid(format!(
-            "view of rank {} exceeds {MAX_RANK}",
-            v.shape.len()
-        )));
+        return Err(Error::Invalid(format!("view of rank {} exceeds {MAX_RANK}", v.shape.len())));
     }
     p.push(u(v.offset));
     for d in 0..MAX_RANK {
@@ -88,12 +85,7 @@ impl GpuBackend {
 
     /// Row kernels: a workgroup per row on GPUs, an invocation per row (64 per
     /// workgroup) on software Vulkan.
-    fn row_kernel<'k>(
-        &self,
-        gpu: &'k Kernel,
-        lanes: &'k Kernel,
-        rows: usize,
-    ) -> (&'k Kernel, [u32; 3]) {
+    fn row_kernel<'k>(&self, gpu: &'k Kernel, lanes: &'k Kernel, rows: usize) -> (&'k Kernel, [u32; 3]) {
         if self.matmul == super::MatmulKernel::Lanes {
             (lanes, groups_for(rows.div_ceil(64)))
         } else {
@@ -104,10 +96,7 @@ impl GpuBackend {
 
 impl Backend for GpuBackend {
     fn name(&self) -> String {
-        format!(
-            "{} ({}, {})",
-            self.report.name, self.report.backend, self.report.driver_info
-        )
+        format!("{} ({}, {})", self.report.name, self.report.backend, self.report.driver_info)
     }
     fn is_gpu(&self) -> bool {
         true
@@ -118,11 +107,9 @@ impl Backend for GpuBackend {
     fn download(&self, s: &Storage) -> Result<Vec<f32>> {
         match s {
             Storage::Gpu(b) => self.read(b),
-            Storage::Cpu(_) => Err(Error::DeviceMismatch {
-                op: "download",
-                a: "wgpu".into(),
-                b: "cpu".into(),
-            }),
+            Storage::Cpu(_) => {
+                Err(Error::DeviceMismatch { op: "download", a: "wgpu".into(), b: "cpu".into() })
+            }
         }
     }
     fn fill(&self, n: usize, value: f32) -> Result<Storage> {
@@ -131,18 +118,9 @@ impl Backend for GpuBackend {
         Ok(y)
     }
 
-    fn matmul(
-        &self,
-        a: &Storage,
-        b: &Storage,
-        bias: Option<&Storage>,
-        s: &MatmulSpec,
-    ) -> Result<Storage> {
+    fn matmul(&self, a: &Storage, b: &Storage, bias: Option<&Storage>, s: &MatmulSpec) -> Result<Storage> {
         if s.batch > 65_535 {
-            return Err(Error::Invalid(format!(
-                "matmul batch {} exceeds 65535",
-                s.batch
-            )));
+            return Err(Error::Invalid(format!("matmul batch {} exceeds 65535", s.batch)));
         }
         let c = self.alloc(s.batch * s.m * s.n);
         let dummy;
@@ -172,13 +150,9 @@ impl Backend for GpuBackend {
             && s.a_batch_stride % 4 == 0
             && s.b_batch_stride % 4 == 0;
         match self.matmul {
-            super::MatmulKernel::Lanes if aligned => self.dispatch(
-                &MATMUL_LANES_VEC4,
-                &p,
-                &[a, b, bias_buf, a, b],
-                &[&c],
-                lanes,
-            )?,
+            super::MatmulKernel::Lanes if aligned => {
+                self.dispatch(&MATMUL_LANES_VEC4, &p, &[a, b, bias_buf, a, b], &[&c], lanes)?
+            }
             super::MatmulKernel::Lanes => {
                 self.dispatch(&MATMUL_LANES, &p, &[a, b, bias_buf], &[&c], lanes)?
             }
@@ -203,18 +177,9 @@ impl Backend for GpuBackend {
         let plain = |v: &StridedView| *v == StridedView::contiguous(&v.shape);
         let contiguous = plain(av) && plain(bv);
         if av.shape.len() > MAX_RANK {
-            return Err(Error::Invalid(format!(
-                "binary op of rank {} exceeds {MAX_RANK}",
-                av.shape.len()
-            )));
+            return Err(Error::Invalid(format!("binary op of rank {} exceeds {MAX_RANK}", av.shape.len())));
         }
-        let mut p = vec![
-            u(n),
-            binary_code(op),
-            u(av.shape.len()),
-            u(av.offset),
-            u(bv.offset),
-        ];
+        let mut p = vec![u(n), binary_code(op), u(av.shape.len()), u(av.offset), u(bv.offset)];
         let (av, bv) = (av.clone(), bv.clone());
         for d in 0..MAX_RANK {
             p.push(av.shape.get(d).map_or(1, |&e| u(e)));
@@ -266,21 +231,9 @@ impl Backend for GpuBackend {
     fn reduce_sum(&self, x: &Storage, outer: usize, n: usize, inner: usize) -> Result<Storage> {
         let y = self.alloc(outer * inner);
         if inner == 1 {
-            self.dispatch(
-                &REDUCE_ROWS,
-                &[u(outer), u(n)],
-                &[x],
-                &[&y],
-                groups_for(outer),
-            )?;
+            self.dispatch(&REDUCE_ROWS, &[u(outer), u(n)], &[x], &[&y], groups_for(outer))?;
         } else {
-            self.dispatch(
-                &REDUCE_COLS,
-                &[u(outer), u(n), u(inner)],
-                &[x],
-                &[&y],
-                ew(outer * inner),
-            )?;
+            self.dispatch(&REDUCE_COLS, &[u(outer), u(n), u(inner)], &[x], &[&y], ew(outer * inner))?;
         }
         Ok(y)
     }
@@ -291,13 +244,7 @@ impl Backend for GpuBackend {
         self.dispatch(k, &[u(rows), u(cols)], &[x], &[&y], groups)?;
         Ok(y)
     }
-    fn softmax_backward(
-        &self,
-        y: &Storage,
-        dy: &Storage,
-        rows: usize,
-        cols: usize,
-    ) -> Result<Storage> {
+    fn softmax_backward(&self, y: &Storage, dy: &Storage, rows: usize, cols: usize) -> Result<Storage> {
         let dx = self.alloc(rows * cols);
         let (k, groups) = self.row_kernel(&SOFTMAX_BACKWARD, &SOFTMAX_BACKWARD_LANES, rows);
         self.dispatch(k, &[u(rows), u(cols)], &[y, dy], &[&dx], groups)?;
@@ -315,13 +262,7 @@ impl Backend for GpuBackend {
     ) -> Result<LayerNormOut> {
         let (y, mean, rstd) = (self.alloc(rows * cols), self.alloc(rows), self.alloc(rows));
         let (k, groups) = self.row_kernel(&LAYERNORM, &LAYERNORM_LANES, rows);
-        self.dispatch(
-            k,
-            &[u(rows), u(cols), f(eps)],
-            &[x, gamma, beta],
-            &[&y, &mean, &rstd],
-            groups,
-        )?;
+        self.dispatch(k, &[u(rows), u(cols), f(eps)], &[x, gamma, beta], &[&y, &mean, &rstd], groups)?;
         Ok(LayerNormOut { y, mean, rstd })
     }
     fn layernorm_backward(
@@ -337,16 +278,9 @@ impl Backend for GpuBackend {
         let (dx, dgamma, dbeta) = (self.alloc(rows * cols), self.alloc(cols), self.alloc(cols));
         let ins = [x, gamma, mean, rstd, dy];
         let outs = [&dx, &dgamma, &dbeta];
-        let (k, groups) =
-            self.row_kernel(&LAYERNORM_BACKWARD_DX, &LAYERNORM_BACKWARD_DX_LANES, rows);
+        let (k, groups) = self.row_kernel(&LAYERNORM_BACKWARD_DX, &LAYERNORM_BACKWARD_DX_LANES, rows);
         self.dispatch(k, &[u(rows), u(cols)], &ins, &outs, groups)?;
-        self.dispatch(
-            &LAYERNORM_BACKWARD_PARAMS,
-            &[u(rows), u(cols)],
-            &ins,
-            &outs,
-            ew(cols),
-        )?;
+        self.dispatch(&LAYERNORM_BACKWARD_PARAMS, &[u(rows), u(cols)], &ins, &outs, ew(cols))?;
         Ok(NormGrads { dx, dgamma, dbeta })
     }
 
@@ -413,20 +347,8 @@ impl Backend for GpuBackend {
         let (dx, dgamma, dbeta) = (self.alloc(n * c), self.alloc(c), self.alloc(c));
         let ins = [x, gamma, mean, rstd, dy];
         let outs = [&dx, &dgamma, &dbeta];
-        self.dispatch(
-            &BATCHNORM_BACKWARD_PARAMS,
-            &[u(n), u(c)],
-            &ins,
-            &outs,
-            ew(c),
-        )?;
-        self.dispatch(
-            &BATCHNORM_BACKWARD_DX,
-            &[u(n), u(c)],
-            &ins,
-            &outs,
-            ew(n * c),
-        )?;
+        self.dispatch(&BATCHNORM_BACKWARD_PARAMS, &[u(n), u(c)], &ins, &outs, ew(c))?;
+        self.dispatch(&BATCHNORM_BACKWARD_DX, &[u(n), u(c)], &ins, &outs, ew(n * c))?;
         Ok(NormGrads { dx, dgamma, dbeta })
     }
 
@@ -437,24 +359,12 @@ impl Backend for GpuBackend {
         Ok(y)
     }
 
-    fn attention(
-        &self,
-        q: &Storage,
-        k: &Storage,
-        v: &Storage,
-        s: &AttnSpec,
-    ) -> Result<(Storage, Storage)> {
+    fn attention(&self, q: &Storage, k: &Storage, v: &Storage, s: &AttnSpec) -> Result<(Storage, Storage)> {
         check_dh(s)?;
         let o = self.alloc(s.batch * s.lq * s.heads * s.dh);
         let lse = self.alloc(s.batch * s.heads * s.lq);
         let rows = s.batch * s.heads * s.lq;
-        self.dispatch(
-            &ATTENTION,
-            &attn_params(s),
-            &[q, k, v],
-            &[&o, &lse],
-            groups_for(rows.div_ceil(64)),
-        )?;
+        self.dispatch(&ATTENTION, &attn_params(s), &[q, k, v], &[&o, &lse], groups_for(rows.div_ceil(64)))?;
         Ok((o, lse))
     }
     fn attention_backward(
@@ -476,20 +386,8 @@ impl Backend for GpuBackend {
         let outs = [&dq, &dk, &dv];
         let qrows = s.batch * s.heads * s.lq;
         let krows = s.batch * s.heads * s.lk;
-        self.dispatch(
-            &ATTENTION_BACKWARD_DQ,
-            &p,
-            &ins,
-            &outs,
-            groups_for(qrows.div_ceil(64)),
-        )?;
-        self.dispatch(
-            &ATTENTION_BACKWARD_DKDV,
-            &p,
-            &ins,
-            &outs,
-            groups_for(krows.div_ceil(64)),
-        )?;
+        self.dispatch(&ATTENTION_BACKWARD_DQ, &p, &ins, &outs, groups_for(qrows.div_ceil(64)))?;
+        self.dispatch(&ATTENTION_BACKWARD_DKDV, &p, &ins, &outs, groups_for(krows.div_ceil(64)))?;
         Ok((dq, dk, dv))
     }
 
@@ -537,24 +435,11 @@ impl Backend for GpuBackend {
 /// The attention kernels keep dh-long accumulators in registers (MAX_DH in WGSL).
 fn check_dh(s: &AttnSpec) -> Result<()> {
     if s.dh > 128 {
-        return Err(Error::Invalid(format!(
-            "attention head dim {} exceeds 128",
-            s.dh
-        )));
+        return Err(Error::Invalid(format!("attention head dim {} exceeds 128", s.dh)));
     }
     Ok(())
 }
 
 fn attn_params(s: &AttnSpec) -> [u32; 9] {
-    [
-        u(s.batch),
-        u(s.heads),
-        u(s.lq),
-        u(s.lk),
-        u(s.dh),
-        s.causal as u32,
-        f(s.dropout),
-        s.seed,
-        f(s.scale()),
-    ]
+    [u(s.batch), u(s.heads), u(s.lq), u(s.lk), u(s.dh), s.causal as u32, f(s.dropout), s.seed, f(s.scale())]
 }

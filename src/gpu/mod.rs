@@ -137,8 +137,7 @@ impl GpuBackend {
         device.set_device_lost_callback(move |reason, msg| {
             lock(&sink).push(format!("device lost ({reason:?}): {msg}"));
         });
-        let param_align =
-            (device.limits().min_uniform_buffer_offset_alignment as u64).max(PARAM_BYTES);
+        let param_align = (device.limits().min_uniform_buffer_offset_alignment as u64).max(PARAM_BYTES);
         Ok(Self {
             matmul: MatmulKernel::choose(report.is_software),
             report,
@@ -160,10 +159,7 @@ impl GpuBackend {
         }
         let message = errs.join("; ");
         errs.clear();
-        Err(Error::Gpu {
-            context: context.to_string(),
-            message,
-        })
+        Err(Error::Gpu { context: context.to_string(), message })
     }
 
     fn pipe(&self, k: &Kernel) -> Result<Arc<Pipe>> {
@@ -176,11 +172,10 @@ impl GpuBackend {
                 .entry(k.file)
                 .or_insert_with(|| {
                     let src = format!("{}\n{}", include_str!("../../shaders/common.wgsl"), k.src);
-                    self.device
-                        .create_shader_module(wgpu::ShaderModuleDescriptor {
-                            label: Some(k.file),
-                            source: wgpu::ShaderSource::Wgsl(src.into()),
-                        })
+                    self.device.create_shader_module(wgpu::ShaderModuleDescriptor {
+                        label: Some(k.file),
+                        source: wgpu::ShaderSource::Wgsl(src.into()),
+                    })
                 })
                 .clone()
         };
@@ -199,38 +194,30 @@ impl GpuBackend {
                 binding,
                 visibility: wgpu::ShaderStages::COMPUTE,
                 ty: wgpu::BindingType::Buffer {
-                    ty: wgpu::BufferBindingType::Storage {
-                        read_only: a == Access::Read,
-                    },
+                    ty: wgpu::BufferBindingType::Storage { read_only: a == Access::Read },
                     has_dynamic_offset: false,
                     min_binding_size: None,
                 },
                 count: None,
             });
         }
-        let layout = self
-            .device
-            .create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
-                label: Some(k.entry),
-                entries: &entries,
-            });
-        let pl = self
-            .device
-            .create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
-                label: Some(k.entry),
-                bind_group_layouts: &[Some(&layout)],
-                immediate_size: 0,
-            });
-        let pipeline = self
-            .device
-            .create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
-                label: Some(k.entry),
-                layout: Some(&pl),
-                module: &module,
-                entry_point: Some(k.entry),
-                compilation_options: Default::default(),
-                cache: None,
-            });
+        let layout = self.device.create_bind_group_layout(&wgpu::BindGroupLayoutDescriptor {
+            label: Some(k.entry),
+            entries: &entries,
+        });
+        let pl = self.device.create_pipeline_layout(&wgpu::PipelineLayoutDescriptor {
+            label: Some(k.entry),
+            bind_group_layouts: &[Some(&layout)],
+            immediate_size: 0,
+        });
+        let pipeline = self.device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
+            label: Some(k.entry),
+            layout: Some(&pl),
+            module: &module,
+            entry_point: Some(k.entry),
+            compilation_options: Default::default(),
+            cache: None,
+        });
         self.check(&format!("compiling {}::{}", k.file, k.entry))?;
         let p = Arc::new(Pipe { pipeline, layout });
         lock(&self.pipes).insert((k.file, k.entry), p.clone());
@@ -253,11 +240,7 @@ impl GpuBackend {
                 mapped_at_creation: false,
             })
         });
-        Storage::Gpu(Arc::new(GpuBuffer {
-            buf: Some(buf),
-            len,
-            pool: self.pool.clone(),
-        }))
+        Storage::Gpu(Arc::new(GpuBuffer { buf: Some(buf), len, pool: self.pool.clone() }))
     }
 
     pub(crate) fn upload_words(&self, data: &[u8], len: usize) -> Storage {
@@ -292,11 +275,7 @@ impl GpuBackend {
             match b {
                 Storage::Gpu(g) => raw.push(g.clone()),
                 Storage::Cpu(_) => {
-                    return Err(Error::DeviceMismatch {
-                        op: k.entry,
-                        a: "wgpu".into(),
-                        b: "cpu".into(),
-                    })
+                    return Err(Error::DeviceMismatch { op: k.entry, a: "wgpu".into(), b: "cpu".into() })
                 }
             }
         }
@@ -309,10 +288,7 @@ impl GpuBackend {
                 usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
                 mapped_at_creation: false,
             });
-            rec.chunks.push(ArenaChunk {
-                buf,
-                bytes: Vec::new(),
-            });
+            rec.chunks.push(ArenaChunk { buf, bytes: Vec::new() });
         }
         let ci = rec.chunk;
         let offset = rec.chunks[ci].bytes.len() as u64;
@@ -333,10 +309,7 @@ impl GpuBackend {
             }),
         }];
         for ((binding, _), g) in k.bindings().zip(&raw) {
-            entries.push(wgpu::BindGroupEntry {
-                binding,
-                resource: g.raw().as_entire_binding(),
-            });
+            entries.push(wgpu::BindGroupEntry { binding, resource: g.raw().as_entire_binding() });
         }
         let bg = self.device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: None,
@@ -366,10 +339,8 @@ impl GpuBackend {
     ) -> Result<wgpu::SubmissionIndex> {
         let mut rec = lock(&self.rec);
         rec.pass = None; // ends the compute pass
-        let mut enc = rec
-            .encoder
-            .take()
-            .unwrap_or_else(|| self.device.create_command_encoder(&Default::default()));
+        let mut enc =
+            rec.encoder.take().unwrap_or_else(|| self.device.create_command_encoder(&Default::default()));
         extra(&mut enc);
         for c in rec.chunks.iter_mut() {
             if !c.bytes.is_empty() {
@@ -380,9 +351,7 @@ impl GpuBackend {
         rec.chunk = 0;
         let idx = self.queue.submit([enc.finish()]);
         rec.counters.submits += 1;
-        self.pool
-            .epoch
-            .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        self.pool.epoch.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
         drop(rec);
         self.check("submitting recorded kernels")?;
         Ok(idx)
@@ -434,14 +403,8 @@ impl GpuBackend {
     /// Block until submission `idx` has finished; a hung device becomes an error.
     pub(crate) fn wait(&self, idx: wgpu::SubmissionIndex) -> Result<()> {
         self.device
-            .poll(wgpu::PollType::Wait {
-                submission_index: Some(idx),
-                timeout: Some(WAIT_LIMIT),
-            })
-            .map_err(|e| Error::Gpu {
-                context: "waiting for the GPU".into(),
-                message: e.to_string(),
-            })?;
+            .poll(wgpu::PollType::Wait { submission_index: Some(idx), timeout: Some(WAIT_LIMIT) })
+            .map_err(|e| Error::Gpu { context: "waiting for the GPU".into(), message: e.to_string() })?;
         self.check("waiting for the GPU")
     }
 

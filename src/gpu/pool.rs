@@ -9,9 +9,8 @@
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 
-pub(crate) const USAGE: wgpu::BufferUsages = wgpu::BufferUsages::STORAGE
-    .union(wgpu::BufferUsages::COPY_SRC)
-    .union(wgpu::BufferUsages::COPY_DST);
+pub(crate) const USAGE: wgpu::BufferUsages =
+    wgpu::BufferUsages::STORAGE.union(wgpu::BufferUsages::COPY_SRC).union(wgpu::BufferUsages::COPY_DST);
 
 /// Round up to a size class (powers of two and 1.5x steps, at least 256 B) so that
 /// slightly different shapes share buffers without wasting more than a third.
@@ -51,10 +50,7 @@ impl Pool {
     }
 
     pub(crate) fn bytes_free(&self) -> u64 {
-        self.free
-            .lock()
-            .map(|f| f.values().flatten().map(|(b, _)| b.size()).sum())
-            .unwrap_or(0)
+        self.free.lock().map(|f| f.values().flatten().map(|(b, _)| b.size()).sum()).unwrap_or(0)
     }
 }
 

@@ -19,20 +19,10 @@ pub struct Linear {
 
 impl Linear {
     /// `torch.nn.Linear` init: U(±1/√in) for weight and bias.
-    pub fn new(
-        inp: usize,
-        out: usize,
-        bias: bool,
-        rng: &mut SplitMix64,
-        dev: &Device,
-    ) -> Result<Self> {
+    pub fn new(inp: usize, out: usize, bias: bool, rng: &mut SplitMix64, dev: &Device) -> Result<Self> {
         let bound = 1.0 / (inp as f32).sqrt();
         let w = param(Tensor::uniform(&[out, inp], bound, rng, dev)?);
-        let b = if bias {
-            Some(param(Tensor::uniform(&[out], bound, rng, dev)?))
-        } else {
-            None
-        };
+        let b = if bias { Some(param(Tensor::uniform(&[out], bound, rng, dev)?)) } else { None };
         Ok(Self { w, b })
     }
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
@@ -42,9 +32,7 @@ impl Linear {
 
 impl Module for Linear {
     fn params(&self) -> Vec<Tensor> {
-        std::iter::once(self.w.clone())
-            .chain(self.b.clone())
-            .collect()
+        std::iter::once(self.w.clone()).chain(self.b.clone()).collect()
     }
 }
 
@@ -125,13 +113,7 @@ pub struct MultiHeadAttention {
 }
 
 impl MultiHeadAttention {
-    pub fn new(
-        d: usize,
-        heads: usize,
-        dropout: f32,
-        rng: &mut SplitMix64,
-        dev: &Device,
-    ) -> Result<Self> {
+    pub fn new(d: usize, heads: usize, dropout: f32, rng: &mut SplitMix64, dev: &Device) -> Result<Self> {
         Ok(Self {
             q: Linear::new(d, d, true, rng, dev)?,
             k: Linear::new(d, d, true, rng, dev)?,
@@ -167,9 +149,6 @@ impl MultiHeadAttention {
 
 impl Module for MultiHeadAttention {
     fn params(&self) -> Vec<Tensor> {
-        [&self.q, &self.k, &self.v, &self.o]
-            .iter()
-            .flat_map(|l| l.params())
-            .collect()
+        [&self.q, &self.k, &self.v, &self.o].iter().flat_map(|l| l.params()).collect()
     }
 }

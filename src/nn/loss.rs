@@ -15,11 +15,7 @@ pub struct VicregWeights {
 impl Default for VicregWeights {
     /// SPEC §1.2 / the authors' config: 25 / 10 / 0.1.
     fn default() -> Self {
-        Self {
-            invariance: 25.0,
-            variance: 10.0,
-            covariance: 0.1,
-        }
+        Self { invariance: 25.0, variance: 10.0, covariance: 0.1 }
     }
 }
 
@@ -36,11 +32,7 @@ pub fn variance_term(z: &Tensor) -> Result<Tensor> {
     let n = z.shape()[0] as f32;
     let centred = z.sub(&z.sum_keepdim(0)?.scale(1.0 / n)?)?;
     let var = centred.square()?.sum(0)?.scale(1.0 / (n - 1.0))?;
-    var.affine(1.0, 1e-4)?
-        .sqrt()?
-        .affine(-1.0, 1.0)?
-        .relu()?
-        .mean_all()
+    var.affine(1.0, 1e-4)?.sqrt()?.affine(-1.0, 1.0)?.relu()?.mean_all()
 }
 
 /// Covariance penalty of one branch `[N, K]`: (Σ C² − Σ diag(C)²) / K.
@@ -49,20 +41,12 @@ pub fn covariance_term(z: &Tensor) -> Result<Tensor> {
     let centred = z.sub(&z.sum_keepdim(0)?.scale(1.0 / n)?)?;
     let cov = centred.bmm(&centred, true, false)?.scale(1.0 / (n - 1.0))?;
     let diag = centred.square()?.sum(0)?.scale(1.0 / (n - 1.0))?;
-    cov.square()?
-        .sum_all()?
-        .sub(&diag.square()?.sum_all()?)?
-        .scale(1.0 / k)
+    cov.square()?.sum_all()?.sub(&diag.square()?.sum_all()?)?.scale(1.0 / k)
 }
 
 pub fn vicreg(za: &Tensor, zb: &Tensor, w: VicregWeights) -> Result<VicregTerms> {
     if za.shape() != zb.shape() || za.shape().len() != 2 || za.shape()[0] < 2 {
-        return shape_err(
-            "vicreg",
-            za.shape(),
-            zb.shape(),
-            "two [N >= 2, K] embeddings",
-        );
+        return shape_err("vicreg", za.shape(), zb.shape(), "two [N >= 2, K] embeddings");
     }
     let invariance = za.mse(zb)?;
     let variance = variance_term(za)?.add(&variance_term(zb)?)?;
@@ -71,10 +55,5 @@ pub fn vicreg(za: &Tensor, zb: &Tensor, w: VicregWeights) -> Result<VicregTerms>
         .scale(w.invariance)?
         .add(&variance.scale(w.variance)?)?
         .add(&covariance.scale(w.covariance)?)?;
-    Ok(VicregTerms {
-        invariance,
-        variance,
-        covariance,
-        total,
-    })
+    Ok(VicregTerms { invariance, variance, covariance, total })
 }

@@ -24,12 +24,7 @@ impl AdamW {
     pub fn new(params: Vec<Tensor>, lr: f32, weight_decay: f32) -> Result<Self> {
         let moments = params
             .iter()
-            .map(|p| {
-                Ok((
-                    Tensor::zeros(p.shape(), p.device())?,
-                    Tensor::zeros(p.shape(), p.device())?,
-                ))
-            })
+            .map(|p| Ok((Tensor::zeros(p.shape(), p.device())?, Tensor::zeros(p.shape(), p.device())?)))
             .collect::<Result<_>>()?;
         Ok(Self {
             lr,
@@ -71,8 +66,7 @@ impl AdamW {
             };
             for (p, (m, v)) in self.params.iter().zip(&self.moments) {
                 if let (true, Some(g)) = (p.requires_grad(), p.grad()) {
-                    dev.0
-                        .adamw(p.data(), g.data(), m.data(), v.data(), sumsq.data(), &h)?;
+                    dev.0.adamw(p.data(), g.data(), m.data(), v.data(), sumsq.data(), &h)?;
                 }
             }
             self.last_sumsq = Some(sumsq);
@@ -88,10 +82,7 @@ impl AdamW {
 
     /// The global gradient norm before clipping, of the last step (a read-back).
     pub fn last_grad_norm(&self) -> Result<Option<f32>> {
-        self.last_sumsq
-            .as_ref()
-            .map(|s| s.item().map(f32::sqrt))
-            .transpose()
+        self.last_sumsq.as_ref().map(|s| s.item().map(f32::sqrt)).transpose()
     }
 
     pub fn params(&self) -> &[Tensor] {

@@ -50,3 +50,36 @@ fn mixing_devices_is_an_error() {
     let e = a.add(&b).unwrap_err().to_string();
     assert!(e.contains("different devices"), "{e}");
 }
+
+#[test]
+fn nan_check_names_the_first_bad_op() {
+    let check = |dev: &zlik::Device| {
+        let a = tensor(&[1.0, -4.0, 9.0], &[3], dev);
+        let e = zlik::autograd::with_nan_check(|| a.sqrt().and_then(|r| r.scale(2.0))).unwrap_err();
+        let msg = e.to_string();
+        assert!(msg.contains("`sqrt`") && msg.contains("element 1"), "{msg}");
+        // Off by default: the NaN flows on silently.
+        assert!(a.sqrt().unwrap().to_vec().unwrap()[1].is_nan());
+    };
+    check(&cpu());
+    if let Some(g) = gpu() {
+        check(&g);
+    }
+}
+
+#[test]
+fn oversized_tensor_is_an_error_not_a_panic() {
+    let Some(_) = gpu() else { return };
+    // A private device: an allocation failure must not leak into other tests' devices.
+    let g = zlik::gpu::GpuBackend::new(zlik::gpu::AdapterChoice::Gpu)
+        .or_else(|_| zlik::gpu::GpuBackend::new(zlik::gpu::AdapterChoice::Software))
+        .unwrap();
+    let limit = g.report.max_storage_buffer_bytes;
+    let dev = zlik::Device(std::sync::Arc::new(g));
+    let n = (limit / 4 + 1) as usize;
+    let e = Tensor::zeros(&[n], &dev).unwrap_err().to_string();
+    assert!(e.contains("storage-buffer limit") && e.contains("allocating"), "{e}");
+    // The device is still usable afterwards.
+    let t = tensor(&[1.0, 2.0], &[2], &dev);
+    assert_eq!(t.scale(3.0).unwrap().to_vec().unwrap(), vec![3.0, 6.0]);
+}

@@ -4,4 +4,4 @@ mod ops;
 mod shape_ops;
 mod tensor;
 
-pub use tensor::{grad_enabled, no_grad, Tensor};
+pub use tensor::{grad_enabled, no_grad, with_nan_check, Tensor};

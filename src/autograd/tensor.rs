@@ -54,11 +54,29 @@ pub fn grad_enabled() -> bool {
     GRAD_ENABLED.with(|g| g.get())
 }
 
-/// `ZLIK_CHECK_NAN=1`: read back every op's output and name the first non-finite one.
-/// A debugging aid: it forces a sync per op.
+thread_local! {
+    static NAN_CHECK: Cell<Option<bool>> = const { Cell::new(None) };
+}
+
+/// `ZLIK_CHECK_NAN=1` (or `with_nan_check`): read back every op's output and name the
+/// first non-finite one. A debugging aid: it forces a sync per op.
 fn check_nan() -> bool {
-    static ON: OnceLock<bool> = OnceLock::new();
-    *ON.get_or_init(|| std::env::var("ZLIK_CHECK_NAN").is_ok_and(|v| v == "1"))
+    static ENV: OnceLock<bool> = OnceLock::new();
+    NAN_CHECK
+        .with(|c| c.get())
+        .unwrap_or_else(|| *ENV.get_or_init(|| std::env::var("ZLIK_CHECK_NAN").is_ok_and(|v| v == "1")))
+}
+
+/// Run `f` with the NaN/Inf check on for this thread, whatever `ZLIK_CHECK_NAN` says.
+pub fn with_nan_check<T>(f: impl FnOnce() -> T) -> T {
+    struct Restore(Option<bool>);
+    impl Drop for Restore {
+        fn drop(&mut self) {
+            NAN_CHECK.with(|c| c.set(self.0));
+        }
+    }
+    let _restore = Restore(NAN_CHECK.with(|c| c.replace(Some(true))));
+    f()
 }
 
 impl Tensor {

@@ -79,7 +79,7 @@ fn push_view(p: &mut Vec<u32>, v: &StridedView) -> Result<()> {
 }
 
 impl GpuBackend {
-    fn dummy(&self) -> Storage {
+    fn dummy(&self) -> Result<Storage> {
         self.alloc(1)
     }
 
@@ -102,7 +102,7 @@ impl Backend for GpuBackend {
         true
     }
     fn upload(&self, data: &[f32]) -> Result<Storage> {
-        Ok(self.upload_words(bytemuck::cast_slice(data), data.len()))
+        self.upload_words(bytemuck::cast_slice(data), data.len())
     }
     fn download(&self, s: &Storage) -> Result<Vec<f32>> {
         match s {
@@ -113,7 +113,7 @@ impl Backend for GpuBackend {
         }
     }
     fn fill(&self, n: usize, value: f32) -> Result<Storage> {
-        let y = self.alloc(n);
+        let y = self.alloc(n)?;
         self.dispatch(&FILL, &[u(n), f(value)], &[], &[&y], ew(n))?;
         Ok(y)
     }
@@ -122,12 +122,12 @@ impl Backend for GpuBackend {
         if s.batch > 65_535 {
             return Err(Error::Invalid(format!("matmul batch {} exceeds 65535", s.batch)));
         }
-        let c = self.alloc(s.batch * s.m * s.n);
+        let c = self.alloc(s.batch * s.m * s.n)?;
         let dummy;
         let bias_buf = match bias {
             Some(b) => b,
             None => {
-                dummy = self.dummy();
+                dummy = self.dummy()?;
                 &dummy
             }
         };
@@ -173,7 +173,7 @@ impl Backend for GpuBackend {
         bv: &StridedView,
     ) -> Result<Storage> {
         let n = av.numel();
-        let y = self.alloc(n);
+        let y = self.alloc(n)?;
         let plain = |v: &StridedView| *v == StridedView::contiguous(&v.shape);
         let contiguous = plain(av) && plain(bv);
         if av.shape.len() > MAX_RANK {
@@ -196,7 +196,7 @@ impl Backend for GpuBackend {
 
     fn unary(&self, op: UnaryOp, x: &Storage) -> Result<Storage> {
         let n = x.len();
-        let y = self.alloc(n);
+        let y = self.alloc(n)?;
         let (code, a, b) = unary_code(op);
         self.dispatch(&UNARY, &[u(n), code, f(a), f(b)], &[x], &[&y], ew(n))?;
         Ok(y)
@@ -204,7 +204,7 @@ impl Backend for GpuBackend {
 
     fn unary_backward(&self, op: UnaryOp, x: &Storage, dy: &Storage) -> Result<Storage> {
         let n = x.len();
-        let y = self.alloc(n);
+        let y = self.alloc(n)?;
         let (code, a, _) = unary_code(op);
         self.dispatch(&UNARY_BACKWARD, &[u(n), code, f(a)], &[x, dy], &[&y], ew(n))?;
         Ok(y)
@@ -213,7 +213,7 @@ impl Backend for GpuBackend {
     fn copy_view(&self, src: &Storage, view: &StridedView) -> Result<Storage> {
         let view = view.simplified();
         let n = view.numel();
-        let y = self.alloc(n);
+        let y = self.alloc(n)?;
         let mut p = vec![u(n), u(view.shape.len())];
         push_view(&mut p, &view)?;
         self.dispatch(&COPY_VIEW, &p, &[src], &[&y], ew(n))?;
@@ -229,7 +229,7 @@ impl Backend for GpuBackend {
     }
 
     fn reduce_sum(&self, x: &Storage, outer: usize, n: usize, inner: usize) -> Result<Storage> {
-        let y = self.alloc(outer * inner);
+        let y = self.alloc(outer * inner)?;
         if inner == 1 {
             self.dispatch(&REDUCE_ROWS, &[u(outer), u(n)], &[x], &[&y], groups_for(outer))?;
         } else {
@@ -239,13 +239,13 @@ impl Backend for GpuBackend {
     }
 
     fn softmax(&self, x: &Storage, rows: usize, cols: usize) -> Result<Storage> {
-        let y = self.alloc(rows * cols);
+        let y = self.alloc(rows * cols)?;
         let (k, groups) = self.row_kernel(&SOFTMAX, &SOFTMAX_LANES, rows);
         self.dispatch(k, &[u(rows), u(cols)], &[x], &[&y], groups)?;
         Ok(y)
     }
     fn softmax_backward(&self, y: &Storage, dy: &Storage, rows: usize, cols: usize) -> Result<Storage> {
-        let dx = self.alloc(rows * cols);
+        let dx = self.alloc(rows * cols)?;
         let (k, groups) = self.row_kernel(&SOFTMAX_BACKWARD, &SOFTMAX_BACKWARD_LANES, rows);
         self.dispatch(k, &[u(rows), u(cols)], &[y, dy], &[&dx], groups)?;
         Ok(dx)
@@ -260,7 +260,7 @@ impl Backend for GpuBackend {
         cols: usize,
         eps: f32,
     ) -> Result<LayerNormOut> {
-        let (y, mean, rstd) = (self.alloc(rows * cols), self.alloc(rows), self.alloc(rows));
+        let (y, mean, rstd) = (self.alloc(rows * cols)?, self.alloc(rows)?, self.alloc(rows)?);
         let (k, groups) = self.row_kernel(&LAYERNORM, &LAYERNORM_LANES, rows);
         self.dispatch(k, &[u(rows), u(cols), f(eps)], &[x, gamma, beta], &[&y, &mean, &rstd], groups)?;
         Ok(LayerNormOut { y, mean, rstd })
@@ -275,7 +275,7 @@ impl Backend for GpuBackend {
         rows: usize,
         cols: usize,
     ) -> Result<NormGrads> {
-        let (dx, dgamma, dbeta) = (self.alloc(rows * cols), self.alloc(cols), self.alloc(cols));
+        let (dx, dgamma, dbeta) = (self.alloc(rows * cols)?, self.alloc(cols)?, self.alloc(cols)?);
         let ins = [x, gamma, mean, rstd, dy];
         let outs = [&dx, &dgamma, &dbeta];
         let (k, groups) = self.row_kernel(&LAYERNORM_BACKWARD_DX, &LAYERNORM_BACKWARD_DX_LANES, rows);
@@ -296,7 +296,7 @@ impl Backend for GpuBackend {
         eps: f32,
         momentum: f32,
     ) -> Result<LayerNormOut> {
-        let (y, mean, rstd) = (self.alloc(n * c), self.alloc(c), self.alloc(c));
+        let (y, mean, rstd) = (self.alloc(n * c)?, self.alloc(c)?, self.alloc(c)?);
         self.dispatch(
             &BATCHNORM_STATS,
             &[u(n), u(c), f(eps), f(momentum)],
@@ -324,7 +324,7 @@ impl Backend for GpuBackend {
         c: usize,
         eps: f32,
     ) -> Result<Storage> {
-        let y = self.alloc(n * c);
+        let y = self.alloc(n * c)?;
         self.dispatch(
             &BATCHNORM_APPLY,
             &[u(n), u(c), f(eps), 1],
@@ -344,7 +344,7 @@ impl Backend for GpuBackend {
         n: usize,
         c: usize,
     ) -> Result<NormGrads> {
-        let (dx, dgamma, dbeta) = (self.alloc(n * c), self.alloc(c), self.alloc(c));
+        let (dx, dgamma, dbeta) = (self.alloc(n * c)?, self.alloc(c)?, self.alloc(c)?);
         let ins = [x, gamma, mean, rstd, dy];
         let outs = [&dx, &dgamma, &dbeta];
         self.dispatch(&BATCHNORM_BACKWARD_PARAMS, &[u(n), u(c)], &ins, &outs, ew(c))?;
@@ -354,15 +354,15 @@ impl Backend for GpuBackend {
 
     fn dropout(&self, x: &Storage, p: f32, seed: u32) -> Result<Storage> {
         let n = x.len();
-        let y = self.alloc(n);
+        let y = self.alloc(n)?;
         self.dispatch(&DROPOUT, &[u(n), f(p), seed], &[x], &[&y], ew(n))?;
         Ok(y)
     }
 
     fn attention(&self, q: &Storage, k: &Storage, v: &Storage, s: &AttnSpec) -> Result<(Storage, Storage)> {
         check_dh(s)?;
-        let o = self.alloc(s.batch * s.lq * s.heads * s.dh);
-        let lse = self.alloc(s.batch * s.heads * s.lq);
+        let o = self.alloc(s.batch * s.lq * s.heads * s.dh)?;
+        let lse = self.alloc(s.batch * s.heads * s.lq)?;
         let rows = s.batch * s.heads * s.lq;
         self.dispatch(&ATTENTION, &attn_params(s), &[q, k, v], &[&o, &lse], groups_for(rows.div_ceil(64)))?;
         Ok((o, lse))
@@ -378,9 +378,9 @@ impl Backend for GpuBackend {
         s: &AttnSpec,
     ) -> Result<(Storage, Storage, Storage)> {
         check_dh(s)?;
-        let dq = self.alloc(q.len());
-        let dk = self.alloc(k.len());
-        let dv = self.alloc(v.len());
+        let dq = self.alloc(q.len())?;
+        let dk = self.alloc(k.len())?;
+        let dv = self.alloc(v.len())?;
         let p = attn_params(s);
         let ins = [q, k, v, o, lse, dout];
         let outs = [&dq, &dk, &dv];

@@ -225,33 +225,58 @@ impl GpuBackend {
     }
 
     /// A fresh output buffer for `len` f32s (contents undefined).
-    pub(crate) fn alloc(&self, len: usize) -> Storage {
+    pub(crate) fn alloc(&self, len: usize) -> Result<Storage> {
         self.alloc_for(len, false)
     }
 
-    fn alloc_for(&self, len: usize, for_upload: bool) -> Storage {
+    fn alloc_for(&self, len: usize, for_upload: bool) -> Result<Storage> {
         let class = size_class(len as u64 * 4);
-        let buf = self.pool.take(class, for_upload).unwrap_or_else(|| {
-            lock(&self.rec).counters.buffers_created += 1;
-            self.device.create_buffer(&wgpu::BufferDescriptor {
-                label: None,
-                size: class,
-                usage: USAGE,
-                mapped_at_creation: false,
-            })
-        });
-        Storage::Gpu(Arc::new(GpuBuffer { buf: Some(buf), len, pool: self.pool.clone() }))
+        let buf = match self.pool.take(class, for_upload) {
+            Some(b) => b,
+            None => self.create_buffer(len, class)?,
+        };
+        Ok(Storage::Gpu(Arc::new(GpuBuffer { buf: Some(buf), len, pool: self.pool.clone() })))
     }
 
-    pub(crate) fn upload_words(&self, data: &[u8], len: usize) -> Storage {
-        let s = self.alloc_for(len, true);
+    /// A new pooled-size buffer; too-large or out-of-memory requests become errors here,
+    /// at the allocation that caused them, instead of poisoning later commands.
+    fn create_buffer(&self, len: usize, class: u64) -> Result<wgpu::Buffer> {
+        let limit = self.device.limits().max_storage_buffer_binding_size;
+        if class > limit {
+            return Err(Error::Gpu {
+                context: format!("allocating a tensor of {len} f32 ({} MiB)", (len * 4) >> 20),
+                message: format!(
+                    "larger than this adapter's {} MiB storage-buffer limit; use a smaller batch",
+                    limit >> 20
+                ),
+            });
+        }
+        lock(&self.rec).counters.buffers_created += 1;
+        let scope = self.device.push_error_scope(wgpu::ErrorFilter::OutOfMemory);
+        let buf = self.device.create_buffer(&wgpu::BufferDescriptor {
+            label: None,
+            size: class,
+            usage: USAGE,
+            mapped_at_creation: false,
+        });
+        if let Some(e) = pollster::block_on(scope.pop()) {
+            return Err(Error::Gpu {
+                context: format!("allocating a tensor of {len} f32 ({} MiB)", (len * 4) >> 20),
+                message: format!("{e}; free tensors or use a smaller batch"),
+            });
+        }
+        Ok(buf)
+    }
+
+    pub(crate) fn upload_words(&self, data: &[u8], len: usize) -> Result<Storage> {
+        let s = self.alloc_for(len, true)?;
         if let Storage::Gpu(b) = &s {
             if !data.is_empty() {
                 self.queue.write_buffer(b.raw(), 0, data);
             }
         }
         lock(&self.rec).counters.bytes_uploaded += data.len() as u64;
-        s
+        Ok(s)
     }
 
     /// Record one dispatch. `bufs` bind to bindings 1.. in the kernel's order.

@@ -9,6 +9,7 @@ pub mod backend;
 pub mod bench;
 pub mod cli;
 pub mod cpu;
+pub mod data;
 pub mod device;
 pub mod error;
 pub mod gpu;

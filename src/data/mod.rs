@@ -1,0 +1,3 @@
+pub mod pose;
+pub mod schema;
+pub mod shard;

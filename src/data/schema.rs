@@ -1,0 +1,177 @@
+//! The two message types of a ZLIK shard (SPEC §2.2), their JSON Schemas (so Foxglove
+//! and any other MCAP tool can show them), and the checks a reader applies to each.
+use serde::{Deserialize, Serialize};
+
+pub const TRIAL_TOPIC: &str = "/zlik/trial";
+pub const STEP_TOPIC: &str = "/zlik/step";
+pub const TRIAL_SCHEMA: &str = "zlik.Trial";
+pub const STEP_SCHEMA: &str = "zlik.Step";
+/// Written as channel metadata `zlik.schema_version`; a reader rejects any other value
+/// (an absent key is read as this version, so other producers need not set it).
+pub const SCHEMA_VERSION: &str = "1";
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, PartialOrd, Ord)]
+pub enum Drivetrain {
+    #[serde(rename = "4WD")]
+    Awd,
+    #[serde(rename = "FWD")]
+    Fwd,
+    #[serde(rename = "RWD")]
+    Rwd,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, PartialOrd, Ord)]
+#[serde(rename_all = "snake_case")]
+pub enum DamageClass {
+    None,
+    TirePuncture,
+    TireSuspension,
+    MultiTireSuspension,
+    BrokenAxle,
+    Fall,
+}
+
+impl DamageClass {
+    pub const ALL: [DamageClass; 6] = [
+        DamageClass::None,
+        DamageClass::TirePuncture,
+        DamageClass::TireSuspension,
+        DamageClass::MultiTireSuspension,
+        DamageClass::BrokenAxle,
+        DamageClass::Fall,
+    ];
+    pub fn name(self) -> &'static str {
+        match self {
+            DamageClass::None => "none",
+            DamageClass::TirePuncture => "tire_puncture",
+            DamageClass::TireSuspension => "tire_suspension",
+            DamageClass::MultiTireSuspension => "multi_tire_suspension",
+            DamageClass::BrokenAxle => "broken_axle",
+            DamageClass::Fall => "fall",
+        }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VehicleInfo {
+    pub id: String,
+    pub mass_kg: f64,
+    pub drivetrain: Drivetrain,
+    pub wheelbase_m: f64,
+    pub track_m: f64,
+}
+
+/// `/zlik/trial`: one per trial, before its steps. `damage_class` is an evaluation
+/// label, never model input; `health` is the producer's structured health state.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Trial {
+    pub trial_id: String,
+    pub rate_hz: f64,
+    pub vehicle: VehicleInfo,
+    pub damage_class: DamageClass,
+    pub health: serde_json::Value,
+    pub description: String,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Actuation {
+    pub throttle: f64,
+    pub steer: f64,
+    pub brake: f64,
+}
+
+/// `/zlik/step`: one per sample; `cmd` is what the driver asks for during [t, t + dt).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Step {
+    pub trial_id: String,
+    pub step: u64,
+    pub t: f64,
+    pub pose: [f64; 6],
+    pub cmd: [f64; 2],
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub twist: Option<[f64; 6]>,
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub actuation: Option<Actuation>,
+}
+
+impl Step {
+    /// The first non-finite number, as (field, index).
+    pub fn non_finite(&self) -> Option<(&'static str, usize)> {
+        let bad = |v: &[f64]| v.iter().position(|x| !x.is_finite());
+        if !self.t.is_finite() {
+            return Some(("t", 0));
+        }
+        if let Some(i) = bad(&self.pose) {
+            return Some(("pose", i));
+        }
+        if let Some(i) = bad(&self.cmd) {
+            return Some(("cmd", i));
+        }
+        if let Some(i) = self.twist.as_ref().and_then(|t| bad(t)) {
+            return Some(("twist", i));
+        }
+        if let Some(a) = &self.actuation {
+            if let Some(i) = bad(&[a.throttle, a.steer, a.brake]) {
+                return Some(("actuation", i));
+            }
+        }
+        None
+    }
+}
+
+fn num_array(n: usize, what: &str) -> serde_json::Value {
+    serde_json::json!({"type": "array", "items": {"type": "number"}, "minItems": n, "maxItems": n,
+        "description": what})
+}
+
+/// JSON Schema (draft 2020-12) of `zlik.Trial`.
+pub fn trial_schema() -> String {
+    serde_json::json!({
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": TRIAL_SCHEMA,
+        "type": "object",
+        "required": ["trial_id", "rate_hz", "vehicle", "damage_class", "health", "description"],
+        "properties": {
+            "trial_id": {"type": "string"},
+            "rate_hz": {"type": "number", "description": "sample rate; ZLIK uses 20 Hz"},
+            "vehicle": {
+                "type": "object",
+                "required": ["id", "mass_kg", "drivetrain", "wheelbase_m", "track_m"],
+                "properties": {
+                    "id": {"type": "string"},
+                    "mass_kg": {"type": "number"},
+                    "drivetrain": {"enum": ["4WD", "FWD", "RWD"]},
+                    "wheelbase_m": {"type": "number"},
+                    "track_m": {"type": "number"}
+                }
+            },
+            "damage_class": {"enum": DamageClass::ALL.iter().map(|c| c.name()).collect::<Vec<_>>(),
+                "description": "evaluation label only, never model input"},
+            "health": {"type": "object", "description": "structured per-wheel health state"},
+            "description": {"type": "string", "description": "natural-language damage report"}
+        }
+    })
+    .to_string()
+}
+
+/// JSON Schema (draft 2020-12) of `zlik.Step`.
+pub fn step_schema() -> String {
+    serde_json::json!({
+        "$schema": "https://json-schema.org/draft/2020-12/schema",
+        "title": STEP_SCHEMA,
+        "type": "object",
+        "required": ["trial_id", "step", "t", "pose", "cmd"],
+        "properties": {
+            "trial_id": {"type": "string"},
+            "step": {"type": "integer", "minimum": 0},
+            "t": {"type": "number", "description": "seconds from trial start"},
+            "pose": num_array(6, "[x, y, z, roll, pitch, yaw]: ENU metres, ZYX Euler radians"),
+            "cmd": num_array(2, "[v, omega]: commanded m/s and rad/s during [t, t+dt)"),
+            "twist": num_array(6, "[vx, vy, vz, wx, wy, wz] in the body frame"),
+            "actuation": {"type": "object", "properties": {
+                "throttle": {"type": "number"}, "steer": {"type": "number"}, "brake": {"type": "number"}}}
+        }
+    })
+    .to_string()
+}

@@ -1,0 +1,296 @@
+//! MCAP shards (SPEC §2.2): several whole trials per file, JSON messages with JSON
+//! Schemas, zstd-compressed chunks. The reader checks every rule and reports a bad
+//! file with the file, trial and field at fault; a bad file is skipped whole, never
+//! half-read, and the rest of the dataset still loads.
+use super::schema::*;
+use mcap::records::MessageHeader;
+use std::collections::{BTreeMap, HashMap};
+use std::io::BufWriter;
+use std::path::{Path, PathBuf};
+
+/// One trial as read back: metadata plus its steps as columns.
+#[derive(Clone, Debug)]
+pub struct TrialData {
+    pub meta: Trial,
+    pub t: Vec<f64>,
+    pub poses: Vec<[f64; 6]>,
+    pub cmds: Vec<[f64; 2]>,
+    pub file: PathBuf,
+}
+
+/// What was wrong with a shard, located as precisely as the reader could.
+#[derive(Clone, Debug, PartialEq, thiserror::Error)]
+#[error("{}: {}{}{}", file.display(), trial.as_ref().map(|t| format!("trial `{t}`: ")).unwrap_or_default(), field.as_ref().map(|f| format!("field `{f}`: ")).unwrap_or_default(), message)]
+pub struct ShardProblem {
+    pub file: PathBuf,
+    pub trial: Option<String>,
+    pub field: Option<String>,
+    pub message: String,
+}
+
+pub struct ShardWriter {
+    inner: mcap::Writer<BufWriter<std::fs::File>>,
+    trial_channel: u16,
+    step_channel: u16,
+    sequence: u32,
+}
+
+fn io_err(path: &Path, e: impl std::fmt::Display) -> crate::Error {
+    crate::Error::Invalid(format!("{}: {e}", path.display()))
+}
+
+impl ShardWriter {
+    pub fn create(path: &Path) -> crate::Result<Self> {
+        Self::create_named(path, TRIAL_SCHEMA, STEP_SCHEMA)
+    }
+
+    /// With other schema names: only for tests of the reader's checks.
+    pub(crate) fn create_named(
+        path: &Path,
+        trial_schema_name: &str,
+        step_schema_name: &str,
+    ) -> crate::Result<Self> {
+        let file = std::fs::File::create(path).map_err(|e| io_err(path, e))?;
+        let opts = mcap::WriteOptions::new()
+            .compression(Some(mcap::Compression::Zstd))
+            .profile("")
+            .library(concat!("zlik ", env!("CARGO_PKG_VERSION")));
+        let mut inner = opts.create(BufWriter::new(file)).map_err(|e| io_err(path, e))?;
+        let meta = BTreeMap::from([("zlik.schema_version".to_string(), SCHEMA_VERSION.to_string())]);
+        let ts = inner
+            .add_schema(trial_schema_name, "jsonschema", trial_schema().as_bytes())
+            .map_err(|e| io_err(path, e))?;
+        let ss = inner
+            .add_schema(step_schema_name, "jsonschema", step_schema().as_bytes())
+            .map_err(|e| io_err(path, e))?;
+        let trial_channel = inner.add_channel(ts, TRIAL_TOPIC, "json", &meta).map_err(|e| io_err(path, e))?;
+        let step_channel = inner.add_channel(ss, STEP_TOPIC, "json", &meta).map_err(|e| io_err(path, e))?;
+        Ok(Self { inner, trial_channel, step_channel, sequence: 0 })
+    }
+
+    /// A raw JSON message on the trial (`trial = true`) or step topic: lets tests
+    /// write what a faulty producer would.
+    pub(crate) fn write_json(&mut self, trial: bool, log_time: u64, json: &[u8]) -> crate::Result<()> {
+        let channel = if trial { self.trial_channel } else { self.step_channel };
+        self.put(channel, log_time, json)
+    }
+
+    fn put(&mut self, channel: u16, log_time: u64, json: &[u8]) -> crate::Result<()> {
+        self.sequence += 1;
+        let header =
+            MessageHeader { channel_id: channel, sequence: self.sequence, log_time, publish_time: log_time };
+        self.inner
+            .write_to_known_channel(&header, json)
+            .map_err(|e| crate::Error::Invalid(format!("writing shard: {e}")))
+    }
+
+    /// Append one trial; `start_ns` is its start time (log_time = start + t).
+    pub fn write_trial(&mut self, trial: &Trial, steps: &[Step], start_ns: u64) -> crate::Result<()> {
+        let enc = |v: Result<Vec<u8>, serde_json::Error>| {
+            v.map_err(|e| crate::Error::Invalid(format!("trial {}: {e}", trial.trial_id)))
+        };
+        self.put(self.trial_channel, start_ns, &enc(serde_json::to_vec(trial))?)?;
+        for s in steps {
+            self.put(self.step_channel, start_ns + (s.t * 1e9).round() as u64, &enc(serde_json::to_vec(s))?)?;
+        }
+        Ok(())
+    }
+
+    pub fn finish(mut self) -> crate::Result<()> {
+        self.inner.finish().map_err(|e| crate::Error::Invalid(format!("finishing shard: {e}")))?;
+        Ok(())
+    }
+}
+
+/// Read and validate one shard. `rate_hz` is the rate the consumer is configured for.
+pub fn read_shard(path: &Path, rate_hz: f64) -> Result<Vec<TrialData>, ShardProblem> {
+    let problem = |trial: Option<&str>, field: Option<&str>, message: String| ShardProblem {
+        file: path.to_path_buf(),
+        trial: trial.map(str::to_string),
+        field: field.map(str::to_string),
+        message,
+    };
+    let bytes = std::fs::read(path).map_err(|e| problem(None, None, format!("cannot read: {e}")))?;
+    let stream = mcap::MessageStream::new(&bytes).map_err(|e| {
+        problem(None, None, format!("not a valid MCAP file ({e}); regenerate or re-export it"))
+    })?;
+    let mut trials: Vec<TrialData> = Vec::new();
+    let mut index: HashMap<String, usize> = HashMap::new();
+    for msg in stream {
+        let msg = msg.map_err(|e| {
+            problem(None, None, format!("corrupt or truncated MCAP ({e}); the whole file is skipped"))
+        })?;
+        let topic = msg.channel.topic.as_str();
+        if topic != TRIAL_TOPIC && topic != STEP_TOPIC {
+            continue; // other topics (camera, diagnostics) may share the file
+        }
+        let want = if topic == TRIAL_TOPIC { TRIAL_SCHEMA } else { STEP_SCHEMA };
+        let schema = msg.channel.schema.as_ref().map(|s| s.name.as_str()).unwrap_or("<none>");
+        if schema != want {
+            return Err(problem(
+                None,
+                None,
+                format!("topic {topic} has schema `{schema}`, expected `{want}`"),
+            ));
+        }
+        if let Some(v) = msg.channel.metadata.get("zlik.schema_version") {
+            if v != SCHEMA_VERSION {
+                return Err(problem(
+                    None,
+                    None,
+                    format!(
+                    "unknown {want} schema version {v} (this reader knows {SCHEMA_VERSION}); upgrade zlik"
+                ),
+                ));
+            }
+        }
+        if msg.channel.message_encoding != "json" {
+            return Err(problem(
+                None,
+                None,
+                format!(
+                    "topic {topic}: message encoding `{}`, expected `json`",
+                    msg.channel.message_encoding
+                ),
+            ));
+        }
+        if topic == TRIAL_TOPIC {
+            let trial: Trial = serde_json::from_slice(&msg.data).map_err(|e| {
+                problem(trial_id_of(&msg.data).as_deref(), None, format!("bad {TRIAL_SCHEMA} message: {e}"))
+            })?;
+            if (trial.rate_hz - rate_hz).abs() > 1e-9 {
+                return Err(problem(
+                    Some(&trial.trial_id),
+                    Some("rate_hz"),
+                    format!("rate {} Hz, but the pipeline is configured for {rate_hz} Hz", trial.rate_hz),
+                ));
+            }
+            if index.contains_key(&trial.trial_id) {
+                return Err(problem(Some(&trial.trial_id), Some("trial_id"), "trial appears twice".into()));
+            }
+            index.insert(trial.trial_id.clone(), trials.len());
+            trials.push(TrialData {
+                meta: trial,
+                t: vec![],
+                poses: vec![],
+                cmds: vec![],
+                file: path.to_path_buf(),
+            });
+            continue;
+        }
+        let step: Step = serde_json::from_slice(&msg.data).map_err(|e| {
+            let (field, why) = diagnose_step(&msg.data).unwrap_or((None, e.to_string()));
+            problem(trial_id_of(&msg.data).as_deref(), field, format!("bad {STEP_SCHEMA} message: {why}"))
+        })?;
+        let tid = step.trial_id.clone();
+        let Some(&i) = index.get(&tid) else {
+            return Err(problem(
+                Some(&tid),
+                Some("trial_id"),
+                "step before (or without) its /zlik/trial message".into(),
+            ));
+        };
+        if let Some((field, at)) = step.non_finite() {
+            return Err(problem(
+                Some(&tid),
+                Some(field),
+                format!("non-finite value at index {at}, step {}", step.step),
+            ));
+        }
+        let td = &mut trials[i];
+        let expected = td.t.len() as u64;
+        if step.step != expected {
+            return Err(problem(
+                Some(&tid),
+                Some("step"),
+                format!(
+                    "non-monotonic steps: got {} after {} steps (steps count 0, 1, 2, … with no gaps)",
+                    step.step, expected
+                ),
+            ));
+        }
+        let t_expected = step.step as f64 / rate_hz;
+        if let Some(&t0) = td.t.first() {
+            if (step.t - t0 - t_expected).abs() > 0.25 / rate_hz {
+                return Err(problem(
+                    Some(&tid),
+                    Some("t"),
+                    format!(
+                        "step {} at t = {:.4} s, expected {:.4} s at {rate_hz} Hz",
+                        step.step,
+                        step.t,
+                        t0 + t_expected
+                    ),
+                ));
+            }
+        }
+        td.t.push(step.t);
+        td.poses.push(step.pose);
+        td.cmds.push(step.cmd);
+    }
+    Ok(trials)
+}
+
+/// Which field of a step message is at fault, when serde's message does not say.
+fn diagnose_step(data: &[u8]) -> Option<(Option<&'static str>, String)> {
+    let Ok(v) = serde_json::from_slice::<serde_json::Value>(data) else {
+        return Some((None, "not valid JSON (NaN/Infinity are not JSON numbers)".into()));
+    };
+    let numbers = |x: &serde_json::Value, n: usize| {
+        x.as_array().is_some_and(|a| a.len() == n && a.iter().all(|e| e.as_f64().is_some_and(f64::is_finite)))
+    };
+    for (field, n) in [("pose", 6), ("cmd", 2)] {
+        match v.get(field) {
+            None => return Some((Some(field), "missing".into())),
+            Some(x) if !numbers(x, n) => {
+                return Some((Some(field), format!("must be {n} finite numbers, got {x}")));
+            }
+            _ => {}
+        }
+    }
+    for field in ["trial_id", "step", "t"] {
+        if v.get(field).is_none() {
+            return Some((Some(field), "missing".into()));
+        }
+    }
+    None
+}
+
+/// Best-effort trial id of a message that failed to parse, to name it in the error.
+fn trial_id_of(data: &[u8]) -> Option<String> {
+    let v: serde_json::Value = serde_json::from_slice(data).ok()?;
+    v.get("trial_id")?.as_str().map(str::to_string)
+}
+
+/// Every `.mcap` under `dir` (sorted), read and validated. Problems are returned beside
+/// the trials that loaded; an empty or missing directory is an error.
+pub fn read_dir(dir: &Path, rate_hz: f64) -> crate::Result<(Vec<TrialData>, Vec<ShardProblem>)> {
+    let entries = std::fs::read_dir(dir).map_err(|e| {
+        crate::Error::Invalid(format!("dataset {}: {e}; generate one with `zlik generate`", dir.display()))
+    })?;
+    let mut files: Vec<PathBuf> = entries
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
+        .collect();
+    files.sort();
+    if files.is_empty() {
+        return Err(crate::Error::Invalid(format!(
+            "dataset {}: no .mcap files; generate one with `zlik generate --out {}`",
+            dir.display(),
+            dir.display()
+        )));
+    }
+    let mut trials = Vec::new();
+    let mut problems = Vec::new();
+    for f in files {
+        match read_shard(&f, rate_hz) {
+            Ok(t) => trials.extend(t),
+            Err(p) => problems.push(p),
+        }
+    }
+    Ok((trials, problems))
+}
+
+#[cfg(test)]
+#[path = "shard_tests.rs"]
+mod tests;

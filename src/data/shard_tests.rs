@@ -1,0 +1,192 @@
+//! Every rule of SPEC §2.2 the reader enforces, one failure per test.
+use super::*;
+
+fn trial(id: &str) -> Trial {
+    Trial {
+        trial_id: id.into(),
+        rate_hz: 20.0,
+        vehicle: VehicleInfo {
+            id: "train_4wd".into(),
+            mass_kg: 1888.0,
+            drivetrain: Drivetrain::Awd,
+            wheelbase_m: 2.9,
+            track_m: 1.65,
+        },
+        damage_class: DamageClass::TirePuncture,
+        health: serde_json::json!({"wheels": []}),
+        description: "The front left tire is flat.".into(),
+    }
+}
+
+fn steps(id: &str, n: u64) -> Vec<Step> {
+    (0..n)
+        .map(|k| {
+            let t = k as f64 * 0.05;
+            Step {
+                trial_id: id.into(),
+                step: k,
+                t,
+                pose: [t, 0.1 * t, 0.0, 0.0, 0.0, 0.01 * t],
+                cmd: [1.0, 0.0],
+                twist: None,
+                actuation: None,
+            }
+        })
+        .collect()
+}
+
+fn dir() -> tempdir::Dir {
+    tempdir::Dir::new()
+}
+
+/// A minimal temp dir (no extra crate): removed on drop.
+mod tempdir {
+    pub struct Dir(pub std::path::PathBuf);
+    impl Dir {
+        pub fn new() -> Self {
+            static N: std::sync::atomic::AtomicU32 = std::sync::atomic::AtomicU32::new(0);
+            let n = N.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+            let p = std::env::temp_dir().join(format!("zlik-shard-{}-{n}", std::process::id()));
+            let _ = std::fs::remove_dir_all(&p);
+            std::fs::create_dir_all(&p).expect("temp dir");
+            Dir(p)
+        }
+        pub fn file(&self, name: &str) -> std::path::PathBuf {
+            self.0.join(name)
+        }
+    }
+    impl Drop for Dir {
+        fn drop(&mut self) {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
+}
+
+fn good_shard(path: &Path, ids: &[&str]) {
+    let mut w = ShardWriter::create(path).unwrap();
+    for (i, id) in ids.iter().enumerate() {
+        w.write_trial(&trial(id), &steps(id, 60), i as u64 * 30_000_000_000).unwrap();
+    }
+    w.finish().unwrap();
+}
+
+fn err(path: &Path) -> ShardProblem {
+    read_shard(path, 20.0).expect_err("the reader must reject this shard")
+}
+
+#[test]
+fn round_trip_several_trials() {
+    let d = dir();
+    let f = d.file("a.mcap");
+    good_shard(&f, &["t0", "t1", "t2"]);
+    let trials = read_shard(&f, 20.0).unwrap();
+    assert_eq!(trials.len(), 3);
+    assert_eq!(trials[1].meta, trial("t1"));
+    assert_eq!(trials[1].poses.len(), 60);
+    assert_eq!(trials[1].poses[10], steps("t1", 60)[10].pose);
+}
+
+#[test]
+fn truncated_file() {
+    let d = dir();
+    let f = d.file("a.mcap");
+    good_shard(&f, &["t0", "t1"]);
+    let bytes = std::fs::read(&f).unwrap();
+    std::fs::write(&f, &bytes[..bytes.len() / 2]).unwrap();
+    let e = err(&f);
+    assert!(e.to_string().contains("a.mcap") && e.message.contains("truncated"), "{e}");
+}
+
+#[test]
+fn flipped_bytes() {
+    let d = dir();
+    let f = d.file("a.mcap");
+    good_shard(&f, &["t0", "t1"]);
+    let mut bytes = std::fs::read(&f).unwrap();
+    let mid = bytes.len() / 3;
+    for b in &mut bytes[mid..mid + 16] {
+        *b ^= 0x5a;
+    }
+    std::fs::write(&f, &bytes).unwrap();
+    let e = err(&f);
+    assert!(e.to_string().contains("a.mcap"), "{e}");
+}
+
+#[test]
+fn wrong_schema_name() {
+    let d = dir();
+    let f = d.file("a.mcap");
+    let mut w = ShardWriter::create_named(&f, "zlik.TrialV2", STEP_SCHEMA).unwrap();
+    w.write_trial(&trial("t0"), &steps("t0", 5), 0).unwrap();
+    w.finish().unwrap();
+    let e = err(&f);
+    assert!(e.message.contains("zlik.TrialV2") && e.message.contains("expected `zlik.Trial`"), "{e}");
+}
+
+fn shard_with_step(f: &Path, step_json: &str) {
+    let mut w = ShardWriter::create(f).unwrap();
+    w.write_trial(&trial("t0"), &steps("t0", 3), 0).unwrap();
+    w.write_json(false, 200_000_000, step_json.as_bytes()).unwrap();
+    w.finish().unwrap();
+}
+
+#[test]
+fn nan_pose() {
+    let d = dir();
+    let f = d.file("a.mcap");
+    // serde_json writes NaN as null; a hand-written producer may write NaN itself.
+    shard_with_step(&f, r#"{"trial_id":"t0","step":3,"t":0.15,"pose":[0,0,null,0,0,0],"cmd":[1,0]}"#);
+    let e = err(&f);
+    assert_eq!((e.trial.as_deref(), e.field.as_deref()), (Some("t0"), Some("pose")), "{e}");
+    shard_with_step(&f, r#"{"trial_id":"t0","step":3,"t":0.15,"pose":[0,0,NaN,0,0,0],"cmd":[1,0]}"#);
+    assert!(err(&f).message.contains("NaN"));
+}
+
+#[test]
+fn missing_field() {
+    let d = dir();
+    let f = d.file("a.mcap");
+    shard_with_step(&f, r#"{"trial_id":"t0","step":3,"t":0.15,"pose":[0,0,0,0,0,0]}"#);
+    let e = err(&f);
+    assert_eq!((e.trial.as_deref(), e.field.as_deref()), (Some("t0"), Some("cmd")), "{e}");
+    let mut t = serde_json::to_value(trial("t1")).unwrap();
+    t.as_object_mut().unwrap().remove("description");
+    let mut w = ShardWriter::create(&f).unwrap();
+    w.write_json(true, 0, t.to_string().as_bytes()).unwrap();
+    w.finish().unwrap();
+    let e = err(&f);
+    assert!(e.trial.as_deref() == Some("t1") && e.message.contains("description"), "{e}");
+}
+
+#[test]
+fn non_monotonic_step() {
+    let d = dir();
+    let f = d.file("a.mcap");
+    shard_with_step(&f, r#"{"trial_id":"t0","step":7,"t":0.35,"pose":[0,0,0,0,0,0],"cmd":[1,0]}"#);
+    let e = err(&f);
+    assert_eq!(e.field.as_deref(), Some("step"), "{e}");
+    assert!(e.message.contains("non-monotonic"), "{e}");
+}
+
+#[test]
+fn wrong_rate() {
+    let d = dir();
+    let f = d.file("a.mcap");
+    good_shard(&f, &["t0"]);
+    let e = read_shard(&f, 10.0).unwrap_err();
+    assert_eq!(e.field.as_deref(), Some("rate_hz"), "{e}");
+    assert!(e.message.contains("20") && e.message.contains("10"), "{e}");
+}
+
+#[test]
+fn empty_directory_and_partial_dataset() {
+    let d = dir();
+    let e = read_dir(&d.0, 20.0).unwrap_err().to_string();
+    assert!(e.contains("no .mcap files"), "{e}");
+    good_shard(&d.file("a.mcap"), &["t0", "t1"]);
+    std::fs::write(d.file("b.mcap"), b"\x89MCAP0\r\ngarbage").unwrap();
+    let (trials, problems) = read_dir(&d.0, 20.0).unwrap();
+    assert_eq!(trials.len(), 2, "the good shard still loads");
+    assert_eq!(problems.len(), 1);
+    assert!(problems[0].file.ends_with("b.mcap"), "{:?}", problems[0]);
+}

@@ -68,9 +68,9 @@ impl ShardWriter {
         Ok(Self { inner, trial_channel, step_channel, sequence: 0 })
     }
 
-    /// A raw JSON message on the trial (`trial = true`) or step topic: lets tests
-    /// write what a faulty producer would.
-    pub(crate) fn write_json(&mut self, trial: bool, log_time: u64, json: &[u8]) -> crate::Result<()> {
+    /// A raw JSON message on the trial (`trial = true`) or step topic, for converters
+    /// that already hold JSON (and for tests that play a faulty producer).
+    pub fn write_json(&mut self, trial: bool, log_time: u64, json: &[u8]) -> crate::Result<()> {
         let channel = if trial { self.trial_channel } else { self.step_channel };
         self.put(channel, log_time, json)
     }

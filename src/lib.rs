@@ -16,6 +16,7 @@ pub mod gpu;
 pub mod nn;
 pub mod rng;
 pub mod shape;
+pub mod sim;
 
 pub use autograd::{no_grad, Tensor};
 pub use device::{Device, DeviceKind};

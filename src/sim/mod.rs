@@ -1,0 +1,10 @@
+//! Data generation (SPEC §2.3): a damaged-vehicle simulator on rapier3d, the random-walk
+//! driver, and damage descriptions.
+pub mod damage;
+pub mod describe;
+pub mod driver;
+pub mod trial;
+pub mod vehicle;
+
+#[cfg(test)]
+mod sanity_tests;

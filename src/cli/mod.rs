@@ -1,5 +1,6 @@
 //! The `zlik` command line.
 mod doctor;
+mod generate;
 
 use crate::device::DeviceKind;
 use clap::{Parser, Subcommand};
@@ -19,6 +20,16 @@ pub struct Cli {
 pub enum Command {
     /// List every wgpu adapter, its limits, and which device `auto` picks and why.
     Doctor,
+    /// Simulate the datasets of a preset into MCAP shards (SPEC §2.3).
+    Generate {
+        /// quick (a 2-core laptop), paper (the paper's sizes) or tiny (smoke tests).
+        #[arg(long, default_value = "quick")]
+        preset: String,
+        #[arg(long)]
+        out: std::path::PathBuf,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+    },
     /// Benchmarks (a baseline is measured in the same run).
     Bench {
         #[command(subcommand)]
@@ -49,6 +60,7 @@ pub enum BenchWhat {
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Doctor => doctor::run(),
+        Command::Generate { preset, out, seed } => generate::run(&preset, &out, seed),
         Command::Bench { what: BenchWhat::Kernels { json, device, quick, only } } => {
             crate::bench::kernels(device, &crate::bench::BenchOptions { json, quick, only })
         }

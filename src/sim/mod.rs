@@ -3,6 +3,7 @@
 pub mod damage;
 pub mod describe;
 pub mod driver;
+pub mod generate;
 pub mod trial;
 pub mod vehicle;
 

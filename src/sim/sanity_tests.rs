@@ -96,3 +96,31 @@ fn broken_axle_on_4wd_reduces_acceleration() {
     eprintln!("speed after 1.5 s at full demand: healthy {a:.2} m/s, broken axle {b:.2} m/s");
     assert!(b < 0.8 * a, "broken axle accelerates less: {b} vs {a}");
 }
+
+/// Roll gradient of the healthy 4WD car in a steady turn (issue #3 asks for it): the
+/// roll-torque fix must bring rapier's ~0.8 deg/g up to a car-like figure.
+#[test]
+fn steady_turn_roll_gradient_is_car_like() {
+    let c = cfg("train_4wd");
+    let mut car = Vehicle::new(&c, 0.0, 0.0, 0.0, 0.0, [0.0, 0.0]);
+    let mut ll = LowLevel::new(c.wheelbase_m, c.max_steer_rad, 1.0);
+    let (v, omega) = (8.0, 0.4);
+    let mut samples = Vec::new();
+    for k in 0..1500 {
+        let (th, st) = ll.control([v, omega], car.speed() as f64, PHYSICS_DT as f64);
+        car.step(Inputs { throttle: th as f32, steer: st as f32 });
+        if k > 1000 {
+            let t = car.twist();
+            let lat_g = t[0] * t[5] / 9.81; // v · yaw rate
+            samples.push((car.pose()[3].to_degrees(), lat_g));
+        }
+    }
+    let roll = samples.iter().map(|s| s.0).sum::<f64>() / samples.len() as f64;
+    let g = samples.iter().map(|s| s.1).sum::<f64>() / samples.len() as f64;
+    let gradient = roll.abs() / g.abs();
+    eprintln!("steady turn: {g:.3} g lateral, roll {roll:.2} deg -> {gradient:.1} deg/g");
+    assert!(g > 0.2, "the car really turned: {g} g");
+    // A left turn rolls the body to the right (outward): positive roll about +x.
+    assert!(roll > 0.0, "roll outward: {roll}");
+    assert!((3.0..15.0).contains(&gradient), "roll gradient {gradient} deg/g");
+}

@@ -1,0 +1,146 @@
+//! `zlik generate`: the datasets of SPEC §2.3 / issue #3 as MCAP shards, trials run in
+//! parallel with rayon, byte-identical for a seed.
+use super::damage::{draw, Corner, Health};
+use super::describe::describe;
+use super::trial::{run, TrialSpec, RATE_HZ};
+use super::vehicle::VehicleConfig;
+use crate::data::schema::{DamageClass, Trial};
+use crate::data::shard::ShardWriter;
+use crate::error::{Error, Result};
+use crate::rng::SplitMix64;
+use rayon::prelude::*;
+use std::path::Path;
+
+/// Trials per shard file.
+const TRIALS_PER_SHARD: usize = 32;
+const TRIAL_SECONDS: f64 = 20.0;
+
+/// What a set's trials carry.
+#[derive(Clone, Copy, Debug)]
+pub enum Mix {
+    /// All six classes, uniform (exact counts, round-robin).
+    AllClasses,
+    /// The five damaged classes.
+    Damaged,
+    /// Healthy only (CleanTransformer / AnyCar training).
+    Healthy,
+    /// RQ4: front-left puncture, rear-left wheel removed, healthy.
+    CrossEmbodiment,
+}
+
+#[derive(Clone, Debug)]
+pub struct SetSpec {
+    pub name: &'static str,
+    pub vehicle: &'static str,
+    pub trials: usize,
+    pub mix: Mix,
+}
+
+/// The preset's sets. `paper`: SPEC §2.3 / issue #3 sizes; `quick`: the same structure
+/// at 1/10 (a 2-core laptop); `tiny`: a smoke-test size.
+pub fn preset(name: &str) -> Result<Vec<SetSpec>> {
+    let div = match name {
+        "paper" => 1,
+        "quick" => 10,
+        "tiny" => 90,
+        other => return Err(Error::Invalid(format!("unknown preset `{other}`: use quick, paper or tiny"))),
+    };
+    let n = |paper: usize| (paper / div).max(6);
+    Ok(vec![
+        SetSpec { name: "train_4wd_damaged", vehicle: "train_4wd", trials: n(900), mix: Mix::AllClasses },
+        SetSpec { name: "train_4wd_healthy", vehicle: "train_4wd", trials: n(900), mix: Mix::Healthy },
+        SetSpec { name: "train_4wd_test", vehicle: "train_4wd", trials: n(90), mix: Mix::AllClasses },
+        SetSpec { name: "test_fwd_test", vehicle: "test_fwd", trials: n(90), mix: Mix::AllClasses },
+        // 10 min of driving per damaged class = 30 trials of 20 s each, x 5 classes.
+        SetSpec { name: "test_fwd_finetune", vehicle: "test_fwd", trials: n(150), mix: Mix::Damaged },
+        SetSpec { name: "scale_10th_rq4", vehicle: "scale_10th", trials: n(90), mix: Mix::CrossEmbodiment },
+    ])
+}
+
+fn class_and_health(mix: Mix, i: usize, cfg: &VehicleConfig, rng: &mut SplitMix64) -> (DamageClass, Health) {
+    let class = match mix {
+        Mix::AllClasses => DamageClass::ALL[i % 6],
+        Mix::Damaged => DamageClass::ALL[1 + i % 5],
+        Mix::Healthy => DamageClass::None,
+        Mix::CrossEmbodiment => match i % 3 {
+            0 => DamageClass::TirePuncture,
+            1 => DamageClass::BrokenAxle, // a removed wheel: no drive and no tyre there
+            _ => DamageClass::None,
+        },
+    };
+    let mut h = Health::default();
+    match (mix, class) {
+        (Mix::CrossEmbodiment, DamageClass::TirePuncture) => {
+            h.wheels[Corner::FrontLeft.index()].puncture = 0.6 + 0.4 * rng.next_f32() as f64;
+        }
+        (Mix::CrossEmbodiment, DamageClass::BrokenAxle) => h.wheels[Corner::RearLeft.index()].removed = true,
+        (Mix::CrossEmbodiment, _) => {}
+        _ => h = draw(class, cfg.drivetrain, rng),
+    }
+    (class, h)
+}
+
+/// Seed of trial `i` of set `set`: independent of thread scheduling and of other sets.
+fn trial_seed(seed: u64, set: &str, i: usize) -> u64 {
+    let mut h = SplitMix64(seed);
+    for b in set.bytes() {
+        h.0 ^= b as u64;
+        h.next_u64();
+    }
+    h.0 ^= i as u64;
+    h.next_u64()
+}
+
+/// Generate one set into `dir/<set.name>/`. Returns (trials, logged steps).
+pub fn generate_set(
+    set: &SetSpec,
+    dir: &Path,
+    seed: u64,
+    progress: &indicatif::ProgressBar,
+) -> Result<(usize, usize)> {
+    let cfg = VehicleConfig::builtin(set.vehicle)?;
+    let out = dir.join(set.name);
+    std::fs::create_dir_all(&out).map_err(|e| Error::Invalid(format!("{}: {e}", out.display())))?;
+    let trials: Vec<(Trial, Vec<crate::data::schema::Step>)> = (0..set.trials)
+        .into_par_iter()
+        .map(|i| {
+            let s = trial_seed(seed, set.name, i);
+            let mut rng = SplitMix64(s);
+            let (class, health) = class_and_health(set.mix, i, &cfg, &mut rng);
+            let trial_id = format!("{}-{i:05}", set.name);
+            let spec = TrialSpec {
+                trial_id: trial_id.clone(),
+                health: health.clone(),
+                seed: rng.next_u64(),
+                duration_s: TRIAL_SECONDS,
+            };
+            let (steps, _rolled) = run(&cfg, &spec);
+            let meta = Trial {
+                trial_id,
+                rate_hz: RATE_HZ,
+                vehicle: cfg.info(),
+                damage_class: class,
+                health: serde_json::to_value(&health).unwrap_or_default(),
+                description: describe(&health, s),
+            };
+            progress.inc(1);
+            (meta, steps)
+        })
+        .collect();
+    let mut steps_total = 0;
+    for (k, chunk) in trials.chunks(TRIALS_PER_SHARD).enumerate() {
+        let path = out.join(format!("shard-{k:04}.mcap"));
+        let tmp = path.with_extension("mcap.tmp");
+        let mut w = ShardWriter::create(&tmp)?;
+        for (j, (meta, steps)) in chunk.iter().enumerate() {
+            // Trials are laid end to end in log time, 30 s apart.
+            let start = ((k * TRIALS_PER_SHARD + j) as u64) * 30_000_000_000;
+            w.write_trial(meta, steps, start)?;
+            steps_total += steps.len();
+        }
+        w.finish()?;
+        // Atomic: a shard is either complete or absent.
+        std::fs::rename(&tmp, &path).map_err(|e| Error::Invalid(format!("{}: {e}", path.display())))?;
+    }
+    Ok((trials.len(), steps_total))
+}

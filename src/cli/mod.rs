@@ -1,4 +1,5 @@
 //! The `zlik` command line.
+mod data;
 mod doctor;
 mod generate;
 
@@ -30,6 +31,11 @@ pub enum Command {
         #[arg(long, default_value_t = 0)]
         seed: u64,
     },
+    /// Dataset tools.
+    Data {
+        #[command(subcommand)]
+        what: DataWhat,
+    },
     /// Benchmarks (a baseline is measured in the same run).
     Bench {
         #[command(subcommand)]
@@ -38,7 +44,23 @@ pub enum Command {
 }
 
 #[derive(Subcommand)]
+pub enum DataWhat {
+    /// Per-class trial counts and damage signatures of a dataset (or each of its sets).
+    Inspect {
+        dir: std::path::PathBuf,
+        #[arg(long, default_value_t = 20.0)]
+        rate_hz: f64,
+    },
+}
+
+#[derive(Subcommand)]
 pub enum BenchWhat {
+    /// Windows/s of the batch scheduler over a dataset.
+    Data {
+        dir: std::path::PathBuf,
+        #[arg(long, default_value_t = 20.0)]
+        rate_hz: f64,
+    },
     /// Matmul GFLOP/s, fused attention, LayerNorm GB/s and dispatch/submit overhead,
     /// per backend, with numpy/OpenBLAS as the CPU baseline.
     Kernels {
@@ -61,6 +83,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Doctor => doctor::run(),
         Command::Generate { preset, out, seed } => generate::run(&preset, &out, seed),
+        Command::Data { what: DataWhat::Inspect { dir, rate_hz } } => data::inspect(&dir, rate_hz),
+        Command::Bench { what: BenchWhat::Data { dir, rate_hz } } => data::bench(&dir, rate_hz),
         Command::Bench { what: BenchWhat::Kernels { json, device, quick, only } } => {
             crate::bench::kernels(device, &crate::bench::BenchOptions { json, quick, only })
         }

@@ -145,6 +145,7 @@ pub fn draw(class: DamageClass, drive: Drivetrain, rng: &mut SplitMix64) -> Heal
             // Severity grows with height: (h − 5)/10 in [0, 1] scales every draw.
             let g = (height - 5.0) / 10.0;
             let mut any = false;
+            let mut axle_done = false;
             for (i, w) in h.wheels.iter_mut().enumerate() {
                 let hit = rng.next_f32() as f64;
                 if hit < 0.35 + 0.4 * g {
@@ -159,9 +160,12 @@ pub fn draw(class: DamageClass, drive: Drivetrain, rng: &mut SplitMix64) -> Heal
                     let sign = if rng.next_f32() < 0.5 { -1.0 } else { 1.0 };
                     w.toe_rad = sign * (0.01 + 0.02 * rng.next_f32() as f64) * (0.5 + g);
                 }
-                let drivable = axle_corners(drive).contains(&CORNERS[i]);
+                // At most one snapped shaft: two (one per axle) would leave a 4WD car
+                // with no drive at all, an immobile trial that teaches nothing.
+                let drivable = axle_corners(drive).contains(&CORNERS[i]) && !axle_done;
                 if drivable && (rng.next_f32() as f64) < 0.1 + 0.2 * g {
                     w.axle_broken = true;
+                    axle_done = true;
                     any = true;
                 }
             }

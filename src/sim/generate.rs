@@ -144,3 +144,24 @@ pub fn generate_set(
     }
     Ok((trials.len(), steps_total))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn same_seed_gives_byte_identical_shards() {
+        let base = std::env::temp_dir().join(format!("zlik-gen-{}", std::process::id()));
+        let set = SetSpec { name: "s", vehicle: "test_fwd", trials: 7, mix: Mix::AllClasses };
+        let bar = indicatif::ProgressBar::hidden();
+        let bytes = |d: &str, seed| {
+            let dir = base.join(d);
+            generate_set(&set, &dir, seed, &bar).unwrap();
+            std::fs::read(dir.join("s/shard-0000.mcap")).unwrap()
+        };
+        let (a, b, c) = (bytes("a", 3), bytes("b", 3), bytes("c", 4));
+        let _ = std::fs::remove_dir_all(&base);
+        assert!(a == b, "same seed, same bytes");
+        assert!(a != c, "another seed, other data");
+    }
+}

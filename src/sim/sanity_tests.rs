@@ -41,15 +41,15 @@ fn with(c: Corner, f: impl Fn(&mut super::damage::WheelHealth)) -> Health {
 
 #[test]
 fn healthy_car_keeps_heading_and_speed() {
-    for id in ["train_4wd", "test_fwd"] {
-        let r = straight(&cfg(id), &Health::default(), 6.0, 10.0);
+    for (id, v) in [("train_4wd", 6.0), ("test_fwd", 6.0), ("scale_10th", 2.0)] {
+        let r = straight(&cfg(id), &Health::default(), v, 10.0);
         let last = r.poses.last().unwrap();
         let err: f64 =
-            r.speeds[100..].iter().map(|s| (s - 6.0).abs()).sum::<f64>() / (r.speeds.len() - 100) as f64;
+            r.speeds[100..].iter().map(|s| (s - v).abs()).sum::<f64>() / (r.speeds.len() - 100) as f64;
         eprintln!("{id}: final pose {last:?}, mean |speed error| after 5 s {err:.3} m/s");
         assert!(last[5].abs() < 0.02, "{id}: heading drifted {:.4} rad", last[5]);
         assert!(last[1].abs() < 0.5, "{id}: lateral drift {:.3} m", last[1]);
-        assert!(err < 0.3, "{id}: speed tracking error {err}");
+        assert!(err < 0.05 * v, "{id}: speed tracking error {err}");
     }
 }
 

@@ -14,6 +14,7 @@ pub mod device;
 pub mod error;
 pub mod gpu;
 pub mod nn;
+pub mod report;
 pub mod rng;
 pub mod shape;
 pub mod sim;

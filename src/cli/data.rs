@@ -39,10 +39,18 @@ fn load(dir: &Path, rate: f64) -> anyhow::Result<Vec<TrialData>> {
     Ok(trials)
 }
 
+/// The table for each set, and a PNG beside its shards (`inspect.png`).
 pub fn inspect(dir: &Path, rate: f64) -> anyhow::Result<()> {
     for set in sets(dir)? {
         let trials = load(&set, rate)?;
-        print_table(&set.display().to_string(), &class_stats(&trials, rate));
+        let stats = class_stats(&trials, rate);
+        print_table(&set.display().to_string(), &stats);
+        let png = set.join("inspect.png");
+        let title = set.file_name().map(|n| n.to_string_lossy().to_string()).unwrap_or_default();
+        match crate::report::inspect_plot::draw(&png, &title, &trials, &stats) {
+            Ok(()) => println!("  figure: {}", png.display()),
+            Err(e) => eprintln!("  figure skipped: {e}"),
+        }
     }
     Ok(())
 }

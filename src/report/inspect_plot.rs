@@ -77,7 +77,8 @@ pub fn draw(
 
     // Four signature panels, one bar per class.
     let panels = right.split_evenly((2, 2));
-    let metrics: [(&str, fn(&ClassStats) -> f64); 4] = [
+    type Metric = (&'static str, fn(&ClassStats) -> f64);
+    let metrics: [Metric; 4] = [
         ("speed-tracking error (m/s)", |s| s.speed_error),
         ("mean |roll| (deg)", |s| s.mean_abs_roll_deg),
         ("mean |pitch| (deg)", |s| s.mean_abs_pitch_deg),

@@ -4,9 +4,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export XDG_RUNTIME_DIR=${XDG_RUNTIME_DIR:-/tmp}
-if ! ls /usr/share/vulkan/icd.d/*.json >/dev/null 2>&1 && ! ls /etc/vulkan/icd.d/*.json >/dev/null 2>&1; then
-  scripts/install_lavapipe.sh
-fi
+scripts/install_deps.sh
 # numpy is only the benchmark's baseline; a venv keeps it off the system Python.
 if [ ! -x .venv/bin/python3 ] || ! .venv/bin/python3 -c "import numpy" 2>/dev/null; then
   python3 -m venv .venv && .venv/bin/pip install -q numpy

@@ -6,9 +6,7 @@ cd "$(dirname "$0")/.."
 
 # Mesa's WSI layer complains without a runtime dir; we are headless, any dir will do.
 export XDG_RUNTIME_DIR=${XDG_RUNTIME_DIR:-/tmp}
-if ! ls /usr/share/vulkan/icd.d/*.json >/dev/null 2>&1 && ! ls /etc/vulkan/icd.d/*.json >/dev/null 2>&1; then
-  scripts/install_lavapipe.sh
-fi
+scripts/install_deps.sh
 cargo build --locked --tests --bins
 cargo run --locked --quiet -- doctor
 # --tests: unit + integration tests (doc-tests add only an empty summary). The log is

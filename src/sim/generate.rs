@@ -160,8 +160,16 @@ mod tests {
             std::fs::read(dir.join("s/shard-0000.mcap")).unwrap()
         };
         let (a, b, c) = (bytes("a", 3), bytes("b", 3), bytes("c", 4));
-        let _ = std::fs::remove_dir_all(&base);
         assert!(a == b, "same seed, same bytes");
         assert!(a != c, "another seed, other data");
+        // The shards read back whole, and `inspect`'s figure draws from them.
+        let (trials, problems) = crate::data::shard::read_dir(&base.join("a/s"), RATE_HZ).unwrap();
+        assert!(problems.is_empty() && trials.len() == 7, "{problems:?}");
+        let stats = crate::data::inspect::class_stats(&trials, RATE_HZ);
+        assert_eq!(stats.len(), 6, "all six classes present");
+        let png = base.join("inspect.png");
+        crate::report::inspect_plot::draw(&png, "test", &trials, &stats).unwrap();
+        assert!(std::fs::read(&png).unwrap().starts_with(b"\x89PNG"), "a PNG file");
+        let _ = std::fs::remove_dir_all(&base);
     }
 }

@@ -124,3 +124,15 @@ fn steady_turn_roll_gradient_is_car_like() {
     assert!(roll > 0.0, "roll outward: {roll}");
     assert!((3.0..15.0).contains(&gradient), "roll gradient {gradient} deg/g");
 }
+
+#[test]
+fn watchdog_sees_a_car_on_its_side() {
+    let c = cfg("train_4wd");
+    let upright = Vehicle::new(&c, 0.0, 0.0, 0.3, 0.0, [0.0, 0.0]);
+    assert!(!upright.rolled_over());
+    let mut on_side = Vehicle::new(&c, 0.0, 0.0, 0.3, 1.0, [1.5, 0.0]);
+    for _ in 0..300 {
+        on_side.step(Inputs::default());
+    }
+    assert!(on_side.rolled_over(), "pose {:?}", on_side.pose());
+}

@@ -200,6 +200,15 @@ fn bench_device(backend: &str, dev: &Device, o: &BenchOptions, out: &mut Vec<Mea
             let t = time_per_call(dev, 20, min_secs, || be.fill(1, 0.0).map(|_| ()))?;
             out.push(Measurement { us: Some(t * 1e6), ..m("submit_wait_1_dispatch", vec![1]) });
             let n = 1000;
+            // Host-side recording cost alone (bind group + arena + pass), then the sync.
+            dev.sync()?;
+            let t0 = Instant::now();
+            for _ in 0..n {
+                be.fill(1, 0.0)?;
+            }
+            let rec = t0.elapsed().as_secs_f64();
+            dev.sync()?;
+            out.push(Measurement { us: Some(rec * 1e6 / n as f64), ..m("record_1_dispatch", vec![n]) });
             let t = time_per_call(dev, 2, min_secs, || (0..n).try_for_each(|_| be.fill(1, 0.0).map(|_| ())))?;
             out.push(Measurement { us: Some(t * 1e6 / n as f64), ..m("dispatch_in_open_pass", vec![n]) });
         }

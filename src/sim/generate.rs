@@ -165,6 +165,16 @@ mod tests {
         // The shards read back whole, and `inspect`'s figure draws from them.
         let (trials, problems) = crate::data::shard::read_dir(&base.join("a/s"), RATE_HZ).unwrap();
         assert!(problems.is_empty() && trials.len() == 7, "{problems:?}");
+        // SPEC §2.1 on simulated data: integrating a trial's deltas reproduces its poses.
+        for t in &trials {
+            let back = crate::data::pose::rollout(&t.poses[0], &crate::data::pose::deltas(&t.poses));
+            for (p, q) in t.poses.iter().zip(&back) {
+                let dpos = ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt();
+                let dang =
+                    (3..6).map(|i| crate::data::pose::wrap_angle(p[i] - q[i]).abs()).fold(0.0, f64::max);
+                assert!(dpos < 1e-4 && dang < 1e-5, "{}: drift {dpos} m, {dang} rad", t.meta.trial_id);
+            }
+        }
         let stats = crate::data::inspect::class_stats(&trials, RATE_HZ);
         assert_eq!(stats.len(), 6, "all six classes present");
         let png = base.join("inspect.png");

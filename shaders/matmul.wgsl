@@ -92,6 +92,21 @@ fn matmul_tiled(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation
     }
 }
 
+// Write an 8-row x 4-column register block of C (+ bias), skipping ragged edges.
+fn store_8x4(c_base: u32, row0: u32, col0: u32, acc: array<vec4<f32>, 8>) {
+    let m = pu(0u);
+    let n = pu(1u);
+    for (var j = 0u; j < 4u; j++) {
+        let col = col0 + j;
+        if (col >= n) { break; }
+        var bias = 0.0;
+        if (pu(7u) == 1u) { bias = BIAS[col]; }
+        for (var r = 0u; r < 8u; r++) {
+            if (row0 + r < m) { C[c_base + (row0 + r) * n + col] = acc[r][j] + bias; }
+        }
+    }
+}
+
 // matmul_lanes (lavapipe and other CPU-hosted Vulkan): no workgroup memory and no
 // barriers (on llvmpipe a barrier switches every coroutine of the workgroup). Each
 // invocation owns an 8x4 block of C in eight vec4 registers, so each k step costs 12
@@ -138,22 +153,7 @@ fn matmul_lanes(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation
         acc6 += A[rb.z + ak] * b;
         acc7 += A[rb.w + ak] * b;
     }
-    let c_base = wid.z * m * n;
-    let has_bias = pu(7u) == 1u;
-    for (var j = 0u; j < 4u; j++) {
-        let col = col0 + j;
-        if (col >= n) { break; }
-        var bias = 0.0;
-        if (has_bias) { bias = BIAS[col]; }
-        if (row0 < m) { C[c_base + row0 * n + col] = acc0[j] + bias; }
-        if (row0 + 1u < m) { C[c_base + (row0 + 1u) * n + col] = acc1[j] + bias; }
-        if (row0 + 2u < m) { C[c_base + (row0 + 2u) * n + col] = acc2[j] + bias; }
-        if (row0 + 3u < m) { C[c_base + (row0 + 3u) * n + col] = acc3[j] + bias; }
-        if (row0 + 4u < m) { C[c_base + (row0 + 4u) * n + col] = acc4[j] + bias; }
-        if (row0 + 5u < m) { C[c_base + (row0 + 5u) * n + col] = acc5[j] + bias; }
-        if (row0 + 6u < m) { C[c_base + (row0 + 6u) * n + col] = acc6[j] + bias; }
-        if (row0 + 7u < m) { C[c_base + (row0 + 7u) * n + col] = acc7[j] + bias; }
-    }
+    store_8x4(wid.z * m * n, row0, col0, array<vec4<f32>, 8>(acc0, acc1, acc2, acc3, acc4, acc5, acc6, acc7));
 }
 
 // matmul_lanes_vec4: matmul_lanes for the common aligned case (A not transposed, k and
@@ -214,20 +214,5 @@ fn matmul_lanes_vec4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invoc
         acc6 += a6.x * b0 + a6.y * b1 + a6.z * b2 + a6.w * b3;
         acc7 += a7.x * b0 + a7.y * b1 + a7.z * b2 + a7.w * b3;
     }
-    let c_base = wid.z * m * n;
-    let has_bias = pu(7u) == 1u;
-    for (var j = 0u; j < 4u; j++) {
-        let col = col0 + j;
-        if (col >= n) { break; }
-        var bias = 0.0;
-        if (has_bias) { bias = BIAS[col]; }
-        if (row0 < m) { C[c_base + row0 * n + col] = acc0[j] + bias; }
-        if (row0 + 1u < m) { C[c_base + (row0 + 1u) * n + col] = acc1[j] + bias; }
-        if (row0 + 2u < m) { C[c_base + (row0 + 2u) * n + col] = acc2[j] + bias; }
-        if (row0 + 3u < m) { C[c_base + (row0 + 3u) * n + col] = acc3[j] + bias; }
-        if (row0 + 4u < m) { C[c_base + (row0 + 4u) * n + col] = acc4[j] + bias; }
-        if (row0 + 5u < m) { C[c_base + (row0 + 5u) * n + col] = acc5[j] + bias; }
-        if (row0 + 6u < m) { C[c_base + (row0 + 6u) * n + col] = acc6[j] + bias; }
-        if (row0 + 7u < m) { C[c_base + (row0 + 7u) * n + col] = acc7[j] + bias; }
-    }
+    store_8x4(wid.z * m * n, row0, col0, array<vec4<f32>, 8>(acc0, acc1, acc2, acc3, acc4, acc5, acc6, acc7));
 }

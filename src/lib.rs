@@ -13,6 +13,7 @@ pub mod data;
 pub mod device;
 pub mod error;
 pub mod gpu;
+pub mod models;
 pub mod nn;
 pub mod report;
 pub mod rng;

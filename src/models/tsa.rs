@@ -1,0 +1,115 @@
+//! Crossformer's Two-Stage Attention layer (SPEC §1.3, the design card's "windowed
+//! two-stage attention"), on tokens `[B, D, L, d]`: a time stage (attention over the L
+//! segments of each channel) and a dimension stage where c router vectors per segment
+//! gather from the D channel tokens (sender) and are read back by them (receiver).
+use super::Ctx;
+use crate::autograd::Tensor;
+use crate::device::Device;
+use crate::error::Result;
+use crate::nn::{LayerNorm, Linear, Module, MultiHeadAttention};
+use crate::rng::SplitMix64;
+
+/// Linear → GELU → Linear.
+pub struct Mlp {
+    pub l1: Linear,
+    pub l2: Linear,
+}
+
+impl Mlp {
+    pub fn new(d: usize, hidden: usize, rng: &mut SplitMix64, dev: &Device) -> Result<Self> {
+        Ok(Self { l1: Linear::new(d, hidden, true, rng, dev)?, l2: Linear::new(hidden, d, true, rng, dev)? })
+    }
+    pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        self.l2.forward(&self.l1.forward(x)?.gelu()?)
+    }
+}
+
+impl Module for Mlp {
+    fn params(&self) -> Vec<Tensor> {
+        [self.l1.params(), self.l2.params()].concat()
+    }
+}
+
+pub struct Tsa {
+    pub time_attn: MultiHeadAttention,
+    pub sender: MultiHeadAttention,
+    pub receiver: MultiHeadAttention,
+    /// `[L, c, d]`, N(0, 1).
+    pub router: Tensor,
+    pub norm1: LayerNorm,
+    pub norm2: LayerNorm,
+    pub norm3: LayerNorm,
+    pub norm4: LayerNorm,
+    pub mlp1: Mlp,
+    pub mlp2: Mlp,
+    pub dropout: f32,
+}
+
+impl Tsa {
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        segments: usize,
+        router: usize,
+        d: usize,
+        d_ff: usize,
+        heads: usize,
+        dropout: f32,
+        rng: &mut SplitMix64,
+        dev: &Device,
+    ) -> Result<Self> {
+        let r = Tensor::randn(&[segments, router, d], 1.0, rng, dev)?;
+        r.set_requires_grad(true);
+        Ok(Self {
+            time_attn: MultiHeadAttention::new(d, heads, dropout, rng, dev)?,
+            sender: MultiHeadAttention::new(d, heads, dropout, rng, dev)?,
+            receiver: MultiHeadAttention::new(d, heads, dropout, rng, dev)?,
+            router: r,
+            norm1: LayerNorm::new(d, dev)?,
+            norm2: LayerNorm::new(d, dev)?,
+            norm3: LayerNorm::new(d, dev)?,
+            norm4: LayerNorm::new(d, dev)?,
+            mlp1: Mlp::new(d, d_ff, rng, dev)?,
+            mlp2: Mlp::new(d, d_ff, rng, dev)?,
+            dropout,
+        })
+    }
+
+    fn drop(&self, x: &Tensor, ctx: &Ctx) -> Result<Tensor> {
+        x.dropout(self.dropout, ctx.next_seed(), ctx.training)
+    }
+
+    /// `x`: `[B, D, L, d]` → `[B, D, L, d]`.
+    pub fn forward(&self, x: &Tensor, ctx: &Ctx) -> Result<Tensor> {
+        let s = x.shape().to_vec();
+        let (b, dims, l, d) = (s[0], s[1], s[2], s[3]);
+        // Time stage: each channel's L segments attend to each other.
+        let t = x.reshape(&[b * dims, l, d])?;
+        let a = self.time_attn.forward(&t, &t, false, ctx.training, ctx.next_seed())?;
+        let t = self.norm1.forward(&t.add(&self.drop(&a, ctx)?)?)?;
+        let t = self.norm2.forward(&t.add(&self.drop(&self.mlp1.forward(&t)?, ctx)?)?)?;
+        // Dimension stage, per segment: router ← channels (sender), channels ← router.
+        let dim_in = t.reshape(&[b, dims, l, d])?.permute(&[0, 2, 1, 3])?.reshape(&[b * l, dims, d])?;
+        let c = self.router.shape()[1];
+        let router = self.router.reshape(&[1, l, c, d])?.expand(&[b, l, c, d])?.reshape(&[b * l, c, d])?;
+        let buffer = self.sender.forward(&router, &dim_in, false, ctx.training, ctx.next_seed())?;
+        let recv = self.receiver.forward(&dim_in, &buffer, false, ctx.training, ctx.next_seed())?;
+        let y = self.norm3.forward(&dim_in.add(&self.drop(&recv, ctx)?)?)?;
+        let y = self.norm4.forward(&y.add(&self.drop(&self.mlp2.forward(&y)?, ctx)?)?)?;
+        y.reshape(&[b, l, dims, d])?.permute(&[0, 2, 1, 3])
+    }
+}
+
+impl Module for Tsa {
+    fn params(&self) -> Vec<Tensor> {
+        let mut p = vec![self.router.clone()];
+        for m in [&self.time_attn, &self.sender, &self.receiver] {
+            p.extend(m.params());
+        }
+        for n in [&self.norm1, &self.norm2, &self.norm3, &self.norm4] {
+            p.extend(n.params());
+        }
+        p.extend(self.mlp1.params());
+        p.extend(self.mlp2.params());
+        p
+    }
+}

@@ -1,0 +1,197 @@
+//! The ZLIK kinodynamics model (SPEC §1.3): a Crossformer encoder-decoder over
+//! dimension-segment tokens, conditioned on the damage representation z_x by adding
+//! `W_d z_x` to every input token. Layer for layer as the authors' modules, so the
+//! paper config has exactly 11,214,096 trainable parameters.
+use super::config::ZlikConfig;
+use super::tsa::{Mlp, Tsa};
+use super::Ctx;
+use crate::autograd::Tensor;
+use crate::device::Device;
+use crate::error::{shape_err, Result};
+use crate::nn::{LayerNorm, Linear, Module, MultiHeadAttention};
+use crate::rng::SplitMix64;
+
+/// Merge adjacent segment pairs: concat → LayerNorm(2d) → Linear(2d → d); an odd count
+/// is padded by repeating the last segment.
+pub struct SegMerge {
+    pub norm: LayerNorm,
+    pub proj: Linear,
+}
+
+impl SegMerge {
+    fn forward(&self, x: &Tensor) -> Result<Tensor> {
+        let s = x.shape().to_vec();
+        let x = if s[2] % 2 == 1 { x.pad_repeat_last(2, 1)? } else { x.clone() };
+        let l = x.shape()[2];
+        // [B, D, L, d] is contiguous, so segments 2i and 2i+1 are one 2d-long row.
+        let pairs = x.reshape(&[s[0], s[1], l / 2, 2 * s[3]])?;
+        self.proj.forward(&self.norm.forward(&pairs)?)
+    }
+}
+
+pub struct DecoderLayer {
+    pub tsa: Tsa,
+    pub cross: MultiHeadAttention,
+    pub norm1: LayerNorm,
+    pub norm2: LayerNorm,
+    /// d → d → d with GELU (the decoder MLP is d_model wide, not d_ff; SPEC §1.3).
+    pub mlp: Mlp,
+    pub head: Linear,
+}
+
+pub struct Zlik {
+    pub cfg: ZlikConfig,
+    pub seg_embed: Linear,
+    /// `[1, D, L, d]`, N(0, 1).
+    pub enc_pos: Tensor,
+    pub damage_proj: Linear,
+    pub pre_norm: LayerNorm,
+    /// Scale block i: merge (none for block 0), then TSA.
+    pub blocks: Vec<(Option<SegMerge>, Tsa)>,
+    /// `[1, D, L_out, d]`, N(0, 1).
+    pub dec_pos: Tensor,
+    pub cmd_embed: Linear,
+    pub decoder: Vec<DecoderLayer>,
+}
+
+fn trainable(t: Tensor) -> Tensor {
+    t.set_requires_grad(true);
+    t
+}
+
+impl Zlik {
+    pub fn new(cfg: &ZlikConfig, seed: u64, dev: &Device) -> Result<Self> {
+        cfg.validate()?;
+        let rng = &mut SplitMix64(seed);
+        let (d, dff, h, p) = (cfg.d_model, cfg.d_ff, cfg.heads, cfg.dropout);
+        let mem = cfg.memory_segments();
+        let mut blocks = Vec::new();
+        for i in 0..cfg.e_layers {
+            let merge = if i == 0 {
+                None
+            } else {
+                Some(SegMerge {
+                    norm: LayerNorm::new(2 * d, dev)?,
+                    proj: Linear::new(2 * d, d, true, rng, dev)?,
+                })
+            };
+            blocks.push((merge, Tsa::new(mem[i + 1], cfg.router, d, dff, h, p, rng, dev)?));
+        }
+        let lo = cfg.out_segments();
+        let mut decoder = Vec::new();
+        for _ in 0..=cfg.e_layers {
+            decoder.push(DecoderLayer {
+                tsa: Tsa::new(lo, cfg.router, d, dff, h, p, rng, dev)?,
+                cross: MultiHeadAttention::new(d, h, p, rng, dev)?,
+                norm1: LayerNorm::new(d, dev)?,
+                norm2: LayerNorm::new(d, dev)?,
+                mlp: Mlp::new(d, d, rng, dev)?,
+                head: Linear::new(d, cfg.seg_len, true, rng, dev)?,
+            });
+        }
+        Ok(Self {
+            cfg: cfg.clone(),
+            seg_embed: Linear::new(cfg.seg_len, d, true, rng, dev)?,
+            enc_pos: trainable(Tensor::randn(&[1, cfg.channels, cfg.segments(), d], 1.0, rng, dev)?),
+            damage_proj: Linear::new(cfg.damage_dim, d, true, rng, dev)?,
+            pre_norm: LayerNorm::new(d, dev)?,
+            blocks,
+            dec_pos: trainable(Tensor::randn(&[1, cfg.channels, lo, d], 1.0, rng, dev)?),
+            cmd_embed: Linear::new(cfg.seg_len * cfg.command_dim, d, true, rng, dev)?,
+            decoder,
+        })
+    }
+
+    /// `history` `[B, H, D]`, `future_cmds` `[B, P, 2]`, `z` `[B, damage_dim]` (all
+    /// normalised) → predicted normalised deltas `[B, P, out_channels]`.
+    pub fn forward(&self, history: &Tensor, future_cmds: &Tensor, z: &Tensor, ctx: &Ctx) -> Result<Tensor> {
+        let c = &self.cfg;
+        let b = history.shape()[0];
+        if history.shape() != [b, c.history, c.channels] {
+            return shape_err("zlik", history.shape(), &[b, c.history, c.channels], "history is [B, H, D]");
+        }
+        if future_cmds.shape() != [b, c.horizon, c.command_dim] || z.shape() != [b, c.damage_dim] {
+            return shape_err(
+                "zlik",
+                future_cmds.shape(),
+                z.shape(),
+                "future_cmds [B, P, 2], z [B, damage_dim]",
+            );
+        }
+        let (dims, l, d, sl) = (c.channels, c.segments(), c.d_model, c.seg_len);
+        // Dimension-segment embedding: each channel cut into L segments of seg_len.
+        let segs = history.permute(&[0, 2, 1])?.reshape(&[b, dims, l, sl])?;
+        let tokens = self.seg_embed.forward(&segs)?.add(&self.enc_pos)?;
+        let damage = self.damage_proj.forward(z)?.reshape(&[b, 1, 1, d])?;
+        let x = self.pre_norm.forward(&tokens.add(&damage)?)?;
+        // Encoder: 4 memories (the embedding and each scale block's output).
+        let mut memories = vec![x.clone()];
+        let mut h = x;
+        for (merge, tsa) in &self.blocks {
+            if let Some(m) = merge {
+                h = m.forward(&h)?;
+            }
+            h = tsa.forward(&h, ctx)?;
+            memories.push(h.clone());
+        }
+        // Decoder queries: positional tensor + W_u · future-command segments, broadcast
+        // over channels (P padded to L_out · seg_len by repeating the last command).
+        let lo = c.out_segments();
+        let pad = lo * sl - c.horizon;
+        let cmds = future_cmds.pad_repeat_last(1, pad)?.reshape(&[b, lo, sl * c.command_dim])?;
+        let q = self.dec_pos.add(&self.cmd_embed.forward(&cmds)?.reshape(&[b, 1, lo, d])?)?;
+        let mut q = q.expand(&[b, dims, lo, d])?;
+        let mut forecast: Option<Tensor> = None;
+        for (layer, mem) in self.decoder.iter().zip(&memories) {
+            q = layer.tsa.forward(&q, ctx)?;
+            let lm = mem.shape()[2];
+            let qf = q.reshape(&[b * dims, lo, d])?;
+            let kv = mem.reshape(&[b * dims, lm, d])?;
+            let a = layer.cross.forward(&qf, &kv, false, ctx.training, ctx.next_seed())?;
+            let y =
+                layer.norm1.forward(&qf.add(&a.dropout(c.dropout, ctx.next_seed(), ctx.training)?)?)?;
+            let y = layer.norm2.forward(&y.add(&layer.mlp.forward(&y)?)?)?;
+            let out = layer.head.forward(&y)?; // [B·D, L_out, seg_len]
+            forecast = Some(match forecast {
+                Some(f) => f.add(&out)?,
+                None => out,
+            });
+            q = y.reshape(&[b, dims, lo, d])?;
+        }
+        let f = forecast.ok_or_else(|| crate::Error::Invalid("zlik: no decoder layer".into()))?;
+        // [B·D, L_out, seg_len] → [B, steps, D] → first P steps, first out_channels.
+        let steps = f.reshape(&[b, dims, lo * sl])?.permute(&[0, 2, 1])?;
+        steps.narrow(1, 0, c.horizon)?.narrow(2, 0, c.out_channels)
+    }
+}
+
+impl Module for Zlik {
+    fn params(&self) -> Vec<Tensor> {
+        let mut p = self.seg_embed.params();
+        p.push(self.enc_pos.clone());
+        p.extend(self.damage_proj.params());
+        p.extend(self.pre_norm.params());
+        for (merge, tsa) in &self.blocks {
+            if let Some(m) = merge {
+                p.extend(m.norm.params());
+                p.extend(m.proj.params());
+            }
+            p.extend(tsa.params());
+        }
+        p.push(self.dec_pos.clone());
+        p.extend(self.cmd_embed.params());
+        for l in &self.decoder {
+            p.extend(l.tsa.params());
+            p.extend(l.cross.params());
+            p.extend(l.norm1.params());
+            p.extend(l.norm2.params());
+            p.extend(l.mlp.params());
+            p.extend(l.head.params());
+        }
+        p
+    }
+}
+
+#[cfg(test)]
+#[path = "zlik_tests.rs"]
+mod tests;

@@ -147,3 +147,48 @@ fn one_submit_per_training_step() {
     let vals: Vec<f32> = losses.iter().map(|l| l.item().unwrap()).collect();
     assert!(vals.iter().all(|v| v.is_finite()));
 }
+
+/// Five training steps of a small ZLIK from one seed: the loss sequence on wgpu matches
+/// the CPU backend within 1e-3 relative (issue #5, item 7, at test size).
+#[test]
+fn zlik_trains_identically_on_both_backends() {
+    use zlik::models::{config::ZlikConfig, zlik::Zlik, Ctx};
+    let Some(gpu) = gpu() else { return };
+    let cfg = ZlikConfig {
+        channels: 8,
+        out_channels: 6,
+        command_dim: 2,
+        history: 40,
+        horizon: 10,
+        seg_len: 4,
+        router: 10,
+        d_model: 16,
+        d_ff: 32,
+        heads: 2,
+        e_layers: 3,
+        dropout: 0.2,
+        damage_dim: 8,
+    };
+    let curve = |dev: &Device| -> Vec<f32> {
+        let m = Zlik::new(&cfg, 5, dev).unwrap();
+        let h = tensor(&randv(8 * 40 * 8, 1), &[8, 40, 8], dev);
+        let u = tensor(&randv(8 * 10 * 2, 2), &[8, 10, 2], dev);
+        let z = tensor(&randv(8 * 8, 3), &[8, 8], dev);
+        let y = tensor(&randv(8 * 10 * 6, 4), &[8, 10, 6], dev);
+        let mut opt = AdamW::new(m.params(), 5e-4, 0.03).unwrap();
+        opt.max_norm = 1.0;
+        let losses: Vec<Tensor> = (0..5)
+            .map(|s| {
+                opt.zero_grad();
+                let loss = m.forward(&h, &u, &z, &Ctx::train(s)).unwrap().mse(&y).unwrap();
+                loss.backward().unwrap();
+                opt.step().unwrap();
+                loss.detach()
+            })
+            .collect();
+        losses.iter().map(|l| l.item().unwrap()).collect()
+    };
+    let c = curve(&cpu());
+    let g = curve(&gpu);
+    assert_close("zlik loss curve (wgpu vs cpu)", &g, &c, 0.0, 1e-3);
+}

@@ -6,6 +6,8 @@ use crate::backend::AttnSpec;
 use crate::device::{Device, DeviceKind};
 use crate::error::Result;
 use crate::gpu::{AdapterChoice, GpuBackend};
+pub mod model;
+
 use serde::Serialize;
 use std::sync::Arc;
 use std::time::Instant;

@@ -55,6 +55,21 @@ pub enum DataWhat {
 
 #[derive(Subcommand)]
 pub enum BenchWhat {
+    /// ZLIK training-step time and prediction latency (SPEC §5).
+    Model {
+        /// Config name under configs/ (paper, quick) or a path.
+        #[arg(long, default_value = "quick")]
+        config: String,
+        #[arg(long, env = "ZLIK_DEVICE", default_value = "cpu")]
+        device: DeviceKind,
+        #[arg(long, default_value_t = 64)]
+        batch: usize,
+        /// Prediction batch (1024 = an MPPI planner's batch).
+        #[arg(long, default_value_t = 1024)]
+        predict_batch: usize,
+        #[arg(long, default_value_t = 5)]
+        reps: usize,
+    },
     /// Windows/s of the batch scheduler over a dataset.
     Data {
         dir: std::path::PathBuf,
@@ -85,6 +100,17 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Generate { preset, out, seed } => generate::run(&preset, &out, seed),
         Command::Data { what: DataWhat::Inspect { dir, rate_hz } } => data::inspect(&dir, rate_hz),
         Command::Bench { what: BenchWhat::Data { dir, rate_hz } } => data::bench(&dir, rate_hz),
+        Command::Bench { what: BenchWhat::Model { config, device, batch, predict_batch, reps } } => {
+            let cfg = crate::models::config::load_zlik(&crate::models::config::resolve(&config))?;
+            let dev = crate::device::Device::open(device)?;
+            let t = crate::bench::model::time_model(&cfg, &dev, batch, predict_batch, reps)?;
+            println!(
+                "zlik {config} ({} params) on {}: train step (batch {batch}) {:.3} s, {} dispatches and {} submits \
+                 per step; predict (batch {predict_batch}) {:.1} ms",
+                t.params, dev.name(), t.train_step_s, t.dispatches_per_step, t.submits_per_step, t.predict_s * 1e3
+            );
+            Ok(())
+        }
         Command::Bench { what: BenchWhat::Kernels { json, device, quick, only } } => {
             crate::bench::kernels(device, &crate::bench::BenchOptions { json, quick, only })
         }

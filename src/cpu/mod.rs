@@ -5,6 +5,7 @@ mod attention;
 mod matmul;
 mod norm;
 pub mod pointwise;
+mod strided;
 
 use crate::backend::*;
 use crate::error::{Error, Result};
@@ -80,16 +81,7 @@ impl Backend for CpuBackend {
         bv: &StridedView,
     ) -> Result<Storage> {
         let (a, b) = (read(a)?, read(b)?);
-        let contiguous = |v: &StridedView, len: usize| {
-            v.offset == 0 && v.numel() == len && *v == StridedView::contiguous(&v.shape)
-        };
-        let n = av.numel();
-        let out = if contiguous(av, a.len()) && contiguous(bv, b.len()) {
-            generate(n, |i| pointwise::binary(op, a[i], b[i]))
-        } else {
-            generate(n, |i| pointwise::binary(op, a[av.src_index(i)], b[bv.src_index(i)]))
-        };
-        Ok(wrap(out))
+        Ok(wrap(strided::binary(op, &a, av, &b, bv)))
     }
 
     fn unary(&self, op: UnaryOp, x: &Storage) -> Result<Storage> {
@@ -103,16 +95,19 @@ impl Backend for CpuBackend {
     }
 
     fn copy_view(&self, src: &Storage, view: &StridedView) -> Result<Storage> {
-        let src = read(src)?;
-        Ok(wrap(generate(view.numel(), |i| src[view.src_index(i)])))
+        Ok(wrap(strided::gather(&read(src)?, view)))
     }
 
     fn copy_into(&self, src: &Storage, dst: &Storage, view: &StridedView) -> Result<()> {
-        let src = read(src)?.clone();
-        let mut dst = write(dst)?;
-        for (i, v) in src.iter().enumerate().take(view.numel()) {
-            dst[view.src_index(i)] = *v;
+        if let (Storage::Cpu(a), Storage::Cpu(b)) = (src, dst) {
+            if Arc::ptr_eq(a, b) {
+                // Scattering a buffer into itself: copy the source first.
+                let copy = read(src)?.clone();
+                strided::scatter(&copy, &mut write(dst)?, view);
+                return Ok(());
+            }
         }
+        strided::scatter(&read(src)?, &mut write(dst)?, view);
         Ok(())
     }
 

@@ -75,25 +75,12 @@ pub fn gather(src: &[f32], view: &StridedView) -> Vec<f32> {
     out
 }
 
-fn row_op(
-    op: BinaryOp,
-    a: &[f32],
-    b: &[f32],
-    (ba, sa): (usize, usize),
-    (bb, sb): (usize, usize),
-    out: &mut [f32],
-) {
+/// `(base, stride)` of one operand's row.
+type Run = (usize, usize);
+
+fn row_op(op: BinaryOp, a: &[f32], b: &[f32], ra: Run, rb: Run, out: &mut [f32]) {
     // One match per row; the closures inline into tight loops.
-    fn run(
-        f: impl Fn(f32, f32) -> f32,
-        a: &[f32],
-        b: &[f32],
-        ba: usize,
-        sa: usize,
-        bb: usize,
-        sb: usize,
-        out: &mut [f32],
-    ) {
+    fn run(f: impl Fn(f32, f32) -> f32, a: &[f32], b: &[f32], (ba, sa): Run, (bb, sb): Run, out: &mut [f32]) {
         let n = out.len();
         match (sa, sb) {
             (1, 1) => {
@@ -105,10 +92,10 @@ fn row_op(
         }
     }
     match op {
-        BinaryOp::Add => run(|x, y| x + y, a, b, ba, sa, bb, sb, out),
-        BinaryOp::Sub => run(|x, y| x - y, a, b, ba, sa, bb, sb, out),
-        BinaryOp::Mul => run(|x, y| x * y, a, b, ba, sa, bb, sb, out),
-        BinaryOp::Div => run(|x, y| x / y, a, b, ba, sa, bb, sb, out),
+        BinaryOp::Add => run(|x, y| x + y, a, b, ra, rb, out),
+        BinaryOp::Sub => run(|x, y| x - y, a, b, ra, rb, out),
+        BinaryOp::Mul => run(|x, y| x * y, a, b, ra, rb, out),
+        BinaryOp::Div => run(|x, y| x / y, a, b, ra, rb, out),
     }
 }
 

@@ -31,6 +31,11 @@ pub enum Command {
         #[arg(long, default_value_t = 0)]
         seed: u64,
     },
+    /// Model tools.
+    Model {
+        #[command(subcommand)]
+        what: ModelWhat,
+    },
     /// Dataset tools.
     Data {
         #[command(subcommand)]
@@ -40,6 +45,16 @@ pub enum Command {
     Bench {
         #[command(subcommand)]
         what: BenchWhat,
+    },
+}
+
+#[derive(Subcommand)]
+pub enum ModelWhat {
+    /// Trainable parameters of the ZLIK model for a config, by part.
+    Params {
+        /// Config name under configs/ (paper, quick) or a path.
+        #[arg(long, default_value = "paper")]
+        config: String,
     },
 }
 
@@ -99,6 +114,43 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Doctor => doctor::run(),
         Command::Generate { preset, out, seed } => generate::run(&preset, &out, seed),
         Command::Data { what: DataWhat::Inspect { dir, rate_hz } } => data::inspect(&dir, rate_hz),
+        Command::Model { what: ModelWhat::Params { config } } => {
+            let cfg = crate::models::config::load_zlik(&crate::models::config::resolve(&config))?;
+            let m = crate::models::zlik::Zlik::new(&cfg, 0, &crate::device::Device::cpu())?;
+            use crate::nn::Module;
+            let count = |ps: Vec<crate::Tensor>| ps.iter().map(|p| p.numel()).sum::<usize>();
+            let enc: usize = m
+                .blocks
+                .iter()
+                .map(|(mg, t)| {
+                    t.num_params()
+                        + mg.as_ref().map_or(0, |g| count([g.norm.params(), g.proj.params()].concat()))
+                })
+                .sum();
+            let dec: usize = m
+                .decoder
+                .iter()
+                .map(|l| {
+                    count(
+                        [
+                            l.tsa.params(),
+                            l.cross.params(),
+                            l.norm1.params(),
+                            l.norm2.params(),
+                            l.mlp.params(),
+                            l.head.params(),
+                        ]
+                        .concat(),
+                    )
+                })
+                .sum();
+            let total = m.num_params();
+            println!(
+                "zlik {config}: {total} trainable parameters (encoder {enc}, decoder {dec}, embeddings {})",
+                total - enc - dec
+            );
+            Ok(())
+        }
         Command::Bench { what: BenchWhat::Data { dir, rate_hz } } => data::bench(&dir, rate_hz),
         Command::Bench { what: BenchWhat::Model { config, device, batch, predict_batch, reps } } => {
             let cfg = crate::models::config::load_zlik(&crate::models::config::resolve(&config))?;

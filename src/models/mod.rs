@@ -1,6 +1,7 @@
 //! Kinodynamics models (SPEC §1.3–1.4).
 pub mod config;
 pub mod tsa;
+pub mod vicreg;
 pub mod zlik;
 
 use std::cell::Cell;

@@ -72,3 +72,35 @@ pub fn time_model(
         predict_s,
     })
 }
+
+/// One VICReg pre-training step at SPEC §1.2 sizes (H 200, d 128, 8 heads, FFN 512,
+/// 3 layers; 768-d sentence vectors), seconds.
+pub fn time_vicreg(dev: &Device, batch: usize, reps: usize) -> Result<f64> {
+    use crate::models::vicreg::{TextHead, TrajectoryEncoder};
+    let rng = &mut SplitMix64(1);
+    let text = TextHead::new(768, rng, dev)?;
+    let traj = TrajectoryEncoder::new(8, 200, 128, 8, 512, 3, 128, 0.2, rng, dev)?;
+    let tau = Tensor::randn(&[batch, 200, 8], 1.0, rng, dev)?;
+    let sent = Tensor::randn(&[batch, 768], 1.0, rng, dev)?;
+    let mut params = text.params();
+    params.extend(traj.params());
+    let mut opt = AdamW::new(params, 5e-4, 0.03)?;
+    opt.max_norm = 1.0;
+    let mut step = |s: u32| -> Result<()> {
+        opt.zero_grad();
+        let ctx = Ctx::train(s);
+        let za = traj.forward(&tau, &ctx)?;
+        let zb = text.forward(&sent, true)?;
+        crate::nn::vicreg(&za, &zb, Default::default())?.total.backward()?;
+        opt.step()?;
+        dev.flush()
+    };
+    step(0)?;
+    dev.sync()?;
+    let t0 = Instant::now();
+    for s in 1..=reps as u32 {
+        step(s)?;
+    }
+    dev.sync()?;
+    Ok(t0.elapsed().as_secs_f64() / reps as f64)
+}

@@ -70,6 +70,15 @@ pub enum DataWhat {
 
 #[derive(Subcommand)]
 pub enum BenchWhat {
+    /// One VICReg pre-training step at SPEC §1.2 sizes (SPEC §5 figure).
+    Vicreg {
+        #[arg(long, env = "ZLIK_DEVICE", default_value = "cpu")]
+        device: DeviceKind,
+        #[arg(long, default_value_t = 64)]
+        batch: usize,
+        #[arg(long, default_value_t = 3)]
+        reps: usize,
+    },
     /// ZLIK training-step time and prediction latency (SPEC §5).
     Model {
         /// Config name under configs/ (paper, quick) or a path.
@@ -152,6 +161,12 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             Ok(())
         }
         Command::Bench { what: BenchWhat::Data { dir, rate_hz } } => data::bench(&dir, rate_hz),
+        Command::Bench { what: BenchWhat::Vicreg { device, batch, reps } } => {
+            let dev = crate::device::Device::open(device)?;
+            let t = crate::bench::model::time_vicreg(&dev, batch, reps)?;
+            println!("vicreg step (batch {batch}, H 200, d 128) on {}: {t:.3} s", dev.name());
+            Ok(())
+        }
         Command::Bench { what: BenchWhat::Model { config, device, batch, predict_batch, reps } } => {
             let cfg = crate::models::config::load_zlik(&crate::models::config::resolve(&config))?;
             let dev = crate::device::Device::open(device)?;

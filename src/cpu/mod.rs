@@ -112,13 +112,7 @@ impl Backend for CpuBackend {
     }
 
     fn reduce_sum(&self, x: &Storage, outer: usize, n: usize, inner: usize) -> Result<Storage> {
-        let x = read(x)?;
-        Ok(wrap(generate(outer * inner, |o| {
-            let (i, j) = (o / inner, o % inner);
-            let base = i * n * inner + j;
-            // f64 accumulation: full-tensor sums (losses, norms) run over ~1e6 terms.
-            (0..n).map(|r| x[base + r * inner] as f64).sum::<f64>() as f32
-        })))
+        Ok(wrap(norm::reduce_sum(&read(x)?, outer, n, inner)))
     }
 
     fn softmax(&self, x: &Storage, rows: usize, cols: usize) -> Result<Storage> {

@@ -1,6 +1,53 @@
-//! Row-wise kernels: softmax, LayerNorm (over the last axis) and BatchNorm1d (over the
-//! batch axis of `[n, c]`), forward and backward side by side.
+//! Row-wise kernels: axis sums, softmax, LayerNorm (over the last axis) and BatchNorm1d
+//! (over the batch axis of `[n, c]`), forward and backward side by side.
 use rayon::prelude::*;
+
+/// Sum `[outer, n, inner]` over `n`, accumulating in f64 (full-tensor sums — losses,
+/// norms — run over ~1e6 terms). Rows of `inner` values are added whole, so memory is
+/// read in order; a single `outer` block is split over `n` with per-thread partials.
+pub fn reduce_sum(x: &[f32], outer: usize, n: usize, inner: usize) -> Vec<f32> {
+    let add_rows = |acc: &mut [f64], block: &[f32], rows: std::ops::Range<usize>| {
+        for r in rows {
+            acc.iter_mut().zip(&block[r * inner..(r + 1) * inner]).for_each(|(a, v)| *a += *v as f64);
+        }
+    };
+    let to_f32 = |acc: Vec<f64>| acc.into_iter().map(|v| v as f32).collect::<Vec<f32>>();
+    if outer >= rayon::current_num_threads() || n * inner < super::PAR_MIN {
+        let mut out = vec![0.0f32; outer * inner];
+        out.par_chunks_mut(inner.max(1))
+            .enumerate()
+            .with_min_len((super::PAR_MIN / (n * inner).max(1)).max(1))
+            .for_each(|(i, o)| {
+                let mut acc = vec![0.0f64; inner];
+                add_rows(&mut acc, &x[i * n * inner..(i + 1) * n * inner], 0..n);
+                o.iter_mut().zip(acc).for_each(|(o, a)| *o = a as f32);
+            });
+        return out;
+    }
+    (0..outer)
+        .flat_map(|i| {
+            let block = &x[i * n * inner..(i + 1) * n * inner];
+            let chunk = (super::PAR_MIN / inner.max(1)).max(1);
+            let acc = (0..n.div_ceil(chunk))
+                .into_par_iter()
+                .fold(
+                    || vec![0.0f64; inner],
+                    |mut acc, c| {
+                        add_rows(&mut acc, block, c * chunk..((c + 1) * chunk).min(n));
+                        acc
+                    },
+                )
+                .reduce(
+                    || vec![0.0f64; inner],
+                    |mut a, b| {
+                        a.iter_mut().zip(b).for_each(|(x, y)| *x += y);
+                        a
+                    },
+                );
+            to_f32(acc)
+        })
+        .collect()
+}
 
 pub fn softmax(x: &[f32], rows: usize, cols: usize) -> Vec<f32> {
     let mut y = vec![0.0; rows * cols];

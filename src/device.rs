@@ -38,6 +38,7 @@ impl std::str::FromStr for DeviceKind {
 
 impl Device {
     pub fn cpu() -> Self {
+        crate::cpu::tune_allocator();
         Device(Arc::new(CpuBackend))
     }
 

@@ -20,6 +20,22 @@ pub(crate) const PAR_MIN: usize = 1 << 15;
 #[derive(Default)]
 pub struct CpuBackend;
 
+/// Keep large tensor buffers in the malloc heap. glibc serves blocks above its mmap
+/// threshold with a fresh mmap and returns them with munmap: every op output then pays
+/// page faults and cross-core TLB shootdowns (measured: fused attention backward
+/// 14 ms with warm heap vs 80 ms cold, the kernel time in `smp_call_function_many`).
+pub(crate) fn tune_allocator() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    {
+        static ONCE: std::sync::Once = std::sync::Once::new();
+        // SAFETY: mallopt only changes glibc's allocation thresholds.
+        ONCE.call_once(|| unsafe {
+            libc::mallopt(libc::M_MMAP_THRESHOLD, 1 << 30);
+            libc::mallopt(libc::M_TRIM_THRESHOLD, 1 << 30);
+        });
+    }
+}
+
 pub(crate) fn read(s: &Storage) -> Result<RwLockReadGuard<'_, Vec<f32>>> {
     match s {
         Storage::Cpu(v) => v.read().map_err(|_| Error::Invalid("cpu buffer lock poisoned".into())),

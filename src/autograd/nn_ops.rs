@@ -73,12 +73,12 @@ impl Tensor {
                 eps,
             )?;
             let (g0, rv) = (gamma.clone(), running_var.clone());
-            let (x, b0, rm) = (self.clone(), beta.clone(), running_mean.clone());
+            let (x, rm) = (self.clone(), running_mean.clone());
             return Tensor::from_op("batchnorm1d(eval)", y, s.to_vec(), &[self, gamma, beta], move |g| {
                 // y = (x - rm) * k + beta with k = gamma / sqrt(rv + eps).
-                let k = g0.div(&rv.affine(1.0, eps)?.sqrt()?)?;
-                let xhat = x.sub(&rm)?.div(&rv.affine(1.0, eps)?.sqrt()?)?;
-                let _ = &b0;
+                let std = rv.affine(1.0, eps)?.sqrt()?;
+                let k = g0.div(&std)?;
+                let xhat = x.sub(&rm)?.div(&std)?;
                 Ok(vec![Some(g.mul(&k)?), Some(g.mul(&xhat)?.sum(0)?), Some(g.sum(0)?)])
             });
         }

@@ -5,4 +5,5 @@ mod common;
 mod cross_backend;
 mod errors;
 mod gradcheck;
+mod text;
 mod training;

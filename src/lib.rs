@@ -19,6 +19,8 @@ pub mod report;
 pub mod rng;
 pub mod shape;
 pub mod sim;
+pub mod text;
+pub mod util;
 
 pub use autograd::{no_grad, Tensor};
 pub use device::{Device, DeviceKind};

@@ -264,3 +264,33 @@ fn print_table(out: &[Measurement]) {
         );
     }
 }
+
+/// `zlik bench embed`: sentences/s of the native sentence encoder on typical damage
+/// descriptions, batch 1 and batch 64, per backend.
+pub fn embed(model: &std::path::Path, kind: DeviceKind) -> anyhow::Result<()> {
+    let base = [
+        "The front left tire is completely flat.",
+        "The rear left half-shaft is snapped.",
+        "The vehicle fell from about 8 meters and landed hard.",
+        "The right rear suspension spring is badly broken and that corner sags.",
+    ];
+    let sentences: Vec<String> = (0..64).map(|i| format!("{} (report {i})", base[i % base.len()])).collect();
+    for (name, dev) in open_devices(kind) {
+        let enc = crate::text::SentenceEncoder::load(model, &dev)?;
+        for batch in [1usize, 64] {
+            let n = if batch == 1 { 16 } else { 64 };
+            let s = &sentences[..n];
+            enc.embed(s, batch, &|_| {})?; // warm-up: pipelines, allocator
+            let t0 = Instant::now();
+            enc.embed(s, batch, &|_| {})?;
+            let dt = t0.elapsed().as_secs_f64();
+            println!(
+                "embed {name:<5} batch {batch:>2}: {:>7.1} sentences/s ({:.1} ms per sentence) on {}",
+                n as f64 / dt,
+                dt * 1e3 / n as f64,
+                dev.name()
+            );
+        }
+    }
+    Ok(())
+}

@@ -7,35 +7,13 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
 
-/// `dir` itself if it holds shards, else each sub-directory that does (a generated
-/// dataset has one per set).
 fn sets(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
-    let has_mcap = |d: &Path| {
-        std::fs::read_dir(d)
-            .map(|r| r.filter_map(|e| e.ok()).any(|e| e.path().extension().is_some_and(|x| x == "mcap")))
-    };
-    if has_mcap(dir).map_err(|e| anyhow::anyhow!("{}: {e}", dir.display()))? {
-        return Ok(vec![dir.to_path_buf()]);
-    }
-    let mut out: Vec<PathBuf> = std::fs::read_dir(dir)?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| p.is_dir() && has_mcap(p).unwrap_or(false))
-        .collect();
-    out.sort();
-    if out.is_empty() {
-        anyhow::bail!(
-            "{}: no .mcap shards here or one level down; create them with `zlik generate`",
-            dir.display()
-        );
-    }
-    Ok(out)
+    Ok(crate::data::shard_sets(dir)?)
 }
 
 fn load(dir: &Path, rate: f64) -> anyhow::Result<Vec<TrialData>> {
     let (trials, problems) = read_dir(dir, rate)?;
-    for p in &problems {
-        eprintln!("skipped: {p}");
-    }
+    crate::data::report_problems(&problems);
     Ok(trials)
 }
 

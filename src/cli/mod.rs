@@ -1,6 +1,7 @@
 //! The `zlik` command line.
 mod data;
 mod doctor;
+mod embed;
 mod generate;
 
 use crate::device::DeviceKind;
@@ -30,6 +31,30 @@ pub enum Command {
         out: std::path::PathBuf,
         #[arg(long, default_value_t = 0)]
         seed: u64,
+    },
+    /// Embed sentences (a file, or every description of datasets) into a table (SPEC §2.4).
+    Embed {
+        /// A sentence-transformers BERT folder (`bash scripts/fetch_minilm.sh` prints one).
+        #[arg(long)]
+        model: Option<std::path::PathBuf>,
+        /// `.txt` (one per line) or `.json` (an array of strings).
+        #[arg(long)]
+        sentences: Option<std::path::PathBuf>,
+        /// Dataset folders whose unique descriptions are embedded (repeatable).
+        #[arg(long, num_args = 1..)]
+        dataset: Vec<std::path::PathBuf>,
+        /// Precomputed vectors instead of running a model: a table (.safetensors) or .npy.
+        #[arg(long)]
+        import: Option<std::path::PathBuf>,
+        /// The sentence list (.json/.txt) of a .npy import, in row order.
+        #[arg(long)]
+        import_sentences: Option<std::path::PathBuf>,
+        #[arg(long)]
+        out: std::path::PathBuf,
+        #[arg(long, default_value_t = 64)]
+        batch: usize,
+        #[arg(long, env = "ZLIK_DEVICE", default_value = "cpu")]
+        device: DeviceKind,
     },
     /// Model tools.
     Model {
@@ -94,6 +119,14 @@ pub enum BenchWhat {
         #[arg(long, default_value_t = 5)]
         reps: usize,
     },
+    /// Sentences/s of the native sentence encoder, batch 1 and batch 64, per backend.
+    Embed {
+        #[arg(long)]
+        model: std::path::PathBuf,
+        /// Backends: cpu, gpu, lavapipe, or auto (cpu + the best wgpu adapter).
+        #[arg(long, env = "ZLIK_DEVICE", default_value = "auto")]
+        device: DeviceKind,
+    },
     /// Windows/s of the batch scheduler over a dataset.
     Data {
         dir: std::path::PathBuf,
@@ -118,8 +151,27 @@ pub enum BenchWhat {
     },
 }
 
+/// A progress bar on stderr (hidden when stderr is not a terminal).
+pub(crate) fn progress(len: u64, what: &str) -> indicatif::ProgressBar {
+    let style = indicatif::ProgressStyle::with_template("{msg} {bar:40} {pos}/{len} {elapsed} (eta {eta})")
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar());
+    indicatif::ProgressBar::new(len).with_style(style).with_message(what.to_string())
+}
+
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
+        Command::Embed { model, sentences, dataset, import, import_sentences, out, batch, device } => {
+            embed::run(&embed::EmbedArgs {
+                model,
+                sentences,
+                dataset,
+                import,
+                import_sentences,
+                out,
+                batch,
+                device,
+            })
+        }
         Command::Doctor => doctor::run(),
         Command::Generate { preset, out, seed } => generate::run(&preset, &out, seed),
         Command::Data { what: DataWhat::Inspect { dir, rate_hz } } => data::inspect(&dir, rate_hz),
@@ -160,6 +212,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             );
             Ok(())
         }
+        Command::Bench { what: BenchWhat::Embed { model, device } } => crate::bench::embed(&model, device),
         Command::Bench { what: BenchWhat::Data { dir, rate_hz } } => data::bench(&dir, rate_hz),
         Command::Bench { what: BenchWhat::Vicreg { device, batch, reps } } => {
             let dev = crate::device::Device::open(device)?;

@@ -4,3 +4,41 @@ pub mod pose;
 pub mod schema;
 pub mod shard;
 pub mod window;
+
+use crate::error::{Error, Result};
+use std::path::{Path, PathBuf};
+
+/// `dir` itself if it holds shards, else each sub-directory that does (a generated
+/// dataset has one per set), sorted.
+pub fn shard_sets(dir: &Path) -> Result<Vec<PathBuf>> {
+    let has_mcap = |d: &Path| {
+        std::fs::read_dir(d)
+            .map(|r| r.filter_map(|e| e.ok()).any(|e| e.path().extension().is_some_and(|x| x == "mcap")))
+    };
+    let here = has_mcap(dir).map_err(|e| {
+        Error::Invalid(format!("dataset {}: {e}; generate one with `zlik generate`", dir.display()))
+    })?;
+    if here {
+        return Ok(vec![dir.to_path_buf()]);
+    }
+    let mut out: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map_err(|e| Error::Invalid(format!("{}: {e}", dir.display())))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.is_dir() && has_mcap(p).unwrap_or(false))
+        .collect();
+    out.sort();
+    if out.is_empty() {
+        return Err(Error::Invalid(format!(
+            "{}: no .mcap shards here or one level down; create them with `zlik generate`",
+            dir.display()
+        )));
+    }
+    Ok(out)
+}
+
+/// Skipped files are never silent: each is printed with its file, trial and field.
+pub fn report_problems(problems: &[shard::ShardProblem]) {
+    for p in problems {
+        eprintln!("skipped: {p}");
+    }
+}

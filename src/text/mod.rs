@@ -1,0 +1,25 @@
+//! Text embeddings (SPEC §2.4): a BERT-family sentence encoder on our own ops, the
+//! embedding table format, and import of vectors computed elsewhere.
+mod bert;
+mod table;
+
+pub use bert::SentenceEncoder;
+pub use table::{read_sentences, EmbeddingTable};
+
+use crate::error::Result;
+use std::collections::BTreeSet;
+use std::path::Path;
+
+/// Unique damage descriptions of one or more datasets (a dataset folder holding shards,
+/// or a folder of sets, each holding shards), sorted so tables are reproducible.
+pub fn dataset_descriptions(dirs: &[impl AsRef<Path>]) -> Result<Vec<String>> {
+    let mut out = BTreeSet::new();
+    for d in dirs {
+        for set in crate::data::shard_sets(d.as_ref())? {
+            let (trials, problems) = crate::data::shard::read_dir(&set, crate::sim::trial::RATE_HZ)?;
+            crate::data::report_problems(&problems);
+            out.extend(trials.into_iter().map(|t| t.meta.description));
+        }
+    }
+    Ok(out.into_iter().collect())
+}

@@ -20,6 +20,7 @@ pub mod rng;
 pub mod shape;
 pub mod sim;
 pub mod text;
+pub mod train;
 pub mod util;
 
 pub use autograd::{no_grad, Tensor};

@@ -199,6 +199,20 @@ impl Tensor {
     pub fn to_device(&self, device: &Device) -> Result<Tensor> {
         Tensor::from_vec(self.to_vec()?, self.shape(), device)
     }
+    /// Overwrite this tensor's values in place (loading a checkpoint into parameters
+    /// that an optimizer already holds).
+    pub fn assign(&self, values: &[f32]) -> Result<()> {
+        if values.len() != self.numel() {
+            return Err(Error::Invalid(format!(
+                "assign: {} values for a tensor of shape {:?}",
+                values.len(),
+                self.shape()
+            )));
+        }
+        let src = self.backend().upload(values)?;
+        let view = crate::shape::StridedView::contiguous(self.shape());
+        self.backend().copy_into(&src, self.data(), &view)
+    }
     /// A new leaf sharing this tensor's storage, cut from the graph.
     pub fn detach(&self) -> Tensor {
         Tensor::make(self.device(), self.data().clone(), self.shape().to_vec(), None)

@@ -3,6 +3,7 @@ mod data;
 mod doctor;
 mod embed;
 mod generate;
+mod train;
 
 use crate::device::DeviceKind;
 use clap::{Parser, Subcommand};
@@ -55,6 +56,52 @@ pub enum Command {
         batch: usize,
         #[arg(long, env = "ZLIK_DEVICE", default_value = "cpu")]
         device: DeviceKind,
+    },
+    /// VICReg pre-training of the damage representation (SPEC §1.2).
+    Pretrain {
+        #[command(flatten)]
+        common: train::Common,
+        /// The sentence-embedding table of the dataset's descriptions (`zlik embed`).
+        #[arg(long)]
+        table: std::path::PathBuf,
+    },
+    /// Run the frozen text head over a sentence table: the z_x table models train on.
+    EmbedDamage {
+        /// The pre-training run folder (runs/pretrain).
+        #[arg(long)]
+        pretrain: std::path::PathBuf,
+        #[arg(long)]
+        table: std::path::PathBuf,
+        #[arg(long)]
+        out: std::path::PathBuf,
+        #[arg(long, env = "ZLIK_DEVICE", default_value = "cpu")]
+        device: DeviceKind,
+    },
+    /// Train a kinodynamics model: zlik, clean, monolithic, monolithic-large, anycar.
+    Train {
+        #[arg(long)]
+        model: crate::models::ModelKind,
+        #[command(flatten)]
+        common: train::Common,
+        /// The z_x table (`zlik embed-damage`), for damage-conditioned models.
+        #[arg(long)]
+        damage: Option<std::path::PathBuf>,
+        /// Print the trainable parameter count and exit.
+        #[arg(long)]
+        print_params: bool,
+    },
+    /// Fine-tune a trained model on a budget of damaged test-vehicle driving.
+    Finetune {
+        /// A run folder (its best.safetensors) or a checkpoint file.
+        #[arg(long)]
+        from: std::path::PathBuf,
+        /// Driving time: 20s, 5m, 10m.
+        #[arg(long)]
+        budget: String,
+        #[command(flatten)]
+        common: train::Common,
+        #[arg(long)]
+        damage: Option<std::path::PathBuf>,
     },
     /// Model tools.
     Model {
@@ -160,6 +207,16 @@ pub(crate) fn progress(len: u64, what: &str) -> indicatif::ProgressBar {
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
+        Command::Pretrain { common, table } => train::pretrain(&common, &table),
+        Command::EmbedDamage { pretrain, table, out, device } => {
+            train::embed_damage(&pretrain, &table, &out, device)
+        }
+        Command::Train { model, common, damage, print_params } => {
+            train::train(&common, model, damage.as_deref(), print_params)
+        }
+        Command::Finetune { from, budget, common, damage } => {
+            train::finetune(&common, &from, &budget, damage.as_deref())
+        }
         Command::Embed { model, sentences, dataset, import, import_sentences, out, batch, device } => {
             embed::run(&embed::EmbedArgs {
                 model,

@@ -1,5 +1,6 @@
 //! Model configurations as data (`configs/*.toml`); each file notes where its numbers
 //! come from.
+use super::baselines::TokenConfig;
 use crate::error::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -64,18 +65,98 @@ impl ZlikConfig {
     }
 }
 
-#[derive(Clone, Debug, Deserialize)]
-struct ConfigFile {
-    zlik: ZlikConfig,
+/// h_ζ and the VICReg pre-training (SPEC §1.2).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VicregConfig {
+    /// Trajectory steps fed to h_ζ (SPEC: H = 200, 10 s).
+    pub history: usize,
+    pub d_model: usize,
+    pub heads: usize,
+    pub d_ff: usize,
+    pub layers: usize,
+    pub dropout: f32,
+    /// Width of z (SPEC: 128; the text head's output).
+    pub out: usize,
+    pub invariance: f32,
+    pub variance: f32,
+    pub covariance: f32,
+}
+
+/// Optimisation and bookkeeping of one training run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TrainConfig {
+    pub epochs: usize,
+    pub batch: usize,
+    pub lr: f32,
+    pub weight_decay: f32,
+    /// Global gradient-norm clip (`<= 0` disables).
+    pub clip: f32,
+    /// Stop after this many epochs without a better validation loss (0 = never).
+    pub patience: usize,
+    /// Window start stride within a trial (1 = every step).
+    pub stride: usize,
+    /// Fraction of training trials held out for validation (split by trial).
+    pub val_fraction: f64,
+    /// Cap on optimiser steps (0 = epochs decide).
+    #[serde(default)]
+    pub max_steps: usize,
+    /// Cap on validation windows per evaluation (0 = all).
+    #[serde(default)]
+    pub max_val_windows: usize,
+    pub checkpoint_every: usize,
+    pub log_every: usize,
+    pub seed: u64,
+}
+
+/// Which sets of a generated dataset each stage reads.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DataConfig {
+    /// Damage-conditioned models (ZLIK, Monolithic) and pre-training.
+    pub damaged_set: String,
+    /// Models without damage input (CleanTransformer, AnyCar).
+    pub healthy_set: String,
+    /// The fine-tuning pool (damaged test-vehicle data).
+    pub finetune_set: String,
+}
+
+/// A whole config file: every model and stage (configs/paper.toml, configs/quick.toml).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RunConfig {
+    pub zlik: ZlikConfig,
+    pub clean: TokenConfig,
+    pub monolithic: TokenConfig,
+    pub monolithic_large: TokenConfig,
+    pub anycar: TokenConfig,
+    pub vicreg: VicregConfig,
+    pub data: DataConfig,
+    pub train: TrainConfig,
+    pub pretrain: TrainConfig,
+    pub finetune: TrainConfig,
+}
+
+fn read_config(path: &Path) -> Result<RunConfig> {
+    let text = std::fs::read_to_string(path).map_err(|e| {
+        Error::Invalid(format!(
+            "config {}: {e}; name one of configs/*.toml (paper, quick) or a path",
+            path.display()
+        ))
+    })?;
+    let f: RunConfig =
+        toml::from_str(&text).map_err(|e| Error::Invalid(format!("config {}: {e}", path.display())))?;
+    f.zlik.validate()?;
+    Ok(f)
 }
 
 pub fn load_zlik(path: &Path) -> Result<ZlikConfig> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| Error::Invalid(format!("config {}: {e}", path.display())))?;
-    let f: ConfigFile =
-        toml::from_str(&text).map_err(|e| Error::Invalid(format!("config {}: {e}", path.display())))?;
-    f.zlik.validate()?;
-    Ok(f.zlik)
+    Ok(read_config(path)?.zlik)
+}
+
+pub fn load(path: &Path) -> Result<RunConfig> {
+    read_config(path)
 }
 
 /// `configs/<name>.toml` of this checkout, or `name` itself as a path.

@@ -1,5 +1,8 @@
 //! Kinodynamics models (SPEC §1.3–1.4).
+pub mod baselines;
 pub mod config;
+mod kind;
+pub use kind::{Model, ModelKind};
 pub mod tsa;
 pub mod vicreg;
 pub mod zlik;

@@ -41,6 +41,9 @@ impl Module for TextHead {
     fn params(&self) -> Vec<Tensor> {
         [self.l1.params(), self.bn1.params(), self.l2.params(), self.bn2.params(), self.l3.params()].concat()
     }
+    fn buffers(&self) -> Vec<Tensor> {
+        [self.bn1.buffers(), self.bn2.buffers()].concat()
+    }
 }
 
 /// A post-LN Transformer encoder layer as `torch.nn.TransformerEncoderLayer` (ReLU FFN).
@@ -54,7 +57,25 @@ pub struct EncoderLayer {
 }
 
 impl EncoderLayer {
-    fn forward(&self, x: &Tensor, ctx: &Ctx) -> Result<Tensor> {
+    pub fn new(
+        d: usize,
+        heads: usize,
+        d_ff: usize,
+        dropout: f32,
+        rng: &mut SplitMix64,
+        dev: &Device,
+    ) -> Result<Self> {
+        Ok(Self {
+            attn: MultiHeadAttention::new(d, heads, dropout, rng, dev)?,
+            norm1: LayerNorm::new(d, dev)?,
+            ffn1: Linear::new(d, d_ff, true, rng, dev)?,
+            ffn2: Linear::new(d_ff, d, true, rng, dev)?,
+            norm2: LayerNorm::new(d, dev)?,
+            dropout,
+        })
+    }
+
+    pub fn forward(&self, x: &Tensor, ctx: &Ctx) -> Result<Tensor> {
         let p = self.dropout;
         let a = self.attn.forward(x, x, false, ctx.training, ctx.next_seed())?;
         let x = self.norm1.forward(&x.add(&a.dropout(p, ctx.next_seed(), ctx.training)?)?)?;
@@ -94,16 +115,7 @@ impl TrajectoryEncoder {
         let pos = Tensor::randn(&[1, history, d], 0.02, rng, dev)?;
         pos.set_requires_grad(true);
         let layers = (0..layers)
-            .map(|_| {
-                Ok(EncoderLayer {
-                    attn: MultiHeadAttention::new(d, heads, dropout, rng, dev)?,
-                    norm1: LayerNorm::new(d, dev)?,
-                    ffn1: Linear::new(d, d_ff, true, rng, dev)?,
-                    ffn2: Linear::new(d_ff, d, true, rng, dev)?,
-                    norm2: LayerNorm::new(d, dev)?,
-                    dropout,
-                })
-            })
+            .map(|_| EncoderLayer::new(d, heads, d_ff, dropout, rng, dev))
             .collect::<Result<_>>()?;
         Ok(Self {
             input: Linear::new(channels, d, true, rng, dev)?,
@@ -134,16 +146,24 @@ impl TrajectoryEncoder {
     }
 }
 
+impl Module for EncoderLayer {
+    fn params(&self) -> Vec<Tensor> {
+        [self.attn.params(), self.norm1.params(), self.ffn1.params(), self.ffn2.params(), self.norm2.params()]
+            .concat()
+    }
+}
+
 impl Module for TrajectoryEncoder {
     fn params(&self) -> Vec<Tensor> {
         let mut p = self.input.params();
         p.push(self.pos.clone());
         for l in &self.layers {
-            for m in [l.attn.params(), l.norm1.params(), l.ffn1.params(), l.ffn2.params(), l.norm2.params()] {
-                p.extend(m);
-            }
+            p.extend(l.params());
         }
         [p, self.proj1.params(), self.proj_bn.params(), self.proj2.params()].concat()
+    }
+    fn buffers(&self) -> Vec<Tensor> {
+        self.proj_bn.buffers()
     }
 }
 

@@ -99,6 +99,9 @@ impl Module for BatchNorm1d {
     fn params(&self) -> Vec<Tensor> {
         vec![self.gamma.clone(), self.beta.clone()]
     }
+    fn buffers(&self) -> Vec<Tensor> {
+        vec![self.running_mean.clone(), self.running_var.clone()]
+    }
 }
 
 /// Separate Q, K, V, O projections (SPEC §1.3: "separate Q, K, V, O Linear(d→d)") around

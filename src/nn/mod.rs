@@ -18,6 +18,11 @@ use crate::autograd::Tensor;
 pub trait Module {
     fn params(&self) -> Vec<Tensor>;
 
+    /// State that is not trained but must be saved (BatchNorm running statistics).
+    fn buffers(&self) -> Vec<Tensor> {
+        vec![]
+    }
+
     fn num_params(&self) -> usize {
         self.params().iter().map(|p| p.numel()).sum()
     }

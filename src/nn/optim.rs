@@ -85,6 +85,11 @@ impl AdamW {
         self.last_sumsq.as_ref().map(|s| s.item().map(f32::sqrt)).transpose()
     }
 
+    /// First and second moments of every parameter, in `params()` order (checkpoints).
+    pub fn moments(&self) -> Vec<Tensor> {
+        self.moments.iter().flat_map(|(m, v)| [m.clone(), v.clone()]).collect()
+    }
+
     pub fn params(&self) -> &[Tensor] {
         &self.params
     }

@@ -1,6 +1,7 @@
 //! PNG figures (plotters, bitmap backend). Text needs a TrueType font: the first of a
 //! few standard system paths is loaded once (`ZLIK_FONT` overrides); Debian/Ubuntu
 //! ship one in `fonts-dejavu-core`.
+pub mod curves;
 pub mod inspect_plot;
 
 use crate::error::{Error, Result};

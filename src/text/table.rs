@@ -56,6 +56,16 @@ impl EmbeddingTable {
         Ok(())
     }
 
+    /// Append a row as is (z_x tables: the model's own scale matters).
+    pub fn push_raw(&mut self, sentence: &str, v: &[f32]) -> Result<()> {
+        if v.len() != self.dim || v.iter().any(|x| !x.is_finite()) {
+            return Err(Error::Invalid(format!("vector of {sentence:?}: wrong width or non-finite")));
+        }
+        self.sentences.push(sentence.to_string());
+        self.vectors.extend_from_slice(v);
+        Ok(())
+    }
+
     /// Sentence → row index.
     pub fn index(&self) -> HashMap<&str, usize> {
         self.sentences.iter().enumerate().map(|(i, s)| (s.as_str(), i)).collect()

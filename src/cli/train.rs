@@ -1,0 +1,117 @@
+//! `zlik pretrain`, `zlik embed-damage`, `zlik train`, `zlik finetune`.
+use crate::device::{Device, DeviceKind};
+use crate::models::config::{load, resolve, RunConfig};
+use crate::models::{Model, ModelKind};
+use crate::nn::Module;
+use crate::train::run::{self, Stage};
+use crate::train::{FitOptions, TrainState};
+use std::path::{Path, PathBuf};
+
+/// Options every training command shares.
+#[derive(clap::Args, Clone)]
+pub struct Common {
+    /// Config name under configs/ (paper, quick) or a path to a TOML file.
+    #[arg(long, default_value = "quick")]
+    pub config: String,
+    /// A generated dataset (`zlik generate --out DIR`).
+    #[arg(long, default_value = "datasets/quick")]
+    pub data: PathBuf,
+    /// The run folder is runs/<name> (default: the model or stage name).
+    #[arg(long)]
+    pub name: Option<String>,
+    #[arg(long, default_value = "runs")]
+    pub runs: PathBuf,
+    /// Continue the run in runs/<name> from its last checkpoint.
+    #[arg(long)]
+    pub resume: bool,
+    #[arg(long, env = "ZLIK_DEVICE", default_value = "cpu")]
+    pub device: DeviceKind,
+    /// Cap on optimiser steps (overrides the config; smoke runs).
+    #[arg(long)]
+    pub max_steps: Option<usize>,
+    /// Override the number of epochs.
+    #[arg(long)]
+    pub epochs: Option<usize>,
+}
+
+impl Common {
+    fn config(&self) -> anyhow::Result<RunConfig> {
+        let mut c = load(&resolve(&self.config))?;
+        for t in [&mut c.train, &mut c.pretrain, &mut c.finetune] {
+            if let Some(m) = self.max_steps {
+                t.max_steps = m;
+            }
+            if let Some(e) = self.epochs {
+                t.epochs = e;
+            }
+        }
+        Ok(c)
+    }
+
+    fn stage(&self, default_name: &str) -> anyhow::Result<Stage> {
+        let name = self.name.clone().unwrap_or_else(|| default_name.to_string());
+        let run_dir = self.runs.join(name);
+        Ok(Stage {
+            cfg: self.config()?,
+            data: self.data.clone(),
+            device: Device::open(self.device)?,
+            fit: FitOptions { run_dir, resume: self.resume, stop_after: None, progress: true },
+        })
+    }
+}
+
+fn report(what: &str, s: &Stage, st: &TrainState, t0: std::time::Instant) {
+    let last = st.epochs.last();
+    println!(
+        "{what}: {} steps, {} epochs in {:.1} s on {}; final train loss {}, best validation loss {} -> {}",
+        st.step,
+        st.epochs.len(),
+        t0.elapsed().as_secs_f64(),
+        s.device.name(),
+        last.map_or("-".into(), |e| format!("{:.4}", e.train_loss)),
+        st.best_val.map_or("-".into(), |v| format!("{v:.4}")),
+        s.fit.run_dir.display()
+    );
+}
+
+pub fn pretrain(c: &Common, table: &Path) -> anyhow::Result<()> {
+    let s = c.stage("pretrain")?;
+    let t0 = std::time::Instant::now();
+    let st = run::pretrain(&s, table)?;
+    report("pretrain", &s, &st, t0);
+    Ok(())
+}
+
+pub fn embed_damage(pretrain: &Path, table: &Path, out: &Path, device: DeviceKind) -> anyhow::Result<()> {
+    let dev = Device::open(device)?;
+    let z = run::embed_damage(pretrain, table, out, &dev)?;
+    println!("{}: z_x for {} sentences ({}-d) from {}", out.display(), z.len(), z.dim, pretrain.display());
+    Ok(())
+}
+
+pub fn params(kind: ModelKind, cfg: &RunConfig) -> anyhow::Result<usize> {
+    Ok(Model::build(kind, cfg, 0, &Device::cpu())?.num_params())
+}
+
+pub fn train(c: &Common, kind: ModelKind, damage: Option<&Path>, print_params: bool) -> anyhow::Result<()> {
+    if print_params {
+        let cfg = c.config()?;
+        println!("{kind} ({}): {} trainable parameters", c.config, params(kind, &cfg)?);
+        return Ok(());
+    }
+    let s = c.stage(kind.name())?;
+    let t0 = std::time::Instant::now();
+    let st = run::train(&s, kind, damage)?;
+    report(kind.name(), &s, &st, t0);
+    Ok(())
+}
+
+pub fn finetune(c: &Common, from: &Path, budget: &str, damage: Option<&Path>) -> anyhow::Result<()> {
+    let secs = run::parse_budget(budget)?;
+    let base = from.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let s = c.stage(&format!("{base}-ft-{budget}"))?;
+    let t0 = std::time::Instant::now();
+    let st = run::finetune(&s, from, secs, damage)?;
+    report("finetune", &s, &st, t0);
+    Ok(())
+}

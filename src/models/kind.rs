@@ -1,0 +1,115 @@
+//! Every kinodynamics model behind one type, so the trainer, the evaluator and the
+//! Python package treat them alike: `[B, H, 8]` history + `[B, P, 2]` future commands
+//! (+ `[B, damage_dim]` z for the damage-conditioned ones) → `[B, P, 6]` deltas.
+use super::baselines::{AnyCar, TokenTransformer};
+use super::config::RunConfig;
+use super::zlik::Zlik;
+use super::Ctx;
+use crate::autograd::Tensor;
+use crate::device::Device;
+use crate::error::{Error, Result};
+use crate::nn::Module;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum ModelKind {
+    Zlik,
+    Clean,
+    Monolithic,
+    MonolithicLarge,
+    Anycar,
+}
+
+impl ModelKind {
+    pub const ALL: [ModelKind; 5] = [
+        ModelKind::Zlik,
+        ModelKind::Clean,
+        ModelKind::Monolithic,
+        ModelKind::MonolithicLarge,
+        ModelKind::Anycar,
+    ];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            ModelKind::Zlik => "zlik",
+            ModelKind::Clean => "clean",
+            ModelKind::Monolithic => "monolithic",
+            ModelKind::MonolithicLarge => "monolithic-large",
+            ModelKind::Anycar => "anycar",
+        }
+    }
+
+    /// Whether the model reads the damage representation z_x (SPEC §1.4: the
+    /// CleanTransformer and AnyCar do not, and train on healthy data).
+    pub fn uses_damage(self) -> bool {
+        matches!(self, ModelKind::Zlik | ModelKind::Monolithic | ModelKind::MonolithicLarge)
+    }
+}
+
+impl std::str::FromStr for ModelKind {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        Self::ALL.into_iter().find(|k| k.name() == s).ok_or_else(|| {
+            Error::Invalid(format!(
+                "unknown model {s:?}; choose zlik, clean, monolithic, monolithic-large or anycar"
+            ))
+        })
+    }
+}
+
+impl std::fmt::Display for ModelKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+pub enum Model {
+    Zlik(Zlik),
+    Token(TokenTransformer),
+    AnyCar(AnyCar),
+}
+
+impl Model {
+    pub fn build(kind: ModelKind, cfg: &RunConfig, seed: u64, dev: &Device) -> Result<Self> {
+        let (h, p, z) = (cfg.zlik.history, cfg.zlik.horizon, cfg.zlik.damage_dim);
+        Ok(match kind {
+            ModelKind::Zlik => Model::Zlik(Zlik::new(&cfg.zlik, seed, dev)?),
+            ModelKind::Clean => Model::Token(TokenTransformer::new(&cfg.clean, h, p, None, seed, dev)?),
+            ModelKind::Monolithic => {
+                Model::Token(TokenTransformer::new(&cfg.monolithic, h, p, Some(z), seed, dev)?)
+            }
+            ModelKind::MonolithicLarge => {
+                Model::Token(TokenTransformer::new(&cfg.monolithic_large, h, p, Some(z), seed, dev)?)
+            }
+            ModelKind::Anycar => Model::AnyCar(AnyCar::new(&cfg.anycar, h, p, seed, dev)?),
+        })
+    }
+
+    /// Normalised inputs → normalised predicted deltas `[B, P, 6]`.
+    pub fn forward(
+        &self,
+        history: &Tensor,
+        future_cmds: &Tensor,
+        z: Option<&Tensor>,
+        ctx: &Ctx,
+    ) -> Result<Tensor> {
+        match self {
+            Model::Zlik(m) => {
+                let z = z.ok_or_else(|| Error::Invalid("zlik: the damage embedding z is required".into()))?;
+                m.forward(history, future_cmds, z, ctx)
+            }
+            Model::Token(m) => m.forward(history, future_cmds, z, ctx),
+            Model::AnyCar(m) => m.forward(history, future_cmds, ctx),
+        }
+    }
+}
+
+impl Module for Model {
+    fn params(&self) -> Vec<Tensor> {
+        match self {
+            Model::Zlik(m) => m.params(),
+            Model::Token(m) => m.params(),
+            Model::AnyCar(m) => m.params(),
+        }
+    }
+}

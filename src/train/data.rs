@@ -1,0 +1,94 @@
+//! Loading the sets a stage trains on, splitting them by trial, and the per-trial vectors
+//! (sentence embeddings or z_x) that windows are paired with.
+use crate::data::batch::{all_windows, BatchStream};
+use crate::data::shard::read_dir;
+use crate::data::window::{assemble, split_trials, Batch, Normalizer, TrialSeries, WindowSpec};
+use crate::error::{Error, Result};
+use crate::text::EmbeddingTable;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+/// `root/set` if it exists, else `root` itself when it holds shards.
+pub fn set_dir(root: &Path, set: &str) -> PathBuf {
+    let p = root.join(set);
+    if p.is_dir() {
+        p
+    } else {
+        root.to_path_buf()
+    }
+}
+
+pub fn load_set(root: &Path, set: &str) -> Result<Vec<TrialSeries>> {
+    let dir = set_dir(root, set);
+    let (trials, problems) = read_dir(&dir, crate::sim::trial::RATE_HZ)?;
+    crate::data::report_problems(&problems);
+    if trials.is_empty() {
+        return Err(Error::Invalid(format!("{}: no readable trials", dir.display())));
+    }
+    Ok(trials.iter().map(TrialSeries::from_trial).collect())
+}
+
+/// Training and validation trials (a seeded split by trial) and the training-split
+/// normaliser.
+pub struct Split {
+    pub train: Arc<Vec<TrialSeries>>,
+    pub val: Vec<TrialSeries>,
+    pub norm: Normalizer,
+}
+
+pub fn split(trials: Vec<TrialSeries>, val_fraction: f64, seed: u64) -> Split {
+    let ids: Vec<String> = trials.iter().map(|t| t.trial_id.clone()).collect();
+    let (tr, va, _) = split_trials(&ids, (val_fraction, 0.0), seed);
+    let train: Vec<TrialSeries> = tr.iter().map(|&i| trials[i].clone()).collect();
+    let val = va.iter().map(|&i| trials[i].clone()).collect();
+    let norm = Normalizer::fit(&train.iter().collect::<Vec<_>>());
+    Split { train: Arc::new(train), val, norm }
+}
+
+/// Row `i` = the vector of trial `i`'s description, looked up in `table`.
+pub fn trial_vectors(trials: &[TrialSeries], table: &EmbeddingTable, path: &Path) -> Result<Vec<f32>> {
+    let wanted: Vec<String> = trials.iter().map(|t| t.description.clone()).collect();
+    table.lookup(&wanted, path)
+}
+
+/// The rows of `per_trial` ([trials, dim]) picked by a batch's trial indices.
+pub fn gather(per_trial: &[f32], dim: usize, batch: &Batch) -> Vec<f32> {
+    batch
+        .trial
+        .iter()
+        .flat_map(|&t| per_trial[t as usize * dim..(t as usize + 1) * dim].iter().copied())
+        .collect()
+}
+
+/// A fixed set of evaluation batches: every window (or an even subsample of at most
+/// `cap`), in order.
+pub fn eval_batches(
+    trials: &[TrialSeries],
+    spec: &WindowSpec,
+    norm: &Normalizer,
+    batch: usize,
+    cap: usize,
+) -> Vec<Batch> {
+    let mut w = all_windows(trials, spec);
+    if cap > 0 && w.len() > cap {
+        let step = w.len() as f64 / cap as f64;
+        w = (0..cap).map(|i| w[(i as f64 * step) as usize]).collect();
+    }
+    w.chunks(batch.max(1))
+        .map(|picks| {
+            let mut b = Batch::default();
+            assemble(trials, picks, spec, norm, &mut b);
+            b
+        })
+        .collect()
+}
+
+/// One epoch of shuffled training batches, assembled on a background thread.
+pub fn epoch_stream(s: &Split, spec: WindowSpec, batch: usize, seed: u64, epoch: usize) -> BatchStream {
+    let epoch_seed = seed.wrapping_add((epoch as u64 + 1).wrapping_mul(0xA076_1D64_78BD_642F));
+    BatchStream::spawn(s.train.clone(), spec, s.norm.clone(), batch, 1, epoch_seed, 4)
+}
+
+pub fn batches_per_epoch(s: &Split, spec: &WindowSpec, batch: usize) -> usize {
+    all_windows(&s.train, spec).len().div_ceil(batch.max(1))
+}

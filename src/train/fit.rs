@@ -1,0 +1,285 @@
+//! The training loop shared by every model and by VICReg pre-training: AdamW with a
+//! cosine schedule and global-norm clipping, validation each epoch with early stopping,
+//! a progress bar, `metrics.jsonl` + `curves.png`, and atomic checkpoints from which a
+//! killed run resumes bit-identically (weights, moments, BatchNorm statistics, the
+//! schedule position and the batch order are all restored).
+use super::checkpoint::Checkpoint;
+use crate::autograd::Tensor;
+use crate::data::window::Batch;
+use crate::error::{Error, Result};
+use crate::models::config::TrainConfig;
+use crate::models::Ctx;
+use crate::nn::AdamW;
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// What the loop trains: a loss over batches plus a validation score.
+pub trait Task {
+    fn params(&self) -> Vec<Tensor>;
+    fn buffers(&self) -> Vec<Tensor>;
+    fn batches_per_epoch(&self) -> usize;
+    /// The training batches of `epoch`, in an order fixed by (seed, epoch).
+    fn epoch(&self, epoch: usize) -> Box<dyn Iterator<Item = Batch> + '_>;
+    fn loss(&self, batch: &Batch, ctx: &Ctx) -> Result<Tensor>;
+    /// Mean validation loss, or `None` without a validation split.
+    fn validate(&self) -> Result<Option<f64>>;
+    /// Metadata stored with every checkpoint (config, normaliser, encoder identity).
+    fn describe(&self) -> BTreeMap<String, String>;
+}
+
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
+pub struct EpochRecord {
+    pub epoch: usize,
+    pub step: usize,
+    pub train_loss: f64,
+    pub val_loss: Option<f64>,
+    pub seconds: f64,
+}
+
+#[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
+pub struct TrainState {
+    pub step: usize,
+    pub epoch: usize,
+    pub batch_in_epoch: usize,
+    pub adam_t: u32,
+    pub best_val: Option<f64>,
+    pub bad_epochs: usize,
+    pub finished: bool,
+    /// Losses of the current epoch so far (for its mean).
+    pub epoch_losses: Vec<f32>,
+    pub epochs: Vec<EpochRecord>,
+}
+
+pub struct FitOptions {
+    pub run_dir: PathBuf,
+    pub resume: bool,
+    /// Stop (as if killed) after this many steps, having saved a checkpoint (tests).
+    pub stop_after: Option<usize>,
+    pub progress: bool,
+}
+
+pub const CHECKPOINT: &str = "checkpoint.safetensors";
+pub const BEST: &str = "best.safetensors";
+
+fn cosine_lr(base: f32, step: usize, total: usize) -> f32 {
+    let t = step as f64 / total.max(1) as f64;
+    (base as f64 * 0.5 * (1.0 + (std::f64::consts::PI * t).cos())) as f32
+}
+
+fn step_seed(seed: u64, step: usize) -> u32 {
+    crate::rng::pcg((seed as u32) ^ (step as u32).wrapping_mul(0x9E37_79B9))
+}
+
+fn save(task: &dyn Task, opt: &AdamW, st: &TrainState, path: &Path, full: bool) -> Result<()> {
+    let mut c = Checkpoint::new();
+    c.put_all("param", &task.params())?;
+    c.put_all("buffer", &task.buffers())?;
+    if full {
+        c.put_all("adam", &opt.moments())?;
+    }
+    c.meta = task.describe();
+    c.meta.insert("state".into(), serde_json::to_string(st).unwrap_or_default());
+    c.save(path)
+}
+
+/// Train to the end (or resume and finish); returns the final state.
+pub fn fit(task: &dyn Task, cfg: &TrainConfig, o: &FitOptions) -> Result<TrainState> {
+    std::fs::create_dir_all(&o.run_dir)
+        .map_err(|e| Error::Invalid(format!("{}: {e}", o.run_dir.display())))?;
+    let ckpt_path = o.run_dir.join(CHECKPOINT);
+    let mut opt = AdamW::new(task.params(), cfg.lr, cfg.weight_decay)?;
+    opt.max_norm = cfg.clip;
+    let mut st = TrainState::default();
+    if o.resume && ckpt_path.exists() {
+        let c = Checkpoint::load(&ckpt_path)?;
+        c.take_all("param", &task.params(), &ckpt_path)?;
+        c.take_all("buffer", &task.buffers(), &ckpt_path)?;
+        c.take_all("adam", &opt.moments(), &ckpt_path)?;
+        st = serde_json::from_str(c.meta("state", &ckpt_path)?)
+            .map_err(|e| Error::Invalid(format!("{}: trainer state unreadable: {e}", ckpt_path.display())))?;
+        opt.t = st.adam_t;
+        eprintln!("resumed {} at step {} (epoch {})", ckpt_path.display(), st.step, st.epoch);
+    } else if ckpt_path.exists() && !o.resume {
+        return Err(Error::Invalid(format!(
+            "{} exists; pass --resume to continue that run or choose another --name",
+            ckpt_path.display()
+        )));
+    }
+    let bpe = task.batches_per_epoch();
+    if bpe == 0 {
+        return Err(Error::Invalid(
+            "no training windows: the training split is empty or trials are shorter than H + P".into(),
+        ));
+    }
+    let total = match cfg.max_steps {
+        0 => cfg.epochs * bpe,
+        m => m.min(cfg.epochs * bpe),
+    };
+    let mut log = Metrics::open(&o.run_dir, st.step)?;
+    let bar = if o.progress {
+        crate::cli::progress(total as u64, "train")
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    bar.set_position(st.step as u64);
+    let (mut pending, mut t_log, mut n_log) = (Vec::<Tensor>::new(), Instant::now(), 0usize);
+    let mut t_epoch = Instant::now();
+    while !st.finished && st.epoch < cfg.epochs && st.step < total {
+        for batch in task.epoch(st.epoch).skip(st.batch_in_epoch) {
+            if st.step >= total {
+                break;
+            }
+            opt.lr = cosine_lr(cfg.lr, st.step, total);
+            opt.zero_grad();
+            let loss = task.loss(&batch, &Ctx::train(step_seed(cfg.seed, st.step)))?;
+            loss.backward()?;
+            opt.step()?;
+            pending.push(loss.detach());
+            n_log += batch.size;
+            st.step += 1;
+            st.batch_in_epoch += 1;
+            st.adam_t = opt.t;
+            let stopping = o.stop_after == Some(st.step);
+            if st.step % cfg.log_every.max(1) == 0 || st.step % cfg.checkpoint_every.max(1) == 0 || stopping {
+                let vals = pending.drain(..).map(|t| t.item()).collect::<Result<Vec<f32>>>()?;
+                if let Some(bad) = vals.iter().position(|v| !v.is_finite()) {
+                    return Err(Error::Invalid(format!(
+                        "training loss became non-finite at step {}; lower [train] lr or rerun with \
+                         ZLIK_CHECK_NAN=1 to name the first op",
+                        st.step - vals.len() + bad + 1
+                    )));
+                }
+                let mean = vals.iter().map(|&v| v as f64).sum::<f64>() / vals.len().max(1) as f64;
+                st.epoch_losses.extend(&vals);
+                let sps = n_log as f64 / t_log.elapsed().as_secs_f64().max(1e-9);
+                log.train(st.step, st.epoch, mean, opt.lr, sps)?;
+                bar.set_message(format!("loss {mean:.4}  lr {:.2e}  {sps:.0} samples/s", opt.lr));
+                (t_log, n_log) = (Instant::now(), 0);
+            }
+            bar.set_position(st.step as u64);
+            if st.step % cfg.checkpoint_every.max(1) == 0 || stopping {
+                save(task, &opt, &st, &ckpt_path, true)?;
+            }
+            if stopping {
+                bar.abandon();
+                return Ok(st);
+            }
+        }
+        // End of epoch: the rest of its losses, validation, early stopping.
+        let vals = pending.drain(..).map(|t| t.item()).collect::<Result<Vec<f32>>>()?;
+        st.epoch_losses.extend(&vals);
+        let train_loss =
+            st.epoch_losses.iter().map(|&v| v as f64).sum::<f64>() / st.epoch_losses.len().max(1) as f64;
+        let val = task.validate()?;
+        let rec = EpochRecord {
+            epoch: st.epoch,
+            step: st.step,
+            train_loss,
+            val_loss: val,
+            seconds: t_epoch.elapsed().as_secs_f64(),
+        };
+        log.epoch(&rec)?;
+        bar.suspend(|| {
+            eprintln!(
+                "epoch {:>3}  step {:>6}  train {:.4}  val {}  ({:.0} s)",
+                rec.epoch,
+                rec.step,
+                rec.train_loss,
+                val.map_or("-".into(), |v| format!("{v:.4}")),
+                rec.seconds
+            )
+        });
+        st.epochs.push(rec);
+        match (val, st.best_val) {
+            (Some(v), best) if best.is_none_or(|b| v < b) => {
+                st.best_val = Some(v);
+                st.bad_epochs = 0;
+                save(task, &opt, &st, &o.run_dir.join(BEST), false)?;
+            }
+            (Some(_), _) => st.bad_epochs += 1,
+            (None, _) => {}
+        }
+        if cfg.patience > 0 && st.bad_epochs >= cfg.patience {
+            st.finished = true;
+        }
+        st.epoch += 1;
+        st.batch_in_epoch = 0;
+        st.epoch_losses.clear();
+        t_epoch = Instant::now();
+        save(task, &opt, &st, &ckpt_path, true)?;
+    }
+    st.finished = true;
+    save(task, &opt, &st, &ckpt_path, true)?;
+    if st.best_val.is_none() {
+        save(task, &opt, &st, &o.run_dir.join(BEST), false)?;
+    }
+    bar.finish_and_clear();
+    log.draw_curves(&o.run_dir)?;
+    Ok(st)
+}
+
+/// `metrics.jsonl`: one line per log interval (`"kind":"train"`) and per epoch
+/// (`"kind":"epoch"`). A resumed run drops lines written after its checkpoint.
+struct Metrics {
+    file: std::fs::File,
+    path: PathBuf,
+}
+
+impl Metrics {
+    fn open(dir: &Path, resume_step: usize) -> Result<Self> {
+        let path = dir.join("metrics.jsonl");
+        let keep: Vec<String> = std::fs::read_to_string(&path)
+            .unwrap_or_default()
+            .lines()
+            .filter(|l| {
+                resume_step > 0
+                    && serde_json::from_str::<serde_json::Value>(l)
+                        .ok()
+                        .and_then(|v| v["step"].as_u64())
+                        .is_some_and(|s| s as usize <= resume_step)
+            })
+            .map(|l| format!("{l}\n"))
+            .collect();
+        crate::util::write_atomic(&path, keep.concat().as_bytes())?;
+        let file = std::fs::OpenOptions::new()
+            .append(true)
+            .open(&path)
+            .map_err(|e| Error::Invalid(format!("{}: {e}", path.display())))?;
+        Ok(Self { file, path })
+    }
+
+    fn line(&mut self, v: serde_json::Value) -> Result<()> {
+        writeln!(self.file, "{v}").map_err(|e| Error::Invalid(format!("{}: {e}", self.path.display())))
+    }
+
+    fn train(&mut self, step: usize, epoch: usize, loss: f64, lr: f32, sps: f64) -> Result<()> {
+        self.line(serde_json::json!({"kind": "train", "step": step, "epoch": epoch, "loss": loss,
+            "lr": lr, "samples_per_s": sps}))
+    }
+
+    fn epoch(&mut self, r: &EpochRecord) -> Result<()> {
+        self.line(serde_json::json!({"kind": "epoch", "step": r.step, "epoch": r.epoch,
+            "train_loss": r.train_loss, "val_loss": r.val_loss, "seconds": r.seconds}))
+    }
+
+    fn draw_curves(&self, dir: &Path) -> Result<()> {
+        let text = std::fs::read_to_string(&self.path).unwrap_or_default();
+        let (mut train, mut val) = (vec![], vec![]);
+        for v in text.lines().filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok()) {
+            let step = v["step"].as_f64().unwrap_or(0.0);
+            match v["kind"].as_str() {
+                Some("train") => train.extend(v["loss"].as_f64().map(|l| (step, l))),
+                Some("epoch") => val.extend(v["val_loss"].as_f64().map(|l| (step, l))),
+                _ => {}
+            }
+        }
+        let title = dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        if let Err(e) = crate::report::curves::draw(&dir.join("curves.png"), &title, &train, &val) {
+            eprintln!("curves.png skipped: {e}");
+        }
+        Ok(())
+    }
+}

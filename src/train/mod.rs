@@ -1,0 +1,9 @@
+//! Training: the shared loop (`fit`), its two tasks (kinodynamics, VICReg), checkpoints,
+//! and the stages the CLI runs.
+pub mod checkpoint;
+pub mod data;
+pub mod fit;
+pub mod run;
+pub mod tasks;
+
+pub use fit::{fit, FitOptions, Task, TrainState};

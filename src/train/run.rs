@@ -1,0 +1,294 @@
+//! The training stages behind `zlik pretrain`, `zlik embed-damage`, `zlik train` and
+//! `zlik finetune`, and loading a trained model back from its checkpoint alone.
+use super::checkpoint::Checkpoint;
+use super::data::{load_set, split, trial_vectors, Split};
+use super::fit::{fit, FitOptions, TrainState, BEST};
+use super::tasks::{KinoTask, VicregTask};
+use crate::autograd::{no_grad, Tensor};
+use crate::data::schema::DamageClass;
+use crate::data::window::{Normalizer, TrialSeries, WindowSpec};
+use crate::device::Device;
+use crate::error::{Error, Result};
+use crate::models::config::RunConfig;
+use crate::models::vicreg::{TextHead, TrajectoryEncoder};
+use crate::models::{Model, ModelKind};
+use crate::nn::Module;
+use crate::rng::SplitMix64;
+use crate::text::EmbeddingTable;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// What every stage needs.
+pub struct Stage {
+    pub cfg: RunConfig,
+    /// A generated dataset (`zlik generate --out`), holding one folder per set.
+    pub data: PathBuf,
+    pub device: Device,
+    pub fit: FitOptions,
+}
+
+fn invalid(msg: String) -> Error {
+    Error::Invalid(msg)
+}
+
+pub fn pretrain(s: &Stage, table_path: &Path) -> Result<TrainState> {
+    let cfg = &s.cfg;
+    let table = EmbeddingTable::load(table_path)?;
+    let v = &cfg.vicreg;
+    if v.out != 128 {
+        return Err(invalid(format!(
+            "[vicreg] out = {}: the text head h_sigma ends in 128 (SPEC §1.2)",
+            v.out
+        )));
+    }
+    let data = split(load_set(&s.data, &cfg.data.damaged_set)?, cfg.pretrain.val_fraction, cfg.pretrain.seed);
+    let rng = &mut SplitMix64(cfg.pretrain.seed);
+    let dev = &s.device;
+    let text = TextHead::new(table.dim, rng, dev)?;
+    let traj = TrajectoryEncoder::new(
+        8, v.history, v.d_model, v.heads, v.d_ff, v.layers, v.out, v.dropout, rng, dev,
+    )?;
+    let e_train = trial_vectors(&data.train, &table, table_path)?;
+    let e_val = trial_vectors(&data.val, &table, table_path)?;
+    let meta = BTreeMap::from([
+        ("encoder".to_string(), table.encoder.clone()),
+        ("table".to_string(), table_path.display().to_string()),
+    ]);
+    let spec = WindowSpec { history: v.history, horizon: 0, stride: cfg.pretrain.stride };
+    let mut task = VicregTask {
+        text,
+        traj,
+        cfg: cfg.clone(),
+        data,
+        spec,
+        e_train,
+        e_val,
+        e_dim: table.dim,
+        val_batches: vec![],
+        device: dev.clone(),
+        meta,
+    };
+    task.build_val();
+    fit(&task, &cfg.pretrain, &s.fit)
+}
+
+/// The frozen text head of a pre-training run (BatchNorm in eval mode).
+pub fn load_text_head(pretrain_dir: &Path, dev: &Device) -> Result<(TextHead, BTreeMap<String, String>)> {
+    let path = pretrain_dir.join(BEST);
+    let c = Checkpoint::load(&path)?;
+    let dim: usize = c
+        .meta("text_dim", &path)?
+        .parse()
+        .map_err(|_| invalid(format!("{}: bad text_dim", path.display())))?;
+    let head = TextHead::new(dim, &mut SplitMix64(0), dev)?;
+    c.take_from("param", 0, &head.params(), &path)?;
+    c.take_from("buffer", 0, &head.buffers(), &path)?;
+    head.set_trainable(false);
+    Ok((head, c.meta))
+}
+
+/// z_x = h_σ(φ(x)) for every sentence of a table (SPEC §1.2, "the separate pass").
+pub fn embed_damage(
+    pretrain_dir: &Path,
+    table_path: &Path,
+    out: &Path,
+    dev: &Device,
+) -> Result<EmbeddingTable> {
+    let (head, meta) = load_text_head(pretrain_dir, dev)?;
+    let table = EmbeddingTable::load(table_path)?;
+    let want = head.l1.w.shape()[1];
+    if table.dim != want {
+        return Err(invalid(format!(
+            "{}: {}-d sentence vectors, but the text head of {} was pre-trained on {want}-d ones ({}); \
+             embed with the same encoder or pre-train again",
+            table_path.display(),
+            table.dim,
+            pretrain_dir.display(),
+            meta.get("encoder").map_or("unknown encoder", String::as_str)
+        )));
+    }
+    let mut z =
+        EmbeddingTable::new(&format!("z_x of {} over {}", pretrain_dir.display(), table.encoder), 128);
+    no_grad(|| -> Result<()> {
+        for (chunk, rows) in table.sentences.chunks(256).zip(table.vectors.chunks(256 * table.dim)) {
+            let e = Tensor::from_vec(rows.to_vec(), &[chunk.len(), table.dim], dev)?;
+            let v = head.forward(&e, false)?.to_vec()?;
+            for (i, s) in chunk.iter().enumerate() {
+                z.push_raw(s, &v[i * 128..(i + 1) * 128])?;
+            }
+        }
+        Ok(())
+    })?;
+    z.save(out)?;
+    Ok(z)
+}
+
+/// The z_x table a damage-conditioned model trains on, checked against its config.
+fn damage_table(path: Option<&Path>, kind: ModelKind, dim: usize) -> Result<(EmbeddingTable, PathBuf)> {
+    let Some(p) = path else {
+        return Err(invalid(format!(
+            "{kind} reads the damage representation: pass --damage Z (made by `zlik embed-damage`)"
+        )));
+    };
+    let t = EmbeddingTable::load(p)?;
+    if t.dim != dim {
+        return Err(invalid(format!(
+            "{}: {}-d vectors, but [zlik] damage_dim is {dim}; pass the z_x table of `zlik embed-damage`, \
+             not the sentence table",
+            p.display(),
+            t.dim
+        )));
+    }
+    Ok((t, p.to_path_buf()))
+}
+
+fn kino_task(
+    cfg: &RunConfig,
+    device: &Device,
+    kind: ModelKind,
+    model: Model,
+    data: Split,
+    damage: Option<&Path>,
+    train_cfg: &crate::models::config::TrainConfig,
+    mut meta: BTreeMap<String, String>,
+) -> Result<KinoTask> {
+    let (z_train, z_val) = if kind.uses_damage() {
+        let (t, p) = damage_table(damage, kind, cfg.zlik.damage_dim)?;
+        meta.insert("encoder".into(), t.encoder.clone());
+        meta.insert("damage_table".into(), p.display().to_string());
+        (Some(trial_vectors(&data.train, &t, &p)?), Some(trial_vectors(&data.val, &t, &p)?))
+    } else {
+        (None, None)
+    };
+    let mut task = KinoTask {
+        kind,
+        model,
+        cfg: cfg.clone(),
+        train_cfg: train_cfg.clone(),
+        data,
+        spec: KinoTask::window_spec(cfg, train_cfg.stride),
+        z_train,
+        z_val,
+        z_dim: cfg.zlik.damage_dim,
+        val_batches: vec![],
+        device: device.clone(),
+        meta,
+    };
+    task.build_val();
+    Ok(task)
+}
+
+pub fn train(s: &Stage, kind: ModelKind, damage: Option<&Path>) -> Result<TrainState> {
+    let cfg = &s.cfg;
+    // SPEC §1.4: models without damage input learn from healthy driving only.
+    let set = if kind.uses_damage() { &cfg.data.damaged_set } else { &cfg.data.healthy_set };
+    let data = split(load_set(&s.data, set)?, cfg.train.val_fraction, cfg.train.seed);
+    let model = Model::build(kind, cfg, cfg.train.seed, &s.device)?;
+    let meta = BTreeMap::from([("train_set".to_string(), set.clone())]);
+    fit(&kino_task(cfg, &s.device, kind, model, data, damage, &cfg.train, meta)?, &cfg.train, &s.fit)
+}
+
+/// A trained kinodynamics model, from its checkpoint alone.
+pub struct Loaded {
+    pub kind: ModelKind,
+    pub model: Model,
+    pub cfg: RunConfig,
+    pub norm: Normalizer,
+    pub meta: BTreeMap<String, String>,
+}
+
+/// `path` is a run folder (its best.safetensors) or a checkpoint file.
+pub fn load_model(path: &Path, dev: &Device) -> Result<Loaded> {
+    let file = if path.is_dir() { path.join(BEST) } else { path.to_path_buf() };
+    let c = Checkpoint::load(&file)?;
+    let bad = |k: &str, e: String| invalid(format!("{}: metadata `{k}`: {e}", file.display()));
+    if c.meta("format", &file)? != "zlik-model-1" {
+        return Err(invalid(format!(
+            "{}: not a kinodynamics checkpoint (a pre-training run?)",
+            file.display()
+        )));
+    }
+    let kind: ModelKind = c.meta("kind", &file)?.parse()?;
+    let cfg: RunConfig =
+        toml::from_str(c.meta("config", &file)?).map_err(|e| bad("config", e.to_string()))?;
+    let norm: Normalizer =
+        serde_json::from_str(c.meta("normalizer", &file)?).map_err(|e| bad("normalizer", e.to_string()))?;
+    let model = Model::build(kind, &cfg, 0, dev)?;
+    c.take_all("param", &model.params(), &file)?;
+    c.take_all("buffer", &model.buffers(), &file)?;
+    Ok(Loaded { kind, model, cfg, norm, meta: c.meta })
+}
+
+/// Whole damaged trials of the pool, in a seeded order, until exactly `budget_s` of
+/// driving: the last trial is cut short when a whole one would overshoot.
+pub fn select_budget(pool: &[TrialSeries], budget_s: f64, dt: f64, seed: u64) -> Vec<TrialSeries> {
+    let mut ids: Vec<usize> = (0..pool.len()).filter(|&i| pool[i].class != DamageClass::None).collect();
+    ids.sort_by(|&a, &b| pool[a].trial_id.cmp(&pool[b].trial_id));
+    let mut rng = SplitMix64(seed);
+    for i in (1..ids.len()).rev() {
+        ids.swap(i, (rng.next_u64() % (i as u64 + 1)) as usize);
+    }
+    let mut left = (budget_s / dt).round() as usize;
+    let mut out = Vec::new();
+    for i in ids {
+        if left == 0 {
+            break;
+        }
+        let mut t = pool[i].clone();
+        t.rows.truncate(left);
+        left -= t.rows.len();
+        out.push(t);
+    }
+    out
+}
+
+pub fn finetune(s: &Stage, from: &Path, budget_s: f64, damage: Option<&Path>) -> Result<TrainState> {
+    let base = load_model(from, &s.device)?;
+    let cfg = &s.cfg;
+    let pool = load_set(&s.data, &cfg.data.finetune_set)?;
+    let picked = select_budget(&pool, budget_s, 1.0 / crate::sim::trial::RATE_HZ, cfg.finetune.seed);
+    let got: usize = picked.iter().map(|t| t.rows.len()).sum();
+    let secs = got as f64 / crate::sim::trial::RATE_HZ;
+    if (secs - budget_s).abs() > 0.5 / crate::sim::trial::RATE_HZ {
+        return Err(invalid(format!(
+            "the fine-tune pool {} holds only {secs:.1} s of damaged driving, less than the {budget_s} s asked",
+            cfg.data.finetune_set
+        )));
+    }
+    eprintln!(
+        "fine-tuning {} on {secs:.1} s of damaged {} driving: {} trials ({})",
+        base.kind,
+        cfg.data.finetune_set,
+        picked.len(),
+        picked.iter().map(|t| t.trial_id.as_str()).collect::<Vec<_>>().join(", ")
+    );
+    // The model keeps its own normalisation statistics.
+    let data = Split { train: std::sync::Arc::new(picked.clone()), val: vec![], norm: base.norm.clone() };
+    let mut meta = BTreeMap::from([
+        ("finetuned_from".to_string(), from.display().to_string()),
+        ("finetune_seconds".to_string(), format!("{secs}")),
+        (
+            "finetune_trials".to_string(),
+            picked.iter().map(|t| t.trial_id.clone()).collect::<Vec<_>>().join(","),
+        ),
+    ]);
+    meta.extend(
+        base.meta.iter().filter(|(k, _)| k.as_str() == "train_set").map(|(k, v)| (k.clone(), v.clone())),
+    );
+    let task = kino_task(&base.cfg, &s.device, base.kind, base.model, data, damage, &cfg.finetune, meta)?;
+    fit(&task, &cfg.finetune, &s.fit)
+}
+
+/// `20s`, `5m`, `10m`, `90` (seconds) → seconds.
+pub fn parse_budget(s: &str) -> Result<f64> {
+    let (num, mul) = match s.strip_suffix('m') {
+        Some(n) => (n, 60.0),
+        None => (s.strip_suffix('s').unwrap_or(s), 1.0),
+    };
+    num.trim()
+        .parse::<f64>()
+        .ok()
+        .filter(|v| *v > 0.0)
+        .map(|v| v * mul)
+        .ok_or_else(|| invalid(format!("budget {s:?}: write it as 20s, 5m or 10m")))
+}

@@ -1,0 +1,197 @@
+//! The two things we train: a kinodynamics model on windows (MSE of normalised deltas,
+//! SPEC §1.3) and the VICReg damage representation (SPEC §1.2).
+use super::data::{batches_per_epoch, epoch_stream, eval_batches, gather, Split};
+use super::fit::Task;
+use crate::autograd::{no_grad, Tensor};
+use crate::data::window::{Batch, WindowSpec};
+use crate::device::Device;
+use crate::error::Result;
+use crate::models::config::{RunConfig, TrainConfig};
+use crate::models::vicreg::{TextHead, TrajectoryEncoder};
+use crate::models::{Ctx, Model, ModelKind};
+use crate::nn::{vicreg, Module, VicregWeights};
+use std::collections::BTreeMap;
+
+/// Validation and evaluation run in batches of this many windows.
+const EVAL_BATCH: usize = 256;
+
+pub struct KinoTask {
+    pub kind: ModelKind,
+    pub model: Model,
+    pub cfg: RunConfig,
+    pub train_cfg: TrainConfig,
+    pub data: Split,
+    pub spec: WindowSpec,
+    /// Per training trial z_x rows (damage-conditioned models), and per validation trial.
+    pub z_train: Option<Vec<f32>>,
+    pub z_val: Option<Vec<f32>>,
+    pub z_dim: usize,
+    pub val_batches: Vec<Batch>,
+    pub device: Device,
+    pub meta: BTreeMap<String, String>,
+}
+
+impl KinoTask {
+    pub fn window_spec(cfg: &RunConfig, stride: usize) -> WindowSpec {
+        WindowSpec { history: cfg.zlik.history, horizon: cfg.zlik.horizon, stride }
+    }
+
+    /// Model inputs of a batch on the device: history, future commands, targets, z.
+    pub fn inputs(
+        &self,
+        b: &Batch,
+        z_rows: Option<&[f32]>,
+    ) -> Result<(Tensor, Tensor, Tensor, Option<Tensor>)> {
+        let (h, p, n) = (self.spec.history, self.spec.horizon, b.size);
+        let d = &self.device;
+        let z = match z_rows {
+            Some(rows) => Some(Tensor::from_vec(gather(rows, self.z_dim, b), &[n, self.z_dim], d)?),
+            None => None,
+        };
+        Ok((
+            Tensor::from_vec(b.history.clone(), &[n, h, 8], d)?,
+            Tensor::from_vec(b.future_cmds.clone(), &[n, p, 2], d)?,
+            Tensor::from_vec(b.targets.clone(), &[n, p, 6], d)?,
+            z,
+        ))
+    }
+
+    pub fn build_val(&mut self) {
+        self.val_batches = eval_batches(
+            &self.data.val,
+            &self.spec,
+            &self.data.norm,
+            EVAL_BATCH,
+            self.train_cfg.max_val_windows,
+        );
+    }
+}
+
+impl Task for KinoTask {
+    fn params(&self) -> Vec<Tensor> {
+        self.model.params()
+    }
+    fn buffers(&self) -> Vec<Tensor> {
+        self.model.buffers()
+    }
+    fn batches_per_epoch(&self) -> usize {
+        batches_per_epoch(&self.data, &self.spec, self.train_cfg.batch)
+    }
+    fn epoch(&self, epoch: usize) -> Box<dyn Iterator<Item = Batch> + '_> {
+        Box::new(epoch_stream(&self.data, self.spec, self.train_cfg.batch, self.train_cfg.seed, epoch))
+    }
+    fn loss(&self, b: &Batch, ctx: &Ctx) -> Result<Tensor> {
+        let (h, u, y, z) = self.inputs(b, self.z_train.as_deref())?;
+        self.model.forward(&h, &u, z.as_ref(), ctx)?.mse(&y)
+    }
+    fn validate(&self) -> Result<Option<f64>> {
+        if self.val_batches.is_empty() {
+            return Ok(None);
+        }
+        let ctx = Ctx::eval();
+        let (mut sum, mut n) = (0.0f64, 0usize);
+        no_grad(|| -> Result<()> {
+            for b in &self.val_batches {
+                let (h, u, y, z) = self.inputs(b, self.z_val.as_deref())?;
+                let l = self.model.forward(&h, &u, z.as_ref(), &ctx)?.mse(&y)?.item()?;
+                sum += l as f64 * b.size as f64;
+                n += b.size;
+            }
+            Ok(())
+        })?;
+        Ok(Some(sum / n.max(1) as f64))
+    }
+    fn describe(&self) -> BTreeMap<String, String> {
+        let mut m = self.meta.clone();
+        m.insert("format".into(), "zlik-model-1".into());
+        m.insert("kind".into(), self.kind.name().into());
+        m.insert("config".into(), toml::to_string(&self.cfg).unwrap_or_default());
+        m.insert("normalizer".into(), serde_json::to_string(&self.data.norm).unwrap_or_default());
+        m.insert("window".into(), serde_json::to_string(&self.spec).unwrap_or_default());
+        m
+    }
+}
+
+pub struct VicregTask {
+    pub text: TextHead,
+    pub traj: TrajectoryEncoder,
+    pub cfg: RunConfig,
+    pub data: Split,
+    pub spec: WindowSpec,
+    /// Sentence embedding of each training / validation trial's description.
+    pub e_train: Vec<f32>,
+    pub e_val: Vec<f32>,
+    pub e_dim: usize,
+    pub val_batches: Vec<Batch>,
+    pub device: Device,
+    pub meta: BTreeMap<String, String>,
+}
+
+impl VicregTask {
+    fn weights(&self) -> VicregWeights {
+        let v = &self.cfg.vicreg;
+        VicregWeights { invariance: v.invariance, variance: v.variance, covariance: v.covariance }
+    }
+
+    fn loss_with(&self, b: &Batch, rows: &[f32], ctx: &Ctx) -> Result<Tensor> {
+        let d = &self.device;
+        let tau = Tensor::from_vec(b.history.clone(), &[b.size, self.spec.history, 8], d)?;
+        let e = Tensor::from_vec(gather(rows, self.e_dim, b), &[b.size, self.e_dim], d)?;
+        let terms =
+            vicreg(&self.traj.forward(&tau, ctx)?, &self.text.forward(&e, ctx.training)?, self.weights())?;
+        Ok(terms.total)
+    }
+
+    pub fn build_val(&mut self) {
+        // Full batches only: VICReg's variance and covariance terms depend on batch size.
+        let b = self.cfg.pretrain.batch;
+        self.val_batches =
+            eval_batches(&self.data.val, &self.spec, &self.data.norm, b, self.cfg.pretrain.max_val_windows);
+        self.val_batches.retain(|x| x.size == b);
+    }
+}
+
+impl Task for VicregTask {
+    fn params(&self) -> Vec<Tensor> {
+        [self.text.params(), self.traj.params()].concat()
+    }
+    fn buffers(&self) -> Vec<Tensor> {
+        [self.text.buffers(), self.traj.buffers()].concat()
+    }
+    fn batches_per_epoch(&self) -> usize {
+        batches_per_epoch(&self.data, &self.spec, self.cfg.pretrain.batch)
+    }
+    fn epoch(&self, epoch: usize) -> Box<dyn Iterator<Item = Batch> + '_> {
+        let p = &self.cfg.pretrain;
+        // A batch of 1 has no variance: drop a short last batch.
+        Box::new(epoch_stream(&self.data, self.spec, p.batch, p.seed, epoch).filter(|b| b.size > 1))
+    }
+    fn loss(&self, b: &Batch, ctx: &Ctx) -> Result<Tensor> {
+        self.loss_with(b, &self.e_train, ctx)
+    }
+    fn validate(&self) -> Result<Option<f64>> {
+        if self.val_batches.is_empty() {
+            return Ok(None);
+        }
+        let ctx = Ctx::eval();
+        let mut sum = 0.0;
+        no_grad(|| -> Result<()> {
+            for b in &self.val_batches {
+                sum += self.loss_with(b, &self.e_val, &ctx)?.item()? as f64;
+            }
+            Ok(())
+        })?;
+        Ok(Some(sum / self.val_batches.len() as f64))
+    }
+    fn describe(&self) -> BTreeMap<String, String> {
+        let mut m = self.meta.clone();
+        m.insert("format".into(), "zlik-vicreg-1".into());
+        m.insert("config".into(), toml::to_string(&self.cfg).unwrap_or_default());
+        m.insert("normalizer".into(), serde_json::to_string(&self.data.norm).unwrap_or_default());
+        m.insert("window".into(), serde_json::to_string(&self.spec).unwrap_or_default());
+        m.insert("text_dim".into(), self.e_dim.to_string());
+        m.insert("text_params".into(), self.text.params().len().to_string());
+        m.insert("text_buffers".into(), self.text.buffers().len().to_string());
+        m
+    }
+}

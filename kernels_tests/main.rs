@@ -6,4 +6,5 @@ mod cross_backend;
 mod errors;
 mod gradcheck;
 mod text;
+mod train_runs;
 mod training;

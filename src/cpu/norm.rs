@@ -28,22 +28,20 @@ pub fn reduce_sum(x: &[f32], outer: usize, n: usize, inner: usize) -> Vec<f32> {
         .flat_map(|i| {
             let block = &x[i * n * inner..(i + 1) * n * inner];
             let chunk = (super::PAR_MIN / inner.max(1)).max(1);
-            let acc = (0..n.div_ceil(chunk))
+            // Fixed chunks and an in-order combine: the same sum on every run and any
+            // thread count (rayon's fold/reduce tree depends on work stealing).
+            let parts: Vec<Vec<f64>> = (0..n.div_ceil(chunk))
                 .into_par_iter()
-                .fold(
-                    || vec![0.0f64; inner],
-                    |mut acc, c| {
-                        add_rows(&mut acc, block, c * chunk..((c + 1) * chunk).min(n));
-                        acc
-                    },
-                )
-                .reduce(
-                    || vec![0.0f64; inner],
-                    |mut a, b| {
-                        a.iter_mut().zip(b).for_each(|(x, y)| *x += y);
-                        a
-                    },
-                );
+                .map(|c| {
+                    let mut acc = vec![0.0f64; inner];
+                    add_rows(&mut acc, block, c * chunk..((c + 1) * chunk).min(n));
+                    acc
+                })
+                .collect();
+            let mut acc = vec![0.0f64; inner];
+            for p in parts {
+                acc.iter_mut().zip(p).for_each(|(x, y)| *x += y);
+            }
             to_f32(acc)
         })
         .collect()
@@ -132,27 +130,27 @@ pub fn layernorm_backward(
             dxr[i] = s * (dy[r * cols + i] * g[i] - a - xhat * bsum);
         }
     });
-    let (dg, db) = (0..rows)
+    // Parameter gradients: fixed blocks of rows, combined in order (deterministic).
+    const BLOCK: usize = 64;
+    let parts: Vec<(Vec<f32>, Vec<f32>)> = (0..rows.div_ceil(BLOCK))
         .into_par_iter()
-        .fold(
-            || (vec![0.0f32; cols], vec![0.0f32; cols]),
-            |(mut dg, mut db), r| {
+        .map(|blk| {
+            let (mut dg, mut db) = (vec![0.0f32; cols], vec![0.0f32; cols]);
+            for r in blk * BLOCK..((blk + 1) * BLOCK).min(rows) {
                 for i in 0..cols {
                     let xhat = (x[r * cols + i] - mean[r]) * rstd[r];
                     dg[i] += dy[r * cols + i] * xhat;
                     db[i] += dy[r * cols + i];
                 }
-                (dg, db)
-            },
-        )
-        .reduce(
-            || (vec![0.0; cols], vec![0.0; cols]),
-            |(mut a, mut b), (c, d)| {
-                a.iter_mut().zip(c).for_each(|(x, y)| *x += y);
-                b.iter_mut().zip(d).for_each(|(x, y)| *x += y);
-                (a, b)
-            },
-        );
+            }
+            (dg, db)
+        })
+        .collect();
+    let (mut dg, mut db) = (vec![0.0f32; cols], vec![0.0f32; cols]);
+    for (g, b) in parts {
+        dg.iter_mut().zip(g).for_each(|(x, y)| *x += y);
+        db.iter_mut().zip(b).for_each(|(x, y)| *x += y);
+    }
     (dx, dg, db)
 }
 

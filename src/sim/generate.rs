@@ -46,14 +46,23 @@ pub fn preset(name: &str) -> Result<Vec<SetSpec>> {
         other => return Err(Error::Invalid(format!("unknown preset `{other}`: use quick, paper or tiny"))),
     };
     let n = |paper: usize| (paper / div).max(6);
+    // Test sets and the fine-tune pool shrink less: every class needs windows to score,
+    // and the 10-minute budget needs 30 damaged trials of 20 s (quick: our choice).
+    let (eval_min, pool_min) = if name == "quick" { (36, 32) } else { (6, 6) };
+    let ne = |paper: usize| (paper / div).max(eval_min);
     Ok(vec![
         SetSpec { name: "train_4wd_damaged", vehicle: "train_4wd", trials: n(900), mix: Mix::AllClasses },
         SetSpec { name: "train_4wd_healthy", vehicle: "train_4wd", trials: n(900), mix: Mix::Healthy },
-        SetSpec { name: "train_4wd_test", vehicle: "train_4wd", trials: n(90), mix: Mix::AllClasses },
-        SetSpec { name: "test_fwd_test", vehicle: "test_fwd", trials: n(90), mix: Mix::AllClasses },
+        SetSpec { name: "train_4wd_test", vehicle: "train_4wd", trials: ne(90), mix: Mix::AllClasses },
+        SetSpec { name: "test_fwd_test", vehicle: "test_fwd", trials: ne(90), mix: Mix::AllClasses },
         // 10 min of driving per damaged class = 30 trials of 20 s each, x 5 classes.
-        SetSpec { name: "test_fwd_finetune", vehicle: "test_fwd", trials: n(150), mix: Mix::Damaged },
-        SetSpec { name: "scale_10th_rq4", vehicle: "scale_10th", trials: n(90), mix: Mix::CrossEmbodiment },
+        SetSpec {
+            name: "test_fwd_finetune",
+            vehicle: "test_fwd",
+            trials: (150 / div).max(pool_min),
+            mix: Mix::Damaged,
+        },
+        SetSpec { name: "scale_10th_rq4", vehicle: "scale_10th", trials: ne(90), mix: Mix::CrossEmbodiment },
     ])
 }
 

@@ -145,8 +145,7 @@ fn damage_table(path: Option<&Path>, kind: ModelKind, dim: usize) -> Result<(Emb
 fn kino_task(
     cfg: &RunConfig,
     device: &Device,
-    kind: ModelKind,
-    model: Model,
+    (kind, model): (ModelKind, Model),
     data: Split,
     damage: Option<&Path>,
     train_cfg: &crate::models::config::TrainConfig,
@@ -185,7 +184,7 @@ pub fn train(s: &Stage, kind: ModelKind, damage: Option<&Path>) -> Result<TrainS
     let data = split(load_set(&s.data, set)?, cfg.train.val_fraction, cfg.train.seed);
     let model = Model::build(kind, cfg, cfg.train.seed, &s.device)?;
     let meta = BTreeMap::from([("train_set".to_string(), set.clone())]);
-    fit(&kino_task(cfg, &s.device, kind, model, data, damage, &cfg.train, meta)?, &cfg.train, &s.fit)
+    fit(&kino_task(cfg, &s.device, (kind, model), data, damage, &cfg.train, meta)?, &cfg.train, &s.fit)
 }
 
 /// A trained kinodynamics model, from its checkpoint alone.
@@ -275,7 +274,7 @@ pub fn finetune(s: &Stage, from: &Path, budget_s: f64, damage: Option<&Path>) ->
     meta.extend(
         base.meta.iter().filter(|(k, _)| k.as_str() == "train_set").map(|(k, v)| (k.clone(), v.clone())),
     );
-    let task = kino_task(&base.cfg, &s.device, base.kind, base.model, data, damage, &cfg.finetune, meta)?;
+    let task = kino_task(&base.cfg, &s.device, (base.kind, base.model), data, damage, &cfg.finetune, meta)?;
     fit(&task, &cfg.finetune, &s.fit)
 }
 

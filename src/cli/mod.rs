@@ -3,6 +3,7 @@ mod data;
 mod doctor;
 mod embed;
 mod generate;
+mod reproduce;
 mod train;
 
 use crate::device::DeviceKind;
@@ -102,6 +103,52 @@ pub enum Command {
         common: train::Common,
         #[arg(long)]
         damage: Option<std::path::PathBuf>,
+    },
+    /// Score trained runs on the test sets: RQ1–RQ4, report.md, figures, results.json.
+    Eval {
+        #[arg(long, default_value = "datasets/quick")]
+        data: std::path::PathBuf,
+        #[arg(long, default_value = "runs")]
+        runs: std::path::PathBuf,
+        /// Run folders are <runs>/<prefix><model>.
+        #[arg(long, default_value = "")]
+        prefix: String,
+        /// The z_x table (`zlik embed-damage`).
+        #[arg(long)]
+        damage: std::path::PathBuf,
+        #[arg(long)]
+        out: std::path::PathBuf,
+        /// Score every n-th window of each test trial.
+        #[arg(long, default_value_t = 2)]
+        stride: usize,
+        #[arg(long, env = "ZLIK_DEVICE", default_value = "cpu")]
+        device: DeviceKind,
+    },
+    /// The whole study: generate, embed, pretrain, embed-damage, train all models,
+    /// fine-tune AnyCar, eval. Re-run to resume; finished stages are skipped.
+    Reproduce {
+        /// quick (≤ 45 min on 2 CPU cores), paper (a GPU server) or tiny (smoke test).
+        #[arg(long, default_value = "quick")]
+        preset: String,
+        /// Config name or path (default: the preset's; tiny uses quick).
+        #[arg(long)]
+        config: Option<String>,
+        #[arg(long, default_value = "datasets")]
+        datasets: std::path::PathBuf,
+        #[arg(long, default_value = "runs")]
+        runs: std::path::PathBuf,
+        /// The MiniLM folder (default: $ZLIK_MINILM, else scripts/fetch_minilm.sh).
+        #[arg(long)]
+        minilm: Option<std::path::PathBuf>,
+        #[arg(long, env = "ZLIK_DEVICE", default_value = "cpu")]
+        device: DeviceKind,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Cap optimiser steps of every training stage (smoke runs).
+        #[arg(long)]
+        max_steps: Option<usize>,
+        #[arg(long, default_value_t = 2)]
+        eval_stride: usize,
     },
     /// Model tools.
     Model {
@@ -207,6 +254,42 @@ pub(crate) fn progress(len: u64, what: &str) -> indicatif::ProgressBar {
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
+        Command::Reproduce {
+            preset,
+            config,
+            datasets,
+            runs,
+            minilm,
+            device,
+            seed,
+            max_steps,
+            eval_stride,
+        } => reproduce::run(&reproduce::ReproduceArgs {
+            preset,
+            config,
+            datasets,
+            runs,
+            minilm,
+            device,
+            seed,
+            max_steps,
+            eval_stride,
+        }),
+        Command::Eval { data, runs, prefix, damage, out, stride, device } => {
+            let device = crate::device::Device::open(device)?;
+            let a = crate::eval::EvalArgs {
+                data: &data,
+                runs: &runs,
+                prefix: &prefix,
+                damage: &damage,
+                out: &out,
+                stride,
+                device: &device,
+            };
+            crate::eval::evaluate(&a)?;
+            println!("{}: report.md, results.json and figures", out.display());
+            Ok(())
+        }
         Command::Pretrain { common, table } => train::pretrain(&common, &table),
         Command::EmbedDamage { pretrain, table, out, device } => {
             train::embed_damage(&pretrain, &table, &out, device)

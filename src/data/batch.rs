@@ -86,6 +86,7 @@ mod tests {
             class: DamageClass::None,
             description: String::new(),
             rows,
+            poses: vec![],
         }
     }
 

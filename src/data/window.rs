@@ -20,6 +20,8 @@ pub struct TrialSeries {
     pub description: String,
     /// Row k = (delta_k, cmd_k), k = 0 … N−2.
     pub rows: Vec<[f32; CHANNELS]>,
+    /// World pose s_k, k = 0 … N−1 (physical errors integrate from s_t).
+    pub poses: Vec<[f64; 6]>,
 }
 
 impl TrialSeries {
@@ -42,6 +44,7 @@ impl TrialSeries {
             class: t.meta.damage_class,
             description: t.meta.description.clone(),
             rows,
+            poses: t.poses.clone(),
         }
     }
 }

@@ -3,6 +3,7 @@
 //! ship one in `fonts-dejavu-core`.
 pub mod curves;
 pub mod inspect_plot;
+pub mod study_plots;
 
 use crate::error::{Error, Result};
 use std::sync::OnceLock;

@@ -48,7 +48,7 @@ pub fn preset(name: &str) -> Result<Vec<SetSpec>> {
     let n = |paper: usize| (paper / div).max(6);
     // Test sets and the fine-tune pool shrink less: every class needs windows to score,
     // and the 10-minute budget needs 30 damaged trials of 20 s (quick: our choice).
-    let (eval_min, pool_min) = if name == "quick" { (36, 32) } else { (6, 6) };
+    let (eval_min, pool_min) = if name == "quick" { (36, 32) } else { (6, 32) };
     let ne = |paper: usize| (paper / div).max(eval_min);
     Ok(vec![
         SetSpec { name: "train_4wd_damaged", vehicle: "train_4wd", trials: n(900), mix: Mix::AllClasses },

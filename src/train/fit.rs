@@ -26,6 +26,10 @@ pub trait Task {
     fn loss(&self, batch: &Batch, ctx: &Ctx) -> Result<Tensor>;
     /// Mean validation loss, or `None` without a validation split.
     fn validate(&self) -> Result<Option<f64>>;
+    /// Whether `best.safetensors` follows the validation loss (else: the final weights).
+    fn select_on_validation(&self) -> bool {
+        true
+    }
     /// Metadata stored with every checkpoint (config, normaliser, encoder identity).
     fn describe(&self) -> BTreeMap<String, String>;
 }
@@ -193,7 +197,7 @@ pub fn fit(task: &dyn Task, cfg: &TrainConfig, o: &FitOptions) -> Result<TrainSt
             )
         });
         st.epochs.push(rec);
-        match (val, st.best_val) {
+        match (val.filter(|_| task.select_on_validation()), st.best_val) {
             (Some(v), best) if best.is_none_or(|b| v < b) => {
                 st.best_val = Some(v);
                 st.bad_epochs = 0;
@@ -213,7 +217,7 @@ pub fn fit(task: &dyn Task, cfg: &TrainConfig, o: &FitOptions) -> Result<TrainSt
     }
     st.finished = true;
     save(task, &opt, &st, &ckpt_path, true)?;
-    if st.best_val.is_none() {
+    if st.best_val.is_none() || !task.select_on_validation() {
         save(task, &opt, &st, &o.run_dir.join(BEST), false)?;
     }
     bar.finish_and_clear();

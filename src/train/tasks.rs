@@ -169,6 +169,12 @@ impl Task for VicregTask {
     fn loss(&self, b: &Batch, ctx: &Ctx) -> Result<Tensor> {
         self.loss_with(b, &self.e_train, ctx)
     }
+    /// A validation batch holds only a handful of distinct sentences (windows of few
+    /// trials), so its variance/covariance terms are not comparable to training's: log
+    /// the loss, keep the final weights.
+    fn select_on_validation(&self) -> bool {
+        false
+    }
     fn validate(&self) -> Result<Option<f64>> {
         if self.val_batches.is_empty() {
             return Ok(None);

@@ -1,0 +1,203 @@
+//! `report.md` (tables laid out like the paper's, its numbers beside ours), the figures,
+//! and `results.json` (the same numbers, machine-readable).
+use super::study::{Results, Table, RQ3_CLASSES};
+use crate::data::schema::DamageClass;
+use crate::error::{Error, Result};
+use crate::report::study_plots::{grouped_bars, heatmap, trajectories};
+use std::fmt::Write;
+use std::path::Path;
+
+const CHANNELS: [&str; 6] = ["dx", "dy", "dz", "droll", "dpitch", "dyaw"];
+
+/// Paper figures (BeamNG data; only ratios carry over), SPEC §3.
+const PAPER_OVERALL: [(&str, f64); 4] =
+    [("zlik", 0.50), ("clean", 1.59), ("anycar", 2.59), ("monolithic", 0.81)];
+
+fn models_of(t: &Table) -> Vec<String> {
+    let order = [
+        "zlik",
+        "clean",
+        "monolithic",
+        "monolithic-large",
+        "anycar",
+        "anycar-ft-20s",
+        "anycar-ft-5m",
+        "anycar-ft-10m",
+    ];
+    let present: std::collections::BTreeSet<&String> = t.values().flat_map(|r| r.keys()).collect();
+    order.iter().filter(|m| present.iter().any(|p| p == *m)).map(|m| m.to_string()).collect()
+}
+
+fn class_rows(t: &Table) -> Vec<String> {
+    let mut v: Vec<String> =
+        DamageClass::ALL.iter().map(|c| c.name().to_string()).filter(|c| t.contains_key(c)).collect();
+    v.push("overall".into());
+    v
+}
+
+fn mse_table(out: &mut String, t: &Table, with_paper: bool) {
+    let models = models_of(t);
+    let _ = writeln!(out, "| class | {} |", models.join(" | "));
+    let _ = writeln!(out, "|---|{}|", "---|".repeat(models.len()));
+    for c in class_rows(t) {
+        let cells: Vec<String> = models
+            .iter()
+            .map(|m| t[&c].get(m).map_or("–".into(), |s| format!("{:.3} ± {:.3}", s.mse, s.mse_std)))
+            .collect();
+        let _ = writeln!(out, "| {c} | {} |", cells.join(" | "));
+    }
+    if with_paper {
+        let cells: Vec<String> = models
+            .iter()
+            .map(|m| {
+                PAPER_OVERALL.iter().find(|(p, _)| p == m).map_or("–".into(), |(_, v)| format!("{v:.2}"))
+            })
+            .collect();
+        let _ = writeln!(out, "| *paper, overall* | {} |", cells.join(" | "));
+    }
+    let _ = writeln!(out, "\nPhysical error after integrating from the current pose (overall): position m (mean over 0.5 s / at 0.5 s), yaw rad (mean / at 0.5 s)\n");
+    let _ = writeln!(out, "| model | pos mean | pos @0.5 s | yaw mean | yaw @0.5 s |\n|---|---|---|---|---|");
+    for m in &models {
+        if let Some(s) = t["overall"].get(m) {
+            let _ = writeln!(
+                out,
+                "| {m} | {:.3} | {:.3} | {:.4} | {:.4} |",
+                s.pos_err_m, s.pos_err_end_m, s.yaw_err_rad, s.yaw_err_end_rad
+            );
+        }
+    }
+}
+
+fn channel_table(out: &mut String, t: &Table, class: &str) {
+    let Some(row) = t.get(class) else {
+        let _ = writeln!(out, "(no `{class}` windows in this set)\n");
+        return;
+    };
+    let _ = writeln!(out, "| model | {} |", CHANNELS.join(" | "));
+    let _ = writeln!(out, "|---|{}|", "---|".repeat(6));
+    for m in models_of(t) {
+        if let Some(s) = row.get(&m) {
+            let cells: Vec<String> = s.channel_mse.iter().map(|v| format!("{v:.3}")).collect();
+            let _ = writeln!(out, "| {m} | {} |", cells.join(" | "));
+        }
+    }
+    out.push('\n');
+}
+
+fn bars_by_class(path: &Path, title: &str, t: &Table) -> Result<()> {
+    let groups = class_rows(t);
+    let series: Vec<(String, Vec<f64>)> = models_of(t)
+        .into_iter()
+        .map(|m| {
+            let v = groups.iter().map(|c| t[c].get(&m).map_or(f64::NAN, |s| s.mse)).collect();
+            (m, v)
+        })
+        .collect();
+    grouped_bars(path, title, "MSE (normalised deltas)", &groups, &series)
+}
+
+fn bars_by_channel(path: &Path, title: &str, t: &Table, class: &str) -> Result<()> {
+    let Some(row) = t.get(class) else { return Ok(()) };
+    let groups: Vec<String> = CHANNELS.iter().map(|s| s.to_string()).collect();
+    let series: Vec<(String, Vec<f64>)> = models_of(t)
+        .into_iter()
+        .filter_map(|m| row.get(&m).map(|s| (m.clone(), s.channel_mse.to_vec())))
+        .collect();
+    grouped_bars(path, title, "MSE (normalised)", &groups, &series)
+}
+
+pub fn write(r: &Results, dir: &Path) -> Result<()> {
+    std::fs::create_dir_all(dir).map_err(|e| Error::Invalid(format!("{}: {e}", dir.display())))?;
+    let json = serde_json::to_string_pretty(r).map_err(|e| Error::Invalid(format!("results.json: {e}")))?;
+    crate::util::write_atomic(&dir.join("results.json"), json.as_bytes())?;
+    let mut md = String::from("# ZLIK study report\n\n");
+    let _ = writeln!(md, "Models: {}. Windows every {} steps of each test trial. Metric: MSE of deltas normalised with the damaged training set's statistics (one normaliser for every model), mean ± std over windows. `results.json` holds every number below (experiment → set → class → model → metric).\n", r.meta.get("models").map_or("", String::as_str), r.meta.get("eval_stride").map_or("?", String::as_str));
+    let figure = |md: &mut String, name: &str, res: Result<()>| match res {
+        Ok(()) => {
+            let _ = writeln!(md, "![{name}]({name})\n");
+        }
+        Err(e) => eprintln!("figure {name} skipped: {e}"),
+    };
+    for (set, t) in &r.rq1 {
+        let _ = writeln!(md, "## RQ1 — zero-shot on `{set}`\n");
+        mse_table(&mut md, t, true);
+        figure(
+            &mut md,
+            "rq1_classes.png",
+            bars_by_class(&dir.join("rq1_classes.png"), "RQ1: MSE per damage class", t),
+        );
+    }
+    for (set, t) in &r.rq2 {
+        let _ = writeln!(md, "## RQ2 — state decomposition on `{set}`\n");
+        mse_table(&mut md, t, true);
+        for class in ["fall", "multi_tire_suspension"] {
+            let _ = writeln!(md, "\nPer channel, `{class}`:\n");
+            channel_table(&mut md, t, class);
+            let name = format!("rq2_channels_{class}.png");
+            figure(
+                &mut md,
+                &name,
+                bars_by_channel(&dir.join(&name), &format!("RQ2: per channel, {class}"), t, class),
+            );
+        }
+    }
+    for (set, m) in &r.rq3 {
+        let _ = writeln!(md, "## RQ3 — semantic grounding on `{set}` (ZLIK)\n");
+        let _ = writeln!(md, "Rows: the description's class; columns: the true damage. A column is diagonal-dominant when the true description gives its lowest MSE.\n");
+        let names: Vec<String> = RQ3_CLASSES.iter().map(|c| c.name().to_string()).collect();
+        let _ = writeln!(md, "| description \\ true | {} |", names.join(" | "));
+        let _ = writeln!(md, "|---|{}|", "---|".repeat(names.len()));
+        let mut values = vec![];
+        for d in &names {
+            let row: Vec<f64> =
+                names.iter().map(|t| m.get(t).and_then(|c| c.get(d)).copied().unwrap_or(f64::NAN)).collect();
+            let cells: Vec<String> = row.iter().map(|v| format!("{v:.3}")).collect();
+            let _ = writeln!(md, "| {d} | {} |", cells.join(" | "));
+            values.push(row);
+        }
+        let dom = r.rq3_diagonal_dominant.values().filter(|v| **v).count();
+        let _ = writeln!(md, "\nDiagonal-dominant columns: **{dom} of {}**.\n", names.len());
+        figure(
+            &mut md,
+            "rq3_heatmap.png",
+            heatmap(
+                &dir.join("rq3_heatmap.png"),
+                "RQ3: MSE, description vs true damage",
+                &names,
+                &names,
+                &values,
+                "true damage",
+                "description",
+            ),
+        );
+    }
+    for (set, t) in &r.rq4 {
+        let _ = writeln!(md, "## RQ4 — cross-embodiment on `{set}` (all zero-shot)\n");
+        mse_table(&mut md, t, false);
+        for class in ["tire_puncture", "broken_axle"] {
+            let label = if class == "broken_axle" {
+                "rear-left wheel removed (labelled broken_axle)"
+            } else {
+                "front-left puncture"
+            };
+            let _ = writeln!(md, "\nPer channel, {label}:\n");
+            channel_table(&mut md, t, class);
+            let name = format!("rq4_channels_{class}.png");
+            figure(&mut md, &name, bars_by_channel(&dir.join(&name), &format!("RQ4: {label}"), t, class));
+        }
+    }
+    let _ =
+        writeln!(md, "## Example trajectories (test_fwd_test, the window of median ZLIK error per class)\n");
+    for (class, rows) in &r.examples {
+        let truth = rows.first().map(|r| r.1.clone()).unwrap_or_default();
+        let preds: Vec<(String, Vec<(f64, f64)>)> =
+            rows.iter().map(|(l, _, p)| (l.clone(), p.clone())).collect();
+        let name = format!("example_{class}.png");
+        figure(
+            &mut md,
+            &name,
+            trajectories(&dir.join(&name), &format!("{class}: 0.5 s ahead"), &truth, &preds),
+        );
+    }
+    crate::util::write_atomic(&dir.join("report.md"), md.as_bytes())
+}

@@ -1,0 +1,274 @@
+//! The four experiments of SPEC §3 over a folder of trained runs, into one results tree:
+//! experiment → test set → class (or `overall`) → model → metrics.
+use super::score::{predict, score, summarize, Summary, WindowScore, Windows};
+use crate::data::batch::all_windows;
+use crate::data::schema::DamageClass;
+use crate::data::window::{Normalizer, TrialSeries, WindowSpec};
+use crate::device::Device;
+use crate::error::{Error, Result};
+use crate::rng::SplitMix64;
+use crate::text::EmbeddingTable;
+use crate::train::data::load_set;
+use crate::train::run::{load_model, Loaded};
+use serde::Serialize;
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+/// Model label → run folder, in report order. Missing runs are skipped with a note.
+pub fn model_runs(runs: &Path, prefix: &str) -> Vec<(String, PathBuf)> {
+    [
+        "zlik",
+        "clean",
+        "monolithic",
+        "monolithic-large",
+        "anycar",
+        "anycar-ft-20s",
+        "anycar-ft-5m",
+        "anycar-ft-10m",
+    ]
+    .iter()
+    .map(|m| (m.to_string(), runs.join(format!("{prefix}{m}"))))
+    .filter(|(_, p)| p.join(crate::train::fit::BEST).exists())
+    .collect()
+}
+
+pub type Table = BTreeMap<String, BTreeMap<String, Summary>>;
+
+#[derive(Serialize, Default)]
+pub struct Results {
+    pub meta: BTreeMap<String, String>,
+    /// rq1/rq2/rq4: set → class|overall → model → metrics.
+    pub rq1: BTreeMap<String, Table>,
+    pub rq2: BTreeMap<String, Table>,
+    pub rq4: BTreeMap<String, Table>,
+    /// rq3: set → true class → description class → MSE (ZLIK).
+    pub rq3: BTreeMap<String, BTreeMap<String, BTreeMap<String, f64>>>,
+    /// Per true class of RQ3: is the true description's MSE the lowest of its column?
+    pub rq3_diagonal_dominant: BTreeMap<String, bool>,
+    /// Example trajectories: class → model → (true xy, predicted xy) over the horizon.
+    #[serde(skip)]
+    pub examples: BTreeMap<String, Vec<(String, Vec<(f64, f64)>, Vec<(f64, f64)>)>>,
+}
+
+pub const RQ3_CLASSES: [DamageClass; 4] =
+    [DamageClass::BrokenAxle, DamageClass::Fall, DamageClass::None, DamageClass::MultiTireSuspension];
+
+pub struct Study<'a> {
+    pub data: &'a Path,
+    pub z: &'a EmbeddingTable,
+    pub z_path: &'a Path,
+    pub device: &'a Device,
+    pub stride: usize,
+    /// The metric's normaliser (the damaged training set's statistics) for every model.
+    pub reference: Normalizer,
+}
+
+struct Set {
+    trials: Vec<TrialSeries>,
+    picks: Vec<(u32, u32)>,
+}
+
+impl Study<'_> {
+    fn set(&self, name: &str, history: usize, horizon: usize) -> Result<Set> {
+        let trials = load_set(self.data, name)?;
+        let spec = WindowSpec { history, horizon, stride: self.stride };
+        let picks = all_windows(&trials, &spec);
+        Ok(Set { trials, picks })
+    }
+
+    fn run(&self, m: &Loaded, s: &Set, descriptions: &[String]) -> Result<Vec<WindowScore>> {
+        let w = Windows { trials: &s.trials, picks: &s.picks, descriptions };
+        let pred = predict(m, &w, Some((self.z, self.z_path)), self.device)?;
+        Ok(score(&pred, &w, m.cfg.zlik.horizon, &self.reference))
+    }
+
+    fn own_descriptions(s: &Set) -> Vec<String> {
+        s.picks.iter().map(|&(t, _)| s.trials[t as usize].description.clone()).collect()
+    }
+
+    /// class|overall → metrics of one model on one set.
+    fn by_class(scores: &[WindowScore]) -> BTreeMap<String, Summary> {
+        let mut out = BTreeMap::new();
+        for c in DamageClass::ALL {
+            let v: Vec<&WindowScore> = scores.iter().filter(|s| s.class == c).collect();
+            if !v.is_empty() {
+                out.insert(c.name().to_string(), summarize(v));
+            }
+        }
+        out.insert("overall".to_string(), summarize(scores));
+        out
+    }
+
+    fn table(
+        &self,
+        models: &[(String, &Loaded)],
+        s: &Set,
+    ) -> Result<(Table, BTreeMap<String, Vec<WindowScore>>)> {
+        let descs = Self::own_descriptions(s);
+        let mut t: Table = BTreeMap::new();
+        let mut all = BTreeMap::new();
+        for (label, m) in models {
+            eprintln!("  {label}: {} windows", s.picks.len());
+            let sc = self.run(m, s, &descs)?;
+            for (class, sum) in Self::by_class(&sc) {
+                t.entry(class).or_default().insert(label.clone(), sum);
+            }
+            all.insert(label.clone(), sc);
+        }
+        Ok((t, all))
+    }
+
+    /// RQ3 on the training vehicle: every window of the 4 classes scored by ZLIK with its
+    /// own description and with one drawn (seeded) from each other class's trials.
+    fn confusion(&self, zlik: &Loaded, s: &Set) -> Result<BTreeMap<String, BTreeMap<String, f64>>> {
+        let mut rng = SplitMix64(17);
+        let of_class = |c: DamageClass| -> Vec<&str> {
+            s.trials.iter().filter(|t| t.class == c).map(|t| t.description.as_str()).collect()
+        };
+        let mut m: BTreeMap<String, BTreeMap<String, f64>> = BTreeMap::new();
+        for desc_class in RQ3_CLASSES {
+            let pool = of_class(desc_class);
+            if pool.is_empty() {
+                return Err(Error::Invalid(format!("RQ3: no {} trials in the test set", desc_class.name())));
+            }
+            let descs: Vec<String> = s
+                .picks
+                .iter()
+                .map(|&(t, _)| {
+                    let tr = &s.trials[t as usize];
+                    if tr.class == desc_class {
+                        tr.description.clone()
+                    } else {
+                        pool[(rng.next_u64() % pool.len() as u64) as usize].to_string()
+                    }
+                })
+                .collect();
+            let sc = self.run(zlik, s, &descs)?;
+            for true_class in RQ3_CLASSES {
+                let v: Vec<&WindowScore> = sc.iter().filter(|w| w.class == true_class).collect();
+                m.entry(true_class.name().into())
+                    .or_default()
+                    .insert(desc_class.name().into(), summarize(v).mse);
+            }
+        }
+        Ok(m)
+    }
+}
+
+/// Every experiment over the models found in `runs` (run folders `<prefix><model>`).
+pub fn run_study(st: &Study, runs: &Path, prefix: &str) -> Result<Results> {
+    let found = model_runs(runs, prefix);
+    if found.is_empty() {
+        return Err(Error::Invalid(format!(
+            "{}: no trained runs named {prefix}zlik, {prefix}clean, …; train them with `zlik train`",
+            runs.display()
+        )));
+    }
+    let loaded: Vec<(String, Loaded)> =
+        found.iter().map(|(l, p)| Ok((l.clone(), load_model(p, st.device)?))).collect::<Result<_>>()?;
+    let (h, p) = (loaded[0].1.cfg.zlik.history, loaded[0].1.cfg.zlik.horizon);
+    let pick = |names: &[&str]| -> Vec<(String, &Loaded)> {
+        loaded.iter().filter(|(l, _)| names.contains(&l.as_str())).map(|(l, m)| (l.clone(), m)).collect()
+    };
+    let mut r = Results::default();
+    r.meta.insert("runs".into(), runs.display().to_string());
+    r.meta.insert("eval_stride".into(), st.stride.to_string());
+    r.meta.insert("models".into(), found.iter().map(|(l, _)| l.as_str()).collect::<Vec<_>>().join(", "));
+
+    eprintln!("RQ1/RQ2 on test_fwd_test");
+    let fwd = st.set("test_fwd_test", h, p)?;
+    let rq1_models = pick(&[
+        "zlik",
+        "clean",
+        "anycar",
+        "anycar-ft-20s",
+        "anycar-ft-5m",
+        "anycar-ft-10m",
+        "monolithic",
+        "monolithic-large",
+    ]);
+    let (t, scores) = st.table(&rq1_models, &fwd)?;
+    let keep = |t: &Table, names: &[&str]| -> Table {
+        t.iter()
+            .map(|(c, row)| {
+                (
+                    c.clone(),
+                    row.iter()
+                        .filter(|(m, _)| names.contains(&m.as_str()))
+                        .map(|(m, s)| (m.clone(), s.clone()))
+                        .collect(),
+                )
+            })
+            .collect()
+    };
+    r.rq1.insert(
+        "test_fwd_test".into(),
+        keep(&t, &["zlik", "clean", "anycar", "anycar-ft-20s", "anycar-ft-5m", "anycar-ft-10m"]),
+    );
+    r.rq2.insert("test_fwd_test".into(), keep(&t, &["zlik", "monolithic", "monolithic-large"]));
+    examples(&mut r, &fwd, &scores, &loaded, st)?;
+
+    eprintln!("RQ3 on train_4wd_test");
+    if let Some((_, zl)) = loaded.iter().find(|(l, _)| l == "zlik") {
+        let s = st.set("train_4wd_test", h, p)?;
+        let m = st.confusion(zl, &s)?;
+        for (true_class, row) in &m {
+            let own = row.get(true_class).copied().unwrap_or(f64::INFINITY);
+            let dominant = row.iter().all(|(c, v)| c == true_class || own <= *v);
+            r.rq3_diagonal_dominant.insert(true_class.clone(), dominant);
+        }
+        r.rq3.insert("train_4wd_test".into(), m);
+    }
+
+    eprintln!("RQ4 on scale_10th_rq4");
+    let s = st.set("scale_10th_rq4", h, p)?;
+    let rq4_models = pick(&["zlik", "clean", "monolithic", "monolithic-large", "anycar"]);
+    r.rq4.insert("scale_10th_rq4".into(), st.table(&rq4_models, &s)?.0);
+    Ok(r)
+}
+
+/// Per class, the window where ZLIK's error is median: true vs predicted xy paths of
+/// every model, anchored at the current pose.
+fn examples(
+    r: &mut Results,
+    s: &Set,
+    scores: &BTreeMap<String, Vec<WindowScore>>,
+    loaded: &[(String, Loaded)],
+    st: &Study,
+) -> Result<()> {
+    let Some(z) = scores.get("zlik").or_else(|| scores.values().next()) else { return Ok(()) };
+    for c in DamageClass::ALL {
+        let mut idx: Vec<usize> = (0..z.len()).filter(|&i| z[i].class == c).collect();
+        if idx.is_empty() {
+            continue;
+        }
+        idx.sort_by(|&a, &b| z[a].mse.total_cmp(&z[b].mse));
+        let i = idx[idx.len() / 2];
+        let (ti, t) = s.picks[i];
+        let one = Set { trials: s.trials.clone(), picks: vec![(ti, t)] };
+        let tr = &s.trials[ti as usize];
+        let horizon = loaded[0].1.cfg.zlik.horizon;
+        let truth: Vec<(f64, f64)> = tr.poses[t as usize..=t as usize + horizon]
+            .iter()
+            .map(|q| (q[0] - tr.poses[t as usize][0], q[1] - tr.poses[t as usize][1]))
+            .collect();
+        let mut rows = vec![];
+        for (label, m) in loaded {
+            let w = Windows {
+                trials: &one.trials,
+                picks: &one.picks,
+                descriptions: std::slice::from_ref(&tr.description),
+            };
+            let pd = predict(m, &w, Some((st.z, st.z_path)), st.device)?;
+            let ds: Vec<[f64; 6]> = pd.chunks(6).map(|c| std::array::from_fn(|k| c[k])).collect();
+            let path = crate::data::pose::rollout(&tr.poses[t as usize], &ds);
+            let xy = path
+                .iter()
+                .map(|q| (q[0] - tr.poses[t as usize][0], q[1] - tr.poses[t as usize][1]))
+                .collect();
+            rows.push((label.clone(), truth.clone(), xy));
+        }
+        r.examples.insert(c.name().to_string(), rows);
+    }
+    Ok(())
+}

@@ -3,7 +3,7 @@ mod data;
 mod doctor;
 mod embed;
 mod generate;
-mod reproduce;
+pub mod reproduce;
 mod train;
 
 use crate::device::DeviceKind;

@@ -38,7 +38,7 @@ fn class_rows(t: &Table) -> Vec<String> {
 fn mse_table(out: &mut String, t: &Table, with_paper: bool) {
     let models = models_of(t);
     let _ = writeln!(out, "| class | {} |", models.join(" | "));
-    let _ = writeln!(out, "|---|{}|", "---|".repeat(models.len()));
+    let _ = writeln!(out, "|---|{}", "---|".repeat(models.len()));
     for c in class_rows(t) {
         let cells: Vec<String> = models
             .iter()
@@ -74,7 +74,7 @@ fn channel_table(out: &mut String, t: &Table, class: &str) {
         return;
     };
     let _ = writeln!(out, "| model | {} |", CHANNELS.join(" | "));
-    let _ = writeln!(out, "|---|{}|", "---|".repeat(6));
+    let _ = writeln!(out, "|---|{}", "---|".repeat(6));
     for m in models_of(t) {
         if let Some(s) = row.get(&m) {
             let cells: Vec<String> = s.channel_mse.iter().map(|v| format!("{v:.3}")).collect();
@@ -146,7 +146,7 @@ pub fn write(r: &Results, dir: &Path) -> Result<()> {
         let _ = writeln!(md, "Rows: the description's class; columns: the true damage. A column is diagonal-dominant when the true description gives its lowest MSE.\n");
         let names: Vec<String> = RQ3_CLASSES.iter().map(|c| c.name().to_string()).collect();
         let _ = writeln!(md, "| description \\ true | {} |", names.join(" | "));
-        let _ = writeln!(md, "|---|{}|", "---|".repeat(names.len()));
+        let _ = writeln!(md, "|---|{}", "---|".repeat(names.len()));
         let mut values = vec![];
         for d in &names {
             let row: Vec<f64> =

@@ -129,8 +129,7 @@ pub fn score(pred: &[f64], w: &Windows, horizon: usize, reference: &Normalizer) 
             let (mut pos, mut yaw) = (vec![], vec![]);
             if tr.poses.len() > t0 + horizon {
                 let path = rollout(&tr.poses[t0], &deltas);
-                for k in 1..=horizon {
-                    let (a, b) = (&path[k], &tr.poses[t0 + k]);
+                for (a, b) in path[1..].iter().zip(&tr.poses[t0 + 1..=t0 + horizon]) {
                     pos.push(((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt());
                     yaw.push(wrap_angle(a[5] - b[5]).abs());
                 }

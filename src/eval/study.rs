@@ -33,6 +33,8 @@ pub fn model_runs(runs: &Path, prefix: &str) -> Vec<(String, PathBuf)> {
 }
 
 pub type Table = BTreeMap<String, BTreeMap<String, Summary>>;
+/// (model, true xy, predicted xy) of one example window.
+pub type Example = (String, Vec<(f64, f64)>, Vec<(f64, f64)>);
 
 #[derive(Serialize, Default)]
 pub struct Results {
@@ -47,7 +49,7 @@ pub struct Results {
     pub rq3_diagonal_dominant: BTreeMap<String, bool>,
     /// Example trajectories: class → model → (true xy, predicted xy) over the horizon.
     #[serde(skip)]
-    pub examples: BTreeMap<String, Vec<(String, Vec<(f64, f64)>, Vec<(f64, f64)>)>>,
+    pub examples: BTreeMap<String, Vec<Example>>,
 }
 
 pub const RQ3_CLASSES: [DamageClass; 4] =

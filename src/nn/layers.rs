@@ -136,9 +136,22 @@ impl MultiHeadAttention {
         training: bool,
         seed: u32,
     ) -> Result<Tensor> {
+        self.forward_projected(&self.q.forward(xq)?, xkv, causal, training, seed)
+    }
+
+    /// As `forward`, with the queries already projected by `self.q` (a query set shared
+    /// by every sample, such as TSA's router, is projected once instead of per sample).
+    pub fn forward_projected(
+        &self,
+        q: &Tensor,
+        xkv: &Tensor,
+        causal: bool,
+        training: bool,
+        seed: u32,
+    ) -> Result<Tensor> {
         let p = if training { self.dropout } else { 0.0 };
         let a = Tensor::attention(
-            &self.q.forward(xq)?,
+            q,
             &self.k.forward(xkv)?,
             &self.v.forward(xkv)?,
             self.heads,

@@ -17,7 +17,10 @@ cargo run --locked --quiet -- doctor
 log=$(mktemp)
 status=0
 cargo test --locked --tests "$@" -- --show-output 2>&1 | tee "$log" || status=$?
+# The Python package: wheel built with maturin, installed in a venv, pytest (issue #7).
+scripts/python_test.sh 2>&1 | tee -a "$log" || status=$?
 awk '/^test result:/ { for (i = 1; i <= NF; i++) { if ($(i+1) ~ /^passed/) p += $i; if ($(i+1) ~ /^failed/) f += $i } }
-     END { printf "tests: %d passed, %d failed\n", p, f }' "$log"
+     / passed| failed/ && !/^test result:/ && /in [0-9.]+s/ { for (i = 1; i <= NF; i++) { if ($(i+1) ~ /^passed/) p += $i; if ($(i+1) ~ /^failed/) f += $i } }
+     END { printf "tests: %d passed, %d failed (Rust + pytest)\n", p, f }' "$log"
 rm -f "$log"
 exit $status

@@ -10,6 +10,7 @@ pub mod bench;
 pub mod cli;
 pub mod cpu;
 pub mod data;
+pub mod deploy;
 pub mod device;
 pub mod error;
 pub mod eval;

@@ -42,6 +42,13 @@ pub fn run(a: &EmbedArgs) -> anyhow::Result<()> {
     let v = enc.embed(&sentences, a.batch, &|n| bar.inc(n as u64))?;
     bar.finish_and_clear();
     let mut t = EmbeddingTable::new(&enc.identity, enc.dim);
+    t.source.insert(
+        "model_path".into(),
+        std::fs::canonicalize(model.as_path())
+            .unwrap_or_else(|_| model.as_path().to_path_buf())
+            .display()
+            .to_string(),
+    );
     for (i, s) in sentences.iter().enumerate() {
         t.push(s, &v[i * enc.dim..(i + 1) * enc.dim]).with_context(|| format!("sentence {i}"))?;
     }

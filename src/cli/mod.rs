@@ -3,6 +3,7 @@ mod data;
 mod doctor;
 mod embed;
 mod generate;
+mod predict;
 pub mod reproduce;
 mod train;
 
@@ -150,6 +151,22 @@ pub enum Command {
         #[arg(long, default_value_t = 2)]
         eval_stride: usize,
     },
+    /// Predict raw deltas (and world poses) from a JSON file with a checkpoint alone.
+    Predict {
+        /// A run folder or checkpoint file.
+        #[arg(long)]
+        model: std::path::PathBuf,
+        /// {"history": [B][H][8], "future_cmds": [B][P][2], "description": "..." | [...], "pose": [B][6]}
+        #[arg(long)]
+        input: std::path::PathBuf,
+        #[arg(long)]
+        out: std::path::PathBuf,
+        /// Sentence-encoder folder for descriptions outside the model's table.
+        #[arg(long, env = "ZLIK_MINILM")]
+        minilm: Option<std::path::PathBuf>,
+        #[arg(long, env = "ZLIK_DEVICE", default_value = "cpu")]
+        device: DeviceKind,
+    },
     /// Model tools.
     Model {
         #[command(subcommand)]
@@ -275,6 +292,9 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             max_steps,
             eval_stride,
         }),
+        Command::Predict { model, input, out, minilm, device } => {
+            predict::run(&model, &input, &out, minilm.as_deref(), device)
+        }
         Command::Eval { data, runs, prefix, damage, out, stride, device } => {
             let device = crate::device::Device::open(device)?;
             let a = crate::eval::EvalArgs {

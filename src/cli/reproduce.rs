@@ -94,6 +94,13 @@ pub fn run(a: &ReproduceArgs) -> anyhow::Result<()> {
         let v = enc.embed(&descriptions, 64, &|n| bar.inc(n as u64))?;
         bar.finish_and_clear();
         let mut tb = EmbeddingTable::new(&enc.identity, enc.dim);
+        tb.source.insert(
+            "model_path".into(),
+            std::fs::canonicalize(model.as_path())
+                .unwrap_or_else(|_| model.as_path().to_path_buf())
+                .display()
+                .to_string(),
+        );
         for (i, s) in descriptions.iter().enumerate() {
             tb.push(s, &v[i * enc.dim..(i + 1) * enc.dim])?;
         }

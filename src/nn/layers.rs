@@ -150,15 +150,8 @@ impl MultiHeadAttention {
         seed: u32,
     ) -> Result<Tensor> {
         let p = if training { self.dropout } else { 0.0 };
-        let a = Tensor::attention(
-            q,
-            &self.k.forward(xkv)?,
-            &self.v.forward(xkv)?,
-            self.heads,
-            causal,
-            p,
-            seed,
-        )?;
+        let a =
+            Tensor::attention(q, &self.k.forward(xkv)?, &self.v.forward(xkv)?, self.heads, causal, p, seed)?;
         self.o.forward(&a)
     }
 }

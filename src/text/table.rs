@@ -15,6 +15,10 @@ pub struct EmbeddingTable {
     pub sentences: Vec<String>,
     /// Row-major [N, dim].
     pub vectors: Vec<f32>,
+    /// Where the vectors came from, stored as metadata `source.<key>`: `model_path` (the
+    /// encoder folder of a sentence table), `pretrain` and `sentence_table` (a z_x table),
+    /// so a checkpoint can find its way back to an encoder for unseen sentences.
+    pub source: std::collections::BTreeMap<String, String>,
 }
 
 fn bad(path: &Path, what: impl std::fmt::Display) -> Error {
@@ -23,7 +27,13 @@ fn bad(path: &Path, what: impl std::fmt::Display) -> Error {
 
 impl EmbeddingTable {
     pub fn new(encoder: &str, dim: usize) -> Self {
-        Self { encoder: encoder.to_string(), dim, sentences: vec![], vectors: vec![] }
+        Self {
+            encoder: encoder.to_string(),
+            dim,
+            sentences: vec![],
+            vectors: vec![],
+            source: Default::default(),
+        }
     }
 
     pub fn len(&self) -> usize {
@@ -95,11 +105,12 @@ impl EmbeddingTable {
         let bytes: &[u8] = bytemuck::cast_slice(&self.vectors);
         let view = TensorView::new(Dtype::F32, vec![self.len(), self.dim], bytes)
             .map_err(|e| bad(path, format!("cannot build tensor: {e}")))?;
-        let meta = HashMap::from([
+        let mut meta = HashMap::from([
             ("sentences".to_string(), serde_json::to_string(&self.sentences).unwrap_or_default()),
             ("encoder".to_string(), self.encoder.clone()),
             ("dim".to_string(), self.dim.to_string()),
         ]);
+        meta.extend(self.source.iter().map(|(k, v)| (format!("source.{k}"), v.clone())));
         let data = safetensors::serialize([(TENSOR, view)], Some(meta))
             .map_err(|e| bad(path, format!("cannot serialise: {e}")))?;
         crate::util::write_atomic(path, &data)
@@ -141,7 +152,11 @@ impl EmbeddingTable {
             return Err(bad(path, format!("row {} holds a non-finite value", i / dim.max(1))));
         }
         let encoder = m.get("encoder").cloned().unwrap_or_else(|| "unknown".into());
-        Ok(Self { encoder, dim, sentences, vectors })
+        let source = m
+            .iter()
+            .filter_map(|(k, v)| k.strip_prefix("source.").map(|k| (k.to_string(), v.clone())))
+            .collect();
+        Ok(Self { encoder, dim, sentences, vectors, source })
     }
 
     /// Precomputed vectors from elsewhere: a table (`.safetensors`) as written by

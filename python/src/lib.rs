@@ -1,0 +1,219 @@
+//! `zlik._zlik`: the Rust side of the Python package. Arrays cross as contiguous
+//! little-endian f32/f64 bytes plus shapes (the Python layer converts numpy, so the
+//! wheel stays abi3 and needs no numpy headers); compute runs with the GIL released.
+use pyo3::create_exception;
+use pyo3::exceptions::{PyException, PyFileNotFoundError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::PyBytes;
+use std::path::PathBuf;
+use zlik::data::window::{assemble, Batch, Normalizer, TrialSeries, WindowSpec};
+use zlik::deploy::{rollout_batch, Predictor};
+use zlik::{Device, DeviceKind};
+
+create_exception!(
+    _zlik,
+    ZlikError,
+    PyException,
+    "Any zlik failure that is not a shape, dtype or missing-file error."
+);
+
+/// Missing files become FileNotFoundError, everything else ZlikError, with the CLI's message.
+fn err(e: impl std::fmt::Display) -> PyErr {
+    let m = e.to_string();
+    let lower = m.to_lowercase();
+    if lower.contains("no such file") || lower.contains("cannot read") && lower.contains("os error 2") {
+        PyFileNotFoundError::new_err(m)
+    } else if m.starts_with("predict:") {
+        PyValueError::new_err(m)
+    } else {
+        ZlikError::new_err(m)
+    }
+}
+
+fn f32s(b: &[u8]) -> PyResult<Vec<f32>> {
+    if !b.len().is_multiple_of(4) {
+        return Err(PyValueError::new_err("float32 buffer length is not a multiple of 4"));
+    }
+    Ok(b.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect())
+}
+
+fn bytes_of<'py, T: Copy>(py: Python<'py>, v: &[T], to: impl Fn(T) -> Vec<u8>) -> Bound<'py, PyBytes> {
+    let raw: Vec<u8> = v.iter().flat_map(|&x| to(x)).collect();
+    PyBytes::new(py, &raw)
+}
+
+#[pyclass(module = "zlik._zlik", frozen)]
+struct Model {
+    inner: Predictor,
+}
+
+#[pymethods]
+impl Model {
+    #[staticmethod]
+    #[pyo3(signature = (path, device = "auto", minilm = None))]
+    fn load(py: Python<'_>, path: PathBuf, device: &str, minilm: Option<PathBuf>) -> PyResult<Self> {
+        if !path.exists() {
+            return Err(PyFileNotFoundError::new_err(format!(
+                "{}: no such checkpoint or run folder",
+                path.display()
+            )));
+        }
+        let kind: DeviceKind =
+            device.parse().map_err(|e: zlik::Error| PyValueError::new_err(e.to_string()))?;
+        let inner = py
+            .detach(|| Device::open(kind).and_then(|d| Predictor::load(&path, &d, minilm.as_deref())))
+            .map_err(err)?;
+        Ok(Self { inner })
+    }
+
+    #[getter]
+    fn kind(&self) -> &'static str {
+        self.inner.model.kind.name()
+    }
+    #[getter]
+    fn history(&self) -> usize {
+        self.inner.history()
+    }
+    #[getter]
+    fn horizon(&self) -> usize {
+        self.inner.horizon()
+    }
+    #[getter]
+    fn damage_dim(&self) -> usize {
+        self.inner.damage_dim()
+    }
+    #[getter]
+    fn uses_damage(&self) -> bool {
+        self.inner.uses_damage()
+    }
+    #[getter]
+    fn device(&self) -> String {
+        self.inner.device.name()
+    }
+
+    /// z_x of each text, float32 bytes `[n, damage_dim]`.
+    fn embed<'py>(&self, py: Python<'py>, texts: Vec<String>) -> PyResult<Bound<'py, PyBytes>> {
+        let v = py.detach(|| self.inner.embed(&texts)).map_err(err)?;
+        Ok(bytes_of(py, &v, |x: f32| x.to_le_bytes().to_vec()))
+    }
+
+    /// Raw deltas `[b, P, 6]` as float32 bytes.
+    #[pyo3(signature = (b, history, future_cmds, z = None))]
+    fn predict<'py>(
+        &self,
+        py: Python<'py>,
+        b: usize,
+        history: &[u8],
+        future_cmds: &[u8],
+        z: Option<&[u8]>,
+    ) -> PyResult<Bound<'py, PyBytes>> {
+        let (h, f) = (f32s(history)?, f32s(future_cmds)?);
+        let z = z.map(f32s).transpose()?;
+        let y = py.detach(|| self.inner.predict(b, &h, &f, z.as_deref())).map_err(err)?;
+        Ok(bytes_of(py, &y, |x: f32| x.to_le_bytes().to_vec()))
+    }
+}
+
+/// World poses `[B, P, 6]` (float64 bytes) from poses `[B, 6]` (f64) and deltas `[B, P, 6]` (f32).
+#[pyfunction]
+fn rollout<'py>(
+    py: Python<'py>,
+    pose: &[u8],
+    deltas: &[u8],
+    horizon: usize,
+) -> PyResult<Bound<'py, PyBytes>> {
+    let pose: Vec<f64> =
+        pose.chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().unwrap_or([0; 8]))).collect();
+    let d = f32s(deltas)?;
+    if d.len() != pose.len() / 6 * horizon * 6 {
+        return Err(PyValueError::new_err("rollout: deltas must be [B, P, 6] for poses [B, 6]"));
+    }
+    let out = py.detach(|| rollout_batch(&pose, &d, horizon));
+    Ok(bytes_of(py, &out, |x: f64| x.to_le_bytes().to_vec()))
+}
+
+#[pyclass(module = "zlik._zlik", frozen)]
+struct Dataset {
+    trials: Vec<TrialSeries>,
+}
+
+#[pymethods]
+impl Dataset {
+    #[new]
+    fn new(py: Python<'_>, path: PathBuf) -> PyResult<Self> {
+        if !path.exists() {
+            return Err(PyFileNotFoundError::new_err(format!("{}: no such dataset folder", path.display())));
+        }
+        let trials = py
+            .detach(|| -> zlik::Result<Vec<TrialSeries>> {
+                let mut out = vec![];
+                for set in zlik::data::shard_sets(&path)? {
+                    let (t, problems) = zlik::data::shard::read_dir(&set, zlik::sim::trial::RATE_HZ)?;
+                    zlik::data::report_problems(&problems);
+                    out.extend(t.iter().map(TrialSeries::from_trial));
+                }
+                Ok(out)
+            })
+            .map_err(err)?;
+        Ok(Self { trials })
+    }
+
+    fn __len__(&self) -> usize {
+        self.trials.len()
+    }
+
+    /// Every window of the split as raw arrays: (n, history f32 [n,H,8], future f32
+    /// [n,P,2], targets f32 [n,P,6], classes, descriptions, trial ids).
+    #[allow(clippy::type_complexity)]
+    #[pyo3(signature = (history, horizon, split, stride, seed))]
+    fn windows<'py>(
+        &self,
+        py: Python<'py>,
+        history: usize,
+        horizon: usize,
+        split: &str,
+        stride: usize,
+        seed: u64,
+    ) -> PyResult<(
+        usize,
+        Bound<'py, PyBytes>,
+        Bound<'py, PyBytes>,
+        Bound<'py, PyBytes>,
+        Vec<String>,
+        Vec<String>,
+        Vec<String>,
+    )> {
+        let ids: Vec<String> = self.trials.iter().map(|t| t.trial_id.clone()).collect();
+        let (tr, va, te) = zlik::data::window::split_trials(&ids, (0.1, 0.1), seed);
+        let pick: Vec<usize> = match split {
+            "all" => (0..self.trials.len()).collect(),
+            "train" => tr,
+            "val" => va,
+            "test" => te,
+            other => {
+                return Err(PyValueError::new_err(format!("split {other:?}: use all, train, val or test")))
+            }
+        };
+        let trials: Vec<TrialSeries> = pick.iter().map(|&i| self.trials[i].clone()).collect();
+        let spec = WindowSpec { history, horizon, stride };
+        let picks = zlik::data::batch::all_windows(&trials, &spec);
+        // Raw values: the identity normaliser.
+        let raw = Normalizer { mean: [0.0; 8], std: [1.0; 8] };
+        let mut b = Batch::default();
+        py.detach(|| assemble(&trials, &picks, &spec, &raw, &mut b));
+        let class = b.trial.iter().map(|&t| trials[t as usize].class.name().to_string()).collect();
+        let desc = b.trial.iter().map(|&t| trials[t as usize].description.clone()).collect();
+        let tid = b.trial.iter().map(|&t| trials[t as usize].trial_id.clone()).collect();
+        let f = |v: &[f32]| bytes_of(py, v, |x: f32| x.to_le_bytes().to_vec());
+        Ok((b.size, f(&b.history), f(&b.future_cmds), f(&b.targets), class, desc, tid))
+    }
+}
+
+#[pymodule]
+fn _zlik(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<Model>()?;
+    m.add_class::<Dataset>()?;
+    m.add_function(wrap_pyfunction!(rollout, m)?)?;
+    m.add("ZlikError", m.py().get_type::<ZlikError>())?;
+    Ok(())
+}

@@ -1,0 +1,118 @@
+"""The Python package against the CLI on the same inputs, shape/dtype errors, batch vs
+loop equivalence. Needs ZLIK_TEST_RUN (a trained run folder), ZLIK_TEST_DATA (a set of
+shards) and ZLIK_BIN (the zlik binary); scripts/python_test.sh provides them."""
+import json
+import os
+import subprocess
+import threading
+
+import numpy as np
+import pytest
+
+import zlik
+
+RUN = os.environ["ZLIK_TEST_RUN"]
+DATA = os.environ["ZLIK_TEST_DATA"]
+BIN = os.environ["ZLIK_BIN"]
+
+
+@pytest.fixture(scope="module")
+def model():
+    return zlik.Model.load(RUN, device="cpu")
+
+
+@pytest.fixture(scope="module")
+def batch():
+    return next(zlik.Dataset(DATA).windows(H=40, P=10, split="all", batch_size=6, stride=37))
+
+
+def test_dataset_windows_are_raw_and_labelled(batch):
+    assert batch["history"].shape == (6, 40, 8) and batch["history"].dtype == np.float32
+    assert batch["future_cmds"].shape == (6, 10, 2) and batch["targets"].shape == (6, 10, 6)
+    assert len(batch["classes"]) == 6 and all(isinstance(c, str) for c in batch["classes"])
+    # Future commands are the last two channels of the rows after the history (SPEC §2.1).
+    assert np.all(np.abs(batch["future_cmds"][:, :, 0]) < 20)
+
+
+def test_predict_matches_the_cli(model, batch, tmp_path):
+    desc = list(batch["descriptions"])
+    ours = model.predict(batch["history"], batch["future_cmds"], desc)
+    inp = {"history": batch["history"].tolist(), "future_cmds": batch["future_cmds"].tolist(), "description": desc,
+           "pose": [[1.0, 2.0, 0.0, 0.0, 0.0, 0.5]] * 6}
+    (tmp_path / "in.json").write_text(json.dumps(inp))
+    subprocess.run([BIN, "predict", "--model", RUN, "--input", str(tmp_path / "in.json"), "--out", str(tmp_path / "out.json")],
+                   check=True, capture_output=True)
+    cli = json.loads((tmp_path / "out.json").read_text())
+    np.testing.assert_allclose(ours, np.array(cli["deltas"], np.float32), rtol=1e-5, atol=1e-6)
+    poses = model.rollout(np.array([1.0, 2.0, 0.0, 0.0, 0.0, 0.5]), batch["history"], batch["future_cmds"], desc)
+    np.testing.assert_allclose(poses, np.array(cli["poses"]), rtol=1e-6, atol=1e-6)
+
+
+def test_batch_equals_loop(model, batch):
+    desc = list(batch["descriptions"])
+    whole = model.predict(batch["history"], batch["future_cmds"], desc)
+    for i in range(6):
+        one = model.predict(batch["history"][i], batch["future_cmds"][i], desc[i])
+        np.testing.assert_allclose(one[0], whole[i], rtol=1e-5, atol=1e-6)
+
+
+def test_embedding_input_equals_text_input(model, batch):
+    d = batch["descriptions"][0]
+    z = model.embed(d)
+    assert z.shape == (model.damage_dim,)
+    a = model.predict(batch["history"][0], batch["future_cmds"][0], d)
+    b = model.predict(batch["history"][0], batch["future_cmds"][0], z)
+    np.testing.assert_allclose(a, b, rtol=1e-6, atol=1e-7)
+
+
+def test_an_unseen_sentence_is_embedded_on_the_spot(model, batch):
+    z = model.embed("A meteorite bent the left front strut and the right rear tyre is slightly flat.")
+    assert z.shape == (model.damage_dim,) and np.all(np.isfinite(z))
+
+
+def test_shape_and_dtype_errors(model, batch):
+    h, u, d = batch["history"], batch["future_cmds"], batch["descriptions"][0]
+    with pytest.raises(ValueError, match=r"history: expected shape \[40, 8\]"):
+        model.predict(h[:, :30], u, d)
+    with pytest.raises(ValueError, match="future_cmds"):
+        model.predict(h, u[:, :, :1], d)
+    with pytest.raises(ValueError, match="real-valued"):
+        model.predict(h.astype(str), u, d)
+    with pytest.raises(ValueError, match="batch 6 but future_cmds 1"):
+        model.predict(h, u[:1], d)
+    with pytest.raises(ValueError, match="6 strings"):
+        model.predict(h, u, ["one", "two"])
+    with pytest.raises(ValueError, match="needs a damage description"):
+        model.predict(h, u)
+    with pytest.raises(ValueError, match="non-finite"):
+        bad = h.copy()
+        bad[0, 0, 0] = np.nan
+        model.predict(bad, u, d)
+    with pytest.raises(FileNotFoundError):
+        zlik.Model.load("/nonexistent/run")
+    with pytest.raises(ValueError, match="split"):
+        next(zlik.Dataset(DATA).windows(split="nope"))
+
+
+def test_errors_for_bad_files_are_zlik_errors(tmp_path):
+    (tmp_path / "best.safetensors").write_bytes(b"\x10\x00\x00\x00\x00\x00\x00\x00{broken")
+    with pytest.raises(zlik.ZlikError, match="corrupt"):
+        zlik.Model.load(tmp_path)
+
+
+def test_compute_releases_the_gil(model, batch):
+    # Another Python thread keeps running while predictions are computed.
+    ticks, stop = [], threading.Event()
+
+    def tick():
+        while not stop.is_set():
+            ticks.append(1)
+
+    t = threading.Thread(target=tick)
+    t.start()
+    h = np.repeat(batch["history"], 64, axis=0)
+    u = np.repeat(batch["future_cmds"], 64, axis=0)
+    model.predict(h, u, batch["descriptions"][0])
+    stop.set()
+    t.join()
+    assert len(ticks) > 100

@@ -1,0 +1,139 @@
+"""ZLIK damage-conditioned kinodynamics from Python.
+
+    import numpy as np, zlik
+    model = zlik.Model.load("runs/quick/zlik")                  # a run folder or checkpoint
+    hist = np.zeros((40, 8), np.float32)                         # raw deltas + commands
+    cmds = np.tile([[2.0, 0.1]], (10, 1)).astype(np.float32)     # next P commands
+    d = model.predict(hist, cmds, "the rear left half-shaft is snapped")   # [1, 10, 6]
+    poses = model.rollout(np.zeros(6), hist, cmds, "the rear left half-shaft is snapped")
+
+Arrays are raw (un-normalised); the model applies the statistics stored with it. Shape
+and dtype problems raise ValueError, missing files FileNotFoundError, the rest
+zlik.ZlikError, with the same messages as the CLI. Compute releases the GIL.
+"""
+from __future__ import annotations
+
+from typing import Iterator, List, Optional, Sequence, Union
+
+import numpy as np
+
+from . import _zlik
+from ._zlik import ZlikError
+
+__all__ = ["Model", "Dataset", "ZlikError"]
+
+Description = Union[str, Sequence[str], np.ndarray, None]
+
+
+def _floats(x, name: str, inner: int, length: int) -> np.ndarray:
+    """`[length, inner]` or `[B, length, inner]` real array → contiguous float32 `[B, length, inner]`."""
+    a = np.asarray(x)
+    if a.dtype.kind not in "fiu":
+        raise ValueError(f"{name}: expected a real-valued array, got dtype {a.dtype}")
+    if a.ndim == 2:
+        a = a[None]
+    if a.ndim != 3 or a.shape[1:] != (length, inner):
+        raise ValueError(f"{name}: expected shape [{length}, {inner}] or [B, {length}, {inner}], got {list(np.shape(x))}")
+    return np.ascontiguousarray(a, dtype="<f4")
+
+
+class Model:
+    """A trained kinodynamics model (ZLIK or a baseline), loaded from its checkpoint."""
+
+    def __init__(self, inner: "_zlik.Model"):
+        self._m = inner
+
+    @staticmethod
+    def load(path, device: str = "auto", minilm: Optional[str] = None) -> "Model":
+        """Load a run folder (its best.safetensors) or a checkpoint file.
+
+        device: "auto", "cpu", "gpu" or "lavapipe". minilm: the sentence-encoder folder
+        for descriptions the model's z_x table lacks (default: the one recorded at
+        training time, or $ZLIK_MINILM).
+        """
+        return Model(_zlik.Model.load(str(path), device, None if minilm is None else str(minilm)))
+
+    kind = property(lambda self: self._m.kind, doc="zlik, clean, monolithic, monolithic-large or anycar")
+    history = property(lambda self: self._m.history, doc="H, history steps")
+    horizon = property(lambda self: self._m.horizon, doc="P, predicted steps")
+    damage_dim = property(lambda self: self._m.damage_dim, doc="width of z_x")
+    uses_damage = property(lambda self: self._m.uses_damage, doc="whether the model reads a description")
+
+    def embed(self, text: Union[str, Sequence[str]]) -> np.ndarray:
+        """z_x of one text `[damage_dim]` or of a list `[n, damage_dim]` (float32)."""
+        one = isinstance(text, str)
+        texts = [text] if one else list(text)
+        if not all(isinstance(t, str) for t in texts):
+            raise ValueError("embed: expected a string or a list of strings")
+        z = np.frombuffer(self._m.embed(texts), dtype="<f4").reshape(len(texts), self.damage_dim)
+        return z[0] if one else z
+
+    def _z(self, description: Description, b: int) -> Optional[bytes]:
+        if not self.uses_damage:
+            return None
+        if description is None:
+            raise ValueError(f"{self.kind} needs a damage description (a string, B strings or a [B, {self.damage_dim}] embedding)")
+        if isinstance(description, str):
+            z = np.repeat(self.embed(description)[None], b, axis=0)
+        elif isinstance(description, np.ndarray) and description.dtype.kind == "f":
+            z = description.reshape(1, -1) if description.ndim == 1 else description
+            if z.shape[0] == 1 and b > 1:
+                z = np.repeat(z, b, axis=0)
+            if z.shape != (b, self.damage_dim):
+                raise ValueError(f"description embedding: expected [{self.damage_dim}] or [{b}, {self.damage_dim}], got {list(description.shape)}")
+        else:
+            texts = list(description)
+            if len(texts) != b or not all(isinstance(t, str) for t in texts):
+                raise ValueError(f"description: expected one string or {b} strings, got {len(texts)} items")
+            z = self.embed(texts)
+        return np.ascontiguousarray(z, dtype="<f4").tobytes()
+
+    def predict(self, history, future_cmds, description: Description = None) -> np.ndarray:
+        """Raw history `[H, 8]`/`[B, H, 8]` and future commands `[P, 2]`/`[B, P, 2]` →
+        predicted raw pose deltas `[B, P, 6]` (float32)."""
+        h = _floats(history, "history", 8, self.history)
+        u = _floats(future_cmds, "future_cmds", 2, self.horizon)
+        if h.shape[0] != u.shape[0]:
+            raise ValueError(f"history has batch {h.shape[0]} but future_cmds {u.shape[0]}")
+        b = h.shape[0]
+        y = self._m.predict(b, h.tobytes(), u.tobytes(), self._z(description, b))
+        return np.frombuffer(y, dtype="<f4").reshape(b, self.horizon, 6).copy()
+
+    def rollout(self, pose, history, future_cmds, description: Description = None) -> np.ndarray:
+        """World poses `[B, P, 6]` (float64, [x, y, z, roll, pitch, yaw]) reached from the
+        current pose `[6]`/`[B, 6]` by the predicted deltas (SPEC §2.1 conventions)."""
+        d = self.predict(history, future_cmds, description)
+        p = np.asarray(pose, dtype="<f8")
+        p = p[None] if p.ndim == 1 else p
+        if p.shape == (1, 6):
+            p = np.repeat(p, d.shape[0], axis=0)
+        if p.shape != (d.shape[0], 6):
+            raise ValueError(f"pose: expected [6] or [{d.shape[0]}, 6], got {list(np.shape(pose))}")
+        out = _zlik.rollout(np.ascontiguousarray(p).tobytes(), d.tobytes(), self.horizon)
+        return np.frombuffer(out, dtype="<f8").reshape(d.shape[0], self.horizon, 6).copy()
+
+
+class Dataset:
+    """MCAP shards of one set (or a dataset folder of sets)."""
+
+    def __init__(self, path):
+        self._d = _zlik.Dataset(str(path))
+
+    def __len__(self) -> int:
+        return len(self._d)
+
+    def windows(self, H: int = 40, P: int = 10, split: str = "all", batch_size: int = 1024,
+                stride: int = 1, seed: int = 0) -> Iterator[dict]:
+        """Batches of raw windows: dicts with history [B, H, 8], future_cmds [B, P, 2],
+        targets [B, P, 6] (float32), classes, descriptions and trial_ids (lists of str).
+        split: all, or train / val / test (a seeded 80/10/10 split by trial)."""
+        if H <= 0 or P <= 0 or batch_size <= 0 or stride <= 0:
+            raise ValueError("H, P, batch_size and stride must be positive")
+        n, h, u, y, cls, desc, tid = self._d.windows(H, P, split, stride, seed)
+        h = np.frombuffer(h, dtype="<f4").reshape(n, H, 8)
+        u = np.frombuffer(u, dtype="<f4").reshape(n, P, 2)
+        y = np.frombuffer(y, dtype="<f4").reshape(n, P, 6)
+        for s in range(0, n, batch_size):
+            e = min(n, s + batch_size)
+            yield {"history": h[s:e].copy(), "future_cmds": u[s:e].copy(), "targets": y[s:e].copy(),
+                   "classes": cls[s:e], "descriptions": desc[s:e], "trial_ids": tid[s:e]}

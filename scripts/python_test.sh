@@ -1,0 +1,24 @@
+#!/usr/bin/env bash
+# Builds the abi3 wheel with maturin, installs it in a venv (.venv-py), trains a tiny
+# model, and runs the pytest suite (python/tests) against it and the CLI.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+venv=.venv-py
+if [ ! -x "$venv/bin/python" ]; then python3 -m venv "$venv"; fi
+"$venv/bin/pip" install -q --disable-pip-version-check "maturin>=1.16,<2" numpy pytest
+# ZLIK_PROFILE=release for a release wheel; the test command uses the debug profile,
+# whose dependencies `cargo test` has already built.
+profile="${ZLIK_PROFILE:-debug}"
+flag=(); [ "$profile" = release ] && flag=(--release)
+rm -rf target/wheels
+"$venv/bin/maturin" build "${flag[@]}" --locked -m python/Cargo.toml -o target/wheels 2>&1 | tail -2
+"$venv/bin/pip" install -q --force-reinstall --no-deps target/wheels/zlik-*.whl
+cargo build --locked "${flag[@]}" --bin zlik
+work="${TMPDIR:-/tmp}/zlik-pytest"
+rm -rf "$work"
+minilm="${ZLIK_MINILM:-$(scripts/fetch_minilm.sh | tail -1)}"
+z=./target/$profile/zlik
+$z reproduce --preset tiny --datasets "$work/datasets" --runs "$work/runs" --minilm "$minilm" --max-steps 3 --eval-stride 20 >/dev/null 2>&1 \
+  || $z reproduce --preset tiny --datasets "$work/datasets" --runs "$work/runs" --minilm "$minilm" --max-steps 3 --eval-stride 20
+export ZLIK_TEST_RUN="$work/runs/tiny/zlik" ZLIK_TEST_DATA="$work/datasets/tiny/test_fwd_test" ZLIK_BIN="$z" ZLIK_MINILM="$minilm"
+"$venv/bin/python" -m pytest -q python/tests "$@"

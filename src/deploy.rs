@@ -1,0 +1,166 @@
+//! A trained model ready for a planner: load a checkpoint alone, turn a damage
+//! description into z_x (table lookup, else the sentence encoder + frozen text head found
+//! through the tables' provenance), predict raw (un-normalised) deltas from raw inputs,
+//! and roll them out into world poses. The CLI (`zlik predict`) and the Python package
+//! both sit on this.
+use crate::autograd::{no_grad, Tensor};
+use crate::data::pose::rollout;
+use crate::device::Device;
+use crate::error::{Error, Result};
+use crate::models::vicreg::TextHead;
+use crate::models::Ctx;
+use crate::text::{EmbeddingTable, SentenceEncoder};
+use crate::train::run::{load_model, load_text_head, Loaded};
+use std::path::{Path, PathBuf};
+use std::sync::OnceLock;
+
+pub struct Predictor {
+    pub model: Loaded,
+    pub device: Device,
+    z_table: Option<EmbeddingTable>,
+    /// The encoder and text head for sentences the table lacks, loaded on first use.
+    encoder: OnceLock<std::result::Result<(SentenceEncoder, TextHead), String>>,
+    minilm: Option<PathBuf>,
+    pretrain: Option<PathBuf>,
+}
+
+impl Predictor {
+    /// `path`: a run folder or checkpoint. `minilm` overrides the encoder folder recorded
+    /// in the sentence table (needed when the model moved to another machine).
+    pub fn load(path: &Path, device: &Device, minilm: Option<&Path>) -> Result<Self> {
+        let model = load_model(path, device)?;
+        let z_table = match model.meta.get("damage_table") {
+            Some(p) if model.kind.uses_damage() => Some(EmbeddingTable::load(Path::new(p))?),
+            _ => None,
+        };
+        let pretrain = z_table.as_ref().and_then(|z| z.source.get("pretrain")).map(PathBuf::from);
+        let recorded = z_table
+            .as_ref()
+            .and_then(|z| z.source.get("sentence_table"))
+            .and_then(|t| EmbeddingTable::load(Path::new(t)).ok())
+            .and_then(|t| t.source.get("model_path").cloned())
+            .map(PathBuf::from);
+        let minilm = minilm
+            .map(Path::to_path_buf)
+            .or_else(|| std::env::var_os("ZLIK_MINILM").map(PathBuf::from))
+            .or(recorded);
+        Ok(Self { model, device: device.clone(), z_table, encoder: OnceLock::new(), minilm, pretrain })
+    }
+
+    pub fn uses_damage(&self) -> bool {
+        self.model.kind.uses_damage()
+    }
+    pub fn history(&self) -> usize {
+        self.model.cfg.zlik.history
+    }
+    pub fn horizon(&self) -> usize {
+        self.model.cfg.zlik.horizon
+    }
+    pub fn damage_dim(&self) -> usize {
+        self.model.cfg.zlik.damage_dim
+    }
+
+    fn encoder(&self) -> Result<&(SentenceEncoder, TextHead)> {
+        self.encoder
+            .get_or_init(|| {
+                let (Some(m), Some(p)) = (&self.minilm, &self.pretrain) else {
+                    return Err(
+                        "this sentence is not in the model's z_x table and no sentence encoder is known; \
+                                pass minilm=DIR (or set ZLIK_MINILM) to embed new sentences"
+                            .to_string(),
+                    );
+                };
+                let enc = SentenceEncoder::load(m, &self.device).map_err(|e| e.to_string())?;
+                let (head, _) = load_text_head(p, &self.device).map_err(|e| e.to_string())?;
+                Ok((enc, head))
+            })
+            .as_ref()
+            .map_err(|e| Error::Invalid(e.clone()))
+    }
+
+    /// z_x `[n, damage_dim]` of each text: the table's row if present, else encoded now.
+    pub fn embed(&self, texts: &[String]) -> Result<Vec<f32>> {
+        let dim = self.damage_dim();
+        let index = self.z_table.as_ref().map(|t| t.index()).unwrap_or_default();
+        let missing: Vec<String> =
+            texts.iter().filter(|t| !index.contains_key(t.as_str())).cloned().collect();
+        let fresh = if missing.is_empty() {
+            vec![]
+        } else {
+            let (enc, head) = self.encoder()?;
+            let e = enc.embed(&missing, 64, &|_| {})?;
+            no_grad(|| {
+                head.forward(&Tensor::from_vec(e, &[missing.len(), enc.dim], &self.device)?, false)?.to_vec()
+            })?
+        };
+        let mut out = Vec::with_capacity(texts.len() * dim);
+        let mut k = 0;
+        for t in texts {
+            match (index.get(t.as_str()), &self.z_table) {
+                (Some(&i), Some(tab)) => out.extend_from_slice(tab.row(i)),
+                _ => {
+                    out.extend_from_slice(&fresh[k * dim..(k + 1) * dim]);
+                    k += 1;
+                }
+            }
+        }
+        Ok(out)
+    }
+
+    /// Raw history `[B, H, 8]` and future commands `[B, P, 2]` (+ z `[B, damage_dim]`)
+    /// → raw predicted deltas `[B, P, 6]`; the model applies its own statistics.
+    pub fn predict(&self, b: usize, history: &[f32], future: &[f32], z: Option<&[f32]>) -> Result<Vec<f32>> {
+        let (h, p, zd) = (self.history(), self.horizon(), self.damage_dim());
+        if history.len() != b * h * 8 || future.len() != b * p * 2 {
+            return Err(Error::Invalid(format!(
+                "predict: history must be [B, {h}, 8] and future_cmds [B, {p}, 2] for B = {b}; got {} and {} values",
+                history.len(),
+                future.len()
+            )));
+        }
+        if let Some(i) = history.iter().chain(future).position(|x| !x.is_finite()) {
+            return Err(Error::Invalid(format!("predict: non-finite input value at flat index {i}")));
+        }
+        let n = &self.model.norm;
+        let hn: Vec<f32> = history.iter().enumerate().map(|(i, &x)| n.apply(i % 8, x)).collect();
+        let fut: Vec<f32> = future.iter().enumerate().map(|(i, &x)| n.apply(6 + i % 2, x)).collect();
+        let d = &self.device;
+        let zt = match (self.uses_damage(), z) {
+            (true, Some(z)) if z.len() == b * zd => Some(Tensor::from_vec(z.to_vec(), &[b, zd], d)?),
+            (true, Some(z)) => {
+                return Err(Error::Invalid(format!(
+                    "predict: the damage embedding must be [B, {zd}], got {} values",
+                    z.len()
+                )))
+            }
+            (true, None) => {
+                return Err(Error::Invalid(format!(
+                    "predict: {} needs a damage description",
+                    self.model.kind
+                )))
+            }
+            (false, _) => None,
+        };
+        let y = no_grad(|| -> Result<Vec<f32>> {
+            let ht = Tensor::from_vec(hn, &[b, h, 8], d)?;
+            let ft = Tensor::from_vec(fut, &[b, p, 2], d)?;
+            self.model.model.forward(&ht, &ft, zt.as_ref(), &Ctx::eval())?.to_vec()
+        })?;
+        Ok(y.iter().enumerate().map(|(i, &v)| (v as f64 * n.std[i % 6] + n.mean[i % 6]) as f32).collect())
+    }
+}
+
+/// World poses `[B, P, 6]` reached from `pose` `[B, 6]` by `deltas` `[B, P, 6]` (SPEC §2.1).
+pub fn rollout_batch(pose: &[f64], deltas: &[f32], p: usize) -> Vec<f64> {
+    let b = pose.len() / 6;
+    let mut out = Vec::with_capacity(b * p * 6);
+    for i in 0..b {
+        let start: [f64; 6] = std::array::from_fn(|c| pose[i * 6 + c]);
+        let ds: Vec<[f64; 6]> =
+            (0..p).map(|k| std::array::from_fn(|c| deltas[(i * p + k) * 6 + c] as f64)).collect();
+        for q in &rollout(&start, &ds)[1..] {
+            out.extend_from_slice(q);
+        }
+    }
+    out
+}

@@ -1,7 +1,7 @@
 //! `zlik embed`: sentences or dataset descriptions → an embedding table (SPEC §2.4).
 use crate::device::{Device, DeviceKind};
-use crate::text::{dataset_descriptions, read_sentences, EmbeddingTable, SentenceEncoder};
-use anyhow::{bail, Context};
+use crate::text::{dataset_descriptions, embed_table, read_sentences, EmbeddingTable, SentenceEncoder};
+use anyhow::bail;
 use std::path::{Path, PathBuf};
 
 pub struct EmbedArgs {
@@ -39,19 +39,8 @@ pub fn run(a: &EmbedArgs) -> anyhow::Result<()> {
     let enc = SentenceEncoder::load(model, &dev)?;
     let t0 = std::time::Instant::now();
     let bar = crate::cli::progress(sentences.len() as u64, "embedding");
-    let v = enc.embed(&sentences, a.batch, &|n| bar.inc(n as u64))?;
+    let t = embed_table(&enc, model, &sentences, a.batch, &|n| bar.inc(n as u64))?;
     bar.finish_and_clear();
-    let mut t = EmbeddingTable::new(&enc.identity, enc.dim);
-    t.source.insert(
-        "model_path".into(),
-        std::fs::canonicalize(model.as_path())
-            .unwrap_or_else(|_| model.as_path().to_path_buf())
-            .display()
-            .to_string(),
-    );
-    for (i, s) in sentences.iter().enumerate() {
-        t.push(s, &v[i * enc.dim..(i + 1) * enc.dim]).with_context(|| format!("sentence {i}"))?;
-    }
     t.save(&a.out)?;
     let dt = t0.elapsed().as_secs_f64();
     println!(

@@ -127,30 +127,7 @@ pub enum Command {
     },
     /// The whole study: generate, embed, pretrain, embed-damage, train all models,
     /// fine-tune AnyCar, eval. Re-run to resume; finished stages are skipped.
-    Reproduce {
-        /// quick (≤ 45 min on 2 CPU cores), paper (a GPU server) or tiny (smoke test).
-        #[arg(long, default_value = "quick")]
-        preset: String,
-        /// Config name or path (default: the preset's; tiny uses quick).
-        #[arg(long)]
-        config: Option<String>,
-        #[arg(long, default_value = "datasets")]
-        datasets: std::path::PathBuf,
-        #[arg(long, default_value = "runs")]
-        runs: std::path::PathBuf,
-        /// The MiniLM folder (default: $ZLIK_MINILM, else scripts/fetch_minilm.sh).
-        #[arg(long)]
-        minilm: Option<std::path::PathBuf>,
-        #[arg(long, env = "ZLIK_DEVICE", default_value = "cpu")]
-        device: DeviceKind,
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        /// Cap optimiser steps of every training stage (smoke runs).
-        #[arg(long)]
-        max_steps: Option<usize>,
-        #[arg(long, default_value_t = 2)]
-        eval_stride: usize,
-    },
+    Reproduce(reproduce::ReproduceArgs),
     /// Predict raw deltas (and world poses) from a JSON file with a checkpoint alone.
     Predict {
         /// A run folder or checkpoint file.
@@ -271,27 +248,7 @@ pub(crate) fn progress(len: u64, what: &str) -> indicatif::ProgressBar {
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
-        Command::Reproduce {
-            preset,
-            config,
-            datasets,
-            runs,
-            minilm,
-            device,
-            seed,
-            max_steps,
-            eval_stride,
-        } => reproduce::run(&reproduce::ReproduceArgs {
-            preset,
-            config,
-            datasets,
-            runs,
-            minilm,
-            device,
-            seed,
-            max_steps,
-            eval_stride,
-        }),
+        Command::Reproduce(args) => reproduce::run(&args),
         Command::Predict { model, input, out, minilm, device } => {
             predict::run(&model, &input, &out, minilm.as_deref(), device)
         }

@@ -5,7 +5,7 @@
 use crate::device::{Device, DeviceKind};
 use crate::models::config::{load, resolve};
 use crate::models::ModelKind;
-use crate::text::{dataset_descriptions, EmbeddingTable, SentenceEncoder};
+use crate::text::{dataset_descriptions, embed_table, EmbeddingTable, SentenceEncoder};
 use crate::train::checkpoint::Checkpoint;
 use crate::train::fit::{TrainState, CHECKPOINT};
 use crate::train::run::{self, Stage};
@@ -14,17 +14,30 @@ use anyhow::Context;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+#[derive(clap::Args, Clone)]
 pub struct ReproduceArgs {
+    /// quick (≤ 45 min on 2 CPU cores), paper (a GPU server) or tiny (smoke test).
+    #[arg(long, default_value = "quick")]
     pub preset: String,
-    /// Config (default: the preset's name; `tiny` uses `quick` shrunk by --max-steps).
+    /// Config name or path (default: the preset's; tiny uses quick).
+    #[arg(long)]
     pub config: Option<String>,
+    #[arg(long, default_value = "datasets")]
     pub datasets: PathBuf,
+    #[arg(long, default_value = "runs")]
     pub runs: PathBuf,
+    /// The MiniLM folder (default: $ZLIK_MINILM, else scripts/fetch_minilm.sh).
+    #[arg(long)]
     pub minilm: Option<PathBuf>,
+    #[arg(long, env = "ZLIK_DEVICE", default_value = "cpu")]
     pub device: DeviceKind,
+    #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Cap optimiser steps of every stage (smoke runs).
+    /// Cap optimiser steps of every training stage (smoke runs).
+    #[arg(long)]
     pub max_steps: Option<usize>,
+    /// Score every n-th window of each test trial.
+    #[arg(long, default_value_t = 2)]
     pub eval_stride: usize,
 }
 
@@ -91,19 +104,8 @@ pub fn run(a: &ReproduceArgs) -> anyhow::Result<()> {
         let model = minilm(a)?;
         let enc = SentenceEncoder::load(&model, &dev)?;
         let bar = super::progress(descriptions.len() as u64, "embedding");
-        let v = enc.embed(&descriptions, 64, &|n| bar.inc(n as u64))?;
+        let tb = embed_table(&enc, &model, &descriptions, 64, &|n| bar.inc(n as u64))?;
         bar.finish_and_clear();
-        let mut tb = EmbeddingTable::new(&enc.identity, enc.dim);
-        tb.source.insert(
-            "model_path".into(),
-            std::fs::canonicalize(model.as_path())
-                .unwrap_or_else(|_| model.as_path().to_path_buf())
-                .display()
-                .to_string(),
-        );
-        for (i, s) in descriptions.iter().enumerate() {
-            tb.push(s, &v[i * enc.dim..(i + 1) * enc.dim])?;
-        }
         tb.save(&table_path)?;
     }
     stage_time("embed", valid, t);

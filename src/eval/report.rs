@@ -1,6 +1,6 @@
 //! `report.md` (tables laid out like the paper's, its numbers beside ours), the figures,
 //! and `results.json` (the same numbers, machine-readable).
-use super::study::{Results, Table, RQ3_CLASSES};
+use super::study::{Results, Table, MODEL_ORDER, RQ3_CLASSES};
 use crate::data::schema::DamageClass;
 use crate::error::{Error, Result};
 use crate::report::study_plots::{grouped_bars, heatmap, trajectories};
@@ -14,18 +14,8 @@ const PAPER_OVERALL: [(&str, f64); 4] =
     [("zlik", 0.50), ("clean", 1.59), ("anycar", 2.59), ("monolithic", 0.81)];
 
 fn models_of(t: &Table) -> Vec<String> {
-    let order = [
-        "zlik",
-        "clean",
-        "monolithic",
-        "monolithic-large",
-        "anycar",
-        "anycar-ft-20s",
-        "anycar-ft-5m",
-        "anycar-ft-10m",
-    ];
     let present: std::collections::BTreeSet<&String> = t.values().flat_map(|r| r.keys()).collect();
-    order.iter().filter(|m| present.iter().any(|p| p == *m)).map(|m| m.to_string()).collect()
+    MODEL_ORDER.iter().filter(|m| present.iter().any(|p| p == *m)).map(|m| m.to_string()).collect()
 }
 
 fn class_rows(t: &Table) -> Vec<String> {

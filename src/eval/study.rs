@@ -14,22 +14,25 @@ use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-/// Model label → run folder, in report order. Missing runs are skipped with a note.
+/// Every model label of a study, in report order.
+pub const MODEL_ORDER: [&str; 8] = [
+    "zlik",
+    "clean",
+    "monolithic",
+    "monolithic-large",
+    "anycar",
+    "anycar-ft-20s",
+    "anycar-ft-5m",
+    "anycar-ft-10m",
+];
+
+/// Model label → run folder, in report order; runs not trained are left out.
 pub fn model_runs(runs: &Path, prefix: &str) -> Vec<(String, PathBuf)> {
-    [
-        "zlik",
-        "clean",
-        "monolithic",
-        "monolithic-large",
-        "anycar",
-        "anycar-ft-20s",
-        "anycar-ft-5m",
-        "anycar-ft-10m",
-    ]
-    .iter()
-    .map(|m| (m.to_string(), runs.join(format!("{prefix}{m}"))))
-    .filter(|(_, p)| p.join(crate::train::fit::BEST).exists())
-    .collect()
+    MODEL_ORDER
+        .iter()
+        .map(|m| (m.to_string(), runs.join(format!("{prefix}{m}"))))
+        .filter(|(_, p)| p.join(crate::train::fit::BEST).exists())
+        .collect()
 }
 
 pub type Table = BTreeMap<String, BTreeMap<String, Summary>>;

@@ -23,3 +23,22 @@ pub fn dataset_descriptions(dirs: &[impl AsRef<Path>]) -> Result<Vec<String>> {
     }
     Ok(out.into_iter().collect())
 }
+
+/// Embed `sentences` with `enc` into a table that records the encoder folder `model`
+/// (so a checkpoint can embed unseen sentences later).
+pub fn embed_table(
+    enc: &SentenceEncoder,
+    model: &Path,
+    sentences: &[String],
+    batch: usize,
+    progress: &dyn Fn(usize),
+) -> Result<EmbeddingTable> {
+    let v = enc.embed(sentences, batch, progress)?;
+    let mut t = EmbeddingTable::new(&enc.identity, enc.dim);
+    let abs = std::fs::canonicalize(model).unwrap_or_else(|_| model.to_path_buf());
+    t.source.insert("model_path".into(), abs.display().to_string());
+    for (i, s) in sentences.iter().enumerate() {
+        t.push(s, &v[i * enc.dim..(i + 1) * enc.dim])?;
+    }
+    Ok(t)
+}

@@ -253,10 +253,14 @@ fn examples(
         let one = Set { trials: s.trials.clone(), picks: vec![(ti, t)] };
         let tr = &s.trials[ti as usize];
         let horizon = loaded[0].1.cfg.zlik.horizon;
-        let truth: Vec<(f64, f64)> = tr.poses[t as usize..=t as usize + horizon]
-            .iter()
-            .map(|q| (q[0] - tr.poses[t as usize][0], q[1] - tr.poses[t as usize][1]))
-            .collect();
+        // In the body frame of the current pose (x ahead, y left): drift shows as y.
+        let p0 = tr.poses[t as usize];
+        let (cos, sin) = (p0[5].cos(), p0[5].sin());
+        let body = move |q: &[f64; 6]| {
+            let (dx, dy) = (q[0] - p0[0], q[1] - p0[1]);
+            (cos * dx + sin * dy, -sin * dx + cos * dy)
+        };
+        let truth: Vec<(f64, f64)> = tr.poses[t as usize..=t as usize + horizon].iter().map(body).collect();
         let mut rows = vec![];
         for (label, m) in loaded {
             let w = Windows {
@@ -267,10 +271,7 @@ fn examples(
             let pd = predict(m, &w, Some((st.z, st.z_path)), st.device)?;
             let ds: Vec<[f64; 6]> = pd.chunks(6).map(|c| std::array::from_fn(|k| c[k])).collect();
             let path = crate::data::pose::rollout(&tr.poses[t as usize], &ds);
-            let xy = path
-                .iter()
-                .map(|q| (q[0] - tr.poses[t as usize][0], q[1] - tr.poses[t as usize][1]))
-                .collect();
+            let xy = path.iter().map(body).collect();
             rows.push((label.clone(), truth.clone(), xy));
         }
         r.examples.insert(c.name().to_string(), rows);

@@ -149,7 +149,8 @@ pub fn trajectories(
     for &(x, y) in pts {
         (x0, x1, y0, y1) = (x0.min(x), x1.max(x), y0.min(y), y1.max(y));
     }
-    let span = (x1 - x0).max(y1 - y0).max(0.2) * 0.6;
+    // Separate x and y ranges: over 0.5 s the lateral drift is centimetres.
+    let (sx, sy) = (((x1 - x0) * 0.6).max(0.1), ((y1 - y0) * 0.6).max(0.05));
     let (cx, cy) = ((x0 + x1) / 2.0, (y0 + y1) / 2.0);
     let root = BitMapBackend::new(path, (760, 700)).into_drawing_area();
     root.fill(&WHITE).map_err(draw_err)?;
@@ -158,9 +159,9 @@ pub fn trajectories(
         .margin(12)
         .x_label_area_size(40)
         .y_label_area_size(60)
-        .build_cartesian_2d(cx - span..cx + span, cy - span..cy + span)
+        .build_cartesian_2d(cx - sx..cx + sx, cy - sy..cy + sy)
         .map_err(draw_err)?;
-    chart.configure_mesh().x_desc("x (m)").y_desc("y (m)").draw().map_err(draw_err)?;
+    chart.configure_mesh().x_desc("ahead (m)").y_desc("left (m)").draw().map_err(draw_err)?;
     chart
         .draw_series(LineSeries::new(truth.iter().cloned(), BLACK.stroke_width(3)))
         .map_err(draw_err)?

@@ -50,10 +50,11 @@ pub fn preset(name: &str) -> Result<Vec<SetSpec>> {
     // and the 10-minute budget needs 30 damaged trials of 20 s (quick: our choice).
     let (eval_min, pool_min) = if name == "quick" { (36, 32) } else { (6, 32) };
     let ne = |paper: usize| (paper / div).max(eval_min);
-    // Training sets: quick keeps a third of the paper's trials, not a tenth — with 90
-    // trials (15 per class) ZLIK memorised each training sentence's damage instead of
-    // learning the text → dynamics map (RQ3 on quick: 2 of 4 diagonal columns).
-    let nt = |paper: usize| if name == "quick" { paper / 3 } else { n(paper) };
+    // Training sets: quick keeps the paper's 900 trials per set (and trains on every
+    // 30th window, configs/quick.toml). With 90 trials (15 per class) ZLIK memorised
+    // each training sentence's damage instead of learning the text → dynamics map: RQ3
+    // 2 of 4 diagonal columns at 90 and 300 trials, 3 of 4 at 900 (same compute).
+    let nt = |paper: usize| if name == "quick" { paper } else { n(paper) };
     Ok(vec![
         SetSpec { name: "train_4wd_damaged", vehicle: "train_4wd", trials: nt(900), mix: Mix::AllClasses },
         SetSpec { name: "train_4wd_healthy", vehicle: "train_4wd", trials: nt(900), mix: Mix::Healthy },

@@ -36,8 +36,9 @@ pub struct SetSpec {
     pub mix: Mix,
 }
 
-/// The preset's sets. `paper`: SPEC §2.3 / issue #3 sizes; `quick`: the same structure
-/// at 1/10 (a 2-core laptop); `tiny`: a smoke-test size.
+/// The preset's sets. `paper`: SPEC §2.3 / issue #3 sizes; `quick` (a 2-core laptop):
+/// the paper's training sets, test sets of 36 trials and a 32-trial fine-tune pool (its
+/// configs train on a subsample of windows); `tiny`: a smoke-test size.
 pub fn preset(name: &str) -> Result<Vec<SetSpec>> {
     let div = match name {
         "paper" => 1,

@@ -58,6 +58,10 @@ fn tiny_reproduction_runs_every_stage_and_reports_finite_numbers() {
     let mut n = 0;
     finite_numbers(&results, "results", &mut n);
     assert!(n > 200, "only {n} numbers in results.json");
+    let spread = &results["rq3_separation"]["train_4wd_test"]["none"]["none"];
+    assert!(spread.as_f64().is_some_and(|v| v >= 0.0), "rq3_separation: {spread}");
+    assert!(results["rq3_margin"]["fall"]["std_err"].is_number(), "rq3_margin missing");
+    assert!(report.contains("closest rival"), "report lacks the RQ3 margins");
     for png in ["rq1_classes.png", "rq3_heatmap.png", "rq4_channels_tire_puncture.png"] {
         assert!(study.join(png).exists(), "{png} missing");
     }

@@ -151,8 +151,15 @@ impl Predictor {
 }
 
 /// World poses `[B, P, 6]` reached from `pose` `[B, 6]` by `deltas` `[B, P, 6]` (SPEC §2.1).
-pub fn rollout_batch(pose: &[f64], deltas: &[f32], p: usize) -> Vec<f64> {
+pub fn rollout_batch(pose: &[f64], deltas: &[f32], p: usize) -> Result<Vec<f64>> {
     let b = pose.len() / 6;
+    if pose.len() % 6 != 0 || deltas.len() != b * p * 6 {
+        return Err(Error::Invalid(format!(
+            "rollout: {} pose values and {} delta values; poses must be [B, 6] and deltas [B, {p}, 6]",
+            pose.len(),
+            deltas.len()
+        )));
+    }
     let mut out = Vec::with_capacity(b * p * 6);
     for i in 0..b {
         let start: [f64; 6] = std::array::from_fn(|c| pose[i * 6 + c]);
@@ -162,5 +169,31 @@ pub fn rollout_batch(pose: &[f64], deltas: &[f32], p: usize) -> Vec<f64> {
             out.extend_from_slice(q);
         }
     }
-    out
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::rollout_batch;
+
+    #[test]
+    fn rollout_batch_integrates_each_row_and_rejects_mismatched_shapes() {
+        // Two poses, 2 steps of 1 m forward each; the second car faces +y (yaw π/2).
+        let pose = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 5.0, 0.0, 0.0, 0.0, 0.0, std::f64::consts::FRAC_PI_2];
+        let mut d = vec![0.0f32; 2 * 2 * 6];
+        for k in 0..4 {
+            d[k * 6] = 1.0;
+        }
+        let out = rollout_batch(&pose, &d, 2).unwrap();
+        assert_eq!(out.len(), 2 * 2 * 6);
+        assert!((out[6] - 2.0).abs() < 1e-9 && out[7].abs() < 1e-9, "first car: 2 m along x");
+        let last = &out[18..24];
+        assert!(
+            (last[0] - 5.0).abs() < 1e-9 && (last[1] - 2.0).abs() < 1e-9,
+            "second car: 2 m along y: {last:?}"
+        );
+        let e = rollout_batch(&pose[..6], &d, 2).unwrap_err().to_string();
+        assert!(e.contains("[B, 2, 6]"), "{e}");
+        assert!(rollout_batch(&pose[..5], &d[..12], 2).is_err());
+    }
 }

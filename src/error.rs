@@ -15,6 +15,10 @@ pub enum Error {
     NonFinite { op: String, index: usize, value: f32 },
     #[error("{0}")]
     Invalid(String),
+    /// A file the user named (or a stage left behind) is not there; the message says
+    /// which and what makes it.
+    #[error("{0}")]
+    NotFound(String),
 }
 
 pub type Result<T> = std::result::Result<T, Error>;

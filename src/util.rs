@@ -3,6 +3,24 @@ use crate::error::{Error, Result};
 use std::io::Write;
 use std::path::Path;
 
+/// Read `path` (a `what`); a missing file is `Error::NotFound`, and both say `fix`.
+pub fn read_file(path: &Path, what: &str, fix: &str) -> Result<Vec<u8>> {
+    std::fs::read(path).map_err(|e| {
+        let m = format!("{}: cannot read {what} ({e}); {fix}", path.display());
+        if e.kind() == std::io::ErrorKind::NotFound {
+            Error::NotFound(m)
+        } else {
+            Error::Invalid(m)
+        }
+    })
+}
+
+/// `read_file` for text.
+pub fn read_text(path: &Path, what: &str, fix: &str) -> Result<String> {
+    String::from_utf8(read_file(path, what, fix)?)
+        .map_err(|e| Error::Invalid(format!("{}: {what} is not UTF-8 ({e}); {fix}", path.display())))
+}
+
 /// Write `data` to `path` so that a reader (or a resumed run) sees either the old file or
 /// the complete new one: write a sibling temp file, fsync it, rename over the target.
 pub fn write_atomic(path: &Path, data: &[u8]) -> Result<()> {

@@ -18,15 +18,13 @@ create_exception!(
 );
 
 /// Missing files become FileNotFoundError, everything else ZlikError, with the CLI's message.
-fn err(e: impl std::fmt::Display) -> PyErr {
+fn err(e: zlik::Error) -> PyErr {
     let m = e.to_string();
-    let lower = m.to_lowercase();
-    if lower.contains("no such file") || lower.contains("cannot read") && lower.contains("os error 2") {
-        PyFileNotFoundError::new_err(m)
-    } else if m.starts_with("predict:") {
-        PyValueError::new_err(m)
-    } else {
-        ZlikError::new_err(m)
+    match e {
+        zlik::Error::NotFound(_) => PyFileNotFoundError::new_err(m),
+        zlik::Error::Shape { .. } => PyValueError::new_err(m),
+        _ if m.starts_with("predict:") => PyValueError::new_err(m),
+        _ => ZlikError::new_err(m),
     }
 }
 
@@ -125,10 +123,8 @@ fn rollout<'py>(
     let pose: Vec<f64> =
         pose.chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().unwrap_or([0; 8]))).collect();
     let d = f32s(deltas)?;
-    if d.len() != pose.len() / 6 * horizon * 6 {
-        return Err(PyValueError::new_err("rollout: deltas must be [B, P, 6] for poses [B, 6]"));
-    }
-    let out = py.detach(|| rollout_batch(&pose, &d, horizon));
+    let out =
+        py.detach(|| rollout_batch(&pose, &d, horizon)).map_err(|e| PyValueError::new_err(e.to_string()))?;
     Ok(bytes_of(py, &out, |x: f64| x.to_le_bytes().to_vec()))
 }
 

@@ -95,6 +95,8 @@ def test_shape_and_dtype_errors(model, batch):
 
 
 def test_errors_for_bad_files_are_zlik_errors(tmp_path):
+    with pytest.raises(FileNotFoundError, match="best.safetensors"):
+        zlik.Model.load(tmp_path)  # a folder, but no trained run in it
     (tmp_path / "best.safetensors").write_bytes(b"\x10\x00\x00\x00\x00\x00\x00\x00{broken")
     with pytest.raises(zlik.ZlikError, match="corrupt"):
         zlik.Model.load(tmp_path)

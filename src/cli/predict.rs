@@ -64,8 +64,11 @@ pub fn run(
     };
     let mut o = serde_json::json!({"model": pred.model.kind.name(), "deltas": nest(&y)});
     if let Some(pose) = inp.pose {
+        if pose.len() != b {
+            bail!("{}: \"pose\" has {} rows for {b} histories; give one [x, y, z, roll, pitch, yaw] per history", input.display(), pose.len());
+        }
         let flat: Vec<f64> = pose.iter().flatten().copied().collect();
-        let poses = rollout_batch(&flat, &y, p);
+        let poses = rollout_batch(&flat, &y, p)?;
         o["poses"] = serde_json::json!(poses
             .chunks(p * 6)
             .map(|s| s.chunks(6).map(<[f64]>::to_vec).collect::<Vec<_>>())

@@ -1,6 +1,7 @@
 //! Evaluation (SPEC §3): scoring, the four experiments, and the report.
 pub mod report;
 pub mod score;
+pub mod separation;
 pub mod study;
 
 use crate::data::window::Normalizer;

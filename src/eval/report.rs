@@ -25,6 +25,21 @@ fn class_rows(t: &Table) -> Vec<String> {
     v
 }
 
+/// RQ3's diagnosis (`separation.rs`): can the text tell the classes apart at all?
+fn separation_table(out: &mut String, sep: &super::separation::Separation, names: &[String]) {
+    let _ = writeln!(out, "Damage representation z_x of the same trials' descriptions: distance between class centroids over the mean within-class distance (diagonal: that spread, in z units). Near 1 or below, the description cannot tell the two classes apart and their RQ3 cells tie.\n");
+    let _ = writeln!(out, "| z_x | {} |", names.join(" | "));
+    let _ = writeln!(out, "|---|{}", "---|".repeat(names.len()));
+    for a in names {
+        let cells: Vec<String> = names
+            .iter()
+            .map(|b| sep.get(a).and_then(|r| r.get(b)).map_or("–".into(), |v| format!("{v:.2}")))
+            .collect();
+        let _ = writeln!(out, "| {a} | {} |", cells.join(" | "));
+    }
+    let _ = writeln!(out);
+}
+
 fn mse_table(out: &mut String, t: &Table, with_paper: bool) {
     let models = models_of(t);
     let _ = writeln!(out, "| class | {} |", models.join(" | "));
@@ -147,6 +162,18 @@ pub fn write(r: &Results, dir: &Path) -> Result<()> {
         }
         let dom = r.rq3_diagonal_dominant.values().filter(|v| **v).count();
         let _ = writeln!(md, "\nDiagonal-dominant columns: **{dom} of {}**.\n", names.len());
+        let _ = writeln!(md, "Margin of each column's true description over its closest rival (mean over trials of rival − own MSE ± standard error over trials; positive = the true description wins):\n");
+        let _ = writeln!(md, "| true | closest rival | margin | ± s.e. | trials |\n|---|---|---|---|---|");
+        for t in &names {
+            if let Some(g) = r.rq3_margin.get(t) {
+                let _ = writeln!(
+                    md,
+                    "| {t} | {} | {:+.4} | {:.4} | {} |",
+                    g.closest, g.margin, g.std_err, g.trials
+                );
+            }
+        }
+        let _ = writeln!(md);
         figure(
             &mut md,
             "rq3_heatmap.png",
@@ -160,6 +187,9 @@ pub fn write(r: &Results, dir: &Path) -> Result<()> {
                 "description",
             ),
         );
+        if let Some(sep) = r.rq3_separation.get(set) {
+            separation_table(&mut md, sep, &names);
+        }
     }
     for (set, t) in &r.rq4 {
         let _ = writeln!(md, "## RQ4 — cross-embodiment on `{set}` (all zero-shot)\n");

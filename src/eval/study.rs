@@ -47,9 +47,13 @@ pub struct Results {
     pub rq2: BTreeMap<String, Table>,
     pub rq4: BTreeMap<String, Table>,
     /// rq3: set → true class → description class → MSE (ZLIK).
-    pub rq3: BTreeMap<String, BTreeMap<String, BTreeMap<String, f64>>>,
+    pub rq3: BTreeMap<String, Confusion>,
+    /// Per true class of RQ3: the true description's margin over its closest rival.
+    pub rq3_margin: BTreeMap<String, Margin>,
     /// Per true class of RQ3: is the true description's MSE the lowest of its column?
     pub rq3_diagonal_dominant: BTreeMap<String, bool>,
+    /// RQ3's diagnosis: set → class → class → z_x centroid separation (diagonal: spread).
+    pub rq3_separation: BTreeMap<String, super::separation::Separation>,
     /// Example trajectories: class → model → (true xy, predicted xy) over the horizon.
     #[serde(skip)]
     pub examples: BTreeMap<String, Vec<Example>>,
@@ -125,12 +129,13 @@ impl Study<'_> {
 
     /// RQ3 on the training vehicle: every window of the 4 classes scored by ZLIK with its
     /// own description and with one drawn (seeded) from each other class's trials.
-    fn confusion(&self, zlik: &Loaded, s: &Set) -> Result<BTreeMap<String, BTreeMap<String, f64>>> {
+    /// Returns true class → description class → MSE, and each column's margin.
+    fn confusion(&self, zlik: &Loaded, s: &Set) -> Result<(Confusion, BTreeMap<String, Margin>)> {
         let mut rng = SplitMix64(17);
         let of_class = |c: DamageClass| -> Vec<&str> {
             s.trials.iter().filter(|t| t.class == c).map(|t| t.description.as_str()).collect()
         };
-        let mut m: BTreeMap<String, BTreeMap<String, f64>> = BTreeMap::new();
+        let mut by_desc: Vec<Vec<WindowScore>> = Vec::new();
         for desc_class in RQ3_CLASSES {
             let pool = of_class(desc_class);
             if pool.is_empty() {
@@ -148,16 +153,55 @@ impl Study<'_> {
                     }
                 })
                 .collect();
-            let sc = self.run(zlik, s, &descs)?;
-            for true_class in RQ3_CLASSES {
-                let v: Vec<&WindowScore> = sc.iter().filter(|w| w.class == true_class).collect();
-                m.entry(true_class.name().into())
-                    .or_default()
-                    .insert(desc_class.name().into(), summarize(v).mse);
+            by_desc.push(self.run(zlik, s, &descs)?);
+        }
+        let mut m = Confusion::new();
+        let mut margins = BTreeMap::new();
+        for (ti, true_class) in RQ3_CLASSES.iter().enumerate() {
+            let windows: Vec<usize> =
+                (0..s.picks.len()).filter(|&w| by_desc[ti][w].class == *true_class).collect();
+            let row = m.entry(true_class.name().into()).or_default();
+            for (di, desc_class) in RQ3_CLASSES.iter().enumerate() {
+                row.insert(desc_class.name().into(), summarize(windows.iter().map(|&w| &by_desc[di][w])).mse);
+            }
+            let closest = (0..RQ3_CLASSES.len())
+                .filter(|&d| d != ti)
+                .map(|d| margin(&windows, &by_desc[ti], &by_desc[d], RQ3_CLASSES[d]))
+                .min_by(|a, b| a.margin.total_cmp(&b.margin));
+            if let Some(c) = closest {
+                margins.insert(true_class.name().to_string(), c);
             }
         }
-        Ok(m)
+        Ok((m, margins))
     }
+}
+
+/// true class → description class → MSE.
+pub type Confusion = BTreeMap<String, BTreeMap<String, f64>>;
+
+/// How much better a column's true description does than its closest rival: mean over
+/// trials of (rival − own) window MSE, with its standard error over trials (windows of
+/// one trial are not independent). Positive = the true description wins.
+#[derive(Clone, Debug, Serialize)]
+pub struct Margin {
+    pub closest: String,
+    pub margin: f64,
+    pub std_err: f64,
+    pub trials: usize,
+}
+
+fn margin(windows: &[usize], own: &[WindowScore], rival: &[WindowScore], rival_class: DamageClass) -> Margin {
+    let mut per_trial: BTreeMap<u32, (f64, usize)> = BTreeMap::new();
+    for &w in windows {
+        let e = per_trial.entry(own[w].trial).or_default();
+        e.0 += rival[w].mse - own[w].mse;
+        e.1 += 1;
+    }
+    let d: Vec<f64> = per_trial.values().map(|(s, n)| s / *n as f64).collect();
+    let n = d.len().max(1) as f64;
+    let mean = d.iter().sum::<f64>() / n;
+    let var = d.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0);
+    Margin { closest: rival_class.name().into(), margin: mean, std_err: (var / n).sqrt(), trials: d.len() }
 }
 
 /// Every experiment over the models found in `runs` (run folders `<prefix><model>`).
@@ -216,13 +260,16 @@ pub fn run_study(st: &Study, runs: &Path, prefix: &str) -> Result<Results> {
     eprintln!("RQ3 on train_4wd_test");
     if let Some((_, zl)) = loaded.iter().find(|(l, _)| l == "zlik") {
         let s = st.set("train_4wd_test", h, p)?;
-        let m = st.confusion(zl, &s)?;
+        let (m, margins) = st.confusion(zl, &s)?;
+        r.rq3_margin = margins;
         for (true_class, row) in &m {
             let own = row.get(true_class).copied().unwrap_or(f64::INFINITY);
             let dominant = row.iter().all(|(c, v)| c == true_class || own <= *v);
             r.rq3_diagonal_dominant.insert(true_class.clone(), dominant);
         }
         r.rq3.insert("train_4wd_test".into(), m);
+        let sep = super::separation::class_separation(st.z, st.z_path, &s.trials, &RQ3_CLASSES)?;
+        r.rq3_separation.insert("train_4wd_test".into(), sep);
     }
 
     eprintln!("RQ4 on scale_10th_rq4");

@@ -139,12 +139,7 @@ pub struct RunConfig {
 }
 
 fn read_config(path: &Path) -> Result<RunConfig> {
-    let text = std::fs::read_to_string(path).map_err(|e| {
-        Error::Invalid(format!(
-            "config {}: {e}; name one of configs/*.toml (paper, quick) or a path",
-            path.display()
-        ))
-    })?;
+    let text = crate::util::read_text(path, "config", "name one of configs/*.toml (paper, quick) or a path")?;
     let f: RunConfig =
         toml::from_str(&text).map_err(|e| Error::Invalid(format!("config {}: {e}", path.display())))?;
     f.zlik.validate()?;

@@ -37,8 +37,8 @@ pub struct SetSpec {
 }
 
 /// The preset's sets. `paper`: SPEC §2.3 / issue #3 sizes; `quick` (a 2-core laptop):
-/// the paper's training sets, test sets of 36 trials and a 32-trial fine-tune pool (its
-/// configs train on a subsample of windows); `tiny`: a smoke-test size.
+/// the paper's training and test sets and a 32-trial fine-tune pool (its configs train
+/// on a subsample of windows); `tiny`: a smoke-test size.
 pub fn preset(name: &str) -> Result<Vec<SetSpec>> {
     let div = match name {
         "paper" => 1,
@@ -47,20 +47,34 @@ pub fn preset(name: &str) -> Result<Vec<SetSpec>> {
         other => return Err(Error::Invalid(format!("unknown preset `{other}`: use quick, paper or tiny"))),
     };
     let n = |paper: usize| (paper / div).max(6);
-    // Test sets and the fine-tune pool shrink less: every class needs windows to score,
-    // and the 10-minute budget needs 30 damaged trials of 20 s (quick: our choice).
-    let (eval_min, pool_min) = if name == "quick" { (36, 32) } else { (6, 32) };
-    let ne = |paper: usize| (paper / div).max(eval_min);
-    // Training sets: quick keeps the paper's 900 trials per set (and trains on every
-    // 30th window, configs/quick.toml). With 90 trials (15 per class) ZLIK memorised
-    // each training sentence's damage instead of learning the text → dynamics map: RQ3
-    // 2 of 4 diagonal columns at 90 and 300 trials, 3 of 4 at 900 (same compute).
-    let nt = |paper: usize| if name == "quick" { paper } else { n(paper) };
+    // Quick keeps the paper's training and test sets and trains on a subsample of
+    // windows (configs/quick.toml). With 90 training trials (15 per class) ZLIK memorised
+    // each training sentence's damage instead of learning the text → dynamics map (RQ3
+    // 2 of 4 diagonal columns at 90 and 300 trials, 3 of 4 at 900, same compute); with
+    // 36 test trials (6 per class) an RQ3 column's margin was below its standard error.
+    let paper_size = |paper: usize| if name == "quick" { paper } else { n(paper) };
+    // The fine-tune pool: the 10-minute budget needs 30 damaged trials of 20 s.
+    let pool_min = 32;
     Ok(vec![
-        SetSpec { name: "train_4wd_damaged", vehicle: "train_4wd", trials: nt(900), mix: Mix::AllClasses },
-        SetSpec { name: "train_4wd_healthy", vehicle: "train_4wd", trials: nt(900), mix: Mix::Healthy },
-        SetSpec { name: "train_4wd_test", vehicle: "train_4wd", trials: ne(90), mix: Mix::AllClasses },
-        SetSpec { name: "test_fwd_test", vehicle: "test_fwd", trials: ne(90), mix: Mix::AllClasses },
+        SetSpec {
+            name: "train_4wd_damaged",
+            vehicle: "train_4wd",
+            trials: paper_size(900),
+            mix: Mix::AllClasses,
+        },
+        SetSpec {
+            name: "train_4wd_healthy",
+            vehicle: "train_4wd",
+            trials: paper_size(900),
+            mix: Mix::Healthy,
+        },
+        SetSpec {
+            name: "train_4wd_test",
+            vehicle: "train_4wd",
+            trials: paper_size(90),
+            mix: Mix::AllClasses,
+        },
+        SetSpec { name: "test_fwd_test", vehicle: "test_fwd", trials: paper_size(90), mix: Mix::AllClasses },
         // 10 min of driving per damaged class = 30 trials of 20 s each, x 5 classes.
         SetSpec {
             name: "test_fwd_finetune",
@@ -68,7 +82,12 @@ pub fn preset(name: &str) -> Result<Vec<SetSpec>> {
             trials: (150 / div).max(pool_min),
             mix: Mix::Damaged,
         },
-        SetSpec { name: "scale_10th_rq4", vehicle: "scale_10th", trials: ne(90), mix: Mix::CrossEmbodiment },
+        SetSpec {
+            name: "scale_10th_rq4",
+            vehicle: "scale_10th",
+            trials: paper_size(90),
+            mix: Mix::CrossEmbodiment,
+        },
     ])
 }
 

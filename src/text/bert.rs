@@ -92,9 +92,19 @@ fn missing(dir: &Path, file: &str, why: impl std::fmt::Display) -> Error {
     ))
 }
 
+/// A file of the model folder; a missing one is `Error::NotFound`.
+fn read_in(dir: &Path, file: &str) -> Result<Vec<u8>> {
+    crate::util::read_file(
+        &dir.join(file),
+        file,
+        "a sentence-transformers model folder needs it (get all-MiniLM-L6-v2 with \
+         `bash scripts/fetch_minilm.sh`, which prints the folder)",
+    )
+}
+
 fn read_json<T: serde::de::DeserializeOwned>(dir: &Path, file: &str) -> Result<T> {
-    let text = std::fs::read_to_string(dir.join(file)).map_err(|e| missing(dir, file, e))?;
-    serde_json::from_str(&text).map_err(|e| missing(dir, file, format!("unreadable ({e})")))
+    let text = read_in(dir, file)?;
+    serde_json::from_slice(&text).map_err(|e| missing(dir, file, format!("unreadable ({e})")))
 }
 
 impl SentenceEncoder {
@@ -124,7 +134,7 @@ impl SentenceEncoder {
             .map_err(|e| Error::Invalid(format!("tokenizer truncation: {e}")))?;
 
         let wpath = dir.join("model.safetensors");
-        let bytes = std::fs::read(&wpath).map_err(|e| missing(dir, "model.safetensors", e))?;
+        let bytes = read_in(dir, "model.safetensors")?;
         let st = SafeTensors::deserialize(&bytes)
             .map_err(|e| missing(dir, "model.safetensors", format!("not a safetensors file ({e})")))?;
         let prefix = if st.names().iter().any(|n| n.starts_with("bert.")) { "bert." } else { "" };

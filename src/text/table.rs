@@ -117,9 +117,7 @@ impl EmbeddingTable {
     }
 
     pub fn load(path: &Path) -> Result<Self> {
-        let bytes = std::fs::read(path).map_err(|e| {
-            bad(path, format!("cannot read embedding table ({e}); make one with `zlik embed`"))
-        })?;
+        let bytes = crate::util::read_file(path, "embedding table", "make one with `zlik embed`")?;
         let (_, meta) = SafeTensors::read_metadata(&bytes)
             .map_err(|e| bad(path, format!("not a safetensors file ({e})")))?;
         let st = SafeTensors::deserialize(&bytes)

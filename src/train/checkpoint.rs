@@ -91,12 +91,7 @@ impl Checkpoint {
     }
 
     pub fn load(path: &Path) -> Result<Self> {
-        let bytes = std::fs::read(path).map_err(|e| {
-            Error::Invalid(format!(
-                "{}: cannot read checkpoint ({e}); train one with `zlik train`",
-                path.display()
-            ))
-        })?;
+        let bytes = crate::util::read_file(path, "checkpoint", "train one with `zlik train`")?;
         let corrupt = |e: safetensors::SafeTensorError| {
             Error::Invalid(format!("{}: corrupt or truncated checkpoint ({e})", path.display()))
         };

@@ -89,7 +89,7 @@ pub fn run(a: &ReproduceArgs) -> anyhow::Result<()> {
     };
 
     let t = Instant::now();
-    let done = data.join("dataset.json").exists();
+    let done = super::generate::matches(&a.preset, &data, a.seed)?;
     if !done {
         super::generate::run(&a.preset, &data, a.seed)?;
     }

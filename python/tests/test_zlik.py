@@ -4,6 +4,7 @@ shards) and ZLIK_BIN (the zlik binary); scripts/python_test.sh provides them."""
 import json
 import os
 import subprocess
+import sys
 import threading
 
 import numpy as np
@@ -118,3 +119,12 @@ def test_compute_releases_the_gil(model, batch):
     stop.set()
     t.join()
     assert len(ticks) > 100
+
+
+def test_class_signature_script_reports_an_auc_per_damaged_class():
+    script = os.path.join(os.path.dirname(__file__), "..", "..", "scripts", "class_signature.py")
+    out = subprocess.run([sys.executable, script, DATA, "40"], capture_output=True, text=True, check=True).stdout
+    rows = [line.split() for line in out.splitlines()[2:]]
+    assert {r[0] for r in rows} >= {"broken_axle", "fall"}, out
+    for r in rows:
+        assert all(0.0 <= float(v) <= 1.0 for v in r[2:]), out

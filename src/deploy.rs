@@ -37,8 +37,8 @@ impl Predictor {
         let recorded = z_table
             .as_ref()
             .and_then(|z| z.source.get("sentence_table"))
-            .and_then(|t| EmbeddingTable::load(Path::new(t)).ok())
-            .and_then(|t| t.source.get("model_path").cloned())
+            .and_then(|t| EmbeddingTable::read_source(Path::new(t)).ok())
+            .and_then(|s| s.get("model_path").cloned())
             .map(PathBuf::from);
         let minilm = minilm
             .map(Path::to_path_buf)

@@ -21,6 +21,11 @@ pub fn read_text(path: &Path, what: &str, fix: &str) -> Result<String> {
         .map_err(|e| Error::Invalid(format!("{}: {what} is not UTF-8 ({e}); {fix}", path.display())))
 }
 
+/// `path` made absolute (for provenance recorded in metadata); as given if it does not exist.
+pub fn absolute(path: &Path) -> String {
+    std::fs::canonicalize(path).unwrap_or_else(|_| path.to_path_buf()).display().to_string()
+}
+
 /// Write `data` to `path` so that a reader (or a resumed run) sees either the old file or
 /// the complete new one: write a sibling temp file, fsync it, rename over the target.
 pub fn write_atomic(path: &Path, data: &[u8]) -> Result<()> {

@@ -32,7 +32,11 @@ pub fn run(
     minilm: Option<&Path>,
     device: DeviceKind,
 ) -> anyhow::Result<()> {
-    let text = std::fs::read_to_string(input).with_context(|| format!("reading {}", input.display()))?;
+    let text = crate::util::read_text(
+        input,
+        "prediction input",
+        "write the JSON described by `zlik predict --help`",
+    )?;
     let inp: Input = serde_json::from_str(&text).with_context(|| {
         format!(
             "{}: expected {{\"history\": [B][H][8], \"future_cmds\": [B][P][2], \"description\": ...}}",
@@ -59,22 +63,21 @@ pub fn run(
     let fut: Vec<f32> = inp.future_cmds.iter().flatten().flatten().copied().collect();
     let y = pred.predict(b, &hist, &fut, z.as_deref())?;
     let p = pred.horizon();
-    let nest = |v: &[f32]| -> Vec<Vec<Vec<f32>>> {
-        v.chunks(p * 6).map(|s| s.chunks(6).map(<[f32]>::to_vec).collect()).collect()
-    };
-    let mut o = serde_json::json!({"model": pred.model.kind.name(), "deltas": nest(&y)});
+    let mut o = serde_json::json!({"model": pred.model.kind.name(), "deltas": nest(&y, p)});
     if let Some(pose) = inp.pose {
         if pose.len() != b {
             bail!("{}: \"pose\" has {} rows for {b} histories; give one [x, y, z, roll, pitch, yaw] per history", input.display(), pose.len());
         }
         let flat: Vec<f64> = pose.iter().flatten().copied().collect();
         let poses = rollout_batch(&flat, &y, p)?;
-        o["poses"] = serde_json::json!(poses
-            .chunks(p * 6)
-            .map(|s| s.chunks(6).map(<[f64]>::to_vec).collect::<Vec<_>>())
-            .collect::<Vec<_>>());
+        o["poses"] = serde_json::json!(nest(&poses, p));
     }
     crate::util::write_atomic(out, serde_json::to_string(&o)?.as_bytes())?;
     println!("{}: {b} predictions of {p} steps by {}", out.display(), pred.model.kind);
     Ok(())
+}
+
+/// Flat `[B, P, 6]` values as nested JSON-ready rows.
+fn nest<T: Copy>(v: &[T], p: usize) -> Vec<Vec<Vec<T>>> {
+    v.chunks(p * 6).map(|s| s.chunks(6).map(<[T]>::to_vec).collect()).collect()
 }

@@ -40,54 +40,27 @@ pub struct SetSpec {
 /// the paper's training and test sets and a 32-trial fine-tune pool (its configs train
 /// on a subsample of windows); `tiny`: a smoke-test size.
 pub fn preset(name: &str) -> Result<Vec<SetSpec>> {
-    let div = match name {
-        "paper" => 1,
-        "quick" => 10,
-        "tiny" => 90,
-        other => return Err(Error::Invalid(format!("unknown preset `{other}`: use quick, paper or tiny"))),
-    };
-    let n = |paper: usize| (paper / div).max(6);
     // Quick keeps the paper's training and test sets and trains on a subsample of
     // windows (configs/quick.toml). With 90 training trials (15 per class) ZLIK memorised
     // each training sentence's damage instead of learning the text → dynamics map (RQ3
     // 2 of 4 diagonal columns at 90 and 300 trials, 3 of 4 at 900, same compute); with
     // 36 test trials (6 per class) an RQ3 column's margin was below its standard error.
-    let paper_size = |paper: usize| if name == "quick" { paper } else { n(paper) };
-    // The fine-tune pool: the 10-minute budget needs 30 damaged trials of 20 s.
-    let pool_min = 32;
+    // Its fine-tune pool is the 30 damaged trials of 20 s a 10-minute budget needs.
+    let (div, pool) = match name {
+        "paper" => (1, 150),
+        "quick" => (1, 32),
+        "tiny" => (90, 32),
+        other => return Err(Error::Invalid(format!("unknown preset `{other}`: use quick, paper or tiny"))),
+    };
+    let n = |paper: usize| (paper / div).max(6);
     Ok(vec![
-        SetSpec {
-            name: "train_4wd_damaged",
-            vehicle: "train_4wd",
-            trials: paper_size(900),
-            mix: Mix::AllClasses,
-        },
-        SetSpec {
-            name: "train_4wd_healthy",
-            vehicle: "train_4wd",
-            trials: paper_size(900),
-            mix: Mix::Healthy,
-        },
-        SetSpec {
-            name: "train_4wd_test",
-            vehicle: "train_4wd",
-            trials: paper_size(90),
-            mix: Mix::AllClasses,
-        },
-        SetSpec { name: "test_fwd_test", vehicle: "test_fwd", trials: paper_size(90), mix: Mix::AllClasses },
+        SetSpec { name: "train_4wd_damaged", vehicle: "train_4wd", trials: n(900), mix: Mix::AllClasses },
+        SetSpec { name: "train_4wd_healthy", vehicle: "train_4wd", trials: n(900), mix: Mix::Healthy },
+        SetSpec { name: "train_4wd_test", vehicle: "train_4wd", trials: n(90), mix: Mix::AllClasses },
+        SetSpec { name: "test_fwd_test", vehicle: "test_fwd", trials: n(90), mix: Mix::AllClasses },
         // 10 min of driving per damaged class = 30 trials of 20 s each, x 5 classes.
-        SetSpec {
-            name: "test_fwd_finetune",
-            vehicle: "test_fwd",
-            trials: (150 / div).max(pool_min),
-            mix: Mix::Damaged,
-        },
-        SetSpec {
-            name: "scale_10th_rq4",
-            vehicle: "scale_10th",
-            trials: paper_size(90),
-            mix: Mix::CrossEmbodiment,
-        },
+        SetSpec { name: "test_fwd_finetune", vehicle: "test_fwd", trials: pool, mix: Mix::Damaged },
+        SetSpec { name: "scale_10th_rq4", vehicle: "scale_10th", trials: n(90), mix: Mix::CrossEmbodiment },
     ])
 }
 

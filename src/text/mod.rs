@@ -35,8 +35,7 @@ pub fn embed_table(
 ) -> Result<EmbeddingTable> {
     let v = enc.embed(sentences, batch, progress)?;
     let mut t = EmbeddingTable::new(&enc.identity, enc.dim);
-    let abs = std::fs::canonicalize(model).unwrap_or_else(|_| model.to_path_buf());
-    t.source.insert("model_path".into(), abs.display().to_string());
+    t.source.insert("model_path".into(), crate::util::absolute(model));
     for (i, s) in sentences.iter().enumerate() {
         t.push(s, &v[i * enc.dim..(i + 1) * enc.dim])?;
     }

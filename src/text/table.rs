@@ -25,6 +25,10 @@ fn bad(path: &Path, what: impl std::fmt::Display) -> Error {
     Error::Invalid(format!("{}: {what}", path.display()))
 }
 
+fn sources(meta: &HashMap<String, String>) -> std::collections::BTreeMap<String, String> {
+    meta.iter().filter_map(|(k, v)| k.strip_prefix("source.").map(|k| (k.to_string(), v.clone()))).collect()
+}
+
 impl EmbeddingTable {
     pub fn new(encoder: &str, dim: usize) -> Self {
         Self {
@@ -150,11 +154,27 @@ impl EmbeddingTable {
             return Err(bad(path, format!("row {} holds a non-finite value", i / dim.max(1))));
         }
         let encoder = m.get("encoder").cloned().unwrap_or_else(|| "unknown".into());
-        let source = m
-            .iter()
-            .filter_map(|(k, v)| k.strip_prefix("source.").map(|k| (k.to_string(), v.clone())))
-            .collect();
-        Ok(Self { encoder, dim, sentences, vectors, source })
+        Ok(Self { encoder, dim, sentences, vectors, source: sources(&m) })
+    }
+
+    /// The `source.*` provenance of the table at `path`, from its header alone (a
+    /// sentence table can be large; a checkpoint only needs its encoder folder).
+    pub fn read_source(path: &Path) -> Result<std::collections::BTreeMap<String, String>> {
+        use std::io::Read;
+        let not_table = |e: &dyn std::fmt::Display| bad(path, format!("not a safetensors file ({e})"));
+        let mut f = std::fs::File::open(path).map_err(|e| bad(path, format!("cannot open ({e})")))?;
+        let mut len = [0u8; 8];
+        f.read_exact(&mut len).map_err(|e| not_table(&e))?;
+        let n = u64::from_le_bytes(len);
+        if n > 100 << 20 {
+            return Err(not_table(&format!("header of {n} bytes")));
+        }
+        let mut header = vec![0u8; n as usize];
+        f.read_exact(&mut header).map_err(|e| not_table(&e))?;
+        let h: serde_json::Value = serde_json::from_slice(&header).map_err(|e| not_table(&e))?;
+        let m: HashMap<String, String> =
+            serde_json::from_value(h["__metadata__"].clone()).unwrap_or_default();
+        Ok(sources(&m))
     }
 
     /// Precomputed vectors from elsewhere: a table (`.safetensors`) as written by
@@ -249,12 +269,15 @@ mod tests {
         std::fs::create_dir_all(&dir).unwrap();
         let p = dir.join("t.safetensors");
         let mut t = EmbeddingTable::new("test-enc", 3);
+        t.source.insert("model_path".into(), "/models/enc".into());
         t.push("a", &[3.0, 0.0, 4.0]).unwrap();
         t.push("", &[0.0, 0.0, 0.0]).unwrap();
         t.push("über", &[1.0, 1.0, 1.0]).unwrap();
         t.save(&p).unwrap();
         let u = EmbeddingTable::load(&p).unwrap();
         assert_eq!(u, t);
+        assert_eq!(EmbeddingTable::read_source(&p).unwrap(), t.source, "provenance from the header alone");
+        assert!(EmbeddingTable::read_source(&dir.join("none")).is_err());
         assert_eq!(u.row(0), &[0.6, 0.0, 0.8]);
         let got = u.lookup(&["über".into(), "a".into()], &p).unwrap();
         assert_eq!(got.len(), 6);

@@ -109,9 +109,8 @@ pub fn embed_damage(
     }
     let mut z =
         EmbeddingTable::new(&format!("z_x of {} over {}", pretrain_dir.display(), table.encoder), 128);
-    let abs = |p: &Path| std::fs::canonicalize(p).unwrap_or_else(|_| p.to_path_buf()).display().to_string();
-    z.source.insert("pretrain".into(), abs(pretrain_dir));
-    z.source.insert("sentence_table".into(), abs(table_path));
+    z.source.insert("pretrain".into(), crate::util::absolute(pretrain_dir));
+    z.source.insert("sentence_table".into(), crate::util::absolute(table_path));
     no_grad(|| -> Result<()> {
         for (chunk, rows) in table.sentences.chunks(256).zip(table.vectors.chunks(256 * table.dim)) {
             let e = Tensor::from_vec(rows.to_vec(), &[chunk.len(), table.dim], dev)?;
@@ -157,8 +156,7 @@ fn kino_task(
     let (z_train, z_val) = if kind.uses_damage() {
         let (t, p) = damage_table(damage, kind, cfg.zlik.damage_dim)?;
         meta.insert("encoder".into(), t.encoder.clone());
-        let abs = std::fs::canonicalize(&p).unwrap_or_else(|_| p.clone());
-        meta.insert("damage_table".into(), abs.display().to_string());
+        meta.insert("damage_table".into(), crate::util::absolute(&p));
         (Some(trial_vectors(&data.train, &t, &p)?), Some(trial_vectors(&data.val, &t, &p)?))
     } else {
         (None, None)

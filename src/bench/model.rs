@@ -1,11 +1,14 @@
-//! `zlik bench model`: one ZLIK training step (forward, backward, clipping, AdamW) and
-//! prediction latency, per backend — the SPEC §5 figures.
+//! `zlik bench model` / `zlik bench figure`: one ZLIK training step (forward, backward,
+//! clipping, AdamW), prediction latency and one VICReg step, per backend — the SPEC §5
+//! and issue #12 figures. `python/zlik/torch_ref.py bench FIGURE` is the PyTorch twin of
+//! `bench figure`; `scripts/bench_vs_torch.sh` alternates the two.
 use crate::autograd::{no_grad, Tensor};
 use crate::device::Device;
 use crate::error::Result;
 use crate::models::{config::ZlikConfig, zlik::Zlik, Ctx};
 use crate::nn::{AdamW, Module};
 use crate::rng::SplitMix64;
+use serde::Serialize;
 use std::time::Instant;
 
 pub struct ModelTimes {
@@ -26,7 +29,28 @@ fn inputs(cfg: &ZlikConfig, b: usize, dev: &Device) -> Result<[Tensor; 4]> {
     ])
 }
 
-/// Median-free simple timing: one warm-up, then `reps` timed repetitions (mean).
+/// One training step of `m` (AdamW lr 5e-4, wd 0.03, clip 1.0: SPEC §1.3) as a closure
+/// over the step index, which seeds dropout.
+fn train_step<'a>(m: &'a Zlik, batch: usize, dev: &'a Device) -> Result<impl FnMut(u32) -> Result<()> + 'a> {
+    let [h, u, z, y] = inputs(&m.cfg, batch, dev)?;
+    let mut opt = AdamW::new(m.params(), 5e-4, 0.03)?;
+    opt.max_norm = 1.0;
+    Ok(move |s: u32| -> Result<()> {
+        opt.zero_grad();
+        let loss = m.forward(&h, &u, &z, &Ctx::train(s))?.mse(&y)?;
+        loss.backward()?;
+        opt.step()?;
+        dev.flush()
+    })
+}
+
+/// One prediction (eval mode, no tape) read back to the host, as a planner would.
+fn predict_call<'a>(m: &'a Zlik, batch: usize, dev: &Device) -> Result<impl FnMut() -> Result<()> + 'a> {
+    let [h, u, z, _] = inputs(&m.cfg, batch, dev)?;
+    Ok(move || no_grad(|| m.forward(&h, &u, &z, &Ctx::eval()).and_then(|p| p.to_vec()).map(|_| ())))
+}
+
+/// Simple timing: one warm-up, then `reps` timed repetitions (mean).
 pub fn time_model(
     cfg: &ZlikConfig,
     dev: &Device,
@@ -35,16 +59,7 @@ pub fn time_model(
     reps: usize,
 ) -> Result<ModelTimes> {
     let m = Zlik::new(cfg, 0, dev)?;
-    let [h, u, z, y] = inputs(cfg, batch, dev)?;
-    let mut opt = AdamW::new(m.params(), 5e-4, 0.03)?;
-    opt.max_norm = 1.0;
-    let mut step = |s: u32| -> Result<()> {
-        opt.zero_grad();
-        let loss = m.forward(&h, &u, &z, &Ctx::train(s))?.mse(&y)?;
-        loss.backward()?;
-        opt.step()?;
-        dev.flush()
-    };
+    let mut step = train_step(&m, batch, dev)?;
     step(0)?;
     dev.sync()?;
     let before = dev.counters();
@@ -55,8 +70,7 @@ pub fn time_model(
     dev.sync()?;
     let train_step_s = t0.elapsed().as_secs_f64() / reps as f64;
     let d = dev.counters() - before;
-    let [ph, pu, pz, _] = inputs(cfg, predict_batch, dev)?;
-    let predict = || no_grad(|| m.forward(&ph, &pu, &pz, &Ctx::eval()).and_then(|p| p.to_vec()));
+    let mut predict = predict_call(&m, predict_batch, dev)?;
     predict()?;
     let t0 = Instant::now();
     for _ in 0..reps {
@@ -74,8 +88,8 @@ pub fn time_model(
 }
 
 /// One VICReg pre-training step at SPEC §1.2 sizes (H 200, d 128, 8 heads, FFN 512,
-/// 3 layers; 768-d sentence vectors), seconds.
-pub fn time_vicreg(dev: &Device, batch: usize, reps: usize) -> Result<f64> {
+/// 3 layers; 768-d sentence vectors) as a closure over the step index.
+fn vicreg_step(dev: &Device, batch: usize) -> Result<impl FnMut(u32) -> Result<()> + '_> {
     use crate::models::vicreg::{TextHead, TrajectoryEncoder};
     let rng = &mut SplitMix64(1);
     let text = TextHead::new(768, rng, dev)?;
@@ -86,7 +100,7 @@ pub fn time_vicreg(dev: &Device, batch: usize, reps: usize) -> Result<f64> {
     params.extend(traj.params());
     let mut opt = AdamW::new(params, 5e-4, 0.03)?;
     opt.max_norm = 1.0;
-    let mut step = |s: u32| -> Result<()> {
+    Ok(move |s: u32| -> Result<()> {
         opt.zero_grad();
         let ctx = Ctx::train(s);
         let za = traj.forward(&tau, &ctx)?;
@@ -94,7 +108,12 @@ pub fn time_vicreg(dev: &Device, batch: usize, reps: usize) -> Result<f64> {
         crate::nn::vicreg(&za, &zb, Default::default())?.total.backward()?;
         opt.step()?;
         dev.flush()
-    };
+    })
+}
+
+/// Seconds per VICReg step (mean of `reps` after one warm-up).
+pub fn time_vicreg(dev: &Device, batch: usize, reps: usize) -> Result<f64> {
+    let mut step = vicreg_step(dev, batch)?;
     step(0)?;
     dev.sync()?;
     let t0 = Instant::now();
@@ -103,4 +122,90 @@ pub fn time_vicreg(dev: &Device, batch: usize, reps: usize) -> Result<f64> {
     }
     dev.sync()?;
     Ok(t0.elapsed().as_secs_f64() / reps as f64)
+}
+
+/// The figures of issue #12, each measured in a process of its own.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Figure {
+    /// Quick-config ZLIK training step, batch 64.
+    QuickTrain,
+    /// Paper-config ZLIK training step, batch 64.
+    PaperTrain,
+    /// VICReg step (H 200, d 128), batch 64.
+    Vicreg,
+    /// Quick-config prediction at batch 1024 (an MPPI batch).
+    QuickPredict,
+    /// Paper-config prediction at batch 1.
+    PaperPredict,
+}
+
+#[derive(Serialize)]
+pub struct FigureTimes {
+    pub figure: String,
+    #[serde(rename = "impl")]
+    pub implementation: String,
+    pub median_s: f64,
+    pub min_s: f64,
+    pub times_s: Vec<f64>,
+    /// Peak resident set of this process (Linux `VmHWM`), kB; 0 where unknown.
+    pub vmhwm_kb: u64,
+}
+
+/// Time `reps` calls of one figure after `warmup` calls, each call synchronised.
+pub fn time_figure(fig: Figure, dev: &Device, reps: usize, warmup: usize) -> Result<FigureTimes> {
+    let cfg = |name: &str| crate::models::config::load_zlik(&crate::models::config::resolve(name));
+    // Declared first so the model outlives the closure that borrows it.
+    let model;
+    let mut call: Box<dyn FnMut(u32) -> Result<()> + '_>;
+    match fig {
+        Figure::Vicreg => call = Box::new(vicreg_step(dev, 64)?),
+        Figure::QuickTrain | Figure::PaperTrain => {
+            model = Zlik::new(&cfg(if fig == Figure::QuickTrain { "quick" } else { "paper" })?, 0, dev)?;
+            call = Box::new(train_step(&model, 64, dev)?);
+        }
+        Figure::QuickPredict | Figure::PaperPredict => {
+            let (name, b) = if fig == Figure::QuickPredict { ("quick", 1024) } else { ("paper", 1) };
+            model = Zlik::new(&cfg(name)?, 0, dev)?;
+            let mut p = predict_call(&model, b, dev)?;
+            call = Box::new(move |_| p());
+        }
+    }
+    let mut s = 0u32;
+    let mut times = Vec::with_capacity(reps);
+    for i in 0..warmup + reps {
+        let t0 = Instant::now();
+        call(s)?;
+        dev.sync()?;
+        s += 1;
+        if i >= warmup {
+            times.push(t0.elapsed().as_secs_f64());
+        }
+    }
+    let mut sorted = times.clone();
+    sorted.sort_by(f64::total_cmp);
+    let median = match sorted.len() {
+        0 => f64::NAN,
+        n if n % 2 == 1 => sorted[n / 2],
+        n => 0.5 * (sorted[n / 2 - 1] + sorted[n / 2]),
+    };
+    let name = clap::ValueEnum::to_possible_value(&fig).map(|v| v.get_name().to_string()).unwrap_or_default();
+    Ok(FigureTimes {
+        figure: name,
+        implementation: format!("zlik-rs {}", dev.name()),
+        median_s: median,
+        min_s: sorted.first().copied().unwrap_or(f64::NAN),
+        times_s: times,
+        vmhwm_kb: vmhwm_kb(),
+    })
+}
+
+fn vmhwm_kb() -> u64 {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("VmHWM:"))
+                .and_then(|l| l.split_whitespace().nth(1)?.parse().ok())
+        })
+        .unwrap_or(0)
 }

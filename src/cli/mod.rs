@@ -207,6 +207,21 @@ pub enum BenchWhat {
         #[arg(long, default_value_t = 5)]
         reps: usize,
     },
+    /// One issue-#12 figure timed in this process, as one JSON line (the Rust side of
+    /// scripts/bench_vs_torch.sh; python/zlik/torch_ref.py is the PyTorch side).
+    Figure {
+        #[arg(value_enum)]
+        figure: crate::bench::model::Figure,
+        /// Backend: cpu, gpu, lavapipe, or auto (a hardware GPU if present, else cpu).
+        #[arg(long, env = "ZLIK_DEVICE", default_value = "auto")]
+        device: DeviceKind,
+        /// Timed calls (after the warm-up).
+        #[arg(long, default_value_t = 10)]
+        reps: usize,
+        /// Untimed calls first (pipeline compilation, allocator warm-up).
+        #[arg(long, default_value_t = 2)]
+        warmup: usize,
+    },
     /// Sentences/s of the native sentence encoder, batch 1 and batch 64, per backend.
     Embed {
         #[arg(long)]
@@ -346,6 +361,12 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
                  per step; predict (batch {predict_batch}) {:.1} ms",
                 t.params, dev.name(), t.train_step_s, t.dispatches_per_step, t.submits_per_step, t.predict_s * 1e3
             );
+            Ok(())
+        }
+        Command::Bench { what: BenchWhat::Figure { figure, device, reps, warmup } } => {
+            let dev = crate::device::Device::open(device)?;
+            let t = crate::bench::model::time_figure(figure, &dev, reps, warmup)?;
+            println!("{}", serde_json::to_string(&t).map_err(|e| crate::Error::Invalid(e.to_string()))?);
             Ok(())
         }
         Command::Bench { what: BenchWhat::Kernels { json, device, quick, only } } => {

@@ -1,0 +1,354 @@
+"""PyTorch reference of ZLIK (SPEC §1.3) and of the VICReg pair (SPEC §1.2), written
+from the SPEC, independently of the Rust code, in plain eager PyTorch.
+
+It is the baseline of `scripts/bench_vs_torch.sh` (issue #12) and the independent
+implementation that checkpoints are checked against. The modules follow the authors'
+released code (Crossformer's FullAttention: einsum, softmax, dropout on the weights;
+`nn.TransformerEncoderLayer` for h_zeta), so the timing is what a PyTorch user of the
+paper's code gets.
+
+Parameter names: `state_dict()` keys follow the module tree (`encoder.1.tsa.time_attn.q.weight`,
+`decoder.3.head.bias`, ...). Registration order equals the Rust `params()` order, so
+`list(model.parameters())` lines up with a zlik checkpoint's `param.0 … param.N`.
+
+This file is run as a script (`python python/zlik/torch_ref.py bench FIGURE`), so it
+never imports the compiled `zlik` package.
+"""
+import argparse
+import json
+import math
+import statistics
+import sys
+import time
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+# --- configs (configs/{quick,paper}.toml, [zlik]) -------------------------------------
+
+ZLIK_CONFIGS = {
+    "quick": dict(d_model=64, d_ff=128, heads=2),
+    "paper": dict(d_model=256, d_ff=512, heads=4),
+}
+ZLIK_COMMON = dict(channels=8, out_channels=6, command_dim=2, history=40, horizon=10,
+                   seg_len=4, router=10, e_layers=3, dropout=0.2, damage_dim=128)
+
+
+def zlik_config(name):
+    return {**ZLIK_COMMON, **ZLIK_CONFIGS[name]}
+
+
+# --- ZLIK -------------------------------------------------------------------------------
+
+
+class Attention(nn.Module):
+    """Separate Q, K, V, O Linear(d→d); softmax(QKᵀ/√dh) with dropout on the weights."""
+
+    def __init__(self, d, heads, dropout):
+        super().__init__()
+        self.q, self.k, self.v, self.o = (nn.Linear(d, d) for _ in range(4))
+        self.heads = heads
+        self.drop = nn.Dropout(dropout)
+
+    def forward(self, xq, xkv, q=None):
+        b, lq, d = xq.shape if q is None else q.shape
+        lk, h = xkv.shape[1], self.heads
+        q = (self.q(xq) if q is None else q).view(b, lq, h, d // h)
+        k = self.k(xkv).view(b, lk, h, d // h)
+        v = self.v(xkv).view(b, lk, h, d // h)
+        scores = torch.einsum("blhe,bshe->bhls", q, k)
+        a = self.drop(torch.softmax(scores / math.sqrt(d // h), dim=-1))
+        out = torch.einsum("bhls,bshd->blhd", a, v).reshape(b, lq, d)
+        return self.o(out)
+
+
+class Mlp(nn.Module):
+    def __init__(self, d, hidden):
+        super().__init__()
+        self.l1, self.l2 = nn.Linear(d, hidden), nn.Linear(hidden, d)
+
+    def forward(self, x):
+        return self.l2(F.gelu(self.l1(x)))
+
+
+class Tsa(nn.Module):
+    """Two-Stage Attention on [B, D, L, d]: time stage, then the router dimension stage."""
+
+    def __init__(self, segments, router, d, d_ff, heads, dropout):
+        super().__init__()
+        self.router = nn.Parameter(torch.randn(segments, router, d))
+        self.time_attn = Attention(d, heads, dropout)
+        self.sender = Attention(d, heads, dropout)
+        self.receiver = Attention(d, heads, dropout)
+        self.norm1, self.norm2, self.norm3, self.norm4 = (nn.LayerNorm(d) for _ in range(4))
+        self.mlp1, self.mlp2 = Mlp(d, d_ff), Mlp(d, d_ff)
+        self.drop = nn.Dropout(dropout)
+
+    def forward(self, x):
+        b, dims, l, d = x.shape
+        t = x.reshape(b * dims, l, d)
+        t = self.norm1(t + self.drop(self.time_attn(t, t)))
+        t = self.norm2(t + self.drop(self.mlp1(t)))
+        dim_in = t.reshape(b, dims, l, d).permute(0, 2, 1, 3).reshape(b * l, dims, d)
+        c = self.router.shape[1]
+        # The router is shared by all samples: its queries are projected once per layer.
+        q = self.sender.q(self.router).unsqueeze(0).expand(b, l, c, d).reshape(b * l, c, d)
+        buffer = self.sender(None, dim_in, q=q)
+        recv = self.receiver(dim_in, buffer)
+        y = self.norm3(dim_in + self.drop(recv))
+        y = self.norm4(y + self.drop(self.mlp2(y)))
+        return y.reshape(b, l, dims, d).permute(0, 2, 1, 3)
+
+
+class SegMerge(nn.Module):
+    def __init__(self, d):
+        super().__init__()
+        self.norm, self.proj = nn.LayerNorm(2 * d), nn.Linear(2 * d, d)
+
+    def forward(self, x):
+        b, dims, l, d = x.shape
+        if l % 2 == 1:
+            x = torch.cat([x, x[:, :, -1:]], dim=2)
+            l += 1
+        return self.proj(self.norm(x.reshape(b, dims, l // 2, 2 * d)))
+
+
+class EncoderBlock(nn.Module):
+    def __init__(self, merge, segments, c):
+        super().__init__()
+        d = c["d_model"]
+        self.merge = SegMerge(d) if merge else None
+        self.tsa = Tsa(segments, c["router"], d, c["d_ff"], c["heads"], c["dropout"])
+
+    def forward(self, x):
+        return self.tsa(self.merge(x) if self.merge is not None else x)
+
+
+class DecoderLayer(nn.Module):
+    def __init__(self, lo, c):
+        super().__init__()
+        d = c["d_model"]
+        self.tsa = Tsa(lo, c["router"], d, c["d_ff"], c["heads"], c["dropout"])
+        self.cross = Attention(d, c["heads"], c["dropout"])
+        self.norm1, self.norm2 = nn.LayerNorm(d), nn.LayerNorm(d)
+        self.mlp = Mlp(d, d)  # the decoder MLP is d_model wide (SPEC §1.3)
+        self.head = nn.Linear(d, c["seg_len"])
+        self.drop = nn.Dropout(c["dropout"])
+
+
+class Zlik(nn.Module):
+    def __init__(self, c):
+        super().__init__()
+        self.c = c
+        d, sl = c["d_model"], c["seg_len"]
+        l = c["history"] // sl
+        mem = [l, l]
+        for _ in range(1, c["e_layers"]):
+            mem.append((mem[-1] + 1) // 2)
+        lo = -(-c["horizon"] // sl)
+        self.seg_embed = nn.Linear(sl, d)
+        self.enc_pos = nn.Parameter(torch.randn(1, c["channels"], l, d))
+        self.damage_proj = nn.Linear(c["damage_dim"], d)
+        self.pre_norm = nn.LayerNorm(d)
+        self.encoder = nn.ModuleList(EncoderBlock(i > 0, mem[i + 1], c) for i in range(c["e_layers"]))
+        self.dec_pos = nn.Parameter(torch.randn(1, c["channels"], lo, d))
+        self.cmd_embed = nn.Linear(sl * c["command_dim"], d)
+        self.decoder = nn.ModuleList(DecoderLayer(lo, c) for _ in range(c["e_layers"] + 1))
+
+    def forward(self, history, future_cmds, z):
+        c = self.c
+        b, dims, sl, d = history.shape[0], c["channels"], c["seg_len"], c["d_model"]
+        l = c["history"] // sl
+        segs = history.permute(0, 2, 1).reshape(b, dims, l, sl)
+        x = self.pre_norm(self.seg_embed(segs) + self.enc_pos + self.damage_proj(z).view(b, 1, 1, d))
+        memories = [x]
+        for block in self.encoder:
+            x = block(x)
+            memories.append(x)
+        lo = self.dec_pos.shape[2]
+        pad = lo * sl - c["horizon"]
+        cmds = torch.cat([future_cmds, future_cmds[:, -1:].expand(b, pad, -1)], dim=1)
+        cmds = cmds.reshape(b, lo, sl * c["command_dim"])
+        q = (self.dec_pos + self.cmd_embed(cmds).view(b, 1, lo, d)).expand(b, dims, lo, d)
+        forecast = 0
+        for layer, mem in zip(self.decoder, memories):
+            q = layer.tsa(q)
+            qf = q.reshape(b * dims, lo, d)
+            kv = mem.reshape(b * dims, mem.shape[2], d)
+            y = layer.norm1(qf + layer.drop(layer.cross(qf, kv)))
+            y = layer.norm2(y + layer.mlp(y))
+            forecast = forecast + layer.head(y)
+            q = y.reshape(b, dims, lo, d)
+        steps = forecast.reshape(b, dims, lo * sl).permute(0, 2, 1)
+        return steps[:, : c["horizon"], : c["out_channels"]]
+
+
+# --- VICReg pair (SPEC §1.2) ------------------------------------------------------------
+
+
+class TextHead(nn.Module):
+    def __init__(self, dim):
+        super().__init__()
+        self.l1, self.bn1 = nn.Linear(dim, 256), nn.BatchNorm1d(256)
+        self.l2, self.bn2 = nn.Linear(256, 256), nn.BatchNorm1d(256)
+        self.l3 = nn.Linear(256, 128)
+
+    def forward(self, e):
+        h = F.relu(self.bn1(self.l1(e)))
+        return self.l3(F.relu(self.bn2(self.l2(h))))
+
+
+class TrajectoryEncoder(nn.Module):
+    def __init__(self, channels=8, history=200, d=128, heads=8, d_ff=512, layers=3, out=128, dropout=0.2):
+        super().__init__()
+        self.input = nn.Linear(channels, d)
+        self.pos = nn.Parameter(torch.randn(1, history, d) * 0.02)
+        layer = nn.TransformerEncoderLayer(d, heads, d_ff, dropout, batch_first=True)
+        self.layers = nn.TransformerEncoder(layer, layers, enable_nested_tensor=False)
+        self.proj1, self.proj_bn, self.proj2 = nn.Linear(d, d), nn.BatchNorm1d(d), nn.Linear(d, out)
+        self.drop = nn.Dropout(dropout)
+
+    def forward(self, tau):
+        x = self.layers(self.drop(self.input(tau) + self.pos))
+        return self.proj2(F.relu(self.proj_bn(self.proj1(x.mean(1)))))
+
+
+def vicreg(za, zb, inv=25.0, var=10.0, cov=0.1):
+    def variance(z):
+        return F.relu(1 - torch.sqrt(z.var(dim=0) + 1e-4)).mean()
+
+    def covariance(z):
+        n, k = z.shape
+        zc = z - z.mean(0)
+        c = zc.T @ zc / (n - 1)
+        return (c.pow(2).sum() - torch.diagonal(c).pow(2).sum()) / k
+
+    return inv * F.mse_loss(za, zb) + var * (variance(za) + variance(zb)) + cov * (covariance(za) + covariance(zb))
+
+
+# --- the benchmark figures (issue #12; `zlik bench figure` is the Rust twin) -------------
+
+FIGURES = ("quick-train", "paper-train", "vicreg", "quick-predict", "paper-predict")
+
+
+def vmhwm_kb():
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1])
+    return 0
+
+
+def make_step(figure):
+    g = torch.Generator().manual_seed(9)
+
+    def randn(*s):
+        return torch.randn(*s, generator=g)
+
+    if figure == "vicreg":
+        text, traj = TextHead(768), TrajectoryEncoder()
+        tau, sent = randn(64, 200, 8), randn(64, 768)
+        params = list(text.parameters()) + list(traj.parameters())
+        opt = torch.optim.AdamW(params, lr=5e-4, weight_decay=0.03)
+
+        def step():
+            opt.zero_grad(set_to_none=True)
+            vicreg(traj(tau), text(sent)).backward()
+            torch.nn.utils.clip_grad_norm_(params, 1.0)
+            opt.step()
+
+        return step
+    config, kind = figure.split("-")
+    c = zlik_config(config)
+    model = Zlik(c)
+    b = 64 if kind == "train" else (1024 if config == "quick" else 1)
+    h, u, z = randn(b, c["history"], c["channels"]), randn(b, c["horizon"], 2), randn(b, c["damage_dim"])
+    if kind == "train":
+        y = randn(b, c["horizon"], c["out_channels"])
+        opt = torch.optim.AdamW(model.parameters(), lr=5e-4, weight_decay=0.03)
+
+        def step():
+            opt.zero_grad(set_to_none=True)
+            F.mse_loss(model(h, u, z), y).backward()
+            torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
+            opt.step()
+
+        return step
+    model.eval()
+
+    def predict():
+        with torch.inference_mode():
+            model(h, u, z).numpy()
+
+    return predict
+
+
+def bench(figure, reps, warmup):
+    step = make_step(figure)
+    for _ in range(warmup):
+        step()
+    times = []
+    for _ in range(reps):
+        t0 = time.perf_counter()
+        step()
+        times.append(time.perf_counter() - t0)
+    return {
+        "figure": figure,
+        "impl": f"pytorch {torch.__version__} eager ({torch.get_num_threads()} threads)",
+        "median_s": statistics.median(times),
+        "min_s": min(times),
+        "times_s": times,
+        "vmhwm_kb": vmhwm_kb(),
+    }
+
+
+def predict_checkpoint(args):
+    """Load a zlik checkpoint's weights (param.i in `params()` order) and predict the
+    inputs of a `.safetensors` file: the parity check of the two implementations."""
+    from safetensors.torch import load_file, save_file
+
+    ck = load_file(args.checkpoint)
+    model = Zlik(zlik_config(args.config))
+    params = list(model.parameters())
+    with torch.no_grad():
+        for i, p in enumerate(params):
+            src = ck[f"param.{i}"]
+            if src.shape != p.shape:
+                sys.exit(f"param.{i}: checkpoint shape {tuple(src.shape)} vs reference {tuple(p.shape)}")
+            p.copy_(src)
+    model.eval()
+    x = load_file(args.inputs)
+    with torch.inference_mode():
+        out = model(x["history"], x["future_cmds"], x["z"])
+    save_file({"prediction": out.contiguous()}, args.out)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    b = sub.add_parser("bench", help="time one figure; prints one JSON line")
+    b.add_argument("figure", choices=FIGURES)
+    b.add_argument("--reps", type=int, default=10)
+    b.add_argument("--warmup", type=int, default=2)
+    b.add_argument("--threads", type=int, default=2)
+    p = sub.add_parser("params", help="parameter count of a ZLIK config")
+    p.add_argument("--config", choices=ZLIK_CONFIGS, default="paper")
+    r = sub.add_parser("predict", help="predict with a zlik checkpoint's weights")
+    r.add_argument("--config", choices=ZLIK_CONFIGS, required=True)
+    r.add_argument("--checkpoint", required=True)
+    r.add_argument("--inputs", required=True)
+    r.add_argument("--out", required=True)
+    args = ap.parse_args()
+    torch.manual_seed(0)
+    if args.cmd == "bench":
+        torch.set_num_threads(args.threads)
+        print(json.dumps(bench(args.figure, args.reps, args.warmup)))
+    elif args.cmd == "params":
+        print(sum(p.numel() for p in Zlik(zlik_config(args.config)).parameters()))
+    else:
+        predict_checkpoint(args)
+
+
+if __name__ == "__main__":
+    main()

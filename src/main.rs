@@ -2,7 +2,7 @@ use clap::Parser;
 
 fn main() -> std::process::ExitCode {
     let cli = zlik::cli::Cli::parse();
-    match zlik::cli::run(cli) {
+    match zlik::cpu::on_pool(|| zlik::cli::run(cli)) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");

@@ -36,6 +36,23 @@ pub(crate) fn tune_allocator() {
     }
 }
 
+/// Run `f` on a rayon worker thread. A parallel kernel called from a thread outside the
+/// pool is injected into it and the caller sleeps until a worker finishes it: two
+/// futex hand-offs per op (measured: ~30 % of a batch-1 prediction in the kernel's
+/// scheduler). Called from a worker, the caller runs one half itself. The pool gets
+/// 16 MiB stacks, since the caller's whole program now runs on one of them.
+pub fn on_pool<T: Send>(f: impl FnOnce() -> T + Send) -> T {
+    static INIT: std::sync::Once = std::sync::Once::new();
+    INIT.call_once(|| {
+        // Fails only when a pool already exists (then it is used as it is).
+        let _ = rayon::ThreadPoolBuilder::new().stack_size(16 << 20).build_global();
+    });
+    if rayon::current_thread_index().is_some() {
+        return f();
+    }
+    rayon::scope(|_| f())
+}
+
 pub(crate) fn read(s: &Storage) -> Result<RwLockReadGuard<'_, Vec<f32>>> {
     match s {
         Storage::Cpu(v) => v.read().map_err(|_| Error::Invalid("cpu buffer lock poisoned".into())),

@@ -168,6 +168,22 @@ pub trait Backend: Send + Sync {
     fn fill(&self, n: usize, value: f32) -> Result<Storage>;
 
     fn matmul(&self, a: &Storage, b: &Storage, bias: Option<&Storage>, s: &MatmulSpec) -> Result<Storage>;
+    /// `act(A·B + bias)`, the activation fused into the matmul where a backend can (one
+    /// pass over the output while it is in cache). Returns `(pre, post)`; `pre` (the
+    /// activation's input, which its backward needs) only when `keep_pre`.
+    fn matmul_act(
+        &self,
+        a: &Storage,
+        b: &Storage,
+        bias: Option<&Storage>,
+        s: &MatmulSpec,
+        act: UnaryOp,
+        keep_pre: bool,
+    ) -> Result<(Option<Storage>, Storage)> {
+        let pre = self.matmul(a, b, bias, s)?;
+        let post = self.unary(act, &pre)?;
+        Ok((keep_pre.then_some(pre), post))
+    }
     /// `out = a ∘ b`, each read through its (broadcast) view of the output shape.
     fn binary(
         &self,

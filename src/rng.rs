@@ -4,7 +4,7 @@
 //! bit-identical WGSL twin.
 
 /// PCG hash (Jarzynski & Olano, "Hash Functions for GPU Rendering", JCGT 2020).
-#[inline]
+#[inline(always)]
 pub fn pcg(v: u32) -> u32 {
     let state = v.wrapping_mul(747_796_405).wrapping_add(2_891_336_453);
     let word = ((state >> ((state >> 28) + 4)) ^ state).wrapping_mul(277_803_737);
@@ -12,13 +12,13 @@ pub fn pcg(v: u32) -> u32 {
 }
 
 /// Uniform in [0, 1) with 24 bits, for element `i` of a draw seeded by `seed`.
-#[inline]
+#[inline(always)]
 pub fn uniform(seed: u32, i: u32) -> f32 {
     (pcg(i ^ pcg(seed)) >> 8) as f32 * (1.0 / 16_777_216.0)
 }
 
 /// Inverted-dropout multiplier of element `i`: 0 or 1/(1-p).
-#[inline]
+#[inline(always)]
 pub fn dropout_scale(seed: u32, i: u32, p: f32) -> f32 {
     if uniform(seed, i) >= p {
         1.0 / (1.0 - p)

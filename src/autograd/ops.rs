@@ -46,6 +46,11 @@ impl Tensor {
 
     fn unary(&self, op: UnaryOp, name: &'static str) -> Result<Tensor> {
         let data = self.backend().unary(op, self.data())?;
+        self.unary_output(op, name, data)
+    }
+
+    /// Wrap `data` = `op(self)`, computed already, with `op`'s backward.
+    fn unary_output(&self, op: UnaryOp, name: &'static str, data: crate::backend::Storage) -> Result<Tensor> {
         let x = self.clone();
         Tensor::from_op(name, data, self.shape().to_vec(), &[self], move |g| {
             let dx = match op {
@@ -150,6 +155,22 @@ impl Tensor {
     /// `x · Wᵀ + b` over the last axis: `x` is `[..., in]`, `w` is `[out, in]` (PyTorch's
     /// Linear layout), `b` is `[out]`. One matmul with the bias fused.
     pub fn linear(&self, w: &Tensor, b: Option<&Tensor>) -> Result<Tensor> {
+        self.linear_act(w, b, None)
+    }
+
+    /// `gelu(x · Wᵀ + b)`: the activation runs in the matmul's epilogue.
+    pub fn linear_gelu(&self, w: &Tensor, b: Option<&Tensor>) -> Result<Tensor> {
+        self.linear_act(w, b, Some(UnaryOp::Gelu))
+    }
+
+    /// `relu(x · Wᵀ + b)`: the activation runs in the matmul's epilogue.
+    pub fn linear_relu(&self, w: &Tensor, b: Option<&Tensor>) -> Result<Tensor> {
+        self.linear_act(w, b, Some(UnaryOp::Relu))
+    }
+
+    /// `act(x · Wᵀ + b)`; the tape records a linear node and an activation node, exactly
+    /// as if the two ops had run one after the other.
+    fn linear_act(&self, w: &Tensor, b: Option<&Tensor>, act: Option<UnaryOp>) -> Result<Tensor> {
         same_device("linear", self, w)?;
         let (&inp, lead) = self.shape().split_last().unwrap_or((&0, &[]));
         if w.shape().len() != 2 || w.shape()[1] != inp {
@@ -163,15 +184,22 @@ impl Tensor {
         }
         let rows: usize = lead.iter().product();
         let spec = MatmulSpec { trans_b: true, ..MatmulSpec::plain(rows, out, inp) };
-        let data = self.backend().matmul(self.data(), w.data(), b.map(|b| b.data()), &spec)?;
         let mut shape = lead.to_vec();
         shape.push(out);
-        let (x, wc, has_b) = (self.clone(), w.clone(), b.is_some());
         let mut inputs = vec![self, w];
         if let Some(b) = b {
             inputs.push(b);
         }
-        Tensor::from_op("linear", data, shape, &inputs, move |g| {
+        let bias = b.map(|b| b.data());
+        let (pre, data) = match act {
+            None => (None, self.backend().matmul(self.data(), w.data(), bias, &spec)?),
+            Some(op) => {
+                let record = super::tensor::grad_enabled() && inputs.iter().any(|t| t.requires_grad());
+                self.backend().matmul_act(self.data(), w.data(), bias, &spec, op, record)?
+            }
+        };
+        let (x, wc, has_b) = (self.clone(), w.clone(), b.is_some());
+        let backward = move |g: &Tensor| {
             let g2 = g.reshape(&[rows, out])?;
             let x2 = x.reshape(&[rows, inp])?;
             let dx = g2.matmul_spec(&wc, MatmulSpec::plain(rows, inp, out))?.reshape(x.shape())?;
@@ -182,7 +210,17 @@ impl Tensor {
                 gs.push(Some(g2.sum(0)?));
             }
             Ok(gs)
-        })
+        };
+        match (act, pre) {
+            (Some(op), Some(pre)) => {
+                let pre = Tensor::from_op("linear", pre, shape, &inputs, backward)?;
+                let name = if op == UnaryOp::Relu { "relu" } else { "gelu" };
+                pre.unary_output(op, name, data)
+            }
+            // Nothing records: the activation's output is all there is.
+            (Some(_), None) => Ok(Tensor::make(self.device(), data, shape, None)),
+            (None, _) => Tensor::from_op("linear", data, shape, &inputs, backward),
+        }
     }
 
     /// Batched matmul `[B, m, k] · [B, k, n]` (or 2-D), either side transposed in place.

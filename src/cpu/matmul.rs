@@ -1,67 +1,173 @@
-//! Matmul on the `gemm` crate. Large single products get all rayon threads inside
-//! `gemm`; many small batched products (attention-sized) run one per thread instead.
-use crate::backend::MatmulSpec;
+//! Matmul on the `gemm` crate. A single product (a Linear layer) is cut into blocks of
+//! rows, one task each; every block's bias and activation are applied right after its
+//! gemm, while the block is still in L2 (the quick config's activations are 20–40 MB at
+//! batch 1024, so a separate bias or GELU pass is a trip to memory). Outputs are written
+//! once: no zero fill, no bias copy read back by gemm. Many small batched products
+//! (attention-sized) run one per task.
+use super::par::simd;
+use super::pointwise::unary;
+use crate::backend::{MatmulSpec, UnaryOp};
 use gemm::Parallelism;
 use rayon::prelude::*;
+use std::mem::MaybeUninit;
 
 /// Work (m·n·k) above which one product is split across threads.
 const PAR_GEMM_MIN: usize = 1 << 18;
+/// Output elements per row block: 128 KiB, half of L2 per core.
+const BLOCK_ELEMS: usize = 1 << 15;
 
-pub fn matmul(a: &[f32], b: &[f32], bias: Option<&[f32]>, s: &MatmulSpec) -> Vec<f32> {
-    let mn = s.m * s.n;
-    let mut out = vec![0.0f32; s.batch * mn];
-    if mn == 0 {
-        return out;
+/// `C = op(A)·op(B)` for batch entry `bi`, rows `r0..r0 + c.len() / n`, written to `c`
+/// (read_dst = false: gemm stores every element).
+fn gemm_rows(a: &[f32], b: &[f32], s: &MatmulSpec, bi: usize, r0: usize, c: &mut [MaybeUninit<f32>], par: Parallelism) {
+    let rows = c.len() / s.n.max(1);
+    if s.k == 0 {
+        c.iter_mut().for_each(|v| {
+            v.write(0.0);
+        });
+        return;
     }
-    let run = |bi: usize, c: &mut [f32], par: Parallelism| {
-        if let Some(bias) = bias {
-            for row in c.chunks_mut(s.n) {
-                row.copy_from_slice(&bias[..s.n]);
+    let a = &a[bi * s.a_batch_stride..];
+    let b = &b[bi * s.b_batch_stride..];
+    // (row stride, col stride) of each operand as stored.
+    let (a_rs, a_cs) = if s.trans_a { (1, s.m) } else { (s.k, 1) };
+    let (b_rs, b_cs) = if s.trans_b { (1, s.k) } else { (s.n, 1) };
+    // SAFETY: the slices cover every element the strides reach (the caller checked
+    // operand lengths against the spec: autograd::ops::matmul_spec); `c` holds exactly
+    // rows·n elements and gemm writes each of them (read_dst = false).
+    unsafe {
+        gemm::gemm(
+            rows,
+            s.n,
+            s.k,
+            c.as_mut_ptr() as *mut f32,
+            1,
+            s.n as isize,
+            false,
+            a.as_ptr().offset((r0 * a_rs) as isize),
+            a_cs as isize,
+            a_rs as isize,
+            b.as_ptr(),
+            b_cs as isize,
+            b_rs as isize,
+            0.0,
+            1.0,
+            false,
+            false,
+            false,
+            par,
+        );
+    }
+}
+
+/// `bias` added to every row of `c`, then `act` (the epilogue).
+fn epilogue(c: &mut [f32], n: usize, bias: Option<&[f32]>, act: Option<UnaryOp>) {
+    simd(|| match (bias, act) {
+        (Some(b), Some(UnaryOp::Gelu)) => c.chunks_mut(n).for_each(|row| {
+            row.iter_mut().zip(b).for_each(|(v, b)| *v = unary(UnaryOp::Gelu, *v + b))
+        }),
+        (Some(b), Some(op)) => {
+            c.chunks_mut(n).for_each(|row| row.iter_mut().zip(b).for_each(|(v, b)| *v = unary(op, *v + b)))
+        }
+        (Some(b), None) => c.chunks_mut(n).for_each(|row| row.iter_mut().zip(b).for_each(|(v, b)| *v += b)),
+        (None, Some(op)) => c.iter_mut().for_each(|v| *v = unary(op, *v)),
+        (None, None) => {}
+    })
+}
+
+/// `act(A·B + bias)`. Returns `(pre, post)`: `pre` is `A·B + bias` (kept only when
+/// `keep_pre`, for the activation's backward); without `act`, `post` is `A·B + bias`.
+pub fn matmul(
+    a: &[f32],
+    b: &[f32],
+    bias: Option<&[f32]>,
+    s: &MatmulSpec,
+    act: Option<UnaryOp>,
+    keep_pre: bool,
+) -> (Option<Vec<f32>>, Vec<f32>) {
+    let (mn, len) = (s.m * s.n, s.batch * s.m * s.n);
+    let keep_pre = keep_pre && act.is_some();
+    let mut post: Vec<f32> = Vec::with_capacity(len);
+    let mut pre: Vec<f32> = Vec::with_capacity(if keep_pre { len } else { 0 });
+    let work = s.m * s.n * s.k;
+    // One block of rows: gemm into `dst` (pre when kept, else post), then the epilogue.
+    let block = |bi: usize, r0: usize, out: &mut [MaybeUninit<f32>], pre: Option<&mut [MaybeUninit<f32>]>, par| {
+        match pre {
+            Some(p) => {
+                gemm_rows(a, b, s, bi, r0, p, par);
+                // SAFETY: gemm_rows wrote every element of `p`.
+                let p = unsafe { assume_init(p) };
+                epilogue(p, s.n, bias, None);
+                act_into(p, out, act.unwrap_or(UnaryOp::Affine(1.0, 0.0)));
+            }
+            None => {
+                gemm_rows(a, b, s, bi, r0, out, par);
+                // SAFETY: as above.
+                epilogue(unsafe { assume_init(out) }, s.n, bias, act);
             }
         }
-        if s.k == 0 {
-            return;
-        }
-        let a = &a[bi * s.a_batch_stride..];
-        let b = &b[bi * s.b_batch_stride..];
-        // (row stride, col stride) of each operand as stored.
-        let (a_rs, a_cs) = if s.trans_a { (1, s.m) } else { (s.k, 1) };
-        let (b_rs, b_cs) = if s.trans_b { (1, s.k) } else { (s.n, 1) };
-        // SAFETY: the slices cover every element the strides reach: the caller checked
-        // operand lengths against the spec (autograd::ops::matmul).
-        unsafe {
-            gemm::gemm(
-                s.m,
-                s.n,
-                s.k,
-                c.as_mut_ptr(),
-                1,
-                s.n as isize,
-                bias.is_some(),
-                a.as_ptr(),
-                a_cs as isize,
-                a_rs as isize,
-                b.as_ptr(),
-                b_cs as isize,
-                b_rs as isize,
-                1.0,
-                1.0,
-                false,
-                false,
-                false,
-                par,
-            );
-        }
     };
-    let work = s.m * s.n * s.k;
-    if s.batch == 1 || work >= PAR_GEMM_MIN {
-        let threads = if work >= PAR_GEMM_MIN { rayon::current_num_threads() } else { 1 };
-        let par = if threads > 1 { Parallelism::Rayon(threads) } else { Parallelism::None };
-        for (bi, c) in out.chunks_mut(mn).enumerate() {
-            run(bi, c, par);
+    if len > 0 {
+        let out = &mut post.spare_capacity_mut()[..len];
+        let mut pre_slice = keep_pre.then(|| &mut pre.spare_capacity_mut()[..len]);
+        if s.batch == 1 {
+            // Row blocks, one task each; a product too small to split runs on this thread.
+            let rows_per = (BLOCK_ELEMS / s.n.max(1)).clamp(1, s.m.max(1));
+            let rows_per = if work >= PAR_GEMM_MIN { rows_per.min(s.m.div_ceil(2)) } else { s.m };
+            let chunk = rows_per * s.n;
+            match pre_slice.take() {
+                Some(p) => out.par_chunks_mut(chunk).zip(p.par_chunks_mut(chunk)).enumerate().for_each(
+                    |(i, (o, p))| block(0, i * rows_per, o, Some(p), Parallelism::None),
+                ),
+                None => out
+                    .par_chunks_mut(chunk)
+                    .enumerate()
+                    .for_each(|(i, o)| block(0, i * rows_per, o, None, Parallelism::None)),
+            }
+        } else if work >= PAR_GEMM_MIN {
+            let par = Parallelism::Rayon(rayon::current_num_threads());
+            for bi in 0..s.batch {
+                let p = pre_slice.as_mut().map(|p| &mut p[bi * mn..(bi + 1) * mn]);
+                block(bi, 0, &mut out[bi * mn..(bi + 1) * mn], p, par);
+            }
+        } else {
+            match pre_slice.take() {
+                Some(p) => out
+                    .par_chunks_mut(mn)
+                    .zip(p.par_chunks_mut(mn))
+                    .enumerate()
+                    .for_each(|(bi, (o, p))| block(bi, 0, o, Some(p), Parallelism::None)),
+                None => {
+                    out.par_chunks_mut(mn).enumerate().for_each(|(bi, o)| block(bi, 0, o, None, Parallelism::None))
+                }
+            }
         }
-    } else {
-        out.par_chunks_mut(mn).enumerate().for_each(|(bi, c)| run(bi, c, Parallelism::None));
     }
-    out
+    // SAFETY: every block above wrote all elements of its rows (gemm_rows + epilogue),
+    // and the blocks tile the whole output.
+    unsafe {
+        post.set_len(len);
+        if keep_pre {
+            pre.set_len(len);
+        }
+    }
+    (keep_pre.then_some(pre), post)
+}
+
+/// # Safety
+/// Every element of `x` must have been written.
+unsafe fn assume_init(x: &mut [MaybeUninit<f32>]) -> &mut [f32] {
+    // SAFETY: MaybeUninit<f32> has f32's layout; the caller vouches for initialisation.
+    unsafe { &mut *(x as *mut [MaybeUninit<f32>] as *mut [f32]) }
+}
+
+/// `out = act(pre)`: the activation's output beside its kept input.
+fn act_into(pre: &[f32], out: &mut [MaybeUninit<f32>], op: UnaryOp) {
+    simd(|| match op {
+        UnaryOp::Gelu => out.iter_mut().zip(pre).for_each(|(o, &v)| {
+            o.write(unary(UnaryOp::Gelu, v));
+        }),
+        op => out.iter_mut().zip(pre).for_each(|(o, &v)| {
+            o.write(unary(op, v));
+        }),
+    });
 }

@@ -4,6 +4,7 @@
 mod attention;
 mod matmul;
 mod norm;
+mod par;
 pub mod pointwise;
 mod strided;
 
@@ -102,7 +103,25 @@ impl Backend for CpuBackend {
             Some(b) => Some(read(b)?),
             None => None,
         };
-        Ok(wrap(matmul::matmul(&read(a)?, &read(b)?, bias.as_deref().map(|v| &v[..]), s)))
+        Ok(wrap(matmul::matmul(&read(a)?, &read(b)?, bias.as_deref().map(|v| &v[..]), s, None, false).1))
+    }
+
+    fn matmul_act(
+        &self,
+        a: &Storage,
+        b: &Storage,
+        bias: Option<&Storage>,
+        s: &MatmulSpec,
+        act: UnaryOp,
+        keep_pre: bool,
+    ) -> Result<(Option<Storage>, Storage)> {
+        let bias = match bias {
+            Some(b) => Some(read(b)?),
+            None => None,
+        };
+        let (pre, post) =
+            matmul::matmul(&read(a)?, &read(b)?, bias.as_deref().map(|v| &v[..]), s, Some(act), keep_pre);
+        Ok((pre.map(wrap), wrap(post)))
     }
 
     fn binary(
@@ -119,12 +138,22 @@ impl Backend for CpuBackend {
 
     fn unary(&self, op: UnaryOp, x: &Storage) -> Result<Storage> {
         let x = read(x)?;
-        Ok(wrap(generate(x.len(), |i| pointwise::unary(op, x[i]))))
+        // One loop per op (the match outside it), so each vectorises on its own.
+        Ok(wrap(match op {
+            UnaryOp::Gelu => par::map(&x, |v| pointwise::unary(UnaryOp::Gelu, v)),
+            UnaryOp::Relu => par::map(&x, |v| pointwise::unary(UnaryOp::Relu, v)),
+            UnaryOp::Exp => par::map(&x, |v| pointwise::unary(UnaryOp::Exp, v)),
+            op => par::map(&x, |v| pointwise::unary(op, v)),
+        }))
     }
 
     fn unary_backward(&self, op: UnaryOp, x: &Storage, dy: &Storage) -> Result<Storage> {
         let (x, dy) = (read(x)?, read(dy)?);
-        Ok(wrap(generate(x.len(), |i| dy[i] * pointwise::unary_grad(op, x[i]))))
+        Ok(wrap(match op {
+            UnaryOp::Gelu => par::zip_map(&x, &dy, |v, g| g * pointwise::unary_grad(UnaryOp::Gelu, v)),
+            UnaryOp::Relu => par::zip_map(&x, &dy, |v, g| g * pointwise::unary_grad(UnaryOp::Relu, v)),
+            op => par::zip_map(&x, &dy, |v, g| g * pointwise::unary_grad(op, v)),
+        }))
     }
 
     fn copy_view(&self, src: &Storage, view: &StridedView) -> Result<Storage> {
@@ -246,7 +275,14 @@ impl Backend for CpuBackend {
 
     fn dropout(&self, x: &Storage, p: f32, seed: u32) -> Result<Storage> {
         let x = read(x)?;
-        Ok(wrap(generate(x.len(), |i| x[i] * crate::rng::dropout_scale(seed, i as u32, p))))
+        let keep = 1.0 / (1.0 - p);
+        Ok(wrap(par::map_indexed(&x, |i, v| {
+            if crate::rng::uniform(seed, i as u32) >= p {
+                v * keep
+            } else {
+                0.0
+            }
+        })))
     }
 
     fn attention(&self, q: &Storage, k: &Storage, v: &Storage, s: &AttnSpec) -> Result<(Storage, Storage)> {

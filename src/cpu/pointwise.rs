@@ -1,34 +1,66 @@
 //! Scalar definitions shared by the CPU kernels (and mirrored in WGSL): GELU with the
 //! exact erf form PyTorch's `nn.GELU()` uses, via an erf with |error| < 1.5e-7.
+//!
+//! Everything here is branch-free straight-line code marked `#[inline(always)]`, so a
+//! loop over it vectorises (libm's `expf` is an opaque call per element: 7 % of a
+//! training step and most of GELU's cost before this).
 use crate::backend::{BinaryOp, UnaryOp};
 
+/// e^x in f32: x = n·ln2 + r with |r| ≤ ln2/2, e^r by Cephes' degree-7 polynomial,
+/// 2^n through the exponent bits. Relative error ≤ 2 ulp over the normal range;
+/// e^x = 0 below −87.3 (so e^−∞ = 0), +∞ above 88.7, NaN stays NaN.
+#[inline(always)]
+pub fn exp(x: f32) -> f32 {
+    const LOG2E: f32 = std::f32::consts::LOG2_E;
+    // ln 2 split so n·LN2_HI is exact for |n| < 2^9 (Cody & Waite).
+    const LN2_HI: f32 = 0.693_359_4;
+    const LN2_LO: f32 = -2.121_944_4e-4;
+    // Round to nearest by adding 1.5·2^23 (valid for |v| < 2^22; no SSE4.1 needed).
+    const ROUND: f32 = 12_582_912.0;
+    let xc = x.clamp(-87.0, 88.0);
+    let n = (xc * LOG2E + ROUND) - ROUND;
+    let r = xc - n * LN2_HI - n * LN2_LO;
+    let mut p = 1.987_569_1e-4f32;
+    p = p * r + 1.398_199_9e-3;
+    p = p * r + 8.333_452e-3;
+    p = p * r + 4.166_579_6e-2;
+    p = p * r + 1.666_666_5e-1;
+    p = p * r + 5.000_000_1e-1;
+    let y = (p * r * r + r + 1.0) * f32::from_bits(((n as i32 + 127) as u32) << 23);
+    let y = if x < -87.336_54 { 0.0 } else { y };
+    if x > 88.722_83 {
+        f32::INFINITY
+    } else {
+        y
+    }
+}
+
 /// Abramowitz & Stegun 7.1.26.
-#[inline]
+#[inline(always)]
 pub fn erf(x: f32) -> f32 {
-    let s = x.signum();
     let a = x.abs();
     let t = 1.0 / (1.0 + 0.327_591_1 * a);
     let y = 1.0
         - (((((1.061_405_4 * t - 1.453_152_1) * t) + 1.421_413_8) * t - 0.284_496_74) * t + 0.254_829_6)
             * t
-            * (-a * a).exp();
-    s * y
+            * exp(-a * a);
+    y.copysign(x)
 }
 
-#[inline]
+#[inline(always)]
 pub fn unary(op: UnaryOp, x: f32) -> f32 {
     match op {
         UnaryOp::Affine(a, b) => a * x + b,
         UnaryOp::Relu => x.max(0.0),
         UnaryOp::Gelu => 0.5 * x * (1.0 + erf(x * std::f32::consts::FRAC_1_SQRT_2)),
         UnaryOp::Sqrt => x.sqrt(),
-        UnaryOp::Exp => x.exp(),
+        UnaryOp::Exp => exp(x),
         UnaryOp::Square => x * x,
     }
 }
 
 /// d unary(x) / dx.
-#[inline]
+#[inline(always)]
 pub fn unary_grad(op: UnaryOp, x: f32) -> f32 {
     match op {
         UnaryOp::Affine(a, _) => a,
@@ -41,16 +73,16 @@ pub fn unary_grad(op: UnaryOp, x: f32) -> f32 {
         }
         UnaryOp::Gelu => {
             let cdf = 0.5 * (1.0 + erf(x * std::f32::consts::FRAC_1_SQRT_2));
-            let pdf = (-0.5 * x * x).exp() * 0.398_942_3;
+            let pdf = exp(-0.5 * x * x) * 0.398_942_3;
             cdf + x * pdf
         }
         UnaryOp::Sqrt => 0.5 / x.sqrt(),
-        UnaryOp::Exp => x.exp(),
+        UnaryOp::Exp => exp(x),
         UnaryOp::Square => 2.0 * x,
     }
 }
 
-#[inline]
+#[inline(always)]
 pub fn binary(op: BinaryOp, a: f32, b: f32) -> f32 {
     match op {
         BinaryOp::Add => a + b,

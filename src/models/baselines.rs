@@ -68,7 +68,7 @@ impl DecoderLayer {
         let x = self.norm1.forward(&x.add(&a.dropout(p, ctx.next_seed(), t)?)?)?;
         let c = self.cross.forward(&x, mem, false, t, ctx.next_seed())?;
         let x = self.norm2.forward(&x.add(&c.dropout(p, ctx.next_seed(), t)?)?)?;
-        let f = self.ffn1.forward(&x)?.relu()?.dropout(p, ctx.next_seed(), t)?;
+        let f = self.ffn1.forward_relu(&x)?.dropout(p, ctx.next_seed(), t)?;
         let f = self.ffn2.forward(&f)?.dropout(p, ctx.next_seed(), t)?;
         self.norm3.forward(&x.add(&f)?)
     }

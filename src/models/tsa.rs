@@ -20,7 +20,7 @@ impl Mlp {
         Ok(Self { l1: Linear::new(d, hidden, true, rng, dev)?, l2: Linear::new(hidden, d, true, rng, dev)? })
     }
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        self.l2.forward(&self.l1.forward(x)?.gelu()?)
+        self.l2.forward(&self.l1.forward_gelu(x)?)
     }
 }
 

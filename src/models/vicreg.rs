@@ -79,7 +79,7 @@ impl EncoderLayer {
         let p = self.dropout;
         let a = self.attn.forward(x, x, false, ctx.training, ctx.next_seed())?;
         let x = self.norm1.forward(&x.add(&a.dropout(p, ctx.next_seed(), ctx.training)?)?)?;
-        let f = self.ffn1.forward(&x)?.relu()?.dropout(p, ctx.next_seed(), ctx.training)?;
+        let f = self.ffn1.forward_relu(&x)?.dropout(p, ctx.next_seed(), ctx.training)?;
         let f = self.ffn2.forward(&f)?.dropout(p, ctx.next_seed(), ctx.training)?;
         self.norm2.forward(&x.add(&f)?)
     }

@@ -28,6 +28,14 @@ impl Linear {
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
         x.linear(&self.w, self.b.as_ref())
     }
+    /// `gelu(forward(x))`, the GELU fused into the matmul.
+    pub fn forward_gelu(&self, x: &Tensor) -> Result<Tensor> {
+        x.linear_gelu(&self.w, self.b.as_ref())
+    }
+    /// `relu(forward(x))`, the ReLU fused into the matmul.
+    pub fn forward_relu(&self, x: &Tensor) -> Result<Tensor> {
+        x.linear_relu(&self.w, self.b.as_ref())
+    }
 }
 
 impl Module for Linear {

@@ -275,7 +275,7 @@ impl SentenceEncoder {
                     0,
                 )?;
                 h = l.ln_attn.forward(&l.o.forward(&a)?.add(&h)?)?;
-                let f = l.down.forward(&l.up.forward(&h)?.gelu()?)?;
+                let f = l.down.forward(&l.up.forward_gelu(&h)?)?;
                 h = l.ln_out.forward(&f.add(&h)?)?;
             }
             match self.pooling {

@@ -1,0 +1,58 @@
+//! Fresh outputs of the elementwise kernels, written once (no zero fill first) by loops
+//! that vectorise: each task's loop runs inside pulp's runtime SIMD dispatch (the one
+//! `gemm` uses), so it is compiled for AVX-512 or AVX2 where the CPU has them.
+use rayon::prelude::*;
+use std::mem::MaybeUninit;
+
+/// Elements per parallel task: rayon's cost per task (~1 µs) stays small, and both
+/// cores still share a `[5120, 64]` quick-config activation.
+const CHUNK: usize = super::PAR_MIN / 2;
+
+/// Run `f` compiled for the best SIMD level of this CPU. Everything `f` calls must be
+/// `#[inline(always)]` (see `pointwise`) to be compiled that way too.
+#[inline(always)]
+pub(crate) fn simd<R>(f: impl FnOnce() -> R) -> R {
+    pulp::Arch::new().dispatch(f)
+}
+
+/// An `n`-element vector whose chunks `fill(start, chunk)` writes in parallel; `fill`
+/// must write every element of its chunk (the callers below zip over it).
+fn build(n: usize, fill: impl Fn(usize, &mut [MaybeUninit<f32>]) + Sync) -> Vec<f32> {
+    let mut out = Vec::with_capacity(n);
+    let spare = &mut out.spare_capacity_mut()[..n];
+    if n >= super::PAR_MIN {
+        spare.par_chunks_mut(CHUNK).enumerate().for_each(|(i, o)| simd(|| fill(i * CHUNK, o)));
+    } else {
+        simd(|| fill(0, spare));
+    }
+    // SAFETY: each caller's `fill` writes every element of the chunk it is given.
+    unsafe { out.set_len(n) };
+    out
+}
+
+/// `out[i] = f(i, x[i])`.
+pub(crate) fn map_indexed(x: &[f32], f: impl Fn(usize, f32) -> f32 + Sync) -> Vec<f32> {
+    build(x.len(), |start, o| {
+        for (j, (o, &v)) in o.iter_mut().zip(&x[start..]).enumerate() {
+            o.write(f(start + j, v));
+        }
+    })
+}
+
+/// `out[i] = f(x[i])`.
+pub(crate) fn map(x: &[f32], f: impl Fn(f32) -> f32 + Sync) -> Vec<f32> {
+    build(x.len(), |start, o| {
+        for (o, &v) in o.iter_mut().zip(&x[start..]) {
+            o.write(f(v));
+        }
+    })
+}
+
+/// `out[i] = f(x[i], y[i])` over the shorter of the two.
+pub(crate) fn zip_map(x: &[f32], y: &[f32], f: impl Fn(f32, f32) -> f32 + Sync) -> Vec<f32> {
+    build(x.len().min(y.len()), |start, o| {
+        for ((o, &a), &b) in o.iter_mut().zip(&x[start..]).zip(&y[start..]) {
+            o.write(f(a, b));
+        }
+    })
+}

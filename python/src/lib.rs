@@ -91,7 +91,7 @@ impl Model {
 
     /// z_x of each text, float32 bytes `[n, damage_dim]`.
     fn embed<'py>(&self, py: Python<'py>, texts: Vec<String>) -> PyResult<Bound<'py, PyBytes>> {
-        let v = py.detach(|| self.inner.embed(&texts)).map_err(err)?;
+        let v = py.detach(|| zlik::cpu::on_pool(|| self.inner.embed(&texts))).map_err(err)?;
         Ok(bytes_of(py, &v, |x: f32| x.to_le_bytes().to_vec()))
     }
 
@@ -107,7 +107,9 @@ impl Model {
     ) -> PyResult<Bound<'py, PyBytes>> {
         let (h, f) = (f32s(history)?, f32s(future_cmds)?);
         let z = z.map(f32s).transpose()?;
-        let y = py.detach(|| self.inner.predict(b, &h, &f, z.as_deref())).map_err(err)?;
+        // On a pool worker, so parallel kernels need no hand-off per op (cpu::on_pool).
+        let y =
+            py.detach(|| zlik::cpu::on_pool(|| self.inner.predict(b, &h, &f, z.as_deref()))).map_err(err)?;
         Ok(bytes_of(py, &y, |x: f32| x.to_le_bytes().to_vec()))
     }
 }

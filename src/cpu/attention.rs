@@ -1,8 +1,16 @@
 //! Fused multi-head attention, flash-attention style: the forward pass keeps only the
 //! per-row log-sum-exp; the backward pass recomputes the probabilities from it, and the
-//! dropout mask from the counter-based RNG, so no `[lq, lk]` tensor is ever stored.
+//! dropout mask from the counter-based RNG, so no `[lq, lk]` tensor outlives a call.
+//!
+//! Each (batch, head) pair is a handful of small matrix products on a scratch score
+//! matrix: `S = QKᵀ·scale`, `O = P̃V` forward; `dP̃ = dO·Vᵀ`, `dV = P̃ᵀdO`, `dQ = dS·K`,
+//! `dK = dSᵀQ` backward (P̃ = P with dropout applied). Long sequences (VICReg's 200
+//! steps) run them on `gemm`; TSA's 3–10 segments on loops that vectorise over the head
+//! width (`mm`), where a gemm call would cost more than the product.
+use super::par::simd;
+use super::pointwise::exp;
 use crate::backend::AttnSpec;
-use crate::rng::dropout_scale;
+use crate::rng::uniform;
 use rayon::prelude::*;
 
 /// Flat index of the (b, h, i, j) attention weight: the RNG counter for its dropout mask.
@@ -11,65 +19,176 @@ pub fn weight_index(s: &AttnSpec, b: usize, h: usize, i: usize, j: usize) -> u32
     ((((b * s.heads + h) * s.lq + i) * s.lk) + j) as u32
 }
 
-#[inline]
+#[inline(always)]
 fn visible(s: &AttnSpec, i: usize, j: usize) -> bool {
     !s.causal || j + s.lq <= i + s.lk
 }
 
-#[inline]
-fn dot(a: &[f32], b: &[f32]) -> f32 {
-    a.iter().zip(b).map(|(x, y)| x * y).sum()
+/// m·n·k above which a product goes to gemm.
+const GEMM_MIN: usize = 1 << 15;
+
+/// A strided matrix operand: element (r, c) at `off + r·rs + c·cs`.
+#[derive(Clone, Copy)]
+struct Mat<'a> {
+    data: &'a [f32],
+    off: usize,
+    rs: usize,
+    cs: usize,
 }
 
-#[inline]
-fn keep(s: &AttnSpec, idx: u32) -> f32 {
-    if s.dropout > 0.0 {
-        dropout_scale(s.seed, idx, s.dropout)
+/// `C (+)= scale · A·B` with `A` m×k, `B` k×n, `C` m×n at `c[off + i·ldc + j]`.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn mm(
+    m: usize,
+    n: usize,
+    k: usize,
+    a: Mat,
+    b: Mat,
+    c: &mut [f32],
+    off: usize,
+    ldc: usize,
+    scale: f32,
+    acc: bool,
+) {
+    if m * n * k >= GEMM_MIN {
+        // SAFETY: every index the strides reach lies inside the slices (the callers build
+        // them from the spec's shapes), and `c` is exclusively borrowed.
+        unsafe {
+            gemm::gemm(
+                m,
+                n,
+                k,
+                c.as_mut_ptr().add(off),
+                1,
+                ldc as isize,
+                acc,
+                a.data.as_ptr().add(a.off),
+                a.cs as isize,
+                a.rs as isize,
+                b.data.as_ptr().add(b.off),
+                b.cs as isize,
+                b.rs as isize,
+                1.0,
+                scale,
+                false,
+                false,
+                false,
+                gemm::Parallelism::None,
+            );
+        }
+        return;
+    }
+    if b.cs == 1 {
+        // Rows of B are contiguous: C_i += Σ_d A_id · B_d (axpy over the row).
+        for i in 0..m {
+            let ci = &mut c[off + i * ldc..][..n];
+            if !acc {
+                ci.fill(0.0);
+            }
+            for d in 0..k {
+                let w = scale * a.data[a.off + i * a.rs + d * a.cs];
+                if w != 0.0 {
+                    let bd = &b.data[b.off + d * b.rs..][..n];
+                    ci.iter_mut().zip(bd).for_each(|(c, b)| *c += w * b);
+                }
+            }
+        }
     } else {
-        1.0
+        // Columns of B contiguous (B = Xᵀ), rows of A contiguous: dot products.
+        for i in 0..m {
+            let ai = &a.data[a.off + i * a.rs..][..k];
+            for j in 0..n {
+                let v = scale * dot(ai, &b.data[b.off + j * b.cs..][..k]);
+                let cij = &mut c[off + i * ldc + j];
+                *cij = if acc { *cij + v } else { v };
+            }
+        }
     }
 }
 
+/// A dot product with 16 independent lanes and a tree sum (vectorises; fixed order).
+#[inline(always)]
+fn dot(a: &[f32], b: &[f32]) -> f32 {
+    let mut acc = [0.0f32; 16];
+    let (ac, bc) = (a.chunks_exact(16), b.chunks_exact(16));
+    let tail: f32 = ac.remainder().iter().zip(bc.remainder()).map(|(x, y)| x * y).sum();
+    for (x, y) in ac.zip(bc) {
+        for l in 0..16 {
+            acc[l] += x[l] * y[l];
+        }
+    }
+    let mut w = 8;
+    while w > 0 {
+        for l in 0..w {
+            acc[l] += acc[l + w];
+        }
+        w /= 2;
+    }
+    acc[0] + tail
+}
+
+/// Dropout multipliers of row `i` of head (b, h): `keep[j]` is 0 or 1/(1−p).
+#[inline(always)]
+fn keep_row(s: &AttnSpec, b: usize, h: usize, i: usize, keep: &mut [f32]) {
+    let scale = 1.0 / (1.0 - s.dropout);
+    let base = weight_index(s, b, h, i, 0);
+    for (j, k) in keep.iter_mut().enumerate() {
+        *k = if uniform(s.seed, base + j as u32) >= s.dropout { scale } else { 0.0 };
+    }
+}
+
+/// Operands of head `h` of batch entry `b` in the `[batch, l, heads·dh]` layout.
+fn head<'a>(x: &'a [f32], s: &AttnSpec, l: usize, b: usize, h: usize) -> Mat<'a> {
+    Mat { data: x, off: b * l * s.heads * s.dh + h * s.dh, rs: s.heads * s.dh, cs: 1 }
+}
+
+/// Its transpose (dh × l).
+fn head_t<'a>(x: &'a [f32], s: &AttnSpec, l: usize, b: usize, h: usize) -> Mat<'a> {
+    let m = head(x, s, l, b, h);
+    Mat { rs: 1, cs: m.rs, ..m }
+}
+
 pub fn forward(q: &[f32], k: &[f32], v: &[f32], s: &AttnSpec) -> (Vec<f32>, Vec<f32>) {
-    let (hd, dh) = (s.heads * s.dh, s.dh);
-    let mut o = vec![0.0f32; s.batch * s.lq * hd];
-    let mut lse = vec![0.0f32; s.batch * s.heads * s.lq];
+    let (hd, dh, lq, lk) = (s.heads * s.dh, s.dh, s.lq, s.lk);
+    let mut o = vec![0.0f32; s.batch * lq * hd];
+    let mut lse = vec![0.0f32; s.batch * s.heads * lq];
     let scale = s.scale();
-    o.par_chunks_mut(s.lq * hd).zip(lse.par_chunks_mut(s.heads * s.lq)).enumerate().for_each(
-        |(b, (ob, lb))| {
-            let mut p = vec![0.0f32; s.lk];
+    o.par_chunks_mut(lq * hd).zip(lse.par_chunks_mut(s.heads * lq)).enumerate().for_each(|(b, (ob, lb))| {
+        simd(|| {
+            let mut p = vec![0.0f32; lq * lk];
+            let mut keep = vec![1.0f32; lk];
             for h in 0..s.heads {
-                for i in 0..s.lq {
-                    let qi = &q[(b * s.lq + i) * hd + h * dh..][..dh];
-                    let mut m = f32::NEG_INFINITY;
-                    for j in 0..s.lk {
-                        p[j] = if visible(s, i, j) {
-                            scale * dot(qi, &k[(b * s.lk + j) * hd + h * dh..][..dh])
-                        } else {
-                            f32::NEG_INFINITY
-                        };
-                        m = m.max(p[j]);
+                mm(lq, lk, dh, head(q, s, lq, b, h), head_t(k, s, lk, b, h), &mut p, 0, lk, scale, false);
+                for i in 0..lq {
+                    let row = &mut p[i * lk..][..lk];
+                    if s.causal {
+                        row.iter_mut().enumerate().filter(|(j, _)| !visible(s, i, *j)).for_each(|(_, x)| {
+                            *x = f32::NEG_INFINITY;
+                        });
                     }
-                    let oi = &mut ob[i * hd + h * dh..][..dh];
-                    oi.fill(0.0);
+                    let m = row.iter().fold(f32::NEG_INFINITY, |a, &x| a.max(x));
                     if m == f32::NEG_INFINITY {
-                        lb[h * s.lq + i] = 0.0; // a fully masked row attends to nothing
+                        lb[h * lq + i] = 0.0; // a fully masked row attends to nothing
+                        row.fill(0.0);
                         continue;
                     }
-                    let sum: f32 = p.iter().map(|&x| (x - m).exp()).sum();
-                    let l = m + sum.ln();
-                    lb[h * s.lq + i] = l;
-                    for j in 0..s.lk {
-                        let w = (p[j] - l).exp() * keep(s, weight_index(s, b, h, i, j));
-                        if w != 0.0 {
-                            let vj = &v[(b * s.lk + j) * hd + h * dh..][..dh];
-                            oi.iter_mut().zip(vj).for_each(|(o, v)| *o += w * v);
-                        }
+                    row.iter_mut().for_each(|x| *x = exp(*x - m));
+                    let sum: f32 = row.iter().sum();
+                    lb[h * lq + i] = m + sum.ln();
+                    let inv = 1.0 / sum;
+                    if s.dropout > 0.0 {
+                        keep_row(s, b, h, i, &mut keep);
+                        row.iter_mut().zip(&keep).for_each(|(x, k)| *x *= inv * k);
+                    } else {
+                        row.iter_mut().for_each(|x| *x *= inv);
                     }
                 }
+                let pm = Mat { data: &p, off: 0, rs: lk, cs: 1 };
+                mm(lq, dh, lk, pm, head(v, s, lk, b, h), ob, h * dh, hd, 1.0, false);
             }
-        },
-    );
+        })
+    });
     (o, lse)
 }
 
@@ -82,42 +201,51 @@ pub fn backward(
     dout: &[f32],
     s: &AttnSpec,
 ) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
-    let (hd, dh) = (s.heads * s.dh, s.dh);
+    let (hd, dh, lq, lk) = (s.heads * s.dh, s.dh, s.lq, s.lk);
     let scale = s.scale();
     let mut dq = vec![0.0f32; q.len()];
     let mut dk = vec![0.0f32; k.len()];
     let mut dv = vec![0.0f32; v.len()];
-    dq.par_chunks_mut(s.lq * hd)
-        .zip(dk.par_chunks_mut(s.lk * hd))
-        .zip(dv.par_chunks_mut(s.lk * hd))
+    dq.par_chunks_mut(lq * hd)
+        .zip(dk.par_chunks_mut(lk * hd))
+        .zip(dv.par_chunks_mut(lk * hd))
         .enumerate()
         .for_each(|(b, ((dqb, dkb), dvb))| {
-            for h in 0..s.heads {
-                for i in 0..s.lq {
-                    let at = (b * s.lq + i) * hd + h * dh;
-                    let (qi, doi) = (&q[at..][..dh], &dout[at..][..dh]);
-                    // D_i = dO_i · O_i equals Σ_j P_ij·M_ij·dP_ij even with dropout.
-                    let d_i = dot(doi, &o[at..][..dh]);
-                    let l = lse[(b * s.heads + h) * s.lq + i];
-                    for j in 0..s.lk {
-                        if !visible(s, i, j) {
-                            continue;
+            simd(|| {
+                let mut p = vec![0.0f32; lq * lk];
+                let mut dp = vec![0.0f32; lq * lk];
+                let mut keep = vec![1.0f32; lk];
+                for h in 0..s.heads {
+                    let (qh, kh) = (head(q, s, lq, b, h), head(k, s, lk, b, h));
+                    let doh = head(dout, s, lq, b, h);
+                    // P from the stored log-sum-exp; dP̃ = dO·Vᵀ.
+                    mm(lq, lk, dh, qh, head_t(k, s, lk, b, h), &mut p, 0, lk, scale, false);
+                    mm(lq, lk, dh, doh, head_t(v, s, lk, b, h), &mut dp, 0, lk, 1.0, false);
+                    for i in 0..lq {
+                        let l = lse[(b * s.heads + h) * lq + i];
+                        let at = (b * lq + i) * hd + h * dh;
+                        // D_i = dO_i · O_i equals Σ_j P_ij·M_ij·dP_ij even with dropout.
+                        let d_i = dot(&dout[at..][..dh], &o[at..][..dh]);
+                        let (row, drow) = (&mut p[i * lk..][..lk], &mut dp[i * lk..][..lk]);
+                        if s.dropout > 0.0 {
+                            keep_row(s, b, h, i, &mut keep);
                         }
-                        let kat = (b * s.lk + j) * hd + h * dh;
-                        let (kj, vj) = (&k[kat..][..dh], &v[kat..][..dh]);
-                        let p = (scale * dot(qi, kj) - l).exp();
-                        let mask = keep(s, weight_index(s, b, h, i, j));
-                        let dp = mask * dot(doi, vj);
-                        let ds = p * (dp - d_i) * scale;
-                        let (krow, qrow) = (j * hd + h * dh, i * hd + h * dh);
-                        for d in 0..dh {
-                            dqb[qrow + d] += ds * kj[d];
-                            dkb[krow + d] += ds * qi[d];
-                            dvb[krow + d] += p * mask * doi[d];
+                        for j in 0..lk {
+                            let pij = if visible(s, i, j) { exp(row[j] - l) } else { 0.0 };
+                            let mj = if s.dropout > 0.0 { keep[j] } else { 1.0 };
+                            // dS (scaled) into dp; P̃ = P·M into p for dV.
+                            drow[j] = pij * (mj * drow[j] - d_i) * scale;
+                            row[j] = pij * mj;
                         }
                     }
+                    let (pm, dsm) =
+                        (Mat { data: &p, off: 0, rs: lk, cs: 1 }, Mat { data: &dp, off: 0, rs: lk, cs: 1 });
+                    let (pt, dst) = (Mat { rs: 1, cs: lk, ..pm }, Mat { rs: 1, cs: lk, ..dsm });
+                    mm(lk, dh, lq, pt, doh, dvb, h * dh, hd, 1.0, false);
+                    mm(lq, dh, lk, dsm, kh, dqb, h * dh, hd, 1.0, false);
+                    mm(lk, dh, lq, dst, qh, dkb, h * dh, hd, 1.0, false);
                 }
-            }
+            })
         });
     (dq, dk, dv)
 }

@@ -18,7 +18,15 @@ const BLOCK_ELEMS: usize = 1 << 15;
 
 /// `C = op(A)·op(B)` for batch entry `bi`, rows `r0..r0 + c.len() / n`, written to `c`
 /// (read_dst = false: gemm stores every element).
-fn gemm_rows(a: &[f32], b: &[f32], s: &MatmulSpec, bi: usize, r0: usize, c: &mut [MaybeUninit<f32>], par: Parallelism) {
+fn gemm_rows(
+    a: &[f32],
+    b: &[f32],
+    s: &MatmulSpec,
+    bi: usize,
+    r0: usize,
+    c: &mut [MaybeUninit<f32>],
+    par: Parallelism,
+) {
     let rows = c.len() / s.n.max(1);
     if s.k == 0 {
         c.iter_mut().for_each(|v| {
@@ -62,9 +70,9 @@ fn gemm_rows(a: &[f32], b: &[f32], s: &MatmulSpec, bi: usize, r0: usize, c: &mut
 /// `bias` added to every row of `c`, then `act` (the epilogue).
 fn epilogue(c: &mut [f32], n: usize, bias: Option<&[f32]>, act: Option<UnaryOp>) {
     simd(|| match (bias, act) {
-        (Some(b), Some(UnaryOp::Gelu)) => c.chunks_mut(n).for_each(|row| {
-            row.iter_mut().zip(b).for_each(|(v, b)| *v = unary(UnaryOp::Gelu, *v + b))
-        }),
+        (Some(b), Some(UnaryOp::Gelu)) => c
+            .chunks_mut(n)
+            .for_each(|row| row.iter_mut().zip(b).for_each(|(v, b)| *v = unary(UnaryOp::Gelu, *v + b))),
         (Some(b), Some(op)) => {
             c.chunks_mut(n).for_each(|row| row.iter_mut().zip(b).for_each(|(v, b)| *v = unary(op, *v + b)))
         }
@@ -90,22 +98,23 @@ pub fn matmul(
     let mut pre: Vec<f32> = Vec::with_capacity(if keep_pre { len } else { 0 });
     let work = s.m * s.n * s.k;
     // One block of rows: gemm into `dst` (pre when kept, else post), then the epilogue.
-    let block = |bi: usize, r0: usize, out: &mut [MaybeUninit<f32>], pre: Option<&mut [MaybeUninit<f32>]>, par| {
-        match pre {
-            Some(p) => {
-                gemm_rows(a, b, s, bi, r0, p, par);
-                // SAFETY: gemm_rows wrote every element of `p`.
-                let p = unsafe { assume_init(p) };
-                epilogue(p, s.n, bias, None);
-                act_into(p, out, act.unwrap_or(UnaryOp::Affine(1.0, 0.0)));
+    let block =
+        |bi: usize, r0: usize, out: &mut [MaybeUninit<f32>], pre: Option<&mut [MaybeUninit<f32>]>, par| {
+            match pre {
+                Some(p) => {
+                    gemm_rows(a, b, s, bi, r0, p, par);
+                    // SAFETY: gemm_rows wrote every element of `p`.
+                    let p = unsafe { assume_init(p) };
+                    epilogue(p, s.n, bias, None);
+                    act_into(p, out, act.unwrap_or(UnaryOp::Affine(1.0, 0.0)));
+                }
+                None => {
+                    gemm_rows(a, b, s, bi, r0, out, par);
+                    // SAFETY: as above.
+                    epilogue(unsafe { assume_init(out) }, s.n, bias, act);
+                }
             }
-            None => {
-                gemm_rows(a, b, s, bi, r0, out, par);
-                // SAFETY: as above.
-                epilogue(unsafe { assume_init(out) }, s.n, bias, act);
-            }
-        }
-    };
+        };
     if len > 0 {
         let out = &mut post.spare_capacity_mut()[..len];
         let mut pre_slice = keep_pre.then(|| &mut pre.spare_capacity_mut()[..len]);
@@ -115,9 +124,11 @@ pub fn matmul(
             let rows_per = if work >= PAR_GEMM_MIN { rows_per.min(s.m.div_ceil(2)) } else { s.m };
             let chunk = rows_per * s.n;
             match pre_slice.take() {
-                Some(p) => out.par_chunks_mut(chunk).zip(p.par_chunks_mut(chunk)).enumerate().for_each(
-                    |(i, (o, p))| block(0, i * rows_per, o, Some(p), Parallelism::None),
-                ),
+                Some(p) => out
+                    .par_chunks_mut(chunk)
+                    .zip(p.par_chunks_mut(chunk))
+                    .enumerate()
+                    .for_each(|(i, (o, p))| block(0, i * rows_per, o, Some(p), Parallelism::None)),
                 None => out
                     .par_chunks_mut(chunk)
                     .enumerate()
@@ -136,9 +147,10 @@ pub fn matmul(
                     .zip(p.par_chunks_mut(mn))
                     .enumerate()
                     .for_each(|(bi, (o, p))| block(bi, 0, o, Some(p), Parallelism::None)),
-                None => {
-                    out.par_chunks_mut(mn).enumerate().for_each(|(bi, o)| block(bi, 0, o, None, Parallelism::None))
-                }
+                None => out
+                    .par_chunks_mut(mn)
+                    .enumerate()
+                    .for_each(|(bi, o)| block(bi, 0, o, None, Parallelism::None)),
             }
         }
     }

@@ -276,13 +276,16 @@ impl Backend for CpuBackend {
     fn dropout(&self, x: &Storage, p: f32, seed: u32) -> Result<Storage> {
         let x = read(x)?;
         let keep = 1.0 / (1.0 - p);
-        Ok(wrap(par::map_indexed(&x, |i, v| {
-            if crate::rng::uniform(seed, i as u32) >= p {
-                v * keep
-            } else {
-                0.0
-            }
-        })))
+        Ok(wrap(par::map_indexed(
+            &x,
+            |i, v| {
+                if crate::rng::uniform(seed, i as u32) >= p {
+                    v * keep
+                } else {
+                    0.0
+                }
+            },
+        )))
     }
 
     fn attention(&self, q: &Storage, k: &Storage, v: &Storage, s: &AttnSpec) -> Result<(Storage, Storage)> {

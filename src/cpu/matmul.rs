@@ -183,3 +183,39 @@ fn act_into(pre: &[f32], out: &mut [MaybeUninit<f32>], op: UnaryOp) {
         }),
     });
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The fused epilogue gives what the unfused ops give, bit for bit, on shapes that
+    /// split into uneven row blocks; and `C = A·Bᵀ + bias` matches a plain triple loop.
+    #[test]
+    fn fused_bias_and_gelu_equal_the_separate_ops() {
+        let mut rng = crate::rng::SplitMix64(5);
+        for (m, n, k) in [(1, 3, 2), (7, 5, 0), (700, 64, 48), (1031, 130, 33)] {
+            let a: Vec<f32> = (0..m * k).map(|_| rng.normal()).collect();
+            let w: Vec<f32> = (0..n * k).map(|_| rng.normal()).collect();
+            let bias: Vec<f32> = (0..n).map(|_| rng.normal()).collect();
+            let s = MatmulSpec { trans_b: true, ..MatmulSpec::plain(m, n, k) };
+            let (none, plain) = matmul(&a, &w, Some(&bias), &s, None, true);
+            assert!(none.is_none());
+            let (pre, post) = matmul(&a, &w, Some(&bias), &s, Some(UnaryOp::Gelu), true);
+            let pre = pre.expect("pre kept");
+            assert_eq!(pre, plain, "{m}x{n}x{k}: pre-activation differs from the plain matmul");
+            let gelu: Vec<f32> = plain.iter().map(|&v| unary(UnaryOp::Gelu, v)).collect();
+            assert_eq!(post, gelu, "{m}x{n}x{k}: fused GELU differs");
+            let (_, post_only) = matmul(&a, &w, Some(&bias), &s, Some(UnaryOp::Gelu), false);
+            assert_eq!(post_only, gelu, "{m}x{n}x{k}: in-place epilogue differs");
+            let mut worst = 0.0f32;
+            for i in 0..m {
+                for j in 0..n {
+                    let r: f64 = (0..k).map(|d| a[i * k + d] as f64 * w[j * k + d] as f64).sum::<f64>()
+                        + bias[j] as f64;
+                    worst = worst.max(((plain[i * n + j] as f64 - r).abs() / (1e-4 + 1e-5 * r.abs())) as f32);
+                }
+            }
+            assert!(worst <= 1.0, "{m}x{n}x{k}: |C - ref| / (atol + rtol|ref|) = {worst}");
+        }
+    }
+}

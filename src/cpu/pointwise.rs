@@ -7,8 +7,9 @@
 use crate::backend::{BinaryOp, UnaryOp};
 
 /// e^x in f32: x = n·ln2 + r with |r| ≤ ln2/2, e^r by Cephes' degree-7 polynomial,
-/// 2^n through the exponent bits. Relative error ≤ 2 ulp over the normal range;
-/// e^x = 0 below −87.3 (so e^−∞ = 0), +∞ above 88.7, NaN stays NaN.
+/// 2^n through the exponent bits (as 2^(n−1)·2, so n = 128 still fits). Relative error
+/// ≤ 2 ulp from −86.6 to 88.7; below −86.6 (e^x < 2.6e−38, the edge of f32's normal
+/// range) it returns 0, so e^−∞ = 0; +∞ above 88.72; NaN stays NaN.
 #[inline(always)]
 pub fn exp(x: f32) -> f32 {
     const LOG2E: f32 = std::f32::consts::LOG2_E;
@@ -17,7 +18,7 @@ pub fn exp(x: f32) -> f32 {
     const LN2_LO: f32 = -2.121_944_4e-4;
     // Round to nearest by adding 1.5·2^23 (valid for |v| < 2^22; no SSE4.1 needed).
     const ROUND: f32 = 12_582_912.0;
-    let xc = x.clamp(-87.0, 88.0);
+    let xc = x.clamp(-86.6, 88.8);
     let n = (xc * LOG2E + ROUND) - ROUND;
     let r = xc - n * LN2_HI - n * LN2_LO;
     let mut p = 1.987_569_1e-4f32;
@@ -26,8 +27,8 @@ pub fn exp(x: f32) -> f32 {
     p = p * r + 4.166_579_6e-2;
     p = p * r + 1.666_666_5e-1;
     p = p * r + 5.000_000_1e-1;
-    let y = (p * r * r + r + 1.0) * f32::from_bits(((n as i32 + 127) as u32) << 23);
-    let y = if x < -87.336_54 { 0.0 } else { y };
+    let y = (p * r * r + r + 1.0) * f32::from_bits(((n as i32 + 126) as u32) << 23) * 2.0;
+    let y = if x < -86.6 { 0.0 } else { y };
     if x > 88.722_83 {
         f32::INFINITY
     } else {
@@ -110,5 +111,51 @@ pub fn binary_code(op: BinaryOp) -> u32 {
         BinaryOp::Sub => 1,
         BinaryOp::Mul => 2,
         BinaryOp::Div => 3,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Our vectorisable exp against f64's over the whole finite range, and its edges.
+    #[test]
+    fn exp_is_within_a_few_ulp_and_handles_the_edges() {
+        let mut worst = (0.0f64, 0.0f32);
+        let mut x = -86.6f32;
+        while x < 88.72 {
+            let r = (x as f64).exp();
+            let e = ((exp(x) as f64 - r) / r).abs();
+            if e > worst.0 {
+                worst = (e, x);
+            }
+            x += 0.000_731;
+        }
+        // 2 ulp of f32 is 2.4e-7 relative.
+        assert!(worst.0 < 2.5e-7, "worst relative error {:e} at x = {}", worst.0, worst.1);
+        assert_eq!(exp(f32::NEG_INFINITY), 0.0);
+        assert_eq!(exp(-1000.0), 0.0);
+        assert_eq!(exp(-86.7), 0.0);
+        assert!(exp(88.72).is_finite() && exp(88.73) == f32::INFINITY);
+        assert_eq!(exp(f32::INFINITY), f32::INFINITY);
+        assert!(exp(f32::NAN).is_nan());
+        assert_eq!(exp(0.0), 1.0);
+        // erf keeps A&S 7.1.26's bound with it.
+        for i in -400..=400 {
+            let x = i as f32 * 0.01;
+            let r = libm_erf(x as f64);
+            assert!((erf(x) as f64 - r).abs() < 3e-7, "erf({x}) = {} vs {r}", erf(x));
+        }
+    }
+
+    /// erf by its Taylor series (|x| ≤ 4 here, f64 with enough terms).
+    fn libm_erf(x: f64) -> f64 {
+        let (mut term, mut sum, mut n) = (x, x, 0.0);
+        while term.abs() > 1e-17 * sum.abs().max(1e-300) {
+            n += 1.0;
+            term *= -x * x / n;
+            sum += term / (2.0 * n + 1.0);
+        }
+        sum * 2.0 / std::f64::consts::PI.sqrt()
     }
 }

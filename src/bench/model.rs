@@ -170,13 +170,11 @@ pub fn time_figure(fig: Figure, dev: &Device, reps: usize, warmup: usize) -> Res
             call = Box::new(move |_| p());
         }
     }
-    let mut s = 0u32;
     let mut times = Vec::with_capacity(reps);
     for i in 0..warmup + reps {
         let t0 = Instant::now();
-        call(s)?;
+        call(i as u32)?;
         dev.sync()?;
-        s += 1;
         if i >= warmup {
             times.push(t0.elapsed().as_secs_f64());
         }

@@ -51,7 +51,7 @@ fn gemm_rows(
             1,
             s.n as isize,
             false,
-            a.as_ptr().offset((r0 * a_rs) as isize),
+            a.as_ptr().add(r0 * a_rs),
             a_cs as isize,
             a_rs as isize,
             b.as_ptr(),

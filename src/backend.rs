@@ -151,6 +151,26 @@ pub struct LayerNormOut {
     pub rstd: Storage,
 }
 
+/// The post-LN residual sub-layer `y = LayerNorm(x + dropout(a))` over rows of `cols`.
+/// `dropout = 0` means no dropout; the mask of element `i` of `a` is
+/// `rng::uniform(seed, i) >= dropout`, exactly as `Backend::dropout`'s.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ResidualNormSpec {
+    pub rows: usize,
+    pub cols: usize,
+    pub eps: f32,
+    pub dropout: f32,
+    pub seed: u32,
+}
+
+/// `y`, the LayerNorm input `s = x + dropout(a)` (for the backward) and its statistics.
+pub struct ResidualNormOut {
+    pub y: Storage,
+    pub s: Storage,
+    pub mean: Storage,
+    pub rstd: Storage,
+}
+
 pub struct NormGrads {
     pub dx: Storage,
     pub dgamma: Storage,
@@ -228,6 +248,35 @@ pub trait Backend: Send + Sync {
         rows: usize,
         cols: usize,
     ) -> Result<NormGrads>;
+
+    /// `y = LayerNorm(x + dropout(a))` in one pass where a backend can (the default
+    /// composes dropout, add and layernorm).
+    fn residual_layernorm(
+        &self,
+        x: &Storage,
+        a: &Storage,
+        gamma: &Storage,
+        beta: &Storage,
+        r: &ResidualNormSpec,
+    ) -> Result<ResidualNormOut> {
+        let d = if r.dropout > 0.0 { self.dropout(a, r.dropout, r.seed)? } else { a.clone() };
+        let view = StridedView::contiguous(&[r.rows, r.cols]);
+        let s = self.binary(BinaryOp::Add, x, &view, &d, &view)?;
+        let ln = self.layernorm(&s, gamma, beta, r.rows, r.cols, r.eps)?;
+        Ok(ResidualNormOut { y: ln.y, s, mean: ln.mean, rstd: ln.rstd })
+    }
+    /// Its backward: `(d s = dx, dγ, dβ)` and `da = dropout(ds)`.
+    fn residual_layernorm_backward(
+        &self,
+        out: &ResidualNormOut,
+        gamma: &Storage,
+        dy: &Storage,
+        r: &ResidualNormSpec,
+    ) -> Result<(NormGrads, Storage)> {
+        let g = self.layernorm_backward(&out.s, gamma, &out.mean, &out.rstd, dy, r.rows, r.cols)?;
+        let da = if r.dropout > 0.0 { self.dropout(&g.dx, r.dropout, r.seed)? } else { g.dx.clone() };
+        Ok((g, da))
+    }
 
     /// BatchNorm1d over `[n, c]`: statistics over `n` per channel. In training it returns
     /// batch mean and rstd and updates `running_mean/var` in place (momentum, unbiased var).

@@ -1,7 +1,7 @@
 //! Functional neural-network ops with fused kernels: softmax, LayerNorm, BatchNorm1d,
 //! dropout, multi-head attention and MSE.
 use super::tensor::{same_device, Tensor};
-use crate::backend::AttnSpec;
+use crate::backend::{AttnSpec, ResidualNormSpec};
 use crate::error::{shape_err, Result};
 
 impl Tensor {
@@ -38,6 +38,42 @@ impl Tensor {
                 Some(Tensor::make(dev, r.dx, x.shape().to_vec(), None)),
                 Some(Tensor::make(dev, r.dgamma, vec![cols], None)),
                 Some(Tensor::make(dev, r.dbeta, vec![cols], None)),
+            ])
+        })
+    }
+
+    /// `LayerNorm(self + dropout(a))` over the last axis, the post-LN residual sub-layer
+    /// as one op (`dropout = 0`: none). Same values and masks as the three ops it fuses.
+    pub fn residual_layernorm(
+        &self,
+        a: &Tensor,
+        gamma: &Tensor,
+        beta: &Tensor,
+        eps: f32,
+        dropout: f32,
+        seed: u32,
+    ) -> Result<Tensor> {
+        same_device("residual_layernorm", self, a)?;
+        let (rows, cols) = self.rows_cols();
+        if a.shape() != self.shape() || gamma.shape() != [cols] || beta.shape() != [cols] {
+            return shape_err(
+                "residual_layernorm",
+                self.shape(),
+                a.shape(),
+                "x and a alike, gamma/beta [last dim]",
+            );
+        }
+        let r = ResidualNormSpec { rows, cols, eps, dropout, seed };
+        let out = self.backend().residual_layernorm(self.data(), a.data(), gamma.data(), beta.data(), &r)?;
+        let y = out.y.clone();
+        let (g0, dev, shape) = (gamma.clone(), self.device().clone(), self.shape().to_vec());
+        Tensor::from_op("residual_layernorm", y, shape.clone(), &[self, a, gamma, beta], move |g| {
+            let (n, da) = dev.0.residual_layernorm_backward(&out, g0.data(), g.data(), &r)?;
+            Ok(vec![
+                Some(Tensor::make(&dev, n.dx, shape.clone(), None)),
+                Some(Tensor::make(&dev, da, shape.clone(), None)),
+                Some(Tensor::make(&dev, n.dgamma, vec![cols], None)),
+                Some(Tensor::make(&dev, n.dbeta, vec![cols], None)),
             ])
         })
     }

@@ -7,7 +7,7 @@
 //! `dK = dSᵀQ` backward (P̃ = P with dropout applied). Long sequences (VICReg's 200
 //! steps) run them on `gemm`; TSA's 3–10 segments on loops that vectorise over the head
 //! width (`mm`), where a gemm call would cost more than the product.
-use super::par::simd;
+use super::par::{dot, simd};
 use super::pointwise::exp;
 use crate::backend::AttnSpec;
 use crate::rng::uniform;
@@ -105,27 +105,6 @@ fn mm(
             }
         }
     }
-}
-
-/// A dot product with 16 independent lanes and a tree sum (vectorises; fixed order).
-#[inline(always)]
-fn dot(a: &[f32], b: &[f32]) -> f32 {
-    let mut acc = [0.0f32; 16];
-    let (ac, bc) = (a.chunks_exact(16), b.chunks_exact(16));
-    let tail: f32 = ac.remainder().iter().zip(bc.remainder()).map(|(x, y)| x * y).sum();
-    for (x, y) in ac.zip(bc) {
-        for l in 0..16 {
-            acc[l] += x[l] * y[l];
-        }
-    }
-    let mut w = 8;
-    while w > 0 {
-        for l in 0..w {
-            acc[l] += acc[l + w];
-        }
-        w /= 2;
-    }
-    acc[0] + tail
 }
 
 /// Dropout multipliers of row `i` of head (b, h): `keep[j]` is 0 or 1/(1−p).

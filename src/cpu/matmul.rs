@@ -15,6 +15,8 @@ use std::mem::MaybeUninit;
 const PAR_GEMM_MIN: usize = 1 << 18;
 /// Output elements per row block: 128 KiB, half of L2 per core.
 const BLOCK_ELEMS: usize = 1 << 15;
+/// Fewest rows per block (see `matmul`).
+const MIN_BLOCK_ROWS: usize = 256;
 
 /// `C = op(A)·op(B)` for batch entry `bi`, rows `r0..r0 + c.len() / n`, written to `c`
 /// (read_dst = false: gemm stores every element).
@@ -118,9 +120,12 @@ pub fn matmul(
     if len > 0 {
         let out = &mut post.spare_capacity_mut()[..len];
         let mut pre_slice = keep_pre.then(|| &mut pre.spare_capacity_mut()[..len]);
-        if s.batch == 1 {
+        let epilogue = bias.is_some() || act.is_some();
+        if s.batch == 1 && epilogue {
             // Row blocks, one task each; a product too small to split runs on this thread.
-            let rows_per = (BLOCK_ELEMS / s.n.max(1)).clamp(1, s.m.max(1));
+            // Each block's gemm packs all of B (k·n values) again: MIN_BLOCK_ROWS rows
+            // spread that over enough work.
+            let rows_per = (BLOCK_ELEMS / s.n.max(1)).max(MIN_BLOCK_ROWS).clamp(1, s.m.max(1));
             let rows_per = if work >= PAR_GEMM_MIN { rows_per.min(s.m.div_ceil(2)) } else { s.m };
             let chunk = rows_per * s.n;
             match pre_slice.take() {
@@ -134,8 +139,11 @@ pub fn matmul(
                     .enumerate()
                     .for_each(|(i, o)| block(0, i * rows_per, o, None, Parallelism::None)),
             }
-        } else if work >= PAR_GEMM_MIN {
-            let par = Parallelism::Rayon(rayon::current_num_threads());
+        } else if s.batch == 1 || work >= PAR_GEMM_MIN {
+            // No epilogue (the backward's dX and dW, k up to B·D·L): one gemm call on all
+            // threads packs each operand once.
+            let threads = if work >= PAR_GEMM_MIN { rayon::current_num_threads() } else { 1 };
+            let par = if threads > 1 { Parallelism::Rayon(threads) } else { Parallelism::None };
             for bi in 0..s.batch {
                 let p = pre_slice.as_mut().map(|p| &mut p[bi * mn..(bi + 1) * mn]);
                 block(bi, 0, &mut out[bi * mn..(bi + 1) * mn], p, par);
@@ -193,7 +201,8 @@ mod tests {
     #[test]
     fn fused_bias_and_gelu_equal_the_separate_ops() {
         let mut rng = crate::rng::SplitMix64(5);
-        for (m, n, k) in [(1, 3, 2), (7, 5, 0), (700, 64, 48), (1031, 130, 33)] {
+        for (m, n, k) in [(1, 3, 2), (7, 5, 0), (13, 40, 70), (100, 256, 256), (700, 64, 48), (1031, 130, 33)]
+        {
             let a: Vec<f32> = (0..m * k).map(|_| rng.normal()).collect();
             let w: Vec<f32> = (0..n * k).map(|_| rng.normal()).collect();
             let bias: Vec<f32> = (0..n).map(|_| rng.normal()).collect();

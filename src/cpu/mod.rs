@@ -218,6 +218,45 @@ impl Backend for CpuBackend {
         Ok(NormGrads { dx: wrap(dx), dgamma: wrap(dg), dbeta: wrap(db) })
     }
 
+    fn residual_layernorm(
+        &self,
+        x: &Storage,
+        a: &Storage,
+        gamma: &Storage,
+        beta: &Storage,
+        r: &ResidualNormSpec,
+    ) -> Result<ResidualNormOut> {
+        let (y, s, mean, rstd) =
+            norm::residual_layernorm(&read(x)?, &read(a)?, &read(gamma)?, &read(beta)?, r);
+        Ok(ResidualNormOut { y: wrap(y), s: wrap(s), mean: wrap(mean), rstd: wrap(rstd) })
+    }
+
+    fn residual_layernorm_backward(
+        &self,
+        out: &ResidualNormOut,
+        gamma: &Storage,
+        dy: &Storage,
+        r: &ResidualNormSpec,
+    ) -> Result<(NormGrads, Storage)> {
+        let mask = (r.dropout > 0.0).then_some((r.dropout, r.seed));
+        let (dx, dg, db, da) = norm::layernorm_backward_masked(
+            &read(&out.s)?,
+            &read(gamma)?,
+            &read(&out.mean)?,
+            &read(&out.rstd)?,
+            &read(dy)?,
+            r.rows,
+            r.cols,
+            mask,
+        );
+        let dx = wrap(dx);
+        let da = match da {
+            Some(da) => wrap(da),
+            None => dx.clone(),
+        };
+        Ok((NormGrads { dx, dgamma: wrap(dg), dbeta: wrap(db) }, da))
+    }
+
     fn batchnorm_train(
         &self,
         x: &Storage,

@@ -1,5 +1,6 @@
 //! Row-wise kernels: axis sums, softmax, LayerNorm (over the last axis) and BatchNorm1d
 //! (over the batch axis of `[n, c]`), forward and backward side by side.
+use super::par::lane_sum;
 use rayon::prelude::*;
 
 /// Sum `[outer, n, inner]` over `n`, accumulating in f64 (full-tensor sums — losses,
@@ -75,7 +76,26 @@ pub fn softmax_backward(y: &[f32], dy: &[f32], rows: usize, cols: usize) -> Vec<
     dx
 }
 
-/// Returns (y, mean, rstd); biased variance as in `torch.nn.LayerNorm`.
+/// LayerNorm of one row `s` into `y` (biased variance, as `torch.nn.LayerNorm`);
+/// returns (mean, rstd). The sums run in 16 lanes (`par::lane_sum`).
+#[inline(always)]
+fn ln_row(s: &[f32], y: &mut [f32], g: &[f32], b: &[f32], eps: f32) -> (f32, f32) {
+    let n = s.len() as f32;
+    let m = lane_sum(s, |v| v) / n;
+    let var = lane_sum(s, |v| (v - m) * (v - m)) / n;
+    let rs = 1.0 / (var + eps).sqrt();
+    for (((y, &s), &g), &b) in y.iter_mut().zip(s).zip(g).zip(b) {
+        *y = (s - m) * rs * g + b;
+    }
+    (m, rs)
+}
+
+/// Rows per parallel task for row kernels over `cols`-wide rows.
+fn rows_per_task(cols: usize) -> usize {
+    (super::PAR_MIN / cols.max(1)).max(1)
+}
+
+/// `y = LayerNorm(x)` over rows. Returns (y, mean, rstd).
 pub fn layernorm(
     x: &[f32],
     g: &[f32],
@@ -84,24 +104,58 @@ pub fn layernorm(
     cols: usize,
     eps: f32,
 ) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
-    let stats: Vec<(f32, f32)> = (0..rows)
-        .into_par_iter()
-        .map(|r| {
-            let xr = &x[r * cols..(r + 1) * cols];
-            let mean = xr.iter().sum::<f32>() / cols as f32;
-            let var = xr.iter().map(|v| (v - mean) * (v - mean)).sum::<f32>() / cols as f32;
-            (mean, 1.0 / (var + eps).sqrt())
-        })
-        .collect();
-    let mut y = vec![0.0; rows * cols];
-    y.par_chunks_mut(cols.max(1)).enumerate().for_each(|(r, yr)| {
-        let (mean, rstd) = stats[r];
-        for i in 0..cols {
-            yr[i] = (x[r * cols + i] - mean) * rstd * g[i] + b[i];
-        }
-    });
-    let (mean, rstd) = stats.into_iter().unzip();
+    let (mut y, mut mean, mut rstd) = (vec![0.0f32; rows * cols], vec![0.0f32; rows], vec![0.0f32; rows]);
+    let per = rows_per_task(cols);
+    y.par_chunks_mut(per * cols)
+        .zip(mean.par_chunks_mut(per).zip(rstd.par_chunks_mut(per)))
+        .enumerate()
+        .for_each(|(t, (yb, (mb, rb)))| {
+            super::par::simd(|| {
+                for (k, yr) in yb.chunks_mut(cols).enumerate() {
+                    let at = (t * per + k) * cols;
+                    (mb[k], rb[k]) = ln_row(&x[at..at + cols], yr, g, b, eps);
+                }
+            })
+        });
     (y, mean, rstd)
+}
+
+/// `s = x + a·mask`, `y = LayerNorm(s)` row by row (the mask as `Backend::dropout`'s,
+/// and `s` rounded as dropout → add computes it). Returns (y, s, mean, rstd).
+pub fn residual_layernorm(
+    x: &[f32],
+    a: &[f32],
+    g: &[f32],
+    b: &[f32],
+    r: &crate::backend::ResidualNormSpec,
+) -> (Vec<f32>, Vec<f32>, Vec<f32>, Vec<f32>) {
+    let (rows, cols) = (r.rows, r.cols);
+    let (mut y, mut s) = (vec![0.0f32; rows * cols], vec![0.0f32; rows * cols]);
+    let (mut mean, mut rstd) = (vec![0.0f32; rows], vec![0.0f32; rows]);
+    let keep = 1.0 / (1.0 - r.dropout);
+    let per = rows_per_task(cols);
+    y.par_chunks_mut(per * cols)
+        .zip(s.par_chunks_mut(per * cols))
+        .zip(mean.par_chunks_mut(per).zip(rstd.par_chunks_mut(per)))
+        .enumerate()
+        .for_each(|(t, ((yb, sb), (mb, rb)))| {
+            super::par::simd(|| {
+                for (k, (yr, sr)) in yb.chunks_mut(cols).zip(sb.chunks_mut(cols)).enumerate() {
+                    let at = (t * per + k) * cols;
+                    let (xr, ar) = (&x[at..at + cols], &a[at..at + cols]);
+                    if r.dropout > 0.0 {
+                        for (i, ((s, &x), &a)) in sr.iter_mut().zip(xr).zip(ar).enumerate() {
+                            let kept = crate::rng::uniform(r.seed, (at + i) as u32) >= r.dropout;
+                            *s = x + if kept { a * keep } else { 0.0 };
+                        }
+                    } else {
+                        sr.iter_mut().zip(xr).zip(ar).for_each(|((s, &x), &a)| *s = x + a);
+                    }
+                    (mb[k], rb[k]) = ln_row(sr, yr, g, b, r.eps);
+                }
+            })
+        });
+    (y, s, mean, rstd)
 }
 
 /// Per-row: dx = rstd·(dx̂ − mean(dx̂) − x̂·mean(dx̂∘x̂)), dx̂ = dy∘γ; dγ = Σ dy∘x̂, dβ = Σ dy.
@@ -114,36 +168,88 @@ pub fn layernorm_backward(
     rows: usize,
     cols: usize,
 ) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
+    let (dx, dg, db, _) = layernorm_backward_masked(x, g, mean, rstd, dy, rows, cols, None);
+    (dx, dg, db)
+}
+
+/// As `layernorm_backward`, and with `mask = Some((p, seed))` also `da = dx ∘ mask`, the
+/// gradient of the dropped-out branch of `LayerNorm(x + dropout(a))`, in the same pass.
+#[allow(clippy::too_many_arguments)]
+pub fn layernorm_backward_masked(
+    x: &[f32],
+    g: &[f32],
+    mean: &[f32],
+    rstd: &[f32],
+    dy: &[f32],
+    rows: usize,
+    cols: usize,
+    mask: Option<(f32, u32)>,
+) -> (Vec<f32>, Vec<f32>, Vec<f32>, Option<Vec<f32>>) {
     let mut dx = vec![0.0; rows * cols];
-    dx.par_chunks_mut(cols.max(1)).enumerate().for_each(|(r, dxr)| {
-        let (m, s) = (mean[r], rstd[r]);
-        let (mut a, mut bsum) = (0.0f32, 0.0f32);
-        for i in 0..cols {
-            let xhat = (x[r * cols + i] - m) * s;
-            let dxhat = dy[r * cols + i] * g[i];
-            a += dxhat;
-            bsum += dxhat * xhat;
+    let mut da = if mask.is_some() { vec![0.0; rows * cols] } else { Vec::new() };
+    let per = rows_per_task(cols);
+    let row = |r: usize, dxr: &mut [f32], dar: Option<&mut [f32]>, xhat: &mut [f32], dxhat: &mut [f32]| {
+        let (m, s, at) = (mean[r], rstd[r], r * cols);
+        for (((h, d), &x), (&dy, &g)) in
+            xhat.iter_mut().zip(dxhat.iter_mut()).zip(&x[at..at + cols]).zip(dy[at..at + cols].iter().zip(g))
+        {
+            *h = (x - m) * s;
+            *d = dy * g;
         }
-        let (a, bsum) = (a / cols as f32, bsum / cols as f32);
-        for i in 0..cols {
-            let xhat = (x[r * cols + i] - m) * s;
-            dxr[i] = s * (dy[r * cols + i] * g[i] - a - xhat * bsum);
+        let a = lane_sum(dxhat, |v| v) / cols as f32;
+        let bsum = super::par::dot(dxhat, xhat) / cols as f32;
+        for ((o, &d), &h) in dxr.iter_mut().zip(dxhat.iter()).zip(xhat.iter()) {
+            *o = s * (d - a - h * bsum);
         }
-    });
+        if let (Some(dar), Some((p, seed))) = (dar, mask) {
+            let keep = 1.0 / (1.0 - p);
+            for (i, (o, &d)) in dar.iter_mut().zip(dxr.iter()).enumerate() {
+                *o = if crate::rng::uniform(seed, (at + i) as u32) >= p { d * keep } else { 0.0 };
+            }
+        }
+    };
+    let task = |t: usize, dxb: &mut [f32], dab: Option<&mut [f32]>| {
+        super::par::simd(|| {
+            let (mut xhat, mut dxhat) = (vec![0.0f32; cols], vec![0.0f32; cols]);
+            match dab {
+                Some(dab) => dxb
+                    .chunks_mut(cols)
+                    .zip(dab.chunks_mut(cols))
+                    .enumerate()
+                    .for_each(|(k, (dxr, dar))| row(t * per + k, dxr, Some(dar), &mut xhat, &mut dxhat)),
+                None => dxb
+                    .chunks_mut(cols)
+                    .enumerate()
+                    .for_each(|(k, dxr)| row(t * per + k, dxr, None, &mut xhat, &mut dxhat)),
+            }
+        })
+    };
+    if mask.is_some() {
+        dx.par_chunks_mut(per * cols)
+            .zip(da.par_chunks_mut(per * cols))
+            .enumerate()
+            .for_each(|(t, (dxb, dab))| task(t, dxb, Some(dab)));
+    } else {
+        dx.par_chunks_mut(per * cols).enumerate().for_each(|(t, dxb)| task(t, dxb, None));
+    }
     // Parameter gradients: fixed blocks of rows, combined in order (deterministic).
     const BLOCK: usize = 64;
     let parts: Vec<(Vec<f32>, Vec<f32>)> = (0..rows.div_ceil(BLOCK))
         .into_par_iter()
         .map(|blk| {
-            let (mut dg, mut db) = (vec![0.0f32; cols], vec![0.0f32; cols]);
-            for r in blk * BLOCK..((blk + 1) * BLOCK).min(rows) {
-                for i in 0..cols {
-                    let xhat = (x[r * cols + i] - mean[r]) * rstd[r];
-                    dg[i] += dy[r * cols + i] * xhat;
-                    db[i] += dy[r * cols + i];
+            super::par::simd(|| {
+                let (mut dg, mut db) = (vec![0.0f32; cols], vec![0.0f32; cols]);
+                for r in blk * BLOCK..((blk + 1) * BLOCK).min(rows) {
+                    let (m, s, at) = (mean[r], rstd[r], r * cols);
+                    for (((dg, db), &x), &dy) in
+                        dg.iter_mut().zip(db.iter_mut()).zip(&x[at..at + cols]).zip(&dy[at..at + cols])
+                    {
+                        *dg += dy * ((x - m) * s);
+                        *db += dy;
+                    }
                 }
-            }
-            (dg, db)
+                (dg, db)
+            })
         })
         .collect();
     let (mut dg, mut db) = (vec![0.0f32; cols], vec![0.0f32; cols]);
@@ -151,7 +257,7 @@ pub fn layernorm_backward(
         dg.iter_mut().zip(g).for_each(|(x, y)| *x += y);
         db.iter_mut().zip(b).for_each(|(x, y)| *x += y);
     }
-    (dx, dg, db)
+    (dx, dg, db, mask.is_some().then_some(da))
 }
 
 /// BatchNorm1d forward over `[n, c]` with batch statistics.

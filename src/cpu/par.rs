@@ -56,3 +56,43 @@ pub(crate) fn zip_map(x: &[f32], y: &[f32], f: impl Fn(f32, f32) -> f32 + Sync) 
         }
     })
 }
+
+/// Sixteen partial sums folded as a tree: the fixed-order reduction that vectorises
+/// (a plain `iter().sum()` of f32 is one dependent add per element).
+#[inline(always)]
+fn fold16(mut acc: [f32; 16]) -> f32 {
+    let mut w = 8;
+    while w > 0 {
+        for l in 0..w {
+            acc[l] += acc[l + w];
+        }
+        w /= 2;
+    }
+    acc[0]
+}
+
+/// Σ f(a_i, b_i) over two equal-length slices, 16 lanes at a time.
+#[inline(always)]
+pub(crate) fn lane_sum2(a: &[f32], b: &[f32], f: impl Fn(f32, f32) -> f32) -> f32 {
+    let mut acc = [0.0f32; 16];
+    let (ac, bc) = (a.chunks_exact(16), b.chunks_exact(16));
+    let tail: f32 = ac.remainder().iter().zip(bc.remainder()).map(|(&x, &y)| f(x, y)).sum();
+    for (x, y) in ac.zip(bc) {
+        for l in 0..16 {
+            acc[l] += f(x[l], y[l]);
+        }
+    }
+    fold16(acc) + tail
+}
+
+/// Σ a_i·b_i.
+#[inline(always)]
+pub(crate) fn dot(a: &[f32], b: &[f32]) -> f32 {
+    lane_sum2(a, b, |x, y| x * y)
+}
+
+/// Σ f(a_i).
+#[inline(always)]
+pub(crate) fn lane_sum(a: &[f32], f: impl Fn(f32) -> f32) -> f32 {
+    lane_sum2(a, a, |x, _| f(x))
+}

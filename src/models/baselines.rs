@@ -64,13 +64,13 @@ impl DecoderLayer {
 
     pub fn forward(&self, x: &Tensor, mem: &Tensor, ctx: &Ctx) -> Result<Tensor> {
         let (p, t) = (self.dropout, ctx.training);
+        let pr = if t { p } else { 0.0 };
         let a = self.self_attn.forward(x, x, false, t, ctx.next_seed())?;
-        let x = self.norm1.forward(&x.add(&a.dropout(p, ctx.next_seed(), t)?)?)?;
+        let x = self.norm1.forward_residual(x, &a, pr, ctx.next_seed())?;
         let c = self.cross.forward(&x, mem, false, t, ctx.next_seed())?;
-        let x = self.norm2.forward(&x.add(&c.dropout(p, ctx.next_seed(), t)?)?)?;
+        let x = self.norm2.forward_residual(&x, &c, pr, ctx.next_seed())?;
         let f = self.ffn1.forward_relu(&x)?.dropout(p, ctx.next_seed(), t)?;
-        let f = self.ffn2.forward(&f)?.dropout(p, ctx.next_seed(), t)?;
-        self.norm3.forward(&x.add(&f)?)
+        self.norm3.forward_residual(&x, &self.ffn2.forward(&f)?, pr, ctx.next_seed())
     }
 }
 

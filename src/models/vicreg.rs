@@ -77,11 +77,11 @@ impl EncoderLayer {
 
     pub fn forward(&self, x: &Tensor, ctx: &Ctx) -> Result<Tensor> {
         let p = self.dropout;
+        let pr = if ctx.training { p } else { 0.0 };
         let a = self.attn.forward(x, x, false, ctx.training, ctx.next_seed())?;
-        let x = self.norm1.forward(&x.add(&a.dropout(p, ctx.next_seed(), ctx.training)?)?)?;
+        let x = self.norm1.forward_residual(x, &a, pr, ctx.next_seed())?;
         let f = self.ffn1.forward_relu(&x)?.dropout(p, ctx.next_seed(), ctx.training)?;
-        let f = self.ffn2.forward(&f)?.dropout(p, ctx.next_seed(), ctx.training)?;
-        self.norm2.forward(&x.add(&f)?)
+        self.norm2.forward_residual(&x, &self.ffn2.forward(&f)?, pr, ctx.next_seed())
     }
 }
 

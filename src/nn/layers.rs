@@ -61,6 +61,10 @@ impl LayerNorm {
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
         x.layernorm(&self.gamma, &self.beta, self.eps)
     }
+    /// `forward(x + dropout(a))` as one fused op; `dropout` is 0 outside training.
+    pub fn forward_residual(&self, x: &Tensor, a: &Tensor, dropout: f32, seed: u32) -> Result<Tensor> {
+        x.residual_layernorm(a, &self.gamma, &self.beta, self.eps, dropout, seed)
+    }
 }
 
 impl Module for LayerNorm {

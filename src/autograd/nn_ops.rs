@@ -210,3 +210,51 @@ impl Tensor {
         self.sub(target)?.square()?.mean_all()
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use crate::autograd::Tensor;
+    use crate::device::Device;
+    use crate::rng::SplitMix64;
+
+    /// The fused residual sub-layer equals dropout → add → layernorm: values and the
+    /// gradients of x, a, γ and β, with and without dropout (same masks).
+    #[test]
+    fn residual_layernorm_equals_the_three_ops_it_fuses() {
+        let dev = Device::cpu();
+        let r = &mut SplitMix64(11);
+        for (shape, p) in [(vec![3usize, 7, 20], 0.3f32), (vec![130, 64], 0.0), (vec![600, 64], 0.2)] {
+            let leaf = |r: &mut SplitMix64| {
+                let t = Tensor::randn(&shape, 1.0, r, &dev).unwrap();
+                t.set_requires_grad(true);
+                t
+            };
+            let (x, a) = (leaf(r), leaf(r));
+            let d = *shape.last().unwrap();
+            let (g, b) =
+                (Tensor::randn(&[d], 1.0, r, &dev).unwrap(), Tensor::randn(&[d], 1.0, r, &dev).unwrap());
+            g.set_requires_grad(true);
+            b.set_requires_grad(true);
+            let w = Tensor::randn(&shape, 1.0, r, &dev).unwrap();
+            let run = |fused: bool| {
+                for t in [&x, &a, &g, &b] {
+                    t.zero_grad();
+                }
+                let y = if fused {
+                    x.residual_layernorm(&a, &g, &b, 1e-5, p, 7).unwrap()
+                } else {
+                    x.add(&a.dropout(p, 7, true).unwrap()).unwrap().layernorm(&g, &b, 1e-5).unwrap()
+                };
+                y.mul(&w).unwrap().sum_all().unwrap().backward().unwrap();
+                let mut v = vec![y.to_vec().unwrap()];
+                v.extend([&x, &a, &g, &b].iter().map(|t| t.grad().unwrap().to_vec().unwrap()));
+                v
+            };
+            let (fused, plain) = (run(true), run(false));
+            for (k, (f, q)) in fused.iter().zip(&plain).enumerate() {
+                let worst = f.iter().zip(q).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+                assert!(worst <= 1e-5, "{shape:?} p={p}: output {k} differs by {worst}");
+            }
+        }
+    }
+}

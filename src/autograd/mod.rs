@@ -4,4 +4,5 @@ mod ops;
 mod shape_ops;
 mod tensor;
 
-pub use tensor::{grad_enabled, no_grad, with_nan_check, Tensor};
+pub(crate) use tensor::bump_param_epoch;
+pub use tensor::{grad_enabled, no_grad, param_epoch, with_nan_check, Tensor};

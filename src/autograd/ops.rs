@@ -168,6 +168,26 @@ impl Tensor {
         self.linear_act(w, b, Some(UnaryOp::Relu))
     }
 
+    /// Inference only (nothing records): `act(x · wt + b)` with the weight already
+    /// transposed to `[in, out]` (see `nn::Linear::forward`).
+    pub(crate) fn linear_inference(&self, wt: &Tensor, b: Option<&Tensor>, act: Option<UnaryOp>) -> Result<Tensor> {
+        same_device("linear", self, wt)?;
+        let (&inp, lead) = self.shape().split_last().unwrap_or((&0, &[]));
+        if wt.shape().len() != 2 || wt.shape()[0] != inp {
+            return shape_err("linear", self.shape(), wt.shape(), "x is [..., in], wt is [in, out]");
+        }
+        let out = wt.shape()[1];
+        let spec = MatmulSpec::plain(lead.iter().product(), out, inp);
+        let bias = b.map(|b| b.data());
+        let data = match act {
+            None => self.backend().matmul(self.data(), wt.data(), bias, &spec)?,
+            Some(op) => self.backend().matmul_act(self.data(), wt.data(), bias, &spec, op, false)?.1,
+        };
+        let mut shape = lead.to_vec();
+        shape.push(out);
+        Ok(Tensor::make(self.device(), data, shape, None))
+    }
+
     /// `act(x · Wᵀ + b)`; the tape records a linear node and an activation node, exactly
     /// as if the two ops had run one after the other.
     fn linear_act(&self, w: &Tensor, b: Option<&Tensor>, act: Option<UnaryOp>) -> Result<Tensor> {

@@ -34,6 +34,18 @@ pub struct Tensor(pub(crate) Arc<Inner>);
 
 static NEXT_ID: AtomicU64 = AtomicU64::new(0);
 
+/// Bumped whenever parameter values change in place (an optimizer step, `assign`), so a
+/// cache derived from parameters (Linear's transposed weight) knows when it is stale.
+static PARAM_EPOCH: AtomicU64 = AtomicU64::new(0);
+
+pub fn param_epoch() -> u64 {
+    PARAM_EPOCH.load(Ordering::Acquire)
+}
+
+pub(crate) fn bump_param_epoch() {
+    PARAM_EPOCH.fetch_add(1, Ordering::AcqRel);
+}
+
 thread_local! {
     static GRAD_ENABLED: Cell<bool> = const { Cell::new(true) };
 }
@@ -209,6 +221,7 @@ impl Tensor {
                 self.shape()
             )));
         }
+        bump_param_epoch();
         let src = self.backend().upload(values)?;
         let view = crate::shape::StridedView::contiguous(self.shape());
         self.backend().copy_into(&src, self.data(), &view)

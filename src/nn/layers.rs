@@ -2,7 +2,9 @@
 //! default initialisations, so weights copied from the reference code give identical
 //! outputs.
 use super::Module;
-use crate::autograd::Tensor;
+use crate::autograd::{grad_enabled, no_grad, param_epoch, Tensor};
+use crate::backend::UnaryOp;
+use std::sync::Mutex;
 use crate::device::Device;
 use crate::error::Result;
 use crate::rng::SplitMix64;
@@ -15,6 +17,11 @@ fn param(t: Tensor) -> Tensor {
 pub struct Linear {
     pub w: Tensor,
     pub b: Option<Tensor>,
+    /// `Wᵀ` (`[in, out]`) for inference on the CPU, with the parameter epoch it was made
+    /// at. gemm packs its right operand on every call; `W` (`[out, in]`) needs a
+    /// strided, scalar gather for that, `Wᵀ` a contiguous copy (perf, paper config at
+    /// batch 1: packing 45–59 % of the prediction time).
+    wt: Mutex<Option<(u64, Tensor)>>,
 }
 
 impl Linear {
@@ -23,18 +30,47 @@ impl Linear {
         let bound = 1.0 / (inp as f32).sqrt();
         let w = param(Tensor::uniform(&[out, inp], bound, rng, dev)?);
         let b = if bias { Some(param(Tensor::uniform(&[out], bound, rng, dev)?)) } else { None };
-        Ok(Self { w, b })
+        Ok(Self::from_parts(w, b))
+    }
+    /// A layer around existing tensors (`w` is `[out, in]`).
+    pub fn from_parts(w: Tensor, b: Option<Tensor>) -> Self {
+        Self { w, b, wt: Mutex::new(None) }
     }
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        x.linear(&self.w, self.b.as_ref())
+        self.forward_act(x, None)
     }
     /// `gelu(forward(x))`, the GELU fused into the matmul.
     pub fn forward_gelu(&self, x: &Tensor) -> Result<Tensor> {
-        x.linear_gelu(&self.w, self.b.as_ref())
+        self.forward_act(x, Some(UnaryOp::Gelu))
     }
     /// `relu(forward(x))`, the ReLU fused into the matmul.
     pub fn forward_relu(&self, x: &Tensor) -> Result<Tensor> {
-        x.linear_relu(&self.w, self.b.as_ref())
+        self.forward_act(x, Some(UnaryOp::Relu))
+    }
+
+    fn forward_act(&self, x: &Tensor, act: Option<UnaryOp>) -> Result<Tensor> {
+        if !grad_enabled() && !x.device().is_gpu() {
+            return x.linear_inference(&self.transposed()?, self.b.as_ref(), act);
+        }
+        match act {
+            None => x.linear(&self.w, self.b.as_ref()),
+            Some(UnaryOp::Gelu) => x.linear_gelu(&self.w, self.b.as_ref()),
+            Some(_) => x.linear_relu(&self.w, self.b.as_ref()),
+        }
+    }
+
+    /// The cached `Wᵀ`, remade when any parameter changed since (optimizer step, load).
+    fn transposed(&self) -> Result<Tensor> {
+        let epoch = param_epoch();
+        let mut slot = self.wt.lock().map_err(|_| crate::Error::Invalid("linear cache lock poisoned".into()))?;
+        if let Some((e, t)) = slot.as_ref() {
+            if *e == epoch {
+                return Ok(t.clone());
+            }
+        }
+        let t = no_grad(|| self.w.transpose(0, 1))?;
+        *slot = Some((epoch, t.clone()));
+        Ok(t)
     }
 }
 

@@ -47,6 +47,7 @@ impl AdamW {
         };
         let dev = first.device().clone();
         self.t += 1;
+        crate::autograd::bump_param_epoch();
         no_grad(|| {
             let slots = Tensor::zeros(&[self.params.len()], &dev)?;
             for (i, p) in self.params.iter().enumerate() {

@@ -141,10 +141,10 @@ impl SentenceEncoder {
         let w = Weights { st: &st, prefix, path: wpath.clone(), device };
         let d = cfg.hidden_size;
         let lin = |name: &str, out: usize, inp: usize| -> Result<Linear> {
-            Ok(Linear {
-                w: w.tensor(&format!("{name}.weight"), &[out, inp])?,
-                b: Some(w.tensor(&format!("{name}.bias"), &[out])?),
-            })
+            Ok(Linear::from_parts(
+                w.tensor(&format!("{name}.weight"), &[out, inp])?,
+                Some(w.tensor(&format!("{name}.bias"), &[out])?),
+            ))
         };
         let ln = |name: &str| -> Result<LayerNorm> {
             Ok(LayerNorm {

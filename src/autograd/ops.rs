@@ -170,7 +170,12 @@ impl Tensor {
 
     /// Inference only (nothing records): `act(x · wt + b)` with the weight already
     /// transposed to `[in, out]` (see `nn::Linear::forward`).
-    pub(crate) fn linear_inference(&self, wt: &Tensor, b: Option<&Tensor>, act: Option<UnaryOp>) -> Result<Tensor> {
+    pub(crate) fn linear_inference(
+        &self,
+        wt: &Tensor,
+        b: Option<&Tensor>,
+        act: Option<UnaryOp>,
+    ) -> Result<Tensor> {
         same_device("linear", self, wt)?;
         let (&inp, lead) = self.shape().split_last().unwrap_or((&0, &[]));
         if wt.shape().len() != 2 || wt.shape()[0] != inp {

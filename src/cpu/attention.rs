@@ -134,39 +134,44 @@ pub fn forward(q: &[f32], k: &[f32], v: &[f32], s: &AttnSpec) -> (Vec<f32>, Vec<
     let mut lse = vec![0.0f32; s.batch * s.heads * lq];
     let scale = s.scale();
     o.par_chunks_mut(lq * hd).zip(lse.par_chunks_mut(s.heads * lq)).enumerate().for_each(|(b, (ob, lb))| {
-        simd(|| {
-            let mut p = vec![0.0f32; lq * lk];
-            let mut keep = vec![1.0f32; lk];
-            for h in 0..s.heads {
-                mm(lq, lk, dh, head(q, s, lq, b, h), head_t(k, s, lk, b, h), &mut p, 0, lk, scale, false);
-                for i in 0..lq {
-                    let row = &mut p[i * lk..][..lk];
-                    if s.causal {
-                        row.iter_mut().enumerate().filter(|(j, _)| !visible(s, i, *j)).for_each(|(_, x)| {
-                            *x = f32::NEG_INFINITY;
-                        });
+        simd(
+            #[inline(always)]
+            || {
+                let mut p = vec![0.0f32; lq * lk];
+                let mut keep = vec![1.0f32; lk];
+                for h in 0..s.heads {
+                    mm(lq, lk, dh, head(q, s, lq, b, h), head_t(k, s, lk, b, h), &mut p, 0, lk, scale, false);
+                    for i in 0..lq {
+                        let row = &mut p[i * lk..][..lk];
+                        if s.causal {
+                            row.iter_mut().enumerate().filter(|(j, _)| !visible(s, i, *j)).for_each(
+                                |(_, x)| {
+                                    *x = f32::NEG_INFINITY;
+                                },
+                            );
+                        }
+                        let m = row.iter().fold(f32::NEG_INFINITY, |a, &x| a.max(x));
+                        if m == f32::NEG_INFINITY {
+                            lb[h * lq + i] = 0.0; // a fully masked row attends to nothing
+                            row.fill(0.0);
+                            continue;
+                        }
+                        row.iter_mut().for_each(|x| *x = exp(*x - m));
+                        let sum: f32 = row.iter().sum();
+                        lb[h * lq + i] = m + sum.ln();
+                        let inv = 1.0 / sum;
+                        if s.dropout > 0.0 {
+                            keep_row(s, b, h, i, &mut keep);
+                            row.iter_mut().zip(&keep).for_each(|(x, k)| *x *= inv * k);
+                        } else {
+                            row.iter_mut().for_each(|x| *x *= inv);
+                        }
                     }
-                    let m = row.iter().fold(f32::NEG_INFINITY, |a, &x| a.max(x));
-                    if m == f32::NEG_INFINITY {
-                        lb[h * lq + i] = 0.0; // a fully masked row attends to nothing
-                        row.fill(0.0);
-                        continue;
-                    }
-                    row.iter_mut().for_each(|x| *x = exp(*x - m));
-                    let sum: f32 = row.iter().sum();
-                    lb[h * lq + i] = m + sum.ln();
-                    let inv = 1.0 / sum;
-                    if s.dropout > 0.0 {
-                        keep_row(s, b, h, i, &mut keep);
-                        row.iter_mut().zip(&keep).for_each(|(x, k)| *x *= inv * k);
-                    } else {
-                        row.iter_mut().for_each(|x| *x *= inv);
-                    }
+                    let pm = Mat { data: &p, off: 0, rs: lk, cs: 1 };
+                    mm(lq, dh, lk, pm, head(v, s, lk, b, h), ob, h * dh, hd, 1.0, false);
                 }
-                let pm = Mat { data: &p, off: 0, rs: lk, cs: 1 };
-                mm(lq, dh, lk, pm, head(v, s, lk, b, h), ob, h * dh, hd, 1.0, false);
-            }
-        })
+            },
+        )
     });
     (o, lse)
 }
@@ -190,41 +195,46 @@ pub fn backward(
         .zip(dv.par_chunks_mut(lk * hd))
         .enumerate()
         .for_each(|(b, ((dqb, dkb), dvb))| {
-            simd(|| {
-                let mut p = vec![0.0f32; lq * lk];
-                let mut dp = vec![0.0f32; lq * lk];
-                let mut keep = vec![1.0f32; lk];
-                for h in 0..s.heads {
-                    let (qh, kh) = (head(q, s, lq, b, h), head(k, s, lk, b, h));
-                    let doh = head(dout, s, lq, b, h);
-                    // P from the stored log-sum-exp; dP̃ = dO·Vᵀ.
-                    mm(lq, lk, dh, qh, head_t(k, s, lk, b, h), &mut p, 0, lk, scale, false);
-                    mm(lq, lk, dh, doh, head_t(v, s, lk, b, h), &mut dp, 0, lk, 1.0, false);
-                    for i in 0..lq {
-                        let l = lse[(b * s.heads + h) * lq + i];
-                        let at = (b * lq + i) * hd + h * dh;
-                        // D_i = dO_i · O_i equals Σ_j P_ij·M_ij·dP_ij even with dropout.
-                        let d_i = dot(&dout[at..][..dh], &o[at..][..dh]);
-                        let (row, drow) = (&mut p[i * lk..][..lk], &mut dp[i * lk..][..lk]);
-                        if s.dropout > 0.0 {
-                            keep_row(s, b, h, i, &mut keep);
+            simd(
+                #[inline(always)]
+                || {
+                    let mut p = vec![0.0f32; lq * lk];
+                    let mut dp = vec![0.0f32; lq * lk];
+                    let mut keep = vec![1.0f32; lk];
+                    for h in 0..s.heads {
+                        let (qh, kh) = (head(q, s, lq, b, h), head(k, s, lk, b, h));
+                        let doh = head(dout, s, lq, b, h);
+                        // P from the stored log-sum-exp; dP̃ = dO·Vᵀ.
+                        mm(lq, lk, dh, qh, head_t(k, s, lk, b, h), &mut p, 0, lk, scale, false);
+                        mm(lq, lk, dh, doh, head_t(v, s, lk, b, h), &mut dp, 0, lk, 1.0, false);
+                        for i in 0..lq {
+                            let l = lse[(b * s.heads + h) * lq + i];
+                            let at = (b * lq + i) * hd + h * dh;
+                            // D_i = dO_i · O_i equals Σ_j P_ij·M_ij·dP_ij even with dropout.
+                            let d_i = dot(&dout[at..][..dh], &o[at..][..dh]);
+                            let (row, drow) = (&mut p[i * lk..][..lk], &mut dp[i * lk..][..lk]);
+                            if s.dropout > 0.0 {
+                                keep_row(s, b, h, i, &mut keep);
+                            }
+                            for j in 0..lk {
+                                let pij = if visible(s, i, j) { exp(row[j] - l) } else { 0.0 };
+                                let mj = if s.dropout > 0.0 { keep[j] } else { 1.0 };
+                                // dS (scaled) into dp; P̃ = P·M into p for dV.
+                                drow[j] = pij * (mj * drow[j] - d_i) * scale;
+                                row[j] = pij * mj;
+                            }
                         }
-                        for j in 0..lk {
-                            let pij = if visible(s, i, j) { exp(row[j] - l) } else { 0.0 };
-                            let mj = if s.dropout > 0.0 { keep[j] } else { 1.0 };
-                            // dS (scaled) into dp; P̃ = P·M into p for dV.
-                            drow[j] = pij * (mj * drow[j] - d_i) * scale;
-                            row[j] = pij * mj;
-                        }
+                        let (pm, dsm) = (
+                            Mat { data: &p, off: 0, rs: lk, cs: 1 },
+                            Mat { data: &dp, off: 0, rs: lk, cs: 1 },
+                        );
+                        let (pt, dst) = (Mat { rs: 1, cs: lk, ..pm }, Mat { rs: 1, cs: lk, ..dsm });
+                        mm(lk, dh, lq, pt, doh, dvb, h * dh, hd, 1.0, false);
+                        mm(lq, dh, lk, dsm, kh, dqb, h * dh, hd, 1.0, false);
+                        mm(lk, dh, lq, dst, qh, dkb, h * dh, hd, 1.0, false);
                     }
-                    let (pm, dsm) =
-                        (Mat { data: &p, off: 0, rs: lk, cs: 1 }, Mat { data: &dp, off: 0, rs: lk, cs: 1 });
-                    let (pt, dst) = (Mat { rs: 1, cs: lk, ..pm }, Mat { rs: 1, cs: lk, ..dsm });
-                    mm(lk, dh, lq, pt, doh, dvb, h * dh, hd, 1.0, false);
-                    mm(lq, dh, lk, dsm, kh, dqb, h * dh, hd, 1.0, false);
-                    mm(lk, dh, lq, dst, qh, dkb, h * dh, hd, 1.0, false);
-                }
-            })
+                },
+            )
         });
     (dq, dk, dv)
 }

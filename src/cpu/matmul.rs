@@ -71,17 +71,22 @@ fn gemm_rows(
 
 /// `bias` added to every row of `c`, then `act` (the epilogue).
 fn epilogue(c: &mut [f32], n: usize, bias: Option<&[f32]>, act: Option<UnaryOp>) {
-    simd(|| match (bias, act) {
-        (Some(b), Some(UnaryOp::Gelu)) => c
-            .chunks_mut(n)
-            .for_each(|row| row.iter_mut().zip(b).for_each(|(v, b)| *v = unary(UnaryOp::Gelu, *v + b))),
-        (Some(b), Some(op)) => {
-            c.chunks_mut(n).for_each(|row| row.iter_mut().zip(b).for_each(|(v, b)| *v = unary(op, *v + b)))
-        }
-        (Some(b), None) => c.chunks_mut(n).for_each(|row| row.iter_mut().zip(b).for_each(|(v, b)| *v += b)),
-        (None, Some(op)) => c.iter_mut().for_each(|v| *v = unary(op, *v)),
-        (None, None) => {}
-    })
+    simd(
+        #[inline(always)]
+        || match (bias, act) {
+            (Some(b), Some(UnaryOp::Gelu)) => c
+                .chunks_mut(n)
+                .for_each(|row| row.iter_mut().zip(b).for_each(|(v, b)| *v = unary(UnaryOp::Gelu, *v + b))),
+            (Some(b), Some(op)) => c
+                .chunks_mut(n)
+                .for_each(|row| row.iter_mut().zip(b).for_each(|(v, b)| *v = unary(op, *v + b))),
+            (Some(b), None) => {
+                c.chunks_mut(n).for_each(|row| row.iter_mut().zip(b).for_each(|(v, b)| *v += b))
+            }
+            (None, Some(op)) => c.iter_mut().for_each(|v| *v = unary(op, *v)),
+            (None, None) => {}
+        },
+    )
 }
 
 /// `act(A·B + bias)`. Returns `(pre, post)`: `pre` is `A·B + bias` (kept only when
@@ -182,14 +187,17 @@ unsafe fn assume_init(x: &mut [MaybeUninit<f32>]) -> &mut [f32] {
 
 /// `out = act(pre)`: the activation's output beside its kept input.
 fn act_into(pre: &[f32], out: &mut [MaybeUninit<f32>], op: UnaryOp) {
-    simd(|| match op {
-        UnaryOp::Gelu => out.iter_mut().zip(pre).for_each(|(o, &v)| {
-            o.write(unary(UnaryOp::Gelu, v));
-        }),
-        op => out.iter_mut().zip(pre).for_each(|(o, &v)| {
-            o.write(unary(op, v));
-        }),
-    });
+    simd(
+        #[inline(always)]
+        || match op {
+            UnaryOp::Gelu => out.iter_mut().zip(pre).for_each(|(o, &v)| {
+                o.write(unary(UnaryOp::Gelu, v));
+            }),
+            op => out.iter_mut().zip(pre).for_each(|(o, &v)| {
+                o.write(unary(op, v));
+            }),
+        },
+    );
 }
 
 #[cfg(test)]

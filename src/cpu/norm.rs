@@ -110,12 +110,15 @@ pub fn layernorm(
         .zip(mean.par_chunks_mut(per).zip(rstd.par_chunks_mut(per)))
         .enumerate()
         .for_each(|(t, (yb, (mb, rb)))| {
-            super::par::simd(|| {
-                for (k, yr) in yb.chunks_mut(cols).enumerate() {
-                    let at = (t * per + k) * cols;
-                    (mb[k], rb[k]) = ln_row(&x[at..at + cols], yr, g, b, eps);
-                }
-            })
+            super::par::simd(
+                #[inline(always)]
+                || {
+                    for (k, yr) in yb.chunks_mut(cols).enumerate() {
+                        let at = (t * per + k) * cols;
+                        (mb[k], rb[k]) = ln_row(&x[at..at + cols], yr, g, b, eps);
+                    }
+                },
+            )
         });
     (y, mean, rstd)
 }
@@ -139,21 +142,24 @@ pub fn residual_layernorm(
         .zip(mean.par_chunks_mut(per).zip(rstd.par_chunks_mut(per)))
         .enumerate()
         .for_each(|(t, ((yb, sb), (mb, rb)))| {
-            super::par::simd(|| {
-                for (k, (yr, sr)) in yb.chunks_mut(cols).zip(sb.chunks_mut(cols)).enumerate() {
-                    let at = (t * per + k) * cols;
-                    let (xr, ar) = (&x[at..at + cols], &a[at..at + cols]);
-                    if r.dropout > 0.0 {
-                        for (i, ((s, &x), &a)) in sr.iter_mut().zip(xr).zip(ar).enumerate() {
-                            let kept = crate::rng::uniform(r.seed, (at + i) as u32) >= r.dropout;
-                            *s = x + if kept { a * keep } else { 0.0 };
+            super::par::simd(
+                #[inline(always)]
+                || {
+                    for (k, (yr, sr)) in yb.chunks_mut(cols).zip(sb.chunks_mut(cols)).enumerate() {
+                        let at = (t * per + k) * cols;
+                        let (xr, ar) = (&x[at..at + cols], &a[at..at + cols]);
+                        if r.dropout > 0.0 {
+                            for (i, ((s, &x), &a)) in sr.iter_mut().zip(xr).zip(ar).enumerate() {
+                                let kept = crate::rng::uniform(r.seed, (at + i) as u32) >= r.dropout;
+                                *s = x + if kept { a * keep } else { 0.0 };
+                            }
+                        } else {
+                            sr.iter_mut().zip(xr).zip(ar).for_each(|((s, &x), &a)| *s = x + a);
                         }
-                    } else {
-                        sr.iter_mut().zip(xr).zip(ar).for_each(|((s, &x), &a)| *s = x + a);
+                        (mb[k], rb[k]) = ln_row(sr, yr, g, b, r.eps);
                     }
-                    (mb[k], rb[k]) = ln_row(sr, yr, g, b, r.eps);
-                }
-            })
+                },
+            )
         });
     (y, s, mean, rstd)
 }
@@ -208,22 +214,24 @@ pub fn layernorm_backward_masked(
             }
         }
     };
-    let task = |t: usize, dxb: &mut [f32], dab: Option<&mut [f32]>| {
-        super::par::simd(|| {
-            let (mut xhat, mut dxhat) = (vec![0.0f32; cols], vec![0.0f32; cols]);
-            match dab {
-                Some(dab) => dxb
-                    .chunks_mut(cols)
-                    .zip(dab.chunks_mut(cols))
-                    .enumerate()
-                    .for_each(|(k, (dxr, dar))| row(t * per + k, dxr, Some(dar), &mut xhat, &mut dxhat)),
-                None => dxb
-                    .chunks_mut(cols)
-                    .enumerate()
-                    .for_each(|(k, dxr)| row(t * per + k, dxr, None, &mut xhat, &mut dxhat)),
-            }
-        })
-    };
+    let task =
+        |t: usize, dxb: &mut [f32], dab: Option<&mut [f32]>| {
+            super::par::simd(
+                #[inline(always)]
+                || {
+                    let (mut xhat, mut dxhat) = (vec![0.0f32; cols], vec![0.0f32; cols]);
+                    match dab {
+                        Some(dab) => dxb.chunks_mut(cols).zip(dab.chunks_mut(cols)).enumerate().for_each(
+                            |(k, (dxr, dar))| row(t * per + k, dxr, Some(dar), &mut xhat, &mut dxhat),
+                        ),
+                        None => dxb
+                            .chunks_mut(cols)
+                            .enumerate()
+                            .for_each(|(k, dxr)| row(t * per + k, dxr, None, &mut xhat, &mut dxhat)),
+                    }
+                },
+            )
+        };
     if mask.is_some() {
         dx.par_chunks_mut(per * cols)
             .zip(da.par_chunks_mut(per * cols))
@@ -237,19 +245,22 @@ pub fn layernorm_backward_masked(
     let parts: Vec<(Vec<f32>, Vec<f32>)> = (0..rows.div_ceil(BLOCK))
         .into_par_iter()
         .map(|blk| {
-            super::par::simd(|| {
-                let (mut dg, mut db) = (vec![0.0f32; cols], vec![0.0f32; cols]);
-                for r in blk * BLOCK..((blk + 1) * BLOCK).min(rows) {
-                    let (m, s, at) = (mean[r], rstd[r], r * cols);
-                    for (((dg, db), &x), &dy) in
-                        dg.iter_mut().zip(db.iter_mut()).zip(&x[at..at + cols]).zip(&dy[at..at + cols])
-                    {
-                        *dg += dy * ((x - m) * s);
-                        *db += dy;
+            super::par::simd(
+                #[inline(always)]
+                || {
+                    let (mut dg, mut db) = (vec![0.0f32; cols], vec![0.0f32; cols]);
+                    for r in blk * BLOCK..((blk + 1) * BLOCK).min(rows) {
+                        let (m, s, at) = (mean[r], rstd[r], r * cols);
+                        for (((dg, db), &x), &dy) in
+                            dg.iter_mut().zip(db.iter_mut()).zip(&x[at..at + cols]).zip(&dy[at..at + cols])
+                        {
+                            *dg += dy * ((x - m) * s);
+                            *db += dy;
+                        }
                     }
-                }
-                (dg, db)
-            })
+                    (dg, db)
+                },
+            )
         })
         .collect();
     let (mut dg, mut db) = (vec![0.0f32; cols], vec![0.0f32; cols]);

@@ -8,8 +8,12 @@ use std::mem::MaybeUninit;
 /// cores still share a `[5120, 64]` quick-config activation.
 const CHUNK: usize = super::PAR_MIN / 2;
 
-/// Run `f` compiled for the best SIMD level of this CPU. Everything `f` calls must be
-/// `#[inline(always)]` (see `pointwise`) to be compiled that way too.
+/// Run `f` compiled for the best SIMD level of this CPU. Pass `f` as
+/// `#[inline(always)] || …`: a closure that is not inlined into pulp's target-feature
+/// function is compiled for baseline x86-64 (SSE2) like any other code — measured: no
+/// zmm instruction in any of our kernels until the attribute was there, and the quick
+/// train step 198 → 165 ms once it was. Everything `f` calls must be
+/// `#[inline(always)]` too (see `pointwise`).
 #[inline(always)]
 pub(crate) fn simd<R>(f: impl FnOnce() -> R) -> R {
     pulp::Arch::new().dispatch(f)
@@ -21,9 +25,17 @@ fn build(n: usize, fill: impl Fn(usize, &mut [MaybeUninit<f32>]) + Sync) -> Vec<
     let mut out = Vec::with_capacity(n);
     let spare = &mut out.spare_capacity_mut()[..n];
     if n >= super::PAR_MIN {
-        spare.par_chunks_mut(CHUNK).enumerate().for_each(|(i, o)| simd(|| fill(i * CHUNK, o)));
+        spare.par_chunks_mut(CHUNK).enumerate().for_each(|(i, o)| {
+            simd(
+                #[inline(always)]
+                || fill(i * CHUNK, o),
+            )
+        });
     } else {
-        simd(|| fill(0, spare));
+        simd(
+            #[inline(always)]
+            || fill(0, spare),
+        );
     }
     // SAFETY: each caller's `fill` writes every element of the chunk it is given.
     unsafe { out.set_len(n) };
@@ -32,29 +44,41 @@ fn build(n: usize, fill: impl Fn(usize, &mut [MaybeUninit<f32>]) + Sync) -> Vec<
 
 /// `out[i] = f(i, x[i])`.
 pub(crate) fn map_indexed(x: &[f32], f: impl Fn(usize, f32) -> f32 + Sync) -> Vec<f32> {
-    build(x.len(), |start, o| {
-        for (j, (o, &v)) in o.iter_mut().zip(&x[start..]).enumerate() {
-            o.write(f(start + j, v));
-        }
-    })
+    build(
+        x.len(),
+        #[inline(always)]
+        |start, o| {
+            for (j, (o, &v)) in o.iter_mut().zip(&x[start..]).enumerate() {
+                o.write(f(start + j, v));
+            }
+        },
+    )
 }
 
 /// `out[i] = f(x[i])`.
 pub(crate) fn map(x: &[f32], f: impl Fn(f32) -> f32 + Sync) -> Vec<f32> {
-    build(x.len(), |start, o| {
-        for (o, &v) in o.iter_mut().zip(&x[start..]) {
-            o.write(f(v));
-        }
-    })
+    build(
+        x.len(),
+        #[inline(always)]
+        |start, o| {
+            for (o, &v) in o.iter_mut().zip(&x[start..]) {
+                o.write(f(v));
+            }
+        },
+    )
 }
 
 /// `out[i] = f(x[i], y[i])` over the shorter of the two.
 pub(crate) fn zip_map(x: &[f32], y: &[f32], f: impl Fn(f32, f32) -> f32 + Sync) -> Vec<f32> {
-    build(x.len().min(y.len()), |start, o| {
-        for ((o, &a), &b) in o.iter_mut().zip(&x[start..]).zip(&y[start..]) {
-            o.write(f(a, b));
-        }
-    })
+    build(
+        x.len().min(y.len()),
+        #[inline(always)]
+        |start, o| {
+            for ((o, &a), &b) in o.iter_mut().zip(&x[start..]).zip(&y[start..]) {
+                o.write(f(a, b));
+            }
+        },
+    )
 }
 
 /// Sixteen partial sums folded as a tree: the fixed-order reduction that vectorises

@@ -4,10 +4,10 @@
 use super::Module;
 use crate::autograd::{grad_enabled, no_grad, param_epoch, Tensor};
 use crate::backend::UnaryOp;
-use std::sync::Mutex;
 use crate::device::Device;
 use crate::error::Result;
 use crate::rng::SplitMix64;
+use std::sync::Mutex;
 
 fn param(t: Tensor) -> Tensor {
     t.set_requires_grad(true);
@@ -62,7 +62,8 @@ impl Linear {
     /// The cached `Wᵀ`, remade when any parameter changed since (optimizer step, load).
     fn transposed(&self) -> Result<Tensor> {
         let epoch = param_epoch();
-        let mut slot = self.wt.lock().map_err(|_| crate::Error::Invalid("linear cache lock poisoned".into()))?;
+        let mut slot =
+            self.wt.lock().map_err(|_| crate::Error::Invalid("linear cache lock poisoned".into()))?;
         if let Some((e, t)) = slot.as_ref() {
             if *e == epoch {
                 return Ok(t.clone());

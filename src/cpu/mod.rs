@@ -99,11 +99,7 @@ impl Backend for CpuBackend {
     }
 
     fn matmul(&self, a: &Storage, b: &Storage, bias: Option<&Storage>, s: &MatmulSpec) -> Result<Storage> {
-        let bias = match bias {
-            Some(b) => Some(read(b)?),
-            None => None,
-        };
-        Ok(wrap(matmul::matmul(&read(a)?, &read(b)?, bias.as_deref().map(|v| &v[..]), s, None, false).1))
+        Ok(fused_matmul(a, b, bias, s, None, false)?.1)
     }
 
     fn matmul_act(
@@ -115,13 +111,7 @@ impl Backend for CpuBackend {
         act: UnaryOp,
         keep_pre: bool,
     ) -> Result<(Option<Storage>, Storage)> {
-        let bias = match bias {
-            Some(b) => Some(read(b)?),
-            None => None,
-        };
-        let (pre, post) =
-            matmul::matmul(&read(a)?, &read(b)?, bias.as_deref().map(|v| &v[..]), s, Some(act), keep_pre);
-        Ok((pre.map(wrap), wrap(post)))
+        fused_matmul(a, b, bias, s, Some(act), keep_pre)
     }
 
     fn binary(
@@ -389,6 +379,20 @@ impl Backend for CpuBackend {
     fn counters(&self) -> Counters {
         Counters::default()
     }
+}
+
+/// `matmul::matmul` on storages: `(pre, post)` of `act(A·B + bias)`.
+fn fused_matmul(
+    a: &Storage,
+    b: &Storage,
+    bias: Option<&Storage>,
+    s: &MatmulSpec,
+    act: Option<UnaryOp>,
+    keep_pre: bool,
+) -> Result<(Option<Storage>, Storage)> {
+    let bias = bias.map(read).transpose()?;
+    let (pre, post) = matmul::matmul(&read(a)?, &read(b)?, bias.as_deref().map(|v| &v[..]), s, act, keep_pre);
+    Ok((pre.map(wrap), wrap(post)))
 }
 
 /// `torch.nn.utils.clip_grad_norm_`'s factor: min(1, max_norm / (‖g‖ + 1e-6)).

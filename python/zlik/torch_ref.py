@@ -8,8 +8,8 @@ released code (Crossformer's FullAttention: einsum, softmax, dropout on the weig
 paper's code gets.
 
 Parameter names: `state_dict()` keys follow the module tree (`encoder.1.tsa.time_attn.q.weight`,
-`decoder.3.head.bias`, ...). Registration order equals the Rust `params()` order, so
-`list(model.parameters())` lines up with a zlik checkpoint's `param.0 … param.N`.
+`decoder.3.head.bias`, ...). `rust_param_order(model)` lists them in the Rust `params()`
+order, which is how a zlik checkpoint's `param.0 … param.N` line up with them.
 
 This file is run as a script (`python python/zlik/torch_ref.py bench FIGURE`), so it
 never imports the compiled `zlik` package.
@@ -184,6 +184,28 @@ class Zlik(nn.Module):
         return steps[:, : c["horizon"], : c["out_channels"]]
 
 
+def rust_param_order(model):
+    """State-dict names in zlik-rs's `params()` order. Within a module the registration
+    orders agree; only `Zlik`'s own tensors (`enc_pos`, `dec_pos`), which PyTorch yields
+    before every submodule's, sit elsewhere in the Rust list."""
+    names = [n for n, _ in model.named_parameters()]
+    tops = ["seg_embed", "enc_pos", "damage_proj", "pre_norm", "encoder", "dec_pos", "cmd_embed", "decoder"]
+    order = [n for t in tops for n in names if n == t or n.startswith(t + ".")]
+    assert sorted(order) == sorted(names), "a top-level module is missing from rust_param_order"
+    return order
+
+
+def load_zlik_weights(model, ck):
+    """Copy a zlik checkpoint's `param.i` tensors into `model`, checking every shape."""
+    params = dict(model.named_parameters())
+    with torch.no_grad():
+        for i, name in enumerate(rust_param_order(model)):
+            src, p = ck[f"param.{i}"], params[name]
+            if src.shape != p.shape:
+                sys.exit(f"param.{i} ({name}): checkpoint shape {tuple(src.shape)} vs reference {tuple(p.shape)}")
+            p.copy_(src)
+
+
 # --- VICReg pair (SPEC §1.2) ------------------------------------------------------------
 
 
@@ -308,20 +330,44 @@ def predict_checkpoint(args):
     inputs of a `.safetensors` file: the parity check of the two implementations."""
     from safetensors.torch import load_file, save_file
 
-    ck = load_file(args.checkpoint)
     model = Zlik(zlik_config(args.config))
-    params = list(model.parameters())
-    with torch.no_grad():
-        for i, p in enumerate(params):
-            src = ck[f"param.{i}"]
-            if src.shape != p.shape:
-                sys.exit(f"param.{i}: checkpoint shape {tuple(src.shape)} vs reference {tuple(p.shape)}")
-            p.copy_(src)
+    load_zlik_weights(model, load_file(args.checkpoint))
     model.eval()
     x = load_file(args.inputs)
     with torch.inference_mode():
         out = model(x["history"], x["future_cmds"], x["z"])
     save_file({"prediction": out.contiguous()}, args.out)
+
+
+def parity(args):
+    """Raw windows through the reference with a checkpoint's weights vs zlik-rs's output."""
+    import numpy as np
+    from safetensors import safe_open
+
+    with safe_open(args.checkpoint, "pt") as f:
+        meta = f.metadata()
+        ck = {k: f.get_tensor(k) for k in f.keys()}
+    import tomllib
+
+    cfg = {**ZLIK_COMMON, **{k: v for k, v in tomllib.loads(meta["config"])["zlik"].items()}}
+    model = Zlik(cfg)
+    load_zlik_weights(model, ck)
+    model.eval()
+    norm = json.loads(meta["normalizer"])
+    mean, std = torch.tensor(norm["mean"]), torch.tensor(norm["std"])
+    io = np.load(args.io)
+    h = (torch.from_numpy(io["history"]).double() - mean) / std
+    u = (torch.from_numpy(io["future_cmds"]).double() - mean[6:8]) / std[6:8]
+    with torch.inference_mode():
+        y = model(h.float(), u.float(), torch.from_numpy(io["z"]).float()).double()
+    y = (y * std[:6] + mean[:6]).numpy()
+    ours = io["ours"].astype(np.float64)
+    # Compare on normalised outputs (the scale the 1e-5 criterion is stated in).
+    diff = np.abs((y - ours) / std[:6].numpy())
+    i = np.unravel_index(diff.argmax(), diff.shape)
+    print(f"torch_ref vs zlik-rs on {ours.shape[0]} windows: max |Δ| {diff.max():.2e} (normalised units) "
+          f"at window {i[0]}, step {i[1]}, channel {i[2]}; mean |Δ| {diff.mean():.2e}")
+    sys.exit(0 if diff.max() < args.atol else 1)
 
 
 def main():
@@ -339,6 +385,10 @@ def main():
     r.add_argument("--checkpoint", required=True)
     r.add_argument("--inputs", required=True)
     r.add_argument("--out", required=True)
+    q = sub.add_parser("parity", help="compare with zlik-rs's predictions (scripts/torch_parity.sh)")
+    q.add_argument("--checkpoint", required=True)
+    q.add_argument("--io", required=True, help=".npz with history, future_cmds, z, ours")
+    q.add_argument("--atol", type=float, default=1e-4)
     args = ap.parse_args()
     torch.manual_seed(0)
     if args.cmd == "bench":
@@ -346,6 +396,8 @@ def main():
         print(json.dumps(bench(args.figure, args.reps, args.warmup)))
     elif args.cmd == "params":
         print(sum(p.numel() for p in Zlik(zlik_config(args.config)).parameters()))
+    elif args.cmd == "parity":
+        parity(args)
     else:
         predict_checkpoint(args)
 

@@ -64,7 +64,7 @@ impl DecoderLayer {
 
     pub fn forward(&self, x: &Tensor, mem: &Tensor, ctx: &Ctx) -> Result<Tensor> {
         let (p, t) = (self.dropout, ctx.training);
-        let pr = if t { p } else { 0.0 };
+        let pr = ctx.dropout(p);
         let a = self.self_attn.forward(x, x, false, t, ctx.next_seed())?;
         let x = self.norm1.forward_residual(x, &a, pr, ctx.next_seed())?;
         let c = self.cross.forward(&x, mem, false, t, ctx.next_seed())?;

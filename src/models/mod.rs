@@ -25,6 +25,14 @@ impl Ctx {
     pub fn eval() -> Self {
         Self { training: false, seed: 0, calls: Cell::new(0) }
     }
+    /// `rate` while training, 0 in evaluation (the fused residual ops take a rate).
+    pub fn dropout(&self, rate: f32) -> f32 {
+        if self.training {
+            rate
+        } else {
+            0.0
+        }
+    }
     pub fn next_seed(&self) -> u32 {
         let c = self.calls.get();
         self.calls.set(c + 1);

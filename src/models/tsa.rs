@@ -74,15 +74,6 @@ impl Tsa {
         })
     }
 
-    /// The residual dropout rate in this pass (0 outside training).
-    fn p(&self, ctx: &Ctx) -> f32 {
-        if ctx.training {
-            self.dropout
-        } else {
-            0.0
-        }
-    }
-
     /// `x`: `[B, D, L, d]` → `[B, D, L, d]`.
     pub fn forward(&self, x: &Tensor, ctx: &Ctx) -> Result<Tensor> {
         let s = x.shape().to_vec();
@@ -90,8 +81,13 @@ impl Tsa {
         // Time stage: each channel's L segments attend to each other.
         let t = x.reshape(&[b * dims, l, d])?;
         let a = self.time_attn.forward(&t, &t, false, ctx.training, ctx.next_seed())?;
-        let t = self.norm1.forward_residual(&t, &a, self.p(ctx), ctx.next_seed())?;
-        let t = self.norm2.forward_residual(&t, &self.mlp1.forward(&t)?, self.p(ctx), ctx.next_seed())?;
+        let t = self.norm1.forward_residual(&t, &a, ctx.dropout(self.dropout), ctx.next_seed())?;
+        let t = self.norm2.forward_residual(
+            &t,
+            &self.mlp1.forward(&t)?,
+            ctx.dropout(self.dropout),
+            ctx.next_seed(),
+        )?;
         // Dimension stage, per segment: router ← channels (sender), channels ← router.
         let dim_in = t.reshape(&[b, dims, l, d])?.permute(&[0, 2, 1, 3])?.reshape(&[b * l, dims, d])?;
         let c = self.router.shape()[1];
@@ -101,8 +97,13 @@ impl Tsa {
         let q = q.reshape(&[1, l, c, d])?.expand(&[b, l, c, d])?.reshape(&[b * l, c, d])?;
         let buffer = self.sender.forward_projected(&q, &dim_in, false, ctx.training, ctx.next_seed())?;
         let recv = self.receiver.forward(&dim_in, &buffer, false, ctx.training, ctx.next_seed())?;
-        let y = self.norm3.forward_residual(&dim_in, &recv, self.p(ctx), ctx.next_seed())?;
-        let y = self.norm4.forward_residual(&y, &self.mlp2.forward(&y)?, self.p(ctx), ctx.next_seed())?;
+        let y = self.norm3.forward_residual(&dim_in, &recv, ctx.dropout(self.dropout), ctx.next_seed())?;
+        let y = self.norm4.forward_residual(
+            &y,
+            &self.mlp2.forward(&y)?,
+            ctx.dropout(self.dropout),
+            ctx.next_seed(),
+        )?;
         y.reshape(&[b, l, dims, d])?.permute(&[0, 2, 1, 3])
     }
 }

@@ -77,7 +77,7 @@ impl EncoderLayer {
 
     pub fn forward(&self, x: &Tensor, ctx: &Ctx) -> Result<Tensor> {
         let p = self.dropout;
-        let pr = if ctx.training { p } else { 0.0 };
+        let pr = ctx.dropout(p);
         let a = self.attn.forward(x, x, false, ctx.training, ctx.next_seed())?;
         let x = self.norm1.forward_residual(x, &a, pr, ctx.next_seed())?;
         let f = self.ffn1.forward_relu(&x)?.dropout(p, ctx.next_seed(), ctx.training)?;

@@ -148,8 +148,7 @@ impl Zlik {
             let qf = q.reshape(&[b * dims, lo, d])?;
             let kv = mem.reshape(&[b * dims, lm, d])?;
             let a = layer.cross.forward(&qf, &kv, false, ctx.training, ctx.next_seed())?;
-            let p = if ctx.training { c.dropout } else { 0.0 };
-            let y = layer.norm1.forward_residual(&qf, &a, p, ctx.next_seed())?;
+            let y = layer.norm1.forward_residual(&qf, &a, ctx.dropout(c.dropout), ctx.next_seed())?;
             let y = layer.norm2.forward_residual(&y, &layer.mlp.forward(&y)?, 0.0, 0)?;
             let out = layer.head.forward(&y)?; // [B·D, L_out, seg_len]
             forecast = Some(match forecast {

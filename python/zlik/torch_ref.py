@@ -325,20 +325,6 @@ def bench(figure, reps, warmup):
     }
 
 
-def predict_checkpoint(args):
-    """Load a zlik checkpoint's weights (param.i in `params()` order) and predict the
-    inputs of a `.safetensors` file: the parity check of the two implementations."""
-    from safetensors.torch import load_file, save_file
-
-    model = Zlik(zlik_config(args.config))
-    load_zlik_weights(model, load_file(args.checkpoint))
-    model.eval()
-    x = load_file(args.inputs)
-    with torch.inference_mode():
-        out = model(x["history"], x["future_cmds"], x["z"])
-    save_file({"prediction": out.contiguous()}, args.out)
-
-
 def parity(args):
     """Raw windows through the reference with a checkpoint's weights vs zlik-rs's output."""
     import numpy as np
@@ -380,11 +366,6 @@ def main():
     b.add_argument("--threads", type=int, default=2)
     p = sub.add_parser("params", help="parameter count of a ZLIK config")
     p.add_argument("--config", choices=ZLIK_CONFIGS, default="paper")
-    r = sub.add_parser("predict", help="predict with a zlik checkpoint's weights")
-    r.add_argument("--config", choices=ZLIK_CONFIGS, required=True)
-    r.add_argument("--checkpoint", required=True)
-    r.add_argument("--inputs", required=True)
-    r.add_argument("--out", required=True)
     q = sub.add_parser("parity", help="compare with zlik-rs's predictions (scripts/torch_parity.sh)")
     q.add_argument("--checkpoint", required=True)
     q.add_argument("--io", required=True, help=".npz with history, future_cmds, z, ours")
@@ -396,10 +377,8 @@ def main():
         print(json.dumps(bench(args.figure, args.reps, args.warmup)))
     elif args.cmd == "params":
         print(sum(p.numel() for p in Zlik(zlik_config(args.config)).parameters()))
-    elif args.cmd == "parity":
-        parity(args)
     else:
-        predict_checkpoint(args)
+        parity(args)
 
 
 if __name__ == "__main__":

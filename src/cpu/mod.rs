@@ -196,7 +196,7 @@ impl Backend for CpuBackend {
         rows: usize,
         cols: usize,
     ) -> Result<NormGrads> {
-        let (dx, dg, db) = norm::layernorm_backward(
+        let (dx, dg, db, _) = norm::layernorm_backward(
             &read(x)?,
             &read(gamma)?,
             &read(mean)?,
@@ -204,6 +204,7 @@ impl Backend for CpuBackend {
             &read(dy)?,
             rows,
             cols,
+            None,
         );
         Ok(NormGrads { dx: wrap(dx), dgamma: wrap(dg), dbeta: wrap(db) })
     }
@@ -229,7 +230,7 @@ impl Backend for CpuBackend {
         r: &ResidualNormSpec,
     ) -> Result<(NormGrads, Storage)> {
         let mask = (r.dropout > 0.0).then_some((r.dropout, r.seed));
-        let (dx, dg, db, da) = norm::layernorm_backward_masked(
+        let (dx, dg, db, da) = norm::layernorm_backward(
             &read(&out.s)?,
             &read(gamma)?,
             &read(&out.mean)?,

@@ -90,6 +90,46 @@ fn ln_row(s: &[f32], y: &mut [f32], g: &[f32], b: &[f32], eps: f32) -> (f32, f32
     (m, rs)
 }
 
+/// A row's LayerNorm statistics and its offset in the flat tensor (the RNG counter base).
+#[derive(Clone, Copy)]
+struct RowStats {
+    mean: f32,
+    rstd: f32,
+    at: usize,
+}
+
+/// The LayerNorm backward of one row (`dx`), and `da = dx ∘ mask` when `masked` gives
+/// the branch's output and `(p, seed)`. `xhat`, `dxhat` are scratch rows.
+#[allow(clippy::too_many_arguments)]
+#[inline(always)]
+fn ln_row_backward(
+    x: &[f32],
+    dy: &[f32],
+    g: &[f32],
+    r: RowStats,
+    dx: &mut [f32],
+    masked: Option<(&mut [f32], (f32, u32))>,
+    xhat: &mut [f32],
+    dxhat: &mut [f32],
+) {
+    let cols = x.len() as f32;
+    for (((h, d), &x), (&dy, &g)) in xhat.iter_mut().zip(dxhat.iter_mut()).zip(x).zip(dy.iter().zip(g)) {
+        *h = (x - r.mean) * r.rstd;
+        *d = dy * g;
+    }
+    let a = lane_sum(dxhat, |v| v) / cols;
+    let bsum = super::par::dot(dxhat, xhat) / cols;
+    for ((o, &d), &h) in dx.iter_mut().zip(dxhat.iter()).zip(xhat.iter()) {
+        *o = r.rstd * (d - a - h * bsum);
+    }
+    if let Some((da, (p, seed))) = masked {
+        let keep = 1.0 / (1.0 - p);
+        for (i, (o, &d)) in da.iter_mut().zip(dx.iter()).enumerate() {
+            *o = if crate::rng::uniform(seed, (r.at + i) as u32) >= p { d * keep } else { 0.0 };
+        }
+    }
+}
+
 /// Rows per parallel task for row kernels over `cols`-wide rows.
 fn rows_per_task(cols: usize) -> usize {
     (super::PAR_MIN / cols.max(1)).max(1)
@@ -165,23 +205,10 @@ pub fn residual_layernorm(
 }
 
 /// Per-row: dx = rstd·(dx̂ − mean(dx̂) − x̂·mean(dx̂∘x̂)), dx̂ = dy∘γ; dγ = Σ dy∘x̂, dβ = Σ dy.
-pub fn layernorm_backward(
-    x: &[f32],
-    g: &[f32],
-    mean: &[f32],
-    rstd: &[f32],
-    dy: &[f32],
-    rows: usize,
-    cols: usize,
-) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
-    let (dx, dg, db, _) = layernorm_backward_masked(x, g, mean, rstd, dy, rows, cols, None);
-    (dx, dg, db)
-}
-
-/// As `layernorm_backward`, and with `mask = Some((p, seed))` also `da = dx ∘ mask`, the
-/// gradient of the dropped-out branch of `LayerNorm(x + dropout(a))`, in the same pass.
+/// With `mask = Some((p, seed))` also `da = dx ∘ mask`, the gradient of the dropped-out
+/// branch of `LayerNorm(x + dropout(a))`, in the same pass.
 #[allow(clippy::too_many_arguments)]
-pub fn layernorm_backward_masked(
+pub fn layernorm_backward(
     x: &[f32],
     g: &[f32],
     mean: &[f32],
@@ -194,44 +221,24 @@ pub fn layernorm_backward_masked(
     let mut dx = vec![0.0; rows * cols];
     let mut da = if mask.is_some() { vec![0.0; rows * cols] } else { Vec::new() };
     let per = rows_per_task(cols);
-    let row = |r: usize, dxr: &mut [f32], dar: Option<&mut [f32]>, xhat: &mut [f32], dxhat: &mut [f32]| {
-        let (m, s, at) = (mean[r], rstd[r], r * cols);
-        for (((h, d), &x), (&dy, &g)) in
-            xhat.iter_mut().zip(dxhat.iter_mut()).zip(&x[at..at + cols]).zip(dy[at..at + cols].iter().zip(g))
-        {
-            *h = (x - m) * s;
-            *d = dy * g;
-        }
-        let a = lane_sum(dxhat, |v| v) / cols as f32;
-        let bsum = super::par::dot(dxhat, xhat) / cols as f32;
-        for ((o, &d), &h) in dxr.iter_mut().zip(dxhat.iter()).zip(xhat.iter()) {
-            *o = s * (d - a - h * bsum);
-        }
-        if let (Some(dar), Some((p, seed))) = (dar, mask) {
-            let keep = 1.0 / (1.0 - p);
-            for (i, (o, &d)) in dar.iter_mut().zip(dxr.iter()).enumerate() {
-                *o = if crate::rng::uniform(seed, (at + i) as u32) >= p { d * keep } else { 0.0 };
-            }
-        }
+    // The row body is an #[inline(always)] fn called straight from the SIMD closure, so
+    // it is compiled for AVX-512 too (a `let` closure between them need not be inlined).
+    let task = |t: usize, dxb: &mut [f32], mut dab: Option<&mut [f32]>| {
+        super::par::simd(
+            #[inline(always)]
+            || {
+                let (mut xhat, mut dxhat) = (vec![0.0f32; cols], vec![0.0f32; cols]);
+                for (k, dxr) in dxb.chunks_mut(cols).enumerate() {
+                    let r = t * per + k;
+                    let at = r * cols;
+                    let rs = RowStats { mean: mean[r], rstd: rstd[r], at };
+                    let dar = dab.as_deref_mut().map(|d| &mut d[k * cols..(k + 1) * cols]);
+                    let (xr, dyr) = (&x[at..at + cols], &dy[at..at + cols]);
+                    ln_row_backward(xr, dyr, g, rs, dxr, dar.zip(mask), &mut xhat, &mut dxhat);
+                }
+            },
+        )
     };
-    let task =
-        |t: usize, dxb: &mut [f32], dab: Option<&mut [f32]>| {
-            super::par::simd(
-                #[inline(always)]
-                || {
-                    let (mut xhat, mut dxhat) = (vec![0.0f32; cols], vec![0.0f32; cols]);
-                    match dab {
-                        Some(dab) => dxb.chunks_mut(cols).zip(dab.chunks_mut(cols)).enumerate().for_each(
-                            |(k, (dxr, dar))| row(t * per + k, dxr, Some(dar), &mut xhat, &mut dxhat),
-                        ),
-                        None => dxb
-                            .chunks_mut(cols)
-                            .enumerate()
-                            .for_each(|(k, dxr)| row(t * per + k, dxr, None, &mut xhat, &mut dxhat)),
-                    }
-                },
-            )
-        };
     if mask.is_some() {
         dx.par_chunks_mut(per * cols)
             .zip(da.par_chunks_mut(per * cols))

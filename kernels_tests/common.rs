@@ -32,7 +32,7 @@ pub fn gpu() -> Option<Device> {
 pub fn gpu_with(k: zlik::gpu::MatmulKernel) -> Option<Device> {
     gpu()?;
     let g = GpuBackend::new(AdapterChoice::Gpu).or_else(|_| GpuBackend::new(AdapterChoice::Software)).ok()?;
-    Some(Device(std::sync::Arc::new(g.with_matmul(k))))
+    Some(Device(std::sync::Arc::new(g.with_matmul(k)?)))
 }
 
 pub fn cpu() -> Device {

@@ -62,8 +62,8 @@ const SIZES: [(usize, usize, usize); 10] = [
 
 #[test]
 fn matmul_all_layouts() {
-    // Both WGSL designs, whichever the adapter would pick by default.
-    let devs = both_shapes();
+    // Every WGSL design, whichever the adapter would pick by default.
+    let devs = every_design();
     for gpu in &devs {
         for &(m, n, k) in &SIZES {
             for (ta, tb) in [(false, false), (true, false), (false, true), (true, true)] {
@@ -142,15 +142,19 @@ fn reductions() {
     check("expand", &[inp(&[7, 1, 3], 14)], &|t| t[0].expand(&[2, 7, 33, 3]), 1e-5, 1e-5);
 }
 
-/// Both kernel shapes (workgroup-per-row for GPUs, lane-per-row for lavapipe).
-fn both_shapes() -> Vec<Device> {
+/// Every kernel design this adapter can run: tiled matmul + workgroup-per-row kernels
+/// (GPUs), lanes or subgroup matmul + lane-per-row kernels (software Vulkan).
+fn every_design() -> Vec<Device> {
     use zlik::gpu::MatmulKernel;
-    [MatmulKernel::Tiled, MatmulKernel::Lanes].into_iter().filter_map(gpu_with).collect()
+    [MatmulKernel::Tiled, MatmulKernel::Lanes, MatmulKernel::Subgroup]
+        .into_iter()
+        .filter_map(gpu_with)
+        .collect()
 }
 
 #[test]
 fn softmax_rows() {
-    for gpu in &both_shapes() {
+    for gpu in &every_design() {
         for shape in [vec![7, 33], vec![1, 1], vec![3, 257], vec![5, 1000]] {
             check_on(gpu, &format!("softmax {shape:?}"), &[inp(&shape, 15)], &|t| t[0].softmax(), 1e-6, 1e-4);
         }
@@ -159,7 +163,7 @@ fn softmax_rows() {
 
 #[test]
 fn layernorm_rows() {
-    for gpu in &both_shapes() {
+    for gpu in &every_design() {
         for (r, c) in [(7, 33), (257, 256), (1, 7), (33, 1000)] {
             check_on(
                 gpu,

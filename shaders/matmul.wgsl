@@ -216,3 +216,4 @@ fn matmul_lanes_vec4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invoc
     }
     store_8x4(wid.z * m * n, row0, col0, array<vec4<f32>, 8>(acc0, acc1, acc2, acc3, acc4, acc5, acc6, acc7));
 }
+

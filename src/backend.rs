@@ -355,4 +355,9 @@ pub trait Backend: Send + Sync {
     /// Submit and wait until the device is idle (benchmarks, timing).
     fn sync(&self) -> Result<()>;
     fn counters(&self) -> Counters;
+    /// Per kernel entry point so far: dispatches and, when profiling
+    /// (`ZLIK_GPU_PROFILE=1`), seconds. Empty on backends without kernels.
+    fn dispatches_by_kernel(&self) -> Vec<(&'static str, u64, f64)> {
+        Vec::new()
+    }
 }

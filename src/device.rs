@@ -69,6 +69,9 @@ impl Device {
     pub fn counters(&self) -> Counters {
         self.0.counters()
     }
+    pub fn dispatches_by_kernel(&self) -> Vec<(&'static str, u64, f64)> {
+        self.0.dispatches_by_kernel()
+    }
     /// Submit recorded work (a no-op on the CPU backend).
     pub fn flush(&self) -> Result<()> {
         self.0.flush()

@@ -16,6 +16,8 @@ pub struct ModelTimes {
     pub train_step_s: f64,
     pub dispatches_per_step: u64,
     pub submits_per_step: u64,
+    /// Per step by kernel entry point: dispatches and profiled seconds, costliest first.
+    pub kernels_per_step: Vec<(&'static str, u64, f64)>,
     pub predict_s: f64,
 }
 
@@ -63,6 +65,7 @@ pub fn time_model(
     step(0)?;
     dev.sync()?;
     let before = dev.counters();
+    let by_kernel_before = dev.dispatches_by_kernel();
     let t0 = Instant::now();
     for s in 1..=reps as u32 {
         step(s)?;
@@ -70,6 +73,16 @@ pub fn time_model(
     dev.sync()?;
     let train_step_s = t0.elapsed().as_secs_f64() / reps as f64;
     let d = dev.counters() - before;
+    let mut kernels_per_step: Vec<(&'static str, u64, f64)> = dev
+        .dispatches_by_kernel()
+        .into_iter()
+        .map(|(k, n, t)| {
+            let (n0, t0) = by_kernel_before.iter().find(|b| b.0 == k).map_or((0, 0.0), |b| (b.1, b.2));
+            (k, (n - n0) / reps as u64, (t - t0) / reps as f64)
+        })
+        .filter(|e| e.1 > 0)
+        .collect();
+    kernels_per_step.sort_by(|a, b| b.2.total_cmp(&a.2).then(b.1.cmp(&a.1)).then(a.0.cmp(b.0)));
     let mut predict = predict_call(&m, predict_batch, dev)?;
     predict()?;
     let t0 = Instant::now();
@@ -83,6 +96,7 @@ pub fn time_model(
         // The sync after the loop is one extra submit: counted out.
         dispatches_per_step: d.dispatches / reps as u64,
         submits_per_step: d.submits.saturating_sub(1) / reps as u64,
+        kernels_per_step,
         predict_s,
     })
 }

@@ -361,6 +361,21 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
                  per step; predict (batch {predict_batch}) {:.1} ms",
                 t.params, dev.name(), t.train_step_s, t.dispatches_per_step, t.submits_per_step, t.predict_s * 1e3
             );
+            if !t.kernels_per_step.is_empty() {
+                let profiled = t.kernels_per_step.iter().any(|e| e.2 > 0.0);
+                let parts: Vec<String> =
+                    t.kernels_per_step
+                        .iter()
+                        .map(|(k, n, s)| {
+                            if profiled {
+                                format!("{k} {n} ({:.1} ms)", s * 1e3)
+                            } else {
+                                format!("{k} {n}")
+                            }
+                        })
+                        .collect();
+                println!("dispatches per step by kernel: {}", parts.join(", "));
+            }
             Ok(())
         }
         Command::Bench { what: BenchWhat::Figure { figure, device, reps, warmup } } => {

@@ -15,6 +15,8 @@ pub struct AdapterReport {
     pub shared_memory_bytes: u32,
     pub max_storage_buffer_bytes: u64,
     pub subgroup_sizes: (u32, u32),
+    /// Subgroup operations in shaders (`wgpu::Features::SUBGROUP`).
+    pub subgroups: bool,
     pub shader_f16: bool,
     pub timestamps: bool,
     pub is_software: bool,
@@ -40,6 +42,7 @@ impl AdapterReport {
             shared_memory_bytes: l.max_compute_workgroup_storage_size,
             max_storage_buffer_bytes: l.max_storage_buffer_binding_size,
             subgroup_sizes: (info.subgroup_min_size, info.subgroup_max_size),
+            subgroups: f.contains(wgpu::Features::SUBGROUP),
             shader_f16: f.contains(wgpu::Features::SHADER_F16),
             timestamps: f.contains(wgpu::Features::TIMESTAMP_QUERY),
             is_software: info.device_type == wgpu::DeviceType::Cpu,
@@ -121,7 +124,8 @@ pub fn pick(adapters: Vec<wgpu::Adapter>, choice: AdapterChoice) -> Result<wgpu:
 pub fn open(adapter: &wgpu::Adapter) -> Result<(wgpu::Device, wgpu::Queue)> {
     let desc = wgpu::DeviceDescriptor {
         label: Some("zlik"),
-        required_features: wgpu::Features::empty(),
+        // Subgroup operations where offered: lavapipe's matmul uses them.
+        required_features: adapter.features() & wgpu::Features::SUBGROUP,
         required_limits: adapter.limits(),
         experimental_features: wgpu::ExperimentalFeatures::disabled(),
         memory_hints: wgpu::MemoryHints::Performance,

@@ -45,6 +45,7 @@ kernels! {
     MATMUL_TILED = "matmul.wgsl" :: "matmul_tiled" (3 -> 1);
     MATMUL_LANES = "matmul.wgsl" :: "matmul_lanes" (3 -> 1);
     MATMUL_LANES_VEC4 = "matmul.wgsl" :: "matmul_lanes_vec4" (5 -> 1);
+    MATMUL_SUBGROUP = "matmul_subgroup.wgsl" :: "matmul_subgroup" (3 -> 1);
     ATTENTION = "attention.wgsl" :: "attention_forward" (3 -> 2);
     ATTENTION_BACKWARD_DQ = "attention.wgsl" :: "attention_backward_dq" (6 -> 3);
     ATTENTION_BACKWARD_DKDV = "attention.wgsl" :: "attention_backward_dkdv" (6 -> 3);
@@ -86,7 +87,7 @@ impl GpuBackend {
     /// Row kernels: a workgroup per row on GPUs, an invocation per row (64 per
     /// workgroup) on software Vulkan.
     fn row_kernel<'k>(&self, gpu: &'k Kernel, lanes: &'k Kernel, rows: usize) -> (&'k Kernel, [u32; 3]) {
-        if self.matmul == super::MatmulKernel::Lanes {
+        if self.row_lanes {
             (lanes, groups_for(rows.div_ceil(64)))
         } else {
             (gpu, groups_for(rows))
@@ -150,6 +151,10 @@ impl Backend for GpuBackend {
             && s.a_batch_stride % 4 == 0
             && s.b_batch_stride % 4 == 0;
         match self.matmul {
+            super::MatmulKernel::Subgroup => {
+                let groups = [u(s.n.div_ceil(64)), u(s.m.div_ceil(32)), u(s.batch)];
+                self.dispatch(&MATMUL_SUBGROUP, &p, &[a, b, bias_buf], &[&c], groups)?
+            }
             super::MatmulKernel::Lanes if aligned => {
                 self.dispatch(&MATMUL_LANES_VEC4, &p, &[a, b, bias_buf, a, b], &[&c], lanes)?
             }
@@ -429,6 +434,9 @@ impl Backend for GpuBackend {
     }
     fn counters(&self) -> Counters {
         self.counters_now()
+    }
+    fn dispatches_by_kernel(&self) -> Vec<(&'static str, u64, f64)> {
+        self.by_kernel_now()
     }
 }
 

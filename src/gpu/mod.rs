@@ -9,10 +9,16 @@ mod pool;
 pub use context::{AdapterChoice, AdapterReport};
 
 impl GpuBackend {
-    /// The same device with another matmul kernel (tests hold both against the CPU).
-    pub fn with_matmul(mut self, k: MatmulKernel) -> Self {
+    /// The same device with another matmul kernel, and the row-kernel shape that goes
+    /// with it (tests hold every design against the CPU). `None` if this adapter cannot
+    /// run `k`.
+    pub fn with_matmul(mut self, k: MatmulKernel) -> Option<Self> {
+        if !MatmulKernel::available(&self.report).contains(&k) {
+            return None;
+        }
         self.matmul = k;
-        self
+        self.row_lanes = k != MatmulKernel::Tiled;
+        Some(self)
     }
 }
 pub use pool::GpuBuffer;
@@ -74,6 +80,8 @@ struct Recorder {
     chunks: Vec<ArenaChunk>,
     chunk: usize,
     counters: Counters,
+    /// Per entry point: dispatches, and seconds when profiling (see `profile`).
+    by_kernel: HashMap<&'static str, (u64, f64)>,
 }
 
 pub struct GpuBackend {
@@ -86,27 +94,51 @@ pub struct GpuBackend {
     modules: Mutex<HashMap<&'static str, wgpu::ShaderModule>>,
     errors: Arc<Mutex<Vec<String>>>,
     param_align: u64,
-    /// Which matmul kernel this device runs (see `shaders/matmul.wgsl`).
+    /// Which matmul kernel this device runs (see `shaders/matmul*.wgsl`).
     pub matmul: MatmulKernel,
+    /// Row kernels (softmax, LayerNorm) as an invocation per row (software Vulkan)
+    /// instead of a workgroup per row.
+    row_lanes: bool,
+    /// `ZLIK_GPU_PROFILE=1`: time every dispatch on its own (see `profile_last`).
+    profile: bool,
 }
 
-/// The two WGSL matmul designs: workgroup-memory tiles for GPUs, a barrier-free
-/// lane-per-column kernel for software Vulkan (lavapipe runs invocations as SIMD lanes
-/// of CPU threads, where barriers are coroutine switches).
+/// The WGSL matmul designs: workgroup-memory tiles for GPUs; for software Vulkan
+/// (lavapipe runs invocations as SIMD lanes of CPU threads, where barriers are coroutine
+/// switches and storage loads are per-lane gathers) a barrier-free register-block kernel,
+/// and a subgroup-broadcast kernel where subgroups are 8 lanes wide.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum MatmulKernel {
     Tiled,
     Lanes,
+    Subgroup,
 }
 
 impl MatmulKernel {
-    /// `ZLIK_WGSL_MATMUL=tiled|lanes` overrides the per-adapter default.
-    fn choose(software: bool) -> Self {
-        match std::env::var("ZLIK_WGSL_MATMUL").as_deref() {
-            Ok("tiled") => Self::Tiled,
-            Ok("lanes") => Self::Lanes,
-            _ if software => Self::Lanes,
-            _ => Self::Tiled,
+    /// The designs this adapter can run (`Subgroup` needs subgroups of exactly 8).
+    pub fn available(report: &AdapterReport) -> Vec<Self> {
+        let mut v = vec![Self::Tiled, Self::Lanes];
+        if report.subgroups && report.subgroup_sizes == (8, 8) {
+            v.push(Self::Subgroup);
+        }
+        v
+    }
+
+    /// The fastest available design; `ZLIK_WGSL_MATMUL=tiled|lanes|subgroup` overrides
+    /// it when that design is available.
+    fn choose(report: &AdapterReport) -> Self {
+        let available = Self::available(report);
+        let wanted = match std::env::var("ZLIK_WGSL_MATMUL").as_deref() {
+            Ok("tiled") => Some(Self::Tiled),
+            Ok("lanes") => Some(Self::Lanes),
+            Ok("subgroup") => Some(Self::Subgroup),
+            _ => None,
+        };
+        match wanted {
+            Some(k) if available.contains(&k) => k,
+            _ if !report.is_software => Self::Tiled,
+            _ if available.contains(&Self::Subgroup) => Self::Subgroup,
+            _ => Self::Lanes,
         }
     }
 }
@@ -139,7 +171,8 @@ impl GpuBackend {
         });
         let param_align = (device.limits().min_uniform_buffer_offset_alignment as u64).max(PARAM_BYTES);
         Ok(Self {
-            matmul: MatmulKernel::choose(report.is_software),
+            matmul: MatmulKernel::choose(&report),
+            row_lanes: report.is_software,
             report,
             device,
             queue,
@@ -149,6 +182,7 @@ impl GpuBackend {
             modules: Mutex::default(),
             errors,
             param_align,
+            profile: std::env::var("ZLIK_GPU_PROFILE").is_ok_and(|v| v == "1"),
         })
     }
 
@@ -354,6 +388,22 @@ impl GpuBackend {
         pass.set_bind_group(0, &bg, &[]);
         pass.dispatch_workgroups(groups[0], groups[1], groups[2]);
         rec.counters.dispatches += 1;
+        rec.by_kernel.entry(k.entry).or_default().0 += 1;
+        drop(rec);
+        if self.profile {
+            self.profile_last(k.entry)?;
+        }
+        Ok(())
+    }
+
+    /// Profiling mode: run the dispatch just recorded on its own and charge its time to
+    /// its kernel. Each charge includes one submit+wait (~0.1 ms on lavapipe), so the
+    /// figures rank kernels rather than time a step.
+    fn profile_last(&self, entry: &'static str) -> Result<()> {
+        let t0 = std::time::Instant::now();
+        let idx = self.submit(|_| {})?;
+        self.wait(idx)?;
+        lock(&self.rec).by_kernel.entry(entry).or_default().1 += t0.elapsed().as_secs_f64();
         Ok(())
     }
 
@@ -435,6 +485,10 @@ impl GpuBackend {
 
     pub(crate) fn counters_now(&self) -> Counters {
         lock(&self.rec).counters
+    }
+
+    pub(crate) fn by_kernel_now(&self) -> Vec<(&'static str, u64, f64)> {
+        lock(&self.rec).by_kernel.iter().map(|(k, (n, t))| (*k, *n, *t)).collect()
     }
 
     pub fn pooled_bytes(&self) -> u64 {

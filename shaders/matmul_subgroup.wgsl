@@ -1,0 +1,70 @@
+// matmul_subgroup (lavapipe and other software Vulkan with subgroups of 8): llvmpipe
+// runs a subgroup as the 8 SIMD lanes of one CPU thread, and every storage load is a
+// per-lane gather. So the 8 lanes of a subgroup share 16 rows: each lane loads one row
+// of an 8-row group and subgroupBroadcast (a register permute) hands it to all lanes,
+// while each lane owns 2 columns. Per k step 4 gathers + 16 permutes feed 32 FMAs
+// (matmul_lanes: 12 gathers). A 64-invocation workgroup covers 32 rows x 64 columns.
+// Measured on a 2-core AVX-512 VM, quick-ZLIK shapes: 1.2-1.8x matmul_lanes.
+// P and bindings as matmul.wgsl.
+@group(0) @binding(1) var<storage, read> A: array<f32>;
+@group(0) @binding(2) var<storage, read> B: array<f32>;
+@group(0) @binding(3) var<storage, read> BIAS: array<f32>;
+@group(0) @binding(9) var<storage, read_write> C: array<f32>;
+
+fn bc8(v: f32) -> array<f32, 8> {
+    return array<f32, 8>(subgroupBroadcast(v, 0u), subgroupBroadcast(v, 1u), subgroupBroadcast(v, 2u),
+        subgroupBroadcast(v, 3u), subgroupBroadcast(v, 4u), subgroupBroadcast(v, 5u),
+        subgroupBroadcast(v, 6u), subgroupBroadcast(v, 7u));
+}
+
+@compute @workgroup_size(64)
+fn matmul_subgroup(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32,
+                   @builtin(subgroup_invocation_id) lane: u32) {
+    let m = pu(0u);
+    let n = pu(1u);
+    let k = pu(2u);
+    let ta = pu(3u) == 1u;
+    let tb = pu(4u) == 1u;
+    let a_base = wid.z * pu(5u);
+    let b_base = wid.z * pu(6u);
+    let row0 = wid.y * 32u + (lid / 32u) * 16u;
+    let col = wid.x * 64u + lid % 32u;
+    let a_rs = select(k, 1u, ta);
+    let a_ks = select(1u, m, ta);
+    let b_ks = select(n, 1u, tb);
+    let b_cs = select(1u, k, tb);
+    let bc0 = b_base + min(col, n - 1u) * b_cs;
+    let bc1 = b_base + min(col + 32u, n - 1u) * b_cs;
+    let last = m - 1u;
+    let r0 = a_base + min(row0 + lane, last) * a_rs;
+    let r1 = a_base + min(row0 + 8u + lane, last) * a_rs;
+    var acc0 = vec4<f32>(0.0); var acc1 = vec4<f32>(0.0); var acc2 = vec4<f32>(0.0); var acc3 = vec4<f32>(0.0);
+    var acc4 = vec4<f32>(0.0); var acc5 = vec4<f32>(0.0); var acc6 = vec4<f32>(0.0); var acc7 = vec4<f32>(0.0);
+    for (var kk = 0u; kk < k; kk++) {
+        let bk = kk * b_ks;
+        let b0 = B[bc0 + bk];
+        let b1 = B[bc1 + bk];
+        let ak = kk * a_ks;
+        let g0 = bc8(A[r0 + ak]);
+        let g1 = bc8(A[r1 + ak]);
+        let a0 = vec4<f32>(g0[0], g0[1], g0[2], g0[3]);
+        let a1 = vec4<f32>(g0[4], g0[5], g0[6], g0[7]);
+        let a2 = vec4<f32>(g1[0], g1[1], g1[2], g1[3]);
+        let a3 = vec4<f32>(g1[4], g1[5], g1[6], g1[7]);
+        acc0 += b0 * a0; acc1 += b0 * a1; acc2 += b0 * a2; acc3 += b0 * a3;
+        acc4 += b1 * a0; acc5 += b1 * a1; acc6 += b1 * a2; acc7 += b1 * a3;
+    }
+    var bias0 = 0.0;
+    var bias1 = 0.0;
+    if (pu(7u) == 1u) { bias0 = BIAS[min(col, n - 1u)]; bias1 = BIAS[min(col + 32u, n - 1u)]; }
+    let c_base = wid.z * m * n;
+    let acc = array<vec4<f32>, 8>(acc0, acc1, acc2, acc3, acc4, acc5, acc6, acc7);
+    for (var r = 0u; r < 16u; r++) {
+        let row = row0 + r;
+        if (row < m) {
+            if (col < n) { C[c_base + row * n + col] = acc[r / 4u][r % 4u] + bias0; }
+            if (col + 32u < n) { C[c_base + row * n + col + 32u] = acc[4u + r / 4u][r % 4u] + bias1; }
+        }
+    }
+}
+

@@ -192,3 +192,42 @@ fn zlik_trains_identically_on_both_backends() {
     let g = curve(&gpu);
     assert_close("zlik loss curve (wgpu vs cpu)", &g, &c, 0.0, 1e-3);
 }
+
+/// AdamW with clipping over many tensors of awkward sizes (more than one group per
+/// dispatch on wgpu, tensors longer than one norm chunk, a frozen one): the parameters
+/// after three steps match the CPU backend's to 0.1 % of one step (lr 1e-2).
+#[test]
+fn adamw_over_many_tensors_matches_cpu() {
+    let Some(gpu) = gpu() else { return };
+    let sizes: Vec<usize> =
+        (0..40).map(|i| [1, 3, 255, 256, 257, 1000, 70_000, 200_001][i % 8] + i).collect();
+    let run = |dev: &Device| -> Vec<Vec<f32>> {
+        let params: Vec<Tensor> = sizes
+            .iter()
+            .enumerate()
+            .map(|(i, &n)| {
+                let p = tensor(&randv(n, 100 + i as u64), &[n], dev);
+                p.set_requires_grad(i != 5);
+                p
+            })
+            .collect();
+        let weights: Vec<Tensor> =
+            sizes.iter().enumerate().map(|(i, &n)| tensor(&randv(n, 200 + i as u64), &[n], dev)).collect();
+        let mut opt = AdamW::new(params.clone(), 1e-2, 0.03).unwrap();
+        opt.max_norm = 1.0;
+        for _ in 0..3 {
+            opt.zero_grad();
+            let mut loss = params[0].mul(&weights[0]).unwrap().square().unwrap().sum_all().unwrap();
+            for (p, w) in params.iter().zip(&weights).skip(1) {
+                loss = loss.add(&p.mul(w).unwrap().square().unwrap().sum_all().unwrap()).unwrap();
+            }
+            loss.backward().unwrap();
+            opt.step().unwrap();
+        }
+        params.iter().map(|p| p.to_vec().unwrap()).collect()
+    };
+    let (c, g) = (run(&cpu()), run(&gpu));
+    for (i, (g, c)) in g.iter().zip(&c).enumerate() {
+        assert_close(&format!("adamw tensor {i} ({} elements)", sizes[i]), g, c, 1e-5, 1e-5);
+    }
+}

@@ -1,28 +1,33 @@
 // AdamW (Loshchilov & Hutter 2019, decoupled weight decay, PyTorch's update order) with
 // global-norm gradient clipping folded in: the clip factor is computed on the device
 // from the accumulated squared norm, so clipping needs no read-back.
-// P = [n, lr, beta1, beta2, eps, weight_decay, 1-beta1^t, 1-beta2^t, max_norm]
-// I1 = grad, I2 = Σ g² over all parameters (1 element); O1 = param, O2 = m, O3 = v.
-@group(0) @binding(1) var<storage, read> G: array<f32>;
-@group(0) @binding(2) var<storage, read> SUMSQ: array<f32>;
-@group(0) @binding(9) var<storage, read_write> W: array<f32>;
-@group(0) @binding(10) var<storage, read_write> M: array<f32>;
-@group(0) @binding(11) var<storage, read_write> Vv: array<f32>;
+//
+// The kernels run over many parameter tensors per dispatch, one binding each, so their
+// binding declarations and the per-tensor `switch` are generated for the adapter's
+// binding limit by src/gpu/multi.rs, which appends them to this file. The math lives
+// here; the generated entry points call it.
 
-@compute @workgroup_size(256)
-fn adamw(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-         @builtin(local_invocation_index) lid: u32) {
-    let i = linear_group(wid, nwg) * 256u + lid;
-    if (i >= pu(0u)) { return; }
-    let lr = pf(1u); let b1 = pf(2u); let b2 = pf(3u);
-    let max_norm = pf(8u);
-    var clip = 1.0;
-    if (max_norm > 0.0) { clip = min(1.0, max_norm / (sqrt(SUMSQ[0]) + 1e-6)); }
-    let g = G[i] * clip;
-    let m = b1 * M[i] + (1.0 - b1) * g;
-    let v = b2 * Vv[i] + (1.0 - b2) * g * g;
-    M[i] = m;
-    Vv[i] = v;
-    let step = (m / pf(6u)) / (sqrt(v / pf(7u)) + pf(4u));
-    W[i] = W[i] * (1.0 - lr * pf(5u)) - lr * step;
+// sumsq_multi: P = [chunk, first_slot, chunks, n_0, n_1, …]. Workgroup (c, ·, t) sums
+// x² over elements [c·chunk, (c+1)·chunk) of tensor t into SLOTS[first_slot + t·chunks + c]
+// (0 past the tensor's end), so a long tensor is reduced by many workgroups.
+fn sumsq_range(lid: u32, t: u32, c: u32) -> vec2<u32> {
+    let start = c * pu(0u);
+    return vec2<u32>(start + lid, min(start + pu(0u), pu(3u + t)));
+}
+fn sumsq_slot(t: u32, c: u32) -> u32 { return pu(1u) + t * pu(2u) + c; }
+
+// adamw_multi: P = [lr, beta1, beta2, eps, weight_decay, 1-beta1^t, 1-beta2^t, max_norm,
+// n_0, n_1, …]; SUMSQ = Σ g² over all parameters (1 element).
+fn clip_factor(sumsq: f32) -> f32 {
+    let max_norm = pf(7u);
+    if (max_norm > 0.0) { return min(1.0, max_norm / (sqrt(sumsq) + 1e-6)); }
+    return 1.0;
+}
+// One element: returns the new (w, m, v).
+fn adamw_update(w: f32, g: f32, m0: f32, v0: f32) -> vec3<f32> {
+    let lr = pf(0u); let b1 = pf(1u); let b2 = pf(2u);
+    let m = b1 * m0 + (1.0 - b1) * g;
+    let v = b2 * v0 + (1.0 - b2) * g * g;
+    let step = (m / pf(5u)) / (sqrt(v / pf(6u)) + pf(3u));
+    return vec3<f32>(w * (1.0 - lr * pf(4u)) - lr * step, m, v);
 }

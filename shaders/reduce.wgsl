@@ -33,13 +33,3 @@ fn reduce_cols(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) n
     Y[idx] = acc;
 }
 
-// sumsq_into: P = [n, slot]; Y[slot] = Σ X². One workgroup: it runs once per
-// parameter tensor per step, into the global gradient-norm accumulator.
-@compute @workgroup_size(256)
-fn sumsq_into(@builtin(local_invocation_index) lid: u32) {
-    let n = pu(0u);
-    var acc = 0.0;
-    for (var j = lid; j < n; j += 256u) { let v = X[j]; acc += v * v; }
-    let s = wg_sum(lid, acc);
-    if (lid == 0u) { Y[pu(1u)] = s; }
-}

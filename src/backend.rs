@@ -122,6 +122,14 @@ impl AdamWStep {
     }
 }
 
+/// One parameter's tensors in an optimizer step: `param`, `m` and `v` are updated in place.
+pub struct AdamWTensors<'a> {
+    pub param: &'a Storage,
+    pub grad: &'a Storage,
+    pub m: &'a Storage,
+    pub v: &'a Storage,
+}
+
 /// Counters a test or benchmark reads to prove "one submit per step".
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct Counters {
@@ -335,20 +343,13 @@ pub trait Backend: Send + Sync {
         s: &AttnSpec,
     ) -> Result<(Storage, Storage, Storage)>;
 
-    /// `out[slot] = Σ x²`; `out` is updated in place (the global-norm accumulator).
-    fn sumsq_into(&self, x: &Storage, out: &Storage, slot: usize) -> Result<()>;
-    /// One AdamW update of `param` in place. `sumsq` is a 1-element buffer holding the
-    /// global squared gradient norm; the clip factor is computed on the device from it.
-    #[allow(clippy::too_many_arguments)]
-    fn adamw(
-        &self,
-        param: &Storage,
-        grad: &Storage,
-        m: &Storage,
-        v: &Storage,
-        sumsq: &Storage,
-        h: &AdamWStep,
-    ) -> Result<()>;
+    /// Σ x² over every element of every tensor, as a 1-element buffer on the device
+    /// (the global gradient norm², read by `adamw` without a sync).
+    fn sumsq(&self, xs: &[&Storage]) -> Result<Storage>;
+    /// One AdamW update of every parameter in `ts`, in place. `sumsq` is a 1-element
+    /// buffer holding the global squared gradient norm; the clip factor is computed on
+    /// the device from it.
+    fn adamw(&self, ts: &[AdamWTensors], sumsq: &Storage, h: &AdamWStep) -> Result<()>;
 
     /// Submit recorded work (no-op on the CPU backend). Returns after queueing.
     fn flush(&self) -> Result<()>;

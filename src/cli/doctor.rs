@@ -31,13 +31,16 @@ pub fn run() -> anyhow::Result<()> {
         println!("  backend {} | type {} | driver {} {}", r.backend, r.device_type, r.driver, r.driver_info);
         let (x, y, z) = r.max_workgroup_size;
         println!(
-            "  max workgroup {x}x{y}x{z}, {} invocations | workgroup memory {} KiB | storage buffer {} MiB",
+            "  max workgroup {x}x{y}x{z}, {} invocations | workgroup memory {} KiB | storage buffer {} MiB, \
+             {} per kernel",
             r.max_invocations,
             r.shared_memory_bytes / 1024,
-            r.max_storage_buffer_bytes >> 20
+            r.max_storage_buffer_bytes >> 20,
+            r.max_storage_buffers_per_stage
         );
         println!(
-            "  subgroup size {}..{} | shader f16 {} | timestamps {}",
+            "  subgroups {} (size {}..{}) | shader f16 {} | timestamps {}",
+            yes(r.subgroups),
             r.subgroup_sizes.0,
             r.subgroup_sizes.1,
             yes(r.shader_f16),

@@ -14,6 +14,7 @@ pub struct AdapterReport {
     pub max_invocations: u32,
     pub shared_memory_bytes: u32,
     pub max_storage_buffer_bytes: u64,
+    pub max_storage_buffers_per_stage: u32,
     pub subgroup_sizes: (u32, u32),
     /// Subgroup operations in shaders (`wgpu::Features::SUBGROUP`).
     pub subgroups: bool,
@@ -41,6 +42,7 @@ impl AdapterReport {
             max_invocations: l.max_compute_invocations_per_workgroup,
             shared_memory_bytes: l.max_compute_workgroup_storage_size,
             max_storage_buffer_bytes: l.max_storage_buffer_binding_size,
+            max_storage_buffers_per_stage: l.max_storage_buffers_per_shader_stage,
             subgroup_sizes: (info.subgroup_min_size, info.subgroup_max_size),
             subgroups: f.contains(wgpu::Features::SUBGROUP),
             shader_f16: f.contains(wgpu::Features::SHADER_F16),

@@ -14,6 +14,7 @@ macro_rules! kernels {
             entry: $entry,
             inputs: $ins,
             outputs: $outs,
+            first_output: super::FIRST_OUTPUT,
         };)*
     };
 }
@@ -28,7 +29,6 @@ kernels! {
     COPY_INTO = "elementwise.wgsl" :: "copy_into" (1 -> 1);
     REDUCE_ROWS = "reduce.wgsl" :: "reduce_rows" (1 -> 1);
     REDUCE_COLS = "reduce.wgsl" :: "reduce_cols" (1 -> 1);
-    SUMSQ_INTO = "reduce.wgsl" :: "sumsq_into" (1 -> 1);
     SOFTMAX = "norm.wgsl" :: "softmax" (1 -> 1);
     SOFTMAX_LANES = "norm.wgsl" :: "softmax_lanes" (1 -> 1);
     SOFTMAX_BACKWARD_LANES = "norm.wgsl" :: "softmax_backward_lanes" (2 -> 1);
@@ -49,7 +49,6 @@ kernels! {
     ATTENTION = "attention.wgsl" :: "attention_forward" (3 -> 2);
     ATTENTION_BACKWARD_DQ = "attention.wgsl" :: "attention_backward_dq" (6 -> 3);
     ATTENTION_BACKWARD_DKDV = "attention.wgsl" :: "attention_backward_dkdv" (6 -> 3);
-    ADAMW = "optim.wgsl" :: "adamw" (2 -> 3);
 }
 
 fn u(x: usize) -> u32 {
@@ -396,33 +395,46 @@ impl Backend for GpuBackend {
         Ok((dq, dk, dv))
     }
 
-    fn sumsq_into(&self, x: &Storage, out: &Storage, slot: usize) -> Result<()> {
-        self.dispatch(&SUMSQ_INTO, &[u(x.len()), u(slot)], &[x], &[out], [1, 1, 1])
+    fn sumsq(&self, xs: &[&Storage]) -> Result<Storage> {
+        let longest = xs.iter().map(|x| x.len()).max().unwrap_or(0);
+        // Chunks of at least 64K elements, at most 64 per tensor.
+        let chunk = longest.div_ceil(64).max(1 << 16);
+        let chunks = longest.div_ceil(chunk).max(1);
+        let slots = self.alloc(xs.len() * chunks)?;
+        let g = super::multi::sumsq_group(self.report.max_storage_buffers_per_stage);
+        let k = super::multi::sumsq_multi(g);
+        let dummy = self.dummy()?;
+        for (gi, group) in xs.chunks(g).enumerate() {
+            let mut p = vec![u(chunk), u(gi * g * chunks), u(chunks)];
+            p.extend(group.iter().map(|x| u(x.len())));
+            let mut ins: Vec<&Storage> = group.to_vec();
+            ins.resize(g, &dummy);
+            self.dispatch(&k, &p, &ins, &[&slots], [u(chunks), 1, u(group.len())])?;
+        }
+        self.reduce_sum(&slots, 1, xs.len() * chunks, 1)
     }
 
-    fn adamw(
-        &self,
-        param: &Storage,
-        grad: &Storage,
-        m: &Storage,
-        v: &Storage,
-        sumsq: &Storage,
-        h: &AdamWStep,
-    ) -> Result<()> {
-        let n = param.len();
+    fn adamw(&self, ts: &[AdamWTensors], sumsq: &Storage, h: &AdamWStep) -> Result<()> {
         let (bc1, bc2) = h.bias_corrections();
-        let p = [
-            u(n),
-            f(h.lr),
-            f(h.beta1),
-            f(h.beta2),
-            f(h.eps),
-            f(h.weight_decay),
-            f(bc1),
-            f(bc2),
-            f(h.max_norm),
-        ];
-        self.dispatch(&ADAMW, &p, &[grad, sumsq], &[param, m, v], ew(n))
+        let hyper = [h.lr, h.beta1, h.beta2, h.eps, h.weight_decay, bc1, bc2, h.max_norm].map(f);
+        let g = super::multi::adamw_group(self.report.max_storage_buffers_per_stage);
+        let k = super::multi::adamw_multi(g);
+        // Unused slots get placeholders: one read-only, one read-write (wgpu refuses a
+        // buffer bound both ways in one dispatch).
+        let (dummy, dummy_rw) = (self.dummy()?, self.dummy()?);
+        for group in ts.chunks(g) {
+            let mut p = hyper.to_vec();
+            p.extend(group.iter().map(|t| u(t.param.len())));
+            let mut ins: Vec<&Storage> = group.iter().map(|t| t.grad).collect();
+            ins.resize(g, &dummy);
+            ins.push(sumsq);
+            let mut outs: Vec<&Storage> = group.iter().flat_map(|t| [t.param, t.m, t.v]).collect();
+            outs.resize(3 * g, &dummy_rw);
+            let longest = group.iter().map(|t| t.param.len()).max().unwrap_or(0);
+            let [x, y, _] = groups_for(longest.div_ceil(256));
+            self.dispatch(&k, &p, &ins, &outs, [x, y, u(group.len())])?;
+        }
+        Ok(())
     }
 
     fn flush(&self) -> Result<()> {

@@ -4,6 +4,7 @@
 //! costs 60-90 µs on lavapipe, a dispatch inside an open pass 10-15 µs.
 pub mod context;
 mod kernels;
+mod multi;
 mod pool;
 
 pub use context::{AdapterChoice, AdapterReport};
@@ -51,15 +52,19 @@ pub(crate) struct Kernel {
     pub entry: &'static str,
     pub inputs: u32,
     pub outputs: u32,
+    /// Binding of the first output: `FIRST_OUTPUT` for the kernels in `shaders/`,
+    /// right after the inputs for generated many-tensor kernels (`multi.rs`).
+    pub first_output: u32,
 }
 
-const FIRST_OUTPUT: u32 = 9;
+pub(crate) const FIRST_OUTPUT: u32 = 9;
 
 impl Kernel {
     fn bindings(&self) -> impl Iterator<Item = (u32, Access)> {
+        let first_output = self.first_output;
         (1..=self.inputs)
             .map(|b| (b, Access::Read))
-            .chain((0..self.outputs).map(|o| (FIRST_OUTPUT + o, Access::ReadWrite)))
+            .chain((0..self.outputs).map(move |o| (first_output + o, Access::ReadWrite)))
     }
 }
 

@@ -2,7 +2,7 @@
 //! of every gradient is accumulated into a small buffer, summed, and read by the AdamW
 //! kernel, so a step costs no read-back (PyTorch's `clip_grad_norm_` syncs).
 use crate::autograd::{no_grad, Tensor};
-use crate::backend::AdamWStep;
+use crate::backend::{AdamWStep, AdamWTensors, Storage};
 use crate::error::Result;
 
 pub struct AdamW {
@@ -49,13 +49,15 @@ impl AdamW {
         self.t += 1;
         crate::autograd::bump_param_epoch();
         no_grad(|| {
-            let slots = Tensor::zeros(&[self.params.len()], &dev)?;
-            for (i, p) in self.params.iter().enumerate() {
-                if let (true, Some(g)) = (p.requires_grad(), p.grad()) {
-                    dev.0.sumsq_into(g.data(), slots.data(), i)?;
-                }
-            }
-            let sumsq = slots.sum_all()?;
+            let live: Vec<(&Tensor, Tensor, &(Tensor, Tensor))> = self
+                .params
+                .iter()
+                .zip(&self.moments)
+                .filter(|(p, _)| p.requires_grad())
+                .filter_map(|(p, mv)| Some((p, p.grad()?, mv)))
+                .collect();
+            let grads: Vec<&Storage> = live.iter().map(|(_, g, _)| g.data()).collect();
+            let sumsq = Tensor::make(&dev, dev.0.sumsq(&grads)?, vec![1], None);
             let h = AdamWStep {
                 lr: self.lr,
                 beta1: self.beta1,
@@ -65,11 +67,16 @@ impl AdamW {
                 t: self.t,
                 max_norm: self.max_norm,
             };
-            for (p, (m, v)) in self.params.iter().zip(&self.moments) {
-                if let (true, Some(g)) = (p.requires_grad(), p.grad()) {
-                    dev.0.adamw(p.data(), g.data(), m.data(), v.data(), sumsq.data(), &h)?;
-                }
-            }
+            let ts: Vec<AdamWTensors> = live
+                .iter()
+                .map(|(p, g, (m, v))| AdamWTensors {
+                    param: p.data(),
+                    grad: g.data(),
+                    m: m.data(),
+                    v: v.data(),
+                })
+                .collect();
+            dev.0.adamw(&ts, sumsq.data(), &h)?;
             self.last_sumsq = Some(sumsq);
             Ok(())
         })

@@ -25,10 +25,12 @@ pub(crate) fn sumsq_group(max_storage_buffers: u32) -> usize {
     (max_storage_buffers as usize).saturating_sub(1).clamp(1, MAX_SUMSQ_GROUP)
 }
 
+/// (file name, source) of a generated kernel, keyed by (entry, group size).
+type Generated = HashMap<(&'static str, usize), (&'static str, &'static str)>;
+
 /// Generated kernels live for the process; one per (entry, group size).
 fn cached(entry: &'static str, g: usize, make: impl FnOnce() -> String, inputs: u32, outputs: u32) -> Kernel {
-    static CACHE: Mutex<Option<HashMap<(&'static str, usize), (&'static str, &'static str)>>> =
-        Mutex::new(None);
+    static CACHE: Mutex<Option<Generated>> = Mutex::new(None);
     let mut cache = CACHE.lock().unwrap_or_else(|p| p.into_inner());
     let (file, src) = *cache.get_or_insert_with(HashMap::new).entry((entry, g)).or_insert_with(|| {
         let file: &'static str = Box::leak(format!("optim.wgsl+{entry}x{g}").into_boxed_str());

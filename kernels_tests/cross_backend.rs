@@ -178,6 +178,26 @@ fn layernorm_rows() {
 }
 
 #[test]
+fn residual_layernorm_rows() {
+    // The fused post-LN sub-layer, with and without dropout: same values, same masks
+    // (forward and the branch gradient) as the CPU backend.
+    for gpu in &every_design() {
+        for (r, c) in [(7, 33), (257, 64), (1, 7)] {
+            for p in [0.0, 0.3] {
+                check_on(
+                    gpu,
+                    &format!("residual layernorm {r}x{c} dropout {p}"),
+                    &[inp(&[r, c], 16), inp(&[r, c], 19), inp(&[c], 17), inp(&[c], 18)],
+                    &|t| t[0].residual_layernorm(&t[1], &t[2], &t[3], 1e-5, p, 77),
+                    1e-4,
+                    1e-4,
+                );
+            }
+        }
+    }
+}
+
+#[test]
 fn batchnorm_train_and_eval() {
     for (n, c) in [(7, 33), (257, 5), (2, 1), (64, 128)] {
         for training in [true, false] {

@@ -1,6 +1,6 @@
-// Softmax over the last axis, LayerNorm (per row) and BatchNorm1d (per channel of
-// [n, c]), forward and backward. Row kernels use one 256-wide workgroup per row: rows
-// here are d_model long (64-256), so a row fits one pass of the workgroup.
+// Softmax over the last axis and BatchNorm1d (per channel of [n, c]), forward and
+// backward (LayerNorm: layernorm.wgsl). Row kernels use one 256-wide workgroup per row:
+// rows here are d_model long (64-256), so a row fits one pass of the workgroup.
 @group(0) @binding(1) var<storage, read> I1: array<f32>;
 @group(0) @binding(2) var<storage, read> I2: array<f32>;
 @group(0) @binding(3) var<storage, read> I3: array<f32>;
@@ -42,75 +42,6 @@ fn softmax_backward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgrou
     for (var j = lid; j < c; j += 256u) { O1[base + j] = I1[base + j] * (I2[base + j] - d); }
 }
 
-// layernorm_forward: P = [rows, cols, eps]; I1 = x, I2 = gamma, I3 = beta;
-// O1 = y, O2 = mean, O3 = rstd. Two passes (mean, then centred variance) for accuracy.
-@compute @workgroup_size(256)
-fn layernorm_forward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-                     @builtin(local_invocation_index) lid: u32) {
-    let row = linear_group(wid, nwg);
-    if (row >= pu(0u)) { return; }
-    let c = pu(1u);
-    let base = row * c;
-    var s = 0.0;
-    for (var j = lid; j < c; j += 256u) { s += I1[base + j]; }
-    let mean = wg_sum(lid, s) / f32(c);
-    var v = 0.0;
-    for (var j = lid; j < c; j += 256u) { let d = I1[base + j] - mean; v += d * d; }
-    let rstd = inverseSqrt(wg_sum(lid, v) / f32(c) + pf(2u));
-    for (var j = lid; j < c; j += 256u) {
-        O1[base + j] = (I1[base + j] - mean) * rstd * I2[j] + I3[j];
-    }
-    if (lid == 0u) { O2[row] = mean; O3[row] = rstd; }
-}
-
-// Backward kernels share one binding set: I1 = x, I2 = gamma, I3 = mean, I4 = rstd,
-// I5 = dy; O1 = dx, O2 = dgamma, O3 = dbeta.
-
-// layernorm_backward_dx: P = [rows, cols]; one workgroup per row.
-@compute @workgroup_size(256)
-fn layernorm_backward_dx(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-                         @builtin(local_invocation_index) lid: u32) {
-    let row = linear_group(wid, nwg);
-    if (row >= pu(0u)) { return; }
-    let c = pu(1u);
-    let base = row * c;
-    let m = I3[row];
-    let r = I4[row];
-    var a = 0.0;
-    var b = 0.0;
-    for (var j = lid; j < c; j += 256u) {
-        let dxhat = I5[base + j] * I2[j];
-        a += dxhat;
-        b += dxhat * (I1[base + j] - m) * r;
-    }
-    a = wg_sum(lid, a) / f32(c);
-    b = wg_sum(lid, b) / f32(c);
-    for (var j = lid; j < c; j += 256u) {
-        let xhat = (I1[base + j] - m) * r;
-        O1[base + j] = r * (I5[base + j] * I2[j] - a - xhat * b);
-    }
-}
-
-// layernorm_backward_params: P = [rows, cols]; one invocation per column, looping over
-// rows (coalesced across lanes). TODO(perf): split rows across workgroups on big GPUs.
-@compute @workgroup_size(256)
-fn layernorm_backward_params(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-                             @builtin(local_invocation_index) lid: u32) {
-    let j = linear_group(wid, nwg) * 256u + lid;
-    let rows = pu(0u);
-    let c = pu(1u);
-    if (j >= c) { return; }
-    var dg = 0.0;
-    var db = 0.0;
-    for (var r = 0u; r < rows; r++) {
-        let dy = I5[r * c + j];
-        dg += dy * (I1[r * c + j] - I3[r]) * I4[r];
-        db += dy;
-    }
-    O2[j] = dg;
-    O3[j] = db;
-}
-
 // batchnorm_stats: P = [n, c, eps, momentum]; I1 = x; O1 = mean, O2 = rstd,
 // O3 = running_mean, O4 = running_var (updated in place with the unbiased variance,
 // as torch.nn.BatchNorm1d does). One invocation per channel.
@@ -149,7 +80,10 @@ fn batchnorm_apply(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroup
     O1[i] = (I1[i] - I4[j]) * rstd * I2[j] + I3[j];
 }
 
-// batchnorm_backward_params: P = [n, c]; the LayerNorm binding set, per channel.
+// Backward kernels: I1 = x, I2 = gamma, I3 = mean, I4 = rstd, I5 = dy; O1 = dx,
+// O2 = dgamma, O3 = dbeta.
+
+// batchnorm_backward_params: P = [n, c]; per channel.
 @compute @workgroup_size(256)
 fn batchnorm_backward_params(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                              @builtin(local_invocation_index) lid: u32) {
@@ -183,49 +117,6 @@ fn batchnorm_backward_dx(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_wor
 
 // *_lanes variants (software Vulkan): one invocation per row, no workgroup memory or
 // barriers; rows are d_model long, so a serial loop over a row is cheap on a CPU core.
-
-// layernorm_forward_lanes: as layernorm_forward.
-@compute @workgroup_size(64)
-fn layernorm_forward_lanes(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-                           @builtin(local_invocation_index) lid: u32) {
-    let row = linear_group(wid, nwg) * 64u + lid;
-    if (row >= pu(0u)) { return; }
-    let c = pu(1u);
-    let base = row * c;
-    var s = 0.0;
-    for (var j = 0u; j < c; j++) { s += I1[base + j]; }
-    let mean = s / f32(c);
-    var v = 0.0;
-    for (var j = 0u; j < c; j++) { let d = I1[base + j] - mean; v += d * d; }
-    let rstd = inverseSqrt(v / f32(c) + pf(2u));
-    for (var j = 0u; j < c; j++) { O1[base + j] = (I1[base + j] - mean) * rstd * I2[j] + I3[j]; }
-    O2[row] = mean;
-    O3[row] = rstd;
-}
-
-// layernorm_backward_dx_lanes: as layernorm_backward_dx.
-@compute @workgroup_size(64)
-fn layernorm_backward_dx_lanes(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-                               @builtin(local_invocation_index) lid: u32) {
-    let row = linear_group(wid, nwg) * 64u + lid;
-    if (row >= pu(0u)) { return; }
-    let c = pu(1u);
-    let base = row * c;
-    let m = I3[row];
-    let r = I4[row];
-    var a = 0.0;
-    var b = 0.0;
-    for (var j = 0u; j < c; j++) {
-        let dxhat = I5[base + j] * I2[j];
-        a += dxhat;
-        b += dxhat * (I1[base + j] - m) * r;
-    }
-    a = a / f32(c);
-    b = b / f32(c);
-    for (var j = 0u; j < c; j++) {
-        O1[base + j] = r * (I5[base + j] * I2[j] - a - (I1[base + j] - m) * r * b);
-    }
-}
 
 // softmax_lanes: as softmax.
 @compute @workgroup_size(64)

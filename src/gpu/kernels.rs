@@ -32,12 +32,12 @@ kernels! {
     SOFTMAX = "norm.wgsl" :: "softmax" (1 -> 1);
     SOFTMAX_LANES = "norm.wgsl" :: "softmax_lanes" (1 -> 1);
     SOFTMAX_BACKWARD_LANES = "norm.wgsl" :: "softmax_backward_lanes" (2 -> 1);
-    LAYERNORM_LANES = "norm.wgsl" :: "layernorm_forward_lanes" (3 -> 3);
-    LAYERNORM_BACKWARD_DX_LANES = "norm.wgsl" :: "layernorm_backward_dx_lanes" (5 -> 3);
     SOFTMAX_BACKWARD = "norm.wgsl" :: "softmax_backward" (2 -> 1);
-    LAYERNORM = "norm.wgsl" :: "layernorm_forward" (3 -> 3);
-    LAYERNORM_BACKWARD_DX = "norm.wgsl" :: "layernorm_backward_dx" (5 -> 3);
-    LAYERNORM_BACKWARD_PARAMS = "norm.wgsl" :: "layernorm_backward_params" (5 -> 3);
+    LAYERNORM = "layernorm.wgsl" :: "layernorm_forward" (4 -> 4);
+    LAYERNORM_LANES = "layernorm.wgsl" :: "layernorm_forward_lanes" (4 -> 4);
+    LAYERNORM_BACKWARD_DX = "layernorm.wgsl" :: "layernorm_backward_dx" (5 -> 4);
+    LAYERNORM_BACKWARD_DX_LANES = "layernorm.wgsl" :: "layernorm_backward_dx_lanes" (5 -> 4);
+    LAYERNORM_BACKWARD_PARAMS = "layernorm.wgsl" :: "layernorm_backward_params" (5 -> 4);
     BATCHNORM_STATS = "norm.wgsl" :: "batchnorm_stats" (1 -> 4);
     BATCHNORM_APPLY = "norm.wgsl" :: "batchnorm_apply" (5 -> 1);
     BATCHNORM_BACKWARD_PARAMS = "norm.wgsl" :: "batchnorm_backward_params" (5 -> 3);
@@ -91,6 +91,53 @@ impl GpuBackend {
         } else {
             (gpu, groups_for(rows))
         }
+    }
+}
+
+impl GpuBackend {
+    /// LayerNorm of `x` (or of `x + dropout(a)`, then also returning that sum):
+    /// one dispatch of `layernorm.wgsl`.
+    fn layernorm_forward(
+        &self,
+        x: &Storage,
+        a: Option<&Storage>,
+        gamma: &Storage,
+        beta: &Storage,
+        r: &ResidualNormSpec,
+    ) -> Result<(Storage, Storage, Storage, Option<Storage>)> {
+        let (rows, cols) = (r.rows, r.cols);
+        let (y, mean, rstd) = (self.alloc(rows * cols)?, self.alloc(rows)?, self.alloc(rows)?);
+        let s = a.map(|_| self.alloc(rows * cols)).transpose()?;
+        let (dummy_in, dummy_out) = (self.dummy()?, self.dummy()?);
+        let p = [u(rows), u(cols), f(r.eps), a.is_some() as u32, f(r.dropout), r.seed];
+        let (k, groups) = self.row_kernel(&LAYERNORM, &LAYERNORM_LANES, rows);
+        let ins = [x, a.unwrap_or(&dummy_in), gamma, beta];
+        self.dispatch(k, &p, &ins, &[&y, &mean, &rstd, s.as_ref().unwrap_or(&dummy_out)], groups)?;
+        Ok((y, mean, rstd, s))
+    }
+
+    /// LayerNorm backward (dx kernel + parameter kernel); with `r.dropout > 0` the dx
+    /// kernel also returns `dropout(dx)`, the gradient of a residual branch.
+    fn layernorm_backward_fused(
+        &self,
+        x: &Storage,
+        gamma: &Storage,
+        mean: &Storage,
+        rstd: &Storage,
+        dy: &Storage,
+        r: &ResidualNormSpec,
+    ) -> Result<(NormGrads, Option<Storage>)> {
+        let (rows, cols) = (r.rows, r.cols);
+        let (dx, dgamma, dbeta) = (self.alloc(rows * cols)?, self.alloc(cols)?, self.alloc(cols)?);
+        let da = (r.dropout > 0.0).then(|| self.alloc(rows * cols)).transpose()?;
+        let dummy = self.dummy()?;
+        let ins = [x, gamma, mean, rstd, dy];
+        let outs = [&dx, &dgamma, &dbeta, da.as_ref().unwrap_or(&dummy)];
+        let p = [u(rows), u(cols), f(r.dropout), r.seed];
+        let (k, groups) = self.row_kernel(&LAYERNORM_BACKWARD_DX, &LAYERNORM_BACKWARD_DX_LANES, rows);
+        self.dispatch(k, &p, &ins, &outs, groups)?;
+        self.dispatch(&LAYERNORM_BACKWARD_PARAMS, &p, &ins, &outs, ew(cols))?;
+        Ok((NormGrads { dx, dgamma, dbeta }, da))
     }
 }
 
@@ -264,9 +311,8 @@ impl Backend for GpuBackend {
         cols: usize,
         eps: f32,
     ) -> Result<LayerNormOut> {
-        let (y, mean, rstd) = (self.alloc(rows * cols)?, self.alloc(rows)?, self.alloc(rows)?);
-        let (k, groups) = self.row_kernel(&LAYERNORM, &LAYERNORM_LANES, rows);
-        self.dispatch(k, &[u(rows), u(cols), f(eps)], &[x, gamma, beta], &[&y, &mean, &rstd], groups)?;
+        let r = ResidualNormSpec { rows, cols, eps, dropout: 0.0, seed: 0 };
+        let (y, mean, rstd, _) = self.layernorm_forward(x, None, gamma, beta, &r)?;
         Ok(LayerNormOut { y, mean, rstd })
     }
     fn layernorm_backward(
@@ -279,13 +325,30 @@ impl Backend for GpuBackend {
         rows: usize,
         cols: usize,
     ) -> Result<NormGrads> {
-        let (dx, dgamma, dbeta) = (self.alloc(rows * cols)?, self.alloc(cols)?, self.alloc(cols)?);
-        let ins = [x, gamma, mean, rstd, dy];
-        let outs = [&dx, &dgamma, &dbeta];
-        let (k, groups) = self.row_kernel(&LAYERNORM_BACKWARD_DX, &LAYERNORM_BACKWARD_DX_LANES, rows);
-        self.dispatch(k, &[u(rows), u(cols)], &ins, &outs, groups)?;
-        self.dispatch(&LAYERNORM_BACKWARD_PARAMS, &[u(rows), u(cols)], &ins, &outs, ew(cols))?;
-        Ok(NormGrads { dx, dgamma, dbeta })
+        let r = ResidualNormSpec { rows, cols, eps: 0.0, dropout: 0.0, seed: 0 };
+        Ok(self.layernorm_backward_fused(x, gamma, mean, rstd, dy, &r)?.0)
+    }
+    fn residual_layernorm(
+        &self,
+        x: &Storage,
+        a: &Storage,
+        gamma: &Storage,
+        beta: &Storage,
+        r: &ResidualNormSpec,
+    ) -> Result<ResidualNormOut> {
+        let (y, mean, rstd, s) = self.layernorm_forward(x, Some(a), gamma, beta, r)?;
+        Ok(ResidualNormOut { y, s: s.unwrap_or_else(|| x.clone()), mean, rstd })
+    }
+    fn residual_layernorm_backward(
+        &self,
+        out: &ResidualNormOut,
+        gamma: &Storage,
+        dy: &Storage,
+        r: &ResidualNormSpec,
+    ) -> Result<(NormGrads, Storage)> {
+        let (g, da) = self.layernorm_backward_fused(&out.s, gamma, &out.mean, &out.rstd, dy, r)?;
+        let da = da.unwrap_or_else(|| g.dx.clone());
+        Ok((g, da))
     }
 
     fn batchnorm_train(

@@ -1,0 +1,148 @@
+// LayerNorm over rows of `cols`, plain or as the post-LN residual sub-layer
+// y = LayerNorm(x + dropout(a)) (Vaswani et al. 2017 §5.4; Crossformer's TSA), forward
+// and backward in one pass each: the residual add and both dropout masks ride along,
+// so a residual sub-layer costs one dispatch forward and two backward instead of five.
+// The dropout mask of element i is dropout_scale(seed, i, p), as `Backend::dropout`.
+//
+// Forward: P = [rows, cols, eps, residual, p, seed]; I1 = x, I2 = a, I3 = gamma,
+// I4 = beta; O1 = y, O2 = mean, O3 = rstd, O4 = s = x + dropout(a) (kept for the
+// backward; a and s are 1-element placeholders when `residual` = 0).
+// Backward: P = [rows, cols, p, seed]; I1 = s (the LayerNorm input), I2 = gamma,
+// I3 = mean, I4 = rstd, I5 = dy; O1 = ds, O2 = dgamma, O3 = dbeta, O4 = da =
+// dropout(ds) (written only when p > 0).
+@group(0) @binding(1) var<storage, read> I1: array<f32>;
+@group(0) @binding(2) var<storage, read> I2: array<f32>;
+@group(0) @binding(3) var<storage, read> I3: array<f32>;
+@group(0) @binding(4) var<storage, read> I4: array<f32>;
+@group(0) @binding(5) var<storage, read> I5: array<f32>;
+@group(0) @binding(9) var<storage, read_write> O1: array<f32>;
+@group(0) @binding(10) var<storage, read_write> O2: array<f32>;
+@group(0) @binding(11) var<storage, read_write> O3: array<f32>;
+@group(0) @binding(12) var<storage, read_write> O4: array<f32>;
+
+// The LayerNorm input at element i. The residual form computes and stores it on the
+// first read; later passes read it back from O4 (written by the same invocation).
+fn ln_input_first(i: u32) -> f32 {
+    if (pu(3u) == 0u) { return I1[i]; }
+    var a = I2[i];
+    if (pf(4u) > 0.0) { a *= dropout_scale(pu(5u), i, pf(4u)); }
+    let s = I1[i] + a;
+    O4[i] = s;
+    return s;
+}
+fn ln_input(i: u32) -> f32 {
+    if (pu(3u) == 0u) { return I1[i]; }
+    return O4[i];
+}
+
+// Backward, one element, given the row's a = mean(dy·γ) and b = mean(dy·γ·x̂).
+fn ln_backward_store(i: u32, j: u32, m: f32, r: f32, a: f32, b: f32) {
+    let xhat = (I1[i] - m) * r;
+    let ds = r * (I5[i] * I2[j] - a - xhat * b);
+    O1[i] = ds;
+    if (pf(2u) > 0.0) { O4[i] = ds * dropout_scale(pu(3u), i, pf(2u)); }
+}
+
+// layernorm_forward: one 256-wide workgroup per row (rows are d_model long, 64-512).
+// Two passes (mean, then centred variance) for accuracy.
+@compute @workgroup_size(256)
+fn layernorm_forward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                     @builtin(local_invocation_index) lid: u32) {
+    let row = linear_group(wid, nwg);
+    if (row >= pu(0u)) { return; }
+    let c = pu(1u);
+    let base = row * c;
+    var s = 0.0;
+    for (var j = lid; j < c; j += 256u) { s += ln_input_first(base + j); }
+    let mean = wg_sum(lid, s) / f32(c);
+    var v = 0.0;
+    for (var j = lid; j < c; j += 256u) { let d = ln_input(base + j) - mean; v += d * d; }
+    let rstd = inverseSqrt(wg_sum(lid, v) / f32(c) + pf(2u));
+    for (var j = lid; j < c; j += 256u) {
+        O1[base + j] = (ln_input(base + j) - mean) * rstd * I3[j] + I4[j];
+    }
+    if (lid == 0u) { O2[row] = mean; O3[row] = rstd; }
+}
+
+// layernorm_backward_dx: one workgroup per row.
+@compute @workgroup_size(256)
+fn layernorm_backward_dx(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                         @builtin(local_invocation_index) lid: u32) {
+    let row = linear_group(wid, nwg);
+    if (row >= pu(0u)) { return; }
+    let c = pu(1u);
+    let base = row * c;
+    let m = I3[row];
+    let r = I4[row];
+    var a = 0.0;
+    var b = 0.0;
+    for (var j = lid; j < c; j += 256u) {
+        let dxhat = I5[base + j] * I2[j];
+        a += dxhat;
+        b += dxhat * (I1[base + j] - m) * r;
+    }
+    a = wg_sum(lid, a) / f32(c);
+    b = wg_sum(lid, b) / f32(c);
+    for (var j = lid; j < c; j += 256u) { ln_backward_store(base + j, j, m, r, a, b); }
+}
+
+// *_lanes variants (software Vulkan): one invocation per row, no workgroup memory or
+// barriers; rows are d_model long, so a serial loop over a row is cheap on a CPU core.
+@compute @workgroup_size(64)
+fn layernorm_forward_lanes(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                           @builtin(local_invocation_index) lid: u32) {
+    let row = linear_group(wid, nwg) * 64u + lid;
+    if (row >= pu(0u)) { return; }
+    let c = pu(1u);
+    let base = row * c;
+    var s = 0.0;
+    for (var j = 0u; j < c; j++) { s += ln_input_first(base + j); }
+    let mean = s / f32(c);
+    var v = 0.0;
+    for (var j = 0u; j < c; j++) { let d = ln_input(base + j) - mean; v += d * d; }
+    let rstd = inverseSqrt(v / f32(c) + pf(2u));
+    for (var j = 0u; j < c; j++) { O1[base + j] = (ln_input(base + j) - mean) * rstd * I3[j] + I4[j]; }
+    O2[row] = mean;
+    O3[row] = rstd;
+}
+
+@compute @workgroup_size(64)
+fn layernorm_backward_dx_lanes(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                               @builtin(local_invocation_index) lid: u32) {
+    let row = linear_group(wid, nwg) * 64u + lid;
+    if (row >= pu(0u)) { return; }
+    let c = pu(1u);
+    let base = row * c;
+    let m = I3[row];
+    let r = I4[row];
+    var a = 0.0;
+    var b = 0.0;
+    for (var j = 0u; j < c; j++) {
+        let dxhat = I5[base + j] * I2[j];
+        a += dxhat;
+        b += dxhat * (I1[base + j] - m) * r;
+    }
+    a = a / f32(c);
+    b = b / f32(c);
+    for (var j = 0u; j < c; j++) { ln_backward_store(base + j, j, m, r, a, b); }
+}
+
+// layernorm_backward_params: P = [rows, cols]; one invocation per column, looping over
+// rows (coalesced across lanes).
+@compute @workgroup_size(256)
+fn layernorm_backward_params(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                             @builtin(local_invocation_index) lid: u32) {
+    let j = linear_group(wid, nwg) * 256u + lid;
+    let rows = pu(0u);
+    let c = pu(1u);
+    if (j >= c) { return; }
+    var dg = 0.0;
+    var db = 0.0;
+    for (var r = 0u; r < rows; r++) {
+        let dy = I5[r * c + j];
+        dg += dy * (I1[r * c + j] - I3[r]) * I4[r];
+        db += dy;
+    }
+    O2[j] = dg;
+    O3[j] = db;
+}

@@ -86,17 +86,41 @@ fn matmul_all_layouts() {
 }
 
 #[test]
-fn linear_fused_bias() {
-    for (lead, i, o) in [(vec![7], 33, 257), (vec![2, 3], 5, 7), (vec![1], 1, 1), (vec![257], 64, 33)] {
-        let mut xs = lead.clone();
-        xs.push(i);
-        check(
-            &format!("linear {xs:?}->{o}"),
-            &[inp(&xs, 3), inp(&[o, i], 4), inp(&[o], 5)],
-            &|t| t[0].linear(&t[1], Some(&t[2])),
-            1e-4,
-            1e-4,
-        );
+fn linear_fused_bias_activation_and_bias_grad() {
+    // Bias and activation in the matmul's epilogue, the bias gradient beside the weight
+    // gradient (an extra workgroup column), on every design; forward-only (no tape: the
+    // activation replaces the product in place) as well as with gradients.
+    for gpu in &every_design() {
+        for (lead, i, o) in [(vec![7], 33, 257), (vec![2, 3], 5, 7), (vec![1], 1, 1), (vec![257], 64, 33)] {
+            let mut xs = lead.clone();
+            xs.push(i);
+            let ins = [inp(&xs, 3), inp(&[o, i], 4), inp(&[o], 5)];
+            let name = format!("linear {xs:?}->{o}");
+            check_on(gpu, &name, &ins, &|t| t[0].linear(&t[1], Some(&t[2])), 1e-4, 1e-4);
+            check_on(gpu, &format!("{name} no bias"), &ins[..2], &|t| t[0].linear(&t[1], None), 1e-4, 1e-4);
+            check_on(
+                gpu,
+                &format!("{name} gelu"),
+                &ins,
+                &|t| t[0].linear_gelu(&t[1], Some(&t[2])),
+                1e-4,
+                1e-4,
+            );
+            check_on(
+                gpu,
+                &format!("{name} relu"),
+                &ins,
+                &|t| t[0].linear_relu(&t[1], Some(&t[2])),
+                1e-4,
+                1e-4,
+            );
+            let forward = |dev: &Device| {
+                let t: Vec<Tensor> = ins.iter().map(|(d, s)| tensor(d, s, dev)).collect();
+                zlik::autograd::no_grad(|| t[0].linear_gelu(&t[1], Some(&t[2])).and_then(|y| y.to_vec()))
+                    .expect("forward")
+            };
+            assert_close(&format!("{name} gelu, no tape"), &forward(gpu), &forward(&cpu()), 1e-4, 1e-4);
+        }
     }
 }
 

@@ -31,6 +31,18 @@ fn erf(x: f32) -> f32 {
     return sign(x) * y;
 }
 
+// The pointwise maps of `UnaryOp`, by code (see `unary_code` on the host).
+fn unary_op(code: u32, x: f32, a: f32, b: f32) -> f32 {
+    switch code {
+        case 0u: { return a * x + b; }
+        case 1u: { return max(x, 0.0); }
+        case 2u: { return 0.5 * x * (1.0 + erf(x * 0.70710678)); }
+        case 3u: { return sqrt(x); }
+        case 4u: { return exp(x); }
+        default: { return x * x; }
+    }
+}
+
 // Workgroup tree reductions for 256-invocation kernels; call from uniform control flow.
 var<workgroup> red: array<f32, 256>;
 fn wg_sum(lid: u32, v: f32) -> f32 {

@@ -10,17 +10,6 @@
 const WG: u32 = 256u;
 
 
-fn unary_op(code: u32, x: f32, a: f32, b: f32) -> f32 {
-    switch code {
-        case 0u: { return a * x + b; }
-        case 1u: { return max(x, 0.0); }
-        case 2u: { return 0.5 * x * (1.0 + erf(x * 0.70710678)); }
-        case 3u: { return sqrt(x); }
-        case 4u: { return exp(x); }
-        default: { return x * x; }
-    }
-}
-
 // unary: P = [n, code, a, b]
 @compute @workgroup_size(256)
 fn unary(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,

@@ -1,16 +1,11 @@
-// Batched matmul C[b] = op(A[b]) · op(B[b]) (+ bias), either operand transposed.
-// P = [m, n, k, trans_a, trans_b, a_batch_stride, b_batch_stride, has_bias]
-// I1 = A, I2 = B, I3 = bias (a 1-element dummy when absent), O1 = C.
+// The matmul designs for GPUs and for software Vulkan without subgroups; parameters,
+// bindings and the epilogue in matmul_common.wgsl.
 //
 // matmul_tiled (GPUs): a 64x64 C tile per 256-invocation workgroup (16x16), each
 // invocation a 4x4 register block. A and B tiles of depth 16 are staged in workgroup
 // memory k-major, so the inner loop reads one vec4 of A and one vec4 of B per step
 // (16 FMAs per 2 shared loads); the transposes are absorbed by the staging loads, which
 // stay coalesced for every layout. Ragged edges are bounds-checked (zero-filled).
-@group(0) @binding(1) var<storage, read> A: array<f32>;
-@group(0) @binding(2) var<storage, read> B: array<f32>;
-@group(0) @binding(3) var<storage, read> BIAS: array<f32>;
-@group(0) @binding(9) var<storage, read_write> C: array<f32>;
 
 const TM: u32 = 64u;
 const TN: u32 = 64u;
@@ -38,7 +33,9 @@ fn b_at(b_base: u32, kk: u32, c: u32) -> f32 {
 }
 
 @compute @workgroup_size(256)
-fn matmul_tiled(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) t: u32) {
+fn matmul_tiled(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                @builtin(local_invocation_index) t: u32) {
+    if (rowsum_tile(wid, nwg, t, TM, 256u)) { return; }
     let m = pu(0u);
     let n = pu(1u);
     let k = pu(2u);
@@ -83,26 +80,20 @@ fn matmul_tiled(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation
         if (row >= m) { break; }
         for (var j = 0u; j < 4u; j++) {
             let col = n0 + tx * 4u + j;
-            if (col < n) {
-                var v = acc[i][j];
-                if (pu(7u) == 1u) { v += BIAS[col]; }
-                C[c_base + row * n + col] = v;
-            }
+            if (col < n) { store_c(c_base + row * n + col, acc[i][j], col); }
         }
     }
 }
 
-// Write an 8-row x 4-column register block of C (+ bias), skipping ragged edges.
+// Write an 8-row x 4-column register block of C, skipping ragged edges.
 fn store_8x4(c_base: u32, row0: u32, col0: u32, acc: array<vec4<f32>, 8>) {
     let m = pu(0u);
     let n = pu(1u);
     for (var j = 0u; j < 4u; j++) {
         let col = col0 + j;
         if (col >= n) { break; }
-        var bias = 0.0;
-        if (pu(7u) == 1u) { bias = BIAS[col]; }
         for (var r = 0u; r < 8u; r++) {
-            if (row0 + r < m) { C[c_base + (row0 + r) * n + col] = acc[r][j] + bias; }
+            if (row0 + r < m) { store_c(c_base + (row0 + r) * n + col, acc[r][j], col); }
         }
     }
 }
@@ -113,7 +104,9 @@ fn store_8x4(c_base: u32, row0: u32, col0: u32, acc: array<vec4<f32>, 8>) {
 // loads for 32 FMAs; a 64-invocation workgroup (8x8) covers 64x32. Out-of-range
 // rows/columns are clamped for loads and skipped for stores.
 @compute @workgroup_size(64)
-fn matmul_lanes(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+fn matmul_lanes(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                @builtin(local_invocation_index) lid: u32) {
+    if (rowsum_tile(wid, nwg, lid, 64u, 64u)) { return; }
     let m = pu(0u);
     let n = pu(1u);
     let k = pu(2u);
@@ -164,7 +157,9 @@ fn matmul_lanes(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation
 @group(0) @binding(5) var<storage, read> B4: array<vec4<f32>>;
 
 @compute @workgroup_size(64)
-fn matmul_lanes_vec4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
+fn matmul_lanes_vec4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                     @builtin(local_invocation_index) lid: u32) {
+    if (rowsum_tile(wid, nwg, lid, 64u, 64u)) { return; }
     let m = pu(0u);
     let n = pu(1u);
     let k = pu(2u);

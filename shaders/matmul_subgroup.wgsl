@@ -5,11 +5,7 @@
 // while each lane owns 2 columns. Per k step 4 gathers + 16 permutes feed 32 FMAs
 // (matmul_lanes: 12 gathers). A 64-invocation workgroup covers 32 rows x 64 columns.
 // Measured on a 2-core AVX-512 VM, quick-ZLIK shapes: 1.2-1.8x matmul_lanes.
-// P and bindings as matmul.wgsl.
-@group(0) @binding(1) var<storage, read> A: array<f32>;
-@group(0) @binding(2) var<storage, read> B: array<f32>;
-@group(0) @binding(3) var<storage, read> BIAS: array<f32>;
-@group(0) @binding(9) var<storage, read_write> C: array<f32>;
+// Parameters, bindings and the epilogue in matmul_common.wgsl.
 
 fn bc8(v: f32) -> array<f32, 8> {
     return array<f32, 8>(subgroupBroadcast(v, 0u), subgroupBroadcast(v, 1u), subgroupBroadcast(v, 2u),
@@ -18,8 +14,9 @@ fn bc8(v: f32) -> array<f32, 8> {
 }
 
 @compute @workgroup_size(64)
-fn matmul_subgroup(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocation_index) lid: u32,
-                   @builtin(subgroup_invocation_id) lane: u32) {
+fn matmul_subgroup(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                   @builtin(local_invocation_index) lid: u32, @builtin(subgroup_invocation_id) lane: u32) {
+    if (rowsum_tile(wid, nwg, lid, 32u, 64u)) { return; }
     let m = pu(0u);
     let n = pu(1u);
     let k = pu(2u);
@@ -54,16 +51,13 @@ fn matmul_subgroup(@builtin(workgroup_id) wid: vec3<u32>, @builtin(local_invocat
         acc0 += b0 * a0; acc1 += b0 * a1; acc2 += b0 * a2; acc3 += b0 * a3;
         acc4 += b1 * a0; acc5 += b1 * a1; acc6 += b1 * a2; acc7 += b1 * a3;
     }
-    var bias0 = 0.0;
-    var bias1 = 0.0;
-    if (pu(7u) == 1u) { bias0 = BIAS[min(col, n - 1u)]; bias1 = BIAS[min(col + 32u, n - 1u)]; }
     let c_base = wid.z * m * n;
     let acc = array<vec4<f32>, 8>(acc0, acc1, acc2, acc3, acc4, acc5, acc6, acc7);
     for (var r = 0u; r < 16u; r++) {
         let row = row0 + r;
         if (row < m) {
-            if (col < n) { C[c_base + row * n + col] = acc[r / 4u][r % 4u] + bias0; }
-            if (col + 32u < n) { C[c_base + row * n + col + 32u] = acc[4u + r / 4u][r % 4u] + bias1; }
+            if (col < n) { store_c(c_base + row * n + col, acc[r / 4u][r % 4u], col); }
+            if (col + 32u < n) { store_c(c_base + row * n + col + 32u, acc[4u + r / 4u][r % 4u], col + 32u); }
         }
     }
 }

@@ -212,6 +212,23 @@ pub trait Backend: Send + Sync {
         let post = self.unary(act, &pre)?;
         Ok((keep_pre.then_some(pre), post))
     }
+    /// A Linear's parameter gradients from `dy` `[rows, out]` and `x` `[rows, inp]`:
+    /// `dW = dyᵀ·x` `[out, inp]` and, with `with_bias`, `db = Σ_rows dy` `[out]`, in one
+    /// pass where a backend can (the default: a matmul and a reduction).
+    fn linear_param_grads(
+        &self,
+        dy: &Storage,
+        x: &Storage,
+        rows: usize,
+        inp: usize,
+        out: usize,
+        with_bias: bool,
+    ) -> Result<(Storage, Option<Storage>)> {
+        let spec = MatmulSpec { trans_a: true, ..MatmulSpec::plain(out, inp, rows) };
+        let dw = self.matmul(dy, x, None, &spec)?;
+        let db = with_bias.then(|| self.reduce_sum(dy, 1, rows, out)).transpose()?;
+        Ok((dw, db))
+    }
     /// `out = a ∘ b`, each read through its (broadcast) view of the output shape.
     fn binary(
         &self,

@@ -224,15 +224,20 @@ impl Tensor {
             }
         };
         let (x, wc, has_b) = (self.clone(), w.clone(), b.is_some());
+        let dev = self.device().clone();
         let backward = move |g: &Tensor| {
             let g2 = g.reshape(&[rows, out])?;
+            // Inputs that need no gradient (the data, a frozen layer) cost nothing.
+            let dx = if x.requires_grad() {
+                Some(g2.matmul_spec(&wc, MatmulSpec::plain(rows, inp, out))?.reshape(x.shape())?)
+            } else {
+                None
+            };
             let x2 = x.reshape(&[rows, inp])?;
-            let dx = g2.matmul_spec(&wc, MatmulSpec::plain(rows, inp, out))?.reshape(x.shape())?;
-            let dw_spec = MatmulSpec { trans_a: true, ..MatmulSpec::plain(out, inp, rows) };
-            let dw = g2.matmul_spec(&x2, dw_spec)?;
-            let mut gs = vec![Some(dx), Some(dw)];
-            if has_b {
-                gs.push(Some(g2.sum(0)?));
+            let (dw, db) = dev.0.linear_param_grads(g2.data(), x2.data(), rows, inp, out, has_b)?;
+            let mut gs = vec![dx, wc.requires_grad().then(|| Tensor::make(&dev, dw, vec![out, inp], None))];
+            if let Some(db) = db {
+                gs.push(Some(Tensor::make(&dev, db, vec![out], None)));
             }
             Ok(gs)
         };

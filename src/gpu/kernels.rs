@@ -7,10 +7,11 @@ use crate::error::{Error, Result};
 use crate::shape::{StridedView, MAX_RANK};
 
 macro_rules! kernels {
-    ($($name:ident = $file:literal :: $entry:literal ($ins:literal -> $outs:literal);)*) => {
+    ($($name:ident = $([$pre:literal])? $file:literal :: $entry:literal ($ins:literal -> $outs:literal);)*) => {
         $(pub(crate) const $name: Kernel = Kernel {
             file: $file,
-            src: include_str!(concat!("../../shaders/", $file)),
+            // `[pre] file`: a shared fragment (bindings, helpers) prepended to the file.
+            src: concat!($(include_str!(concat!("../../shaders/", $pre)), "\n",)? include_str!(concat!("../../shaders/", $file))),
             entry: $entry,
             inputs: $ins,
             outputs: $outs,
@@ -42,10 +43,10 @@ kernels! {
     BATCHNORM_APPLY = "norm.wgsl" :: "batchnorm_apply" (5 -> 1);
     BATCHNORM_BACKWARD_PARAMS = "norm.wgsl" :: "batchnorm_backward_params" (5 -> 3);
     BATCHNORM_BACKWARD_DX = "norm.wgsl" :: "batchnorm_backward_dx" (5 -> 3);
-    MATMUL_TILED = "matmul.wgsl" :: "matmul_tiled" (3 -> 1);
-    MATMUL_LANES = "matmul.wgsl" :: "matmul_lanes" (3 -> 1);
-    MATMUL_LANES_VEC4 = "matmul.wgsl" :: "matmul_lanes_vec4" (5 -> 1);
-    MATMUL_SUBGROUP = "matmul_subgroup.wgsl" :: "matmul_subgroup" (3 -> 1);
+    MATMUL_TILED = ["matmul_common.wgsl"] "matmul.wgsl" :: "matmul_tiled" (3 -> 3);
+    MATMUL_LANES = ["matmul_common.wgsl"] "matmul.wgsl" :: "matmul_lanes" (3 -> 3);
+    MATMUL_LANES_VEC4 = ["matmul_common.wgsl"] "matmul.wgsl" :: "matmul_lanes_vec4" (5 -> 3);
+    MATMUL_SUBGROUP = ["matmul_common.wgsl"] "matmul_subgroup.wgsl" :: "matmul_subgroup" (3 -> 3);
     ATTENTION = "attention.wgsl" :: "attention_forward" (3 -> 2);
     ATTENTION_BACKWARD_DQ = "attention.wgsl" :: "attention_backward_dq" (6 -> 3);
     ATTENTION_BACKWARD_DKDV = "attention.wgsl" :: "attention_backward_dkdv" (6 -> 3);
@@ -95,6 +96,71 @@ impl GpuBackend {
 }
 
 impl GpuBackend {
+    /// `act(op(A)·op(B) + bias)` in one dispatch of the device's matmul design. With
+    /// `act = (op, true)` it returns the activation's input and, second, its output; with
+    /// `rowsum`, one extra column of workgroups also writes the row sums of op(A) there.
+    fn matmul_fused(
+        &self,
+        a: &Storage,
+        b: &Storage,
+        bias: Option<&Storage>,
+        s: &MatmulSpec,
+        act: Option<(UnaryOp, bool)>,
+        rowsum: Option<&Storage>,
+    ) -> Result<(Storage, Option<Storage>)> {
+        if s.batch > 65_535 {
+            return Err(Error::Invalid(format!("matmul batch {} exceeds 65535", s.batch)));
+        }
+        let c = self.alloc(s.batch * s.m * s.n)?;
+        let keep_pre = act.is_some_and(|(_, keep)| keep);
+        let post = keep_pre.then(|| self.alloc(s.batch * s.m * s.n)).transpose()?;
+        let (dummy_in, dummy_out) = (self.dummy()?, self.dummy()?);
+        let (act_code, act_a, act_b) = act.map_or((0, 0.0, 0.0), |(op, _)| {
+            let (code, a, b) = unary_code(op);
+            (code + 1, a, b)
+        });
+        let p = [
+            u(s.m),
+            u(s.n),
+            u(s.k),
+            s.trans_a as u32,
+            s.trans_b as u32,
+            u(s.a_batch_stride),
+            u(s.b_batch_stride),
+            bias.is_some() as u32,
+            act_code,
+            f(act_a),
+            f(act_b),
+            rowsum.is_some() as u32,
+            keep_pre as u32,
+        ];
+        let bias = bias.unwrap_or(&dummy_in);
+        let outs = [&c, rowsum.unwrap_or(&dummy_out), post.as_ref().unwrap_or(&dummy_out)];
+        let extra = rowsum.is_some() as u32;
+        // Workgroup grid per design: (column tiles [+1 for row sums], row tiles, batch).
+        let grid = |tn: usize, tm: usize| [u(s.n.div_ceil(tn)) + extra, u(s.m.div_ceil(tm)), u(s.batch)];
+        let aligned = !s.trans_a
+            && s.k % 4 == 0
+            && (s.trans_b || s.n % 4 == 0)
+            && s.a_batch_stride % 4 == 0
+            && s.b_batch_stride % 4 == 0;
+        match self.matmul {
+            super::MatmulKernel::Subgroup => {
+                self.dispatch(&MATMUL_SUBGROUP, &p, &[a, b, bias], &outs, grid(64, 32))?
+            }
+            super::MatmulKernel::Lanes if aligned => {
+                self.dispatch(&MATMUL_LANES_VEC4, &p, &[a, b, bias, a, b], &outs, grid(32, 64))?
+            }
+            super::MatmulKernel::Lanes => {
+                self.dispatch(&MATMUL_LANES, &p, &[a, b, bias], &outs, grid(32, 64))?
+            }
+            super::MatmulKernel::Tiled => {
+                self.dispatch(&MATMUL_TILED, &p, &[a, b, bias], &outs, grid(64, 64))?
+            }
+        }
+        Ok((c, post))
+    }
+
     /// LayerNorm of `x` (or of `x + dropout(a)`, then also returning that sum):
     /// one dispatch of `layernorm.wgsl`.
     fn layernorm_forward(
@@ -166,53 +232,38 @@ impl Backend for GpuBackend {
     }
 
     fn matmul(&self, a: &Storage, b: &Storage, bias: Option<&Storage>, s: &MatmulSpec) -> Result<Storage> {
-        if s.batch > 65_535 {
-            return Err(Error::Invalid(format!("matmul batch {} exceeds 65535", s.batch)));
-        }
-        let c = self.alloc(s.batch * s.m * s.n)?;
-        let dummy;
-        let bias_buf = match bias {
-            Some(b) => b,
-            None => {
-                dummy = self.dummy()?;
-                &dummy
-            }
-        };
-        let p = [
-            u(s.m),
-            u(s.n),
-            u(s.k),
-            s.trans_a as u32,
-            s.trans_b as u32,
-            u(s.a_batch_stride),
-            u(s.b_batch_stride),
-            bias.is_some() as u32,
-        ];
-        // Software Vulkan runs invocations as SIMD lanes of CPU threads: it gets the
-        // barrier-free variant (see matmul.wgsl for both designs).
-        let lanes = [u(s.n.div_ceil(32)), u(s.m.div_ceil(64)), u(s.batch)];
-        let aligned = !s.trans_a
-            && s.k % 4 == 0
-            && (s.trans_b || s.n % 4 == 0)
-            && s.a_batch_stride % 4 == 0
-            && s.b_batch_stride % 4 == 0;
-        match self.matmul {
-            super::MatmulKernel::Subgroup => {
-                let groups = [u(s.n.div_ceil(64)), u(s.m.div_ceil(32)), u(s.batch)];
-                self.dispatch(&MATMUL_SUBGROUP, &p, &[a, b, bias_buf], &[&c], groups)?
-            }
-            super::MatmulKernel::Lanes if aligned => {
-                self.dispatch(&MATMUL_LANES_VEC4, &p, &[a, b, bias_buf, a, b], &[&c], lanes)?
-            }
-            super::MatmulKernel::Lanes => {
-                self.dispatch(&MATMUL_LANES, &p, &[a, b, bias_buf], &[&c], lanes)?
-            }
-            super::MatmulKernel::Tiled => {
-                let groups = [u(s.n.div_ceil(64)), u(s.m.div_ceil(64)), u(s.batch)];
-                self.dispatch(&MATMUL_TILED, &p, &[a, b, bias_buf], &[&c], groups)?
-            }
-        }
-        Ok(c)
+        Ok(self.matmul_fused(a, b, bias, s, None, None)?.0)
+    }
+
+    fn matmul_act(
+        &self,
+        a: &Storage,
+        b: &Storage,
+        bias: Option<&Storage>,
+        s: &MatmulSpec,
+        act: UnaryOp,
+        keep_pre: bool,
+    ) -> Result<(Option<Storage>, Storage)> {
+        let (c, post) = self.matmul_fused(a, b, bias, s, Some((act, keep_pre)), None)?;
+        Ok(match post {
+            Some(post) => (Some(c), post),
+            None => (None, c),
+        })
+    }
+
+    fn linear_param_grads(
+        &self,
+        dy: &Storage,
+        x: &Storage,
+        rows: usize,
+        inp: usize,
+        out: usize,
+        with_bias: bool,
+    ) -> Result<(Storage, Option<Storage>)> {
+        let spec = MatmulSpec { trans_a: true, ..MatmulSpec::plain(out, inp, rows) };
+        let db = with_bias.then(|| self.alloc(out)).transpose()?;
+        let (dw, _) = self.matmul_fused(dy, x, None, &spec, None, db.as_ref())?;
+        Ok((dw, db))
     }
 
     fn binary(

@@ -1,0 +1,43 @@
+// Shared by the matmul designs (matmul.wgsl, matmul_subgroup.wgsl), prepended to each.
+// Batched C[b] = act(op(A[b]) · op(B[b]) + bias), either operand transposed, and
+// optionally the row sums of op(A) (a Linear's bias gradient Σ_rows dY, computed beside
+// its weight gradient dYᵀ·X by one extra column of workgroups instead of a dispatch).
+// P = [m, n, k, trans_a, trans_b, a_batch_stride, b_batch_stride, has_bias,
+//      act (0 = none, else unary code + 1), act_a, act_b, rowsum, keep_pre]
+// I1 = A, I2 = B, I3 = bias (1-element placeholder when absent); O1 = C (the
+// activation's input when `keep_pre`, for its backward; else its output),
+// O2 = row sums of op(A), [batch, m], O3 = act(C) when `keep_pre` (placeholders
+// when unused).
+@group(0) @binding(1) var<storage, read> A: array<f32>;
+@group(0) @binding(2) var<storage, read> B: array<f32>;
+@group(0) @binding(3) var<storage, read> BIAS: array<f32>;
+@group(0) @binding(9) var<storage, read_write> C: array<f32>;
+@group(0) @binding(10) var<storage, read_write> ROWSUM: array<f32>;
+@group(0) @binding(11) var<storage, read_write> POST: array<f32>;
+
+// Store element `i` (column `col`) of the product: bias, then the activation.
+fn store_c(i: u32, v: f32, col: u32) {
+    var y = v;
+    if (pu(7u) == 1u) { y += BIAS[col]; }
+    if (pu(8u) == 0u) { C[i] = y; return; }
+    let post = unary_op(pu(8u) - 1u, y, pf(9u), pf(10u));
+    if (pu(12u) == 1u) { C[i] = y; POST[i] = post; } else { C[i] = post; }
+}
+
+// True for the extra workgroup column when row sums are requested: it sums rows
+// [row0, row0 + rows) of op(A) for batch `z`, `threads` invocations striding the rows.
+fn rowsum_tile(wid: vec3<u32>, nwg: vec3<u32>, lid: u32, rows: u32, threads: u32) -> bool {
+    if (pu(11u) == 0u || wid.x != nwg.x - 1u) { return false; }
+    let m = pu(0u);
+    let k = pu(2u);
+    let a_base = wid.z * pu(5u);
+    let ta = pu(3u) == 1u;
+    for (var r = wid.y * rows + lid; r < min(wid.y * rows + rows, m); r += threads) {
+        var acc = 0.0;
+        for (var kk = 0u; kk < k; kk++) {
+            acc += select(A[a_base + r * k + kk], A[a_base + kk * m + r], ta);
+        }
+        ROWSUM[wid.z * m + r] = acc;
+    }
+    return true;
+}

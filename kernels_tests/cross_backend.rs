@@ -121,6 +121,14 @@ fn linear_fused_bias_activation_and_bias_grad() {
             };
             assert_close(&format!("{name} gelu, no tape"), &forward(gpu), &forward(&cpu()), 1e-4, 1e-4);
         }
+        // An input feeding two layers and a residual: its gradient accumulated in the
+        // second layer's dx matmul.
+        let ins = [inp(&[65, 36], 6), inp(&[36, 36], 7), inp(&[36, 36], 8), inp(&[36], 9)];
+        let shared = |t: &[Tensor]| {
+            let a = t[0].linear(&t[1], Some(&t[3]))?;
+            t[0].linear_gelu(&t[2], None)?.add(&a)?.add(&t[0])
+        };
+        check_on(gpu, "linear, shared input", &ins, &shared, 1e-4, 1e-4);
     }
 }
 

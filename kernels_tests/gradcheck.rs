@@ -84,6 +84,18 @@ fn reductions_and_matmul() {
         &|t| t[0].linear(&t[1], Some(&t[2])),
         1e-2,
     );
+    // x feeding two layers and a residual, one weight used twice: the gradients the
+    // linear backward accumulates in place (x's in its dx matmul) are complete.
+    gradcheck(
+        "linear, shared input and weight",
+        &[inp(&[3, 4], 21), inp(&[4, 4], 22), inp(&[4, 4], 23), inp(&[4], 24)],
+        &|t| {
+            let a = t[0].linear(&t[1], Some(&t[3]))?.gelu()?;
+            let b = t[0].linear_gelu(&t[2], None)?;
+            a.add(&b)?.add(&t[0])?.linear(&t[1], Some(&t[3]))
+        },
+        2e-2,
+    );
     for (ta, tb) in [(false, false), (true, false), (false, true), (true, true)] {
         let sa = if ta { [2, 4, 3] } else { [2, 3, 4] };
         let sb = if tb { [2, 5, 4] } else { [2, 4, 5] };

@@ -212,6 +212,13 @@ pub trait Backend: Send + Sync {
         let post = self.unary(act, &pre)?;
         Ok((keep_pre.then_some(pre), post))
     }
+    /// `A·B + acc` (`acc` shaped like the product): a gradient accumulated in the
+    /// matmul's epilogue where a backend can (the default: matmul, then add).
+    fn matmul_acc(&self, a: &Storage, b: &Storage, s: &MatmulSpec, acc: &Storage) -> Result<Storage> {
+        let c = self.matmul(a, b, None, s)?;
+        let view = StridedView::contiguous(&[s.batch * s.m * s.n]);
+        self.binary(BinaryOp::Add, &c, &view, acc, &view)
+    }
     /// A Linear's parameter gradients from `dy` `[rows, out]` and `x` `[rows, inp]`:
     /// `dW = dyᵀ·x` `[out, inp]` and, with `with_bias`, `db = Σ_rows dy` `[out]`, in one
     /// pass where a backend can (the default: a matmul and a reduction).

@@ -225,31 +225,46 @@ impl Tensor {
         };
         let (x, wc, has_b) = (self.clone(), w.clone(), b.is_some());
         let dev = self.device().clone();
-        let backward = move |g: &Tensor| {
+        // `prev`: the gradients accumulated so far for (x, w, b). x's is added inside the
+        // dx matmul (an input feeding several layers, a residual branch).
+        let backward = move |g: &Tensor, prev: Vec<Option<Tensor>>| {
             let g2 = g.reshape(&[rows, out])?;
+            let mut prev = prev.into_iter();
+            let dx_spec = MatmulSpec::plain(rows, inp, out);
             // Inputs that need no gradient (the data, a frozen layer) cost nothing.
-            let dx = if x.requires_grad() {
-                Some(g2.matmul_spec(&wc, MatmulSpec::plain(rows, inp, out))?.reshape(x.shape())?)
-            } else {
-                None
+            let dx = match (x.requires_grad(), prev.next().flatten()) {
+                (false, _) => None,
+                (true, None) => Some(g2.matmul_spec(&wc, dx_spec)?.reshape(x.shape())?),
+                (true, Some(p)) => {
+                    let total = dev.0.matmul_acc(g2.data(), wc.data(), &dx_spec, p.data())?;
+                    Some(Tensor::make(&dev, total, x.shape().to_vec(), None))
+                }
             };
             let x2 = x.reshape(&[rows, inp])?;
             let (dw, db) = dev.0.linear_param_grads(g2.data(), x2.data(), rows, inp, out, has_b)?;
-            let mut gs = vec![dx, wc.requires_grad().then(|| Tensor::make(&dev, dw, vec![out, inp], None))];
+            let plus = |t: Tensor, p: Option<Tensor>| match p {
+                Some(p) => p.add(&t),
+                None => Ok(t),
+            };
+            let mut gs = vec![dx];
+            gs.push(match wc.requires_grad() {
+                true => Some(plus(Tensor::make(&dev, dw, vec![out, inp], None), prev.next().flatten())?),
+                false => None,
+            });
             if let Some(db) = db {
-                gs.push(Some(Tensor::make(&dev, db, vec![out], None)));
+                gs.push(Some(plus(Tensor::make(&dev, db, vec![out], None), prev.next().flatten())?));
             }
             Ok(gs)
         };
         match (act, pre) {
             (Some(op), Some(pre)) => {
-                let pre = Tensor::from_op("linear", pre, shape, &inputs, backward)?;
+                let pre = Tensor::from_op_accumulating("linear", pre, shape, &inputs, backward)?;
                 let name = if op == UnaryOp::Relu { "relu" } else { "gelu" };
                 pre.unary_output(op, name, data)
             }
             // Nothing records: the activation's output is all there is.
             (Some(_), None) => Ok(Tensor::make(self.device(), data, shape, None)),
-            (None, _) => Tensor::from_op("linear", data, shape, &inputs, backward),
+            (None, _) => Tensor::from_op_accumulating("linear", data, shape, &inputs, backward),
         }
     }
 

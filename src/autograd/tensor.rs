@@ -12,11 +12,21 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, OnceLock};
 
 pub(crate) type BackwardFn = Box<dyn Fn(&Tensor) -> Result<Vec<Option<Tensor>>> + Send + Sync>;
+/// A backward that folds the gradient already accumulated for each input (`prev[i]`)
+/// into the one it computes (a matmul adding it in its epilogue instead of a separate
+/// add), returning the totals.
+pub(crate) type AccumulatingBackwardFn =
+    Box<dyn Fn(&Tensor, Vec<Option<Tensor>>) -> Result<Vec<Option<Tensor>>> + Send + Sync>;
 
 pub(crate) struct Node {
     pub op: &'static str,
     pub inputs: Vec<Tensor>,
-    pub backward: BackwardFn,
+    pub backward: Backward,
+}
+
+pub(crate) enum Backward {
+    Plain(BackwardFn),
+    Accumulating(AccumulatingBackwardFn),
 }
 
 pub(crate) struct Inner {
@@ -114,6 +124,27 @@ impl Tensor {
         inputs: &[&Tensor],
         backward: impl Fn(&Tensor) -> Result<Vec<Option<Tensor>>> + Send + Sync + 'static,
     ) -> Result<Tensor> {
+        Self::record(op, data, shape, inputs, Backward::Plain(Box::new(backward)))
+    }
+
+    /// As `from_op`, with a backward that accumulates into the inputs' gradients.
+    pub(crate) fn from_op_accumulating(
+        op: &'static str,
+        data: Storage,
+        shape: Vec<usize>,
+        inputs: &[&Tensor],
+        backward: impl Fn(&Tensor, Vec<Option<Tensor>>) -> Result<Vec<Option<Tensor>>> + Send + Sync + 'static,
+    ) -> Result<Tensor> {
+        Self::record(op, data, shape, inputs, Backward::Accumulating(Box::new(backward)))
+    }
+
+    fn record(
+        op: &'static str,
+        data: Storage,
+        shape: Vec<usize>,
+        inputs: &[&Tensor],
+        backward: Backward,
+    ) -> Result<Tensor> {
         let device = inputs[0].device().clone();
         if check_nan() {
             let v = device.0.download(&data)?;
@@ -122,11 +153,7 @@ impl Tensor {
             }
         }
         let record = grad_enabled() && inputs.iter().any(|t| t.requires_grad());
-        let node = record.then(|| Node {
-            op,
-            inputs: inputs.iter().map(|t| (*t).clone()).collect(),
-            backward: Box::new(backward),
-        });
+        let node = record.then(|| Node { op, inputs: inputs.iter().map(|t| (*t).clone()).collect(), backward });
         Ok(Tensor::make(&device, data, shape, node))
     }
 
@@ -263,7 +290,18 @@ impl Tensor {
                 };
                 match &t.0.node {
                     Some(node) => {
-                        let gs = (node.backward)(&g)?;
+                        let ids: Vec<u64> = node.inputs.iter().map(|i| i.id()).collect();
+                        let distinct = ids.iter().enumerate().all(|(i, id)| !ids[..i].contains(id));
+                        let (gs, accumulated) = match &node.backward {
+                            // An input passed twice gets two contributions: add them plainly.
+                            Backward::Accumulating(f) if distinct => {
+                                // Totals come back for the inputs it returns; the others keep theirs.
+                                let prev = ids.iter().map(|id| grads.get(id).cloned()).collect();
+                                (f(&g, prev)?, true)
+                            }
+                            Backward::Accumulating(f) => (f(&g, vec![None; ids.len()])?, false),
+                            Backward::Plain(f) => (f(&g)?, false),
+                        };
                         for (inp, gi) in node.inputs.iter().zip(gs) {
                             let Some(gi) = gi else { continue };
                             if !inp.requires_grad() {
@@ -278,8 +316,8 @@ impl Tensor {
                                 });
                             }
                             let acc = match grads.remove(&inp.id()) {
-                                Some(prev) => prev.add(&gi)?,
-                                None => gi,
+                                Some(prev) if !accumulated => prev.add(&gi)?,
+                                _ => gi,
                             };
                             grads.insert(inp.id(), acc);
                         }

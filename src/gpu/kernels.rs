@@ -43,10 +43,10 @@ kernels! {
     BATCHNORM_APPLY = "norm.wgsl" :: "batchnorm_apply" (5 -> 1);
     BATCHNORM_BACKWARD_PARAMS = "norm.wgsl" :: "batchnorm_backward_params" (5 -> 3);
     BATCHNORM_BACKWARD_DX = "norm.wgsl" :: "batchnorm_backward_dx" (5 -> 3);
-    MATMUL_TILED = ["matmul_common.wgsl"] "matmul.wgsl" :: "matmul_tiled" (3 -> 3);
-    MATMUL_LANES = ["matmul_common.wgsl"] "matmul.wgsl" :: "matmul_lanes" (3 -> 3);
-    MATMUL_LANES_VEC4 = ["matmul_common.wgsl"] "matmul.wgsl" :: "matmul_lanes_vec4" (5 -> 3);
-    MATMUL_SUBGROUP = ["matmul_common.wgsl"] "matmul_subgroup.wgsl" :: "matmul_subgroup" (3 -> 3);
+    MATMUL_TILED = ["matmul_common.wgsl"] "matmul.wgsl" :: "matmul_tiled" (6 -> 3);
+    MATMUL_LANES = ["matmul_common.wgsl"] "matmul.wgsl" :: "matmul_lanes" (6 -> 3);
+    MATMUL_LANES_VEC4 = ["matmul_common.wgsl"] "matmul.wgsl" :: "matmul_lanes_vec4" (6 -> 3);
+    MATMUL_SUBGROUP = ["matmul_common.wgsl"] "matmul_subgroup.wgsl" :: "matmul_subgroup" (6 -> 3);
     ATTENTION = "attention.wgsl" :: "attention_forward" (3 -> 2);
     ATTENTION_BACKWARD_DQ = "attention.wgsl" :: "attention_backward_dq" (6 -> 3);
     ATTENTION_BACKWARD_DKDV = "attention.wgsl" :: "attention_backward_dkdv" (6 -> 3);
@@ -98,7 +98,9 @@ impl GpuBackend {
 impl GpuBackend {
     /// `act(op(A)·op(B) + bias)` in one dispatch of the device's matmul design. With
     /// `act = (op, true)` it returns the activation's input and, second, its output; with
-    /// `rowsum`, one extra column of workgroups also writes the row sums of op(A) there.
+    /// `rowsum`, one extra column of workgroups also writes the row sums of op(A) there;
+    /// with `acc`, that tensor is added to the product.
+    #[allow(clippy::too_many_arguments)]
     fn matmul_fused(
         &self,
         a: &Storage,
@@ -107,6 +109,7 @@ impl GpuBackend {
         s: &MatmulSpec,
         act: Option<(UnaryOp, bool)>,
         rowsum: Option<&Storage>,
+        acc: Option<&Storage>,
     ) -> Result<(Storage, Option<Storage>)> {
         if s.batch > 65_535 {
             return Err(Error::Invalid(format!("matmul batch {} exceeds 65535", s.batch)));
@@ -133,8 +136,10 @@ impl GpuBackend {
             f(act_b),
             rowsum.is_some() as u32,
             keep_pre as u32,
+            acc.is_some() as u32,
         ];
         let bias = bias.unwrap_or(&dummy_in);
+        let acc = acc.unwrap_or(&dummy_in);
         let outs = [&c, rowsum.unwrap_or(&dummy_out), post.as_ref().unwrap_or(&dummy_out)];
         let extra = rowsum.is_some() as u32;
         // Workgroup grid per design: (column tiles [+1 for row sums], row tiles, batch).
@@ -144,20 +149,15 @@ impl GpuBackend {
             && (s.trans_b || s.n % 4 == 0)
             && s.a_batch_stride % 4 == 0
             && s.b_batch_stride % 4 == 0;
-        match self.matmul {
-            super::MatmulKernel::Subgroup => {
-                self.dispatch(&MATMUL_SUBGROUP, &p, &[a, b, bias], &outs, grid(64, 32))?
-            }
-            super::MatmulKernel::Lanes if aligned => {
-                self.dispatch(&MATMUL_LANES_VEC4, &p, &[a, b, bias, a, b], &outs, grid(32, 64))?
-            }
-            super::MatmulKernel::Lanes => {
-                self.dispatch(&MATMUL_LANES, &p, &[a, b, bias], &outs, grid(32, 64))?
-            }
-            super::MatmulKernel::Tiled => {
-                self.dispatch(&MATMUL_TILED, &p, &[a, b, bias], &outs, grid(64, 64))?
-            }
-        }
+        // I4/I5 are A and B again, read as vec4 by matmul_lanes_vec4.
+        let ins = [a, b, bias, a, b, acc];
+        let (kernel, dims) = match self.matmul {
+            super::MatmulKernel::Subgroup => (&MATMUL_SUBGROUP, grid(64, 32)),
+            super::MatmulKernel::Lanes if aligned => (&MATMUL_LANES_VEC4, grid(32, 64)),
+            super::MatmulKernel::Lanes => (&MATMUL_LANES, grid(32, 64)),
+            super::MatmulKernel::Tiled => (&MATMUL_TILED, grid(64, 64)),
+        };
+        self.dispatch(kernel, &p, &ins, &outs, dims)?;
         Ok((c, post))
     }
 
@@ -232,7 +232,11 @@ impl Backend for GpuBackend {
     }
 
     fn matmul(&self, a: &Storage, b: &Storage, bias: Option<&Storage>, s: &MatmulSpec) -> Result<Storage> {
-        Ok(self.matmul_fused(a, b, bias, s, None, None)?.0)
+        Ok(self.matmul_fused(a, b, bias, s, None, None, None)?.0)
+    }
+
+    fn matmul_acc(&self, a: &Storage, b: &Storage, s: &MatmulSpec, acc: &Storage) -> Result<Storage> {
+        Ok(self.matmul_fused(a, b, None, s, None, None, Some(acc))?.0)
     }
 
     fn matmul_act(
@@ -244,7 +248,7 @@ impl Backend for GpuBackend {
         act: UnaryOp,
         keep_pre: bool,
     ) -> Result<(Option<Storage>, Storage)> {
-        let (c, post) = self.matmul_fused(a, b, bias, s, Some((act, keep_pre)), None)?;
+        let (c, post) = self.matmul_fused(a, b, bias, s, Some((act, keep_pre)), None, None)?;
         Ok(match post {
             Some(post) => (Some(c), post),
             None => (None, c),
@@ -262,7 +266,7 @@ impl Backend for GpuBackend {
     ) -> Result<(Storage, Option<Storage>)> {
         let spec = MatmulSpec { trans_a: true, ..MatmulSpec::plain(out, inp, rows) };
         let db = with_bias.then(|| self.alloc(out)).transpose()?;
-        let (dw, _) = self.matmul_fused(dy, x, None, &spec, None, db.as_ref())?;
+        let (dw, _) = self.matmul_fused(dy, x, None, &spec, None, db.as_ref(), None)?;
         Ok((dw, db))
     }
 

@@ -7,9 +7,11 @@
 // Forward: P = [rows, cols, eps, residual, p, seed]; I1 = x, I2 = a, I3 = gamma,
 // I4 = beta; O1 = y, O2 = mean, O3 = rstd, O4 = s = x + dropout(a) (kept for the
 // backward; a and s are 1-element placeholders when `residual` = 0).
-// Backward: P = [rows, cols, p, seed]; I1 = s (the LayerNorm input), I2 = gamma,
-// I3 = mean, I4 = rstd, I5 = dy; O1 = ds, O2 = dgamma, O3 = dbeta, O4 = da =
-// dropout(ds) (written only when p > 0).
+// Backward: P = [rows, cols, p, seed, row_groups]; I1 = s (the LayerNorm input),
+// I2 = gamma, I3 = mean, I4 = rstd, I5 = dy; O1 = ds, O2 = dgamma, O3 = dbeta,
+// O4 = da = dropout(ds) (written only when p > 0). The first `row_groups` workgroups
+// compute ds; the ones after them dγ and dβ, a column per invocation (they read only
+// inputs, so both jobs share one dispatch).
 @group(0) @binding(1) var<storage, read> I1: array<f32>;
 @group(0) @binding(2) var<storage, read> I2: array<f32>;
 @group(0) @binding(3) var<storage, read> I3: array<f32>;
@@ -64,11 +66,12 @@ fn layernorm_forward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgro
     if (lid == 0u) { O2[row] = mean; O3[row] = rstd; }
 }
 
-// layernorm_backward_dx: one workgroup per row.
+// layernorm_backward_dx: one workgroup per row, then 256 columns per workgroup.
 @compute @workgroup_size(256)
 fn layernorm_backward_dx(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                          @builtin(local_invocation_index) lid: u32) {
     let row = linear_group(wid, nwg);
+    if (row >= pu(4u)) { ln_param_column((row - pu(4u)) * 256u + lid); return; }
     if (row >= pu(0u)) { return; }
     let c = pu(1u);
     let base = row * c;
@@ -109,7 +112,9 @@ fn layernorm_forward_lanes(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_w
 @compute @workgroup_size(64)
 fn layernorm_backward_dx_lanes(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                                @builtin(local_invocation_index) lid: u32) {
-    let row = linear_group(wid, nwg) * 64u + lid;
+    let g = linear_group(wid, nwg);
+    if (g >= pu(4u)) { ln_param_column((g - pu(4u)) * 64u + lid); return; }
+    let row = g * 64u + lid;
     if (row >= pu(0u)) { return; }
     let c = pu(1u);
     let base = row * c;
@@ -127,12 +132,8 @@ fn layernorm_backward_dx_lanes(@builtin(workgroup_id) wid: vec3<u32>, @builtin(n
     for (var j = 0u; j < c; j++) { ln_backward_store(base + j, j, m, r, a, b); }
 }
 
-// layernorm_backward_params: P = [rows, cols]; one invocation per column, looping over
-// rows (coalesced across lanes).
-@compute @workgroup_size(256)
-fn layernorm_backward_params(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-                             @builtin(local_invocation_index) lid: u32) {
-    let j = linear_group(wid, nwg) * 256u + lid;
+// The parameter gradients of column j (if in range): Σ_rows dy·x̂ and Σ_rows dy.
+fn ln_param_column(j: u32) {
     let rows = pu(0u);
     let c = pu(1u);
     if (j >= c) { return; }

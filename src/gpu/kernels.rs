@@ -38,7 +38,6 @@ kernels! {
     LAYERNORM_LANES = "layernorm.wgsl" :: "layernorm_forward_lanes" (4 -> 4);
     LAYERNORM_BACKWARD_DX = "layernorm.wgsl" :: "layernorm_backward_dx" (5 -> 4);
     LAYERNORM_BACKWARD_DX_LANES = "layernorm.wgsl" :: "layernorm_backward_dx_lanes" (5 -> 4);
-    LAYERNORM_BACKWARD_PARAMS = "layernorm.wgsl" :: "layernorm_backward_params" (5 -> 4);
     BATCHNORM_STATS = "norm.wgsl" :: "batchnorm_stats" (1 -> 4);
     BATCHNORM_APPLY = "norm.wgsl" :: "batchnorm_apply" (5 -> 1);
     BATCHNORM_BACKWARD_PARAMS = "norm.wgsl" :: "batchnorm_backward_params" (5 -> 3);
@@ -182,8 +181,9 @@ impl GpuBackend {
         Ok((y, mean, rstd, s))
     }
 
-    /// LayerNorm backward (dx kernel + parameter kernel); with `r.dropout > 0` the dx
-    /// kernel also returns `dropout(dx)`, the gradient of a residual branch.
+    /// LayerNorm backward in one dispatch (row workgroups for dx, then column workgroups
+    /// for dγ/dβ); with `r.dropout > 0` it also returns `dropout(dx)`, the gradient of a
+    /// residual branch.
     fn layernorm_backward_fused(
         &self,
         x: &Storage,
@@ -199,10 +199,14 @@ impl GpuBackend {
         let dummy = self.dummy()?;
         let ins = [x, gamma, mean, rstd, dy];
         let outs = [&dx, &dgamma, &dbeta, da.as_ref().unwrap_or(&dummy)];
-        let p = [u(rows), u(cols), f(r.dropout), r.seed];
-        let (k, groups) = self.row_kernel(&LAYERNORM_BACKWARD_DX, &LAYERNORM_BACKWARD_DX_LANES, rows);
-        self.dispatch(k, &p, &ins, &outs, groups)?;
-        self.dispatch(&LAYERNORM_BACKWARD_PARAMS, &p, &ins, &outs, ew(cols))?;
+        let (k, rows_per_group, cols_per_group) = if self.row_lanes {
+            (&LAYERNORM_BACKWARD_DX_LANES, 64, 64)
+        } else {
+            (&LAYERNORM_BACKWARD_DX, 1, 256)
+        };
+        let row_groups = rows.div_ceil(rows_per_group);
+        let p = [u(rows), u(cols), f(r.dropout), r.seed, u(row_groups)];
+        self.dispatch(k, &p, &ins, &outs, groups_for(row_groups + cols.div_ceil(cols_per_group)))?;
         Ok((NormGrads { dx, dgamma, dbeta }, da))
     }
 }

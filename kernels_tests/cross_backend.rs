@@ -269,6 +269,9 @@ fn attention_fused() {
         (2, 33, 33, 1, 8),
         (1, 7, 33, 2, 8),
         (2, 5, 3, 2, 64),
+        // 64 (batch, head) pairs per dK/dV workgroup x 40 queries: more D_i than the
+        // kernel keeps in workgroup memory, so it recomputes them per pair.
+        (40, 40, 1, 2, 4),
     ] {
         for causal in [false, true] {
             for p in [0.0, 0.2] {

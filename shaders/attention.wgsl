@@ -5,6 +5,9 @@
 // P = [batch, heads, lq, lk, dh, causal, dropout, seed, scale]
 // One invocation per query row (forward, dQ) or key row (dK, dV); 64 per workgroup:
 // rows are few (B·D·H·L), and each invocation keeps dh-long accumulators in registers.
+// ZLIK's sequences are short (L ≤ 10 segments, D = 8 channels, c = 10 routers), so the
+// K/V rows of one (batch, head) are a few hundred bytes that every invocation of the
+// pair reads from cache; staging them in workgroup memory would buy nothing here.
 @group(0) @binding(1) var<storage, read> Q: array<f32>;
 @group(0) @binding(2) var<storage, read> K: array<f32>;
 @group(0) @binding(3) var<storage, read> V: array<f32>;
@@ -58,11 +61,17 @@ fn attention_forward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgro
     R2[row] = select(0.0, m + log(l), l > 0.0);
 }
 
-// attention_backward_dq: R1 = dq. D_i = dO_i·O_i replaces Σ_j P_ij dP_ij (dropout too).
+// attention_backward: one dispatch. P as above plus P[9] = q_groups; the first q_groups
+// workgroups compute dQ (R1), an invocation per query row; the rest dK (R2) and dV (R3),
+// an invocation per key row. D_i = dO_i·O_i replaces Σ_j P_ij dP_ij (dropout too).
 @compute @workgroup_size(64)
-fn attention_backward_dq(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-                         @builtin(local_invocation_index) lid: u32) {
-    let row = linear_group(wid, nwg) * 64u + lid;
+fn attention_backward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                      @builtin(local_invocation_index) lid: u32) {
+    let g = linear_group(wid, nwg);
+    if (g < pu(9u)) { backward_dq(g * 64u + lid); } else { backward_dkdv(g - pu(9u), lid); }
+}
+
+fn backward_dq(row: u32) {
     let heads = pu(1u); let lq = pu(2u); let lk = pu(3u); let dh = pu(4u);
     if (row >= pu(0u) * heads * lq) { return; }
     let i = row % lq; let h = (row / lq) % heads; let b = row / (lq * heads);
@@ -85,26 +94,46 @@ fn attention_backward_dq(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_wor
     for (var d = 0u; d < dh; d++) { R1[qa + d] = acc[d]; }
 }
 
-// attention_backward_dkdv: R2 = dk, R3 = dv; one invocation per key row.
-@compute @workgroup_size(64)
-fn attention_backward_dkdv(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
-                           @builtin(local_invocation_index) lid: u32) {
-    let row = linear_group(wid, nwg) * 64u + lid;
+// D_i of the query rows of the (batch, head) pairs a dK/dV workgroup touches, computed
+// once per workgroup instead of once per (query, key) pair.
+const MAX_SHARED_D: u32 = 2048u;
+var<workgroup> shared_d: array<f32, MAX_SHARED_D>;
+
+fn backward_dkdv(group: u32, lid: u32) {
     let heads = pu(1u); let lq = pu(2u); let lk = pu(3u); let dh = pu(4u);
-    if (row >= pu(0u) * heads * lk) { return; }
+    let krows = pu(0u) * heads * lk;
+    let first_pair = group * 64u / lk;
+    let last_pair = (min(group * 64u + 63u, krows - 1u)) / lk;
+    let nd = (last_pair - first_pair + 1u) * lq;
+    let use_shared = nd <= MAX_SHARED_D;
+    if (use_shared) {
+        for (var t = lid; t < nd; t += 64u) {
+            let pair = first_pair + t / lq;
+            let qa = q_at(pair / heads, t % lq, pair % heads);
+            var di = 0.0;
+            for (var d = 0u; d < dh; d++) { di += DO[qa + d] * O[qa + d]; }
+            shared_d[t] = di;
+        }
+    }
+    workgroupBarrier();
+    let row = group * 64u + lid;
+    if (row >= krows) { return; }
     let j = row % lk; let h = (row / lk) % heads; let b = row / (lk * heads);
     let ka = k_at(b, j, h);
     let scale = pf(8u);
+    let d_base = (row / lk - first_pair) * lq;
     var dk: array<f32, MAX_DH>;
     var dv: array<f32, MAX_DH>;
     for (var i = 0u; i < lq; i++) {
         if (!visible(i, j)) { continue; }
         let qa = q_at(b, i, h);
-        var s = 0.0; var dp = 0.0; var di = 0.0;
-        for (var d = 0u; d < dh; d++) {
-            s += Q[qa + d] * K[ka + d];
-            dp += DO[qa + d] * V[ka + d];
-            di += DO[qa + d] * O[qa + d];
+        var s = 0.0; var dp = 0.0;
+        for (var d = 0u; d < dh; d++) { s += Q[qa + d] * K[ka + d]; dp += DO[qa + d] * V[ka + d]; }
+        var di = 0.0;
+        if (use_shared) {
+            di = shared_d[d_base + i];
+        } else {
+            for (var d = 0u; d < dh; d++) { di += DO[qa + d] * O[qa + d]; }
         }
         let p = exp(s * scale - LSE[(b * heads + h) * lq + i]);
         let mk = mask(b, h, i, j);

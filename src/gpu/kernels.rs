@@ -47,8 +47,7 @@ kernels! {
     MATMUL_LANES_VEC4 = ["matmul_common.wgsl"] "matmul.wgsl" :: "matmul_lanes_vec4" (6 -> 3);
     MATMUL_SUBGROUP = ["matmul_common.wgsl"] "matmul_subgroup.wgsl" :: "matmul_subgroup" (6 -> 3);
     ATTENTION = "attention.wgsl" :: "attention_forward" (3 -> 2);
-    ATTENTION_BACKWARD_DQ = "attention.wgsl" :: "attention_backward_dq" (6 -> 3);
-    ATTENTION_BACKWARD_DKDV = "attention.wgsl" :: "attention_backward_dkdv" (6 -> 3);
+    ATTENTION_BACKWARD = "attention.wgsl" :: "attention_backward" (6 -> 3);
 }
 
 fn u(x: usize) -> u32 {
@@ -507,13 +506,13 @@ impl Backend for GpuBackend {
         let dq = self.alloc(q.len())?;
         let dk = self.alloc(k.len())?;
         let dv = self.alloc(v.len())?;
-        let p = attn_params(s);
         let ins = [q, k, v, o, lse, dout];
         let outs = [&dq, &dk, &dv];
-        let qrows = s.batch * s.heads * s.lq;
-        let krows = s.batch * s.heads * s.lk;
-        self.dispatch(&ATTENTION_BACKWARD_DQ, &p, &ins, &outs, groups_for(qrows.div_ceil(64)))?;
-        self.dispatch(&ATTENTION_BACKWARD_DKDV, &p, &ins, &outs, groups_for(krows.div_ceil(64)))?;
+        let q_groups = (s.batch * s.heads * s.lq).div_ceil(64);
+        let k_groups = (s.batch * s.heads * s.lk).div_ceil(64);
+        let mut p = attn_params(s).to_vec();
+        p.push(u(q_groups));
+        self.dispatch(&ATTENTION_BACKWARD, &p, &ins, &outs, groups_for(q_groups + k_groups))?;
         Ok((dq, dk, dv))
     }
 

@@ -129,6 +129,12 @@ fn linear_fused_bias_activation_and_bias_grad() {
             t[0].linear_gelu(&t[2], None)?.add(&a)?.add(&t[0])
         };
         check_on(gpu, "linear, shared input", &ins, &shared, 1e-4, 1e-4);
+        // The fused two-layer MLP (GELU's backward inside the hidden-gradient matmul).
+        let ins = [inp(&[65, 36], 6), inp(&[20, 36], 7), inp(&[20], 8), inp(&[36, 20], 9), inp(&[36], 10)];
+        let mlp = |t: &[Tensor]| {
+            t[0].mlp(&t[1], Some(&t[2]), &t[3], Some(&t[4]), zlik::backend::UnaryOp::Gelu)?.add(&t[0])
+        };
+        check_on(gpu, "mlp + residual", &ins, &mlp, 1e-4, 1e-4);
     }
 }
 

@@ -96,6 +96,12 @@ fn reductions_and_matmul() {
         },
         2e-2,
     );
+    gradcheck(
+        "mlp (fused), input also residual",
+        &[inp(&[3, 4], 25), inp(&[5, 4], 26), inp(&[5], 27), inp(&[4, 5], 28), inp(&[4], 29)],
+        &|t| t[0].mlp(&t[1], Some(&t[2]), &t[3], Some(&t[4]), zlik::backend::UnaryOp::Gelu)?.add(&t[0]),
+        2e-2,
+    );
     for (ta, tb) in [(false, false), (true, false), (false, true), (true, true)] {
         let sa = if ta { [2, 4, 3] } else { [2, 3, 4] };
         let sb = if tb { [2, 5, 4] } else { [2, 4, 5] };

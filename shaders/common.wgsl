@@ -43,6 +43,18 @@ fn unary_op(code: u32, x: f32, a: f32, b: f32) -> f32 {
     }
 }
 
+// d unary_op(code, x) / dx (`a` = the affine map's slope).
+fn unary_grad(code: u32, x: f32, a: f32) -> f32 {
+    switch code {
+        case 0u: { return a; }
+        case 1u: { return select(0.0, 1.0, x > 0.0); }
+        case 2u: { return 0.5 * (1.0 + erf(x * 0.70710678)) + x * exp(-0.5 * x * x) * 0.3989423; }
+        case 3u: { return 0.5 / sqrt(x); }
+        case 4u: { return exp(x); }
+        default: { return 2.0 * x; }
+    }
+}
+
 // Workgroup tree reductions for 256-invocation kernels; call from uniform control flow.
 var<workgroup> red: array<f32, 256>;
 fn wg_sum(lid: u32, v: f32) -> f32 {

@@ -113,15 +113,6 @@ fn unary_backward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups
                   @builtin(local_invocation_index) lid: u32) {
     let i = linear_group(wid, nwg) * WG + lid;
     if (i >= pu(0u)) { return; }
-    let x = A[i];
-    var g = 0.0;
-    switch pu(1u) {
-        case 0u: { g = pf(2u); }
-        case 1u: { g = select(0.0, 1.0, x > 0.0); }
-        case 2u: { g = 0.5 * (1.0 + erf(x * 0.70710678)) + x * exp(-0.5 * x * x) * 0.3989423; }
-        case 3u: { g = 0.5 / sqrt(x); }
-        case 4u: { g = exp(x); }
-        default: { g = 2.0 * x; }
-    }
+    let g = unary_grad(pu(1u), A[i], pf(2u));
     Y[i] = B[i] * g;
 }

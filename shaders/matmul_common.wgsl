@@ -3,9 +3,10 @@
 // optionally the row sums of op(A) (a Linear's bias gradient Σ_rows dY, computed beside
 // its weight gradient dYᵀ·X by one extra column of workgroups instead of a dispatch).
 // P = [m, n, k, trans_a, trans_b, a_batch_stride, b_batch_stride, has_bias,
-//      act (0 = none, else unary code + 1), act_a, act_b, rowsum, keep_pre, accumulate]
+//      act (0 = none, else unary code + 1), act_a, act_b, rowsum, keep_pre, aux]
 // I1 = A, I2 = B, I3 = bias (1-element placeholder when absent), I6 = a tensor shaped
-// like C added to it (`accumulate`: a gradient summed in place); O1 = C (the
+// like C, used as `aux` says: 1 = added to C (a gradient accumulated in place),
+// 2 = C is multiplied by act'(I6) (an activation's backward, I6 its input); O1 = C (the
 // activation's input when `keep_pre`, for its backward; else its output),
 // O2 = row sums of op(A), [batch, m], O3 = act(C) when `keep_pre` (placeholders
 // when unused).
@@ -22,6 +23,7 @@ fn store_c(i: u32, v: f32, col: u32) {
     var y = v;
     if (pu(7u) == 1u) { y += BIAS[col]; }
     if (pu(13u) == 1u) { y += ACC[i]; }
+    if (pu(13u) == 2u) { C[i] = y * unary_grad(pu(8u) - 1u, ACC[i], pf(9u)); return; }
     if (pu(8u) == 0u) { C[i] = y; return; }
     let post = unary_op(pu(8u) - 1u, y, pf(9u), pf(10u));
     if (pu(12u) == 1u) { C[i] = y; POST[i] = post; } else { C[i] = post; }

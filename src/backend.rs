@@ -219,6 +219,19 @@ pub trait Backend: Send + Sync {
         let view = StridedView::contiguous(&[s.batch * s.m * s.n]);
         self.binary(BinaryOp::Add, &c, &view, acc, &view)
     }
+    /// `(A·B) ⊙ act'(pre)`: the backward of `act(pre)` fused into the matmul that
+    /// produces its output gradient (the default: matmul, then `unary_backward`).
+    fn matmul_act_backward(
+        &self,
+        a: &Storage,
+        b: &Storage,
+        s: &MatmulSpec,
+        act: UnaryOp,
+        pre: &Storage,
+    ) -> Result<Storage> {
+        let c = self.matmul(a, b, None, s)?;
+        self.unary_backward(act, pre, &c)
+    }
     /// A Linear's parameter gradients from `dy` `[rows, out]` and `x` `[rows, inp]`:
     /// `dW = dyᵀ·x` `[out, inp]` and, with `with_bias`, `db = Σ_rows dy` `[out]`, in one
     /// pass where a backend can (the default: a matmul and a reduction).

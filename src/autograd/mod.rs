@@ -1,4 +1,5 @@
 //! Reverse-mode automatic differentiation over the backend ops.
+mod linear_ops;
 mod nn_ops;
 mod ops;
 mod shape_ops;

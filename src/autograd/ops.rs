@@ -50,7 +50,12 @@ impl Tensor {
     }
 
     /// Wrap `data` = `op(self)`, computed already, with `op`'s backward.
-    fn unary_output(&self, op: UnaryOp, name: &'static str, data: crate::backend::Storage) -> Result<Tensor> {
+    pub(super) fn unary_output(
+        &self,
+        op: UnaryOp,
+        name: &'static str,
+        data: crate::backend::Storage,
+    ) -> Result<Tensor> {
         let x = self.clone();
         Tensor::from_op(name, data, self.shape().to_vec(), &[self], move |g| {
             let dx = match op {
@@ -150,122 +155,6 @@ impl Tensor {
         Tensor::from_op("expand", data, shape.to_vec(), &[self], move |g| {
             Ok(vec![Some(g.sum_to_shape(&in_shape)?)])
         })
-    }
-
-    /// `x · Wᵀ + b` over the last axis: `x` is `[..., in]`, `w` is `[out, in]` (PyTorch's
-    /// Linear layout), `b` is `[out]`. One matmul with the bias fused.
-    pub fn linear(&self, w: &Tensor, b: Option<&Tensor>) -> Result<Tensor> {
-        self.linear_act(w, b, None)
-    }
-
-    /// `gelu(x · Wᵀ + b)`: the activation runs in the matmul's epilogue.
-    pub fn linear_gelu(&self, w: &Tensor, b: Option<&Tensor>) -> Result<Tensor> {
-        self.linear_act(w, b, Some(UnaryOp::Gelu))
-    }
-
-    /// `relu(x · Wᵀ + b)`: the activation runs in the matmul's epilogue.
-    pub fn linear_relu(&self, w: &Tensor, b: Option<&Tensor>) -> Result<Tensor> {
-        self.linear_act(w, b, Some(UnaryOp::Relu))
-    }
-
-    /// Inference only (nothing records): `act(x · wt + b)` with the weight already
-    /// transposed to `[in, out]` (see `nn::Linear::forward`).
-    pub(crate) fn linear_inference(
-        &self,
-        wt: &Tensor,
-        b: Option<&Tensor>,
-        act: Option<UnaryOp>,
-    ) -> Result<Tensor> {
-        same_device("linear", self, wt)?;
-        let (&inp, lead) = self.shape().split_last().unwrap_or((&0, &[]));
-        if wt.shape().len() != 2 || wt.shape()[0] != inp {
-            return shape_err("linear", self.shape(), wt.shape(), "x is [..., in], wt is [in, out]");
-        }
-        let out = wt.shape()[1];
-        let spec = MatmulSpec::plain(lead.iter().product(), out, inp);
-        let bias = b.map(|b| b.data());
-        let data = match act {
-            None => self.backend().matmul(self.data(), wt.data(), bias, &spec)?,
-            Some(op) => self.backend().matmul_act(self.data(), wt.data(), bias, &spec, op, false)?.1,
-        };
-        let mut shape = lead.to_vec();
-        shape.push(out);
-        Ok(Tensor::make(self.device(), data, shape, None))
-    }
-
-    /// `act(x · Wᵀ + b)`; the tape records a linear node and an activation node, exactly
-    /// as if the two ops had run one after the other.
-    fn linear_act(&self, w: &Tensor, b: Option<&Tensor>, act: Option<UnaryOp>) -> Result<Tensor> {
-        same_device("linear", self, w)?;
-        let (&inp, lead) = self.shape().split_last().unwrap_or((&0, &[]));
-        if w.shape().len() != 2 || w.shape()[1] != inp {
-            return shape_err("linear", self.shape(), w.shape(), "x is [..., in], w is [out, in]");
-        }
-        let out = w.shape()[0];
-        if let Some(b) = b {
-            if b.shape() != [out] {
-                return shape_err("linear", w.shape(), b.shape(), "bias must be [out]");
-            }
-        }
-        let rows: usize = lead.iter().product();
-        let spec = MatmulSpec { trans_b: true, ..MatmulSpec::plain(rows, out, inp) };
-        let mut shape = lead.to_vec();
-        shape.push(out);
-        let mut inputs = vec![self, w];
-        if let Some(b) = b {
-            inputs.push(b);
-        }
-        let bias = b.map(|b| b.data());
-        let (pre, data) = match act {
-            None => (None, self.backend().matmul(self.data(), w.data(), bias, &spec)?),
-            Some(op) => {
-                let record = super::tensor::grad_enabled() && inputs.iter().any(|t| t.requires_grad());
-                self.backend().matmul_act(self.data(), w.data(), bias, &spec, op, record)?
-            }
-        };
-        let (x, wc, has_b) = (self.clone(), w.clone(), b.is_some());
-        let dev = self.device().clone();
-        // `prev`: the gradients accumulated so far for (x, w, b). x's is added inside the
-        // dx matmul (an input feeding several layers, a residual branch).
-        let backward = move |g: &Tensor, prev: Vec<Option<Tensor>>| {
-            let g2 = g.reshape(&[rows, out])?;
-            let mut prev = prev.into_iter();
-            let dx_spec = MatmulSpec::plain(rows, inp, out);
-            // Inputs that need no gradient (the data, a frozen layer) cost nothing.
-            let dx = match (x.requires_grad(), prev.next().flatten()) {
-                (false, _) => None,
-                (true, None) => Some(g2.matmul_spec(&wc, dx_spec)?.reshape(x.shape())?),
-                (true, Some(p)) => {
-                    let total = dev.0.matmul_acc(g2.data(), wc.data(), &dx_spec, p.data())?;
-                    Some(Tensor::make(&dev, total, x.shape().to_vec(), None))
-                }
-            };
-            let x2 = x.reshape(&[rows, inp])?;
-            let (dw, db) = dev.0.linear_param_grads(g2.data(), x2.data(), rows, inp, out, has_b)?;
-            let plus = |t: Tensor, p: Option<Tensor>| match p {
-                Some(p) => p.add(&t),
-                None => Ok(t),
-            };
-            let mut gs = vec![dx];
-            gs.push(match wc.requires_grad() {
-                true => Some(plus(Tensor::make(&dev, dw, vec![out, inp], None), prev.next().flatten())?),
-                false => None,
-            });
-            if let Some(db) = db {
-                gs.push(Some(plus(Tensor::make(&dev, db, vec![out], None), prev.next().flatten())?));
-            }
-            Ok(gs)
-        };
-        match (act, pre) {
-            (Some(op), Some(pre)) => {
-                let pre = Tensor::from_op_accumulating("linear", pre, shape, &inputs, backward)?;
-                let name = if op == UnaryOp::Relu { "relu" } else { "gelu" };
-                pre.unary_output(op, name, data)
-            }
-            // Nothing records: the activation's output is all there is.
-            (Some(_), None) => Ok(Tensor::make(self.device(), data, shape, None)),
-            (None, _) => Tensor::from_op_accumulating("linear", data, shape, &inputs, backward),
-        }
     }
 
     /// Batched matmul `[B, m, k] · [B, k, n]` (or 2-D), either side transposed in place.

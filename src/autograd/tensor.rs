@@ -153,7 +153,8 @@ impl Tensor {
             }
         }
         let record = grad_enabled() && inputs.iter().any(|t| t.requires_grad());
-        let node = record.then(|| Node { op, inputs: inputs.iter().map(|t| (*t).clone()).collect(), backward });
+        let node =
+            record.then(|| Node { op, inputs: inputs.iter().map(|t| (*t).clone()).collect(), backward });
         Ok(Tensor::make(&device, data, shape, node))
     }
 

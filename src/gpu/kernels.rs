@@ -50,6 +50,15 @@ kernels! {
     ATTENTION_BACKWARD = "attention.wgsl" :: "attention_backward" (6 -> 3);
 }
 
+/// A tensor the matmul epilogue reads beside the product (`aux` in matmul_common.wgsl).
+#[derive(Clone, Copy)]
+enum Aux<'a> {
+    /// Added to the product: a gradient accumulated in place.
+    Add(&'a Storage),
+    /// The product is multiplied by act'(this): the activation's backward.
+    ActGrad(&'a Storage),
+}
+
 fn u(x: usize) -> u32 {
     x as u32
 }
@@ -97,7 +106,7 @@ impl GpuBackend {
     /// `act(op(A)·op(B) + bias)` in one dispatch of the device's matmul design. With
     /// `act = (op, true)` it returns the activation's input and, second, its output; with
     /// `rowsum`, one extra column of workgroups also writes the row sums of op(A) there;
-    /// with `acc`, that tensor is added to the product.
+    /// `aux` adds a tensor to the product or multiplies it by act'(aux) (see `Aux`).
     #[allow(clippy::too_many_arguments)]
     fn matmul_fused(
         &self,
@@ -107,7 +116,7 @@ impl GpuBackend {
         s: &MatmulSpec,
         act: Option<(UnaryOp, bool)>,
         rowsum: Option<&Storage>,
-        acc: Option<&Storage>,
+        aux: Option<Aux>,
     ) -> Result<(Storage, Option<Storage>)> {
         if s.batch > 65_535 {
             return Err(Error::Invalid(format!("matmul batch {} exceeds 65535", s.batch)));
@@ -134,10 +143,17 @@ impl GpuBackend {
             f(act_b),
             rowsum.is_some() as u32,
             keep_pre as u32,
-            acc.is_some() as u32,
+            match aux {
+                None => 0,
+                Some(Aux::Add(_)) => 1,
+                Some(Aux::ActGrad(_)) => 2,
+            },
         ];
         let bias = bias.unwrap_or(&dummy_in);
-        let acc = acc.unwrap_or(&dummy_in);
+        let acc = match aux {
+            Some(Aux::Add(t) | Aux::ActGrad(t)) => t,
+            None => &dummy_in,
+        };
         let outs = [&c, rowsum.unwrap_or(&dummy_out), post.as_ref().unwrap_or(&dummy_out)];
         let extra = rowsum.is_some() as u32;
         // Workgroup grid per design: (column tiles [+1 for row sums], row tiles, batch).
@@ -239,7 +255,18 @@ impl Backend for GpuBackend {
     }
 
     fn matmul_acc(&self, a: &Storage, b: &Storage, s: &MatmulSpec, acc: &Storage) -> Result<Storage> {
-        Ok(self.matmul_fused(a, b, None, s, None, None, Some(acc))?.0)
+        Ok(self.matmul_fused(a, b, None, s, None, None, Some(Aux::Add(acc)))?.0)
+    }
+
+    fn matmul_act_backward(
+        &self,
+        a: &Storage,
+        b: &Storage,
+        s: &MatmulSpec,
+        act: UnaryOp,
+        pre: &Storage,
+    ) -> Result<Storage> {
+        Ok(self.matmul_fused(a, b, None, s, Some((act, false)), None, Some(Aux::ActGrad(pre)))?.0)
     }
 
     fn matmul_act(

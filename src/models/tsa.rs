@@ -20,7 +20,12 @@ impl Mlp {
         Ok(Self { l1: Linear::new(d, hidden, true, rng, dev)?, l2: Linear::new(hidden, d, true, rng, dev)? })
     }
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        self.l2.forward(&self.l1.forward_gelu(x)?)
+        let (l1, l2) = (&self.l1, &self.l2);
+        if crate::autograd::grad_enabled() {
+            // One recorded op: the GELU's backward runs inside the hidden-gradient matmul.
+            return x.mlp(&l1.w, l1.b.as_ref(), &l2.w, l2.b.as_ref(), crate::backend::UnaryOp::Gelu);
+        }
+        l2.forward(&l1.forward_gelu(x)?)
     }
 }
 

@@ -289,6 +289,18 @@ fn attention_fused() {
                     1e-5,
                     1e-4,
                 );
+                // One query set shared by 3 batch entries (TSA's router), no broadcast.
+                check(
+                    &format!("{name}, queries shared x3"),
+                    &[
+                        inp(&[b, lq, h * dh], 24),
+                        inp(&[3 * b, lk, h * dh], 25),
+                        inp(&[3 * b, lk, h * dh], 26),
+                    ],
+                    &|t| Tensor::attention(&t[0], &t[1], &t[2], h, causal, p, 77),
+                    1e-5,
+                    1e-4,
+                );
             }
         }
     }

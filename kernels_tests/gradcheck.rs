@@ -148,8 +148,42 @@ fn attention_backward() {
                 &|t| Tensor::attention(&t[0], &t[1], &t[2], 2, causal, p, 5),
                 2e-2,
             );
+            gradcheck(
+                &format!("attention, 2 query sets for 6 entries, causal={causal} p={p}"),
+                &[inp(&[2, 3, 4], 29), inp(&[6, 4, 4], 30), inp(&[6, 4, 4], 31)],
+                &|t| Tensor::attention(&t[0], &t[1], &t[2], 2, causal, p, 5),
+                2e-2,
+            );
         }
     }
+}
+
+/// Shared query sets mean exactly the broadcast they replace: entry b uses set b % Bq.
+#[test]
+fn shared_queries_equal_their_broadcast() {
+    let dev = cpu();
+    let make = |seed, shape: &[usize]| {
+        let t = tensor(&randv(shape.iter().product(), seed), shape, &dev);
+        t.set_requires_grad(true);
+        t
+    };
+    let (q, k, v) = (make(1, &[3, 5, 8]), make(2, &[12, 4, 8]), make(3, &[12, 4, 8]));
+    let w = tensor(&randv(12 * 5 * 8, 4), &[12, 5, 8], &dev);
+    let run = |q_in: &Tensor| {
+        let y = Tensor::attention(q_in, &k, &v, 2, false, 0.3, 9).unwrap();
+        y.mul(&w).unwrap().sum_all().unwrap().backward().unwrap();
+        y.to_vec().unwrap()
+    };
+    let shared = run(&q);
+    let (gq, gk) = (q.grad().unwrap().to_vec().unwrap(), k.grad().unwrap().to_vec().unwrap());
+    q.zero_grad();
+    k.zero_grad();
+    let broadcast =
+        q.reshape(&[1, 3, 5, 8]).unwrap().expand(&[4, 3, 5, 8]).unwrap().reshape(&[12, 5, 8]).unwrap();
+    let explicit = run(&broadcast);
+    assert_close("shared vs broadcast output", &shared, &explicit, 1e-6, 1e-6);
+    assert_close("shared vs broadcast dq", &gq, &q.grad().unwrap().to_vec().unwrap(), 1e-5, 1e-5);
+    assert_close("shared vs broadcast dk", &gk, &k.grad().unwrap().to_vec().unwrap(), 1e-6, 1e-6);
 }
 
 #[test]

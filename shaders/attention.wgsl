@@ -2,7 +2,8 @@
 // the forward pass runs an online softmax and keeps only the per-row log-sum-exp; the
 // backward pass recomputes probabilities from it and the dropout mask from the RNG, so
 // no [lq, lk] matrix is stored. Q/K/V/O are [batch, len, heads*dh] (Linear layout).
-// P = [batch, heads, lq, lk, dh, causal, dropout, seed, scale]
+// P = [batch, heads, lq, lk, dh, causal, dropout, seed, scale, q_batch]: batch entry b
+// reads query set b % q_batch (see AttnSpec); O, dO and LSE are per batch entry.
 // One invocation per query row (forward, dQ) or key row (dK, dV); 64 per workgroup:
 // rows are few (B·D·H·L), and each invocation keeps dh-long accumulators in registers.
 // ZLIK's sequences are short (L ≤ 10 segments, D = 8 channels, c = 10 routers), so the
@@ -37,7 +38,8 @@ fn attention_forward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgro
     let heads = pu(1u); let lq = pu(2u); let lk = pu(3u); let dh = pu(4u);
     if (row >= pu(0u) * heads * lq) { return; }
     let i = row % lq; let h = (row / lq) % heads; let b = row / (lq * heads);
-    let qa = q_at(b, i, h);
+    let qa = q_at(b % pu(9u), i, h);
+    let oa = q_at(b, i, h);
     let scale = pf(8u);
     var acc: array<f32, MAX_DH>;
     var m = -3.4e38;
@@ -57,39 +59,43 @@ fn attention_forward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgro
         m = m_new;
     }
     let inv = select(0.0, 1.0 / l, l > 0.0);
-    for (var d = 0u; d < dh; d++) { R1[qa + d] = acc[d] * inv; }
+    for (var d = 0u; d < dh; d++) { R1[oa + d] = acc[d] * inv; }
     R2[row] = select(0.0, m + log(l), l > 0.0);
 }
 
-// attention_backward: one dispatch. P as above plus P[9] = q_groups; the first q_groups
-// workgroups compute dQ (R1), an invocation per query row; the rest dK (R2) and dV (R3),
-// an invocation per key row. D_i = dO_i·O_i replaces Σ_j P_ij dP_ij (dropout too).
+// attention_backward: one dispatch. P as above plus P[10] = q_groups; the first q_groups
+// workgroups compute dQ (R1), an invocation per row of a query set (summing over the
+// batch entries that share it); the rest dK (R2) and dV (R3), an invocation per key row.
+// D_i = dO_i·O_i replaces Σ_j P_ij dP_ij (dropout too).
 @compute @workgroup_size(64)
 fn attention_backward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                       @builtin(local_invocation_index) lid: u32) {
     let g = linear_group(wid, nwg);
-    if (g < pu(9u)) { backward_dq(g * 64u + lid); } else { backward_dkdv(g - pu(9u), lid); }
+    if (g < pu(10u)) { backward_dq(g * 64u + lid); } else { backward_dkdv(g - pu(10u), lid); }
 }
 
 fn backward_dq(row: u32) {
-    let heads = pu(1u); let lq = pu(2u); let lk = pu(3u); let dh = pu(4u);
-    if (row >= pu(0u) * heads * lq) { return; }
-    let i = row % lq; let h = (row / lq) % heads; let b = row / (lq * heads);
-    let qa = q_at(b, i, h);
+    let heads = pu(1u); let lq = pu(2u); let lk = pu(3u); let dh = pu(4u); let qb = pu(9u);
+    if (row >= qb * heads * lq) { return; }
+    let i = row % lq; let h = (row / lq) % heads; let qset = row / (lq * heads);
+    let qa = q_at(qset, i, h);
     let scale = pf(8u);
-    var di = 0.0;
-    for (var d = 0u; d < dh; d++) { di += DO[qa + d] * O[qa + d]; }
-    let lse = LSE[row];
     var acc: array<f32, MAX_DH>;
-    for (var j = 0u; j < lk; j++) {
-        if (!visible(i, j)) { continue; }
-        let ka = k_at(b, j, h);
-        var s = 0.0;
-        var dp = 0.0;
-        for (var d = 0u; d < dh; d++) { s += Q[qa + d] * K[ka + d]; dp += DO[qa + d] * V[ka + d]; }
-        let p = exp(s * scale - lse);
-        let ds = p * (mask(b, h, i, j) * dp - di) * scale;
-        for (var d = 0u; d < dh; d++) { acc[d] += ds * K[ka + d]; }
+    for (var b = qset; b < pu(0u); b += qb) {
+        let oa = q_at(b, i, h);
+        var di = 0.0;
+        for (var d = 0u; d < dh; d++) { di += DO[oa + d] * O[oa + d]; }
+        let lse = LSE[(b * heads + h) * lq + i];
+        for (var j = 0u; j < lk; j++) {
+            if (!visible(i, j)) { continue; }
+            let ka = k_at(b, j, h);
+            var s = 0.0;
+            var dp = 0.0;
+            for (var d = 0u; d < dh; d++) { s += Q[qa + d] * K[ka + d]; dp += DO[oa + d] * V[ka + d]; }
+            let p = exp(s * scale - lse);
+            let ds = p * (mask(b, h, i, j) * dp - di) * scale;
+            for (var d = 0u; d < dh; d++) { acc[d] += ds * K[ka + d]; }
+        }
     }
     for (var d = 0u; d < dh; d++) { R1[qa + d] = acc[d]; }
 }
@@ -126,21 +132,22 @@ fn backward_dkdv(group: u32, lid: u32) {
     var dv: array<f32, MAX_DH>;
     for (var i = 0u; i < lq; i++) {
         if (!visible(i, j)) { continue; }
-        let qa = q_at(b, i, h);
+        let qa = q_at(b % pu(9u), i, h);
+        let oa = q_at(b, i, h);
         var s = 0.0; var dp = 0.0;
-        for (var d = 0u; d < dh; d++) { s += Q[qa + d] * K[ka + d]; dp += DO[qa + d] * V[ka + d]; }
+        for (var d = 0u; d < dh; d++) { s += Q[qa + d] * K[ka + d]; dp += DO[oa + d] * V[ka + d]; }
         var di = 0.0;
         if (use_shared) {
             di = shared_d[d_base + i];
         } else {
-            for (var d = 0u; d < dh; d++) { di += DO[qa + d] * O[qa + d]; }
+            for (var d = 0u; d < dh; d++) { di += DO[oa + d] * O[oa + d]; }
         }
         let p = exp(s * scale - LSE[(b * heads + h) * lq + i]);
         let mk = mask(b, h, i, j);
         let ds = p * (mk * dp - di) * scale;
         for (var d = 0u; d < dh; d++) {
             dk[d] += ds * Q[qa + d];
-            dv[d] += p * mk * DO[qa + d];
+            dv[d] += p * mk * DO[oa + d];
         }
     }
     for (var d = 0u; d < dh; d++) { R2[ka + d] = dk[d]; R3[ka + d] = dv[d]; }

@@ -79,13 +79,17 @@ pub enum UnaryOp {
     Square,
 }
 
-/// Fused multi-head scaled-dot-product attention. Q is `[batch, lq, heads·dh]`,
-/// K and V are `[batch, lk, heads·dh]` — the layout a Linear layer produces, so no
-/// permute is needed on either side. Dropout acts on the attention weights, with its
-/// mask drawn from a counter-based RNG, never stored.
+/// Fused multi-head scaled-dot-product attention. Q is `[q_batch, lq, heads·dh]`,
+/// K, V and O are `[batch, lk or lq, heads·dh]` — the layout a Linear layer produces, so
+/// no permute is needed on either side. Batch entry `b` uses query set `b % q_batch`:
+/// `q_batch < batch` shares queries across the batch without materialising the
+/// broadcast (TSA's router), and dQ sums over the entries sharing a set. Dropout acts on
+/// the attention weights, with its mask drawn from a counter-based RNG, never stored.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct AttnSpec {
     pub batch: usize,
+    /// Number of distinct query sets; divides `batch` (= `batch` when nothing is shared).
+    pub q_batch: usize,
     pub heads: usize,
     pub lq: usize,
     pub lk: usize,

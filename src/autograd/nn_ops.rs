@@ -154,8 +154,10 @@ impl Tensor {
         })
     }
 
-    /// Fused multi-head attention. `q` is `[B, Lq, H·dh]`, `k` and `v` are
-    /// `[B, Lk, H·dh]`; returns `[B, Lq, H·dh]`. `dropout` acts on the weights.
+    /// Fused multi-head attention. `q` is `[Bq, Lq, H·dh]`, `k` and `v` are
+    /// `[B, Lk, H·dh]` with Bq dividing B (batch entry b attends with query set b % Bq:
+    /// queries shared across a batch without materialising them); returns
+    /// `[B, Lq, H·dh]`. `dropout` acts on the weights.
     pub fn attention(
         q: &Tensor,
         k: &Tensor,
@@ -168,22 +170,38 @@ impl Tensor {
         same_device("attention", q, k)?;
         same_device("attention", q, v)?;
         let (qs, ks) = (q.shape(), k.shape());
-        if qs.len() != 3
-            || ks.len() != 3
-            || k.shape() != v.shape()
-            || qs[0] != ks[0]
-            || qs[2] != ks[2]
-            || heads == 0
-            || qs[2] % heads != 0
-        {
-            return shape_err("attention", qs, ks, format!("q [B,Lq,H*dh], k/v [B,Lk,H*dh], H={heads}"));
+        let ok = qs.len() == 3
+            && ks.len() == 3
+            && k.shape() == v.shape()
+            && qs[0] > 0
+            && ks[0] % qs[0] == 0
+            && qs[2] == ks[2]
+            && heads > 0
+            && qs[2] % heads == 0;
+        if !ok {
+            return shape_err(
+                "attention",
+                qs,
+                ks,
+                format!("q [Bq,Lq,H*dh] with Bq dividing B, k/v [B,Lk,H*dh], H={heads}"),
+            );
         }
-        let spec =
-            AttnSpec { batch: qs[0], heads, lq: qs[1], lk: ks[1], dh: qs[2] / heads, causal, dropout, seed };
+        let spec = AttnSpec {
+            batch: ks[0],
+            q_batch: qs[0],
+            heads,
+            lq: qs[1],
+            lk: ks[1],
+            dh: qs[2] / heads,
+            causal,
+            dropout,
+            seed,
+        };
+        let o_shape = vec![ks[0], qs[1], qs[2]];
         let (o, lse) = q.backend().attention(q.data(), k.data(), v.data(), &spec)?;
-        let ot = Tensor::make(q.device(), o.clone(), qs.to_vec(), None);
+        let ot = Tensor::make(q.device(), o.clone(), o_shape.clone(), None);
         let (qc, kc, vc) = (q.clone(), k.clone(), v.clone());
-        Tensor::from_op("attention", o, qs.to_vec(), &[q, k, v], move |g| {
+        Tensor::from_op("attention", o, o_shape, &[q, k, v], move |g| {
             let (dq, dk, dv) = qc.backend().attention_backward(
                 qc.data(),
                 kc.data(),

@@ -170,6 +170,7 @@ fn bench_device(backend: &str, dev: &Device, o: &BenchOptions, out: &mut Vec<Mea
             let (q, k, v) = (randn(&[bd, l, d], dev)?, randn(&[bd, l, d], dev)?, randn(&[bd, l, d], dev)?);
             let spec = AttnSpec {
                 batch: bd,
+                q_batch: bd,
                 heads: h,
                 lq: l,
                 lk: l,

@@ -140,7 +140,8 @@ pub fn forward(q: &[f32], k: &[f32], v: &[f32], s: &AttnSpec) -> (Vec<f32>, Vec<
                 let mut p = vec![0.0f32; lq * lk];
                 let mut keep = vec![1.0f32; lk];
                 for h in 0..s.heads {
-                    mm(lq, lk, dh, head(q, s, lq, b, h), head_t(k, s, lk, b, h), &mut p, 0, lk, scale, false);
+                    let qh = head(q, s, lq, b % s.q_batch, h);
+                    mm(lq, lk, dh, qh, head_t(k, s, lk, b, h), &mut p, 0, lk, scale, false);
                     for i in 0..lq {
                         let row = &mut p[i * lk..][..lk];
                         if s.causal {
@@ -187,7 +188,8 @@ pub fn backward(
 ) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
     let (hd, dh, lq, lk) = (s.heads * s.dh, s.dh, s.lq, s.lk);
     let scale = s.scale();
-    let mut dq = vec![0.0f32; q.len()];
+    // dQ per batch entry; summed over the entries sharing a query set at the end.
+    let mut dq = vec![0.0f32; s.batch * lq * hd];
     let mut dk = vec![0.0f32; k.len()];
     let mut dv = vec![0.0f32; v.len()];
     dq.par_chunks_mut(lq * hd)
@@ -202,7 +204,7 @@ pub fn backward(
                     let mut dp = vec![0.0f32; lq * lk];
                     let mut keep = vec![1.0f32; lk];
                     for h in 0..s.heads {
-                        let (qh, kh) = (head(q, s, lq, b, h), head(k, s, lk, b, h));
+                        let (qh, kh) = (head(q, s, lq, b % s.q_batch, h), head(k, s, lk, b, h));
                         let doh = head(dout, s, lq, b, h);
                         // P from the stored log-sum-exp; dP̃ = dO·Vᵀ.
                         mm(lq, lk, dh, qh, head_t(k, s, lk, b, h), &mut p, 0, lk, scale, false);
@@ -236,5 +238,14 @@ pub fn backward(
                 },
             )
         });
+    if s.q_batch < s.batch {
+        let set = lq * hd;
+        let mut shared = dq[..s.q_batch * set].to_vec();
+        for (b, chunk) in dq.chunks(set).enumerate().skip(s.q_batch) {
+            let dst = &mut shared[(b % s.q_batch) * set..][..set];
+            dst.iter_mut().zip(chunk).for_each(|(d, x)| *d += x);
+        }
+        dq = shared;
+    }
     (dq, dk, dv)
 }

@@ -535,8 +535,8 @@ impl Backend for GpuBackend {
         let dv = self.alloc(v.len())?;
         let ins = [q, k, v, o, lse, dout];
         let outs = [&dq, &dk, &dv];
-        let q_groups = (s.batch * s.heads * s.lq).div_ceil(64);
         let k_groups = (s.batch * s.heads * s.lk).div_ceil(64);
+        let q_groups = (s.q_batch * s.heads * s.lq).div_ceil(64);
         let mut p = attn_params(s).to_vec();
         p.push(u(q_groups));
         self.dispatch(&ATTENTION_BACKWARD, &p, &ins, &outs, groups_for(q_groups + k_groups))?;
@@ -602,12 +602,19 @@ impl Backend for GpuBackend {
 
 /// The attention kernels keep dh-long accumulators in registers (MAX_DH in WGSL).
 fn check_dh(s: &AttnSpec) -> Result<()> {
+    if s.q_batch == 0 || s.batch % s.q_batch != 0 {
+        return Err(Error::Invalid(format!(
+            "attention: {} query sets for a batch of {}",
+            s.q_batch, s.batch
+        )));
+    }
     if s.dh > 128 {
         return Err(Error::Invalid(format!("attention head dim {} exceeds 128", s.dh)));
     }
     Ok(())
 }
 
-fn attn_params(s: &AttnSpec) -> [u32; 9] {
-    [u(s.batch), u(s.heads), u(s.lq), u(s.lk), u(s.dh), s.causal as u32, f(s.dropout), s.seed, f(s.scale())]
+fn attn_params(s: &AttnSpec) -> [u32; 10] {
+    let (b, qb) = (u(s.batch), u(s.q_batch));
+    [b, u(s.heads), u(s.lq), u(s.lk), u(s.dh), s.causal as u32, f(s.dropout), s.seed, f(s.scale()), qb]
 }

@@ -95,11 +95,10 @@ impl Tsa {
         )?;
         // Dimension stage, per segment: router ← channels (sender), channels ← router.
         let dim_in = t.reshape(&[b, dims, l, d])?.permute(&[0, 2, 1, 3])?.reshape(&[b * l, dims, d])?;
-        let c = self.router.shape()[1];
-        // The router is shared by all samples: project its queries once, then broadcast
-        // (SPEC §5: saves (B−1)·L·c rows of the sender's Q matmul, forward and backward).
+        // The router is shared by all samples: project its queries once (SPEC §5: saves
+        // (B−1)·L·c rows of the sender's Q matmul) and let attention entry b·L + s use
+        // query set s, without materialising the broadcast.
         let q = self.sender.q.forward(&self.router)?;
-        let q = q.reshape(&[1, l, c, d])?.expand(&[b, l, c, d])?.reshape(&[b * l, c, d])?;
         let buffer = self.sender.forward_projected(&q, &dim_in, false, ctx.training, ctx.next_seed())?;
         let recv = self.receiver.forward(&dim_in, &buffer, false, ctx.training, ctx.next_seed())?;
         let y = self.norm3.forward_residual(&dim_in, &recv, ctx.dropout(self.dropout), ctx.next_seed())?;

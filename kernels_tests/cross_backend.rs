@@ -267,6 +267,8 @@ fn dropout_masks_match() {
 
 #[test]
 fn attention_fused() {
+    // Both backward designs (workgroup-memory D on GPUs, per-pair D on software Vulkan).
+    let devs = every_design();
     // (B, Lq, Lk, H, dh)
     for (b, lq, lk, h, dh) in [
         (1, 1, 1, 1, 1),
@@ -282,25 +284,31 @@ fn attention_fused() {
         for causal in [false, true] {
             for p in [0.0, 0.2] {
                 let name = format!("attention B{b} Lq{lq} Lk{lk} H{h} dh{dh} causal={causal} p={p}");
-                check(
-                    &name,
-                    &[inp(&[b, lq, h * dh], 24), inp(&[b, lk, h * dh], 25), inp(&[b, lk, h * dh], 26)],
-                    &|t| Tensor::attention(&t[0], &t[1], &t[2], h, causal, p, 77),
-                    1e-5,
-                    1e-4,
-                );
+                devs.iter().for_each(|gpu| {
+                    check_on(
+                        gpu,
+                        &name,
+                        &[inp(&[b, lq, h * dh], 24), inp(&[b, lk, h * dh], 25), inp(&[b, lk, h * dh], 26)],
+                        &|t| Tensor::attention(&t[0], &t[1], &t[2], h, causal, p, 77),
+                        1e-5,
+                        1e-4,
+                    )
+                });
                 // One query set shared by 3 batch entries (TSA's router), no broadcast.
-                check(
-                    &format!("{name}, queries shared x3"),
-                    &[
-                        inp(&[b, lq, h * dh], 24),
-                        inp(&[3 * b, lk, h * dh], 25),
-                        inp(&[3 * b, lk, h * dh], 26),
-                    ],
-                    &|t| Tensor::attention(&t[0], &t[1], &t[2], h, causal, p, 77),
-                    1e-5,
-                    1e-4,
-                );
+                devs.iter().for_each(|gpu| {
+                    check_on(
+                        gpu,
+                        &format!("{name}, queries shared x3"),
+                        &[
+                            inp(&[b, lq, h * dh], 24),
+                            inp(&[3 * b, lk, h * dh], 25),
+                            inp(&[3 * b, lk, h * dh], 26),
+                        ],
+                        &|t| Tensor::attention(&t[0], &t[1], &t[2], h, causal, p, 77),
+                        1e-5,
+                        1e-4,
+                    )
+                });
             }
         }
     }

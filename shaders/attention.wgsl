@@ -71,7 +71,21 @@ fn attention_forward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgro
 fn attention_backward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                       @builtin(local_invocation_index) lid: u32) {
     let g = linear_group(wid, nwg);
-    if (g < pu(10u)) { backward_dq(g * 64u + lid); } else { backward_dkdv(g - pu(10u), lid); }
+    if (g < pu(10u)) { backward_dq(g * 64u + lid); return; }
+    let use_shared = stage_d(g - pu(10u), lid);
+    workgroupBarrier();
+    backward_dkdv(g - pu(10u), lid, use_shared);
+}
+
+// attention_backward_lanes (software Vulkan): as attention_backward without the
+// workgroup-memory D (a barrier splits every llvmpipe workgroup into coroutines, which
+// cost more than the dot products it saves): D_i is recomputed per (query, key) pair.
+@compute @workgroup_size(64)
+fn attention_backward_lanes(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                            @builtin(local_invocation_index) lid: u32) {
+    let g = linear_group(wid, nwg);
+    if (g < pu(10u)) { backward_dq(g * 64u + lid); return; }
+    backward_dkdv(g - pu(10u), lid, false);
 }
 
 fn backward_dq(row: u32) {
@@ -105,29 +119,35 @@ fn backward_dq(row: u32) {
 const MAX_SHARED_D: u32 = 2048u;
 var<workgroup> shared_d: array<f32, MAX_SHARED_D>;
 
-fn backward_dkdv(group: u32, lid: u32) {
+// The first (batch, head) pair of a dK/dV workgroup's key rows.
+fn first_pair(group: u32) -> u32 { return group * 64u / pu(3u); }
+
+// Stage D_i for the workgroup's pairs into workgroup memory; false if they do not fit.
+fn stage_d(group: u32, lid: u32) -> bool {
     let heads = pu(1u); let lq = pu(2u); let lk = pu(3u); let dh = pu(4u);
     let krows = pu(0u) * heads * lk;
-    let first_pair = group * 64u / lk;
     let last_pair = (min(group * 64u + 63u, krows - 1u)) / lk;
-    let nd = (last_pair - first_pair + 1u) * lq;
-    let use_shared = nd <= MAX_SHARED_D;
-    if (use_shared) {
-        for (var t = lid; t < nd; t += 64u) {
-            let pair = first_pair + t / lq;
-            let qa = q_at(pair / heads, t % lq, pair % heads);
-            var di = 0.0;
-            for (var d = 0u; d < dh; d++) { di += DO[qa + d] * O[qa + d]; }
-            shared_d[t] = di;
-        }
+    let nd = (last_pair - first_pair(group) + 1u) * lq;
+    if (nd > MAX_SHARED_D) { return false; }
+    for (var t = lid; t < nd; t += 64u) {
+        let pair = first_pair(group) + t / lq;
+        let oa = q_at(pair / heads, t % lq, pair % heads);
+        var di = 0.0;
+        for (var d = 0u; d < dh; d++) { di += DO[oa + d] * O[oa + d]; }
+        shared_d[t] = di;
     }
-    workgroupBarrier();
+    return true;
+}
+
+fn backward_dkdv(group: u32, lid: u32, use_shared: bool) {
+    let heads = pu(1u); let lq = pu(2u); let lk = pu(3u); let dh = pu(4u);
+    let krows = pu(0u) * heads * lk;
     let row = group * 64u + lid;
     if (row >= krows) { return; }
     let j = row % lk; let h = (row / lk) % heads; let b = row / (lk * heads);
     let ka = k_at(b, j, h);
     let scale = pf(8u);
-    let d_base = (row / lk - first_pair) * lq;
+    let d_base = (row / lk - first_pair(group)) * lq;
     var dk: array<f32, MAX_DH>;
     var dv: array<f32, MAX_DH>;
     for (var i = 0u; i < lq; i++) {

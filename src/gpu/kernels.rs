@@ -48,6 +48,7 @@ kernels! {
     MATMUL_SUBGROUP = ["matmul_common.wgsl"] "matmul_subgroup.wgsl" :: "matmul_subgroup" (6 -> 3);
     ATTENTION = "attention.wgsl" :: "attention_forward" (3 -> 2);
     ATTENTION_BACKWARD = "attention.wgsl" :: "attention_backward" (6 -> 3);
+    ATTENTION_BACKWARD_LANES = "attention.wgsl" :: "attention_backward_lanes" (6 -> 3);
 }
 
 /// A tensor the matmul epilogue reads beside the product (`aux` in matmul_common.wgsl).
@@ -539,7 +540,8 @@ impl Backend for GpuBackend {
         let q_groups = (s.q_batch * s.heads * s.lq).div_ceil(64);
         let mut p = attn_params(s).to_vec();
         p.push(u(q_groups));
-        self.dispatch(&ATTENTION_BACKWARD, &p, &ins, &outs, groups_for(q_groups + k_groups))?;
+        let k = if self.row_lanes { &ATTENTION_BACKWARD_LANES } else { &ATTENTION_BACKWARD };
+        self.dispatch(k, &p, &ins, &outs, groups_for(q_groups + k_groups))?;
         Ok((dq, dk, dv))
     }
 

@@ -202,7 +202,8 @@ fn softmax_rows() {
 #[test]
 fn layernorm_rows() {
     for gpu in &every_design() {
-        for (r, c) in [(7, 33), (257, 256), (1, 7), (33, 1000)] {
+        // 600x300: three row chunks and two column blocks of the GPU parameter reduction.
+        for (r, c) in [(7, 33), (257, 256), (1, 7), (33, 1000), (600, 300)] {
             check_on(
                 gpu,
                 &format!("layernorm {r}x{c}"),

@@ -7,11 +7,14 @@
 // Forward: P = [rows, cols, eps, residual, p, seed]; I1 = x, I2 = a, I3 = gamma,
 // I4 = beta; O1 = y, O2 = mean, O3 = rstd, O4 = s = x + dropout(a) (kept for the
 // backward; a and s are 1-element placeholders when `residual` = 0).
-// Backward: P = [rows, cols, p, seed, row_groups]; I1 = s (the LayerNorm input),
-// I2 = gamma, I3 = mean, I4 = rstd, I5 = dy; O1 = ds, O2 = dgamma, O3 = dbeta,
+// Backward: P = [rows, cols, p, seed, row_groups, chunk_rows]; I1 = s (the LayerNorm
+// input), I2 = gamma, I3 = mean, I4 = rstd, I5 = dy; O1 = ds, O2 = dgamma, O3 = dbeta,
 // O4 = da = dropout(ds) (written only when p > 0). The first `row_groups` workgroups
 // compute ds; the ones after them dγ and dβ, a column per invocation (they read only
-// inputs, so both jobs share one dispatch).
+// inputs, so both jobs share one dispatch). With chunk_rows = 0 each column sums all
+// rows (software Vulkan: one serial loop per column is cheap on a CPU core). On GPUs
+// (chunk_rows > 0) a column's rows are split over workgroups of chunk_rows rows that
+// write partial sums, O2 = [chunks, 2, cols], and layernorm_params_finish adds them.
 @group(0) @binding(1) var<storage, read> I1: array<f32>;
 @group(0) @binding(2) var<storage, read> I2: array<f32>;
 @group(0) @binding(3) var<storage, read> I3: array<f32>;
@@ -66,12 +69,12 @@ fn layernorm_forward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgro
     if (lid == 0u) { O2[row] = mean; O3[row] = rstd; }
 }
 
-// layernorm_backward_dx: one workgroup per row, then 256 columns per workgroup.
+// layernorm_backward_dx: one workgroup per row, then the parameter workgroups.
 @compute @workgroup_size(256)
 fn layernorm_backward_dx(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                          @builtin(local_invocation_index) lid: u32) {
     let row = linear_group(wid, nwg);
-    if (row >= pu(4u)) { ln_param_column((row - pu(4u)) * 256u + lid); return; }
+    if (row >= pu(4u)) { ln_param_group(row - pu(4u), lid, 256u); return; }
     if (row >= pu(0u)) { return; }
     let c = pu(1u);
     let base = row * c;
@@ -113,7 +116,7 @@ fn layernorm_forward_lanes(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_w
 fn layernorm_backward_dx_lanes(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                                @builtin(local_invocation_index) lid: u32) {
     let g = linear_group(wid, nwg);
-    if (g >= pu(4u)) { ln_param_column((g - pu(4u)) * 64u + lid); return; }
+    if (g >= pu(4u)) { ln_param_group(g - pu(4u), lid, 64u); return; }
     let row = g * 64u + lid;
     if (row >= pu(0u)) { return; }
     let c = pu(1u);
@@ -132,18 +135,55 @@ fn layernorm_backward_dx_lanes(@builtin(workgroup_id) wid: vec3<u32>, @builtin(n
     for (var j = 0u; j < c; j++) { ln_backward_store(base + j, j, m, r, a, b); }
 }
 
-// The parameter gradients of column j (if in range): Σ_rows dy·x̂ and Σ_rows dy.
-fn ln_param_column(j: u32) {
-    let rows = pu(0u);
+// The parameter gradients of column j (if in range) over rows [r0, r1): Σ dy·x̂, Σ dy.
+fn ln_param_sums(j: u32, r0: u32, r1: u32) -> vec2<f32> {
     let c = pu(1u);
-    if (j >= c) { return; }
     var dg = 0.0;
     var db = 0.0;
-    for (var r = 0u; r < rows; r++) {
+    for (var r = r0; r < r1; r++) {
         let dy = I5[r * c + j];
         dg += dy * (I1[r * c + j] - I3[r]) * I4[r];
         db += dy;
     }
-    O2[j] = dg;
-    O3[j] = db;
+    return vec2<f32>(dg, db);
+}
+
+// Parameter workgroup `g` (counted after the row workgroups), `width` columns each.
+fn ln_param_group(g: u32, lid: u32, width: u32) {
+    let rows = pu(0u);
+    let c = pu(1u);
+    let chunk = pu(5u);
+    if (chunk == 0u) {
+        let j = g * width + lid;
+        if (j >= c) { return; }
+        let s = ln_param_sums(j, 0u, rows);
+        O2[j] = s.x;
+        O3[j] = s.y;
+        return;
+    }
+    let col_groups = (c + width - 1u) / width;
+    let j = (g % col_groups) * width + lid;
+    let k = g / col_groups;
+    if (j >= c || k * chunk >= rows) { return; }
+    let s = ln_param_sums(j, k * chunk, min(k * chunk + chunk, rows));
+    O2[(2u * k) * c + j] = s.x;
+    O2[(2u * k + 1u) * c + j] = s.y;
+}
+
+// layernorm_params_finish: P = [chunks, cols]; I1 = partials [chunks, 2, cols];
+// O1 = dgamma, O2 = dbeta, summed over the chunks in order (deterministic).
+@compute @workgroup_size(256)
+fn layernorm_params_finish(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                           @builtin(local_invocation_index) lid: u32) {
+    let j = linear_group(wid, nwg) * 256u + lid;
+    let c = pu(1u);
+    if (j >= c) { return; }
+    var dg = 0.0;
+    var db = 0.0;
+    for (var k = 0u; k < pu(0u); k++) {
+        dg += I1[(2u * k) * c + j];
+        db += I1[(2u * k + 1u) * c + j];
+    }
+    O1[j] = dg;
+    O2[j] = db;
 }

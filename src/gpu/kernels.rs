@@ -38,6 +38,7 @@ kernels! {
     LAYERNORM_LANES = "layernorm.wgsl" :: "layernorm_forward_lanes" (4 -> 4);
     LAYERNORM_BACKWARD_DX = "layernorm.wgsl" :: "layernorm_backward_dx" (5 -> 4);
     LAYERNORM_BACKWARD_DX_LANES = "layernorm.wgsl" :: "layernorm_backward_dx_lanes" (5 -> 4);
+    LAYERNORM_PARAMS_FINISH = "layernorm.wgsl" :: "layernorm_params_finish" (1 -> 2);
     BATCHNORM_STATS = "norm.wgsl" :: "batchnorm_stats" (1 -> 4);
     BATCHNORM_APPLY = "norm.wgsl" :: "batchnorm_apply" (5 -> 1);
     BATCHNORM_BACKWARD_PARAMS = "norm.wgsl" :: "batchnorm_backward_params" (5 -> 3);
@@ -197,9 +198,9 @@ impl GpuBackend {
         Ok((y, mean, rstd, s))
     }
 
-    /// LayerNorm backward in one dispatch (row workgroups for dx, then column workgroups
-    /// for dγ/dβ); with `r.dropout > 0` it also returns `dropout(dx)`, the gradient of a
-    /// residual branch.
+    /// LayerNorm backward: row workgroups for dx, then workgroups for dγ/dβ in the same
+    /// dispatch (on GPUs split over row chunks and finished by a second dispatch); with
+    /// `r.dropout > 0` it also returns `dropout(dx)`, the gradient of a residual branch.
     fn layernorm_backward_fused(
         &self,
         x: &Storage,
@@ -215,14 +216,31 @@ impl GpuBackend {
         let dummy = self.dummy()?;
         let ins = [x, gamma, mean, rstd, dy];
         let outs = [&dx, &dgamma, &dbeta, da.as_ref().unwrap_or(&dummy)];
-        let (k, rows_per_group, cols_per_group) = if self.row_lanes {
-            (&LAYERNORM_BACKWARD_DX_LANES, 64, 64)
+        if self.row_lanes {
+            // Software Vulkan: 64 rows per workgroup, then one serial loop per column.
+            let row_groups = rows.div_ceil(64);
+            let p = [u(rows), u(cols), f(r.dropout), r.seed, u(row_groups), 0];
+            let groups = groups_for(row_groups + cols.div_ceil(64));
+            self.dispatch(&LAYERNORM_BACKWARD_DX_LANES, &p, &ins, &outs, groups)?;
         } else {
-            (&LAYERNORM_BACKWARD_DX, 1, 256)
-        };
-        let row_groups = rows.div_ceil(rows_per_group);
-        let p = [u(rows), u(cols), f(r.dropout), r.seed, u(row_groups)];
-        self.dispatch(k, &p, &ins, &outs, groups_for(row_groups + cols.div_ceil(cols_per_group)))?;
+            // GPUs: a workgroup per row; each column's rows split into chunks whose
+            // partial sums a second dispatch adds (a serial loop over thousands of rows
+            // would idle the GPU for milliseconds).
+            const CHUNK_ROWS: usize = 256;
+            let chunks = rows.div_ceil(CHUNK_ROWS).max(1);
+            let partials = self.alloc(chunks * 2 * cols)?;
+            let outs = [&dx, &partials, &dummy, da.as_ref().unwrap_or(&dummy)];
+            let p = [u(rows), u(cols), f(r.dropout), r.seed, u(rows), u(CHUNK_ROWS)];
+            let groups = groups_for(rows + cols.div_ceil(256) * chunks);
+            self.dispatch(&LAYERNORM_BACKWARD_DX, &p, &ins, &outs, groups)?;
+            self.dispatch(
+                &LAYERNORM_PARAMS_FINISH,
+                &[u(chunks), u(cols)],
+                &[&partials],
+                &[&dgamma, &dbeta],
+                ew(cols),
+            )?;
+        }
         Ok((NormGrads { dx, dgamma, dbeta }, da))
     }
 }

@@ -124,14 +124,16 @@ pub struct BenchOptions {
     /// Only the sections whose name starts with this (matmul, attention, layernorm,
     /// overhead).
     pub only: Option<String>,
+    /// Add matmul 4096³ (a GPU's fraction of peak; minutes on a CPU).
+    pub large: bool,
 }
 
 impl BenchOptions {
     fn sizes(&self) -> &'static [usize] {
-        if self.quick {
-            &[256, 1024]
-        } else {
-            &[256, 512, 1024, 2048]
+        match (self.quick, self.large) {
+            (true, _) => &[256, 1024],
+            (false, false) => &[256, 512, 1024, 2048],
+            (false, true) => &[256, 512, 1024, 2048, 4096],
         }
     }
     fn wants(&self, section: &str) -> bool {

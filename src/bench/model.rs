@@ -32,17 +32,69 @@ fn inputs(cfg: &ZlikConfig, b: usize, dev: &Device) -> Result<[Tensor; 4]> {
 }
 
 /// One training step of `m` (AdamW lr 5e-4, wd 0.03, clip 1.0: SPEC §1.3) as a closure
-/// over the step index, which seeds dropout.
-fn train_step<'a>(m: &'a Zlik, batch: usize, dev: &'a Device) -> Result<impl FnMut(u32) -> Result<()> + 'a> {
+/// over the step index, which seeds dropout; it returns the step's loss (on the device).
+fn train_step<'a>(
+    m: &'a Zlik,
+    batch: usize,
+    dev: &'a Device,
+) -> Result<impl FnMut(u32) -> Result<Tensor> + 'a> {
     let [h, u, z, y] = inputs(&m.cfg, batch, dev)?;
     let mut opt = AdamW::new(m.params(), 5e-4, 0.03)?;
     opt.max_norm = 1.0;
-    Ok(move |s: u32| -> Result<()> {
+    Ok(move |s: u32| -> Result<Tensor> {
         opt.zero_grad();
         let loss = m.forward(&h, &u, &z, &Ctx::train(s))?.mse(&y)?;
         loss.backward()?;
         opt.step()?;
-        dev.flush()
+        dev.flush()?;
+        Ok(loss.detach())
+    })
+}
+
+/// `zlik bench curve`: the loss curves of the same steps on `dev` and on the CPU backend.
+#[derive(Serialize)]
+pub struct CurveComparison {
+    pub config_params: usize,
+    pub device: String,
+    pub steps: usize,
+    pub batch: usize,
+    pub device_losses: Vec<f32>,
+    pub cpu_losses: Vec<f32>,
+    /// max over steps of |device − cpu| / |cpu|.
+    pub max_relative_gap: f32,
+    pub device_step_s: f64,
+    pub cpu_step_s: f64,
+}
+
+pub fn compare_curves(cfg: &ZlikConfig, dev: &Device, batch: usize, steps: usize) -> Result<CurveComparison> {
+    let curve = |d: &Device| -> Result<(Vec<f32>, f64, usize)> {
+        let m = Zlik::new(cfg, 0, d)?;
+        let mut step = train_step(&m, batch, d)?;
+        // Losses stay on the device until the end: one submit per step, no read-back.
+        let t0 = Instant::now();
+        let losses: Vec<Tensor> = (0..steps as u32).map(&mut step).collect::<Result<_>>()?;
+        d.sync()?;
+        let per_step = t0.elapsed().as_secs_f64() / steps.max(1) as f64;
+        let values = losses.iter().map(|l| l.item()).collect::<Result<Vec<f32>>>()?;
+        Ok((values, per_step, m.num_params()))
+    };
+    let (device_losses, device_step_s, config_params) = curve(dev)?;
+    let (cpu_losses, cpu_step_s, _) = curve(&Device::cpu())?;
+    let max_relative_gap = device_losses
+        .iter()
+        .zip(&cpu_losses)
+        .map(|(g, c)| (g - c).abs() / c.abs().max(1e-12))
+        .fold(0.0f32, f32::max);
+    Ok(CurveComparison {
+        config_params,
+        device: dev.name(),
+        steps,
+        batch,
+        device_losses,
+        cpu_losses,
+        max_relative_gap,
+        device_step_s,
+        cpu_step_s,
     })
 }
 
@@ -175,7 +227,8 @@ pub fn time_figure(fig: Figure, dev: &Device, reps: usize, warmup: usize) -> Res
         Figure::Vicreg => call = Box::new(vicreg_step(dev, 64)?),
         Figure::QuickTrain | Figure::PaperTrain => {
             model = Zlik::new(&cfg(if fig == Figure::QuickTrain { "quick" } else { "paper" })?, 0, dev)?;
-            call = Box::new(train_step(&model, 64, dev)?);
+            let mut step = train_step(&model, 64, dev)?;
+            call = Box::new(move |s| step(s).map(|_| ()));
         }
         Figure::QuickPredict | Figure::PaperPredict => {
             let (name, b) = if fig == Figure::QuickPredict { ("quick", 1024) } else { ("paper", 1) };

@@ -222,6 +222,22 @@ pub enum BenchWhat {
         #[arg(long, default_value_t = 2)]
         warmup: usize,
     },
+    /// The same training steps (same init, data and dropout seeds) on a device and on the
+    /// CPU backend: both loss curves, their largest relative gap and the step times, as
+    /// one JSON line (the GPU check of issue #13).
+    Curve {
+        /// Config name under configs/ (paper, quick) or a path.
+        #[arg(long, default_value = "paper")]
+        config: String,
+        /// Backend held against the CPU: gpu, lavapipe, or auto.
+        #[arg(long, env = "ZLIK_DEVICE", default_value = "auto")]
+        device: DeviceKind,
+        /// Training steps (AdamW lr 5e-4, clip 1.0, one fixed batch).
+        #[arg(long, default_value_t = 200)]
+        steps: usize,
+        #[arg(long, default_value_t = 64)]
+        batch: usize,
+    },
     /// Sentences/s of the native sentence encoder, batch 1 and batch 64, per backend.
     Embed {
         #[arg(long)]
@@ -251,6 +267,9 @@ pub enum BenchWhat {
         /// Only sections starting with this: matmul, attention, layernorm, overhead.
         #[arg(long)]
         only: Option<String>,
+        /// Also matmul at 4096³ (for a GPU's fraction of peak).
+        #[arg(long)]
+        large: bool,
     },
 }
 
@@ -378,14 +397,21 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             }
             Ok(())
         }
+        Command::Bench { what: BenchWhat::Curve { config, device, steps, batch } } => {
+            let cfg = crate::models::config::load_zlik(&crate::models::config::resolve(&config))?;
+            let dev = crate::device::Device::open(device)?;
+            let c = crate::bench::model::compare_curves(&cfg, &dev, batch, steps)?;
+            println!("{}", serde_json::to_string(&c).map_err(|e| crate::Error::Invalid(e.to_string()))?);
+            Ok(())
+        }
         Command::Bench { what: BenchWhat::Figure { figure, device, reps, warmup } } => {
             let dev = crate::device::Device::open(device)?;
             let t = crate::bench::model::time_figure(figure, &dev, reps, warmup)?;
             println!("{}", serde_json::to_string(&t).map_err(|e| crate::Error::Invalid(e.to_string()))?);
             Ok(())
         }
-        Command::Bench { what: BenchWhat::Kernels { json, device, quick, only } } => {
-            crate::bench::kernels(device, &crate::bench::BenchOptions { json, quick, only })
+        Command::Bench { what: BenchWhat::Kernels { json, device, quick, only, large } } => {
+            crate::bench::kernels(device, &crate::bench::BenchOptions { json, quick, only, large })
         }
     }
 }

@@ -41,6 +41,9 @@ fn attention_forward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgro
     let qa = q_at(b % pu(9u), i, h);
     let oa = q_at(b, i, h);
     let scale = pf(8u);
+    // The query row is read once; every storage read is a per-lane gather on lavapipe.
+    var qrow: array<f32, MAX_DH>;
+    for (var d = 0u; d < dh; d++) { qrow[d] = Q[qa + d]; }
     var acc: array<f32, MAX_DH>;
     var m = -3.4e38;
     var l = 0.0;
@@ -48,7 +51,7 @@ fn attention_forward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgro
         if (!visible(i, j)) { continue; }
         let ka = k_at(b, j, h);
         var s = 0.0;
-        for (var d = 0u; d < dh; d++) { s += Q[qa + d] * K[ka + d]; }
+        for (var d = 0u; d < dh; d++) { s += qrow[d] * K[ka + d]; }
         s *= scale;
         let m_new = max(m, s);
         let corr = exp(m - m_new);
@@ -94,18 +97,21 @@ fn backward_dq(row: u32) {
     let i = row % lq; let h = (row / lq) % heads; let qset = row / (lq * heads);
     let qa = q_at(qset, i, h);
     let scale = pf(8u);
+    var qrow: array<f32, MAX_DH>;
+    for (var d = 0u; d < dh; d++) { qrow[d] = Q[qa + d]; }
+    var dorow: array<f32, MAX_DH>;
     var acc: array<f32, MAX_DH>;
     for (var b = qset; b < pu(0u); b += qb) {
         let oa = q_at(b, i, h);
         var di = 0.0;
-        for (var d = 0u; d < dh; d++) { di += DO[oa + d] * O[oa + d]; }
+        for (var d = 0u; d < dh; d++) { dorow[d] = DO[oa + d]; di += dorow[d] * O[oa + d]; }
         let lse = LSE[(b * heads + h) * lq + i];
         for (var j = 0u; j < lk; j++) {
             if (!visible(i, j)) { continue; }
             let ka = k_at(b, j, h);
             var s = 0.0;
             var dp = 0.0;
-            for (var d = 0u; d < dh; d++) { s += Q[qa + d] * K[ka + d]; dp += DO[oa + d] * V[ka + d]; }
+            for (var d = 0u; d < dh; d++) { s += qrow[d] * K[ka + d]; dp += dorow[d] * V[ka + d]; }
             let p = exp(s * scale - lse);
             let ds = p * (mask(b, h, i, j) * dp - di) * scale;
             for (var d = 0u; d < dh; d++) { acc[d] += ds * K[ka + d]; }
@@ -148,6 +154,12 @@ fn backward_dkdv(group: u32, lid: u32, use_shared: bool) {
     let ka = k_at(b, j, h);
     let scale = pf(8u);
     let d_base = (row / lk - first_pair(group)) * lq;
+    // This key's K and V rows are read once; each query's Q and dO rows once per pair.
+    var krow: array<f32, MAX_DH>;
+    var vrow: array<f32, MAX_DH>;
+    for (var d = 0u; d < dh; d++) { krow[d] = K[ka + d]; vrow[d] = V[ka + d]; }
+    var qrow: array<f32, MAX_DH>;
+    var dorow: array<f32, MAX_DH>;
     var dk: array<f32, MAX_DH>;
     var dv: array<f32, MAX_DH>;
     for (var i = 0u; i < lq; i++) {
@@ -155,19 +167,24 @@ fn backward_dkdv(group: u32, lid: u32, use_shared: bool) {
         let qa = q_at(b % pu(9u), i, h);
         let oa = q_at(b, i, h);
         var s = 0.0; var dp = 0.0;
-        for (var d = 0u; d < dh; d++) { s += Q[qa + d] * K[ka + d]; dp += DO[oa + d] * V[ka + d]; }
+        for (var d = 0u; d < dh; d++) {
+            qrow[d] = Q[qa + d];
+            dorow[d] = DO[oa + d];
+            s += qrow[d] * krow[d];
+            dp += dorow[d] * vrow[d];
+        }
         var di = 0.0;
         if (use_shared) {
             di = shared_d[d_base + i];
         } else {
-            for (var d = 0u; d < dh; d++) { di += DO[oa + d] * O[oa + d]; }
+            for (var d = 0u; d < dh; d++) { di += dorow[d] * O[oa + d]; }
         }
         let p = exp(s * scale - LSE[(b * heads + h) * lq + i]);
         let mk = mask(b, h, i, j);
         let ds = p * (mk * dp - di) * scale;
         for (var d = 0u; d < dh; d++) {
-            dk[d] += ds * Q[qa + d];
-            dv[d] += p * mk * DO[oa + d];
+            dk[d] += ds * qrow[d];
+            dv[d] += p * mk * dorow[d];
         }
     }
     for (var d = 0u; d < dh; d++) { R2[ka + d] = dk[d]; R3[ka + d] = dv[d]; }

@@ -46,8 +46,9 @@ fn positive(shape: &[usize], seed: u64) -> (Vec<f32>, Vec<usize>) {
     (v.into_iter().map(|x| x.abs() + 0.2).collect(), s)
 }
 
-// (m, n, k); the last three are 4-aligned in k and n (the vec4 lavapipe path).
-const SIZES: [(usize, usize, usize); 10] = [
+// (m, n, k); (33, 36, 20)…(130, 68, 36) are 4-aligned in k and n (the vec4 lavapipe
+// path); the last two reach the tiled design's 128x128 tile, one with ragged edges.
+const SIZES: [(usize, usize, usize); 12] = [
     (1, 1, 1),
     (7, 33, 257),
     (33, 7, 1),
@@ -58,6 +59,8 @@ const SIZES: [(usize, usize, usize); 10] = [
     (33, 36, 20),
     (7, 4, 8),
     (130, 68, 36),
+    (128, 128, 16),
+    (257, 130, 19),
 ];
 
 #[test]

@@ -85,6 +85,65 @@ fn matmul_tiled(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) 
     }
 }
 
+// matmul_tiled_128 (GPUs with 256 invocations and 16 KiB of workgroup memory, for
+// products of at least 128x128): a 128x128 C tile per workgroup, each invocation an 8x8
+// register block, tiles of depth 8 — 64 FMAs per 4 shared vec4 loads, twice the reuse of
+// matmul_tiled. Same staging scheme and workgroup arrays (reinterpreted).
+const TM2: u32 = 128u;
+const TK2: u32 = 8u;
+
+@compute @workgroup_size(256)
+fn matmul_tiled_128(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
+                    @builtin(local_invocation_index) t: u32) {
+    if (rowsum_tile(wid, nwg, t, TM2, 256u)) { return; }
+    let m = pu(0u);
+    let n = pu(1u);
+    let k = pu(2u);
+    let a_base = wid.z * pu(5u);
+    let b_base = wid.z * pu(6u);
+    let m0 = wid.y * TM2;
+    let n0 = wid.x * TM2;
+    let tx = t % 16u;
+    let ty = t / 16u;
+    var acc: array<vec4<f32>, 16>; // row r: acc[2r] = columns 0-3, acc[2r + 1] = 4-7
+    for (var k0 = 0u; k0 < k; k0 += TK2) {
+        for (var e = 0u; e < 4u; e++) {
+            let idx = t + e * 256u;
+            var r: u32; var kk: u32;
+            if (pu(3u) == 1u) { kk = idx / TM2; r = idx % TM2; } else { r = idx / TK2; kk = idx % TK2; }
+            As1[kk * TM2 + r] = a_at(a_base, m0 + r, k0 + kk);
+            var c: u32; var kb: u32;
+            if (pu(4u) == 1u) { c = idx / TK2; kb = idx % TK2; } else { kb = idx / TM2; c = idx % TM2; }
+            Bs1[kb * TM2 + c] = b_at(b_base, k0 + kb, n0 + c);
+        }
+        workgroupBarrier();
+        As[t] = vec4<f32>(As1[t * 4u], As1[t * 4u + 1u], As1[t * 4u + 2u], As1[t * 4u + 3u]);
+        Bs[t] = vec4<f32>(Bs1[t * 4u], Bs1[t * 4u + 1u], Bs1[t * 4u + 2u], Bs1[t * 4u + 3u]);
+        workgroupBarrier();
+        for (var kk = 0u; kk < TK2; kk++) {
+            let a0 = As[kk * 32u + ty * 2u];
+            let a1 = As[kk * 32u + ty * 2u + 1u];
+            let b0 = Bs[kk * 32u + tx * 2u];
+            let b1 = Bs[kk * 32u + tx * 2u + 1u];
+            let a = array<f32, 8>(a0.x, a0.y, a0.z, a0.w, a1.x, a1.y, a1.z, a1.w);
+            for (var r = 0u; r < 8u; r++) {
+                acc[2u * r] += a[r] * b0;
+                acc[2u * r + 1u] += a[r] * b1;
+            }
+        }
+        workgroupBarrier();
+    }
+    let c_base = wid.z * m * n;
+    for (var r = 0u; r < 8u; r++) {
+        let row = m0 + ty * 8u + r;
+        if (row >= m) { break; }
+        for (var j = 0u; j < 8u; j++) {
+            let col = n0 + tx * 8u + j;
+            if (col < n) { store_c(c_base + row * n + col, acc[2u * r + j / 4u][j % 4u], col); }
+        }
+    }
+}
+
 // Write an 8-row x 4-column register block of C, skipping ragged edges.
 fn store_8x4(c_base: u32, row0: u32, col0: u32, acc: array<vec4<f32>, 8>) {
     let m = pu(0u);

@@ -44,6 +44,7 @@ kernels! {
     BATCHNORM_BACKWARD_PARAMS = "norm.wgsl" :: "batchnorm_backward_params" (5 -> 3);
     BATCHNORM_BACKWARD_DX = "norm.wgsl" :: "batchnorm_backward_dx" (5 -> 3);
     MATMUL_TILED = ["matmul_common.wgsl"] "matmul.wgsl" :: "matmul_tiled" (6 -> 3);
+    MATMUL_TILED_128 = ["matmul_common.wgsl"] "matmul.wgsl" :: "matmul_tiled_128" (6 -> 3);
     MATMUL_LANES = ["matmul_common.wgsl"] "matmul.wgsl" :: "matmul_lanes" (6 -> 3);
     MATMUL_LANES_VEC4 = ["matmul_common.wgsl"] "matmul.wgsl" :: "matmul_lanes_vec4" (6 -> 3);
     MATMUL_SUBGROUP = ["matmul_common.wgsl"] "matmul_subgroup.wgsl" :: "matmul_subgroup" (6 -> 3);
@@ -171,6 +172,9 @@ impl GpuBackend {
             super::MatmulKernel::Subgroup => (&MATMUL_SUBGROUP, grid(64, 32)),
             super::MatmulKernel::Lanes if aligned => (&MATMUL_LANES_VEC4, grid(32, 64)),
             super::MatmulKernel::Lanes => (&MATMUL_LANES, grid(32, 64)),
+            super::MatmulKernel::Tiled if self.large_tiles && s.m >= 128 && s.n >= 128 => {
+                (&MATMUL_TILED_128, grid(128, 128))
+            }
             super::MatmulKernel::Tiled => (&MATMUL_TILED, grid(64, 64)),
         };
         self.dispatch(kernel, &p, &ins, &outs, dims)?;

@@ -104,6 +104,9 @@ pub struct GpuBackend {
     /// Row kernels (softmax, LayerNorm) as an invocation per row (software Vulkan)
     /// instead of a workgroup per row.
     row_lanes: bool,
+    /// The tiled design's 128x128 tile fits this adapter (256 invocations, 16 KiB of
+    /// workgroup memory); products of at least 128x128 use it, smaller ones 64x64.
+    large_tiles: bool,
     /// `ZLIK_GPU_PROFILE=1`: time every dispatch on its own (see `profile_last`).
     profile: bool,
 }
@@ -178,6 +181,7 @@ impl GpuBackend {
         Ok(Self {
             matmul: MatmulKernel::choose(&report),
             row_lanes: report.is_software,
+            large_tiles: report.max_invocations >= 256 && report.shared_memory_bytes >= 16 * 1024,
             report,
             device,
             queue,

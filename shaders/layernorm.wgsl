@@ -40,6 +40,19 @@ fn ln_input(i: u32) -> f32 {
     return O4[i];
 }
 
+// Backward: this invocation's share (columns start, start + step, …) of the row's
+// Σ dy·γ and Σ dy·γ·x̂.
+fn ln_dx_sums(base: u32, m: f32, r: f32, start: u32, step: u32) -> vec2<f32> {
+    var a = 0.0;
+    var b = 0.0;
+    for (var j = start; j < pu(1u); j += step) {
+        let dxhat = I5[base + j] * I2[j];
+        a += dxhat;
+        b += dxhat * (I1[base + j] - m) * r;
+    }
+    return vec2<f32>(a, b);
+}
+
 // Backward, one element, given the row's a = mean(dy·γ) and b = mean(dy·γ·x̂).
 fn ln_backward_store(i: u32, j: u32, m: f32, r: f32, a: f32, b: f32) {
     let xhat = (I1[i] - m) * r;
@@ -80,15 +93,9 @@ fn layernorm_backward_dx(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_wor
     let base = row * c;
     let m = I3[row];
     let r = I4[row];
-    var a = 0.0;
-    var b = 0.0;
-    for (var j = lid; j < c; j += 256u) {
-        let dxhat = I5[base + j] * I2[j];
-        a += dxhat;
-        b += dxhat * (I1[base + j] - m) * r;
-    }
-    a = wg_sum(lid, a) / f32(c);
-    b = wg_sum(lid, b) / f32(c);
+    let ab = ln_dx_sums(base, m, r, lid, 256u);
+    let a = wg_sum(lid, ab.x) / f32(c);
+    let b = wg_sum(lid, ab.y) / f32(c);
     for (var j = lid; j < c; j += 256u) { ln_backward_store(base + j, j, m, r, a, b); }
 }
 
@@ -123,15 +130,9 @@ fn layernorm_backward_dx_lanes(@builtin(workgroup_id) wid: vec3<u32>, @builtin(n
     let base = row * c;
     let m = I3[row];
     let r = I4[row];
-    var a = 0.0;
-    var b = 0.0;
-    for (var j = 0u; j < c; j++) {
-        let dxhat = I5[base + j] * I2[j];
-        a += dxhat;
-        b += dxhat * (I1[base + j] - m) * r;
-    }
-    a = a / f32(c);
-    b = b / f32(c);
+    let ab = ln_dx_sums(base, m, r, 0u, 1u) / f32(c);
+    let a = ab.x;
+    let b = ab.y;
     for (var j = 0u; j < c; j++) { ln_backward_store(base + j, j, m, r, a, b); }
 }
 

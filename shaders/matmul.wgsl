@@ -24,6 +24,26 @@ fn a_at(a_base: u32, r: u32, kk: u32) -> f32 {
     return A[a_base + r * k + kk];
 }
 
+// Stage the A tile [depth][tile] and B tile [depth][tile] of step k0 (1024 elements
+// each, 4 per invocation of 256) k-major in workgroup memory, then repack them as vec4
+// rows so the FMA loop issues vector loads. The index order is chosen per layout so
+// consecutive invocations read consecutive addresses. Call from uniform control flow.
+fn stage_tiles(t: u32, a_base: u32, b_base: u32, m0: u32, n0: u32, k0: u32, tile: u32, depth: u32) {
+    for (var e = 0u; e < 4u; e++) {
+        let idx = t + e * 256u;
+        var r: u32; var kk: u32;
+        if (pu(3u) == 1u) { kk = idx / tile; r = idx % tile; } else { r = idx / depth; kk = idx % depth; }
+        As1[kk * tile + r] = a_at(a_base, m0 + r, k0 + kk);
+        var c: u32; var kb: u32;
+        if (pu(4u) == 1u) { c = idx / depth; kb = idx % depth; } else { kb = idx / tile; c = idx % tile; }
+        Bs1[kb * tile + c] = b_at(b_base, k0 + kb, n0 + c);
+    }
+    workgroupBarrier();
+    As[t] = vec4<f32>(As1[t * 4u], As1[t * 4u + 1u], As1[t * 4u + 2u], As1[t * 4u + 3u]);
+    Bs[t] = vec4<f32>(Bs1[t * 4u], Bs1[t * 4u + 1u], Bs1[t * 4u + 2u], Bs1[t * 4u + 3u]);
+    workgroupBarrier();
+}
+
 fn b_at(b_base: u32, kk: u32, c: u32) -> f32 {
     let n = pu(1u);
     let k = pu(2u);
@@ -48,22 +68,7 @@ fn matmul_tiled(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) 
     let ty = t / 16u;
     var acc: array<vec4<f32>, 4>;
     for (var k0 = 0u; k0 < k; k0 += TK) {
-        // Staging: 1024 elements of each tile, 4 per invocation. The index order is
-        // chosen per layout so consecutive invocations read consecutive addresses.
-        for (var e = 0u; e < 4u; e++) {
-            let idx = t + e * 256u;
-            var r: u32; var kk: u32;
-            if (pu(3u) == 1u) { kk = idx / TM; r = idx % TM; } else { r = idx / TK; kk = idx % TK; }
-            As1[kk * TM + r] = a_at(a_base, m0 + r, k0 + kk);
-            var c: u32; var kb: u32;
-            if (pu(4u) == 1u) { c = idx / TK; kb = idx % TK; } else { kb = idx / TN; c = idx % TN; }
-            Bs1[kb * TN + c] = b_at(b_base, k0 + kb, n0 + c);
-        }
-        workgroupBarrier();
-        // Repack scalars as vec4 rows so the FMA loop issues vector loads.
-        As[t] = vec4<f32>(As1[t * 4u], As1[t * 4u + 1u], As1[t * 4u + 2u], As1[t * 4u + 3u]);
-        Bs[t] = vec4<f32>(Bs1[t * 4u], Bs1[t * 4u + 1u], Bs1[t * 4u + 2u], Bs1[t * 4u + 3u]);
-        workgroupBarrier();
+        stage_tiles(t, a_base, b_base, m0, n0, k0, TM, TK);
         for (var kk = 0u; kk < TK; kk++) {
             let a = As[kk * 16u + ty];
             let b = Bs[kk * 16u + tx];
@@ -107,19 +112,7 @@ fn matmul_tiled_128(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgrou
     let ty = t / 16u;
     var acc: array<vec4<f32>, 16>; // row r: acc[2r] = columns 0-3, acc[2r + 1] = 4-7
     for (var k0 = 0u; k0 < k; k0 += TK2) {
-        for (var e = 0u; e < 4u; e++) {
-            let idx = t + e * 256u;
-            var r: u32; var kk: u32;
-            if (pu(3u) == 1u) { kk = idx / TM2; r = idx % TM2; } else { r = idx / TK2; kk = idx % TK2; }
-            As1[kk * TM2 + r] = a_at(a_base, m0 + r, k0 + kk);
-            var c: u32; var kb: u32;
-            if (pu(4u) == 1u) { c = idx / TK2; kb = idx % TK2; } else { kb = idx / TM2; c = idx % TM2; }
-            Bs1[kb * TM2 + c] = b_at(b_base, k0 + kb, n0 + c);
-        }
-        workgroupBarrier();
-        As[t] = vec4<f32>(As1[t * 4u], As1[t * 4u + 1u], As1[t * 4u + 2u], As1[t * 4u + 3u]);
-        Bs[t] = vec4<f32>(Bs1[t * 4u], Bs1[t * 4u + 1u], Bs1[t * 4u + 2u], Bs1[t * 4u + 3u]);
-        workgroupBarrier();
+        stage_tiles(t, a_base, b_base, m0, n0, k0, TM2, TK2);
         for (var kk = 0u; kk < TK2; kk++) {
             let a0 = As[kk * 32u + ty * 2u];
             let a1 = As[kk * 32u + ty * 2u + 1u];

@@ -126,6 +126,28 @@ impl AdamWStep {
     }
 }
 
+/// The shader op codes of `UnaryOp` (code, a, b) and `BinaryOp`: `unary_op`/`unary_grad`
+/// in shaders/common.wgsl and `binary` in shaders/elementwise.wgsl switch on them.
+pub fn unary_code(op: UnaryOp) -> (u32, f32, f32) {
+    match op {
+        UnaryOp::Affine(a, b) => (0, a, b),
+        UnaryOp::Relu => (1, 0.0, 0.0),
+        UnaryOp::Gelu => (2, 0.0, 0.0),
+        UnaryOp::Sqrt => (3, 0.0, 0.0),
+        UnaryOp::Exp => (4, 0.0, 0.0),
+        UnaryOp::Square => (5, 0.0, 0.0),
+    }
+}
+
+pub fn binary_code(op: BinaryOp) -> u32 {
+    match op {
+        BinaryOp::Add => 0,
+        BinaryOp::Sub => 1,
+        BinaryOp::Mul => 2,
+        BinaryOp::Div => 3,
+    }
+}
+
 /// One parameter's tensors in an optimizer step: `param`, `m` and `v` are updated in place.
 pub struct AdamWTensors<'a> {
     pub param: &'a Storage,

@@ -93,27 +93,6 @@ pub fn binary(op: BinaryOp, a: f32, b: f32) -> f32 {
     }
 }
 
-/// WGSL switch codes; kept next to the definitions they select.
-pub fn unary_code(op: UnaryOp) -> (u32, f32, f32) {
-    match op {
-        UnaryOp::Affine(a, b) => (0, a, b),
-        UnaryOp::Relu => (1, 0.0, 0.0),
-        UnaryOp::Gelu => (2, 0.0, 0.0),
-        UnaryOp::Sqrt => (3, 0.0, 0.0),
-        UnaryOp::Exp => (4, 0.0, 0.0),
-        UnaryOp::Square => (5, 0.0, 0.0),
-    }
-}
-
-pub fn binary_code(op: BinaryOp) -> u32 {
-    match op {
-        BinaryOp::Add => 0,
-        BinaryOp::Sub => 1,
-        BinaryOp::Mul => 2,
-        BinaryOp::Div => 3,
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

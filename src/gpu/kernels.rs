@@ -1,8 +1,8 @@
 //! The op interface on wgpu: each method records its kernels into the open pass.
 //! Parameter words are laid out exactly as the comment above each WGSL entry says.
+use super::fused::Aux;
 use super::{groups_for, GpuBackend, Kernel};
 use crate::backend::*;
-use crate::cpu::pointwise::{binary_code, unary_code};
 use crate::error::{Error, Result};
 use crate::shape::{StridedView, MAX_RANK};
 
@@ -53,24 +53,15 @@ kernels! {
     ATTENTION_BACKWARD_LANES = "attention.wgsl" :: "attention_backward_lanes" (6 -> 3);
 }
 
-/// A tensor the matmul epilogue reads beside the product (`aux` in matmul_common.wgsl).
-#[derive(Clone, Copy)]
-enum Aux<'a> {
-    /// Added to the product: a gradient accumulated in place.
-    Add(&'a Storage),
-    /// The product is multiplied by act'(this): the activation's backward.
-    ActGrad(&'a Storage),
-}
-
-fn u(x: usize) -> u32 {
+pub(super) fn u(x: usize) -> u32 {
     x as u32
 }
-fn f(x: f32) -> u32 {
+pub(super) fn f(x: f32) -> u32 {
     x.to_bits()
 }
 
 /// Elementwise launch: 256 invocations per workgroup, one element each.
-fn ew(n: usize) -> [u32; 3] {
+pub(super) fn ew(n: usize) -> [u32; 3] {
     groups_for(n.div_ceil(256))
 }
 
@@ -90,162 +81,23 @@ fn push_view(p: &mut Vec<u32>, v: &StridedView) -> Result<()> {
 }
 
 impl GpuBackend {
-    fn dummy(&self) -> Result<Storage> {
+    pub(super) fn dummy(&self) -> Result<Storage> {
         self.alloc(1)
     }
 
     /// Row kernels: a workgroup per row on GPUs, an invocation per row (64 per
     /// workgroup) on software Vulkan.
-    fn row_kernel<'k>(&self, gpu: &'k Kernel, lanes: &'k Kernel, rows: usize) -> (&'k Kernel, [u32; 3]) {
+    pub(super) fn row_kernel<'k>(
+        &self,
+        gpu: &'k Kernel,
+        lanes: &'k Kernel,
+        rows: usize,
+    ) -> (&'k Kernel, [u32; 3]) {
         if self.row_lanes {
             (lanes, groups_for(rows.div_ceil(64)))
         } else {
             (gpu, groups_for(rows))
         }
-    }
-}
-
-impl GpuBackend {
-    /// `act(op(A)·op(B) + bias)` in one dispatch of the device's matmul design. With
-    /// `act = (op, true)` it returns the activation's input and, second, its output; with
-    /// `rowsum`, one extra column of workgroups also writes the row sums of op(A) there;
-    /// `aux` adds a tensor to the product or multiplies it by act'(aux) (see `Aux`).
-    #[allow(clippy::too_many_arguments)]
-    fn matmul_fused(
-        &self,
-        a: &Storage,
-        b: &Storage,
-        bias: Option<&Storage>,
-        s: &MatmulSpec,
-        act: Option<(UnaryOp, bool)>,
-        rowsum: Option<&Storage>,
-        aux: Option<Aux>,
-    ) -> Result<(Storage, Option<Storage>)> {
-        if s.batch > 65_535 {
-            return Err(Error::Invalid(format!("matmul batch {} exceeds 65535", s.batch)));
-        }
-        let c = self.alloc(s.batch * s.m * s.n)?;
-        let keep_pre = act.is_some_and(|(_, keep)| keep);
-        let post = keep_pre.then(|| self.alloc(s.batch * s.m * s.n)).transpose()?;
-        let (dummy_in, dummy_out) = (self.dummy()?, self.dummy()?);
-        let (act_code, act_a, act_b) = act.map_or((0, 0.0, 0.0), |(op, _)| {
-            let (code, a, b) = unary_code(op);
-            (code + 1, a, b)
-        });
-        let p = [
-            u(s.m),
-            u(s.n),
-            u(s.k),
-            s.trans_a as u32,
-            s.trans_b as u32,
-            u(s.a_batch_stride),
-            u(s.b_batch_stride),
-            bias.is_some() as u32,
-            act_code,
-            f(act_a),
-            f(act_b),
-            rowsum.is_some() as u32,
-            keep_pre as u32,
-            match aux {
-                None => 0,
-                Some(Aux::Add(_)) => 1,
-                Some(Aux::ActGrad(_)) => 2,
-            },
-        ];
-        let bias = bias.unwrap_or(&dummy_in);
-        let acc = match aux {
-            Some(Aux::Add(t) | Aux::ActGrad(t)) => t,
-            None => &dummy_in,
-        };
-        let outs = [&c, rowsum.unwrap_or(&dummy_out), post.as_ref().unwrap_or(&dummy_out)];
-        let extra = rowsum.is_some() as u32;
-        // Workgroup grid per design: (column tiles [+1 for row sums], row tiles, batch).
-        let grid = |tn: usize, tm: usize| [u(s.n.div_ceil(tn)) + extra, u(s.m.div_ceil(tm)), u(s.batch)];
-        let aligned = !s.trans_a
-            && s.k % 4 == 0
-            && (s.trans_b || s.n % 4 == 0)
-            && s.a_batch_stride % 4 == 0
-            && s.b_batch_stride % 4 == 0;
-        // I4/I5 are A and B again, read as vec4 by matmul_lanes_vec4.
-        let ins = [a, b, bias, a, b, acc];
-        let (kernel, dims) = match self.matmul {
-            super::MatmulKernel::Subgroup => (&MATMUL_SUBGROUP, grid(64, 32)),
-            super::MatmulKernel::Lanes if aligned => (&MATMUL_LANES_VEC4, grid(32, 64)),
-            super::MatmulKernel::Lanes => (&MATMUL_LANES, grid(32, 64)),
-            super::MatmulKernel::Tiled if self.large_tiles && s.m >= 128 && s.n >= 128 => {
-                (&MATMUL_TILED_128, grid(128, 128))
-            }
-            super::MatmulKernel::Tiled => (&MATMUL_TILED, grid(64, 64)),
-        };
-        self.dispatch(kernel, &p, &ins, &outs, dims)?;
-        Ok((c, post))
-    }
-
-    /// LayerNorm of `x` (or of `x + dropout(a)`, then also returning that sum):
-    /// one dispatch of `layernorm.wgsl`.
-    fn layernorm_forward(
-        &self,
-        x: &Storage,
-        a: Option<&Storage>,
-        gamma: &Storage,
-        beta: &Storage,
-        r: &ResidualNormSpec,
-    ) -> Result<(Storage, Storage, Storage, Option<Storage>)> {
-        let (rows, cols) = (r.rows, r.cols);
-        let (y, mean, rstd) = (self.alloc(rows * cols)?, self.alloc(rows)?, self.alloc(rows)?);
-        let s = a.map(|_| self.alloc(rows * cols)).transpose()?;
-        let (dummy_in, dummy_out) = (self.dummy()?, self.dummy()?);
-        let p = [u(rows), u(cols), f(r.eps), a.is_some() as u32, f(r.dropout), r.seed];
-        let (k, groups) = self.row_kernel(&LAYERNORM, &LAYERNORM_LANES, rows);
-        let ins = [x, a.unwrap_or(&dummy_in), gamma, beta];
-        self.dispatch(k, &p, &ins, &[&y, &mean, &rstd, s.as_ref().unwrap_or(&dummy_out)], groups)?;
-        Ok((y, mean, rstd, s))
-    }
-
-    /// LayerNorm backward: row workgroups for dx, then workgroups for dγ/dβ in the same
-    /// dispatch (on GPUs split over row chunks and finished by a second dispatch); with
-    /// `r.dropout > 0` it also returns `dropout(dx)`, the gradient of a residual branch.
-    fn layernorm_backward_fused(
-        &self,
-        x: &Storage,
-        gamma: &Storage,
-        mean: &Storage,
-        rstd: &Storage,
-        dy: &Storage,
-        r: &ResidualNormSpec,
-    ) -> Result<(NormGrads, Option<Storage>)> {
-        let (rows, cols) = (r.rows, r.cols);
-        let (dx, dgamma, dbeta) = (self.alloc(rows * cols)?, self.alloc(cols)?, self.alloc(cols)?);
-        let da = (r.dropout > 0.0).then(|| self.alloc(rows * cols)).transpose()?;
-        let dummy = self.dummy()?;
-        let ins = [x, gamma, mean, rstd, dy];
-        let outs = [&dx, &dgamma, &dbeta, da.as_ref().unwrap_or(&dummy)];
-        if self.row_lanes {
-            // Software Vulkan: 64 rows per workgroup, then one serial loop per column.
-            let row_groups = rows.div_ceil(64);
-            let p = [u(rows), u(cols), f(r.dropout), r.seed, u(row_groups), 0];
-            let groups = groups_for(row_groups + cols.div_ceil(64));
-            self.dispatch(&LAYERNORM_BACKWARD_DX_LANES, &p, &ins, &outs, groups)?;
-        } else {
-            // GPUs: a workgroup per row; each column's rows split into chunks whose
-            // partial sums a second dispatch adds (a serial loop over thousands of rows
-            // would idle the GPU for milliseconds).
-            const CHUNK_ROWS: usize = 256;
-            let chunks = rows.div_ceil(CHUNK_ROWS).max(1);
-            let partials = self.alloc(chunks * 2 * cols)?;
-            let outs = [&dx, &partials, &dummy, da.as_ref().unwrap_or(&dummy)];
-            let p = [u(rows), u(cols), f(r.dropout), r.seed, u(rows), u(CHUNK_ROWS)];
-            let groups = groups_for(rows + cols.div_ceil(256) * chunks);
-            self.dispatch(&LAYERNORM_BACKWARD_DX, &p, &ins, &outs, groups)?;
-            self.dispatch(
-                &LAYERNORM_PARAMS_FINISH,
-                &[u(chunks), u(cols)],
-                &[&partials],
-                &[&dgamma, &dbeta],
-                ew(cols),
-            )?;
-        }
-        Ok((NormGrads { dx, dgamma, dbeta }, da))
     }
 }
 

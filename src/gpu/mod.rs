@@ -3,6 +3,7 @@
 //! GPU until `flush()` (one submit) or a read-back. SPEC §4 measured why: a submit+wait
 //! costs 60-90 µs on lavapipe, a dispatch inside an open pass 10-15 µs.
 pub mod context;
+mod fused;
 mod kernels;
 mod multi;
 mod pool;

@@ -319,6 +319,30 @@ fn attention_fused() {
 }
 
 #[test]
+fn attention_along_an_inner_axis() {
+    // [B1, L, B2, H·dh] operands attended along L (entry b1·B2 + b2), no permute: TSA's
+    // dimension stage. Queries 4-D with K/V 3-D, the reverse with shared queries, and
+    // all 4-D.
+    let devs = every_design();
+    let (b1, l, b2, c, h, dh) = (2, 7, 3, 5, 2, 4);
+    let w = h * dh;
+    let cases: [(&str, Vec<usize>, Vec<usize>); 3] = [
+        ("q 4-D, kv 3-D", vec![b1, l, b2, w], vec![b1 * b2, c, w]),
+        ("q shared, kv 4-D", vec![b2, c, w], vec![b1, l, b2, w]),
+        ("all 4-D", vec![b1, l, b2, w], vec![b1, c, b2, w]),
+    ];
+    for (name, qs, ks) in cases {
+        for p in [0.0, 0.2] {
+            let ins = [inp(&qs, 41), inp(&ks, 42), inp(&ks, 43)];
+            for gpu in &devs {
+                let f = |t: &[Tensor]| Tensor::attention(&t[0], &t[1], &t[2], h, false, p, 78);
+                check_on(gpu, &format!("attention {name} p={p}"), &ins, &f, 1e-5, 1e-4);
+            }
+        }
+    }
+}
+
+#[test]
 fn data_movement() {
     check("permute", &[inp(&[2, 3, 4, 5], 27)], &|t| t[0].permute(&[0, 2, 1, 3]), 0.0, 0.0);
     check("permute2", &[inp(&[7, 33, 2], 28)], &|t| t[0].permute(&[2, 0, 1]), 0.0, 0.0);

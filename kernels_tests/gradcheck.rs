@@ -158,6 +158,39 @@ fn attention_backward() {
     }
 }
 
+/// Attention along an inner axis means exactly the permute it replaces: `[B1, L, B2, w]`
+/// attended along L is `[B1·B2, L, w]` after moving B2 before L, entry b1·B2 + b2.
+#[test]
+fn inner_axis_attention_equals_the_permuted_one() {
+    let dev = cpu();
+    let make = |seed, shape: &[usize]| {
+        let t = tensor(&randv(shape.iter().product(), seed), shape, &dev);
+        t.set_requires_grad(true);
+        t
+    };
+    let (q, k, v) = (make(5, &[2, 6, 3, 8]), make(6, &[2, 4, 3, 8]), make(7, &[2, 4, 3, 8]));
+    let w = tensor(&randv(2 * 6 * 3 * 8, 8), &[2, 6, 3, 8], &dev);
+    let inner = Tensor::attention(&q, &k, &v, 2, false, 0.3, 9).unwrap();
+    inner.mul(&w).unwrap().sum_all().unwrap().backward().unwrap();
+    let grads = |t: &Tensor| t.grad().unwrap().to_vec().unwrap();
+    let (gq, gv) = (grads(&q), grads(&v));
+    q.zero_grad();
+    v.zero_grad();
+    let flat = |t: &Tensor, l| t.permute(&[0, 2, 1, 3]).unwrap().reshape(&[6, l, 8]).unwrap();
+    let permuted = Tensor::attention(&flat(&q, 6), &flat(&k, 4), &flat(&v, 4), 2, false, 0.3, 9).unwrap();
+    let back = permuted.reshape(&[2, 3, 6, 8]).unwrap().permute(&[0, 2, 1, 3]).unwrap();
+    back.mul(&w).unwrap().sum_all().unwrap().backward().unwrap();
+    assert_close(
+        "inner-axis vs permuted output",
+        &inner.to_vec().unwrap(),
+        &back.to_vec().unwrap(),
+        1e-6,
+        1e-6,
+    );
+    assert_close("inner-axis vs permuted dq", &gq, &grads(&q), 1e-6, 1e-6);
+    assert_close("inner-axis vs permuted dv", &gv, &grads(&v), 1e-6, 1e-6);
+}
+
 /// Shared query sets mean exactly the broadcast they replace: entry b uses set b % Bq.
 #[test]
 fn shared_queries_equal_their_broadcast() {

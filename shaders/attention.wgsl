@@ -2,8 +2,9 @@
 // the forward pass runs an online softmax and keeps only the per-row log-sum-exp; the
 // backward pass recomputes probabilities from it and the dropout mask from the RNG, so
 // no [lq, lk] matrix is stored. Q/K/V/O are [batch, len, heads*dh] (Linear layout).
-// P = [batch, heads, lq, lk, dh, causal, dropout, seed, scale, q_batch]: batch entry b
-// reads query set b % q_batch (see AttnSpec); O, dO and LSE are per batch entry.
+// P = [batch, heads, lq, lk, dh, causal, dropout, seed, scale, q_batch, (q_groups),
+//      Q rows, O rows, K/V rows (4 words each: inner, outer, inner and row strides)]:
+// entry b reads query set b % q_batch; O, dO and LSE are per entry (see AttnSpec).
 // One invocation per query row (forward, dQ) or key row (dK, dV); 64 per workgroup:
 // rows are few (B·D·H·L), and each invocation keeps dh-long accumulators in registers.
 // ZLIK's sequences are short (L ≤ 10 segments, D = 8 channels, c = 10 routers), so the
@@ -27,8 +28,13 @@ fn mask(b: u32, h: u32, i: u32, j: u32) -> f32 {
     if (p <= 0.0) { return 1.0; }
     return dropout_scale(pu(7u), ((b * pu(1u) + h) * pu(2u) + i) * pu(3u) + j, p);
 }
-fn q_at(b: u32, i: u32, h: u32) -> u32 { return (b * pu(2u) + i) * pu(1u) * pu(4u) + h * pu(4u); }
-fn k_at(b: u32, j: u32, h: u32) -> u32 { return (b * pu(3u) + j) * pu(1u) * pu(4u) + h * pu(4u); }
+// Start of head h of row i of entry b, by the RowLayout at parameter word `at`.
+fn row_at(at: u32, b: u32, i: u32, h: u32) -> u32 {
+    return (b / pu(at)) * pu(at + 1u) + (b % pu(at)) * pu(at + 2u) + i * pu(at + 3u) + h * pu(4u);
+}
+fn q_at(b: u32, i: u32, h: u32) -> u32 { return row_at(11u, b % pu(9u), i, h); }
+fn o_at(b: u32, i: u32, h: u32) -> u32 { return row_at(15u, b, i, h); }
+fn k_at(b: u32, j: u32, h: u32) -> u32 { return row_at(19u, b, j, h); }
 
 // attention_forward: R1 = out, R2 = lse.
 @compute @workgroup_size(64)
@@ -38,8 +44,8 @@ fn attention_forward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgro
     let heads = pu(1u); let lq = pu(2u); let lk = pu(3u); let dh = pu(4u);
     if (row >= pu(0u) * heads * lq) { return; }
     let i = row % lq; let h = (row / lq) % heads; let b = row / (lq * heads);
-    let qa = q_at(b % pu(9u), i, h);
-    let oa = q_at(b, i, h);
+    let qa = q_at(b, i, h);
+    let oa = o_at(b, i, h);
     let scale = pf(8u);
     // The query row is read once; every storage read is a per-lane gather on lavapipe.
     var qrow: array<f32, MAX_DH>;
@@ -102,7 +108,7 @@ fn backward_dq(row: u32) {
     var dorow: array<f32, MAX_DH>;
     var acc: array<f32, MAX_DH>;
     for (var b = qset; b < pu(0u); b += qb) {
-        let oa = q_at(b, i, h);
+        let oa = o_at(b, i, h);
         var di = 0.0;
         for (var d = 0u; d < dh; d++) { dorow[d] = DO[oa + d]; di += dorow[d] * O[oa + d]; }
         let lse = LSE[(b * heads + h) * lq + i];
@@ -137,7 +143,7 @@ fn stage_d(group: u32, lid: u32) -> bool {
     if (nd > MAX_SHARED_D) { return false; }
     for (var t = lid; t < nd; t += 64u) {
         let pair = first_pair(group) + t / lq;
-        let oa = q_at(pair / heads, t % lq, pair % heads);
+        let oa = o_at(pair / heads, t % lq, pair % heads);
         var di = 0.0;
         for (var d = 0u; d < dh; d++) { di += DO[oa + d] * O[oa + d]; }
         shared_d[t] = di;
@@ -164,8 +170,8 @@ fn backward_dkdv(group: u32, lid: u32, use_shared: bool) {
     var dv: array<f32, MAX_DH>;
     for (var i = 0u; i < lq; i++) {
         if (!visible(i, j)) { continue; }
-        let qa = q_at(b % pu(9u), i, h);
-        let oa = q_at(b, i, h);
+        let qa = q_at(b, i, h);
+        let oa = o_at(b, i, h);
         var s = 0.0; var dp = 0.0;
         for (var d = 0u; d < dh; d++) {
             qrow[d] = Q[qa + d];

@@ -79,12 +79,14 @@ pub enum UnaryOp {
     Square,
 }
 
-/// Fused multi-head scaled-dot-product attention. Q is `[q_batch, lq, heads·dh]`,
-/// K, V and O are `[batch, lk or lq, heads·dh]` — the layout a Linear layer produces, so
-/// no permute is needed on either side. Batch entry `b` uses query set `b % q_batch`:
-/// `q_batch < batch` shares queries across the batch without materialising the
-/// broadcast (TSA's router), and dQ sums over the entries sharing a set. Dropout acts on
-/// the attention weights, with its mask drawn from a counter-based RNG, never stored.
+/// Fused multi-head scaled-dot-product attention over `batch` entries of `lq` query and
+/// `lk` key rows, each row `heads·dh` contiguous (the layout a Linear layer produces).
+/// Where the rows of entry `b` sit is each operand's `RowLayout`, so a sequence axis
+/// inside a larger tensor (TSA's channel axis) needs no permute. Entry `b` uses query
+/// set `b % q_batch`: `q_batch < batch` shares queries across the batch without
+/// materialising the broadcast (TSA's router), and dQ sums over the entries sharing a
+/// set. Dropout acts on the attention weights, with its mask drawn from a counter-based
+/// RNG, never stored.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct AttnSpec {
     pub batch: usize,
@@ -97,6 +99,34 @@ pub struct AttnSpec {
     pub causal: bool,
     pub dropout: f32,
     pub seed: u32,
+    /// Rows of Q (and dQ), by query set; of O (and dO), by entry; of K and V (dK, dV).
+    pub q_layout: RowLayout,
+    pub o_layout: RowLayout,
+    pub kv_layout: RowLayout,
+}
+
+/// Where row `i` of batch entry `b` starts (in elements):
+/// `(b / inner)·outer_stride + (b % inner)·inner_stride + i·row_stride`.
+/// `[B, L, w]` is `contiguous(L, w)`; `[B1, L, B2, w]` attended along L with entry
+/// `b1·B2 + b2` is `interleaved(L, B2, w)`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct RowLayout {
+    pub inner: usize,
+    pub outer_stride: usize,
+    pub inner_stride: usize,
+    pub row_stride: usize,
+}
+
+impl RowLayout {
+    pub fn contiguous(len: usize, width: usize) -> Self {
+        Self { inner: 1, outer_stride: len * width, inner_stride: 0, row_stride: width }
+    }
+    pub fn interleaved(len: usize, inner: usize, width: usize) -> Self {
+        Self { inner, outer_stride: len * inner * width, inner_stride: width, row_stride: inner * width }
+    }
+    pub fn row(&self, b: usize, i: usize) -> usize {
+        (b / self.inner) * self.outer_stride + (b % self.inner) * self.inner_stride + i * self.row_stride
+    }
 }
 
 impl AttnSpec {

@@ -1,7 +1,7 @@
 //! Functional neural-network ops with fused kernels: softmax, LayerNorm, BatchNorm1d,
 //! dropout, multi-head attention and MSE.
 use super::tensor::{same_device, Tensor};
-use crate::backend::{AttnSpec, ResidualNormSpec};
+use crate::backend::{AttnSpec, ResidualNormSpec, RowLayout};
 use crate::error::{shape_err, Result};
 
 impl Tensor {
@@ -154,10 +154,12 @@ impl Tensor {
         })
     }
 
-    /// Fused multi-head attention. `q` is `[Bq, Lq, H·dh]`, `k` and `v` are
-    /// `[B, Lk, H·dh]` with Bq dividing B (batch entry b attends with query set b % Bq:
-    /// queries shared across a batch without materialising them); returns
-    /// `[B, Lq, H·dh]`. `dropout` acts on the weights.
+    /// Fused multi-head attention along axis 1. Each of `q`, `k`, `v` is `[B, L, H·dh]`
+    /// or `[B1, L, B2, H·dh]` (entry `b1·B2 + b2`: attention along an inner axis with no
+    /// permute); `k` and `v` alike. `q` may hold fewer entries than `k` (Bq dividing B,
+    /// 3-D): entry b attends with query set b % Bq, queries shared without materialising
+    /// them. Returns `q`'s shape (`[B, Lq, H·dh]` when shared). `dropout` acts on the
+    /// weights.
     pub fn attention(
         q: &Tensor,
         k: &Tensor,
@@ -170,34 +172,47 @@ impl Tensor {
         same_device("attention", q, k)?;
         same_device("attention", q, v)?;
         let (qs, ks) = (q.shape(), k.shape());
-        let ok = qs.len() == 3
-            && ks.len() == 3
-            && k.shape() == v.shape()
-            && qs[0] > 0
-            && ks[0] % qs[0] == 0
-            && qs[2] == ks[2]
+        // (entries, rows, layout) of a 3-D or 4-D operand.
+        let rows_of = |s: &[usize]| match *s {
+            [b, l, w] => Some((b, l, w, RowLayout::contiguous(l, w))),
+            [b1, l, b2, w] => Some((b1 * b2, l, w, RowLayout::interleaved(l, b2, w))),
+            _ => None,
+        };
+        let (Some((bq, lq, wq, q_layout)), Some((b, lk, wk, kv_layout))) = (rows_of(qs), rows_of(ks)) else {
+            return shape_err("attention", qs, ks, "q, k and v are [B, L, H*dh] or [B1, L, B2, H*dh]");
+        };
+        let shared = bq < b;
+        let ok = k.shape() == v.shape()
+            && bq > 0
+            && b % bq == 0
+            && (!shared || qs.len() == 3)
+            && wq == wk
             && heads > 0
-            && qs[2] % heads == 0;
+            && wq % heads == 0;
         if !ok {
             return shape_err(
                 "attention",
                 qs,
                 ks,
-                format!("q [Bq,Lq,H*dh] with Bq dividing B, k/v [B,Lk,H*dh], H={heads}"),
+                format!("q [Bq,Lq,H*dh] (Bq dividing B when shared) or as k, k/v alike, H={heads}"),
             );
         }
+        let (o_shape, o_layout) =
+            if shared { (vec![b, lq, wq], RowLayout::contiguous(lq, wq)) } else { (qs.to_vec(), q_layout) };
         let spec = AttnSpec {
-            batch: ks[0],
-            q_batch: qs[0],
+            batch: b,
+            q_batch: bq,
             heads,
-            lq: qs[1],
-            lk: ks[1],
-            dh: qs[2] / heads,
+            lq,
+            lk,
+            dh: wq / heads,
             causal,
             dropout,
             seed,
+            q_layout,
+            o_layout,
+            kv_layout,
         };
-        let o_shape = vec![ks[0], qs[1], qs[2]];
         let (o, lse) = q.backend().attention(q.data(), k.data(), v.data(), &spec)?;
         let ot = Tensor::make(q.device(), o.clone(), o_shape.clone(), None);
         let (qc, kc, vc) = (q.clone(), k.clone(), v.clone());

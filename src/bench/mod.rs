@@ -109,6 +109,10 @@ fn numpy_baseline(sizes: &[usize]) -> Vec<Measurement> {
         .collect()
 }
 
+fn zlik_rows(l: usize, d: usize) -> crate::backend::RowLayout {
+    crate::backend::RowLayout::contiguous(l, d)
+}
+
 fn randn(shape: &[usize], dev: &Device) -> Result<Tensor> {
     let mut rng = crate::rng::SplitMix64(1);
     Tensor::randn(shape, 1.0, &mut rng, dev)
@@ -180,6 +184,9 @@ fn bench_device(backend: &str, dev: &Device, o: &BenchOptions, out: &mut Vec<Mea
                 causal: false,
                 dropout: 0.2,
                 seed: 1,
+                q_layout: zlik_rows(l, d),
+                o_layout: zlik_rows(l, d),
+                kv_layout: zlik_rows(l, d),
             };
             let t = time_per_call(dev, 3, min_secs, || {
                 be.attention(q.data(), k.data(), v.data(), &spec).map(|_| ())

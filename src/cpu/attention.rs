@@ -9,7 +9,7 @@
 //! width (`mm`), where a gemm call would cost more than the product.
 use super::par::{dot, simd};
 use super::pointwise::exp;
-use crate::backend::AttnSpec;
+use crate::backend::{AttnSpec, RowLayout};
 use crate::rng::uniform;
 use rayon::prelude::*;
 
@@ -117,17 +117,19 @@ fn keep_row(s: &AttnSpec, b: usize, h: usize, i: usize, keep: &mut [f32]) {
     }
 }
 
-/// Operands of head `h` of batch entry `b` in the `[batch, l, heads·dh]` layout.
-fn head<'a>(x: &'a [f32], s: &AttnSpec, l: usize, b: usize, h: usize) -> Mat<'a> {
-    Mat { data: x, off: b * l * s.heads * s.dh + h * s.dh, rs: s.heads * s.dh, cs: 1 }
+/// Head `h` of entry `b` of an operand laid out by `l` (rows `l.row(b, i)`), as an
+/// `len × dh` matrix; its transpose.
+fn head<'a>(x: &'a [f32], l: &RowLayout, s: &AttnSpec, b: usize, h: usize) -> Mat<'a> {
+    Mat { data: x, off: l.row(b, 0) + h * s.dh, rs: l.row_stride, cs: 1 }
 }
 
-/// Its transpose (dh × l).
-fn head_t<'a>(x: &'a [f32], s: &AttnSpec, l: usize, b: usize, h: usize) -> Mat<'a> {
-    let m = head(x, s, l, b, h);
+fn head_t<'a>(x: &'a [f32], l: &RowLayout, s: &AttnSpec, b: usize, h: usize) -> Mat<'a> {
+    let m = head(x, l, s, b, h);
     Mat { rs: 1, cs: m.rs, ..m }
 }
 
+/// Inputs are read where their layouts say; outputs are written per entry contiguously
+/// (parallel chunks) and scattered to their layouts afterwards when those differ.
 pub fn forward(q: &[f32], k: &[f32], v: &[f32], s: &AttnSpec) -> (Vec<f32>, Vec<f32>) {
     let (hd, dh, lq, lk) = (s.heads * s.dh, s.dh, s.lq, s.lk);
     let mut o = vec![0.0f32; s.batch * lq * hd];
@@ -140,8 +142,8 @@ pub fn forward(q: &[f32], k: &[f32], v: &[f32], s: &AttnSpec) -> (Vec<f32>, Vec<
                 let mut p = vec![0.0f32; lq * lk];
                 let mut keep = vec![1.0f32; lk];
                 for h in 0..s.heads {
-                    let qh = head(q, s, lq, b % s.q_batch, h);
-                    mm(lq, lk, dh, qh, head_t(k, s, lk, b, h), &mut p, 0, lk, scale, false);
+                    let qh = head(q, &s.q_layout, s, b % s.q_batch, h);
+                    mm(lq, lk, dh, qh, head_t(k, &s.kv_layout, s, b, h), &mut p, 0, lk, scale, false);
                     for i in 0..lq {
                         let row = &mut p[i * lk..][..lk];
                         if s.causal {
@@ -169,12 +171,12 @@ pub fn forward(q: &[f32], k: &[f32], v: &[f32], s: &AttnSpec) -> (Vec<f32>, Vec<
                         }
                     }
                     let pm = Mat { data: &p, off: 0, rs: lk, cs: 1 };
-                    mm(lq, dh, lk, pm, head(v, s, lk, b, h), ob, h * dh, hd, 1.0, false);
+                    mm(lq, dh, lk, pm, head(v, &s.kv_layout, s, b, h), ob, h * dh, hd, 1.0, false);
                 }
             },
         )
     });
-    (o, lse)
+    (to_layout(o, &s.o_layout, s.batch, lq, hd), lse)
 }
 
 pub fn backward(
@@ -204,14 +206,15 @@ pub fn backward(
                     let mut dp = vec![0.0f32; lq * lk];
                     let mut keep = vec![1.0f32; lk];
                     for h in 0..s.heads {
-                        let (qh, kh) = (head(q, s, lq, b % s.q_batch, h), head(k, s, lk, b, h));
-                        let doh = head(dout, s, lq, b, h);
+                        let qh = head(q, &s.q_layout, s, b % s.q_batch, h);
+                        let kh = head(k, &s.kv_layout, s, b, h);
+                        let doh = head(dout, &s.o_layout, s, b, h);
                         // P from the stored log-sum-exp; dP̃ = dO·Vᵀ.
-                        mm(lq, lk, dh, qh, head_t(k, s, lk, b, h), &mut p, 0, lk, scale, false);
-                        mm(lq, lk, dh, doh, head_t(v, s, lk, b, h), &mut dp, 0, lk, 1.0, false);
+                        mm(lq, lk, dh, qh, head_t(k, &s.kv_layout, s, b, h), &mut p, 0, lk, scale, false);
+                        mm(lq, lk, dh, doh, head_t(v, &s.kv_layout, s, b, h), &mut dp, 0, lk, 1.0, false);
                         for i in 0..lq {
                             let l = lse[(b * s.heads + h) * lq + i];
-                            let at = (b * lq + i) * hd + h * dh;
+                            let at = s.o_layout.row(b, i) + h * dh;
                             // D_i = dO_i · O_i equals Σ_j P_ij·M_ij·dP_ij even with dropout.
                             let d_i = dot(&dout[at..][..dh], &o[at..][..dh]);
                             let (row, drow) = (&mut p[i * lk..][..lk], &mut dp[i * lk..][..lk]);
@@ -247,5 +250,24 @@ pub fn backward(
         }
         dq = shared;
     }
-    (dq, dk, dv)
+    (
+        to_layout(dq, &s.q_layout, s.q_batch, lq, hd),
+        to_layout(dk, &s.kv_layout, s.batch, lk, hd),
+        to_layout(dv, &s.kv_layout, s.batch, lk, hd),
+    )
+}
+
+/// `x` as `[entries, len, width]` rows moved to where layout `l` puts them (identity
+/// for the contiguous layout).
+fn to_layout(x: Vec<f32>, l: &RowLayout, entries: usize, len: usize, width: usize) -> Vec<f32> {
+    if *l == RowLayout::contiguous(len, width) {
+        return x;
+    }
+    let mut out = vec![0.0f32; x.len()];
+    for b in 0..entries {
+        for i in 0..len {
+            out[l.row(b, i)..][..width].copy_from_slice(&x[(b * len + i) * width..][..width]);
+        }
+    }
+    out
 }

@@ -412,8 +412,8 @@ impl Backend for GpuBackend {
         let outs = [&dq, &dk, &dv];
         let k_groups = (s.batch * s.heads * s.lk).div_ceil(64);
         let q_groups = (s.q_batch * s.heads * s.lq).div_ceil(64);
-        let mut p = attn_params(s).to_vec();
-        p.push(u(q_groups));
+        let mut p = attn_params(s);
+        p[10] = u(q_groups);
         let k = if self.row_lanes { &ATTENTION_BACKWARD_LANES } else { &ATTENTION_BACKWARD };
         self.dispatch(k, &p, &ins, &outs, groups_for(q_groups + k_groups))?;
         Ok((dq, dk, dv))
@@ -490,7 +490,24 @@ fn check_dh(s: &AttnSpec) -> Result<()> {
     Ok(())
 }
 
-fn attn_params(s: &AttnSpec) -> [u32; 10] {
+fn attn_params(s: &AttnSpec) -> Vec<u32> {
     let (b, qb) = (u(s.batch), u(s.q_batch));
-    [b, u(s.heads), u(s.lq), u(s.lk), u(s.dh), s.causal as u32, f(s.dropout), s.seed, f(s.scale()), qb]
+    // Word 10 is the backward's q_groups (set by attention_backward).
+    let mut p = vec![
+        b,
+        u(s.heads),
+        u(s.lq),
+        u(s.lk),
+        u(s.dh),
+        s.causal as u32,
+        f(s.dropout),
+        s.seed,
+        f(s.scale()),
+        qb,
+        0,
+    ];
+    for l in [&s.q_layout, &s.o_layout, &s.kv_layout] {
+        p.extend([u(l.inner), u(l.outer_stride), u(l.inner_stride), u(l.row_stride)]);
+    }
+    p
 }

@@ -94,21 +94,17 @@ impl Tsa {
             ctx.next_seed(),
         )?;
         // Dimension stage, per segment: router ← channels (sender), channels ← router.
-        let dim_in = t.reshape(&[b, dims, l, d])?.permute(&[0, 2, 1, 3])?.reshape(&[b * l, dims, d])?;
+        // Attention runs along the channel axis of [B, D, L, d] itself (entry b·L + s is
+        // segment s of sample b), so neither the input nor the output is permuted.
+        let dim_in = t.reshape(&[b, dims, l, d])?;
         // The router is shared by all samples: project its queries once (SPEC §5: saves
-        // (B−1)·L·c rows of the sender's Q matmul) and let attention entry b·L + s use
-        // query set s, without materialising the broadcast.
+        // (B−1)·L·c rows of the sender's Q matmul) and let entry b·L + s use query set s,
+        // without materialising the broadcast.
         let q = self.sender.q.forward(&self.router)?;
         let buffer = self.sender.forward_projected(&q, &dim_in, false, ctx.training, ctx.next_seed())?;
         let recv = self.receiver.forward(&dim_in, &buffer, false, ctx.training, ctx.next_seed())?;
         let y = self.norm3.forward_residual(&dim_in, &recv, ctx.dropout(self.dropout), ctx.next_seed())?;
-        let y = self.norm4.forward_residual(
-            &y,
-            &self.mlp2.forward(&y)?,
-            ctx.dropout(self.dropout),
-            ctx.next_seed(),
-        )?;
-        y.reshape(&[b, l, dims, d])?.permute(&[0, 2, 1, 3])
+        self.norm4.forward_residual(&y, &self.mlp2.forward(&y)?, ctx.dropout(self.dropout), ctx.next_seed())
     }
 }
 

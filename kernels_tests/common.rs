@@ -35,6 +35,13 @@ pub fn gpu_with(k: zlik::gpu::MatmulKernel) -> Option<Device> {
     Some(Device(std::sync::Arc::new(g.with_matmul(k)?)))
 }
 
+/// A private wgpu device that may bind at most `n` storage buffers per kernel.
+pub fn gpu_with_binding_limit(n: u32) -> Option<Device> {
+    gpu()?;
+    let g = GpuBackend::new(AdapterChoice::Gpu).or_else(|_| GpuBackend::new(AdapterChoice::Software)).ok()?;
+    Some(Device(std::sync::Arc::new(g.with_storage_buffer_limit(n))))
+}
+
 pub fn cpu() -> Device {
     Device::cpu()
 }

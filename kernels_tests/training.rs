@@ -195,10 +195,12 @@ fn zlik_trains_identically_on_both_backends() {
 
 /// AdamW with clipping over many tensors of awkward sizes (more than one group per
 /// dispatch on wgpu, tensors longer than one norm chunk, a frozen one): the parameters
-/// after three steps match the CPU backend's to 0.1 % of one step (lr 1e-2).
+/// after three steps match the CPU backend's to 0.1 % of one step (lr 1e-2). Also with
+/// the 8 storage buffers per kernel of the most limited adapters (1 tensor per AdamW
+/// dispatch, 7 per norm dispatch).
 #[test]
 fn adamw_over_many_tensors_matches_cpu() {
-    let Some(gpu) = gpu() else { return };
+    let devices: Vec<Device> = [gpu(), gpu_with_binding_limit(8)].into_iter().flatten().collect();
     let sizes: Vec<usize> =
         (0..40).map(|i| [1, 3, 255, 256, 257, 1000, 70_000, 200_001][i % 8] + i).collect();
     let run = |dev: &Device| -> Vec<Vec<f32>> {
@@ -226,8 +228,10 @@ fn adamw_over_many_tensors_matches_cpu() {
         }
         params.iter().map(|p| p.to_vec().unwrap()).collect()
     };
-    let (c, g) = (run(&cpu()), run(&gpu));
-    for (i, (g, c)) in g.iter().zip(&c).enumerate() {
-        assert_close(&format!("adamw tensor {i} ({} elements)", sizes[i]), g, c, 1e-5, 1e-5);
+    let c = run(&cpu());
+    for (d, gpu) in devices.iter().enumerate() {
+        for (i, (g, c)) in run(gpu).iter().zip(&c).enumerate() {
+            assert_close(&format!("adamw device {d}, tensor {i} ({} elements)", sizes[i]), g, c, 1e-5, 1e-5);
+        }
     }
 }

@@ -22,6 +22,14 @@ impl GpuBackend {
         self.row_lanes = k != MatmulKernel::Tiled;
         Some(self)
     }
+
+    /// The same device told it may bind at most `n` storage buffers per kernel (never
+    /// more than the adapter allows): tests run the many-tensor kernels of `multi.rs` as
+    /// the most limited adapters (WebGPU's default, 8) would.
+    pub fn with_storage_buffer_limit(mut self, n: u32) -> Self {
+        self.report.max_storage_buffers_per_stage = self.report.max_storage_buffers_per_stage.min(n);
+        self
+    }
 }
 pub use pool::GpuBuffer;
 

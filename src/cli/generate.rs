@@ -3,8 +3,27 @@ use crate::sim::generate::{generate_set, preset};
 use std::path::Path;
 use std::time::Instant;
 
-pub fn run(preset_name: &str, out: &Path, seed: u64) -> anyhow::Result<()> {
+/// `force`: a non-empty `out` is cleared of what generate writes (the manifest and each
+/// set's `shard-*.mcap`) first; without it a non-empty `out` is refused, so stale shards of
+/// an older dataset never sit beside new ones.
+pub fn run(preset_name: &str, out: &Path, seed: u64, force: bool) -> anyhow::Result<()> {
     let sets = preset(preset_name)?;
+    let entries: Vec<std::path::PathBuf> = match std::fs::read_dir(out) {
+        Ok(r) => r.filter_map(|e| e.ok().map(|e| e.path())).collect(),
+        Err(_) => vec![], // created below
+    };
+    if !entries.is_empty() && !force {
+        anyhow::bail!(
+            "{} is not empty ({} entries, e.g. {}); pass --force to replace the shards and manifest \
+             `zlik generate` wrote there, or choose an empty --out",
+            out.display(),
+            entries.len(),
+            entries[0].display()
+        );
+    }
+    if force {
+        remove_generated(out, &entries)?;
+    }
     let total: usize = sets.iter().map(|s| s.trials).sum();
     let bar = indicatif::ProgressBar::new(total as u64).with_style(indicatif::ProgressStyle::with_template(
         "{bar:40} {pos}/{len} trials  {elapsed} (eta {eta})  {msg}",
@@ -38,6 +57,31 @@ pub fn run(preset_name: &str, out: &Path, seed: u64) -> anyhow::Result<()> {
     // Written last and atomically: its presence means every set is complete.
     crate::util::write_atomic(&out.join("dataset.json"), serde_json::to_string_pretty(&m)?.as_bytes())?;
     println!("generated {total} trials in {:.1} s -> {}", t0.elapsed().as_secs_f64(), out.display());
+    Ok(())
+}
+
+/// Only generate's own files: `dataset.json` and `<set>/shard-NNNN.mcap[.tmp]`; a set
+/// folder left empty goes too. Anything else (a sentence table, notes) stays.
+fn remove_generated(out: &Path, entries: &[std::path::PathBuf]) -> anyhow::Result<()> {
+    let is_shard = |p: &Path| {
+        let n = p.file_name().and_then(|n| n.to_str()).unwrap_or("");
+        n.starts_with("shard-") && (n.ends_with(".mcap") || n.ends_with(".mcap.tmp"))
+    };
+    let rm = |p: &Path| {
+        std::fs::remove_file(p).map_err(|e| anyhow::anyhow!("{}: cannot remove ({e})", p.display()))
+    };
+    for e in entries {
+        if e.file_name().is_some_and(|n| n == "dataset.json") {
+            rm(e)?;
+        } else if e.is_dir() {
+            for f in std::fs::read_dir(e)?.filter_map(|f| f.ok().map(|f| f.path())) {
+                if is_shard(&f) {
+                    rm(&f)?;
+                }
+            }
+            let _ = std::fs::remove_dir(e); // only succeeds when empty
+        }
+    }
     Ok(())
 }
 
@@ -101,6 +145,27 @@ mod tests {
         write(&sets);
         let e = matches("tiny", &dir, 0).unwrap_err().to_string();
         assert!(e.contains("train_4wd_test has 36 trials") && e.contains("delete it"), "{e}");
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn a_non_empty_folder_is_refused_and_force_removes_only_generated_files() {
+        let dir = std::env::temp_dir().join(format!("zlik-gen-force-{}", std::process::id()));
+        let set = dir.join("old_set");
+        std::fs::create_dir_all(&set).unwrap();
+        std::fs::write(set.join("shard-0007.mcap"), b"stale").unwrap();
+        std::fs::write(dir.join("dataset.json"), b"{}").unwrap();
+        std::fs::write(dir.join("notes.txt"), b"mine").unwrap();
+        let e = run("tiny", &dir, 0, false).unwrap_err().to_string();
+        assert!(e.contains("not empty") && e.contains("--force"), "{e}");
+        assert!(set.join("shard-0007.mcap").exists(), "refused: nothing removed");
+        remove_generated(
+            &dir,
+            &std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().path()).collect::<Vec<_>>(),
+        )
+        .unwrap();
+        assert!(!set.exists() && !dir.join("dataset.json").exists(), "stale shards and manifest gone");
+        assert!(dir.join("notes.txt").exists(), "other files stay");
         std::fs::remove_dir_all(&dir).ok();
     }
 }

@@ -34,6 +34,9 @@ pub enum Command {
         out: std::path::PathBuf,
         #[arg(long, default_value_t = 0)]
         seed: u64,
+        /// Replace the shards and manifest an earlier `zlik generate` wrote into --out.
+        #[arg(long)]
+        force: bool,
     },
     /// Embed sentences (a file, or every description of datasets) into a table (SPEC §2.4).
     Embed {
@@ -324,7 +327,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             })
         }
         Command::Doctor => doctor::run(),
-        Command::Generate { preset, out, seed } => generate::run(&preset, &out, seed),
+        Command::Generate { preset, out, seed, force } => generate::run(&preset, &out, seed, force),
         Command::Data { what: DataWhat::Inspect { dir, rate_hz } } => data::inspect(&dir, rate_hz),
         Command::Model { what: ModelWhat::Params { config } } => {
             let cfg = crate::models::config::load_zlik(&crate::models::config::resolve(&config))?;

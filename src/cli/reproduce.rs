@@ -91,7 +91,8 @@ pub fn run(a: &ReproduceArgs) -> anyhow::Result<()> {
     let t = Instant::now();
     let done = super::generate::matches(&a.preset, &data, a.seed)?;
     if !done {
-        super::generate::run(&a.preset, &data, a.seed)?;
+        // No manifest: an interrupted generation of ours (or an empty folder); redo it whole.
+        super::generate::run(&a.preset, &data, a.seed, true)?;
     }
     stage_time("generate", done, t);
 

@@ -41,18 +41,19 @@ fn io_err(path: &Path, e: impl std::fmt::Display) -> crate::Error {
 
 impl ShardWriter {
     pub fn create(path: &Path) -> crate::Result<Self> {
-        Self::create_named(path, TRIAL_SCHEMA, STEP_SCHEMA)
+        Self::create_named(path, TRIAL_SCHEMA, STEP_SCHEMA, Some(mcap::Compression::Zstd))
     }
 
-    /// With other schema names: only for tests of the reader's checks.
+    /// With other schema names or chunk compression: only for tests of the reader's checks.
     pub(crate) fn create_named(
         path: &Path,
         trial_schema_name: &str,
         step_schema_name: &str,
+        compression: Option<mcap::Compression>,
     ) -> crate::Result<Self> {
         let file = std::fs::File::create(path).map_err(|e| io_err(path, e))?;
         let opts = mcap::WriteOptions::new()
-            .compression(Some(mcap::Compression::Zstd))
+            .compression(compression)
             .profile("")
             .library(concat!("zlik ", env!("CARGO_PKG_VERSION")));
         let mut inner = opts.create(BufWriter::new(file)).map_err(|e| io_err(path, e))?;
@@ -104,24 +105,39 @@ impl ShardWriter {
 
 /// Read and validate one shard. `rate_hz` is the rate the consumer is configured for.
 pub fn read_shard(path: &Path, rate_hz: f64) -> Result<Vec<TrialData>, ShardProblem> {
+    let bytes = std::fs::read(path).map_err(|e| ShardProblem {
+        file: path.to_path_buf(),
+        trial: None,
+        field: None,
+        message: format!("cannot read: {e}"),
+    })?;
+    parse_shard(path, &bytes, rate_hz)
+}
+
+/// [`read_shard`] on bytes already in memory (`path` only names them in problems).
+pub fn parse_shard(path: &Path, bytes: &[u8], rate_hz: f64) -> Result<Vec<TrialData>, ShardProblem> {
     let problem = |trial: Option<&str>, field: Option<&str>, message: String| ShardProblem {
         file: path.to_path_buf(),
         trial: trial.map(str::to_string),
         field: field.map(str::to_string),
         message,
     };
-    let bytes = std::fs::read(path).map_err(|e| problem(None, None, format!("cannot read: {e}")))?;
-    let stream = mcap::MessageStream::new(&bytes).map_err(|e| {
+    // Chunk CRCs are opt-in in the mcap crate; without them a flipped bit in a chunk
+    // (zstd frames carry no checksum of their own) can silently change a pose value.
+    let options = mcap::read::Options::ValidateChunkCrcs.into();
+    let stream = mcap::MessageStream::new_with_options(bytes, options).map_err(|e| {
         problem(None, None, format!("not a valid MCAP file ({e}); regenerate or re-export it"))
     })?;
     let mut trials: Vec<TrialData> = Vec::new();
     let mut index: HashMap<String, usize> = HashMap::new();
+    let mut other_topics: std::collections::BTreeSet<String> = Default::default();
     for msg in stream {
         let msg = msg.map_err(|e| {
             problem(None, None, format!("corrupt or truncated MCAP ({e}); the whole file is skipped"))
         })?;
         let topic = msg.channel.topic.as_str();
         if topic != TRIAL_TOPIC && topic != STEP_TOPIC {
+            other_topics.insert(topic.to_string());
             continue; // other topics (camera, diagnostics) may share the file
         }
         let want = if topic == TRIAL_TOPIC { TRIAL_SCHEMA } else { STEP_SCHEMA };
@@ -163,6 +179,13 @@ pub fn read_shard(path: &Path, rate_hz: f64) -> Result<Vec<TrialData>, ShardProb
                     Some(&trial.trial_id),
                     Some("rate_hz"),
                     format!("rate {} Hz, but the pipeline is configured for {rate_hz} Hz", trial.rate_hz),
+                ));
+            }
+            if !trial.health.is_object() {
+                return Err(problem(
+                    Some(&trial.trial_id),
+                    Some("health"),
+                    format!("must be a JSON object (the structured health state), got {}", trial.health),
                 ));
             }
             if index.contains_key(&trial.trial_id) {
@@ -228,6 +251,28 @@ pub fn read_shard(path: &Path, rate_hz: f64) -> Result<Vec<TrialData>, ShardProb
         td.poses.push(step.pose);
         td.cmds.push(step.cmd);
     }
+    if trials.is_empty() {
+        let topics: Vec<&str> = other_topics.iter().map(String::as_str).collect();
+        let has = if topics.is_empty() {
+            "no messages".to_string()
+        } else {
+            format!("topics {}", topics.join(", "))
+        };
+        return Err(problem(
+            None,
+            None,
+            format!(
+                "no {TRIAL_TOPIC} messages (the file has {has}); a ROS 2 bag or another recording must be converted to ZLIK shards first"
+            ),
+        ));
+    }
+    if let Some(t) = trials.iter().find(|t| t.t.is_empty()) {
+        return Err(problem(
+            Some(&t.meta.trial_id),
+            Some("step"),
+            format!("trial has no {STEP_TOPIC} messages"),
+        ));
+    }
     Ok(trials)
 }
 
@@ -280,11 +325,28 @@ pub fn read_dir(dir: &Path, rate_hz: f64) -> crate::Result<(Vec<TrialData>, Vec<
             dir.display()
         )));
     }
-    let mut trials = Vec::new();
+    let mut trials: Vec<TrialData> = Vec::new();
     let mut problems = Vec::new();
+    // A trial in two files would make two "different" trials that a split by trial can
+    // put on both sides of train/validation: the set is refused, not one copy skipped.
+    let mut seen: HashMap<String, PathBuf> = HashMap::new();
     for f in files {
         match read_shard(&f, rate_hz) {
-            Ok(t) => trials.extend(t),
+            Ok(t) => {
+                for td in &t {
+                    if let Some(first) = seen.insert(td.meta.trial_id.clone(), f.clone()) {
+                        return Err(crate::Error::Invalid(format!(
+                            "dataset {}: trial `{}` is in both {} and {}; remove the stale copy \
+                             (regenerate with `zlik generate --force`)",
+                            dir.display(),
+                            td.meta.trial_id,
+                            first.display(),
+                            f.display()
+                        )));
+                    }
+                }
+                trials.extend(t)
+            }
             Err(p) => problems.push(p),
         }
     }

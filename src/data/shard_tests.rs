@@ -116,7 +116,8 @@ fn flipped_bytes() {
 fn wrong_schema_name() {
     let d = dir();
     let f = d.file("a.mcap");
-    let mut w = ShardWriter::create_named(&f, "zlik.TrialV2", STEP_SCHEMA).unwrap();
+    let mut w =
+        ShardWriter::create_named(&f, "zlik.TrialV2", STEP_SCHEMA, Some(mcap::Compression::Zstd)).unwrap();
     w.write_trial(&trial("t0"), &steps("t0", 5), 0).unwrap();
     w.finish().unwrap();
     let e = err(&f);
@@ -189,4 +190,80 @@ fn empty_directory_and_partial_dataset() {
     assert_eq!(trials.len(), 2, "the good shard still loads");
     assert_eq!(problems.len(), 1);
     assert!(problems[0].file.ends_with("b.mcap"), "{:?}", problems[0]);
+}
+
+fn shard_compressed(f: &Path, compression: Option<mcap::Compression>) {
+    let mut w = ShardWriter::create_named(f, TRIAL_SCHEMA, STEP_SCHEMA, compression).unwrap();
+    w.write_trial(&trial("t0"), &steps("t0", 60), 0).unwrap();
+    w.finish().unwrap();
+}
+
+#[test]
+fn chunk_crc_mismatch_is_caught() {
+    // Uncompressed chunks, so one changed digit still parses as JSON: only the CRC sees it.
+    let d = dir();
+    let f = d.file("a.mcap");
+    shard_compressed(&f, None);
+    let mut bytes = std::fs::read(&f).unwrap();
+    let at = bytes.windows(8).position(|w| w == b"\"pose\":[").expect("a pose in the chunk") + 8;
+    let digit = (at..at + 20).find(|&i| bytes[i].is_ascii_digit()).unwrap();
+    bytes[digit] = if bytes[digit] == b'1' { b'2' } else { b'1' };
+    std::fs::write(&f, &bytes).unwrap();
+    let e = err(&f);
+    assert!(e.message.contains("CRC"), "{e}");
+}
+
+#[test]
+fn lz4_and_uncompressed_chunks_load() {
+    let d = dir();
+    for (name, c) in [("lz4.mcap", Some(mcap::Compression::Lz4)), ("raw.mcap", None)] {
+        let f = d.file(name);
+        shard_compressed(&f, c);
+        assert_eq!(
+            read_shard(&f, 20.0).unwrap()[0].poses,
+            steps("t0", 60).iter().map(|s| s.pose).collect::<Vec<_>>()
+        );
+    }
+}
+
+#[test]
+fn file_without_zlik_topics_names_the_topics_it_has() {
+    let d = dir();
+    let f = d.file("bag.mcap");
+    let mut w = mcap::Writer::new(std::io::BufWriter::new(std::fs::File::create(&f).unwrap())).unwrap();
+    let ch = w.add_channel(0, "/odom", "cdr", &BTreeMap::new()).unwrap();
+    let header = MessageHeader { channel_id: ch, sequence: 1, log_time: 0, publish_time: 0 };
+    w.write_to_known_channel(&header, &[0, 1, 2, 3]).unwrap();
+    w.finish().unwrap();
+    drop(w);
+    let e = err(&f);
+    assert!(e.message.contains("/odom") && e.message.contains("/zlik/trial"), "{e}");
+}
+
+#[test]
+fn trial_without_steps_and_non_object_health() {
+    let d = dir();
+    let f = d.file("a.mcap");
+    let mut w = ShardWriter::create(&f).unwrap();
+    w.write_trial(&trial("t0"), &steps("t0", 3), 0).unwrap();
+    w.write_trial(&trial("t1"), &[], 1).unwrap();
+    w.finish().unwrap();
+    let e = err(&f);
+    assert_eq!((e.trial.as_deref(), e.field.as_deref()), (Some("t1"), Some("step")), "{e}");
+    let mut t = trial("t2");
+    t.health = serde_json::json!([1, 2]);
+    let mut w = ShardWriter::create(&f).unwrap();
+    w.write_trial(&t, &steps("t2", 3), 0).unwrap();
+    w.finish().unwrap();
+    let e = err(&f);
+    assert_eq!(e.field.as_deref(), Some("health"), "{e}");
+}
+
+#[test]
+fn the_same_trial_in_two_shards_refuses_the_set() {
+    let d = dir();
+    good_shard(&d.file("a.mcap"), &["t0", "t1"]);
+    good_shard(&d.file("b.mcap"), &["t2", "t1"]);
+    let e = read_dir(&d.0, 20.0).unwrap_err().to_string();
+    assert!(e.contains("`t1`") && e.contains("a.mcap") && e.contains("b.mcap"), "{e}");
 }

@@ -22,7 +22,7 @@ pub fn run(preset_name: &str, out: &Path, seed: u64, force: bool) -> anyhow::Res
         );
     }
     if force {
-        remove_generated(out, &entries)?;
+        remove_generated(&entries)?;
     }
     let total: usize = sets.iter().map(|s| s.trials).sum();
     let bar = indicatif::ProgressBar::new(total as u64).with_style(indicatif::ProgressStyle::with_template(
@@ -62,7 +62,7 @@ pub fn run(preset_name: &str, out: &Path, seed: u64, force: bool) -> anyhow::Res
 
 /// Only generate's own files: `dataset.json` and `<set>/shard-NNNN.mcap[.tmp]`; a set
 /// folder left empty goes too. Anything else (a sentence table, notes) stays.
-fn remove_generated(out: &Path, entries: &[std::path::PathBuf]) -> anyhow::Result<()> {
+fn remove_generated(entries: &[std::path::PathBuf]) -> anyhow::Result<()> {
     let is_shard = |p: &Path| {
         let n = p.file_name().and_then(|n| n.to_str()).unwrap_or("");
         n.starts_with("shard-") && (n.ends_with(".mcap") || n.ends_with(".mcap.tmp"))
@@ -159,11 +159,8 @@ mod tests {
         let e = run("tiny", &dir, 0, false).unwrap_err().to_string();
         assert!(e.contains("not empty") && e.contains("--force"), "{e}");
         assert!(set.join("shard-0007.mcap").exists(), "refused: nothing removed");
-        remove_generated(
-            &dir,
-            &std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().path()).collect::<Vec<_>>(),
-        )
-        .unwrap();
+        remove_generated(&std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().path()).collect::<Vec<_>>())
+            .unwrap();
         assert!(!set.exists() && !dir.join("dataset.json").exists(), "stale shards and manifest gone");
         assert!(dir.join("notes.txt").exists(), "other files stay");
         std::fs::remove_dir_all(&dir).ok();

@@ -8,18 +8,30 @@ use crate::text::EmbeddingTable;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-/// `root/set` if it exists, else `root` itself when it holds shards.
-pub fn set_dir(root: &Path, set: &str) -> PathBuf {
+/// `root/set`, which must exist: a missing set is an error naming it and the sets there
+/// (never a silent fall-back to whatever `root` holds). A flat folder of shards is the
+/// set `.`.
+pub fn set_dir(root: &Path, set: &str) -> Result<PathBuf> {
     let p = root.join(set);
     if p.is_dir() {
-        p
-    } else {
-        root.to_path_buf()
+        return Ok(p);
     }
+    let have: Vec<String> = crate::data::shard_sets(root)
+        .unwrap_or_default()
+        .iter()
+        .map(|d| if d == root { ".".to_string() } else { d.file_name().unwrap_or_default().to_string_lossy().into() })
+        .collect();
+    Err(Error::NotFound(format!(
+        "dataset {}: no set `{set}` (a folder {}); sets here: {}; pass the dataset folder that \
+         holds it, or name another set in the config's [data] section (`.` for a flat folder of shards)",
+        root.display(),
+        p.display(),
+        if have.is_empty() { "none".to_string() } else { have.join(", ") }
+    )))
 }
 
 pub fn load_set(root: &Path, set: &str) -> Result<Vec<TrialSeries>> {
-    let dir = set_dir(root, set);
+    let dir = set_dir(root, set)?;
     let (trials, problems) = read_dir(&dir, crate::sim::trial::RATE_HZ)?;
     crate::data::report_problems(&problems);
     if trials.is_empty() {
@@ -91,4 +103,20 @@ pub fn epoch_stream(s: &Split, spec: WindowSpec, batch: usize, seed: u64, epoch:
 
 pub fn batches_per_epoch(s: &Split, spec: &WindowSpec, batch: usize) -> usize {
     all_windows(&s.train, spec).len().div_ceil(batch.max(1))
+}
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn a_missing_set_is_named_not_replaced_by_the_root() {
+        let root = std::env::temp_dir().join(format!("zlik-sets-{}", std::process::id()));
+        std::fs::create_dir_all(root.join("train_a")).unwrap();
+        std::fs::write(root.join("train_a/x.mcap"), b"").unwrap();
+        std::fs::write(root.join("flat.mcap"), b"").unwrap();
+        let e = super::set_dir(&root, "test_fwd_test").unwrap_err().to_string();
+        assert!(e.contains("no set `test_fwd_test`") && e.contains("sets here: ."), "{e}");
+        assert_eq!(super::set_dir(&root, ".").unwrap(), root.join("."));
+        assert_eq!(super::set_dir(&root, "train_a").unwrap(), root.join("train_a"));
+        std::fs::remove_dir_all(&root).ok();
+    }
 }

@@ -5,6 +5,7 @@ mod common;
 mod cross_backend;
 mod errors;
 mod gradcheck;
+mod hardening;
 mod reproduce;
 mod text;
 mod train_runs;

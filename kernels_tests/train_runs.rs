@@ -13,7 +13,7 @@ use zlik::train::FitOptions;
 use zlik::Device;
 
 /// A `tiny` dataset and a random 128-d z_x table for its descriptions, made once.
-fn dataset() -> &'static (PathBuf, PathBuf) {
+pub(crate) fn dataset() -> &'static (PathBuf, PathBuf) {
     static D: OnceLock<(PathBuf, PathBuf)> = OnceLock::new();
     D.get_or_init(|| {
         let root = std::env::temp_dir().join(format!("zlik-train-runs-{}", std::process::id()));
@@ -34,7 +34,7 @@ fn dataset() -> &'static (PathBuf, PathBuf) {
     })
 }
 
-fn tiny_config() -> RunConfig {
+pub(crate) fn tiny_config() -> RunConfig {
     let mut c = load(&resolve("quick")).unwrap();
     (c.zlik.d_model, c.zlik.d_ff, c.zlik.heads) = (16, 32, 2);
     for t in [&mut c.clean, &mut c.monolithic, &mut c.monolithic_large, &mut c.anycar] {
@@ -48,7 +48,7 @@ fn tiny_config() -> RunConfig {
     c
 }
 
-fn stage(cfg: &RunConfig, run_dir: &Path, resume: bool, stop_after: Option<usize>) -> Stage {
+pub(crate) fn stage(cfg: &RunConfig, run_dir: &Path, resume: bool, stop_after: Option<usize>) -> Stage {
     Stage {
         cfg: cfg.clone(),
         data: dataset().0.clone(),

@@ -111,6 +111,9 @@ impl Predictor {
     /// → raw predicted deltas `[B, P, 6]`; the model applies its own statistics.
     pub fn predict(&self, b: usize, history: &[f32], future: &[f32], z: Option<&[f32]>) -> Result<Vec<f32>> {
         let (h, p, zd) = (self.history(), self.horizon(), self.damage_dim());
+        if b == 0 {
+            return Err(Error::Invalid("predict: an empty batch (B = 0); give at least one history".into()));
+        }
         if history.len() != b * h * 8 || future.len() != b * p * 2 {
             return Err(Error::Invalid(format!(
                 "predict: history must be [B, {h}, 8] and future_cmds [B, {p}, 2] for B = {b}; got {} and {} values",
@@ -146,7 +149,18 @@ impl Predictor {
             let ft = Tensor::from_vec(fut, &[b, p, 2], d)?;
             self.model.model.forward(&ht, &ft, zt.as_ref(), &Ctx::eval())?.to_vec()
         })?;
-        Ok(y.iter().enumerate().map(|(i, &v)| (v as f64 * n.std[i % 6] + n.mean[i % 6]) as f32).collect())
+        let raw: Vec<f32> =
+            y.iter().enumerate().map(|(i, &v)| (v as f64 * n.std[i % 6] + n.mean[i % 6]) as f32).collect();
+        if let Some(i) = raw.iter().position(|x| !x.is_finite()) {
+            return Err(Error::Invalid(format!(
+                "predict: the prediction for row {} is not finite (step {}, channel {}); the inputs are \
+                 far outside what the model was trained on",
+                i / (p * 6),
+                i / 6 % p,
+                i % 6
+            )));
+        }
+        Ok(raw)
     }
 }
 

@@ -3,7 +3,7 @@ mod data;
 mod doctor;
 mod embed;
 mod generate;
-mod predict;
+pub mod predict;
 pub mod reproduce;
 mod train;
 

@@ -50,3 +50,81 @@ fn predict_requests_are_checked_row_by_row_and_outputs_must_be_finite() {
     let e = format!("{:#}", predict_json(&pred, &request(1, h, p, 3e38), file).unwrap_err());
     assert!(e.contains("not finite"), "{e}");
 }
+
+/// Draws a config around `tiny_config` where each size or rate is, one time in 16, a bad
+/// value users type (0, 1.5, negative, NaN, 7 channels), else a good small one.
+fn random_config(r: &mut zlik::rng::SplitMix64) -> zlik::models::config::RunConfig {
+    let mut draw = |good: &[usize], bad: usize| {
+        let k = r.next_u64();
+        if k % 16 == 0 {
+            bad
+        } else {
+            good[((k >> 8) % good.len() as u64) as usize]
+        }
+    };
+    let mut c = tiny_config();
+    let z = &mut c.zlik;
+    z.seg_len = draw(&[1, 2, 3, 4, 5], 0);
+    z.history = z.seg_len * draw(&[1, 2, 3], 0) + draw(&[0, 0, 0], 1);
+    z.horizon = draw(&[1, 2, 3, 5, 7], 0);
+    z.router = draw(&[1, 2, 3], 0);
+    z.heads = draw(&[1, 2, 3], 0);
+    z.d_model = z.heads * draw(&[1, 2, 4], 0) + draw(&[0, 0], 1);
+    z.d_ff = draw(&[1, 4, 8], 0);
+    z.e_layers = draw(&[1, 2, 3, 4], 0);
+    z.channels = draw(&[8], 7);
+    for t in [&mut c.clean, &mut c.monolithic, &mut c.monolithic_large, &mut c.anycar] {
+        t.heads = draw(&[1, 2, 4], 0);
+        t.d_model = t.heads * draw(&[1, 2], 0) + draw(&[0, 0], 3);
+        t.d_ff = draw(&[1, 4, 8], 0);
+        t.enc_layers = draw(&[0, 1, 2], 0);
+        t.dec_layers = draw(&[1, 2], 0);
+    }
+    let rates = [0.0f32, 0.2, 0.5, 0.99, 1.0, 1.5, -0.1, f32::NAN];
+    let mut rate = || {
+        let bad = 4 + draw(&[0, 1, 2, 3], 0);
+        rates[draw(&[0, 1, 2, 3], bad)]
+    };
+    c.zlik.dropout = rate();
+    c.clean.dropout = rate();
+    c.anycar.dropout = rate();
+    c
+}
+
+#[test]
+fn a_config_that_validates_builds_every_model_and_runs_a_forward() {
+    use zlik::models::{Ctx, Model};
+    use zlik::Tensor;
+    let mut r = zlik::rng::SplitMix64(14);
+    let (mut passed, mut refused) = (0, 0);
+    for case in 0..1000 {
+        let cfg = random_config(&mut r);
+        let Err(e) = cfg.validate() else {
+            passed += 1;
+            let (h, p) = (cfg.zlik.history, cfg.zlik.horizon);
+            let dev = Device::cpu();
+            for kind in ModelKind::ALL {
+                let run = || -> zlik::Result<Tensor> {
+                    let m = Model::build(kind, &cfg, case, &dev)?;
+                    let hist = Tensor::from_vec(vec![0.1; 2 * h * 8], &[2, h, 8], &dev)?;
+                    let fut = Tensor::from_vec(vec![0.1; 2 * p * 2], &[2, p, 2], &dev)?;
+                    let z = Tensor::from_vec(vec![0.1; 2 * 128], &[2, 128], &dev)?;
+                    m.forward(&hist, &fut, Some(&z), &Ctx::train(case as u32))
+                };
+                let out = std::panic::catch_unwind(std::panic::AssertUnwindSafe(run));
+                let y = match out {
+                    Ok(Ok(y)) => y,
+                    Ok(Err(e)) => panic!("case {case}: {kind} refused a validated config: {e}\n{cfg:#?}"),
+                    Err(_) => panic!("case {case}: {kind} panicked on a validated config\n{cfg:#?}"),
+                };
+                assert_eq!(y.shape(), &[2, p, 6], "case {case}: {kind}");
+            }
+            continue;
+        };
+        refused += 1;
+        let m = e.to_string();
+        assert!(m.starts_with('[') && m.contains("must be"), "case {case}: unhelpful message {m}");
+    }
+    println!("configs: {passed} validated and ran, {refused} refused");
+    assert!(passed >= 20 && refused >= 20, "{passed} passed, {refused} refused: both sides exercised");
+}

@@ -15,6 +15,9 @@ pub enum Error {
     NonFinite { op: String, index: usize, value: f32 },
     #[error("{0}")]
     Invalid(String),
+    /// A config value out of range: `field` is `[section] key`.
+    #[error("{field} = {value}: must be {allowed}")]
+    Config { field: String, value: String, allowed: String },
     /// A file the user named (or a stage left behind) is not there; the message says
     /// which and what makes it.
     #[error("{0}")]

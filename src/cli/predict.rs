@@ -96,7 +96,11 @@ pub fn predict_json(pred: &Predictor, text: &str, input: &Path) -> anyhow::Resul
         }
         let poses = rollout_batch(&flat, &y, p)?;
         if let Some(i) = poses.iter().position(|x| !x.is_finite()) {
-            bail!("{}: the rolled-out pose of row {} is not finite (extreme inputs?)", input.display(), i / (p * 6));
+            bail!(
+                "{}: the rolled-out pose of row {} is not finite (extreme inputs?)",
+                input.display(),
+                i / (p * 6)
+            );
         }
         o["poses"] = serde_json::json!(nest(&poses, p));
     }

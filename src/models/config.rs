@@ -51,17 +51,130 @@ impl ZlikConfig {
         v
     }
     pub fn validate(&self) -> Result<()> {
-        let bad = |why: String| Err(Error::Invalid(format!("zlik config: {why}")));
+        let c = Check("zlik");
+        c.equal("channels", self.channels, 8, "the data's 6 pose deltas + 2 commands (SPEC §2.1)")?;
+        c.equal("out_channels", self.out_channels, 6, "the 6 pose deltas")?;
+        c.equal("command_dim", self.command_dim, 2, "[v, ω]")?;
+        for (f, v) in [("history", self.history), ("horizon", self.horizon), ("seg_len", self.seg_len)] {
+            c.size(f, v)?;
+        }
         if self.history % self.seg_len != 0 {
-            return bad(format!("history {} is not a multiple of seg_len {}", self.history, self.seg_len));
+            return Err(c.fail(
+                "history",
+                self.history,
+                &format!("a multiple of seg_len = {}", self.seg_len),
+            ));
         }
-        if self.d_model % self.heads != 0 {
-            return bad(format!("d_model {} is not divisible by heads {}", self.d_model, self.heads));
+        for (f, v) in [("router", self.router), ("d_ff", self.d_ff), ("e_layers", self.e_layers)] {
+            c.size(f, v)?;
         }
-        if self.out_channels > self.channels || self.e_layers == 0 {
-            return bad("out_channels > channels or no encoder layer".into());
+        c.heads(self.d_model, self.heads)?;
+        c.dropout(self.dropout)?;
+        c.size("damage_dim", self.damage_dim)
+    }
+}
+
+/// Range checks of one config section: the error names `[section] field`, the value and
+/// what is allowed. Sizes are capped so a typo cannot ask for terabytes.
+struct Check(&'static str);
+
+const MAX_SIZE: usize = 1 << 20;
+
+impl Check {
+    fn fail(&self, field: &str, value: impl std::fmt::Display, allowed: &str) -> Error {
+        Error::Config {
+            field: format!("[{}] {field}", self.0),
+            value: value.to_string(),
+            allowed: allowed.into(),
+        }
+    }
+    fn size(&self, field: &str, v: usize) -> Result<()> {
+        if (1..=MAX_SIZE).contains(&v) {
+            return Ok(());
+        }
+        Err(self.fail(field, v, &format!("an integer in 1..={MAX_SIZE}")))
+    }
+    fn equal(&self, field: &str, v: usize, want: usize, why: &str) -> Result<()> {
+        if v == want {
+            return Ok(());
+        }
+        Err(self.fail(field, v, &format!("{want}: {why}")))
+    }
+    fn heads(&self, d_model: usize, heads: usize) -> Result<()> {
+        self.size("d_model", d_model)?;
+        self.size("heads", heads)?;
+        if d_model % heads != 0 {
+            return Err(self.fail("heads", heads, &format!("a divisor of d_model = {d_model}")));
         }
         Ok(())
+    }
+    /// `lo <= v < hi` (or `<= hi` when `hi_closed`), finite.
+    fn real(&self, field: &str, v: f64, lo: f64, hi: f64, hi_closed: bool) -> Result<()> {
+        let ok = v.is_finite() && v >= lo && (v < hi || (hi_closed && v == hi));
+        if ok {
+            return Ok(());
+        }
+        let hi_txt = if hi.is_infinite() {
+            "∞)".to_string()
+        } else {
+            format!("{hi}{}", if hi_closed { "]" } else { ")" })
+        };
+        Err(self.fail(field, v, &format!("a finite number in [{lo}, {hi_txt}")))
+    }
+    fn dropout(&self, p: f32) -> Result<()> {
+        self.real("dropout", p as f64, 0.0, 1.0, false)
+    }
+}
+
+impl TokenConfig {
+    fn validate(&self, section: &'static str) -> Result<()> {
+        let c = Check(section);
+        c.heads(self.d_model, self.heads)?;
+        c.size("d_ff", self.d_ff)?;
+        c.size("dec_layers", self.dec_layers)?;
+        if self.enc_layers > 64 {
+            return Err(c.fail("enc_layers", self.enc_layers, "an integer in 0..=64"));
+        }
+        c.dropout(self.dropout)
+    }
+}
+
+impl VicregConfig {
+    fn validate(&self) -> Result<()> {
+        let c = Check("vicreg");
+        c.size("history", self.history)?;
+        c.heads(self.d_model, self.heads)?;
+        c.size("d_ff", self.d_ff)?;
+        c.size("layers", self.layers)?;
+        c.dropout(self.dropout)?;
+        c.equal("out", self.out, 128, "the text head h_σ ends in 128 (SPEC §1.2)")?;
+        for (f, v) in
+            [("invariance", self.invariance), ("variance", self.variance), ("covariance", self.covariance)]
+        {
+            c.real(f, v as f64, 0.0, f64::INFINITY, false)?;
+        }
+        Ok(())
+    }
+}
+
+impl TrainConfig {
+    fn validate(&self, section: &'static str) -> Result<()> {
+        let c = Check(section);
+        for (f, v) in [
+            ("epochs", self.epochs),
+            ("batch", self.batch),
+            ("stride", self.stride),
+            ("checkpoint_every", self.checkpoint_every),
+            ("log_every", self.log_every),
+        ] {
+            c.size(f, v)?;
+        }
+        c.real("lr", self.lr as f64, f64::MIN_POSITIVE, 1.0, true)?;
+        c.real("weight_decay", self.weight_decay as f64, 0.0, f64::INFINITY, false)?;
+        if !self.clip.is_finite() {
+            return Err(c.fail("clip", self.clip, "a finite number (<= 0 disables clipping)"));
+        }
+        c.real("val_fraction", self.val_fraction, 0.0, 1.0, false)
     }
 }
 
@@ -138,11 +251,40 @@ pub struct RunConfig {
     pub finetune: TrainConfig,
 }
 
+impl RunConfig {
+    /// Every section's sizes and ranges. Passing it means every model builds and runs a
+    /// forward without panicking (a property test in kernels_tests/hardening.rs).
+    pub fn validate(&self) -> Result<()> {
+        self.zlik.validate()?;
+        self.clean.validate("clean")?;
+        self.monolithic.validate("monolithic")?;
+        self.monolithic_large.validate("monolithic_large")?;
+        self.anycar.validate("anycar")?;
+        self.vicreg.validate()?;
+        let why = "[vicreg] out, the width of z_x (SPEC §1.2)";
+        Check("zlik").equal("damage_dim", self.zlik.damage_dim, self.vicreg.out, why)?;
+        self.train.validate("train")?;
+        self.pretrain.validate("pretrain")?;
+        self.finetune.validate("finetune")?;
+        let d = &self.data;
+        for (f, v) in [
+            ("damaged_set", &d.damaged_set),
+            ("healthy_set", &d.healthy_set),
+            ("finetune_set", &d.finetune_set),
+        ] {
+            if v.trim().is_empty() {
+                return Err(Check("data").fail(f, "\"\"", "a set folder name"));
+            }
+        }
+        Ok(())
+    }
+}
+
 fn read_config(path: &Path) -> Result<RunConfig> {
     let text = crate::util::read_text(path, "config", "name one of configs/*.toml (paper, quick) or a path")?;
     let f: RunConfig =
         toml::from_str(&text).map_err(|e| Error::Invalid(format!("config {}: {e}", path.display())))?;
-    f.zlik.validate()?;
+    f.validate().map_err(|e| Error::Invalid(format!("config {}: {e}", path.display())))?;
     Ok(f)
 }
 
@@ -161,4 +303,36 @@ pub fn resolve(name: &str) -> std::path::PathBuf {
         return p.to_path_buf();
     }
     Path::new(env!("CARGO_MANIFEST_DIR")).join("configs").join(format!("{name}.toml"))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_out_of_range_value_is_named_with_its_allowed_range() {
+        let base = load(&resolve("quick")).unwrap();
+        base.validate().unwrap();
+        type Edit = fn(&mut RunConfig);
+        let cases: [(&str, Edit); 12] = [
+            ("[zlik] heads = 0", |c| c.zlik.heads = 0),
+            ("[zlik] seg_len = 0", |c| c.zlik.seg_len = 0),
+            ("[zlik] d_model = 0", |c| c.zlik.d_model = 0),
+            ("[zlik] history = 0", |c| c.zlik.history = 0),
+            ("[zlik] dropout = 1.5", |c| c.zlik.dropout = 1.5),
+            ("[train] val_fraction = 2", |c| c.train.val_fraction = 2.0),
+            ("[pretrain] val_fraction = -0.1", |c| c.pretrain.val_fraction = -0.1),
+            ("[train] lr = -0.001", |c| c.train.lr = -1e-3),
+            ("[finetune] batch = 0", |c| c.finetune.batch = 0),
+            ("[train] stride = 0", |c| c.train.stride = 0),
+            ("[train] epochs = 0", |c| c.train.epochs = 0),
+            ("[anycar] heads = 3", |c| c.anycar.heads = 3),
+        ];
+        for (want, edit) in cases {
+            let mut c = base.clone();
+            edit(&mut c);
+            let e = c.validate().unwrap_err().to_string();
+            assert!(e.starts_with(want) && e.contains("must be"), "{want}: {e}");
+        }
+    }
 }

@@ -19,7 +19,13 @@ pub fn set_dir(root: &Path, set: &str) -> Result<PathBuf> {
     let have: Vec<String> = crate::data::shard_sets(root)
         .unwrap_or_default()
         .iter()
-        .map(|d| if d == root { ".".to_string() } else { d.file_name().unwrap_or_default().to_string_lossy().into() })
+        .map(|d| {
+            if d == root {
+                ".".to_string()
+            } else {
+                d.file_name().unwrap_or_default().to_string_lossy().into()
+            }
+        })
         .collect();
     Err(Error::NotFound(format!(
         "dataset {}: no set `{set}` (a folder {}); sets here: {}; pass the dataset folder that \

@@ -33,14 +33,9 @@ fn invalid(msg: String) -> Error {
 
 pub fn pretrain(s: &Stage, table_path: &Path) -> Result<TrainState> {
     let cfg = &s.cfg;
+    cfg.validate()?;
     let table = EmbeddingTable::load(table_path)?;
-    let v = &cfg.vicreg;
-    if v.out != 128 {
-        return Err(invalid(format!(
-            "[vicreg] out = {}: the text head h_sigma ends in 128 (SPEC §1.2)",
-            v.out
-        )));
-    }
+    let v = &cfg.vicreg; // v.out = 128, checked by RunConfig::validate
     let data = split(load_set(&s.data, &cfg.data.damaged_set)?, cfg.pretrain.val_fraction, cfg.pretrain.seed);
     let rng = &mut SplitMix64(cfg.pretrain.seed);
     let dev = &s.device;
@@ -181,6 +176,7 @@ fn kino_task(
 
 pub fn train(s: &Stage, kind: ModelKind, damage: Option<&Path>) -> Result<TrainState> {
     let cfg = &s.cfg;
+    cfg.validate()?;
     // SPEC §1.4: models without damage input learn from healthy driving only.
     let set = if kind.uses_damage() { &cfg.data.damaged_set } else { &cfg.data.healthy_set };
     let data = split(load_set(&s.data, set)?, cfg.train.val_fraction, cfg.train.seed);
@@ -212,6 +208,7 @@ pub fn load_model(path: &Path, dev: &Device) -> Result<Loaded> {
     let kind: ModelKind = c.meta("kind", &file)?.parse()?;
     let cfg: RunConfig =
         toml::from_str(c.meta("config", &file)?).map_err(|e| bad("config", e.to_string()))?;
+    cfg.validate().map_err(|e| bad("config", e.to_string()))?;
     let norm: Normalizer =
         serde_json::from_str(c.meta("normalizer", &file)?).map_err(|e| bad("normalizer", e.to_string()))?;
     let model = Model::build(kind, &cfg, 0, dev)?;
@@ -244,8 +241,9 @@ pub fn select_budget(pool: &[TrialSeries], budget_s: f64, dt: f64, seed: u64) ->
 }
 
 pub fn finetune(s: &Stage, from: &Path, budget_s: f64, damage: Option<&Path>) -> Result<TrainState> {
-    let base = load_model(from, &s.device)?;
     let cfg = &s.cfg;
+    cfg.validate()?;
+    let base = load_model(from, &s.device)?;
     let pool = load_set(&s.data, &cfg.data.finetune_set)?;
     let picked = select_budget(&pool, budget_s, 1.0 / crate::sim::trial::RATE_HZ, cfg.finetune.seed);
     let got: usize = picked.iter().map(|t| t.rows.len()).sum();

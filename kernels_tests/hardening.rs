@@ -128,3 +128,70 @@ fn a_config_that_validates_builds_every_model_and_runs_a_forward() {
     println!("configs: {passed} validated and ran, {refused} refused");
     assert!(passed >= 20 && refused >= 20, "{passed} passed, {refused} refused: both sides exercised");
 }
+
+#[test]
+fn resuming_with_another_config_is_refused_naming_the_keys() {
+    let dir = std::env::temp_dir().join(format!("zlik-hardening-resume-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let z = Some(dataset().1.as_path());
+    let cfg = tiny_config();
+    run::train(&stage(&cfg, &dir, false, Some(3)), ModelKind::Clean, z).unwrap();
+    let mut other = cfg.clone();
+    other.train.lr *= 2.0;
+    other.clean.d_ff += 1;
+    let e = run::train(&stage(&other, &dir, true, None), ModelKind::Clean, z).unwrap_err().to_string();
+    assert!(e.contains("[train] lr") && e.contains("[clean] d_ff") && e.contains("another --name"), "{e}");
+    let e = run::train(&stage(&cfg, &dir, true, None), ModelKind::Anycar, z).unwrap_err().to_string();
+    assert!(e.contains("`kind` (clean → anycar)"), "{e}");
+    // What only changes logging may differ; the run then finishes.
+    let mut logging = cfg.clone();
+    logging.train.log_every += 1;
+    let st = run::train(&stage(&logging, &dir, true, None), ModelKind::Clean, z).unwrap();
+    assert!(st.finished && st.step > 3);
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// Ctrl-C during `zlik train`: a checkpoint is written, the exit status is 130, and
+/// the run resumes from it.
+#[test]
+fn sigint_during_training_saves_a_checkpoint_and_exits_130() {
+    let dir = std::env::temp_dir().join(format!("zlik-hardening-sigint-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut cfg = tiny_config();
+    (cfg.train.epochs, cfg.train.max_steps, cfg.train.patience) = (100_000, 0, 0);
+    let config = dir.join("long.toml");
+    std::fs::write(&config, toml::to_string(&cfg).unwrap()).unwrap();
+    let args = |resume: bool| {
+        let mut c = std::process::Command::new(env!("CARGO_BIN_EXE_zlik"));
+        c.args(["train", "--model", "clean", "--device", "cpu", "--name", "r"])
+            .arg("--config")
+            .arg(&config)
+            .arg("--data")
+            .arg(&dataset().0)
+            .arg("--runs")
+            .arg(&dir);
+        if resume {
+            c.args(["--resume", "--max-steps", "1"]);
+        }
+        c.stderr(std::process::Stdio::piped());
+        c
+    };
+    let child = args(false).spawn().unwrap();
+    let ckpt = dir.join("r/checkpoint.safetensors");
+    let t0 = std::time::Instant::now();
+    while !ckpt.exists() && t0.elapsed().as_secs() < 120 {
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
+    // SAFETY: signalling our own child process.
+    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(130), "{err}");
+    assert!(err.contains("interrupted at step") && err.contains("--resume"), "{err}");
+    // Resuming with another max_steps is another schedule: refused, naming the key.
+    let out = args(true).output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("[train] max_steps"), "{err}");
+    std::fs::remove_dir_all(&dir).ok();
+}

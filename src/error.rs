@@ -15,6 +15,9 @@ pub enum Error {
     NonFinite { op: String, index: usize, value: f32 },
     #[error("{0}")]
     Invalid(String),
+    /// Ctrl-C or SIGTERM during training: the checkpoint was saved first.
+    #[error("{0}")]
+    Interrupted(String),
     /// A config value out of range: `field` is `[section] key`.
     #[error("{field} = {value}: must be {allowed}")]
     Config { field: String, value: String, allowed: String },

@@ -13,7 +13,10 @@ fn main() -> std::process::ExitCode {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {e:#}");
-            std::process::ExitCode::FAILURE
+            // 130 = 128 + SIGINT, what a shell reports for a process stopped by Ctrl-C.
+            let interrupted =
+                e.chain().any(|c| matches!(c.downcast_ref(), Some(zlik::Error::Interrupted(_))));
+            std::process::ExitCode::from(if interrupted { 130 } else { 1 })
         }
     }
 }

@@ -284,6 +284,13 @@ pub(crate) fn progress(len: u64, what: &str) -> indicatif::ProgressBar {
 }
 
 pub fn run(cli: Cli) -> anyhow::Result<()> {
+    if matches!(
+        cli.command,
+        Command::Reproduce(_) | Command::Pretrain { .. } | Command::Train { .. } | Command::Finetune { .. }
+    ) {
+        // Training commands turn Ctrl-C into "checkpoint, then stop" (train::guard).
+        crate::train::guard::catch_interrupts();
+    }
     match cli.command {
         Command::Reproduce(args) => reproduce::run(&args),
         Command::Predict { model, input, out, minilm, device } => {

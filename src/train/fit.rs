@@ -89,16 +89,89 @@ fn save(task: &dyn Task, opt: &AdamW, st: &TrainState, path: &Path, full: bool) 
     c.save(path)
 }
 
+/// Config keys that may change between a run and its resumption: they only decide what
+/// is written and when, not what is learnt.
+const RESUME_MAY_DIFFER: [&str; 2] = ["log_every", "checkpoint_every"];
+
+/// A resumed run must train the same model on the same data the same way: every piece of
+/// the stored description (config keys, model kind, normaliser = the data, tables) must
+/// match the current one. The error names each differing key.
+fn check_resume(
+    stored: &BTreeMap<String, String>,
+    now: &BTreeMap<String, String>,
+    path: &Path,
+) -> Result<()> {
+    let mut diff = Vec::new();
+    let keys: std::collections::BTreeSet<&String> = stored.keys().chain(now.keys()).collect();
+    for k in keys.into_iter().filter(|k| *k != "state") {
+        let (a, b) = (stored.get(k), now.get(k));
+        if a == b {
+            continue;
+        }
+        match (k.as_str(), a, b) {
+            ("config", Some(a), Some(b)) => diff.extend(config_diff(a, b)),
+            ("normalizer", ..) => diff.push("the training data (its normalisation statistics differ)".into()),
+            _ => diff.push(format!("`{k}` ({} → {})", short(a), short(b))),
+        }
+    }
+    if diff.is_empty() {
+        return Ok(());
+    }
+    Err(Error::Invalid(format!(
+        "{}: cannot resume with another setup, it differs in {}; resume with the run's own \
+         config and data, or start a new run (another --name)",
+        path.display(),
+        diff.join(", ")
+    )))
+}
+
+fn short(v: Option<&String>) -> String {
+    match v {
+        None => "absent".into(),
+        Some(s) if s.chars().count() > 40 => format!("{}…", s.chars().take(40).collect::<String>()),
+        Some(s) => s.clone(),
+    }
+}
+
+/// `[section] key (old → new)` for every differing config value but RESUME_MAY_DIFFER.
+fn config_diff(a: &str, b: &str) -> Vec<String> {
+    let (Ok(a), Ok(b)) = (a.parse::<toml::Table>(), b.parse::<toml::Table>()) else {
+        return vec!["the config (unreadable)".into()];
+    };
+    let mut out = Vec::new();
+    let empty = toml::Table::new();
+    let sections: std::collections::BTreeSet<&String> = a.keys().chain(b.keys()).collect();
+    for s in sections {
+        let sa = a.get(s).and_then(|v| v.as_table()).unwrap_or(&empty);
+        let sb = b.get(s).and_then(|v| v.as_table()).unwrap_or(&empty);
+        let keys: std::collections::BTreeSet<&String> = sa.keys().chain(sb.keys()).collect();
+        for k in keys.into_iter().filter(|k| !RESUME_MAY_DIFFER.contains(&k.as_str())) {
+            let (x, y) = (sa.get(k), sb.get(k));
+            if x != y {
+                let show = |v: Option<&toml::Value>| v.map_or("absent".to_string(), |v| v.to_string());
+                out.push(format!("[{s}] {k} ({} → {})", show(x), show(y)));
+            }
+        }
+    }
+    out
+}
+
 /// Train to the end (or resume and finish); returns the final state.
 pub fn fit(task: &dyn Task, cfg: &TrainConfig, o: &FitOptions) -> Result<TrainState> {
     std::fs::create_dir_all(&o.run_dir)
         .map_err(|e| Error::Invalid(format!("{}: {e}", o.run_dir.display())))?;
+    // Held to the end of this function: one trainer per run folder.
+    let _lock = super::guard::RunLock::acquire(&o.run_dir)?;
+    for p in super::guard::remove_stale_temp_files(&o.run_dir) {
+        eprintln!("removed {}, a temp file left by an interrupted write", p.display());
+    }
     let ckpt_path = o.run_dir.join(CHECKPOINT);
     let mut opt = AdamW::new(task.params(), cfg.lr, cfg.weight_decay)?;
     opt.max_norm = cfg.clip;
     let mut st = TrainState::default();
     if o.resume && ckpt_path.exists() {
         let c = Checkpoint::load(&ckpt_path)?;
+        check_resume(&c.meta, &task.describe(), &ckpt_path)?;
         c.take_all("param", &task.params(), &ckpt_path)?;
         c.take_all("buffer", &task.buffers(), &ckpt_path)?;
         c.take_all("adam", &opt.moments(), &ckpt_path)?;
@@ -146,7 +219,8 @@ pub fn fit(task: &dyn Task, cfg: &TrainConfig, o: &FitOptions) -> Result<TrainSt
             st.step += 1;
             st.batch_in_epoch += 1;
             st.adam_t = opt.t;
-            let stopping = o.stop_after == Some(st.step);
+            let interrupted = super::guard::interrupted();
+            let stopping = o.stop_after == Some(st.step) || interrupted;
             if st.step % cfg.log_every.max(1) == 0 || st.step % cfg.checkpoint_every.max(1) == 0 || stopping {
                 let vals = pending.drain(..).map(|t| t.item()).collect::<Result<Vec<f32>>>()?;
                 if let Some(bad) = vals.iter().position(|v| !v.is_finite()) {
@@ -166,6 +240,14 @@ pub fn fit(task: &dyn Task, cfg: &TrainConfig, o: &FitOptions) -> Result<TrainSt
             bar.set_position(st.step as u64);
             if st.step % cfg.checkpoint_every.max(1) == 0 || stopping {
                 save(task, &opt, &st, &ckpt_path, true)?;
+            }
+            if interrupted {
+                bar.abandon();
+                return Err(Error::Interrupted(format!(
+                    "interrupted at step {}; {} is saved, continue with --resume",
+                    st.step,
+                    ckpt_path.display()
+                )));
             }
             if stopping {
                 bar.abandon();

@@ -3,6 +3,7 @@
 pub mod checkpoint;
 pub mod data;
 pub mod fit;
+pub mod guard;
 pub mod run;
 pub mod tasks;
 

@@ -195,3 +195,39 @@ fn sigint_during_training_saves_a_checkpoint_and_exits_130() {
     assert!(err.contains("[train] max_steps"), "{err}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+fn zlik(args: &[&str]) -> (Option<i32>, String) {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_zlik")).args(args).output().unwrap();
+    (out.status.code(), String::from_utf8_lossy(&out.stderr).into_owned())
+}
+
+/// Outputs are checked before the long work, names stay inside --runs, and a command
+/// that read nothing does not exit 0.
+#[test]
+fn cli_checks_outputs_first_and_fails_when_nothing_was_read() {
+    let dir = std::env::temp_dir().join(format!("zlik-hardening-cli-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(dir.join("set")).unwrap();
+    std::fs::write(dir.join("set/bad.mcap"), b"\x89MCAP0\r\ngarbage").unwrap();
+    std::fs::write(dir.join("file"), b"").unwrap();
+    let p = |s: &str| dir.join(s).display().to_string();
+    let (code, err) = zlik(&["data", "inspect", &p("set")]);
+    assert!(code != Some(0) && err.contains("every shard was skipped"), "{code:?} {err}");
+    let (code, err) = zlik(&["eval", "--data", &p("set"), "--damage", &p("none"), "--out", &p("file/study")]);
+    assert!(code != Some(0) && err.contains("output folder"), "{code:?} {err}");
+    std::fs::write(dir.join("s.txt"), "one sentence\n").unwrap();
+    let (code, err) = zlik(&[
+        "embed",
+        "--model",
+        &p("no-model"),
+        "--sentences",
+        &p("s.txt"),
+        "--out",
+        &p("file/t.safetensors"),
+    ]);
+    assert!(code != Some(0) && err.contains("cannot be written"), "{code:?} {err}");
+    let (code, err) =
+        zlik(&["train", "--model", "clean", "--data", &p("set"), "--runs", &p("runs"), "--name", "../../x"]);
+    assert!(code != Some(0) && err.contains("plain folder name"), "{code:?} {err}");
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -37,6 +37,74 @@ pub fn write_atomic(path: &Path, data: &[u8]) -> Result<()> {
     name.push(format!(".tmp{}", std::process::id()));
     let tmp = path.with_file_name(name);
     let mut f = std::fs::File::create(&tmp).map_err(|e| fail("cannot create temp file", e))?;
-    f.write_all(data).and_then(|_| f.sync_all()).map_err(|e| fail("cannot write", e))?;
-    std::fs::rename(&tmp, path).map_err(|e| fail("cannot rename temp file into place", e))
+    let written = f
+        .write_all(data)
+        .and_then(|_| f.sync_all())
+        .map_err(|e| fail("cannot write (disk full?); the previous file, if any, is unchanged", e))
+        .and_then(|_| {
+            std::fs::rename(&tmp, path).map_err(|e| {
+                fail("cannot rename temp file into place; the previous file, if any, is unchanged", e)
+            })
+        });
+    if written.is_err() {
+        let _ = std::fs::remove_file(&tmp); // never leave half a file behind
+    }
+    written
+}
+
+/// Fails fast, before minutes of work, when the file `out` could not be written at the
+/// end: its folder is created and a probe file written and removed there.
+pub fn ensure_writable(out: &Path) -> Result<()> {
+    if out.is_dir() {
+        return Err(Error::Invalid(format!("{}: is a folder; name the output file", out.display())));
+    }
+    let dir = out.parent().filter(|d| !d.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    ensure_writable_dir(dir).map_err(|e| Error::Invalid(format!("{}: cannot be written: {e}", out.display())))
+}
+
+/// As [`ensure_writable`], for an output folder.
+pub fn ensure_writable_dir(dir: &Path) -> Result<()> {
+    let fail = |e: std::io::Error| Error::Invalid(format!("output folder {}: {e}", dir.display()));
+    std::fs::create_dir_all(dir).map_err(fail)?;
+    let probe = dir.join(format!(".zlik-write-probe{}", std::process::id()));
+    std::fs::write(&probe, b"").map_err(fail)?;
+    std::fs::remove_file(&probe).map_err(fail)
+}
+
+/// `runs/<name>`, where `name` must be one plain folder name: `../x` or `/abs` would
+/// write outside `runs`.
+pub fn run_folder(runs: &Path, name: &str) -> Result<std::path::PathBuf> {
+    let mut parts = Path::new(name).components();
+    match (parts.next(), parts.next()) {
+        (Some(std::path::Component::Normal(_)), None) => Ok(runs.join(name)),
+        _ => Err(Error::Invalid(format!(
+            "--name {name:?}: must be a plain folder name (no `/`, `..` or absolute path); the run goes to {}/<name>",
+            runs.display()
+        ))),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_failed_atomic_write_leaves_no_temp_file_and_run_names_stay_inside_runs() {
+        let dir = std::env::temp_dir().join(format!("zlik-util-{}", std::process::id()));
+        let target = dir.join("checkpoint.safetensors");
+        std::fs::create_dir_all(target.join("in-the-way")).unwrap(); // rename onto a non-empty folder fails
+        let e = write_atomic(&target, b"new").unwrap_err().to_string();
+        assert!(e.contains("previous file") && e.contains("unchanged"), "{e}");
+        let left: Vec<_> = std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().file_name()).collect();
+        assert_eq!(left, vec![std::ffi::OsString::from("checkpoint.safetensors")], "no temp file left");
+        let e = ensure_writable(&target.join("in-the-way")).unwrap_err().to_string();
+        assert!(e.contains("is a folder"), "{e}");
+        std::fs::write(dir.join("file"), b"").unwrap();
+        assert!(ensure_writable_dir(&dir.join("file/sub")).is_err(), "a folder under a file");
+        for bad in ["../../x", "/tmp/x", "a/b", "..", ""] {
+            assert!(run_folder(Path::new("runs"), bad).is_err(), "{bad:?}");
+        }
+        assert_eq!(run_folder(Path::new("runs"), "q-zlik").unwrap(), Path::new("runs/q-zlik"));
+        std::fs::remove_dir_all(&dir).ok();
+    }
 }

@@ -21,6 +21,9 @@ fn load(dir: &Path, rate: f64) -> anyhow::Result<Vec<TrialData>> {
 pub fn inspect(dir: &Path, rate: f64) -> anyhow::Result<()> {
     for set in sets(dir)? {
         let trials = load(&set, rate)?;
+        if trials.is_empty() {
+            anyhow::bail!("{}: every shard was skipped (reasons above); nothing to inspect", set.display());
+        }
         let stats = class_stats(&trials, rate);
         print_table(&set.display().to_string(), &stats);
         let png = set.join("inspect.png");

@@ -16,6 +16,7 @@ pub struct EmbedArgs {
 }
 
 pub fn run(a: &EmbedArgs) -> anyhow::Result<()> {
+    crate::util::ensure_writable(&a.out)?; // before the encoder runs, not after
     if let Some(src) = &a.import {
         let name = a.model.as_ref().map_or_else(|| stem(src), |m| m.display().to_string());
         let t = EmbeddingTable::import(src, a.import_sentences.as_deref(), &name)?;

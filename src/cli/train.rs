@@ -50,7 +50,7 @@ impl Common {
 
     fn stage(&self, default_name: &str) -> anyhow::Result<Stage> {
         let name = self.name.clone().unwrap_or_else(|| default_name.to_string());
-        let run_dir = self.runs.join(name);
+        let run_dir = crate::util::run_folder(&self.runs, &name)?;
         Ok(Stage {
             cfg: self.config()?,
             data: self.data.clone(),

@@ -279,7 +279,13 @@ pub fn parse_shard(path: &Path, bytes: &[u8], rate_hz: f64) -> Result<Vec<TrialD
 /// Which field of a step message is at fault, when serde's message does not say.
 fn diagnose_step(data: &[u8]) -> Option<(Option<&'static str>, String)> {
     let Ok(v) = serde_json::from_slice::<serde_json::Value>(data) else {
-        return Some((None, "not valid JSON (NaN/Infinity are not JSON numbers)".into()));
+        let text = String::from_utf8_lossy(data);
+        return Some(match non_json_number(&text) {
+            Some((field, token)) => {
+                (Some(field), format!("`{token}` is not a JSON number (NaN/Infinity are not valid JSON)"))
+            }
+            None => (None, "not valid JSON".into()),
+        });
     };
     let numbers = |x: &serde_json::Value, n: usize| {
         x.as_array().is_some_and(|a| a.len() == n && a.iter().all(|e| e.as_f64().is_some_and(f64::is_finite)))
@@ -301,10 +307,28 @@ fn diagnose_step(data: &[u8]) -> Option<(Option<&'static str>, String)> {
     None
 }
 
-/// Best-effort trial id of a message that failed to parse, to name it in the error.
+/// The step field holding a `NaN`/`Infinity` token (which producers such as Python's
+/// `json.dumps` write) in text that is therefore not JSON: the last key before it.
+fn non_json_number(text: &str) -> Option<(&'static str, &'static str)> {
+    let at = ["NaN", "-Infinity", "Infinity"].iter().filter_map(|t| text.find(t).map(|i| (i, *t))).min()?;
+    let before = &text[..at.0];
+    ["pose", "cmd", "t", "twist", "actuation", "step"]
+        .into_iter()
+        .filter_map(|f| before.rfind(&format!("\"{f}\"")).map(|i| (i, f)))
+        .max()
+        .map(|(_, f)| (f, at.1))
+}
+
+/// Best-effort trial id of a message that failed to parse, to name it in the error; read
+/// from the text itself when the message is not valid JSON.
 fn trial_id_of(data: &[u8]) -> Option<String> {
-    let v: serde_json::Value = serde_json::from_slice(data).ok()?;
-    v.get("trial_id")?.as_str().map(str::to_string)
+    if let Ok(v) = serde_json::from_slice::<serde_json::Value>(data) {
+        return v.get("trial_id")?.as_str().map(str::to_string);
+    }
+    let text = String::from_utf8_lossy(data);
+    let rest = text.split_once("\"trial_id\"")?.1.trim_start().strip_prefix(':')?.trim_start();
+    let id = rest.strip_prefix('"')?.split('"').next()?;
+    Some(id.to_string())
 }
 
 /// Every `.mcap` under `dir` (sorted), read and validated. Problems are returned beside

@@ -140,7 +140,12 @@ fn nan_pose() {
     let e = err(&f);
     assert_eq!((e.trial.as_deref(), e.field.as_deref()), (Some("t0"), Some("pose")), "{e}");
     shard_with_step(&f, r#"{"trial_id":"t0","step":3,"t":0.15,"pose":[0,0,NaN,0,0,0],"cmd":[1,0]}"#);
-    assert!(err(&f).message.contains("NaN"));
+    let e = err(&f);
+    assert_eq!((e.trial.as_deref(), e.field.as_deref()), (Some("t0"), Some("pose")), "{e}");
+    assert!(e.message.contains("NaN"), "{e}");
+    shard_with_step(&f, r#"{"trial_id":"t0","step":3,"t":0.15,"pose":[0,0,0,0,0,0],"cmd":[-Infinity,0]}"#);
+    let e = err(&f);
+    assert_eq!((e.trial.as_deref(), e.field.as_deref()), (Some("t0"), Some("cmd")), "{e}");
 }
 
 #[test]

@@ -23,6 +23,7 @@ pub struct EvalArgs<'a> {
 
 /// Run every experiment and write `report.md`, the figures and `results.json` to `out`.
 pub fn evaluate(a: &EvalArgs) -> Result<study::Results> {
+    crate::util::ensure_writable_dir(a.out)?; // before minutes of scoring, not after
     let z = EmbeddingTable::load(a.damage)?;
     let first = study::model_runs(a.runs, a.prefix);
     let cfg = match first.first() {

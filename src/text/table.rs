@@ -195,6 +195,9 @@ impl EmbeddingTable {
         if names.len() != rows {
             return Err(bad(vectors, format!("{rows} vectors but {} sentences", names.len())));
         }
+        if rows == 0 || dim == 0 {
+            return Err(bad(vectors, format!("an empty table ([{rows}, {dim}]); nothing to import")));
+        }
         let mut out = Self::new(encoder, dim);
         for (i, s) in names.iter().enumerate() {
             out.push(s, &data[i * dim..(i + 1) * dim])?;
@@ -208,27 +211,39 @@ impl EmbeddingTable {
 pub fn read_sentences(path: &Path) -> Result<Vec<String>> {
     let text =
         std::fs::read_to_string(path).map_err(|e| bad(path, format!("cannot read sentences ({e})")))?;
-    if path.extension().is_some_and(|e| e == "json") {
-        serde_json::from_str(&text).map_err(|e| bad(path, format!("expected a JSON array of strings: {e}")))
+    let sentences: Vec<String> = if path.extension().is_some_and(|e| e == "json") {
+        serde_json::from_str(&text)
+            .map_err(|e| bad(path, format!("expected a JSON array of strings: {e}")))?
     } else {
-        Ok(text.lines().filter(|l| !l.trim().is_empty()).map(str::to_string).collect())
+        text.lines().filter(|l| !l.trim().is_empty()).map(str::to_string).collect()
+    };
+    if sentences.is_empty() {
+        return Err(bad(path, "holds no sentences; a table needs at least one"));
     }
+    Ok(sentences)
 }
 
 /// A 2-D little-endian f32 or f64 C-order `.npy` (format 1.0–3.0).
 fn read_npy(path: &Path) -> Result<((usize, usize), Vec<f32>)> {
     let b = std::fs::read(path).map_err(|e| bad(path, format!("cannot read ({e})")))?;
+    parse_npy(path, &b)
+}
+
+/// [`read_npy`] on bytes in memory; `path` only names them in errors. Shapes are
+/// checked against the bytes present before anything is allocated.
+pub fn parse_npy(path: &Path, b: &[u8]) -> Result<((usize, usize), Vec<f32>)> {
     if b.len() < 10 || &b[..6] != b"\x93NUMPY" {
         return Err(bad(path, "not a .npy file (magic missing)"));
     }
-    let (hlen, start) = if b[6] == 1 {
+    let (hlen, start): (usize, usize) = if b[6] == 1 {
         (u16::from_le_bytes([b[8], b[9]]) as usize, 10)
     } else if b.len() >= 12 {
         (u32::from_le_bytes([b[8], b[9], b[10], b[11]]) as usize, 12)
     } else {
         return Err(bad(path, "truncated .npy header"));
     };
-    let header = b.get(start..start + hlen).ok_or_else(|| bad(path, "truncated .npy header"))?;
+    let header =
+        b.get(start..start.saturating_add(hlen)).ok_or_else(|| bad(path, "truncated .npy header"))?;
     let header = String::from_utf8_lossy(header);
     let wide = if header.contains("'<f4'") {
         false
@@ -248,7 +263,7 @@ fn read_npy(path: &Path) -> Result<((usize, usize), Vec<f32>)> {
     };
     let body = &b[start + hlen..];
     let width = if wide { 8 } else { 4 };
-    if body.len() != n * d * width {
+    if n.checked_mul(d).and_then(|x| x.checked_mul(width)) != Some(body.len()) {
         return Err(bad(path, format!("{} data bytes for shape [{n}, {d}]", body.len())));
     }
     let data = if wide {
@@ -315,6 +330,25 @@ mod tests {
             let t = EmbeddingTable::import(&p, Some(&s), "ext").unwrap();
             assert_eq!(t.vectors, vec![1.0, 0.0, 0.0, 1.0]);
             assert_eq!(t.sentences, vec!["one", "two"]);
+        }
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn an_overflowing_npy_shape_and_an_empty_sentence_file_are_errors() {
+        let header = b"{'descr': '<f4', 'fortran_order': False, 'shape': (4611686018427387904, 8), }\n";
+        let mut b = b"\x93NUMPY\x01\x00".to_vec();
+        b.extend((header.len() as u16).to_le_bytes());
+        b.extend(header);
+        b.extend([0u8; 16]);
+        let e = parse_npy(Path::new("v.npy"), &b).unwrap_err().to_string();
+        assert!(e.contains("v.npy") && e.contains("data bytes"), "{e}");
+        let dir = std::env::temp_dir().join(format!("zlik-empty-sentences-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        for (name, text) in [("s.txt", "\n  \n"), ("s.json", "[]")] {
+            std::fs::write(dir.join(name), text).unwrap();
+            let e = read_sentences(&dir.join(name)).unwrap_err().to_string();
+            assert!(e.contains("no sentences"), "{e}");
         }
         std::fs::remove_dir_all(&dir).ok();
     }

@@ -1,5 +1,6 @@
 pub mod batch;
 pub mod inspect;
+mod mcap_guard;
 pub mod pose;
 pub mod schema;
 pub mod shard;

@@ -44,8 +44,9 @@ impl ShardWriter {
         Self::create_named(path, TRIAL_SCHEMA, STEP_SCHEMA, Some(mcap::Compression::Zstd))
     }
 
-    /// With other schema names or chunk compression: only for tests of the reader's checks.
-    pub(crate) fn create_named(
+    /// With other schema names or chunk compression: for tests of the reader's checks
+    /// and the fuzz seeds (LZ4 and uncompressed chunks, as other MCAP tools write).
+    pub fn create_named(
         path: &Path,
         trial_schema_name: &str,
         step_schema_name: &str,
@@ -122,6 +123,9 @@ pub fn parse_shard(path: &Path, bytes: &[u8], rate_hz: f64) -> Result<Vec<TrialD
         field: field.map(str::to_string),
         message,
     };
+    super::mcap_guard::check_lengths(bytes).map_err(|e| {
+        problem(None, None, format!("corrupt or truncated MCAP ({e}); the whole file is skipped"))
+    })?;
     // Chunk CRCs are opt-in in the mcap crate; without them a flipped bit in a chunk
     // (zstd frames carry no checksum of their own) can silently change a pose value.
     let options = mcap::read::Options::ValidateChunkCrcs.into();

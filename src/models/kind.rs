@@ -69,6 +69,40 @@ pub enum Model {
     AnyCar(AnyCar),
 }
 
+/// A lower bound on a model's parameter count, from its config alone (positions plus one
+/// attention 4·d² and one FFN 2·d·d_ff per layer): a loader compares it with the
+/// tensors in a file before building, so a corrupt config cannot ask for terabytes.
+pub fn param_floor(kind: ModelKind, cfg: &RunConfig) -> usize {
+    let layer = |d: usize, d_ff: usize| {
+        d.saturating_mul(d).saturating_mul(4).saturating_add(d.saturating_mul(d_ff).saturating_mul(2))
+    };
+    let (h, p) = (cfg.zlik.history, cfg.zlik.horizon);
+    let tokens = |t: &crate::models::baselines::TokenConfig, layers: usize| {
+        layer(t.d_model, t.d_ff)
+            .saturating_mul(layers)
+            .saturating_add(h.saturating_add(p).saturating_mul(t.d_model))
+    };
+    match kind {
+        ModelKind::Zlik => {
+            let z = &cfg.zlik;
+            let segs = z.segments().saturating_add(z.out_segments()).saturating_mul(z.channels);
+            let routers = z.segments().saturating_mul(z.router);
+            layer(z.d_model, z.d_ff)
+                .saturating_mul(z.e_layers)
+                .saturating_add(segs.saturating_add(routers).saturating_mul(z.d_model))
+        }
+        ModelKind::Clean => tokens(&cfg.clean, cfg.clean.enc_layers + cfg.clean.dec_layers),
+        ModelKind::Monolithic => {
+            tokens(&cfg.monolithic, cfg.monolithic.enc_layers + cfg.monolithic.dec_layers)
+        }
+        ModelKind::MonolithicLarge => {
+            let t = &cfg.monolithic_large;
+            tokens(t, t.enc_layers + t.dec_layers)
+        }
+        ModelKind::Anycar => tokens(&cfg.anycar, cfg.anycar.dec_layers),
+    }
+}
+
 impl Model {
     pub fn build(kind: ModelKind, cfg: &RunConfig, seed: u64, dev: &Device) -> Result<Self> {
         let (h, p, z) = (cfg.zlik.history, cfg.zlik.horizon, cfg.zlik.damage_dim);
@@ -131,5 +165,12 @@ mod tests {
         }
         let paper = load(&resolve("paper")).unwrap();
         assert_eq!(count(ModelKind::Zlik, &paper), 11_214_096);
+        for name in ["paper", "quick"] {
+            let cfg = load(&resolve(name)).unwrap();
+            for k in ModelKind::ALL {
+                let (floor, n) = (param_floor(k, &cfg), count(k, &cfg));
+                assert!(floor <= n && floor * 10 > n, "{name} {k}: floor {floor} vs {n} parameters");
+            }
+        }
     }
 }

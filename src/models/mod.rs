@@ -2,7 +2,7 @@
 pub mod baselines;
 pub mod config;
 mod kind;
-pub use kind::{Model, ModelKind};
+pub use kind::{param_floor, Model, ModelKind};
 pub mod tsa;
 pub mod vicreg;
 pub mod zlik;

@@ -4,7 +4,7 @@ mod bert;
 mod table;
 
 pub use bert::SentenceEncoder;
-pub use table::{read_sentences, EmbeddingTable};
+pub use table::{parse_npy, read_sentences, EmbeddingTable};
 
 use crate::error::Result;
 use std::collections::BTreeSet;

@@ -55,7 +55,12 @@ impl Checkpoint {
         }
         for (i, t) in ts.iter().enumerate() {
             let name = format!("{prefix}.{}", offset + i);
-            let (shape, v) = &self.tensors[&name];
+            let Some((shape, v)) = self.tensors.get(&name) else {
+                return Err(Error::Invalid(format!(
+                    "{}: tensor `{name}` is missing (the file's `{prefix}.*` names have gaps); the checkpoint is corrupt",
+                    path.display()
+                )));
+            };
             if shape != t.shape() {
                 return Err(Error::Invalid(format!(
                     "{}: tensor `{name}` has shape {shape:?}, the model expects {:?}",
@@ -92,11 +97,16 @@ impl Checkpoint {
 
     pub fn load(path: &Path) -> Result<Self> {
         let bytes = crate::util::read_file(path, "checkpoint", "train one with `zlik train`")?;
+        Self::from_bytes(path, &bytes)
+    }
+
+    /// [`Checkpoint::load`] on bytes in memory; `path` only names them in errors.
+    pub fn from_bytes(path: &Path, bytes: &[u8]) -> Result<Self> {
         let corrupt = |e: safetensors::SafeTensorError| {
             Error::Invalid(format!("{}: corrupt or truncated checkpoint ({e})", path.display()))
         };
-        let (_, header) = SafeTensors::read_metadata(&bytes).map_err(corrupt)?;
-        let st = SafeTensors::deserialize(&bytes).map_err(corrupt)?;
+        let (_, header) = SafeTensors::read_metadata(bytes).map_err(corrupt)?;
+        let st = SafeTensors::deserialize(bytes).map_err(corrupt)?;
         let mut tensors = BTreeMap::new();
         for (name, t) in st.tensors() {
             if t.dtype() != Dtype::F32 {
@@ -124,5 +134,25 @@ impl Checkpoint {
 impl Default for Checkpoint {
     fn default() -> Self {
         Self::new()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn gaps_in_tensor_names_are_an_error_not_a_panic() {
+        // Found by the fuzzer: as many `param.*` tensors as the model has, but not 0..n.
+        let dev = crate::device::Device::cpu();
+        let ts = [
+            Tensor::from_vec(vec![1.0], &[1], &dev).unwrap(),
+            Tensor::from_vec(vec![2.0], &[1], &dev).unwrap(),
+        ];
+        let mut c = Checkpoint::new();
+        c.tensors.insert("param.0".into(), (vec![1], vec![3.0]));
+        c.tensors.insert("param.7".into(), (vec![1], vec![4.0]));
+        let e = c.take_all("param", &ts, Path::new("x.safetensors")).unwrap_err().to_string();
+        assert!(e.contains("`param.1` is missing"), "{e}");
     }
 }

@@ -209,6 +209,17 @@ pub fn load_model(path: &Path, dev: &Device) -> Result<Loaded> {
     let cfg: RunConfig =
         toml::from_str(c.meta("config", &file)?).map_err(|e| bad("config", e.to_string()))?;
     cfg.validate().map_err(|e| bad("config", e.to_string()))?;
+    let stored: usize =
+        c.tensors.iter().filter(|(k, _)| k.starts_with("param.")).map(|(_, (_, v))| v.len()).sum();
+    let floor = crate::models::param_floor(kind, &cfg);
+    if floor > stored {
+        return Err(bad(
+            "config",
+            format!(
+                "asks for at least {floor} parameters but the file holds {stored}; the metadata is corrupt"
+            ),
+        ));
+    }
     let norm: Normalizer =
         serde_json::from_str(c.meta("normalizer", &file)?).map_err(|e| bad("normalizer", e.to_string()))?;
     let model = Model::build(kind, &cfg, 0, dev)?;

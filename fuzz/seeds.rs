@@ -104,7 +104,13 @@ pub fn write_all(dir: &Path) {
     let d = sub("predict");
     std::fs::write(d.join("two.json"), request(2, 40, 10, false).to_string()).expect("seed");
     std::fs::write(d.join("pose.json"), request(1, 40, 10, true).to_string()).expect("seed");
+    // `sub` empties the folder; clean-tiny-format1.safetensors (a format-1 file written
+    // before format 2 existed) is kept aside and restored.
+    let old = std::fs::read(dir.join("checkpoint/clean-tiny-format1.safetensors")).ok();
     let d = sub("checkpoint");
+    if let Some(b) = old {
+        std::fs::write(d.join("clean-tiny-format1.safetensors"), b).expect("seed");
+    }
     let run = tiny_run(&crate::targets::scratch().join("seed-run"));
     std::fs::copy(run.join("best.safetensors"), d.join("clean-tiny.safetensors")).expect("seed");
     let d = sub("config");

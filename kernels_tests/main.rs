@@ -1,6 +1,7 @@
 //! Kernel tests: every WGSL kernel against the CPU backend (forward and backward),
 //! every CPU backward against central finite differences, tiny models trained on both
 //! backends, the one-submit-per-step counter, and error messages.
+mod checkpoint_format;
 mod common;
 mod cross_backend;
 mod errors;

@@ -1,7 +1,7 @@
 //! Tiny models trained for 50 steps on both backends: the loss curves must agree within
 //! 1e-3 relative. Also: one submit per training step on wgpu.
 use crate::common::*;
-use zlik::nn::{AdamW, LayerNorm, Linear, Module, MultiHeadAttention};
+use zlik::nn::{AdamW, LayerNorm, Linear, Module, MultiHeadAttention, Visitor};
 use zlik::rng::SplitMix64;
 use zlik::{Device, Result, Tensor};
 
@@ -24,8 +24,9 @@ impl Mlp {
 }
 
 impl Module for Mlp {
-    fn params(&self) -> Vec<Tensor> {
-        [self.l1.params(), self.l2.params()].concat()
+    fn visit(&self, v: &mut Visitor) {
+        v.module("l1", &self.l1);
+        v.module("l2", &self.l2);
     }
 }
 
@@ -52,8 +53,10 @@ impl Block {
 }
 
 impl Module for Block {
-    fn params(&self) -> Vec<Tensor> {
-        [self.attn.params(), self.norm.params(), self.head.params()].concat()
+    fn visit(&self, v: &mut Visitor) {
+        v.module("attn", &self.attn);
+        v.module("norm", &self.norm);
+        v.module("head", &self.head);
     }
 }
 

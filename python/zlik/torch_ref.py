@@ -8,8 +8,9 @@ released code (Crossformer's FullAttention: einsum, softmax, dropout on the weig
 paper's code gets.
 
 Parameter names: `state_dict()` keys follow the module tree (`encoder.1.tsa.time_attn.q.weight`,
-`decoder.3.head.bias`, ...). `rust_param_order(model)` lists them in the Rust `params()`
-order, which is how a zlik checkpoint's `param.0 … param.N` line up with them.
+`decoder.3.head.bias`, ...): a format-2 zlik checkpoint stores exactly these keys under
+`model.`. `rust_param_order(model)` lists them in the Rust module order, which is how a
+format-1 checkpoint's `param.0 … param.N` line up with them.
 
 This file is run as a script (`python python/zlik/torch_ref.py bench FIGURE`), so it
 never imports the compiled `zlik` package.
@@ -196,7 +197,13 @@ def rust_param_order(model):
 
 
 def load_zlik_weights(model, ck):
-    """Copy a zlik checkpoint's `param.i` tensors into `model`, checking every shape."""
+    """Load a zlik checkpoint into `model`. Format 2 names the tensors as this module's
+    `state_dict()` under `model.`, so it loads with `strict=True`; format 1 (`param.i`)
+    is matched by `rust_param_order`. Every shape is checked either way."""
+    if any(k.startswith("model.") for k in ck):
+        sd = {k[len("model."):]: v for k, v in ck.items() if k.startswith("model.")}
+        model.load_state_dict(sd, strict=True)
+        return
     params = dict(model.named_parameters())
     with torch.no_grad():
         for i, name in enumerate(rust_param_order(model)):

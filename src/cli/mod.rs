@@ -340,32 +340,11 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             let cfg = crate::models::config::load_zlik(&crate::models::config::resolve(&config))?;
             let m = crate::models::zlik::Zlik::new(&cfg, 0, &crate::device::Device::cpu())?;
             use crate::nn::Module;
-            let count = |ps: Vec<crate::Tensor>| ps.iter().map(|p| p.numel()).sum::<usize>();
-            let enc: usize = m
-                .blocks
-                .iter()
-                .map(|(mg, t)| {
-                    t.num_params()
-                        + mg.as_ref().map_or(0, |g| count([g.norm.params(), g.proj.params()].concat()))
-                })
-                .sum();
-            let dec: usize = m
-                .decoder
-                .iter()
-                .map(|l| {
-                    count(
-                        [
-                            l.tsa.params(),
-                            l.cross.params(),
-                            l.norm1.params(),
-                            l.norm2.params(),
-                            l.mlp.params(),
-                            l.head.params(),
-                        ]
-                        .concat(),
-                    )
-                })
-                .sum();
+            // The breakdown follows the tensor names: `encoder.*`, `decoder.*`, the rest.
+            let part = |p: &str| -> usize {
+                m.named_params().iter().filter(|(n, _)| n.starts_with(p)).map(|(_, t)| t.numel()).sum()
+            };
+            let (enc, dec) = (part("encoder."), part("decoder."));
             let total = m.num_params();
             println!(
                 "zlik {config}: {total} trainable parameters (encoder {enc}, decoder {dec}, embeddings {})",

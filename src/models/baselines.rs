@@ -13,7 +13,7 @@ use super::Ctx;
 use crate::autograd::Tensor;
 use crate::device::Device;
 use crate::error::{shape_err, Result};
-use crate::nn::{LayerNorm, Linear, Module, MultiHeadAttention};
+use crate::nn::{LayerNorm, Linear, Module, MultiHeadAttention, Visitor};
 use crate::rng::SplitMix64;
 use serde::{Deserialize, Serialize};
 
@@ -75,17 +75,14 @@ impl DecoderLayer {
 }
 
 impl Module for DecoderLayer {
-    fn params(&self) -> Vec<Tensor> {
-        [
-            self.self_attn.params(),
-            self.cross.params(),
-            self.norm1.params(),
-            self.norm2.params(),
-            self.norm3.params(),
-            self.ffn1.params(),
-            self.ffn2.params(),
-        ]
-        .concat()
+    fn visit(&self, v: &mut Visitor) {
+        v.module("self_attn", &self.self_attn);
+        v.module("cross", &self.cross);
+        v.module("norm1", &self.norm1);
+        v.module("norm2", &self.norm2);
+        v.module("norm3", &self.norm3);
+        v.module("ffn1", &self.ffn1);
+        v.module("ffn2", &self.ffn2);
     }
 }
 
@@ -183,16 +180,17 @@ impl TokenTransformer {
 }
 
 impl Module for TokenTransformer {
-    fn params(&self) -> Vec<Tensor> {
-        let mut p = self.state_in.params();
-        p.push(self.enc_pos.clone());
-        p.extend(self.damage_in.iter().flat_map(|l| l.params()));
-        p.extend(self.encoder.iter().flat_map(|l| l.params()));
-        p.extend(self.cmd_in.params());
-        p.push(self.dec_pos.clone());
-        p.extend(self.decoder.iter().flat_map(|l| l.params()));
-        p.extend(self.head.params());
-        p
+    fn visit(&self, v: &mut Visitor) {
+        v.module("state_in", &self.state_in);
+        v.param("enc_pos", &self.enc_pos);
+        if let Some(d) = &self.damage_in {
+            v.module("damage_in", d);
+        }
+        v.list("encoder", &self.encoder);
+        v.module("cmd_in", &self.cmd_in);
+        v.param("dec_pos", &self.dec_pos);
+        v.list("decoder", &self.decoder);
+        v.module("head", &self.head);
     }
 }
 
@@ -248,13 +246,13 @@ impl AnyCar {
 }
 
 impl Module for AnyCar {
-    fn params(&self) -> Vec<Tensor> {
-        let mut p = [self.state_in.params(), self.cmd_mem_in.params()].concat();
-        p.push(self.mem_pos.clone());
-        p.extend(self.cmd_in.params());
-        p.push(self.dec_pos.clone());
-        p.extend(self.decoder.iter().flat_map(|l| l.params()));
-        p.extend(self.head.params());
-        p
+    fn visit(&self, v: &mut Visitor) {
+        v.module("state_in", &self.state_in);
+        v.module("cmd_mem_in", &self.cmd_mem_in);
+        v.param("mem_pos", &self.mem_pos);
+        v.module("cmd_in", &self.cmd_in);
+        v.param("dec_pos", &self.dec_pos);
+        v.list("decoder", &self.decoder);
+        v.module("head", &self.head);
     }
 }

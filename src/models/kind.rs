@@ -139,11 +139,11 @@ impl Model {
 }
 
 impl Module for Model {
-    fn params(&self) -> Vec<Tensor> {
+    fn visit(&self, v: &mut crate::nn::Visitor) {
         match self {
-            Model::Zlik(m) => m.params(),
-            Model::Token(m) => m.params(),
-            Model::AnyCar(m) => m.params(),
+            Model::Zlik(m) => m.visit(v),
+            Model::Token(m) => m.visit(v),
+            Model::AnyCar(m) => m.visit(v),
         }
     }
 }

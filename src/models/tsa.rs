@@ -6,7 +6,7 @@ use super::Ctx;
 use crate::autograd::Tensor;
 use crate::device::Device;
 use crate::error::Result;
-use crate::nn::{LayerNorm, Linear, Module, MultiHeadAttention};
+use crate::nn::{LayerNorm, Linear, Module, MultiHeadAttention, Visitor};
 use crate::rng::SplitMix64;
 
 /// Linear → GELU → Linear.
@@ -30,8 +30,9 @@ impl Mlp {
 }
 
 impl Module for Mlp {
-    fn params(&self) -> Vec<Tensor> {
-        [self.l1.params(), self.l2.params()].concat()
+    fn visit(&self, v: &mut Visitor) {
+        v.module("l1", &self.l1);
+        v.module("l2", &self.l2);
     }
 }
 
@@ -109,16 +110,19 @@ impl Tsa {
 }
 
 impl Module for Tsa {
-    fn params(&self) -> Vec<Tensor> {
-        let mut p = vec![self.router.clone()];
-        for m in [&self.time_attn, &self.sender, &self.receiver] {
-            p.extend(m.params());
+    fn visit(&self, v: &mut Visitor) {
+        v.param("router", &self.router);
+        for (name, m) in
+            [("time_attn", &self.time_attn), ("sender", &self.sender), ("receiver", &self.receiver)]
+        {
+            v.module(name, m);
         }
-        for n in [&self.norm1, &self.norm2, &self.norm3, &self.norm4] {
-            p.extend(n.params());
+        for (name, n) in
+            [("norm1", &self.norm1), ("norm2", &self.norm2), ("norm3", &self.norm3), ("norm4", &self.norm4)]
+        {
+            v.module(name, n);
         }
-        p.extend(self.mlp1.params());
-        p.extend(self.mlp2.params());
-        p
+        v.module("mlp1", &self.mlp1);
+        v.module("mlp2", &self.mlp2);
     }
 }

@@ -5,7 +5,7 @@ use super::Ctx;
 use crate::autograd::Tensor;
 use crate::device::Device;
 use crate::error::{shape_err, Result};
-use crate::nn::{BatchNorm1d, LayerNorm, Linear, Module, MultiHeadAttention};
+use crate::nn::{BatchNorm1d, LayerNorm, Linear, Module, MultiHeadAttention, Visitor};
 use crate::rng::SplitMix64;
 
 /// h_σ: Linear(dim→256) BN ReLU, Linear(256→256) BN ReLU, Linear(256→128) (SPEC §1.2;
@@ -38,11 +38,12 @@ impl TextHead {
 }
 
 impl Module for TextHead {
-    fn params(&self) -> Vec<Tensor> {
-        [self.l1.params(), self.bn1.params(), self.l2.params(), self.bn2.params(), self.l3.params()].concat()
-    }
-    fn buffers(&self) -> Vec<Tensor> {
-        [self.bn1.buffers(), self.bn2.buffers()].concat()
+    fn visit(&self, v: &mut Visitor) {
+        v.module("l1", &self.l1);
+        v.module("bn1", &self.bn1);
+        v.module("l2", &self.l2);
+        v.module("bn2", &self.bn2);
+        v.module("l3", &self.l3);
     }
 }
 
@@ -147,23 +148,23 @@ impl TrajectoryEncoder {
 }
 
 impl Module for EncoderLayer {
-    fn params(&self) -> Vec<Tensor> {
-        [self.attn.params(), self.norm1.params(), self.ffn1.params(), self.ffn2.params(), self.norm2.params()]
-            .concat()
+    fn visit(&self, v: &mut Visitor) {
+        v.module("attn", &self.attn);
+        v.module("norm1", &self.norm1);
+        v.module("ffn1", &self.ffn1);
+        v.module("ffn2", &self.ffn2);
+        v.module("norm2", &self.norm2);
     }
 }
 
 impl Module for TrajectoryEncoder {
-    fn params(&self) -> Vec<Tensor> {
-        let mut p = self.input.params();
-        p.push(self.pos.clone());
-        for l in &self.layers {
-            p.extend(l.params());
-        }
-        [p, self.proj1.params(), self.proj_bn.params(), self.proj2.params()].concat()
-    }
-    fn buffers(&self) -> Vec<Tensor> {
-        self.proj_bn.buffers()
+    fn visit(&self, v: &mut Visitor) {
+        v.module("input", &self.input);
+        v.param("pos", &self.pos);
+        v.list("layers", &self.layers);
+        v.module("proj1", &self.proj1);
+        v.module("proj_bn", &self.proj_bn);
+        v.module("proj2", &self.proj2);
     }
 }
 

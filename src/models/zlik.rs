@@ -8,7 +8,7 @@ use super::Ctx;
 use crate::autograd::Tensor;
 use crate::device::Device;
 use crate::error::{shape_err, Result};
-use crate::nn::{LayerNorm, Linear, Module, MultiHeadAttention};
+use crate::nn::{LayerNorm, Linear, Module, MultiHeadAttention, Visitor};
 use crate::rng::SplitMix64;
 
 /// Merge adjacent segment pairs: concat → LayerNorm(2d) → Linear(2d → d); an odd count
@@ -164,30 +164,32 @@ impl Zlik {
     }
 }
 
+/// Names as `python/zlik/torch_ref.py`'s `Zlik.state_dict()`; the order is the one
+/// format-1 checkpoints (`param.i`) used, so those convert by position.
 impl Module for Zlik {
-    fn params(&self) -> Vec<Tensor> {
-        let mut p = self.seg_embed.params();
-        p.push(self.enc_pos.clone());
-        p.extend(self.damage_proj.params());
-        p.extend(self.pre_norm.params());
-        for (merge, tsa) in &self.blocks {
+    fn visit(&self, v: &mut Visitor) {
+        v.module("seg_embed", &self.seg_embed);
+        v.param("enc_pos", &self.enc_pos);
+        v.module("damage_proj", &self.damage_proj);
+        v.module("pre_norm", &self.pre_norm);
+        for (i, (merge, tsa)) in self.blocks.iter().enumerate() {
             if let Some(m) = merge {
-                p.extend(m.norm.params());
-                p.extend(m.proj.params());
+                v.module(&format!("encoder.{i}.merge.norm"), &m.norm);
+                v.module(&format!("encoder.{i}.merge.proj"), &m.proj);
             }
-            p.extend(tsa.params());
+            v.module(&format!("encoder.{i}.tsa"), tsa);
         }
-        p.push(self.dec_pos.clone());
-        p.extend(self.cmd_embed.params());
-        for l in &self.decoder {
-            p.extend(l.tsa.params());
-            p.extend(l.cross.params());
-            p.extend(l.norm1.params());
-            p.extend(l.norm2.params());
-            p.extend(l.mlp.params());
-            p.extend(l.head.params());
+        v.param("dec_pos", &self.dec_pos);
+        v.module("cmd_embed", &self.cmd_embed);
+        for (i, l) in self.decoder.iter().enumerate() {
+            let at = |part: &str| format!("decoder.{i}.{part}");
+            v.module(&at("tsa"), &l.tsa);
+            v.module(&at("cross"), &l.cross);
+            v.module(&at("norm1"), &l.norm1);
+            v.module(&at("norm2"), &l.norm2);
+            v.module(&at("mlp"), &l.mlp);
+            v.module(&at("head"), &l.head);
         }
-        p
     }
 }
 

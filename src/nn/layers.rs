@@ -1,7 +1,7 @@
 //! Linear, LayerNorm, BatchNorm1d and multi-head attention with PyTorch's layouts and
 //! default initialisations, so weights copied from the reference code give identical
 //! outputs.
-use super::Module;
+use super::{Module, Visitor};
 use crate::autograd::{grad_enabled, no_grad, param_epoch, Tensor};
 use crate::backend::UnaryOp;
 use crate::device::Device;
@@ -76,8 +76,11 @@ impl Linear {
 }
 
 impl Module for Linear {
-    fn params(&self) -> Vec<Tensor> {
-        std::iter::once(self.w.clone()).chain(self.b.clone()).collect()
+    fn visit(&self, v: &mut Visitor) {
+        v.param("weight", &self.w);
+        if let Some(b) = &self.b {
+            v.param("bias", b);
+        }
     }
 }
 
@@ -105,8 +108,9 @@ impl LayerNorm {
 }
 
 impl Module for LayerNorm {
-    fn params(&self) -> Vec<Tensor> {
-        vec![self.gamma.clone(), self.beta.clone()]
+    fn visit(&self, v: &mut Visitor) {
+        v.param("weight", &self.gamma);
+        v.param("bias", &self.beta);
     }
 }
 
@@ -145,11 +149,11 @@ impl BatchNorm1d {
 }
 
 impl Module for BatchNorm1d {
-    fn params(&self) -> Vec<Tensor> {
-        vec![self.gamma.clone(), self.beta.clone()]
-    }
-    fn buffers(&self) -> Vec<Tensor> {
-        vec![self.running_mean.clone(), self.running_var.clone()]
+    fn visit(&self, v: &mut Visitor) {
+        v.param("weight", &self.gamma);
+        v.param("bias", &self.beta);
+        v.buffer("running_mean", &self.running_mean);
+        v.buffer("running_var", &self.running_var);
     }
 }
 
@@ -206,7 +210,9 @@ impl MultiHeadAttention {
 }
 
 impl Module for MultiHeadAttention {
-    fn params(&self) -> Vec<Tensor> {
-        [&self.q, &self.k, &self.v, &self.o].iter().flat_map(|l| l.params()).collect()
+    fn visit(&self, v: &mut Visitor) {
+        for (name, l) in [("q", &self.q), ("k", &self.k), ("v", &self.v), ("o", &self.o)] {
+            v.module(name, l);
+        }
     }
 }

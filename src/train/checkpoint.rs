@@ -1,11 +1,22 @@
 //! Checkpoints (SPEC §4): `safetensors` holding named f32 tensors, with string metadata
 //! beside them (config, normalisation statistics, text-encoder identity, trainer state),
 //! written atomically so a killed run leaves the previous checkpoint intact.
+//!
+//! Format 2 (`zlik.checkpoint_format = 2`): a model's tensors under `model.` with the
+//! PyTorch `state_dict` names of its module tree (a pre-training run: `text_head.` and
+//! `trajectory.`), AdamW moments as `adam.i`, and a CRC-32 of every tensor's bytes in
+//! `zlik.crc32`, checked on load. Format 1 (no version key) named tensors `param.i` /
+//! `buffer.i` by position in the module order; it still loads, converted by that order.
 use crate::autograd::Tensor;
 use crate::error::{Error, Result};
+use crate::nn::{Named, Role};
 use safetensors::{tensor::TensorView, Dtype, SafeTensors};
-use std::collections::{BTreeMap, HashMap};
+use std::collections::{BTreeMap, BTreeSet, HashMap, HashSet};
 use std::path::Path;
+
+pub const FORMAT_KEY: &str = "zlik.checkpoint_format";
+pub const FORMAT: u32 = 2;
+const CRC_KEY: &str = "zlik.crc32";
 
 pub struct Checkpoint {
     pub tensors: BTreeMap<String, (Vec<usize>, Vec<f32>)>,
@@ -73,13 +84,87 @@ impl Checkpoint {
         Ok(())
     }
 
+    /// 1 for a file without a version key, else the stored version (this zlik reads 1, 2).
+    pub fn format(&self, path: &Path) -> Result<u32> {
+        match self.meta.get(FORMAT_KEY).map(String::as_str) {
+            None => Ok(1),
+            Some("2") => Ok(2),
+            Some(v) => Err(Error::Invalid(format!(
+                "{}: checkpoint format {v}; this zlik reads formats 1 and 2, upgrade zlik",
+                path.display()
+            ))),
+        }
+    }
+
+    /// Add named tensors (a task's or a module tree's) under their own names.
+    pub fn put_named(&mut self, named: &[Named]) -> Result<()> {
+        for (n, t, _) in named {
+            self.tensors.insert(n.clone(), (t.shape().to_vec(), t.to_vec()?));
+        }
+        Ok(())
+    }
+
+    /// Overwrite `named` in place. Format 2: by name; a missing tensor, a wrong shape or
+    /// an extra tensor under one of `named`'s top-level names is an error naming it.
+    /// Format 1: by position (`param.i`, `buffer.i` in `named`'s order); `whole` says
+    /// `named` is everything the file holds (a model), not its first part (a text head).
+    pub fn take_named(&self, named: &[Named], whole: bool, path: &Path) -> Result<()> {
+        if self.format(path)? == 1 {
+            let of = |role| named.iter().filter(|x| x.2 == role).map(|x| x.1.clone()).collect::<Vec<_>>();
+            let (params, buffers) = (of(Role::Param), of(Role::Buffer));
+            if whole {
+                self.take_all("param", &params, path)?;
+                return self.take_all("buffer", &buffers, path);
+            }
+            self.take_from("param", 0, &params, path)?;
+            return self.take_from("buffer", 0, &buffers, path);
+        }
+        for (name, t, _) in named {
+            let Some((shape, v)) = self.tensors.get(name) else {
+                return Err(Error::Invalid(format!(
+                    "{}: tensor `{name}` is missing; the checkpoint belongs to another model or config",
+                    path.display()
+                )));
+            };
+            if shape != t.shape() {
+                return Err(Error::Invalid(format!(
+                    "{}: tensor `{name}` has shape {shape:?}, the model expects {:?}",
+                    path.display(),
+                    t.shape()
+                )));
+            }
+            t.assign(v)?;
+        }
+        let root = |k: &str| k.split('.').next().unwrap_or("").to_string();
+        let roots: BTreeSet<String> = named.iter().map(|x| root(&x.0)).collect();
+        let want: HashSet<&str> = named.iter().map(|x| x.0.as_str()).collect();
+        if let Some(k) = self.tensors.keys().find(|k| roots.contains(&root(k)) && !want.contains(k.as_str()))
+        {
+            return Err(Error::Invalid(format!(
+                "{}: extra tensor `{k}` the model built from the stored config does not have; the \
+                 checkpoint belongs to another model or config",
+                path.display()
+            )));
+        }
+        Ok(())
+    }
+
     pub fn meta(&self, key: &str, path: &Path) -> Result<&str> {
         self.meta.get(key).map(String::as_str).ok_or_else(|| {
             Error::Invalid(format!("{}: metadata `{key}` is missing; not a zlik checkpoint?", path.display()))
         })
     }
 
+    /// Written as format 2, whatever was loaded: every tensor gets its CRC-32.
     pub fn save(&self, path: &Path) -> Result<()> {
+        let crcs: BTreeMap<&str, String> = self
+            .tensors
+            .iter()
+            .map(|(k, (_, v))| (k.as_str(), format!("{:08x}", crc32fast::hash(bytemuck::cast_slice(v)))))
+            .collect();
+        let mut meta: HashMap<String, String> = self.meta.clone().into_iter().collect();
+        meta.insert(FORMAT_KEY.into(), FORMAT.to_string());
+        meta.insert(CRC_KEY.into(), serde_json::to_string(&crcs).unwrap_or_default());
         let views = self
             .tensors
             .iter()
@@ -89,7 +174,6 @@ impl Checkpoint {
                     .map_err(|e| Error::Invalid(format!("{}: tensor {k}: {e}", path.display())))
             })
             .collect::<Result<Vec<_>>>()?;
-        let meta: HashMap<String, String> = self.meta.clone().into_iter().collect();
         let bytes = safetensors::serialize(views, Some(meta))
             .map_err(|e| Error::Invalid(format!("{}: cannot serialise: {e}", path.display())))?;
         crate::util::write_atomic(path, &bytes)
@@ -107,8 +191,33 @@ impl Checkpoint {
         };
         let (_, header) = SafeTensors::read_metadata(bytes).map_err(corrupt)?;
         let st = SafeTensors::deserialize(bytes).map_err(corrupt)?;
-        let mut tensors = BTreeMap::new();
+        let meta: BTreeMap<String, String> =
+            header.metadata().clone().unwrap_or_default().into_iter().collect();
+        let mut out = Self { tensors: BTreeMap::new(), meta };
+        let crcs: Option<BTreeMap<String, String>> = match out.format(path)? {
+            1 => None,
+            _ => Some(serde_json::from_str(out.meta(CRC_KEY, path)?).map_err(|e| {
+                Error::Invalid(format!("{}: metadata `{CRC_KEY}` unreadable: {e}", path.display()))
+            })?),
+        };
         for (name, t) in st.tensors() {
+            if let Some(crcs) = &crcs {
+                let got = format!("{:08x}", crc32fast::hash(t.data()));
+                match crcs.get(&name) {
+                    Some(want) if *want == got => {}
+                    Some(want) => return Err(Error::Invalid(format!(
+                        "{}: tensor `{name}` fails its checksum (stored {want}, computed {got}); the file \
+                             is corrupt, use an earlier checkpoint or retrain",
+                        path.display()
+                    ))),
+                    None => {
+                        return Err(Error::Invalid(format!(
+                            "{}: tensor `{name}` has no checksum",
+                            path.display()
+                        )))
+                    }
+                }
+            }
             if t.dtype() != Dtype::F32 {
                 return Err(Error::Invalid(format!(
                     "{}: tensor {name} is {:?}, not f32",
@@ -124,10 +233,15 @@ impl Checkpoint {
                     path.display()
                 )));
             }
-            tensors.insert(name, (t.shape().to_vec(), v));
+            out.tensors.insert(name, (t.shape().to_vec(), v));
         }
-        let meta = header.metadata().clone().unwrap_or_default().into_iter().collect();
-        Ok(Self { tensors, meta })
+        if let Some(missing) = crcs.iter().flatten().map(|(k, _)| k).find(|k| !out.tensors.contains_key(*k)) {
+            return Err(Error::Invalid(format!(
+                "{}: tensor `{missing}` is listed in the checksums but absent; the file is truncated or edited",
+                path.display()
+            )));
+        }
+        Ok(out)
     }
 }
 
@@ -140,6 +254,40 @@ impl Default for Checkpoint {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn format_2_checks_every_tensor_name_shape_and_checksum() {
+        let dev = crate::device::Device::cpu();
+        let t = |v: Vec<f32>| Tensor::from_vec(v, &[2], &dev).unwrap();
+        let named: Vec<Named> = vec![
+            ("model.a.weight".into(), t(vec![1.0, 2.0]), Role::Param),
+            ("model.a.running_mean".into(), t(vec![3.0, 4.0]), Role::Buffer),
+        ];
+        let mut c = Checkpoint::new();
+        c.put_named(&named).unwrap();
+        let dir = std::env::temp_dir().join(format!("zlik-ckpt-v2-{}", std::process::id()));
+        let p = dir.join("c.safetensors");
+        c.save(&p).unwrap();
+        let into: Vec<Named> = named.iter().map(|(n, _, r)| (n.clone(), t(vec![0.0, 0.0]), *r)).collect();
+        Checkpoint::load(&p).unwrap().take_named(&into, true, &p).unwrap();
+        assert_eq!(into[1].1.to_vec().unwrap(), vec![3.0, 4.0]);
+        // A flipped bit in the last tensor's data (the file ends with it).
+        let mut bytes = std::fs::read(&p).unwrap();
+        let n = bytes.len();
+        bytes[n - 2] ^= 0x01;
+        let e = Checkpoint::from_bytes(&p, &bytes).err().expect("checksum").to_string();
+        assert!(e.contains("fails its checksum") && e.contains("model.a."), "{e}");
+        // Missing and extra tensors, by name.
+        let e = Checkpoint::load(&p).unwrap().take_named(&into[..1], true, &p).unwrap_err().to_string();
+        assert!(e.contains("extra tensor `model.a.running_mean`"), "{e}");
+        let more = [into.clone(), vec![("model.b.bias".into(), t(vec![0.0, 0.0]), Role::Param)]].concat();
+        let e = Checkpoint::load(&p).unwrap().take_named(&more, true, &p).unwrap_err().to_string();
+        assert!(e.contains("`model.b.bias` is missing"), "{e}");
+        let mut future = Checkpoint::load(&p).unwrap();
+        future.meta.insert(FORMAT_KEY.into(), "3".into());
+        assert!(future.format(&p).unwrap_err().to_string().contains("format 3"));
+        std::fs::remove_dir_all(&dir).ok();
+    }
 
     #[test]
     fn gaps_in_tensor_names_are_an_error_not_a_panic() {

@@ -18,8 +18,15 @@ use std::time::Instant;
 
 /// What the loop trains: a loss over batches plus a validation score.
 pub trait Task {
-    fn params(&self) -> Vec<Tensor>;
-    fn buffers(&self) -> Vec<Tensor>;
+    /// Every tensor saved in a checkpoint, named (`model.…`, or `text_head.…` and
+    /// `trajectory.…`) in a fixed order.
+    fn tensors(&self) -> Vec<crate::nn::Named>;
+    fn params(&self) -> Vec<Tensor> {
+        self.tensors().into_iter().filter(|x| x.2 == crate::nn::Role::Param).map(|x| x.1).collect()
+    }
+    fn buffers(&self) -> Vec<Tensor> {
+        self.tensors().into_iter().filter(|x| x.2 == crate::nn::Role::Buffer).map(|x| x.1).collect()
+    }
     fn batches_per_epoch(&self) -> usize;
     /// The training batches of `epoch`, in an order fixed by (seed, epoch).
     fn epoch(&self, epoch: usize) -> Box<dyn Iterator<Item = Batch> + '_>;
@@ -79,8 +86,7 @@ fn step_seed(seed: u64, step: usize) -> u32 {
 
 fn save(task: &dyn Task, opt: &AdamW, st: &TrainState, path: &Path, full: bool) -> Result<()> {
     let mut c = Checkpoint::new();
-    c.put_all("param", &task.params())?;
-    c.put_all("buffer", &task.buffers())?;
+    c.put_named(&task.tensors())?;
     if full {
         c.put_all("adam", &opt.moments())?;
     }
@@ -103,7 +109,8 @@ fn check_resume(
 ) -> Result<()> {
     let mut diff = Vec::new();
     let keys: std::collections::BTreeSet<&String> = stored.keys().chain(now.keys()).collect();
-    for k in keys.into_iter().filter(|k| *k != "state") {
+    // `zlik.*` keys describe the file (format, checksums), not the run.
+    for k in keys.into_iter().filter(|k| *k != "state" && !k.starts_with("zlik.")) {
         let (a, b) = (stored.get(k), now.get(k));
         if a == b {
             continue;
@@ -172,8 +179,7 @@ pub fn fit(task: &dyn Task, cfg: &TrainConfig, o: &FitOptions) -> Result<TrainSt
     if o.resume && ckpt_path.exists() {
         let c = Checkpoint::load(&ckpt_path)?;
         check_resume(&c.meta, &task.describe(), &ckpt_path)?;
-        c.take_all("param", &task.params(), &ckpt_path)?;
-        c.take_all("buffer", &task.buffers(), &ckpt_path)?;
+        c.take_named(&task.tensors(), true, &ckpt_path)?;
         c.take_all("adam", &opt.moments(), &ckpt_path)?;
         st = serde_json::from_str(c.meta("state", &ckpt_path)?)
             .map_err(|e| Error::Invalid(format!("{}: trainer state unreadable: {e}", ckpt_path.display())))?;

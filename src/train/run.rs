@@ -76,8 +76,8 @@ pub fn load_text_head(pretrain_dir: &Path, dev: &Device) -> Result<(TextHead, BT
         .parse()
         .map_err(|_| invalid(format!("{}: bad text_dim", path.display())))?;
     let head = TextHead::new(dim, &mut SplitMix64(0), dev)?;
-    c.take_from("param", 0, &head.params(), &path)?;
-    c.take_from("buffer", 0, &head.buffers(), &path)?;
+    // Format 1 stored the text head's tensors first, which `take_named` relies on.
+    c.take_named(&crate::nn::named_under(&[("text_head", &head)]), false, &path)?;
     head.set_trainable(false);
     Ok((head, c.meta))
 }
@@ -210,7 +210,7 @@ pub fn load_model(path: &Path, dev: &Device) -> Result<Loaded> {
         toml::from_str(c.meta("config", &file)?).map_err(|e| bad("config", e.to_string()))?;
     cfg.validate().map_err(|e| bad("config", e.to_string()))?;
     let stored: usize =
-        c.tensors.iter().filter(|(k, _)| k.starts_with("param.")).map(|(_, (_, v))| v.len()).sum();
+        c.tensors.iter().filter(|(k, _)| !k.starts_with("adam.")).map(|(_, (_, v))| v.len()).sum();
     let floor = crate::models::param_floor(kind, &cfg);
     if floor > stored {
         return Err(bad(
@@ -223,8 +223,7 @@ pub fn load_model(path: &Path, dev: &Device) -> Result<Loaded> {
     let norm: Normalizer =
         serde_json::from_str(c.meta("normalizer", &file)?).map_err(|e| bad("normalizer", e.to_string()))?;
     let model = Model::build(kind, &cfg, 0, dev)?;
-    c.take_all("param", &model.params(), &file)?;
-    c.take_all("buffer", &model.buffers(), &file)?;
+    c.take_named(&crate::nn::named_under(&[("model", &model)]), true, &file)?;
     Ok(Loaded { kind, model, cfg, norm, meta: c.meta })
 }
 

@@ -68,11 +68,8 @@ impl KinoTask {
 }
 
 impl Task for KinoTask {
-    fn params(&self) -> Vec<Tensor> {
-        self.model.params()
-    }
-    fn buffers(&self) -> Vec<Tensor> {
-        self.model.buffers()
+    fn tensors(&self) -> Vec<crate::nn::Named> {
+        crate::nn::named_under(&[("model", &self.model)])
     }
     fn batches_per_epoch(&self) -> usize {
         batches_per_epoch(&self.data, &self.spec, self.train_cfg.batch)
@@ -152,11 +149,8 @@ impl VicregTask {
 }
 
 impl Task for VicregTask {
-    fn params(&self) -> Vec<Tensor> {
-        [self.text.params(), self.traj.params()].concat()
-    }
-    fn buffers(&self) -> Vec<Tensor> {
-        [self.text.buffers(), self.traj.buffers()].concat()
+    fn tensors(&self) -> Vec<crate::nn::Named> {
+        crate::nn::named_under(&[("text_head", &self.text), ("trajectory", &self.traj)])
     }
     fn batches_per_epoch(&self) -> usize {
         batches_per_epoch(&self.data, &self.spec, self.cfg.pretrain.batch)

@@ -1,0 +1,93 @@
+//! Checkpoint formats: a committed format-1 fixture (tensors `param.i` in the old
+//! hand-written `params()` order) still loads and predicts bit-identically.
+//!
+//! `ZLIK_WRITE_V1_FIXTURE=1 cargo test --test kernels write_v1_fixture` wrote the fixture
+//! with the code of 2026-12-15 (commit after e77c3be), before format 2 existed.
+use super::train_runs::{dataset, stage, tiny_config};
+use std::path::{Path, PathBuf};
+use zlik::models::{Ctx, ModelKind};
+use zlik::train::run;
+use zlik::{no_grad, Device, Tensor};
+
+fn fixture_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("kernels_tests/fixtures/checkpoint_v1")
+}
+
+/// Fixed inputs: history [2, H, 8], commands [2, P, 2], z [2, 128].
+fn inputs(h: usize, p: usize, dev: &Device) -> (Tensor, Tensor, Tensor) {
+    let wave = |n: usize, k: f32| (0..n).map(|i| ((i as f32) * k).sin() * 0.5).collect::<Vec<f32>>();
+    (
+        Tensor::from_vec(wave(2 * h * 8, 0.37), &[2, h, 8], dev).unwrap(),
+        Tensor::from_vec(wave(2 * p * 2, 0.11), &[2, p, 2], dev).unwrap(),
+        Tensor::from_vec(wave(2 * 128, 0.05), &[2, 128], dev).unwrap(),
+    )
+}
+
+fn outputs(model: &Path) -> Vec<f32> {
+    let dev = Device::cpu();
+    let l = run::load_model(model, &dev).unwrap();
+    let (h, f, z) = inputs(l.cfg.zlik.history, l.cfg.zlik.horizon, &dev);
+    no_grad(|| l.model.forward(&h, &f, Some(&z), &Ctx::eval())).unwrap().to_vec().unwrap()
+}
+
+#[test]
+fn write_v1_fixture() {
+    if std::env::var_os("ZLIK_WRITE_V1_FIXTURE").is_none() {
+        return;
+    }
+    let dir = fixture_dir();
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut cfg = tiny_config();
+    (cfg.zlik.d_model, cfg.zlik.d_ff, cfg.zlik.heads, cfg.zlik.e_layers) = (8, 8, 2, 2);
+    let tmp = std::env::temp_dir().join(format!("zlik-v1-fixture-{}", std::process::id()));
+    run::train(&stage(&cfg, &tmp, false, Some(2)), ModelKind::Zlik, Some(&dataset().1)).unwrap();
+    std::fs::copy(tmp.join("checkpoint.safetensors"), dir.join("zlik-tiny.safetensors")).unwrap();
+    let y = outputs(&dir.join("zlik-tiny.safetensors"));
+    let bits: Vec<u32> = y.iter().map(|v| v.to_bits()).collect();
+    std::fs::write(dir.join("zlik-tiny-outputs.json"), serde_json::to_string(&bits).unwrap()).unwrap();
+    std::fs::remove_dir_all(&tmp).ok();
+}
+
+/// The names come from the PyTorch reference itself: `rust_param_order(Zlik(quick))` of
+/// `python/zlik/torch_ref.py`, written to the fixture from the torch venv.
+#[test]
+fn zlik_tensor_names_are_the_pytorch_reference_state_dict_keys() {
+    let file =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("kernels_tests/fixtures/torch_zlik_quick_names.json");
+    let want: Vec<String> = serde_json::from_str(&std::fs::read_to_string(file).unwrap()).unwrap();
+    let cfg = zlik::models::config::load(&zlik::models::config::resolve("quick")).unwrap();
+    let m = zlik::models::zlik::Zlik::new(&cfg.zlik, 0, &Device::cpu()).unwrap();
+    use zlik::nn::Module;
+    let got: Vec<String> = m.named_params().into_iter().map(|(n, _)| n).collect();
+    assert_eq!(got, want);
+}
+
+#[test]
+fn a_format_1_checkpoint_loads_and_predicts_bit_identically() {
+    let v1 = fixture_dir().join("zlik-tiny.safetensors");
+    let c = zlik::train::checkpoint::Checkpoint::load(&v1).unwrap();
+    assert_eq!(c.format(&v1).unwrap(), 1);
+    assert!(c.tensors.contains_key("param.0"), "the fixture is the old positional format");
+    let want: Vec<u32> =
+        serde_json::from_str(&std::fs::read_to_string(fixture_dir().join("zlik-tiny-outputs.json")).unwrap())
+            .unwrap();
+    let bits = |y: Vec<f32>| y.iter().map(|v| v.to_bits()).collect::<Vec<u32>>();
+    assert_eq!(bits(outputs(&v1)), want, "format 1, converted on load by module order");
+    // Saved again it is format 2: named, checksummed, and the same model.
+    let dev = Device::cpu();
+    let l = run::load_model(&v1, &dev).unwrap();
+    let mut c2 = zlik::train::checkpoint::Checkpoint::new();
+    c2.meta = c.meta.clone();
+    c2.put_named(&zlik::nn::named_under(&[("model", &l.model)])).unwrap();
+    let v2 = std::env::temp_dir().join(format!("zlik-v2-{}.safetensors", std::process::id()));
+    c2.save(&v2).unwrap();
+    let back = zlik::train::checkpoint::Checkpoint::load(&v2).unwrap();
+    assert_eq!(back.format(&v2).unwrap(), 2);
+    assert!(
+        back.tensors.contains_key("model.decoder.2.head.bias"),
+        "{:?}",
+        back.tensors.keys().take(5).collect::<Vec<_>>()
+    );
+    assert_eq!(bits(outputs(&v2)), want);
+    std::fs::remove_file(&v2).ok();
+}

@@ -125,7 +125,7 @@ pub fn write_all(dir: &Path) {
 pub fn tiny_run(dir: &Path) -> PathBuf {
     use zlik::sim::generate::{generate_set, Mix, SetSpec};
     let _ = std::fs::remove_dir_all(dir);
-    let mut cfg = zlik::models::config::load(&zlik::models::config::resolve("quick")).expect("quick config");
+    let mut cfg = zlik::models::config::load_named("quick").expect("quick config");
     for t in [&mut cfg.clean, &mut cfg.monolithic, &mut cfg.monolithic_large, &mut cfg.anycar] {
         (t.d_model, t.d_ff, t.heads) = (16, 32, 2);
     }

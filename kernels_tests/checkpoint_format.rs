@@ -55,7 +55,7 @@ fn zlik_tensor_names_are_the_pytorch_reference_state_dict_keys() {
     let file =
         Path::new(env!("CARGO_MANIFEST_DIR")).join("kernels_tests/fixtures/torch_zlik_quick_names.json");
     let want: Vec<String> = serde_json::from_str(&std::fs::read_to_string(file).unwrap()).unwrap();
-    let cfg = zlik::models::config::load(&zlik::models::config::resolve("quick")).unwrap();
+    let cfg = zlik::models::config::load_named("quick").unwrap();
     let m = zlik::models::zlik::Zlik::new(&cfg.zlik, 0, &Device::cpu()).unwrap();
     use zlik::nn::Module;
     let got: Vec<String> = m.named_params().into_iter().map(|(n, _)| n).collect();

@@ -3,7 +3,7 @@
 //! budget is exact, and bad inputs give named errors.
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
-use zlik::models::config::{load, resolve, RunConfig};
+use zlik::models::config::RunConfig;
 use zlik::models::ModelKind;
 use zlik::rng::SplitMix64;
 use zlik::text::{dataset_descriptions, EmbeddingTable};
@@ -35,7 +35,7 @@ pub(crate) fn dataset() -> &'static (PathBuf, PathBuf) {
 }
 
 pub(crate) fn tiny_config() -> RunConfig {
-    let mut c = load(&resolve("quick")).unwrap();
+    let mut c = zlik::models::config::load_named("quick").unwrap();
     (c.zlik.d_model, c.zlik.d_ff, c.zlik.heads) = (16, 32, 2);
     for t in [&mut c.clean, &mut c.monolithic, &mut c.monolithic_large, &mut c.anycar] {
         (t.d_model, t.d_ff, t.heads) = (16, 32, 2);

@@ -9,6 +9,7 @@ use crate::device::Device;
 use crate::error::{Error, Result};
 use crate::models::vicreg::TextHead;
 use crate::models::Ctx;
+use crate::nn::Module;
 use crate::text::{EmbeddingTable, SentenceEncoder};
 use crate::train::run::{load_model, load_text_head, Loaded};
 use std::path::{Path, PathBuf};
@@ -18,10 +19,43 @@ pub struct Predictor {
     pub model: Loaded,
     pub device: Device,
     z_table: Option<EmbeddingTable>,
-    /// The encoder and text head for sentences the table lacks, loaded on first use.
-    encoder: OnceLock<std::result::Result<(SentenceEncoder, TextHead), String>>,
+    /// The text head embedded in the checkpoint (format 2), if any.
+    head: Option<TextHead>,
+    /// The encoder (and, for older checkpoints, the text head) for sentences the table
+    /// lacks, loaded on first use.
+    encoder: OnceLock<std::result::Result<(SentenceEncoder, Option<TextHead>), String>>,
     minilm: Option<PathBuf>,
     pretrain: Option<PathBuf>,
+}
+
+/// The z_x rows and text head a format-2 checkpoint carries (`damage.z`,
+/// `damage.sentences`, `text_head.*`).
+fn embedded(model: &Loaded, path: &Path, dev: &Device) -> Result<(Option<EmbeddingTable>, Option<TextHead>)> {
+    let Some(names) = model.meta.get("damage.sentences") else { return Ok((None, None)) };
+    let file = if path.is_dir() { path.join(crate::train::fit::BEST) } else { path.to_path_buf() };
+    let c = crate::train::checkpoint::Checkpoint::load(&file)?;
+    let bad = |what: &str| Error::Invalid(format!("{}: {what}; the checkpoint is corrupt", file.display()));
+    let sentences: Vec<String> =
+        serde_json::from_str(names).map_err(|_| bad("`damage.sentences` unreadable"))?;
+    let (shape, rows) = c.tensors.get("damage.z").ok_or_else(|| bad("tensor `damage.z` is missing"))?;
+    if shape.len() != 2 || shape[0] != sentences.len() {
+        return Err(bad("`damage.z` does not have one row per sentence"));
+    }
+    let mut table =
+        EmbeddingTable::new(model.meta.get("encoder").map_or("unknown", String::as_str), shape[1]);
+    for (i, s) in sentences.iter().enumerate() {
+        table.push_raw(s, &rows[i * shape[1]..(i + 1) * shape[1]])?;
+    }
+    let head = match c.tensors.get("text_head.l1.weight") {
+        Some((s, _)) if s.len() == 2 => {
+            let head = TextHead::new(s[1], &mut crate::rng::SplitMix64(0), dev)?;
+            c.take_named(&crate::nn::named_under(&[("text_head", &head)]), false, &file)?;
+            head.set_trainable(false);
+            Some(head)
+        }
+        _ => None,
+    };
+    Ok((Some(table), head))
 }
 
 impl Predictor {
@@ -29,22 +63,27 @@ impl Predictor {
     /// in the sentence table (needed when the model moved to another machine).
     pub fn load(path: &Path, device: &Device, minilm: Option<&Path>) -> Result<Self> {
         let model = load_model(path, device)?;
-        let z_table = match model.meta.get("damage_table") {
-            Some(p) if model.kind.uses_damage() => Some(EmbeddingTable::load(Path::new(p))?),
+        // Format 2 carries its z_x rows and text head; older runs point at the z_x table.
+        let (inside, head) = embedded(&model, path, device)?;
+        let recorded_table = match model.meta.get("damage_table") {
+            Some(p) if model.kind.uses_damage() && (inside.is_none() || Path::new(p).exists()) => {
+                Some(EmbeddingTable::load(Path::new(p))?)
+            }
             _ => None,
         };
-        let pretrain = z_table.as_ref().and_then(|z| z.source.get("pretrain")).map(PathBuf::from);
-        let recorded = z_table
+        let pretrain = recorded_table.as_ref().and_then(|z| z.source.get("pretrain")).map(PathBuf::from);
+        let recorded = recorded_table
             .as_ref()
             .and_then(|z| z.source.get("sentence_table"))
             .and_then(|t| EmbeddingTable::read_source(Path::new(t)).ok())
             .and_then(|s| s.get("model_path").cloned())
             .map(PathBuf::from);
+        let z_table = inside.or(recorded_table);
         let minilm = minilm
             .map(Path::to_path_buf)
             .or_else(|| std::env::var_os("ZLIK_MINILM").map(PathBuf::from))
             .or(recorded);
-        Ok(Self { model, device: device.clone(), z_table, encoder: OnceLock::new(), minilm, pretrain })
+        Ok(Self { model, device: device.clone(), z_table, head, encoder: OnceLock::new(), minilm, pretrain })
     }
 
     pub fn uses_damage(&self) -> bool {
@@ -60,22 +99,35 @@ impl Predictor {
         self.model.cfg.zlik.damage_dim
     }
 
-    fn encoder(&self) -> Result<&(SentenceEncoder, TextHead)> {
-        self.encoder
+    fn encoder(&self) -> Result<(&SentenceEncoder, &TextHead)> {
+        let (enc, loaded) = self
+            .encoder
             .get_or_init(|| {
-                let (Some(m), Some(p)) = (&self.minilm, &self.pretrain) else {
+                let Some(m) = &self.minilm else {
                     return Err(
                         "this sentence is not in the model's z_x table and no sentence encoder is known; \
                                 pass minilm=DIR (or set ZLIK_MINILM) to embed new sentences"
                             .to_string(),
                     );
                 };
-                let enc = SentenceEncoder::load(m, &self.device).map_err(|e| e.to_string())?;
-                let (head, _) = load_text_head(p, &self.device).map_err(|e| e.to_string())?;
-                Ok((enc, head))
+                let head = match (&self.head, &self.pretrain) {
+                    (Some(_), _) => None,
+                    (None, Some(p)) => Some(load_text_head(p, &self.device).map_err(|e| e.to_string())?.0),
+                    (None, None) => {
+                        return Err(
+                            "this checkpoint carries no text head and names no pre-training run, so new \
+                                    sentences cannot be embedded; retrain it with this version of zlik"
+                                .to_string(),
+                        )
+                    }
+                };
+                Ok((SentenceEncoder::load(m, &self.device).map_err(|e| e.to_string())?, head))
             })
             .as_ref()
-            .map_err(|e| Error::Invalid(e.clone()))
+            .map_err(|e| Error::Invalid(e.clone()))?;
+        let head =
+            self.head.as_ref().or(loaded.as_ref()).ok_or_else(|| Error::Invalid("no text head".into()))?;
+        Ok((enc, head))
     }
 
     /// z_x `[n, damage_dim]` of each text: the table's row if present, else encoded now.

@@ -78,9 +78,12 @@ fn python() -> String {
 
 /// numpy's GFLOP/s at each size, from `scripts/numpy_matmul.py`.
 fn numpy_baseline(sizes: &[usize]) -> Vec<Measurement> {
-    let script = concat!(env!("CARGO_MANIFEST_DIR"), "/scripts/numpy_matmul.py");
-    let out =
-        std::process::Command::new(python()).arg(script).args(sizes.iter().map(|n| n.to_string())).output();
+    // Compiled in and run with `-c`, so the bench works outside the checkout.
+    let script = include_str!("../../scripts/numpy_matmul.py");
+    let out = std::process::Command::new(python())
+        .args(["-c", script])
+        .args(sizes.iter().map(|n| n.to_string()))
+        .output();
     let Ok(out) = out.map_err(|e| eprintln!("numpy baseline skipped: {e}")) else {
         return vec![];
     };

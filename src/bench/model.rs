@@ -219,7 +219,7 @@ pub struct FigureTimes {
 
 /// Time `reps` calls of one figure after `warmup` calls, each call synchronised.
 pub fn time_figure(fig: Figure, dev: &Device, reps: usize, warmup: usize) -> Result<FigureTimes> {
-    let cfg = |name: &str| crate::models::config::load_zlik(&crate::models::config::resolve(name));
+    let cfg = |name: &str| crate::models::config::load_named(name).map(|c| c.zlik);
     // Declared first so the model outlives the closure that borrows it.
     let model;
     let mut call: Box<dyn FnMut(u32) -> Result<()> + '_>;

@@ -337,7 +337,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Generate { preset, out, seed, force } => generate::run(&preset, &out, seed, force),
         Command::Data { what: DataWhat::Inspect { dir, rate_hz } } => data::inspect(&dir, rate_hz),
         Command::Model { what: ModelWhat::Params { config } } => {
-            let cfg = crate::models::config::load_zlik(&crate::models::config::resolve(&config))?;
+            let cfg = crate::models::config::load_named(&config).map(|c| c.zlik)?;
             let m = crate::models::zlik::Zlik::new(&cfg, 0, &crate::device::Device::cpu())?;
             use crate::nn::Module;
             // The breakdown follows the tensor names: `encoder.*`, `decoder.*`, the rest.
@@ -361,7 +361,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             Ok(())
         }
         Command::Bench { what: BenchWhat::Model { config, device, batch, predict_batch, reps } } => {
-            let cfg = crate::models::config::load_zlik(&crate::models::config::resolve(&config))?;
+            let cfg = crate::models::config::load_named(&config).map(|c| c.zlik)?;
             let dev = crate::device::Device::open(device)?;
             let t = crate::bench::model::time_model(&cfg, &dev, batch, predict_batch, reps)?;
             println!(
@@ -387,7 +387,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             Ok(())
         }
         Command::Bench { what: BenchWhat::Curve { config, device, steps, batch } } => {
-            let cfg = crate::models::config::load_zlik(&crate::models::config::resolve(&config))?;
+            let cfg = crate::models::config::load_named(&config).map(|c| c.zlik)?;
             let dev = crate::device::Device::open(device)?;
             let c = crate::bench::model::compare_curves(&cfg, &dev, batch, steps)?;
             println!("{}", serde_json::to_string(&c).map_err(|e| crate::Error::Invalid(e.to_string()))?);

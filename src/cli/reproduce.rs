@@ -3,7 +3,7 @@
 //! already there and valid is skipped; an interrupted training stage resumes from its
 //! checkpoint. The wall time of every stage is printed at the end.
 use crate::device::{Device, DeviceKind};
-use crate::models::config::{load, resolve};
+use crate::models::config::load_named;
 use crate::models::ModelKind;
 use crate::text::{dataset_descriptions, embed_table, EmbeddingTable, SentenceEncoder};
 use crate::train::checkpoint::Checkpoint;
@@ -54,9 +54,16 @@ fn minilm(a: &ReproduceArgs) -> anyhow::Result<PathBuf> {
     if let Some(p) = a.minilm.clone().or_else(|| std::env::var_os("ZLIK_MINILM").map(PathBuf::from)) {
         return Ok(p);
     }
-    let script = Path::new(env!("CARGO_MANIFEST_DIR")).join("scripts/fetch_minilm.sh");
+    // A checkout's fetch script, when run from the checkout (scripts/main.sh does).
+    let script = Path::new("scripts/fetch_minilm.sh");
+    if !script.exists() {
+        anyhow::bail!(
+            "no sentence encoder: pass --minilm DIR (a sentence-transformers folder) or set ZLIK_MINILM, \
+             or run from a zlik-rs checkout, whose scripts/fetch_minilm.sh fetches all-MiniLM-L6-v2"
+        );
+    }
     let out = std::process::Command::new("bash")
-        .arg(&script)
+        .arg(script)
         .output()
         .with_context(|| format!("running {}", script.display()))?;
     if !out.status.success() {
@@ -75,7 +82,7 @@ pub fn run(a: &ReproduceArgs) -> anyhow::Result<()> {
         a.config
             .clone()
             .unwrap_or_else(|| if a.preset == "tiny" { "quick".into() } else { a.preset.clone() });
-    let mut cfg = load(&resolve(&config_name))?;
+    let mut cfg = load_named(&config_name)?;
     if let Some(m) = a.max_steps {
         for t in [&mut cfg.train, &mut cfg.pretrain, &mut cfg.finetune] {
             t.max_steps = m;

@@ -1,6 +1,6 @@
 //! `zlik pretrain`, `zlik embed-damage`, `zlik train`, `zlik finetune`.
 use crate::device::{Device, DeviceKind};
-use crate::models::config::{load, resolve, RunConfig};
+use crate::models::config::{load_named, RunConfig};
 use crate::models::{Model, ModelKind};
 use crate::nn::Module;
 use crate::train::run::{self, Stage};
@@ -36,7 +36,7 @@ pub struct Common {
 
 impl Common {
     fn config(&self) -> anyhow::Result<RunConfig> {
-        let mut c = load(&resolve(&self.config))?;
+        let mut c = load_named(&self.config)?;
         for t in [&mut c.train, &mut c.pretrain, &mut c.finetune] {
             if let Some(m) = self.max_steps {
                 t.max_steps = m;

@@ -28,7 +28,7 @@ pub fn evaluate(a: &EvalArgs) -> Result<study::Results> {
     let first = study::model_runs(a.runs, a.prefix);
     let cfg = match first.first() {
         Some((_, p)) => crate::train::run::load_model(p, a.device)?.cfg,
-        None => crate::models::config::load(&crate::models::config::resolve("quick"))?,
+        None => crate::models::config::load_named("quick")?,
     };
     // One metric normaliser for all models: the damaged training set's statistics.
     let damaged = crate::train::data::load_set(a.data, &cfg.data.damaged_set)?;

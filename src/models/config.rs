@@ -296,13 +296,30 @@ pub fn load(path: &Path) -> Result<RunConfig> {
     read_config(path)
 }
 
-/// `configs/<name>.toml` of this checkout, or `name` itself as a path.
-pub fn resolve(name: &str) -> std::path::PathBuf {
+/// The configs that ship inside the binary, so it works outside the checkout.
+pub const BUILTIN: [(&str, &str); 2] = [
+    ("paper", include_str!("../../configs/paper.toml")),
+    ("quick", include_str!("../../configs/quick.toml")),
+];
+
+/// `name` as a path to a TOML file if one exists there, else the built-in config of that
+/// name (`paper`, `quick`).
+pub fn load_named(name: &str) -> Result<RunConfig> {
     let p = Path::new(name);
     if p.exists() {
-        return p.to_path_buf();
+        return load(p);
     }
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("configs").join(format!("{name}.toml"))
+    let Some((_, text)) = BUILTIN.iter().find(|(n, _)| *n == name) else {
+        let names: Vec<&str> = BUILTIN.iter().map(|(n, _)| *n).collect();
+        return Err(Error::NotFound(format!(
+            "config {name:?}: no such file, and the built-in configs are {}",
+            names.join(", ")
+        )));
+    };
+    let label = format!("configs/{name}.toml (built in)");
+    let f: RunConfig = toml::from_str(text).map_err(|e| Error::Invalid(format!("config {label}: {e}")))?;
+    f.validate().map_err(|e| Error::Invalid(format!("config {label}: {e}")))?;
+    Ok(f)
 }
 
 #[cfg(test)]
@@ -311,7 +328,7 @@ mod tests {
 
     #[test]
     fn every_out_of_range_value_is_named_with_its_allowed_range() {
-        let base = load(&resolve("quick")).unwrap();
+        let base = load_named("quick").unwrap();
         base.validate().unwrap();
         type Edit = fn(&mut RunConfig);
         let cases: [(&str, Edit); 12] = [

@@ -151,22 +151,21 @@ impl Module for Model {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::models::config::{load, resolve};
 
     #[test]
     fn parameter_counts_match_the_spec_and_the_capacity_match_holds() {
         let count = |k, c: &RunConfig| Model::build(k, c, 0, &Device::cpu()).unwrap().num_params();
         for name in ["paper", "quick"] {
-            let cfg = load(&resolve(name)).unwrap();
+            let cfg = crate::models::config::load_named(name).unwrap();
             let zlik = count(ModelKind::Zlik, &cfg) as f64;
             let large = count(ModelKind::MonolithicLarge, &cfg) as f64;
             assert!((large / zlik - 1.0).abs() < 0.02, "{name}: monolithic-large {large} vs zlik {zlik}");
             assert!(count(ModelKind::Monolithic, &cfg) > count(ModelKind::Clean, &cfg));
         }
-        let paper = load(&resolve("paper")).unwrap();
+        let paper = crate::models::config::load_named("paper").unwrap();
         assert_eq!(count(ModelKind::Zlik, &paper), 11_214_096);
         for name in ["paper", "quick"] {
-            let cfg = load(&resolve(name)).unwrap();
+            let cfg = crate::models::config::load_named(name).unwrap();
             for k in ModelKind::ALL {
                 let (floor, n) = (param_floor(k, &cfg), count(k, &cfg));
                 assert!(floor <= n && floor * 10 > n, "{name} {k}: floor {floor} vs {n} parameters");

@@ -1,5 +1,5 @@
 use super::*;
-use crate::models::config::{load_zlik, resolve};
+use crate::models::config::load_named;
 
 fn tiny() -> ZlikConfig {
     ZlikConfig {
@@ -21,11 +21,11 @@ fn tiny() -> ZlikConfig {
 
 #[test]
 fn paper_config_has_the_reference_parameter_count() {
-    let cfg = load_zlik(&resolve("paper")).unwrap();
+    let cfg = load_named("paper").map(|c| c.zlik).unwrap();
     let m = Zlik::new(&cfg, 0, &Device::cpu()).unwrap();
     // The authors' modules: encoder 4,262,912 + decoder 6,887,440 + embeddings 63,744.
     assert_eq!(m.num_params(), 11_214_096);
-    let quick = load_zlik(&resolve("quick")).unwrap();
+    let quick = load_named("quick").map(|c| c.zlik).unwrap();
     let q = Zlik::new(&quick, 0, &Device::cpu()).unwrap().num_params();
     assert!((700_000..800_000).contains(&q), "quick: {q}");
 }

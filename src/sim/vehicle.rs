@@ -50,11 +50,20 @@ impl VehicleConfig {
         toml::from_str(&text).map_err(|e| Error::Invalid(format!("vehicle file {}: {e}", path.display())))
     }
 
-    /// `datasets/vehicles/<id>.toml` of this checkout.
+    /// `datasets/vehicles/<id>.toml`, compiled in (the binary works outside the checkout).
     pub fn builtin(id: &str) -> Result<Self> {
-        Self::load(
-            &Path::new(env!("CARGO_MANIFEST_DIR")).join("datasets/vehicles").join(format!("{id}.toml")),
-        )
+        const FILES: [(&str, &str); 3] = [
+            ("train_4wd", include_str!("../../datasets/vehicles/train_4wd.toml")),
+            ("test_fwd", include_str!("../../datasets/vehicles/test_fwd.toml")),
+            ("scale_10th", include_str!("../../datasets/vehicles/scale_10th.toml")),
+        ];
+        let Some((_, text)) = FILES.iter().find(|(n, _)| *n == id) else {
+            return Err(Error::NotFound(format!(
+                "vehicle {id:?}: built in are train_4wd, test_fwd, scale_10th"
+            )));
+        };
+        toml::from_str(text)
+            .map_err(|e| Error::Invalid(format!("vehicle file datasets/vehicles/{id}.toml: {e}")))
     }
 
     pub fn info(&self) -> VehicleInfo {

@@ -205,11 +205,13 @@ impl Checkpoint {
                 let got = format!("{:08x}", crc32fast::hash(t.data()));
                 match crcs.get(&name) {
                     Some(want) if *want == got => {}
-                    Some(want) => return Err(Error::Invalid(format!(
+                    Some(want) => {
+                        return Err(Error::Invalid(format!(
                         "{}: tensor `{name}` fails its checksum (stored {want}, computed {got}); the file \
                              is corrupt, use an earlier checkpoint or retrain",
                         path.display()
-                    ))),
+                    )))
+                    }
                     None => {
                         return Err(Error::Invalid(format!(
                             "{}: tensor `{name}` has no checksum",

@@ -37,6 +37,10 @@ pub trait Task {
     fn select_on_validation(&self) -> bool {
         true
     }
+    /// Fixed tensors saved beside the trained ones (not trained, not restored on resume).
+    fn extra(&self) -> &[Extra] {
+        &[]
+    }
     /// Metadata stored with every checkpoint (config, normaliser, encoder identity).
     fn describe(&self) -> BTreeMap<String, String>;
 }
@@ -64,6 +68,9 @@ pub struct TrainState {
     pub epochs: Vec<EpochRecord>,
 }
 
+/// A tensor saved as is: name, shape, values.
+pub type Extra = (String, Vec<usize>, Vec<f32>);
+
 pub struct FitOptions {
     pub run_dir: PathBuf,
     pub resume: bool,
@@ -87,6 +94,9 @@ fn step_seed(seed: u64, step: usize) -> u32 {
 fn save(task: &dyn Task, opt: &AdamW, st: &TrainState, path: &Path, full: bool) -> Result<()> {
     let mut c = Checkpoint::new();
     c.put_named(&task.tensors())?;
+    for (name, shape, v) in task.extra() {
+        c.tensors.insert(name.clone(), (shape.clone(), v.clone()));
+    }
     if full {
         c.put_all("adam", &opt.moments())?;
     }

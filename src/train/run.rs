@@ -148,10 +148,12 @@ fn kino_task(
     train_cfg: &crate::models::config::TrainConfig,
     mut meta: BTreeMap<String, String>,
 ) -> Result<KinoTask> {
+    let mut extra = Vec::new();
     let (z_train, z_val) = if kind.uses_damage() {
         let (t, p) = damage_table(damage, kind, cfg.zlik.damage_dim)?;
         meta.insert("encoder".into(), t.encoder.clone());
         meta.insert("damage_table".into(), crate::util::absolute(&p));
+        extra = embedded_damage(&t, &p, &data, device, &mut meta)?;
         (Some(trial_vectors(&data.train, &t, &p)?), Some(trial_vectors(&data.val, &t, &p)?))
     } else {
         (None, None)
@@ -169,9 +171,43 @@ fn kino_task(
         val_batches: vec![],
         device: device.clone(),
         meta,
+        extra,
     };
     task.build_val();
     Ok(task)
+}
+
+/// What makes a checkpoint predict on its own (format 2): the z_x rows of every
+/// training description (`damage.z`, sentences in `damage.sentences`) and the frozen
+/// text head that made them (`text_head.*`, from the pre-training run the table names),
+/// so only a sentence encoder is needed for a new sentence.
+fn embedded_damage(
+    t: &EmbeddingTable,
+    p: &Path,
+    data: &Split,
+    dev: &Device,
+    meta: &mut BTreeMap<String, String>,
+) -> Result<Vec<crate::train::fit::Extra>> {
+    let sentences: std::collections::BTreeSet<String> =
+        data.train.iter().chain(data.val.iter()).map(|s| s.description.clone()).collect();
+    let sentences: Vec<String> = sentences.into_iter().collect();
+    let rows = t.lookup(&sentences, p)?;
+    meta.insert("damage.sentences".into(), serde_json::to_string(&sentences).unwrap_or_default());
+    let mut out = vec![("damage.z".to_string(), vec![sentences.len(), t.dim], rows)];
+    match t.source.get("pretrain").map(|d| load_text_head(Path::new(d), dev)) {
+        Some(Ok((head, _))) => {
+            for (name, tensor, _) in crate::nn::named_under(&[("text_head", &head)]) {
+                out.push((name, tensor.shape().to_vec(), tensor.to_vec()?));
+            }
+        }
+        Some(Err(e)) => {
+            meta.insert("text_head".into(), format!("not embedded: {e}"));
+        }
+        None => {
+            meta.insert("text_head".into(), "not embedded: the z_x table names no pre-training run".into());
+        }
+    }
+    Ok(out)
 }
 
 pub fn train(s: &Stage, kind: ModelKind, damage: Option<&Path>) -> Result<TrainState> {

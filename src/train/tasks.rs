@@ -29,6 +29,8 @@ pub struct KinoTask {
     pub val_batches: Vec<Batch>,
     pub device: Device,
     pub meta: BTreeMap<String, String>,
+    /// Saved beside the weights: the embedded z_x rows and text head.
+    pub extra: Vec<crate::train::fit::Extra>,
 }
 
 impl KinoTask {
@@ -70,6 +72,9 @@ impl KinoTask {
 impl Task for KinoTask {
     fn tensors(&self) -> Vec<crate::nn::Named> {
         crate::nn::named_under(&[("model", &self.model)])
+    }
+    fn extra(&self) -> &[crate::train::fit::Extra] {
+        &self.extra
     }
     fn batches_per_epoch(&self) -> usize {
         batches_per_epoch(&self.data, &self.spec, self.train_cfg.batch)

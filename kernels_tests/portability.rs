@@ -1,0 +1,94 @@
+//! The binary works outside the checkout, and a run folder travels on its own (#15):
+//! configs and vehicles are compiled in, and a format-2 checkpoint carries its z_x rows
+//! and text head.
+use std::path::{Path, PathBuf};
+
+/// No `env!("CARGO_MANIFEST_DIR")` in library or binary code (tests may use it).
+#[test]
+fn no_checkout_path_is_baked_into_the_binary() {
+    fn walk(dir: &Path, out: &mut Vec<PathBuf>) {
+        for e in std::fs::read_dir(dir).unwrap().map(|e| e.unwrap().path()) {
+            if e.is_dir() {
+                walk(&e, out);
+            } else if e.extension().is_some_and(|x| x == "rs") {
+                out.push(e);
+            }
+        }
+    }
+    let mut files = Vec::new();
+    walk(&Path::new(env!("CARGO_MANIFEST_DIR")).join("src"), &mut files);
+    assert!(files.len() > 50);
+    let needle = ["CARGO_MANIFEST", "_DIR"].concat();
+    for f in files.iter().filter(|f| !f.to_string_lossy().ends_with("_tests.rs")) {
+        let text = std::fs::read_to_string(f).unwrap();
+        let code = text.split("#[cfg(test)]").next().unwrap_or("");
+        assert!(!code.contains(&needle), "{} uses {needle} at run time", f.display());
+    }
+}
+
+fn zlik(bin: &Path, cwd: &Path, args: &[&str]) -> String {
+    let out = std::process::Command::new(bin).current_dir(cwd).args(args).output().unwrap();
+    let text = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    assert!(out.status.success(), "zlik {}: {text}", args.join(" "));
+    text
+}
+
+/// A copied binary, run from a folder outside the checkout: generate → sentence table
+/// (imported vectors) → pretrain → embed-damage → train ZLIK, then predict from a copy
+/// of the run folder with the dataset, the pre-training run and every table deleted.
+#[test]
+fn a_copied_binary_and_run_folder_predict_outside_the_checkout() {
+    let root = std::env::temp_dir().join(format!("zlik-portable-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    let work = root.join("work");
+    std::fs::create_dir_all(&work).unwrap();
+    let bin = root.join("zlik");
+    std::fs::copy(env!("CARGO_BIN_EXE_zlik"), &bin).unwrap();
+    let z = |args: &[&str]| zlik(&bin, &work, args);
+    z(&["generate", "--preset", "tiny", "--out", "data"]);
+    let sentences = zlik::text::dataset_descriptions(&[&work.join("data")]).unwrap();
+    let damaged = zlik::text::dataset_descriptions(&[&work.join("data/train_4wd_damaged")]).unwrap();
+    let mut r = zlik::rng::SplitMix64(3);
+    let vectors: Vec<f32> = (0..sentences.len() * 384).map(|_| r.next_f32() - 0.5).collect();
+    let header =
+        format!("{{'descr': '<f4', 'fortran_order': False, 'shape': ({}, 384), }}\n", sentences.len());
+    let mut npy = b"\x93NUMPY\x01\x00".to_vec();
+    npy.extend((header.len() as u16).to_le_bytes());
+    npy.extend(header.as_bytes());
+    npy.extend(vectors.iter().flat_map(|v| v.to_le_bytes()));
+    std::fs::write(work.join("v.npy"), npy).unwrap();
+    std::fs::write(work.join("s.json"), serde_json::to_string(&sentences).unwrap()).unwrap();
+    z(&["embed", "--import", "v.npy", "--import-sentences", "s.json", "--out", "sent.safetensors"]);
+    let common =
+        ["--config", "quick", "--data", "data", "--runs", "runs", "--max-steps", "3", "--device", "cpu"];
+    z(&[&["pretrain", "--table", "sent.safetensors", "--name", "pre"][..], &common].concat());
+    z(&["embed-damage", "--pretrain", "runs/pre", "--table", "sent.safetensors", "--out", "z.safetensors"]);
+    z(&[&["train", "--model", "zlik", "--damage", "z.safetensors", "--name", "z"][..], &common].concat());
+    // The run travels; everything it was made from goes.
+    std::fs::create_dir_all(root.join("elsewhere/z")).unwrap();
+    for f in ["best.safetensors", "metrics.jsonl"] {
+        std::fs::copy(work.join("runs/z").join(f), root.join("elsewhere/z").join(f)).unwrap();
+    }
+    for d in ["data", "runs"] {
+        std::fs::remove_dir_all(work.join(d)).unwrap();
+    }
+    for f in ["sent.safetensors", "z.safetensors", "v.npy", "s.json"] {
+        std::fs::remove_file(work.join(f)).unwrap();
+    }
+    let request = |text: &str| {
+        serde_json::json!({"history": vec![vec![[0.1f32; 8]; 40]; 2], "future_cmds": vec![vec![[1.0f32, 0.0]; 10]; 2],
+            "description": text})
+        .to_string()
+    };
+    std::fs::write(work.join("req.json"), request(&damaged[0])).unwrap();
+    let model = root.join("elsewhere/z").display().to_string();
+    let out = z(&["predict", "--model", &model, "--input", "req.json", "--out", "out.json"]);
+    assert!(out.contains("2 predictions of 10 steps"), "{out}");
+    // A sentence it never saw: the embedded text head plus a sentence encoder.
+    if let Some(minilm) = std::env::var_os("ZLIK_MINILM") {
+        std::fs::write(work.join("new.json"), request("the left mirror is hanging off")).unwrap();
+        let m = minilm.to_string_lossy().into_owned();
+        z(&["predict", "--model", &model, "--input", "new.json", "--out", "new-out.json", "--minilm", &m]);
+    }
+    std::fs::remove_dir_all(&root).ok();
+}

@@ -91,3 +91,45 @@ fn a_format_1_checkpoint_loads_and_predicts_bit_identically() {
     assert_eq!(bits(outputs(&v2)), want);
     std::fs::remove_file(&v2).ok();
 }
+
+/// PyTorch → zlik-rs: a state dict and outputs written by `scripts/torch_golden.py` (the
+/// PyTorch reference, in the torch venv) load by name and give the same outputs.
+#[test]
+fn pytorch_weights_load_by_name_and_give_the_reference_outputs() {
+    use zlik::train::torch_import::{assign, read_state_dict};
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("kernels_tests/fixtures/torch_golden");
+    let io_path = dir.join("io.safetensors");
+    let io = zlik::train::checkpoint::Checkpoint::load(&io_path).unwrap();
+    let cfg: zlik::models::config::ZlikConfig = serde_json::from_str(&io.meta["config"]).unwrap();
+    let dev = Device::cpu();
+    let m = zlik::models::zlik::Zlik::new(&cfg, 0, &dev).unwrap();
+    let sd_path = dir.join("zlik_state_dict.safetensors");
+    let sd = read_state_dict(&sd_path).unwrap();
+    assign(&m, &sd, &sd_path).unwrap();
+    let t = |k: &str| {
+        let (s, v) = &io.tensors[k];
+        Tensor::from_vec(v.clone(), s, &dev).unwrap()
+    };
+    let y = no_grad(|| m.forward(&t("history"), &t("future_cmds"), &t("z"), &Ctx::eval()))
+        .unwrap()
+        .to_vec()
+        .unwrap();
+    let want = &io.tensors["out"].1;
+    let (worst, at) = y
+        .iter()
+        .zip(want)
+        .enumerate()
+        .map(|(i, (a, b))| ((a - b).abs(), i))
+        .fold((0.0, 0), |m, x| if x.0 > m.0 { x } else { m });
+    println!("torch golden: max |Δ| {worst:.2e} at {at} ({} outputs)", y.len());
+    assert!(worst <= 1e-5, "max |Δ| {worst} at {at}: ours {} vs torch {}", y[at], want[at]);
+    // Strict: a missing or an extra tensor is named.
+    let mut missing = sd.clone();
+    missing.remove("decoder.1.head.bias");
+    let e = assign(&m, &missing, &sd_path).unwrap_err().to_string();
+    assert!(e.contains("`decoder.1.head.bias` is missing"), "{e}");
+    let mut extra = sd.clone();
+    extra.insert("decoder.9.head.bias".into(), (vec![1], vec![0.0]));
+    let e = assign(&m, &extra, &sd_path).unwrap_err().to_string();
+    assert!(e.contains("unexpected tensor `decoder.9.head.bias`"), "{e}");
+}

@@ -89,6 +89,23 @@ impl Model {
         self.inner.device.name()
     }
 
+    /// The model's tensors as `(name, shape, float32 bytes)`, names as in the checkpoint
+    /// without `model.` (the PyTorch `state_dict` keys).
+    #[allow(clippy::type_complexity)]
+    fn state_dict<'py>(&self, py: Python<'py>) -> PyResult<Vec<(String, Vec<usize>, Bound<'py, PyBytes>)>> {
+        use zlik::nn::Module;
+        self.inner
+            .model
+            .model
+            .named_tensors()
+            .into_iter()
+            .map(|(name, t, _)| {
+                let v = t.to_vec().map_err(err)?;
+                Ok((name, t.shape().to_vec(), bytes_of(py, &v, |x: f32| x.to_le_bytes().to_vec())))
+            })
+            .collect()
+    }
+
     /// z_x of each text, float32 bytes `[n, damage_dim]`.
     fn embed<'py>(&self, py: Python<'py>, texts: Vec<String>) -> PyResult<Bound<'py, PyBytes>> {
         let v = py.detach(|| zlik::cpu::on_pool(|| self.inner.embed(&texts))).map_err(err)?;

@@ -128,3 +128,25 @@ def test_class_signature_script_reports_an_auc_per_damaged_class():
     assert {r[0] for r in rows} >= {"broken_axle", "fall"}, out
     for r in rows:
         assert all(0.0 <= float(v) <= 1.0 for v in r[2:]), out
+
+
+def _safetensors(path):
+    """A safetensors file read with the format's own rules (8-byte header length, JSON header)."""
+    raw = open(path, "rb").read()
+    n = int.from_bytes(raw[:8], "little")
+    header = json.loads(raw[8:8 + n])
+    meta = header.pop("__metadata__", {})
+    body = raw[8 + n:]
+    tensors = {k: np.frombuffer(body[v["data_offsets"][0]:v["data_offsets"][1]], dtype="<f4").reshape(v["shape"])
+               for k, v in header.items() if v["dtype"] == "F32"}
+    return tensors, meta
+
+
+def test_state_dict_is_the_checkpoint_under_model(model):
+    sd = model.state_dict()
+    tensors, meta = _safetensors(os.path.join(RUN, "best.safetensors"))
+    assert meta["zlik.checkpoint_format"] == "2"
+    assert sorted(sd) == sorted(k[len("model."):] for k in tensors if k.startswith("model."))
+    assert "seg_embed.weight" in sd and sd["seg_embed.weight"].dtype == np.float32
+    for k, v in sd.items():
+        np.testing.assert_array_equal(v, tensors["model." + k])

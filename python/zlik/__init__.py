@@ -59,6 +59,12 @@ class Model:
     damage_dim = property(lambda self: self._m.damage_dim, doc="width of z_x")
     uses_damage = property(lambda self: self._m.uses_damage, doc="whether the model reads a description")
 
+    def state_dict(self) -> "dict[str, np.ndarray]":
+        """The model's weights by their PyTorch `state_dict` names (a ZLIK's are those of
+        `zlik.torch_ref.Zlik`), float32 arrays."""
+        return {name: np.frombuffer(raw, dtype="<f4").reshape(shape).copy()
+                for name, shape, raw in self._m.state_dict()}
+
     def embed(self, text: Union[str, Sequence[str]]) -> np.ndarray:
         """z_x of one text `[damage_dim]` or of a list `[n, damage_dim]` (float32)."""
         one = isinstance(text, str)

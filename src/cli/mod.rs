@@ -38,6 +38,19 @@ pub enum Command {
         #[arg(long)]
         force: bool,
     },
+    /// A run folder from PyTorch weights: STATE (a state_dict saved with
+    /// safetensors.torch.save_file, keys as `zlik.torch_ref` names them) loaded strictly by
+    /// name; config, normaliser, window and damage rows come from the run --from.
+    ImportTorch {
+        /// The PyTorch state dict (.safetensors).
+        state: std::path::PathBuf,
+        /// The run whose model kind, config and statistics the weights belong to.
+        #[arg(long)]
+        from: std::path::PathBuf,
+        /// The new run folder (its best.safetensors is written).
+        #[arg(long)]
+        out: std::path::PathBuf,
+    },
     /// Embed sentences (a file, or every description of datasets) into a table (SPEC §2.4).
     Embed {
         /// A sentence-transformers BERT folder (`bash scripts/fetch_minilm.sh` prints one).
@@ -334,6 +347,16 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             })
         }
         Command::Doctor => doctor::run(),
+        Command::ImportTorch { state, from, out } => {
+            crate::train::torch_import::import(&state, &from, &out)?;
+            println!(
+                "{}: weights of {} with the setup of {}",
+                out.display(),
+                state.display(),
+                from.display()
+            );
+            Ok(())
+        }
         Command::Generate { preset, out, seed, force } => generate::run(&preset, &out, seed, force),
         Command::Data { what: DataWhat::Inspect { dir, rate_hz } } => data::inspect(&dir, rate_hz),
         Command::Model { what: ModelWhat::Params { config } } => {

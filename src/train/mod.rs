@@ -6,5 +6,6 @@ pub mod fit;
 pub mod guard;
 pub mod run;
 pub mod tasks;
+pub mod torch_import;
 
 pub use fit::{fit, FitOptions, Task, TrainState};

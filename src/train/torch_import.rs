@@ -1,0 +1,80 @@
+//! PyTorch weights in: a `state_dict` saved with `safetensors.torch.save_file` loaded into
+//! a model by name (`zlik import-torch`), strictly — every tensor present, same shapes,
+//! nothing left over — like `load_state_dict(strict=True)`.
+use super::checkpoint::Checkpoint;
+use super::fit::BEST;
+use crate::error::{Error, Result};
+use crate::nn::Module;
+use safetensors::{Dtype, SafeTensors};
+use std::collections::BTreeMap;
+use std::path::Path;
+
+pub type StateDict = BTreeMap<String, (Vec<usize>, Vec<f32>)>;
+
+/// Every f32 tensor of a safetensors file; BatchNorm's `num_batches_tracked` (i64, unused
+/// at inference) is skipped, any other dtype is an error naming the tensor.
+pub fn read_state_dict(path: &Path) -> Result<StateDict> {
+    let bytes = crate::util::read_file(path, "state dict", "save one with safetensors.torch.save_file")?;
+    let st = SafeTensors::deserialize(&bytes)
+        .map_err(|e| Error::Invalid(format!("{}: not a safetensors file ({e})", path.display())))?;
+    let mut out = StateDict::new();
+    for (name, t) in st.tensors() {
+        match t.dtype() {
+            Dtype::F32 => {
+                let v =
+                    t.data().chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
+                out.insert(name, (t.shape().to_vec(), v));
+            }
+            _ if name.ends_with("num_batches_tracked") => {}
+            d => {
+                return Err(Error::Invalid(format!(
+                    "{}: tensor `{name}` is {d:?}; save the weights as float32 (model.float())",
+                    path.display()
+                )))
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// Copy `sd` into `m`; keys may carry a `model.` prefix (a zlik checkpoint) or not.
+pub fn assign(m: &dyn Module, sd: &StateDict, path: &Path) -> Result<()> {
+    let strip = |k: &str| k.strip_prefix("model.").unwrap_or(k).to_string();
+    let sd: BTreeMap<String, &(Vec<usize>, Vec<f32>)> = sd.iter().map(|(k, v)| (strip(k), v)).collect();
+    let named = m.named_tensors();
+    for (name, t, _) in &named {
+        let Some((shape, v)) = sd.get(name) else {
+            return Err(Error::Invalid(format!("{}: tensor `{name}` is missing", path.display())));
+        };
+        if shape != t.shape() {
+            return Err(Error::Invalid(format!(
+                "{}: tensor `{name}` has shape {shape:?}, the model expects {:?}",
+                path.display(),
+                t.shape()
+            )));
+        }
+        t.assign(v)?;
+    }
+    if let Some(extra) = sd.keys().find(|k| !named.iter().any(|(n, _, _)| n == *k)) {
+        return Err(Error::Invalid(format!(
+            "{}: unexpected tensor `{extra}` (a model of another kind or config?)",
+            path.display()
+        )));
+    }
+    Ok(())
+}
+
+/// A new run folder `out` whose model weights come from `state`, everything else
+/// (config, normaliser, window, z_x rows, text head) from the run `from`.
+pub fn import(state: &Path, from: &Path, out: &Path) -> Result<()> {
+    let base = if from.is_dir() { from.join(BEST) } else { from.to_path_buf() };
+    let mut c = Checkpoint::load(&base)?;
+    let l = super::run::load_model(from, &crate::device::Device::cpu())?;
+    assign(&l.model, &read_state_dict(state)?, state)?;
+    for (name, t, _) in crate::nn::named_under(&[("model", &l.model)]) {
+        c.tensors.insert(name, (t.shape().to_vec(), t.to_vec()?));
+    }
+    c.meta.insert("imported_from".into(), crate::util::absolute(state));
+    crate::util::ensure_writable_dir(out)?;
+    c.save(&out.join(BEST))
+}

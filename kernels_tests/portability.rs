@@ -88,7 +88,7 @@ fn a_copied_binary_and_run_folder_predict_outside_the_checkout() {
     if let Some(minilm) = std::env::var_os("ZLIK_MINILM") {
         std::fs::write(work.join("new.json"), request("the left mirror is hanging off")).unwrap();
         let m = minilm.to_string_lossy().into_owned();
-        z(&["predict", "--model", &model, "--input", "new.json", "--out", "new-out.json", "--minilm", &m]);
+        z(&["predict", "--model", &model, "--input", "new.json", "--out", "new-out.json", "--encoder", &m]);
     }
     std::fs::remove_dir_all(&root).ok();
 }

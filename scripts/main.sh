@@ -11,4 +11,4 @@ scripts/install_deps.sh
 cargo build --locked --release
 ./target/release/zlik doctor
 minilm="$(scripts/fetch_minilm.sh | tail -1)"
-./target/release/zlik reproduce --preset "${ZLIK_PRESET:-quick}" --minilm "$minilm" "$@"
+./target/release/zlik reproduce --preset "${ZLIK_PRESET:-quick}" --encoder "$minilm" "$@"

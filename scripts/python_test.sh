@@ -18,7 +18,7 @@ work="${TMPDIR:-/tmp}/zlik-pytest"
 rm -rf "$work"
 minilm="${ZLIK_MINILM:-$(scripts/fetch_minilm.sh | tail -1)}"
 z=./target/$profile/zlik
-$z reproduce --preset tiny --datasets "$work/datasets" --runs "$work/runs" --minilm "$minilm" --max-steps 3 --eval-stride 20 >/dev/null 2>&1 \
-  || $z reproduce --preset tiny --datasets "$work/datasets" --runs "$work/runs" --minilm "$minilm" --max-steps 3 --eval-stride 20
+$z reproduce --preset tiny --datasets "$work/datasets" --runs "$work/runs" --encoder "$minilm" --max-steps 3 --eval-stride 20 >/dev/null 2>&1 \
+  || $z reproduce --preset tiny --datasets "$work/datasets" --runs "$work/runs" --encoder "$minilm" --max-steps 3 --eval-stride 20
 export ZLIK_TEST_RUN="$work/runs/tiny/zlik" ZLIK_TEST_DATA="$work/datasets/tiny/test_fwd_test" ZLIK_BIN="$z" ZLIK_MINILM="$minilm"
 "$venv/bin/python" -m pytest -q python/tests "$@"

@@ -81,7 +81,11 @@ impl Predictor {
         let z_table = inside.or(recorded_table);
         let minilm = minilm
             .map(Path::to_path_buf)
-            .or_else(|| std::env::var_os("ZLIK_MINILM").map(PathBuf::from))
+            .or_else(|| {
+                std::env::var_os("ZLIK_ENCODER")
+                    .or_else(|| std::env::var_os("ZLIK_MINILM"))
+                    .map(PathBuf::from)
+            })
             .or(recorded);
         Ok(Self { model, device: device.clone(), z_table, head, encoder: OnceLock::new(), minilm, pretrain })
     }
@@ -106,7 +110,7 @@ impl Predictor {
                 let Some(m) = &self.minilm else {
                     return Err(
                         "this sentence is not in the model's z_x table and no sentence encoder is known; \
-                                pass minilm=DIR (or set ZLIK_MINILM) to embed new sentences"
+                                pass --encoder DIR (Python: minilm=DIR) or set ZLIK_ENCODER to embed new sentences"
                             .to_string(),
                     );
                 };

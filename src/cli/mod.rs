@@ -154,8 +154,9 @@ pub enum Command {
         input: std::path::PathBuf,
         #[arg(long)]
         out: std::path::PathBuf,
-        /// Sentence-encoder folder for descriptions outside the model's table.
-        #[arg(long, env = "ZLIK_MINILM")]
+        /// Sentence-encoder folder for descriptions outside the model's table
+        /// (`--minilm` and $ZLIK_MINILM are the older names).
+        #[arg(long = "encoder", visible_alias = "minilm", env = "ZLIK_ENCODER", value_name = "DIR")]
         minilm: Option<std::path::PathBuf>,
         #[arg(long, env = "ZLIK_DEVICE", default_value = "cpu")]
         device: DeviceKind,

@@ -26,8 +26,9 @@ pub struct ReproduceArgs {
     pub datasets: PathBuf,
     #[arg(long, default_value = "runs")]
     pub runs: PathBuf,
-    /// The MiniLM folder (default: $ZLIK_MINILM, else scripts/fetch_minilm.sh).
-    #[arg(long)]
+    /// The sentence-encoder (MiniLM) folder (default: $ZLIK_ENCODER or $ZLIK_MINILM, else
+    /// scripts/fetch_minilm.sh; `--minilm` is the older name).
+    #[arg(long = "encoder", visible_alias = "minilm", value_name = "DIR")]
     pub minilm: Option<PathBuf>,
     #[arg(long, env = "ZLIK_DEVICE", default_value = "cpu")]
     pub device: DeviceKind,
@@ -51,14 +52,15 @@ fn finished(dir: &Path) -> bool {
 }
 
 fn minilm(a: &ReproduceArgs) -> anyhow::Result<PathBuf> {
-    if let Some(p) = a.minilm.clone().or_else(|| std::env::var_os("ZLIK_MINILM").map(PathBuf::from)) {
+    let env = std::env::var_os("ZLIK_ENCODER").or_else(|| std::env::var_os("ZLIK_MINILM"));
+    if let Some(p) = a.minilm.clone().or_else(|| env.map(PathBuf::from)) {
         return Ok(p);
     }
     // A checkout's fetch script, when run from the checkout (scripts/main.sh does).
     let script = Path::new("scripts/fetch_minilm.sh");
     if !script.exists() {
         anyhow::bail!(
-            "no sentence encoder: pass --minilm DIR (a sentence-transformers folder) or set ZLIK_MINILM, \
+            "no sentence encoder: pass --encoder DIR (a sentence-transformers folder) or set ZLIK_ENCODER, \
              or run from a zlik-rs checkout, whose scripts/fetch_minilm.sh fetches all-MiniLM-L6-v2"
         );
     }

@@ -66,20 +66,8 @@ impl Checkpoint {
         }
         for (i, t) in ts.iter().enumerate() {
             let name = format!("{prefix}.{}", offset + i);
-            let Some((shape, v)) = self.tensors.get(&name) else {
-                return Err(Error::Invalid(format!(
-                    "{}: tensor `{name}` is missing (the file's `{prefix}.*` names have gaps); the checkpoint is corrupt",
-                    path.display()
-                )));
-            };
-            if shape != t.shape() {
-                return Err(Error::Invalid(format!(
-                    "{}: tensor `{name}` has shape {shape:?}, the model expects {:?}",
-                    path.display(),
-                    t.shape()
-                )));
-            }
-            t.assign(v)?;
+            let why = format!("(the file's `{prefix}.*` names have gaps); the checkpoint is corrupt");
+            assign_checked(&name, self.tensors.get(&name), t, &why, path)?;
         }
         Ok(())
     }
@@ -120,20 +108,8 @@ impl Checkpoint {
             return self.take_from("buffer", 0, &buffers, path);
         }
         for (name, t, _) in named {
-            let Some((shape, v)) = self.tensors.get(name) else {
-                return Err(Error::Invalid(format!(
-                    "{}: tensor `{name}` is missing; the checkpoint belongs to another model or config",
-                    path.display()
-                )));
-            };
-            if shape != t.shape() {
-                return Err(Error::Invalid(format!(
-                    "{}: tensor `{name}` has shape {shape:?}, the model expects {:?}",
-                    path.display(),
-                    t.shape()
-                )));
-            }
-            t.assign(v)?;
+            let why = "(the checkpoint belongs to another model or config)";
+            assign_checked(name, self.tensors.get(name), t, why, path)?;
         }
         let root = |k: &str| k.split('.').next().unwrap_or("").to_string();
         let roots: BTreeSet<String> = named.iter().map(|x| root(&x.0)).collect();
@@ -245,6 +221,28 @@ impl Checkpoint {
         }
         Ok(out)
     }
+}
+
+/// Copy `stored` (shape, values) into `t`: a missing tensor (`why` says what that means
+/// here) or another shape is an error naming `name` and `path`.
+pub fn assign_checked(
+    name: &str,
+    stored: Option<&(Vec<usize>, Vec<f32>)>,
+    t: &Tensor,
+    why: &str,
+    path: &Path,
+) -> Result<()> {
+    let Some((shape, v)) = stored else {
+        return Err(Error::Invalid(format!("{}: tensor `{name}` is missing {why}", path.display())));
+    };
+    if shape != t.shape() {
+        return Err(Error::Invalid(format!(
+            "{}: tensor `{name}` has shape {shape:?}, the model expects {:?}",
+            path.display(),
+            t.shape()
+        )));
+    }
+    t.assign(v)
 }
 
 impl Default for Checkpoint {

@@ -43,17 +43,7 @@ pub fn assign(m: &dyn Module, sd: &StateDict, path: &Path) -> Result<()> {
     let sd: BTreeMap<String, &(Vec<usize>, Vec<f32>)> = sd.iter().map(|(k, v)| (strip(k), v)).collect();
     let named = m.named_tensors();
     for (name, t, _) in &named {
-        let Some((shape, v)) = sd.get(name) else {
-            return Err(Error::Invalid(format!("{}: tensor `{name}` is missing", path.display())));
-        };
-        if shape != t.shape() {
-            return Err(Error::Invalid(format!(
-                "{}: tensor `{name}` has shape {shape:?}, the model expects {:?}",
-                path.display(),
-                t.shape()
-            )));
-        }
-        t.assign(v)?;
+        super::checkpoint::assign_checked(name, sd.get(name).copied(), t, "from the state dict", path)?;
     }
     if let Some(extra) = sd.keys().find(|k| !named.iter().any(|(n, _, _)| n == *k)) {
         return Err(Error::Invalid(format!(

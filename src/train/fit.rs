@@ -119,8 +119,12 @@ fn check_resume(
 ) -> Result<()> {
     let mut diff = Vec::new();
     let keys: std::collections::BTreeSet<&String> = stored.keys().chain(now.keys()).collect();
-    // `zlik.*` keys describe the file (format, checksums), not the run.
-    for k in keys.into_iter().filter(|k| *k != "state" && !k.starts_with("zlik.")) {
+    // `zlik.*` keys describe the file (format, checksums), not the run; the embedded
+    // damage rows and text head follow from the tables compared here, and a run started
+    // before format 2 lacks them.
+    let derived =
+        |k: &str| k == "state" || k == "text_head" || k.starts_with("zlik.") || k.starts_with("damage.");
+    for k in keys.into_iter().filter(|k| !derived(k)) {
         let (a, b) = (stored.get(k), now.get(k));
         if a == b {
             continue;

@@ -11,7 +11,7 @@ use crate::models::vicreg::TextHead;
 use crate::models::Ctx;
 use crate::nn::Module;
 use crate::text::{EmbeddingTable, SentenceEncoder};
-use crate::train::run::{load_model, load_text_head, Loaded};
+use crate::train::run::{load_text_head, model_file, model_from, Loaded};
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
@@ -30,10 +30,13 @@ pub struct Predictor {
 
 /// The z_x rows and text head a format-2 checkpoint carries (`damage.z`,
 /// `damage.sentences`, `text_head.*`).
-fn embedded(model: &Loaded, path: &Path, dev: &Device) -> Result<(Option<EmbeddingTable>, Option<TextHead>)> {
+fn embedded(
+    model: &Loaded,
+    c: &crate::train::checkpoint::Checkpoint,
+    file: &Path,
+    dev: &Device,
+) -> Result<(Option<EmbeddingTable>, Option<TextHead>)> {
     let Some(names) = model.meta.get("damage.sentences") else { return Ok((None, None)) };
-    let file = if path.is_dir() { path.join(crate::train::fit::BEST) } else { path.to_path_buf() };
-    let c = crate::train::checkpoint::Checkpoint::load(&file)?;
     let bad = |what: &str| Error::Invalid(format!("{}: {what}; the checkpoint is corrupt", file.display()));
     let sentences: Vec<String> =
         serde_json::from_str(names).map_err(|_| bad("`damage.sentences` unreadable"))?;
@@ -49,7 +52,7 @@ fn embedded(model: &Loaded, path: &Path, dev: &Device) -> Result<(Option<Embeddi
     let head = match c.tensors.get("text_head.l1.weight") {
         Some((s, _)) if s.len() == 2 => {
             let head = TextHead::new(s[1], &mut crate::rng::SplitMix64(0), dev)?;
-            c.take_named(&crate::nn::named_under(&[("text_head", &head)]), false, &file)?;
+            c.take_named(&crate::nn::named_under(&[("text_head", &head)]), false, file)?;
             head.set_trainable(false);
             Some(head)
         }
@@ -62,9 +65,12 @@ impl Predictor {
     /// `path`: a run folder or checkpoint. `minilm` overrides the encoder folder recorded
     /// in the sentence table (needed when the model moved to another machine).
     pub fn load(path: &Path, device: &Device, minilm: Option<&Path>) -> Result<Self> {
-        let model = load_model(path, device)?;
-        // Format 2 carries its z_x rows and text head; older runs point at the z_x table.
-        let (inside, head) = embedded(&model, path, device)?;
+        // Read once: the model, and (format 2) the z_x rows and text head it carries;
+        // older runs point at the z_x table instead.
+        let file = model_file(path);
+        let c = crate::train::checkpoint::Checkpoint::load(&file)?;
+        let model = model_from(&c, &file, device)?;
+        let (inside, head) = embedded(&model, &c, &file, device)?;
         let recorded_table = match model.meta.get("damage_table") {
             Some(p) if model.kind.uses_damage() && (inside.is_none() || Path::new(p).exists()) => {
                 Some(EmbeddingTable::load(Path::new(p))?)

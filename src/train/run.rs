@@ -230,10 +230,24 @@ pub struct Loaded {
     pub meta: BTreeMap<String, String>,
 }
 
+/// The checkpoint file of `path`: a run folder's best.safetensors, or `path` itself.
+pub fn model_file(path: &Path) -> PathBuf {
+    if path.is_dir() {
+        path.join(BEST)
+    } else {
+        path.to_path_buf()
+    }
+}
+
 /// `path` is a run folder (its best.safetensors) or a checkpoint file.
 pub fn load_model(path: &Path, dev: &Device) -> Result<Loaded> {
-    let file = if path.is_dir() { path.join(BEST) } else { path.to_path_buf() };
-    let c = Checkpoint::load(&file)?;
+    let file = model_file(path);
+    model_from(&Checkpoint::load(&file)?, &file, dev)
+}
+
+/// [`load_model`] from a checkpoint already read (`file` names it in errors).
+pub fn model_from(c: &Checkpoint, file: &Path, dev: &Device) -> Result<Loaded> {
+    let file = file.to_path_buf();
     let bad = |k: &str, e: String| invalid(format!("{}: metadata `{k}`: {e}", file.display()));
     if c.meta("format", &file)? != "zlik-model-1" {
         return Err(invalid(format!(
@@ -260,7 +274,7 @@ pub fn load_model(path: &Path, dev: &Device) -> Result<Loaded> {
         serde_json::from_str(c.meta("normalizer", &file)?).map_err(|e| bad("normalizer", e.to_string()))?;
     let model = Model::build(kind, &cfg, 0, dev)?;
     c.take_named(&crate::nn::named_under(&[("model", &model)]), true, &file)?;
-    Ok(Loaded { kind, model, cfg, norm, meta: c.meta })
+    Ok(Loaded { kind, model, cfg, norm, meta: c.meta.clone() })
 }
 
 /// Whole damaged trials of the pool, in a seeded order, until exactly `budget_s` of

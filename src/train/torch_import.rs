@@ -57,9 +57,9 @@ pub fn assign(m: &dyn Module, sd: &StateDict, path: &Path) -> Result<()> {
 /// A new run folder `out` whose model weights come from `state`, everything else
 /// (config, normaliser, window, z_x rows, text head) from the run `from`.
 pub fn import(state: &Path, from: &Path, out: &Path) -> Result<()> {
-    let base = if from.is_dir() { from.join(BEST) } else { from.to_path_buf() };
+    let base = super::run::model_file(from);
     let mut c = Checkpoint::load(&base)?;
-    let l = super::run::load_model(from, &crate::device::Device::cpu())?;
+    let l = super::run::model_from(&c, &base, &crate::device::Device::cpu())?;
     assign(&l.model, &read_state_dict(state)?, state)?;
     for (name, t, _) in crate::nn::named_under(&[("model", &l.model)]) {
         c.tensors.insert(name, (t.shape().to_vec(), t.to_vec()?));

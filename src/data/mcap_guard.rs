@@ -78,10 +78,46 @@ fn check_body(opcode: u8, body: &[u8]) -> Result<(), String> {
 /// this leaves room for other producers' large messages and bounds a corrupt size.
 pub const MAX_RECORD: usize = 256 << 20;
 
-/// Walks every record of `bytes` (chunks decompressed, their CRCs checked first) and
-/// checks its length fields; the `mcap` crate's own errors (bad magic, truncation, CRC)
-/// are returned as they are.
-pub fn check_lengths(bytes: &[u8]) -> Result<(), String> {
+/// Every message of `bytes`, in file order, read in one pass: each record's length
+/// fields are checked before the crate parses it (chunks decompressed once, their CRCs
+/// checked first); schemas and channels are linked with the crate's own rules. The
+/// crate's errors (bad magic, truncation, CRC) are returned as they are.
+pub fn messages(bytes: &[u8]) -> Result<Vec<mcap::Message<'static>>, String> {
+    use mcap::records::Record;
+    let mut channels = mcap::read::ChannelAccumulator::default();
+    let mut out = Vec::new();
+    let mut past_data_end = false;
+    for_each_record(bytes, |opcode, body| {
+        if past_data_end {
+            return Ok(()); // the summary repeats schemas and channels
+        }
+        match mcap::parse_record(opcode, body).map_err(|e| e.to_string())?.into_owned() {
+            Record::Schema { header, data } => {
+                channels.add_schema(header, data).map_err(|e| e.to_string())?
+            }
+            Record::Channel(c) => channels.add_channel(c).map_err(|e| e.to_string())?,
+            Record::Message { header, data } => {
+                let channel = channels.get(header.channel_id).ok_or_else(|| {
+                    format!("a message on channel {} that was never defined", header.channel_id)
+                })?;
+                out.push(mcap::Message {
+                    channel,
+                    sequence: header.sequence,
+                    log_time: header.log_time,
+                    publish_time: header.publish_time,
+                    data,
+                });
+            }
+            Record::DataEnd(_) => past_data_end = true,
+            _ => {}
+        }
+        Ok(())
+    })?;
+    Ok(out)
+}
+
+/// Walks every record of `bytes` with its length fields checked.
+fn for_each_record(bytes: &[u8], mut f: impl FnMut(u8, &[u8]) -> Result<(), String>) -> Result<(), String> {
     let opts = LinearReaderOptions::default()
         .with_validate_chunk_crcs(true)
         .with_prevalidate_chunk_crcs(true)
@@ -96,7 +132,10 @@ pub fn check_lengths(bytes: &[u8]) -> Result<(), String> {
                 reader.notify_read(n);
                 rest = &rest[n..];
             }
-            LinearReadEvent::Record { data, opcode } => check_body(opcode, data)?,
+            LinearReadEvent::Record { data, opcode } => {
+                check_body(opcode, data)?;
+                f(opcode, data)?;
+            }
         }
     }
     Ok(())

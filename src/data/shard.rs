@@ -123,22 +123,15 @@ pub fn parse_shard(path: &Path, bytes: &[u8], rate_hz: f64) -> Result<Vec<TrialD
         field: field.map(str::to_string),
         message,
     };
-    super::mcap_guard::check_lengths(bytes).map_err(|e| {
+    // Chunk CRCs are checked (zstd frames carry no checksum of their own, so a flipped
+    // bit could silently change a pose value), and every length field before it is used.
+    let stream = super::mcap_guard::messages(bytes).map_err(|e| {
         problem(None, None, format!("corrupt or truncated MCAP ({e}); the whole file is skipped"))
-    })?;
-    // Chunk CRCs are opt-in in the mcap crate; without them a flipped bit in a chunk
-    // (zstd frames carry no checksum of their own) can silently change a pose value.
-    let options = mcap::read::Options::ValidateChunkCrcs.into();
-    let stream = mcap::MessageStream::new_with_options(bytes, options).map_err(|e| {
-        problem(None, None, format!("not a valid MCAP file ({e}); regenerate or re-export it"))
     })?;
     let mut trials: Vec<TrialData> = Vec::new();
     let mut index: HashMap<String, usize> = HashMap::new();
     let mut other_topics: std::collections::BTreeSet<String> = Default::default();
     for msg in stream {
-        let msg = msg.map_err(|e| {
-            problem(None, None, format!("corrupt or truncated MCAP ({e}); the whole file is skipped"))
-        })?;
         let topic = msg.channel.topic.as_str();
         if topic != TRIAL_TOPIC && topic != STEP_TOPIC {
             other_topics.insert(topic.to_string());

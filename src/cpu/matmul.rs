@@ -17,6 +17,8 @@ const PAR_GEMM_MIN: usize = 1 << 18;
 const BLOCK_ELEMS: usize = 1 << 15;
 /// Fewest rows per block (see `matmul`).
 const MIN_BLOCK_ROWS: usize = 256;
+/// Fewest rows per thread when a product without epilogue is split by rows.
+const MIN_SPLIT_ROWS: usize = 64;
 
 /// `C = op(A)·op(B)` for batch entry `bi`, rows `r0..r0 + c.len() / n`, written to `c`
 /// (read_dst = false: gemm stores every element).
@@ -144,8 +146,18 @@ pub fn matmul(
                     .enumerate()
                     .for_each(|(i, o)| block(0, i * rows_per, o, None, Parallelism::None)),
             }
+        } else if s.batch == 1 && work >= PAR_GEMM_MIN && s.m >= MIN_SPLIT_ROWS * rayon::current_num_threads()
+        {
+            // No epilogue (the backward's dX and dW, k up to B·D·L): one block of rows per
+            // thread, each its own single-threaded gemm. Measured on the paper model's dW
+            // shapes (256×256×5120, 256×512×1536): 1.2–1.4× the GFLOP/s of one gemm call
+            // with gemm's own `Parallelism::Rayon`.
+            let rows_per = s.m.div_ceil(rayon::current_num_threads());
+            out.par_chunks_mut(rows_per * s.n)
+                .enumerate()
+                .for_each(|(i, o)| block(0, i * rows_per, o, None, Parallelism::None));
         } else if s.batch == 1 || work >= PAR_GEMM_MIN {
-            // No epilogue (the backward's dX and dW, k up to B·D·L): one gemm call on all
+            // Too few rows to split (or a batch of big products): one gemm call on all
             // threads packs each operand once.
             let threads = if work >= PAR_GEMM_MIN { rayon::current_num_threads() } else { 1 };
             let par = if threads > 1 { Parallelism::Rayon(threads) } else { Parallelism::None };

@@ -4,6 +4,7 @@
 mod attention;
 mod matmul;
 mod norm;
+mod optim;
 mod par;
 pub mod pointwise;
 mod strided;
@@ -338,33 +339,12 @@ impl Backend for CpuBackend {
     }
 
     fn sumsq(&self, xs: &[&Storage]) -> Result<Storage> {
-        let mut total = 0.0f64;
-        for x in xs {
-            total += read(x)?.iter().map(|&v| (v as f64) * (v as f64)).sum::<f64>();
-        }
-        self.upload(&[total as f32])
+        self.upload(&[optim::sumsq(xs)? as f32])
     }
 
     fn adamw(&self, ts: &[AdamWTensors], sumsq: &Storage, h: &AdamWStep) -> Result<()> {
         let clip = clip_factor(read(sumsq)?[0], h.max_norm);
-        let (bc1, bc2) = h.bias_corrections();
-        for t in ts {
-            let g = read(t.grad)?;
-            let (mut p, mut m, mut v) = (write(t.param)?, write(t.m)?, write(t.v)?);
-            p.par_iter_mut()
-                .zip(m.par_iter_mut())
-                .zip(v.par_iter_mut())
-                .zip(g.par_iter())
-                .with_min_len(4096)
-                .for_each(|(((p, m), v), &g)| {
-                    let g = g * clip;
-                    *m = h.beta1 * *m + (1.0 - h.beta1) * g;
-                    *v = h.beta2 * *v + (1.0 - h.beta2) * g * g;
-                    let step = (*m / bc1) / ((*v / bc2).sqrt() + h.eps);
-                    *p = *p * (1.0 - h.lr * h.weight_decay) - h.lr * step;
-                });
-        }
-        Ok(())
+        optim::adamw(ts, clip, h)
     }
 
     fn flush(&self) -> Result<()> {

@@ -6,7 +6,7 @@ use std::mem::MaybeUninit;
 
 /// Elements per parallel task: rayon's cost per task (~1 µs) stays small, and both
 /// cores still share a `[5120, 64]` quick-config activation.
-const CHUNK: usize = super::PAR_MIN / 2;
+pub(crate) const CHUNK: usize = super::PAR_MIN / 2;
 
 /// Run `f` compiled for the best SIMD level of this CPU. Pass `f` as
 /// `#[inline(always)] || …`: a closure that is not inlined into pulp's target-feature

@@ -141,7 +141,7 @@ pub fn tiny_run(dir: &Path) -> PathBuf {
             run_dir: run_dir.clone(),
             resume: false,
             stop_after: None,
-            progress: false,
+            progress: None,
         },
     };
     zlik::train::run::train(&stage, zlik::models::ModelKind::Clean, None).expect("tiny run trains");

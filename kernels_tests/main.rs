@@ -7,6 +7,7 @@ mod cross_backend;
 mod errors;
 mod gradcheck;
 mod hardening;
+mod layering;
 mod portability;
 mod reproduce;
 mod text;

@@ -62,7 +62,7 @@ fn a_copied_binary_and_run_folder_predict_outside_the_checkout() {
     let common =
         ["--config", "quick", "--data", "data", "--runs", "runs", "--max-steps", "3", "--device", "cpu"];
     z(&[&["pretrain", "--table", "sent.safetensors", "--name", "pre"][..], &common].concat());
-    z(&["embed-damage", "--pretrain", "runs/pre", "--table", "sent.safetensors", "--out", "z.safetensors"]);
+    z(&["embed-damage", "--run", "runs/pre", "--table", "sent.safetensors", "--out", "z.safetensors"]);
     z(&[&["train", "--model", "zlik", "--damage", "z.safetensors", "--name", "z"][..], &common].concat());
     // The run travels; everything it was made from goes.
     std::fs::create_dir_all(root.join("elsewhere/z")).unwrap();
@@ -82,13 +82,13 @@ fn a_copied_binary_and_run_folder_predict_outside_the_checkout() {
     };
     std::fs::write(work.join("req.json"), request(&damaged[0])).unwrap();
     let model = root.join("elsewhere/z").display().to_string();
-    let out = z(&["predict", "--model", &model, "--input", "req.json", "--out", "out.json"]);
+    let out = z(&["predict", "--run", &model, "--input", "req.json", "--out", "out.json"]);
     assert!(out.contains("2 predictions of 10 steps"), "{out}");
     // A sentence it never saw: the embedded text head plus a sentence encoder.
     if let Some(minilm) = std::env::var_os("ZLIK_MINILM") {
         std::fs::write(work.join("new.json"), request("the left mirror is hanging off")).unwrap();
         let m = minilm.to_string_lossy().into_owned();
-        z(&["predict", "--model", &model, "--input", "new.json", "--out", "new-out.json", "--encoder", &m]);
+        z(&["predict", "--run", &model, "--input", "new.json", "--out", "new-out.json", "--encoder", &m]);
     }
     std::fs::remove_dir_all(&root).ok();
 }

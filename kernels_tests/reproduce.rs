@@ -37,7 +37,7 @@ fn tiny_reproduction_runs_every_stage_and_reports_finite_numbers() {
     let root = std::env::temp_dir().join(format!("zlik-reproduce-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&root);
     let args = ReproduceArgs {
-        preset: "tiny".into(),
+        preset: zlik::sim::generate::Preset::Tiny,
         config: None,
         datasets: root.join("datasets"),
         runs: root.join("runs"),

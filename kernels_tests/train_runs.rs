@@ -53,7 +53,7 @@ pub(crate) fn stage(cfg: &RunConfig, run_dir: &Path, resume: bool, stop_after: O
         cfg: cfg.clone(),
         data: dataset().0.clone(),
         device: Device::cpu(),
-        fit: FitOptions { run_dir: run_dir.to_path_buf(), resume, stop_after, progress: false },
+        fit: FitOptions { run_dir: run_dir.to_path_buf(), resume, stop_after, progress: None },
     }
 }
 
@@ -163,6 +163,9 @@ fn finetune_budget_is_exact_and_reproducible() {
             b.iter().map(|t| &t.trial_id).collect::<Vec<_>>()
         );
     }
-    assert_eq!(run::parse_budget("5m").unwrap(), 300.0);
-    assert!(run::parse_budget("soon").is_err());
+    assert_eq!(zlik::cli::parse_budget("5m").unwrap().secs, 300.0);
+    assert_eq!(zlik::cli::parse_budget("1m30s").unwrap().secs, 90.0);
+    assert_eq!(zlik::cli::parse_budget("90").unwrap().secs, 90.0);
+    assert!(zlik::cli::parse_budget("soon").is_err());
+    assert!(zlik::cli::parse_budget("0s").is_err());
 }

@@ -14,4 +14,4 @@ $z bench kernels "$@"
 for c in quick paper; do $z bench model --config "$c" --device cpu; done
 $z bench model --config quick --device lavapipe --reps 2 || true
 $z bench vicreg --device cpu
-$z bench embed --model "$(scripts/fetch_minilm.sh | tail -1)"
+$z bench embed --encoder "$(scripts/fetch_minilm.sh | tail -1)"

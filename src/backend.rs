@@ -6,26 +6,7 @@
 //! kernel read the same parameters.
 use crate::error::Result;
 use crate::shape::StridedView;
-use std::sync::{Arc, RwLock};
-
-/// A flat f32 buffer living on one device.
-#[derive(Clone)]
-pub enum Storage {
-    Cpu(Arc<RwLock<Vec<f32>>>),
-    Gpu(Arc<crate::gpu::GpuBuffer>),
-}
-
-impl Storage {
-    pub fn len(&self) -> usize {
-        match self {
-            Storage::Cpu(v) => v.read().map(|v| v.len()).unwrap_or(0),
-            Storage::Gpu(b) => b.len,
-        }
-    }
-    pub fn is_empty(&self) -> bool {
-        self.len() == 0
-    }
-}
+pub use crate::storage::Storage;
 
 /// `C[b] = op(A[b]) · op(B[b]) (+ bias)`, row-major; `A` is `[m, k]` (or `[k, m]` when
 /// `trans_a`), `B` is `[k, n]` (or `[n, k]`). A batch stride of 0 reuses one matrix

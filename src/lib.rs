@@ -21,6 +21,7 @@ pub mod report;
 pub mod rng;
 pub mod shape;
 pub mod sim;
+pub mod storage;
 pub mod text;
 pub mod train;
 pub mod util;

@@ -84,6 +84,10 @@ pub fn run_folder(runs: &Path, name: &str) -> Result<std::path::PathBuf> {
     }
 }
 
+/// A progress-bar factory the CLI injects into long library calls (training, eval):
+/// the total and a label → an `indicatif` bar. Library callers pass `None`.
+pub type ProgressBarFn = fn(u64, &str) -> indicatif::ProgressBar;
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -41,7 +41,7 @@ def test_predict_matches_the_cli(model, batch, tmp_path):
     inp = {"history": batch["history"].tolist(), "future_cmds": batch["future_cmds"].tolist(), "description": desc,
            "pose": [[1.0, 2.0, 0.0, 0.0, 0.0, 0.5]] * 6}
     (tmp_path / "in.json").write_text(json.dumps(inp))
-    subprocess.run([BIN, "predict", "--model", RUN, "--input", str(tmp_path / "in.json"), "--out", str(tmp_path / "out.json")],
+    subprocess.run([BIN, "predict", "--run", RUN, "--input", str(tmp_path / "in.json"), "--out", str(tmp_path / "out.json")],
                    check=True, capture_output=True)
     cli = json.loads((tmp_path / "out.json").read_text())
     np.testing.assert_allclose(ours, np.array(cli["deltas"], np.float32), rtol=1e-5, atol=1e-6)

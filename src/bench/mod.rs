@@ -46,16 +46,16 @@ fn time_per_call(
     Ok(t0.elapsed().as_secs_f64() / reps as f64)
 }
 
+/// The CPU backend (always: it is the baseline) and the wgpu device `kind` names.
+/// `auto` means what it means everywhere: a hardware GPU when there is one (so on a
+/// CPU-only machine only the CPU backend; lavapipe is `--device lavapipe`).
 fn open_devices(kind: DeviceKind) -> Vec<(String, Device)> {
     let gpu = |c| GpuBackend::new(c).map(|g| Device(Arc::new(g)));
-    let mut out = Vec::new();
-    if matches!(kind, DeviceKind::Cpu | DeviceKind::Auto) {
-        out.push(("cpu".to_string(), Device::cpu()));
-    }
+    let mut out = vec![("cpu".to_string(), Device::cpu())];
     let wgpu = match kind {
         DeviceKind::Gpu => Some(gpu(AdapterChoice::Gpu)),
         DeviceKind::Lavapipe => Some(gpu(AdapterChoice::Software)),
-        DeviceKind::Auto => Some(gpu(AdapterChoice::Gpu).or_else(|_| gpu(AdapterChoice::Software))),
+        DeviceKind::Auto => gpu(AdapterChoice::Gpu).ok().map(Ok),
         DeviceKind::Cpu => None,
     };
     match wgpu {

@@ -1,4 +1,4 @@
-//! `zlik data inspect DIR` and `zlik bench data DIR`.
+//! `zlik data inspect --data DIR` and `zlik bench data --data DIR`.
 use crate::data::batch::{all_windows, BatchStream};
 use crate::data::inspect::{class_stats, print_table};
 use crate::data::shard::{read_dir, TrialData};

@@ -2,8 +2,8 @@
 use crate::gpu::context::{self, AdapterReport, INSTALL_HINT};
 use crate::gpu::AdapterChoice;
 
-pub fn run() -> anyhow::Result<()> {
-    println!("zlik {} doctor", env!("CARGO_PKG_VERSION"));
+/// `json`: one object (cpu, env, adapters, auto) on stdout instead of the text.
+pub fn run(json: bool) -> anyhow::Result<()> {
     let threads = rayon::current_num_threads();
     #[cfg(target_arch = "x86_64")]
     let simd = if std::arch::is_x86_feature_detected!("avx512f") {
@@ -15,18 +15,33 @@ pub fn run() -> anyhow::Result<()> {
     };
     #[cfg(not(target_arch = "x86_64"))]
     let simd = "native";
-    println!("cpu backend: rayon {threads} threads, gemm micro-kernels: {simd}");
-    for var in ["ZLIK_DEVICE", "VK_ICD_FILENAMES", "VK_DRIVER_FILES"] {
-        if let Ok(v) = std::env::var(var) {
-            println!("env {var}={v}");
-        }
-    }
+    let env: Vec<(&str, String)> = ["ZLIK_DEVICE", "VK_ICD_FILENAMES", "VK_DRIVER_FILES"]
+        .into_iter()
+        .filter_map(|var| std::env::var(var).ok().map(|v| (var, v)))
+        .collect();
     let (_inst, adapters) = context::enumerate();
-    if adapters.is_empty() {
+    let reports: Vec<AdapterReport> = adapters.iter().map(AdapterReport::of).collect();
+    let auto = context::pick(adapters, AdapterChoice::Gpu).ok().map(|a| a.get_info().name);
+    if json {
+        let j = serde_json::json!({
+            "version": env!("CARGO_PKG_VERSION"),
+            "cpu": {"threads": threads, "simd": simd},
+            "env": env.iter().cloned().collect::<std::collections::BTreeMap<_, _>>(),
+            "adapters": reports,
+            "auto": auto.as_ref().map_or_else(|| "cpu".to_string(), |n| format!("wgpu:{n}")),
+        });
+        println!("{j}");
+        return Ok(());
+    }
+    println!("zlik {} doctor", env!("CARGO_PKG_VERSION"));
+    println!("cpu backend: rayon {threads} threads, gemm micro-kernels: {simd}");
+    for (var, v) in &env {
+        println!("env {var}={v}");
+    }
+    if reports.is_empty() {
         println!("wgpu adapters: none found through Vulkan.\n  To fix: {INSTALL_HINT}");
     }
-    for (i, a) in adapters.iter().enumerate() {
-        let r = AdapterReport::of(a);
+    for (i, r) in reports.iter().enumerate() {
         println!("adapter {i}: {}", r.name);
         println!("  backend {} | type {} | driver {} {}", r.backend, r.device_type, r.driver, r.driver_info);
         let (x, y, z) = r.max_workgroup_size;
@@ -47,13 +62,11 @@ pub fn run() -> anyhow::Result<()> {
             yes(r.timestamps)
         );
     }
-    let gpu = context::pick(adapters, AdapterChoice::Gpu);
-    match gpu {
-        Ok(a) => println!(
-            "--device auto -> wgpu on {} (a hardware GPU is preferred over the CPU backend)",
-            a.get_info().name
-        ),
-        Err(_) => println!(
+    match auto {
+        Some(name) => {
+            println!("--device auto -> wgpu on {name} (a hardware GPU is preferred over the CPU backend)")
+        }
+        None => println!(
             "--device auto -> cpu backend (no hardware GPU; lavapipe runs WGSL on the CPU slower \
              than the native backend, pick it with --device lavapipe)"
         ),

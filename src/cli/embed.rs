@@ -29,12 +29,12 @@ pub fn run(a: &EmbedArgs) -> anyhow::Result<()> {
         return Ok(());
     }
     let Some(model) = &a.model else {
-        bail!("zlik embed needs --model DIR (a sentence-transformers folder; `bash scripts/fetch_minilm.sh` prints one) or --import FILE");
+        bail!("zlik embed needs --encoder DIR (a sentence-transformers folder; `bash scripts/fetch_minilm.sh` prints one) or --import FILE");
     };
     let sentences = match (&a.sentences, a.dataset.is_empty()) {
         (Some(f), true) => read_sentences(f)?,
         (None, false) => dataset_descriptions(&a.dataset)?,
-        _ => bail!("give exactly one of --sentences FILE or --dataset DIR..."),
+        _ => bail!("give exactly one of --sentences FILE or --data DIR..."),
     };
     let dev = Device::open(a.device)?;
     let enc = SentenceEncoder::load(model, &dev)?;

@@ -7,7 +7,11 @@ pub mod predict;
 pub mod reproduce;
 mod train;
 
+#[cfg(test)]
+mod surface_tests;
+
 use crate::device::DeviceKind;
+use crate::sim::generate::Preset;
 use clap::{Parser, Subcommand};
 
 #[derive(Parser)]
@@ -24,14 +28,20 @@ pub struct Cli {
 #[derive(Subcommand)]
 pub enum Command {
     /// List every wgpu adapter, its limits, and which device `auto` picks and why.
-    Doctor,
-    /// Simulate the datasets of a preset into MCAP shards (SPEC §2.3).
-    Generate {
-        /// quick (a 2-core laptop), paper (the paper's sizes) or tiny (smoke tests).
-        #[arg(long, default_value = "quick")]
-        preset: String,
+    Doctor {
+        /// Print one JSON object instead of text.
         #[arg(long)]
+        json: bool,
+    },
+    /// Simulate the datasets of a preset into MCAP shards (docs/data.md).
+    Generate {
+        /// Dataset size.
+        #[arg(long, value_enum, default_value_t = Preset::Quick)]
+        preset: Preset,
+        /// The dataset folder to write (one subfolder of shards per set, a manifest).
+        #[arg(long, value_name = "DIR")]
         out: std::path::PathBuf,
+        /// Seed of the simulator (vehicles, terrain, commands).
         #[arg(long, default_value_t = 0)]
         seed: u64,
         /// Replace the shards and manifest an earlier `zlik generate` wrote into --out.
@@ -45,37 +55,40 @@ pub enum Command {
         /// The PyTorch state dict (.safetensors).
         state: std::path::PathBuf,
         /// The run whose model kind, config and statistics the weights belong to.
-        #[arg(long)]
-        from: std::path::PathBuf,
+        #[arg(long, alias = "from", value_name = "DIR")]
+        run: std::path::PathBuf,
         /// The new run folder (its best.safetensors is written).
-        #[arg(long)]
+        #[arg(long, value_name = "DIR")]
         out: std::path::PathBuf,
     },
-    /// Embed sentences (a file, or every description of datasets) into a table (SPEC §2.4).
+    /// Embed sentences (a file, or every description of datasets) into a table (docs/text.md).
     Embed {
         /// A sentence-transformers BERT folder (`bash scripts/fetch_minilm.sh` prints one).
-        #[arg(long)]
-        model: Option<std::path::PathBuf>,
+        #[arg(long, alias = "model", env = "ZLIK_ENCODER", value_name = "DIR")]
+        encoder: Option<std::path::PathBuf>,
         /// `.txt` (one per line) or `.json` (an array of strings).
         #[arg(long)]
         sentences: Option<std::path::PathBuf>,
         /// Dataset folders whose unique descriptions are embedded (repeatable).
-        #[arg(long, num_args = 1..)]
-        dataset: Vec<std::path::PathBuf>,
+        #[arg(long, alias = "dataset", num_args = 1.., value_name = "DIR")]
+        data: Vec<std::path::PathBuf>,
         /// Precomputed vectors instead of running a model: a table (.safetensors) or .npy.
         #[arg(long)]
         import: Option<std::path::PathBuf>,
         /// The sentence list (.json/.txt) of a .npy import, in row order.
         #[arg(long)]
         import_sentences: Option<std::path::PathBuf>,
+        /// The table to write (.safetensors).
         #[arg(long)]
         out: std::path::PathBuf,
+        /// Sentences per encoder call.
         #[arg(long, default_value_t = 64)]
         batch: usize,
-        #[arg(long, env = "ZLIK_DEVICE", default_value = "cpu")]
+        /// Backend of the encoder.
+        #[arg(long, env = "ZLIK_DEVICE", default_value = "auto")]
         device: DeviceKind,
     },
-    /// VICReg pre-training of the damage representation (SPEC §1.2).
+    /// VICReg pre-training of the damage representation (docs/method.md).
     Pretrain {
         #[command(flatten)]
         common: train::Common,
@@ -85,19 +98,23 @@ pub enum Command {
     },
     /// Run the frozen text head over a sentence table: the z_x table models train on.
     EmbedDamage {
-        /// The pre-training run folder (runs/pretrain).
-        #[arg(long)]
-        pretrain: std::path::PathBuf,
+        /// The pre-training run folder (`zlik pretrain`, e.g. runs/pretrain).
+        #[arg(long, alias = "pretrain", value_name = "DIR")]
+        run: std::path::PathBuf,
+        /// The sentence-embedding table (`zlik embed`).
         #[arg(long)]
         table: std::path::PathBuf,
+        /// The z_x table to write (.safetensors).
         #[arg(long)]
         out: std::path::PathBuf,
-        #[arg(long, env = "ZLIK_DEVICE", default_value = "cpu")]
+        /// Backend of the text head.
+        #[arg(long, env = "ZLIK_DEVICE", default_value = "auto")]
         device: DeviceKind,
     },
-    /// Train a kinodynamics model: zlik, clean, monolithic, monolithic-large, anycar.
+    /// Train a kinodynamics model.
     Train {
-        #[arg(long)]
+        /// The model kind.
+        #[arg(long, value_enum)]
         model: crate::models::ModelKind,
         #[command(flatten)]
         common: train::Common,
@@ -110,22 +127,25 @@ pub enum Command {
     },
     /// Fine-tune a trained model on a budget of damaged test-vehicle driving.
     Finetune {
-        /// A run folder (its best.safetensors) or a checkpoint file.
-        #[arg(long)]
-        from: std::path::PathBuf,
-        /// Driving time: 20s, 5m, 10m.
-        #[arg(long)]
-        budget: String,
+        /// The trained run to start from (a run folder, or a checkpoint file in one).
+        #[arg(long, alias = "from", value_name = "DIR")]
+        run: std::path::PathBuf,
+        /// Driving time of damaged test-vehicle data, as a duration: 20s, 5m, 10min, 1m30s.
+        #[arg(long, value_parser = parse_budget)]
+        budget: Budget,
         #[command(flatten)]
         common: train::Common,
+        /// The z_x table (`zlik embed-damage`), for damage-conditioned models.
         #[arg(long)]
         damage: Option<std::path::PathBuf>,
     },
     /// Score trained runs on the test sets: RQ1–RQ4, report.md, figures, results.json.
     Eval {
-        #[arg(long, default_value = "datasets/quick")]
+        /// The dataset folder whose test sets are scored.
+        #[arg(long, default_value = "datasets/quick", value_name = "DIR")]
         data: std::path::PathBuf,
-        #[arg(long, default_value = "runs")]
+        /// The folder holding the run folders.
+        #[arg(long, default_value = "runs", value_name = "DIR")]
         runs: std::path::PathBuf,
         /// Run folders are <runs>/<prefix><model>.
         #[arg(long, default_value = "")]
@@ -133,32 +153,38 @@ pub enum Command {
         /// The z_x table (`zlik embed-damage`).
         #[arg(long)]
         damage: std::path::PathBuf,
-        #[arg(long)]
+        /// The folder for report.md, results.json and the figures.
+        #[arg(long, value_name = "DIR")]
         out: std::path::PathBuf,
         /// Score every n-th window of each test trial.
         #[arg(long, default_value_t = 2)]
         stride: usize,
-        #[arg(long, env = "ZLIK_DEVICE", default_value = "cpu")]
+        /// Backend of the models.
+        #[arg(long, env = "ZLIK_DEVICE", default_value = "auto")]
         device: DeviceKind,
+        /// Also print results.json on stdout.
+        #[arg(long)]
+        json: bool,
     },
     /// The whole study: generate, embed, pretrain, embed-damage, train all models,
     /// fine-tune AnyCar, eval. Re-run to resume; finished stages are skipped.
     Reproduce(reproduce::ReproduceArgs),
     /// Predict raw deltas (and world poses) from a JSON file with a checkpoint alone.
     Predict {
-        /// A run folder or checkpoint file.
-        #[arg(long)]
-        model: std::path::PathBuf,
+        /// The trained run (a run folder, or a checkpoint file in one).
+        #[arg(long, alias = "model", value_name = "DIR")]
+        run: std::path::PathBuf,
         /// {"history": [B][H][8], "future_cmds": [B][P][2], "description": "..." | [...], "pose": [B][6]}
         #[arg(long)]
         input: std::path::PathBuf,
+        /// The predictions to write (.json).
         #[arg(long)]
         out: std::path::PathBuf,
-        /// Sentence-encoder folder for descriptions outside the model's table
-        /// (`--minilm` and $ZLIK_MINILM are the older names).
-        #[arg(long = "encoder", visible_alias = "minilm", env = "ZLIK_ENCODER", value_name = "DIR")]
+        /// Sentence-encoder folder for descriptions outside the model's table.
+        #[arg(long = "encoder", alias = "minilm", env = "ZLIK_ENCODER", value_name = "DIR")]
         minilm: Option<std::path::PathBuf>,
-        #[arg(long, env = "ZLIK_DEVICE", default_value = "cpu")]
+        /// Backend of the model.
+        #[arg(long, env = "ZLIK_DEVICE", default_value = "auto")]
         device: DeviceKind,
     },
     /// Model tools.
@@ -176,6 +202,34 @@ pub enum Command {
         #[command(subcommand)]
         what: BenchWhat,
     },
+    /// Print a shell completion script: `zlik completions bash > /etc/bash_completion.d/zlik`.
+    Completions {
+        /// The shell.
+        #[arg(value_enum)]
+        shell: clap_complete::Shell,
+    },
+}
+
+/// A fine-tuning budget: the duration as written (it names the run) and in seconds.
+#[derive(Clone, Debug)]
+pub struct Budget {
+    pub text: String,
+    pub secs: f64,
+}
+
+/// `--budget`: a human duration (`humantime`: 20s, 5m, 10min, 1m30s) or plain seconds.
+pub fn parse_budget(s: &str) -> Result<Budget, String> {
+    let t = s.trim();
+    let secs = match t.parse::<f64>() {
+        Ok(v) => v,
+        Err(_) => humantime::parse_duration(t)
+            .map_err(|e| format!("{e}: write it as 20s, 5m or 10min"))?
+            .as_secs_f64(),
+    };
+    if !(secs > 0.0 && secs.is_finite()) {
+        return Err(format!("budget {t:?}: it must be a positive duration, e.g. 20s, 5m or 10min"));
+    }
+    Ok(Budget { text: t.to_string(), secs })
 }
 
 #[derive(Subcommand)]
@@ -185,6 +239,9 @@ pub enum ModelWhat {
         /// Config name under configs/ (paper, quick) or a path.
         #[arg(long, default_value = "paper")]
         config: String,
+        /// Print one JSON object instead of text.
+        #[arg(long)]
+        json: bool,
     },
 }
 
@@ -192,7 +249,9 @@ pub enum ModelWhat {
 pub enum DataWhat {
     /// Per-class trial counts and damage signatures of a dataset (or each of its sets).
     Inspect {
-        dir: std::path::PathBuf,
+        #[command(flatten)]
+        data: DataArg,
+        /// Sample rate of the shards' messages.
         #[arg(long, default_value_t = 20.0)]
         rate_hz: f64,
     },
@@ -200,33 +259,43 @@ pub enum DataWhat {
 
 #[derive(Subcommand)]
 pub enum BenchWhat {
-    /// One VICReg pre-training step at SPEC §1.2 sizes (SPEC §5 figure).
+    /// One VICReg pre-training step at the paper's sizes (docs/method.md step 2).
     Vicreg {
-        #[arg(long, env = "ZLIK_DEVICE", default_value = "cpu")]
+        /// Backend.
+        #[arg(long, env = "ZLIK_DEVICE", default_value = "auto")]
         device: DeviceKind,
+        /// Sentences per step.
         #[arg(long, default_value_t = 64)]
         batch: usize,
+        /// Timed steps.
         #[arg(long, default_value_t = 3)]
         reps: usize,
     },
-    /// ZLIK training-step time and prediction latency (SPEC §5).
+    /// ZLIK training-step time and prediction latency (benches/README.md).
     Model {
         /// Config name under configs/ (paper, quick) or a path.
         #[arg(long, default_value = "quick")]
         config: String,
-        #[arg(long, env = "ZLIK_DEVICE", default_value = "cpu")]
+        /// Backend.
+        #[arg(long, env = "ZLIK_DEVICE", default_value = "auto")]
         device: DeviceKind,
+        /// Training batch.
         #[arg(long, default_value_t = 64)]
         batch: usize,
         /// Prediction batch (1024 = an MPPI planner's batch).
         #[arg(long, default_value_t = 1024)]
         predict_batch: usize,
+        /// Timed steps.
         #[arg(long, default_value_t = 5)]
         reps: usize,
+        /// Print one JSON object instead of text.
+        #[arg(long)]
+        json: bool,
     },
     /// One issue-#12 figure timed in this process, as one JSON line (the Rust side of
     /// scripts/bench_vs_torch.sh; python/zlik/torch_ref.py is the PyTorch side).
     Figure {
+        /// Which figure.
         #[arg(value_enum)]
         figure: crate::bench::model::Figure,
         /// Backend: cpu, gpu, lavapipe, or auto (a hardware GPU if present, else cpu).
@@ -252,20 +321,25 @@ pub enum BenchWhat {
         /// Training steps (AdamW lr 5e-4, clip 1.0, one fixed batch).
         #[arg(long, default_value_t = 200)]
         steps: usize,
+        /// Training batch.
         #[arg(long, default_value_t = 64)]
         batch: usize,
     },
-    /// Sentences/s of the native sentence encoder, batch 1 and batch 64, per backend.
+    /// Sentences/s of the native sentence encoder, batch 1 and batch 64, on a device and
+    /// (as the baseline) on the CPU backend.
     Embed {
-        #[arg(long)]
-        model: std::path::PathBuf,
-        /// Backends: cpu, gpu, lavapipe, or auto (cpu + the best wgpu adapter).
+        /// A sentence-transformers BERT folder.
+        #[arg(long, alias = "model", env = "ZLIK_ENCODER", value_name = "DIR")]
+        encoder: std::path::PathBuf,
+        /// Backend measured beside the CPU backend (auto: a hardware GPU if present).
         #[arg(long, env = "ZLIK_DEVICE", default_value = "auto")]
         device: DeviceKind,
     },
     /// Windows/s of the batch scheduler over a dataset.
     Data {
-        dir: std::path::PathBuf,
+        #[command(flatten)]
+        data: DataArg,
+        /// Sample rate of the shards' messages.
         #[arg(long, default_value_t = 20.0)]
         rate_hz: f64,
     },
@@ -275,7 +349,7 @@ pub enum BenchWhat {
         /// Print JSON Lines (one object per measurement) instead of a table.
         #[arg(long)]
         json: bool,
-        /// Backends to measure: cpu, gpu, lavapipe, or auto (cpu + the best wgpu adapter).
+        /// Backend measured beside the CPU backend and numpy (auto: a hardware GPU if present).
         #[arg(long, env = "ZLIK_DEVICE", default_value = "auto")]
         device: DeviceKind,
         /// Fewer sizes and repetitions (CI smoke run).
@@ -288,6 +362,23 @@ pub enum BenchWhat {
         #[arg(long)]
         large: bool,
     },
+}
+
+/// A dataset folder, `--data DIR` (the older positional `DIR` still works, hidden).
+#[derive(clap::Args, Clone)]
+pub struct DataArg {
+    /// The dataset folder (or one set of it).
+    #[arg(long = "data", value_name = "DIR", required_unless_present = "dir")]
+    flag: Option<std::path::PathBuf>,
+    #[arg(hide = true, conflicts_with = "flag")]
+    dir: Option<std::path::PathBuf>,
+}
+
+impl DataArg {
+    fn path(&self) -> &std::path::Path {
+        // clap requires one of the two.
+        self.flag.as_deref().or(self.dir.as_deref()).unwrap_or(std::path::Path::new("."))
+    }
 }
 
 /// A progress bar on stderr (hidden when stderr is not a terminal).
@@ -307,10 +398,10 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     }
     match cli.command {
         Command::Reproduce(args) => reproduce::run(&args),
-        Command::Predict { model, input, out, minilm, device } => {
-            predict::run(&model, &input, &out, minilm.as_deref(), device)
+        Command::Predict { run, input, out, minilm, device } => {
+            predict::run(&run, &input, &out, minilm.as_deref(), device)
         }
-        Command::Eval { data, runs, prefix, damage, out, stride, device } => {
+        Command::Eval { data, runs, prefix, damage, out, stride, device, json } => {
             let device = crate::device::Device::open(device)?;
             let a = crate::eval::EvalArgs {
                 data: &data,
@@ -320,26 +411,33 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
                 out: &out,
                 stride,
                 device: &device,
+                progress: Some(progress),
             };
             crate::eval::evaluate(&a)?;
-            println!("{}: report.md, results.json and figures", out.display());
+            if json {
+                let path = out.join("results.json");
+                let text = std::fs::read_to_string(&path).map_err(|e| {
+                    anyhow::anyhow!("{}: cannot read the results just written: {e}", path.display())
+                })?;
+                println!("{}", text.trim_end());
+            } else {
+                println!("{}: report.md, results.json and figures", out.display());
+            }
             Ok(())
         }
         Command::Pretrain { common, table } => train::pretrain(&common, &table),
-        Command::EmbedDamage { pretrain, table, out, device } => {
-            train::embed_damage(&pretrain, &table, &out, device)
-        }
+        Command::EmbedDamage { run, table, out, device } => train::embed_damage(&run, &table, &out, device),
         Command::Train { model, common, damage, print_params } => {
             train::train(&common, model, damage.as_deref(), print_params)
         }
-        Command::Finetune { from, budget, common, damage } => {
-            train::finetune(&common, &from, &budget, damage.as_deref())
+        Command::Finetune { run, budget, common, damage } => {
+            train::finetune(&common, &run, &budget, damage.as_deref())
         }
-        Command::Embed { model, sentences, dataset, import, import_sentences, out, batch, device } => {
+        Command::Embed { encoder, sentences, data, import, import_sentences, out, batch, device } => {
             embed::run(&embed::EmbedArgs {
-                model,
+                model: encoder,
                 sentences,
-                dataset,
+                dataset: data,
                 import,
                 import_sentences,
                 out,
@@ -347,20 +445,20 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
                 device,
             })
         }
-        Command::Doctor => doctor::run(),
-        Command::ImportTorch { state, from, out } => {
-            crate::train::torch_import::import(&state, &from, &out)?;
-            println!(
-                "{}: weights of {} with the setup of {}",
-                out.display(),
-                state.display(),
-                from.display()
-            );
+        Command::Doctor { json } => doctor::run(json),
+        Command::ImportTorch { state, run, out } => {
+            crate::train::torch_import::import(&state, &run, &out)?;
+            println!("{}: weights of {} with the setup of {}", out.display(), state.display(), run.display());
             Ok(())
         }
-        Command::Generate { preset, out, seed, force } => generate::run(&preset, &out, seed, force),
-        Command::Data { what: DataWhat::Inspect { dir, rate_hz } } => data::inspect(&dir, rate_hz),
-        Command::Model { what: ModelWhat::Params { config } } => {
+        Command::Generate { preset, out, seed, force } => generate::run(preset.name(), &out, seed, force),
+        Command::Data { what: DataWhat::Inspect { data, rate_hz } } => data::inspect(data.path(), rate_hz),
+        Command::Completions { shell } => {
+            use clap::CommandFactory;
+            clap_complete::generate(shell, &mut Cli::command(), "zlik", &mut std::io::stdout());
+            Ok(())
+        }
+        Command::Model { what: ModelWhat::Params { config, json } } => {
             let cfg = crate::models::config::load_named(&config).map(|c| c.zlik)?;
             let m = crate::models::zlik::Zlik::new(&cfg, 0, &crate::device::Device::cpu())?;
             use crate::nn::Module;
@@ -370,24 +468,49 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             };
             let (enc, dec) = (part("encoder."), part("decoder."));
             let total = m.num_params();
-            println!(
-                "zlik {config}: {total} trainable parameters (encoder {enc}, decoder {dec}, embeddings {})",
-                total - enc - dec
-            );
+            if json {
+                let j = serde_json::json!({
+                    "config": config, "total": total, "encoder": enc, "decoder": dec,
+                    "embeddings": total - enc - dec,
+                });
+                println!("{j}");
+            } else {
+                println!(
+                    "zlik {config}: {total} trainable parameters (encoder {enc}, decoder {dec}, embeddings {})",
+                    total - enc - dec
+                );
+            }
             Ok(())
         }
-        Command::Bench { what: BenchWhat::Embed { model, device } } => crate::bench::embed(&model, device),
-        Command::Bench { what: BenchWhat::Data { dir, rate_hz } } => data::bench(&dir, rate_hz),
+        Command::Bench { what: BenchWhat::Embed { encoder, device } } => {
+            crate::bench::embed(&encoder, device)
+        }
+        Command::Bench { what: BenchWhat::Data { data, rate_hz } } => data::bench(data.path(), rate_hz),
         Command::Bench { what: BenchWhat::Vicreg { device, batch, reps } } => {
             let dev = crate::device::Device::open(device)?;
             let t = crate::bench::model::time_vicreg(&dev, batch, reps)?;
             println!("vicreg step (batch {batch}, H 200, d 128) on {}: {t:.3} s", dev.name());
             Ok(())
         }
-        Command::Bench { what: BenchWhat::Model { config, device, batch, predict_batch, reps } } => {
+        Command::Bench { what: BenchWhat::Model { config, device, batch, predict_batch, reps, json } } => {
             let cfg = crate::models::config::load_named(&config).map(|c| c.zlik)?;
             let dev = crate::device::Device::open(device)?;
             let t = crate::bench::model::time_model(&cfg, &dev, batch, predict_batch, reps)?;
+            if json {
+                let kernels: Vec<_> = t
+                    .kernels_per_step
+                    .iter()
+                    .map(|(k, n, s)| serde_json::json!({"kernel": k, "dispatches": n, "seconds": s}))
+                    .collect();
+                let j = serde_json::json!({
+                    "config": config, "device": dev.name(), "params": t.params, "batch": batch,
+                    "train_step_s": t.train_step_s, "dispatches_per_step": t.dispatches_per_step,
+                    "submits_per_step": t.submits_per_step, "predict_batch": predict_batch,
+                    "predict_s": t.predict_s, "kernels_per_step": kernels,
+                });
+                println!("{j}");
+                return Ok(());
+            }
             println!(
                 "zlik {config} ({} params) on {}: train step (batch {batch}) {:.3} s, {} dispatches and {} submits \
                  per step; predict (batch {predict_batch}) {:.1} ms",

@@ -5,6 +5,7 @@
 use crate::device::{Device, DeviceKind};
 use crate::models::config::load_named;
 use crate::models::ModelKind;
+use crate::sim::generate::Preset;
 use crate::text::{dataset_descriptions, embed_table, EmbeddingTable, SentenceEncoder};
 use crate::train::checkpoint::Checkpoint;
 use crate::train::fit::{TrainState, CHECKPOINT};
@@ -16,22 +17,26 @@ use std::time::Instant;
 
 #[derive(clap::Args, Clone)]
 pub struct ReproduceArgs {
-    /// quick (≤ 45 min on 2 CPU cores), paper (a GPU server) or tiny (smoke test).
-    #[arg(long, default_value = "quick")]
-    pub preset: String,
+    /// Dataset size and config.
+    #[arg(long, value_enum, default_value_t = Preset::Quick)]
+    pub preset: Preset,
     /// Config name or path (default: the preset's; tiny uses quick).
     #[arg(long)]
     pub config: Option<String>,
-    #[arg(long, default_value = "datasets")]
+    /// The folder holding dataset folders: the study's data is <datasets>/<preset>.
+    #[arg(long, default_value = "datasets", value_name = "DIR")]
     pub datasets: PathBuf,
-    #[arg(long, default_value = "runs")]
+    /// The folder holding run folders: the study's runs are <runs>/<preset>/<model>.
+    #[arg(long, default_value = "runs", value_name = "DIR")]
     pub runs: PathBuf,
     /// The sentence-encoder (MiniLM) folder (default: $ZLIK_ENCODER or $ZLIK_MINILM, else
-    /// scripts/fetch_minilm.sh; `--minilm` is the older name).
-    #[arg(long = "encoder", visible_alias = "minilm", value_name = "DIR")]
+    /// scripts/fetch_minilm.sh).
+    #[arg(long = "encoder", alias = "minilm", value_name = "DIR")]
     pub minilm: Option<PathBuf>,
-    #[arg(long, env = "ZLIK_DEVICE", default_value = "cpu")]
+    /// Backend for every stage.
+    #[arg(long, env = "ZLIK_DEVICE", default_value = "auto")]
     pub device: DeviceKind,
+    /// Seed of the simulated datasets (training seeds come from the config).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Cap optimiser steps of every training stage (smoke runs).
@@ -78,12 +83,15 @@ fn minilm(a: &ReproduceArgs) -> anyhow::Result<PathBuf> {
 pub fn run(a: &ReproduceArgs) -> anyhow::Result<()> {
     let t_all = Instant::now();
     let mut times: Vec<(String, f64, &str)> = vec![];
-    let data = a.datasets.join(&a.preset);
-    let study = a.runs.join(&a.preset);
-    let config_name =
-        a.config
-            .clone()
-            .unwrap_or_else(|| if a.preset == "tiny" { "quick".into() } else { a.preset.clone() });
+    let data = a.datasets.join(a.preset.name());
+    let study = a.runs.join(a.preset.name());
+    let config_name = a.config.clone().unwrap_or_else(|| {
+        if a.preset == Preset::Tiny {
+            "quick".into()
+        } else {
+            a.preset.name().into()
+        }
+    });
     let mut cfg = load_named(&config_name)?;
     if let Some(m) = a.max_steps {
         for t in [&mut cfg.train, &mut cfg.pretrain, &mut cfg.finetune] {
@@ -98,10 +106,10 @@ pub fn run(a: &ReproduceArgs) -> anyhow::Result<()> {
     };
 
     let t = Instant::now();
-    let done = super::generate::matches(&a.preset, &data, a.seed)?;
+    let done = super::generate::matches(a.preset.name(), &data, a.seed)?;
     if !done {
         // No manifest: an interrupted generation of ours (or an empty folder); redo it whole.
-        super::generate::run(&a.preset, &data, a.seed, true)?;
+        super::generate::run(a.preset.name(), &data, a.seed, true)?;
     }
     stage_time("generate", done, t);
 
@@ -124,7 +132,12 @@ pub fn run(a: &ReproduceArgs) -> anyhow::Result<()> {
         cfg: cfg.clone(),
         data: data.clone(),
         device: dev.clone(),
-        fit: FitOptions { run_dir: study.join(name), resume: true, stop_after: None, progress: true },
+        fit: FitOptions {
+            run_dir: study.join(name),
+            resume: true,
+            stop_after: None,
+            progress: Some(super::progress),
+        },
     };
     let t = Instant::now();
     let skip = finished(&study.join("pretrain"));
@@ -168,6 +181,7 @@ pub fn run(a: &ReproduceArgs) -> anyhow::Result<()> {
         out: &study,
         stride: a.eval_stride,
         device: &dev,
+        progress: Some(super::progress),
     };
     let r = crate::eval::evaluate(&eval)?;
     stage_time("eval", false, t);

@@ -14,17 +14,19 @@ pub struct Common {
     #[arg(long, default_value = "quick")]
     pub config: String,
     /// A generated dataset (`zlik generate --out DIR`).
-    #[arg(long, default_value = "datasets/quick")]
+    #[arg(long, default_value = "datasets/quick", value_name = "DIR")]
     pub data: PathBuf,
-    /// The run folder is runs/<name> (default: the model or stage name).
+    /// The run folder is <runs>/<name> (default: the model or stage name).
     #[arg(long)]
     pub name: Option<String>,
-    #[arg(long, default_value = "runs")]
+    /// The folder holding run folders.
+    #[arg(long, default_value = "runs", value_name = "DIR")]
     pub runs: PathBuf,
-    /// Continue the run in runs/<name> from its last checkpoint.
+    /// Continue the run in <runs>/<name> from its last checkpoint.
     #[arg(long)]
     pub resume: bool,
-    #[arg(long, env = "ZLIK_DEVICE", default_value = "cpu")]
+    /// Backend: a hardware GPU when there is one, else the CPU backend (auto).
+    #[arg(long, env = "ZLIK_DEVICE", default_value = "auto")]
     pub device: DeviceKind,
     /// Cap on optimiser steps (overrides the config; smoke runs).
     #[arg(long)]
@@ -55,7 +57,12 @@ impl Common {
             cfg: self.config()?,
             data: self.data.clone(),
             device: Device::open(self.device)?,
-            fit: FitOptions { run_dir, resume: self.resume, stop_after: None, progress: true },
+            fit: FitOptions {
+                run_dir,
+                resume: self.resume,
+                stop_after: None,
+                progress: Some(super::progress),
+            },
         })
     }
 }
@@ -106,12 +113,16 @@ pub fn train(c: &Common, kind: ModelKind, damage: Option<&Path>, print_params: b
     Ok(())
 }
 
-pub fn finetune(c: &Common, from: &Path, budget: &str, damage: Option<&Path>) -> anyhow::Result<()> {
-    let secs = run::parse_budget(budget)?;
+pub fn finetune(
+    c: &Common,
+    from: &Path,
+    budget: &super::Budget,
+    damage: Option<&Path>,
+) -> anyhow::Result<()> {
     let base = from.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    let s = c.stage(&format!("{base}-ft-{budget}"))?;
+    let s = c.stage(&format!("{base}-ft-{}", budget.text))?;
     let t0 = std::time::Instant::now();
-    let st = run::finetune(&s, from, secs, damage)?;
+    let st = run::finetune(&s, from, budget.secs, damage)?;
     report("finetune", &s, &st, t0);
     Ok(())
 }

@@ -19,6 +19,8 @@ pub struct EvalArgs<'a> {
     pub out: &'a Path,
     pub stride: usize,
     pub device: &'a Device,
+    /// Makes the scoring progress bar (the CLI's); `None`: no bar.
+    pub progress: Option<crate::util::ProgressBarFn>,
 }
 
 /// Run every experiment and write `report.md`, the figures and `results.json` to `out`.
@@ -33,8 +35,16 @@ pub fn evaluate(a: &EvalArgs) -> Result<study::Results> {
     // One metric normaliser for all models: the damaged training set's statistics.
     let damaged = crate::train::data::load_set(a.data, &cfg.data.damaged_set)?;
     let reference = Normalizer::fit(&damaged.iter().collect::<Vec<_>>());
-    let st =
-        study::Study { data: a.data, z: &z, z_path: a.damage, device: a.device, stride: a.stride, reference };
+    let bar = a.progress.map_or_else(indicatif::ProgressBar::hidden, |make| make(0, "eval"));
+    let st = study::Study {
+        data: a.data,
+        z: &z,
+        z_path: a.damage,
+        device: a.device,
+        stride: a.stride,
+        reference,
+        bar,
+    };
     let r = study::run_study(&st, a.runs, a.prefix)?;
     report::write(&r, a.out)?;
     Ok(r)

@@ -70,6 +70,8 @@ pub struct Study<'a> {
     pub stride: usize,
     /// The metric's normaliser (the damaged training set's statistics) for every model.
     pub reference: Normalizer,
+    /// Advanced once per scoring pass (a model over a test set); hidden by default.
+    pub bar: indicatif::ProgressBar,
 }
 
 struct Set {
@@ -117,8 +119,9 @@ impl Study<'_> {
         let mut t: Table = BTreeMap::new();
         let mut all = BTreeMap::new();
         for (label, m) in models {
-            eprintln!("  {label}: {} windows", s.picks.len());
+            self.bar.set_message(format!("{label}: {} windows", s.picks.len()));
             let sc = self.run(m, s, &descs)?;
+            self.bar.inc(1);
             for (class, sum) in Self::by_class(&sc) {
                 t.entry(class).or_default().insert(label.clone(), sum);
             }
@@ -153,7 +156,9 @@ impl Study<'_> {
                     }
                 })
                 .collect();
+            self.bar.set_message(format!("zlik, {} descriptions", desc_class.name()));
             by_desc.push(self.run(zlik, s, &descs)?);
+            self.bar.inc(1);
         }
         let mut m = Confusion::new();
         let mut margins = BTreeMap::new();
@@ -224,7 +229,10 @@ pub fn run_study(st: &Study, runs: &Path, prefix: &str) -> Result<Results> {
     r.meta.insert("eval_stride".into(), st.stride.to_string());
     r.meta.insert("models".into(), found.iter().map(|(l, _)| l.as_str()).collect::<Vec<_>>().join(", "));
 
-    eprintln!("RQ1/RQ2 on test_fwd_test");
+    let rq4_models = pick(&["zlik", "clean", "monolithic", "monolithic-large", "anycar"]);
+    let rq3_passes = if loaded.iter().any(|(l, _)| l == "zlik") { RQ3_CLASSES.len() } else { 0 };
+    let say = |line: &str| st.bar.suspend(|| eprintln!("{line}"));
+    say("RQ1/RQ2 on test_fwd_test");
     let fwd = st.set("test_fwd_test", h, p)?;
     let rq1_models = pick(&[
         "zlik",
@@ -236,6 +244,7 @@ pub fn run_study(st: &Study, runs: &Path, prefix: &str) -> Result<Results> {
         "monolithic",
         "monolithic-large",
     ]);
+    st.bar.set_length((rq1_models.len() + rq3_passes + rq4_models.len()) as u64);
     let (t, scores) = st.table(&rq1_models, &fwd)?;
     let keep = |t: &Table, names: &[&str]| -> Table {
         t.iter()
@@ -257,7 +266,7 @@ pub fn run_study(st: &Study, runs: &Path, prefix: &str) -> Result<Results> {
     r.rq2.insert("test_fwd_test".into(), keep(&t, &["zlik", "monolithic", "monolithic-large"]));
     examples(&mut r, &fwd, &scores, &loaded, st)?;
 
-    eprintln!("RQ3 on train_4wd_test");
+    say("RQ3 on train_4wd_test");
     if let Some((_, zl)) = loaded.iter().find(|(l, _)| l == "zlik") {
         let s = st.set("train_4wd_test", h, p)?;
         let (m, margins) = st.confusion(zl, &s)?;
@@ -272,10 +281,10 @@ pub fn run_study(st: &Study, runs: &Path, prefix: &str) -> Result<Results> {
         r.rq3_separation.insert("train_4wd_test".into(), sep);
     }
 
-    eprintln!("RQ4 on scale_10th_rq4");
+    say("RQ4 on scale_10th_rq4");
     let s = st.set("scale_10th_rq4", h, p)?;
-    let rq4_models = pick(&["zlik", "clean", "monolithic", "monolithic-large", "anycar"]);
     r.rq4.insert("scale_10th_rq4".into(), st.table(&rq4_models, &s)?.0);
+    st.bar.finish_and_clear();
     Ok(r)
 }
 

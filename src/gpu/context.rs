@@ -3,7 +3,7 @@
 use crate::error::{Error, Result};
 
 /// What `zlik doctor` prints about one adapter.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, serde::Serialize)]
 pub struct AdapterReport {
     pub name: String,
     pub backend: String,

@@ -6,7 +6,6 @@ pub mod context;
 mod fused;
 mod kernels;
 mod multi;
-mod pool;
 
 pub use context::{AdapterChoice, AdapterReport};
 
@@ -31,11 +30,11 @@ impl GpuBackend {
         self
     }
 }
-pub use pool::GpuBuffer;
+pub use crate::storage::GpuBuffer;
 
 use crate::backend::{Counters, Storage};
 use crate::error::{Error, Result};
-use pool::{size_class, Pool, USAGE};
+use crate::storage::gpu_pool::{size_class, Pool, USAGE};
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;

@@ -10,13 +10,18 @@ use crate::device::Device;
 use crate::error::{Error, Result};
 use crate::nn::Module;
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum ModelKind {
+    /// ZLIK: two-stage attention conditioned on the damage representation z_x.
     Zlik,
+    /// A token Transformer trained on healthy driving only (no damage input).
     Clean,
+    /// The clean Transformer plus a damage token.
     Monolithic,
+    /// Monolithic widened to about ZLIK's parameter count.
     MonolithicLarge,
+    /// AnyCar: healthy pre-training, then fine-tuning on damaged driving.
     Anycar,
 }
 

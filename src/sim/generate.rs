@@ -36,6 +36,33 @@ pub struct SetSpec {
     pub mix: Mix,
 }
 
+/// A dataset size: the sets `preset` simulates and the config `zlik reproduce` trains with.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum Preset {
+    /// A 2-core laptop: the paper's training and test sets, the quick config (≤ 45 min).
+    Quick,
+    /// The paper's sizes and config (a GPU server).
+    Paper,
+    /// A smoke test: a ninetieth of the trials, the quick config.
+    Tiny,
+}
+
+impl Preset {
+    pub fn name(self) -> &'static str {
+        match self {
+            Preset::Quick => "quick",
+            Preset::Paper => "paper",
+            Preset::Tiny => "tiny",
+        }
+    }
+}
+
+impl std::fmt::Display for Preset {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
 /// The preset's sets. `paper`: SPEC §2.3 / issue #3 sizes; `quick` (a 2-core laptop):
 /// the paper's training and test sets and a 32-trial fine-tune pool (its configs train
 /// on a subsample of windows); `tiny`: a smoke-test size.

@@ -95,7 +95,7 @@ impl EmbeddingTable {
                     table_path,
                     format!(
                         "description {w:?} is not in the embedding table; rebuild it with \
-                         `zlik embed --model DIR --dataset ... --out {}`",
+                         `zlik embed --encoder DIR --data ... --out {}`",
                         table_path.display()
                     ),
                 ));

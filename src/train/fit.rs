@@ -76,8 +76,12 @@ pub struct FitOptions {
     pub resume: bool,
     /// Stop (as if killed) after this many steps, having saved a checkpoint (tests).
     pub stop_after: Option<usize>,
-    pub progress: bool,
+    /// Makes the progress bar (`len`, label); the CLI passes its own, library callers
+    /// `None` (no bar).
+    pub progress: Option<ProgressBarFn>,
 }
+
+pub use crate::util::ProgressBarFn;
 
 pub const CHECKPOINT: &str = "checkpoint.safetensors";
 pub const BEST: &str = "best.safetensors";
@@ -216,11 +220,7 @@ pub fn fit(task: &dyn Task, cfg: &TrainConfig, o: &FitOptions) -> Result<TrainSt
         m => m.min(cfg.epochs * bpe),
     };
     let mut log = Metrics::open(&o.run_dir, st.step)?;
-    let bar = if o.progress {
-        crate::cli::progress(total as u64, "train")
-    } else {
-        indicatif::ProgressBar::hidden()
-    };
+    let bar = o.progress.map_or_else(indicatif::ProgressBar::hidden, |make| make(total as u64, "train"));
     bar.set_position(st.step as u64);
     let (mut pending, mut t_log, mut n_log) = (Vec::<Tensor>::new(), Instant::now(), 0usize);
     let mut t_epoch = Instant::now();

@@ -337,17 +337,3 @@ pub fn finetune(s: &Stage, from: &Path, budget_s: f64, damage: Option<&Path>) ->
     let task = kino_task(&base.cfg, &s.device, (base.kind, base.model), data, damage, &cfg.finetune, meta)?;
     fit(&task, &cfg.finetune, &s.fit)
 }
-
-/// `20s`, `5m`, `10m`, `90` (seconds) → seconds.
-pub fn parse_budget(s: &str) -> Result<f64> {
-    let (num, mul) = match s.strip_suffix('m') {
-        Some(n) => (n, 60.0),
-        None => (s.strip_suffix('s').unwrap_or(s), 1.0),
-    };
-    num.trim()
-        .parse::<f64>()
-        .ok()
-        .filter(|v| *v > 0.0)
-        .map(|v| v * mul)
-        .ok_or_else(|| invalid(format!("budget {s:?}: write it as 20s, 5m or 10m")))
-}

@@ -1,0 +1,107 @@
+//! The crate's top-level modules form a DAG: parses every file under `src/` for
+//! `crate::x` paths (in `use` lines and inline, `crate::{a, b}` groups too) and fails
+//! on any cycle between top-level modules, printing it.
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::Path;
+
+/// Top-level module → the top-level modules its files name.
+fn module_graph(src: &Path) -> BTreeMap<String, BTreeSet<String>> {
+    let mut files = Vec::new();
+    let mut stack = vec![src.to_path_buf()];
+    while let Some(dir) = stack.pop() {
+        for e in std::fs::read_dir(&dir).expect("src/ is readable").flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                stack.push(p);
+            } else if p.extension().is_some_and(|x| x == "rs") {
+                files.push(p);
+            }
+        }
+    }
+    let top = |p: &Path| -> String {
+        let rel = p.strip_prefix(src).expect("under src");
+        let first = rel.components().next().expect("non-empty").as_os_str().to_string_lossy().into_owned();
+        first.trim_end_matches(".rs").to_string()
+    };
+    let mods: BTreeSet<String> = files.iter().map(|p| top(p)).filter(|m| m != "lib" && m != "main").collect();
+    let mut graph: BTreeMap<String, BTreeSet<String>> =
+        mods.iter().map(|m| (m.clone(), BTreeSet::new())).collect();
+    for f in &files {
+        let from = top(f);
+        if !mods.contains(&from) {
+            continue;
+        }
+        let text = std::fs::read_to_string(f).expect("source is UTF-8");
+        for line in text.lines() {
+            let code = line.split("//").next().unwrap_or("");
+            for (i, _) in code.match_indices("crate::") {
+                let rest = &code[i + "crate::".len()..];
+                let names: Vec<&str> = match rest.strip_prefix('{') {
+                    // `crate::{a, b::c}`: each item's first segment (one line's worth).
+                    Some(group) => {
+                        group.split([',', '}']).map(|s| s.trim().split("::").next().unwrap_or("")).collect()
+                    }
+                    None => {
+                        vec![rest.split(|c: char| !(c.is_alphanumeric() || c == '_')).next().unwrap_or("")]
+                    }
+                };
+                for n in names {
+                    if n != from && mods.contains(n) {
+                        graph.entry(from.clone()).or_default().insert(n.to_string());
+                    }
+                }
+            }
+        }
+    }
+    graph
+}
+
+/// A cycle through `start`, if any (depth-first search over the graph).
+fn cycle_from(g: &BTreeMap<String, BTreeSet<String>>, start: &str) -> Option<Vec<String>> {
+    fn dfs(
+        g: &BTreeMap<String, BTreeSet<String>>,
+        at: &str,
+        start: &str,
+        path: &mut Vec<String>,
+        seen: &mut BTreeSet<String>,
+    ) -> bool {
+        for next in g.get(at).into_iter().flatten() {
+            if next == start {
+                return true;
+            }
+            if seen.insert(next.clone()) {
+                path.push(next.clone());
+                if dfs(g, next, start, path, seen) {
+                    return true;
+                }
+                path.pop();
+            }
+        }
+        false
+    }
+    let mut path = vec![start.to_string()];
+    dfs(g, start, start, &mut path, &mut BTreeSet::new()).then(|| {
+        path.push(start.to_string());
+        path
+    })
+}
+
+#[test]
+fn top_level_modules_have_no_import_cycles() {
+    let g = module_graph(&Path::new(env!("CARGO_MANIFEST_DIR")).join("src"));
+    assert!(g.len() > 10 && g["cli"].contains("train"), "the parser found the crate's modules: {g:?}");
+    let cycles: Vec<String> = g.keys().filter_map(|m| cycle_from(&g, m)).map(|c| c.join(" -> ")).collect();
+    assert!(cycles.is_empty(), "import cycles between top-level modules:\n{}", cycles.join("\n"));
+}
+
+/// The checker itself finds a cycle it is shown (so a pass above means something).
+#[test]
+fn the_cycle_finder_finds_a_planted_cycle() {
+    let mut g = BTreeMap::new();
+    g.insert("a".to_string(), BTreeSet::from(["b".to_string()]));
+    g.insert("b".to_string(), BTreeSet::from(["c".to_string()]));
+    g.insert("c".to_string(), BTreeSet::from(["a".to_string()]));
+    assert_eq!(cycle_from(&g, "a").map(|c| c.join(" -> ")).as_deref(), Some("a -> b -> c -> a"));
+    g.get_mut("c").map(BTreeSet::clear);
+    assert_eq!(cycle_from(&g, "a"), None);
+}

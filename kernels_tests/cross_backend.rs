@@ -2,6 +2,7 @@
 //! both devices (loss = Σ w∘f(inputs) with fixed random w) and compares the output and
 //! the gradient of every input. Shapes include the awkward 1, 7, 33, 257.
 use crate::common::*;
+use zlik::autograd::BatchNormTensors;
 use zlik::{Device, Result, Tensor};
 
 type Op<'a> = dyn Fn(&[Tensor]) -> Result<Tensor> + 'a;
@@ -247,7 +248,12 @@ fn batchnorm_train_and_eval() {
                 let dev = t[0].device();
                 let rm = Tensor::from_vec(randv(c, 20).iter().map(|x| x * 0.1).collect(), &[c], dev)?;
                 let rv = Tensor::from_vec(vec![0.8; c], &[c], dev)?;
-                let y = t[0].batchnorm1d(&t[1], &t[2], &rm, &rv, training, 1e-5, 0.1)?;
+                let y = t[0].batchnorm1d(
+                    &BatchNormTensors { gamma: &t[1], beta: &t[2], running_mean: &rm, running_var: &rv },
+                    training,
+                    1e-5,
+                    0.1,
+                )?;
                 // Fold the updated running statistics into the output so they are compared too.
                 y.add(&rm.mul(&rv)?.expand(&[n, c])?.detach())
             };

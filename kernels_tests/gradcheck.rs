@@ -1,6 +1,7 @@
 //! Every backward pass on the CPU backend against central finite differences
 //! (micrograd-style, tiny shapes): d/dx_j Σ w∘f(x) ≈ (L(x + εe_j) − L(x − εe_j)) / 2ε.
 use crate::common::*;
+use zlik::autograd::BatchNormTensors;
 use zlik::{no_grad, Result, Tensor};
 
 type Op<'a> = dyn Fn(&[Tensor]) -> Result<Tensor> + 'a;
@@ -130,7 +131,12 @@ fn normalisation_and_softmax() {
             &|t| {
                 let dev = t[0].device();
                 let (rm, rv) = (Tensor::full(&[3], 0.1, dev)?, Tensor::full(&[3], 0.7, dev)?);
-                t[0].batchnorm1d(&t[1], &t[2], &rm, &rv, training, 1e-5, 0.1)
+                t[0].batchnorm1d(
+                    &BatchNormTensors { gamma: &t[1], beta: &t[2], running_mean: &rm, running_var: &rv },
+                    training,
+                    1e-5,
+                    0.1,
+                )
             },
             2e-2,
         );

@@ -2,8 +2,8 @@
 // the forward pass runs an online softmax and keeps only the per-row log-sum-exp; the
 // backward pass recomputes probabilities from it and the dropout mask from the RNG, so
 // no [lq, lk] matrix is stored. Q/K/V/O are [batch, len, heads*dh] (Linear layout).
-// P = [batch, heads, lq, lk, dh, causal, dropout, seed, scale, q_batch, (q_groups),
-//      Q rows, O rows, K/V rows (4 words each: inner, outer, inner and row strides)]:
+// P: AttentionParams (batch, heads, lq, lk, dh, causal, dropout, seed, scale, q_batch,
+// q_groups, and the Q, O and K/V row layouts: inner, outer, inner and row strides):
 // entry b reads query set b % q_batch; O, dO and LSE are per entry (see AttnSpec).
 // One invocation per query row (forward, dQ) or key row (dK, dV); 64 per workgroup:
 // rows are few (B·D·H·L), and each invocation keeps dh-long accumulators in registers.
@@ -22,31 +22,31 @@
 
 const MAX_DH: u32 = 128u;
 
-fn visible(i: u32, j: u32) -> bool { return pu(5u) == 0u || j + pu(2u) <= i + pu(3u); }
+fn visible(i: u32, j: u32) -> bool { return P.causal == 0u || j + P.lq <= i + P.lk; }
 fn mask(b: u32, h: u32, i: u32, j: u32) -> f32 {
-    let p = pf(6u);
+    let p = P.dropout;
     if (p <= 0.0) { return 1.0; }
-    return dropout_scale(pu(7u), ((b * pu(1u) + h) * pu(2u) + i) * pu(3u) + j, p);
+    return dropout_scale(P.seed, ((b * P.heads + h) * P.lq + i) * P.lk + j, p);
 }
-// Start of head h of row i of entry b, by the RowLayout at parameter word `at`.
-fn row_at(at: u32, b: u32, i: u32, h: u32) -> u32 {
-    return (b / pu(at)) * pu(at + 1u) + (b % pu(at)) * pu(at + 2u) + i * pu(at + 3u) + h * pu(4u);
+// Start of head h of row i of entry b, by RowLayout `l`.
+fn row_at(l: vec4<u32>, b: u32, i: u32, h: u32) -> u32 {
+    return (b / l.x) * l.y + (b % l.x) * l.z + i * l.w + h * P.dh;
 }
-fn q_at(b: u32, i: u32, h: u32) -> u32 { return row_at(11u, b % pu(9u), i, h); }
-fn o_at(b: u32, i: u32, h: u32) -> u32 { return row_at(15u, b, i, h); }
-fn k_at(b: u32, j: u32, h: u32) -> u32 { return row_at(19u, b, j, h); }
+fn q_at(b: u32, i: u32, h: u32) -> u32 { return row_at(P.q_layout, b % P.q_batch, i, h); }
+fn o_at(b: u32, i: u32, h: u32) -> u32 { return row_at(P.o_layout, b, i, h); }
+fn k_at(b: u32, j: u32, h: u32) -> u32 { return row_at(P.kv_layout, b, j, h); }
 
 // attention_forward: R1 = out, R2 = lse.
 @compute @workgroup_size(64)
 fn attention_forward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                      @builtin(local_invocation_index) lid: u32) {
     let row = linear_group(wid, nwg) * 64u + lid;
-    let heads = pu(1u); let lq = pu(2u); let lk = pu(3u); let dh = pu(4u);
-    if (row >= pu(0u) * heads * lq) { return; }
+    let heads = P.heads; let lq = P.lq; let lk = P.lk; let dh = P.dh;
+    if (row >= P.batch * heads * lq) { return; }
     let i = row % lq; let h = (row / lq) % heads; let b = row / (lq * heads);
     let qa = q_at(b, i, h);
     let oa = o_at(b, i, h);
-    let scale = pf(8u);
+    let scale = P.scale;
     // The query row is read once; every storage read is a per-lane gather on lavapipe.
     var qrow: array<f32, MAX_DH>;
     for (var d = 0u; d < dh; d++) { qrow[d] = Q[qa + d]; }
@@ -80,10 +80,10 @@ fn attention_forward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgro
 fn attention_backward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                       @builtin(local_invocation_index) lid: u32) {
     let g = linear_group(wid, nwg);
-    if (g < pu(10u)) { backward_dq(g * 64u + lid); return; }
-    let use_shared = stage_d(g - pu(10u), lid);
+    if (g < P.q_groups) { backward_dq(g * 64u + lid); return; }
+    let use_shared = stage_d(g - P.q_groups, lid);
     workgroupBarrier();
-    backward_dkdv(g - pu(10u), lid, use_shared);
+    backward_dkdv(g - P.q_groups, lid, use_shared);
 }
 
 // attention_backward_lanes (software Vulkan): as attention_backward without the
@@ -93,21 +93,21 @@ fn attention_backward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgr
 fn attention_backward_lanes(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                             @builtin(local_invocation_index) lid: u32) {
     let g = linear_group(wid, nwg);
-    if (g < pu(10u)) { backward_dq(g * 64u + lid); return; }
-    backward_dkdv(g - pu(10u), lid, false);
+    if (g < P.q_groups) { backward_dq(g * 64u + lid); return; }
+    backward_dkdv(g - P.q_groups, lid, false);
 }
 
 fn backward_dq(row: u32) {
-    let heads = pu(1u); let lq = pu(2u); let lk = pu(3u); let dh = pu(4u); let qb = pu(9u);
+    let heads = P.heads; let lq = P.lq; let lk = P.lk; let dh = P.dh; let qb = P.q_batch;
     if (row >= qb * heads * lq) { return; }
     let i = row % lq; let h = (row / lq) % heads; let qset = row / (lq * heads);
     let qa = q_at(qset, i, h);
-    let scale = pf(8u);
+    let scale = P.scale;
     var qrow: array<f32, MAX_DH>;
     for (var d = 0u; d < dh; d++) { qrow[d] = Q[qa + d]; }
     var dorow: array<f32, MAX_DH>;
     var acc: array<f32, MAX_DH>;
-    for (var b = qset; b < pu(0u); b += qb) {
+    for (var b = qset; b < P.batch; b += qb) {
         let oa = o_at(b, i, h);
         var di = 0.0;
         for (var d = 0u; d < dh; d++) { dorow[d] = DO[oa + d]; di += dorow[d] * O[oa + d]; }
@@ -132,12 +132,12 @@ const MAX_SHARED_D: u32 = 2048u;
 var<workgroup> shared_d: array<f32, MAX_SHARED_D>;
 
 // The first (batch, head) pair of a dK/dV workgroup's key rows.
-fn first_pair(group: u32) -> u32 { return group * 64u / pu(3u); }
+fn first_pair(group: u32) -> u32 { return group * 64u / P.lk; }
 
 // Stage D_i for the workgroup's pairs into workgroup memory; false if they do not fit.
 fn stage_d(group: u32, lid: u32) -> bool {
-    let heads = pu(1u); let lq = pu(2u); let lk = pu(3u); let dh = pu(4u);
-    let krows = pu(0u) * heads * lk;
+    let heads = P.heads; let lq = P.lq; let lk = P.lk; let dh = P.dh;
+    let krows = P.batch * heads * lk;
     let last_pair = (min(group * 64u + 63u, krows - 1u)) / lk;
     let nd = (last_pair - first_pair(group) + 1u) * lq;
     if (nd > MAX_SHARED_D) { return false; }
@@ -152,13 +152,13 @@ fn stage_d(group: u32, lid: u32) -> bool {
 }
 
 fn backward_dkdv(group: u32, lid: u32, use_shared: bool) {
-    let heads = pu(1u); let lq = pu(2u); let lk = pu(3u); let dh = pu(4u);
-    let krows = pu(0u) * heads * lk;
+    let heads = P.heads; let lq = P.lq; let lk = P.lk; let dh = P.dh;
+    let krows = P.batch * heads * lk;
     let row = group * 64u + lid;
     if (row >= krows) { return; }
     let j = row % lk; let h = (row / lk) % heads; let b = row / (lk * heads);
     let ka = k_at(b, j, h);
-    let scale = pf(8u);
+    let scale = P.scale;
     let d_base = (row / lk - first_pair(group)) * lq;
     // This key's K and V rows are read once; each query's Q and dO rows once per pair.
     var krow: array<f32, MAX_DH>;

@@ -1,12 +1,6 @@
-// Prepended to every kernel file. Binding 0 of every kernel is this 32-word parameter
-// block (one 128-byte slot of the per-step uniform arena); fields are read by index
-// through pu()/pf() so that host launchers and kernels share one layout per kernel,
-// documented at each entry point.
-struct Params { w: array<vec4<u32>, 8> }
-@group(0) @binding(0) var<uniform> P: Params;
-
-fn pu(i: u32) -> u32 { return P.w[i / 4u][i % 4u]; }
-fn pf(i: u32) -> f32 { return bitcast<f32>(pu(i)); }
+// Prepended to every kernel file, after the file's parameter struct: binding 0 of every
+// kernel is `P`, one slot of the per-step uniform arena, typed per kernel family by
+// src/gpu/params.rs (which generates the WGSL struct from the Rust one).
 
 // Linear workgroup index of a launch folded into 2-D (more than 65,535 groups).
 fn linear_group(wid: vec3<u32>, nwg: vec3<u32>) -> u32 { return wid.y * nwg.x + wid.x; }

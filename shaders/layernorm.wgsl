@@ -4,10 +4,10 @@
 // so a residual sub-layer costs one dispatch forward and two backward instead of five.
 // The dropout mask of element i is dropout_scale(seed, i, p), as `Backend::dropout`.
 //
-// Forward: P = [rows, cols, eps, residual, p, seed]; I1 = x, I2 = a, I3 = gamma,
+// Forward (P: LayerNormParams rows, cols, eps, residual, dropout, seed); I1 = x, I2 = a, I3 = gamma,
 // I4 = beta; O1 = y, O2 = mean, O3 = rstd, O4 = s = x + dropout(a) (kept for the
 // backward; a and s are 1-element placeholders when `residual` = 0).
-// Backward: P = [rows, cols, p, seed, row_groups, chunk_rows]; I1 = s (the LayerNorm
+// Backward (P: rows, cols, dropout, seed, param_group0 = row_groups, chunk_rows); I1 = s (the LayerNorm
 // input), I2 = gamma, I3 = mean, I4 = rstd, I5 = dy; O1 = ds, O2 = dgamma, O3 = dbeta,
 // O4 = da = dropout(ds) (written only when p > 0). The first `row_groups` workgroups
 // compute ds; the ones after them dγ and dβ, a column per invocation (they read only
@@ -28,15 +28,15 @@
 // The LayerNorm input at element i. The residual form computes and stores it on the
 // first read; later passes read it back from O4 (written by the same invocation).
 fn ln_input_first(i: u32) -> f32 {
-    if (pu(3u) == 0u) { return I1[i]; }
+    if (P.residual == 0u) { return I1[i]; }
     var a = I2[i];
-    if (pf(4u) > 0.0) { a *= dropout_scale(pu(5u), i, pf(4u)); }
+    if (P.dropout > 0.0) { a *= dropout_scale(P.seed, i, P.dropout); }
     let s = I1[i] + a;
     O4[i] = s;
     return s;
 }
 fn ln_input(i: u32) -> f32 {
-    if (pu(3u) == 0u) { return I1[i]; }
+    if (P.residual == 0u) { return I1[i]; }
     return O4[i];
 }
 
@@ -45,7 +45,7 @@ fn ln_input(i: u32) -> f32 {
 fn ln_dx_sums(base: u32, m: f32, r: f32, start: u32, step: u32) -> vec2<f32> {
     var a = 0.0;
     var b = 0.0;
-    for (var j = start; j < pu(1u); j += step) {
+    for (var j = start; j < P.cols; j += step) {
         let dxhat = I5[base + j] * I2[j];
         a += dxhat;
         b += dxhat * (I1[base + j] - m) * r;
@@ -58,7 +58,7 @@ fn ln_backward_store(i: u32, j: u32, m: f32, r: f32, a: f32, b: f32) {
     let xhat = (I1[i] - m) * r;
     let ds = r * (I5[i] * I2[j] - a - xhat * b);
     O1[i] = ds;
-    if (pf(2u) > 0.0) { O4[i] = ds * dropout_scale(pu(3u), i, pf(2u)); }
+    if (P.dropout > 0.0) { O4[i] = ds * dropout_scale(P.seed, i, P.dropout); }
 }
 
 // layernorm_forward: one 256-wide workgroup per row (rows are d_model long, 64-512).
@@ -67,15 +67,15 @@ fn ln_backward_store(i: u32, j: u32, m: f32, r: f32, a: f32, b: f32) {
 fn layernorm_forward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                      @builtin(local_invocation_index) lid: u32) {
     let row = linear_group(wid, nwg);
-    if (row >= pu(0u)) { return; }
-    let c = pu(1u);
+    if (row >= P.rows) { return; }
+    let c = P.cols;
     let base = row * c;
     var s = 0.0;
     for (var j = lid; j < c; j += 256u) { s += ln_input_first(base + j); }
     let mean = wg_sum(lid, s) / f32(c);
     var v = 0.0;
     for (var j = lid; j < c; j += 256u) { let d = ln_input(base + j) - mean; v += d * d; }
-    let rstd = inverseSqrt(wg_sum(lid, v) / f32(c) + pf(2u));
+    let rstd = inverseSqrt(wg_sum(lid, v) / f32(c) + P.eps);
     for (var j = lid; j < c; j += 256u) {
         O1[base + j] = (ln_input(base + j) - mean) * rstd * I3[j] + I4[j];
     }
@@ -87,9 +87,9 @@ fn layernorm_forward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgro
 fn layernorm_backward_dx(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                          @builtin(local_invocation_index) lid: u32) {
     let row = linear_group(wid, nwg);
-    if (row >= pu(4u)) { ln_param_group(row - pu(4u), lid, 256u); return; }
-    if (row >= pu(0u)) { return; }
-    let c = pu(1u);
+    if (row >= P.param_group0) { ln_param_group(row - P.param_group0, lid, 256u); return; }
+    if (row >= P.rows) { return; }
+    let c = P.cols;
     let base = row * c;
     let m = I3[row];
     let r = I4[row];
@@ -105,15 +105,15 @@ fn layernorm_backward_dx(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_wor
 fn layernorm_forward_lanes(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                            @builtin(local_invocation_index) lid: u32) {
     let row = linear_group(wid, nwg) * 64u + lid;
-    if (row >= pu(0u)) { return; }
-    let c = pu(1u);
+    if (row >= P.rows) { return; }
+    let c = P.cols;
     let base = row * c;
     var s = 0.0;
     for (var j = 0u; j < c; j++) { s += ln_input_first(base + j); }
     let mean = s / f32(c);
     var v = 0.0;
     for (var j = 0u; j < c; j++) { let d = ln_input(base + j) - mean; v += d * d; }
-    let rstd = inverseSqrt(v / f32(c) + pf(2u));
+    let rstd = inverseSqrt(v / f32(c) + P.eps);
     for (var j = 0u; j < c; j++) { O1[base + j] = (ln_input(base + j) - mean) * rstd * I3[j] + I4[j]; }
     O2[row] = mean;
     O3[row] = rstd;
@@ -123,10 +123,10 @@ fn layernorm_forward_lanes(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_w
 fn layernorm_backward_dx_lanes(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                                @builtin(local_invocation_index) lid: u32) {
     let g = linear_group(wid, nwg);
-    if (g >= pu(4u)) { ln_param_group(g - pu(4u), lid, 64u); return; }
+    if (g >= P.param_group0) { ln_param_group(g - P.param_group0, lid, 64u); return; }
     let row = g * 64u + lid;
-    if (row >= pu(0u)) { return; }
-    let c = pu(1u);
+    if (row >= P.rows) { return; }
+    let c = P.cols;
     let base = row * c;
     let m = I3[row];
     let r = I4[row];
@@ -138,7 +138,7 @@ fn layernorm_backward_dx_lanes(@builtin(workgroup_id) wid: vec3<u32>, @builtin(n
 
 // The parameter gradients of column j (if in range) over rows [r0, r1): Σ dy·x̂, Σ dy.
 fn ln_param_sums(j: u32, r0: u32, r1: u32) -> vec2<f32> {
-    let c = pu(1u);
+    let c = P.cols;
     var dg = 0.0;
     var db = 0.0;
     for (var r = r0; r < r1; r++) {
@@ -151,9 +151,9 @@ fn ln_param_sums(j: u32, r0: u32, r1: u32) -> vec2<f32> {
 
 // Parameter workgroup `g` (counted after the row workgroups), `width` columns each.
 fn ln_param_group(g: u32, lid: u32, width: u32) {
-    let rows = pu(0u);
-    let c = pu(1u);
-    let chunk = pu(5u);
+    let rows = P.rows;
+    let c = P.cols;
+    let chunk = P.chunk_rows;
     if (chunk == 0u) {
         let j = g * width + lid;
         if (j >= c) { return; }
@@ -171,17 +171,17 @@ fn ln_param_group(g: u32, lid: u32, width: u32) {
     O2[(2u * k + 1u) * c + j] = s.y;
 }
 
-// layernorm_params_finish: P = [chunks, cols]; I1 = partials [chunks, 2, cols];
+// layernorm_params_finish (P: chunks, cols); I1 = partials [chunks, 2, cols];
 // O1 = dgamma, O2 = dbeta, summed over the chunks in order (deterministic).
 @compute @workgroup_size(256)
 fn layernorm_params_finish(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                            @builtin(local_invocation_index) lid: u32) {
     let j = linear_group(wid, nwg) * 256u + lid;
-    let c = pu(1u);
+    let c = P.cols;
     if (j >= c) { return; }
     var dg = 0.0;
     var db = 0.0;
-    for (var k = 0u; k < pu(0u); k++) {
+    for (var k = 0u; k < P.chunks; k++) {
         dg += I1[(2u * k) * c + j];
         db += I1[(2u * k + 1u) * c + j];
     }

@@ -17,10 +17,10 @@ var<workgroup> As1: array<f32, 1024>;
 var<workgroup> Bs1: array<f32, 1024>;
 
 fn a_at(a_base: u32, r: u32, kk: u32) -> f32 {
-    let m = pu(0u);
-    let k = pu(2u);
+    let m = P.m;
+    let k = P.k;
     if (r >= m || kk >= k) { return 0.0; }
-    if (pu(3u) == 1u) { return A[a_base + kk * m + r]; }
+    if (P.trans_a == 1u) { return A[a_base + kk * m + r]; }
     return A[a_base + r * k + kk];
 }
 
@@ -32,10 +32,10 @@ fn stage_tiles(t: u32, a_base: u32, b_base: u32, m0: u32, n0: u32, k0: u32, tile
     for (var e = 0u; e < 4u; e++) {
         let idx = t + e * 256u;
         var r: u32; var kk: u32;
-        if (pu(3u) == 1u) { kk = idx / tile; r = idx % tile; } else { r = idx / depth; kk = idx % depth; }
+        if (P.trans_a == 1u) { kk = idx / tile; r = idx % tile; } else { r = idx / depth; kk = idx % depth; }
         As1[kk * tile + r] = a_at(a_base, m0 + r, k0 + kk);
         var c: u32; var kb: u32;
-        if (pu(4u) == 1u) { c = idx / depth; kb = idx % depth; } else { kb = idx / tile; c = idx % tile; }
+        if (P.trans_b == 1u) { c = idx / depth; kb = idx % depth; } else { kb = idx / tile; c = idx % tile; }
         Bs1[kb * tile + c] = b_at(b_base, k0 + kb, n0 + c);
     }
     workgroupBarrier();
@@ -45,10 +45,10 @@ fn stage_tiles(t: u32, a_base: u32, b_base: u32, m0: u32, n0: u32, k0: u32, tile
 }
 
 fn b_at(b_base: u32, kk: u32, c: u32) -> f32 {
-    let n = pu(1u);
-    let k = pu(2u);
+    let n = P.n;
+    let k = P.k;
     if (c >= n || kk >= k) { return 0.0; }
-    if (pu(4u) == 1u) { return B[b_base + c * k + kk]; }
+    if (P.trans_b == 1u) { return B[b_base + c * k + kk]; }
     return B[b_base + kk * n + c];
 }
 
@@ -56,12 +56,12 @@ fn b_at(b_base: u32, kk: u32, c: u32) -> f32 {
 fn matmul_tiled(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                 @builtin(local_invocation_index) t: u32) {
     if (rowsum_tile(wid, nwg, t, TM, 256u)) { return; }
-    let m = pu(0u);
-    let n = pu(1u);
-    let k = pu(2u);
+    let m = P.m;
+    let n = P.n;
+    let k = P.k;
     let batch = wid.z;
-    let a_base = batch * pu(5u);
-    let b_base = batch * pu(6u);
+    let a_base = batch * P.a_batch_stride;
+    let b_base = batch * P.b_batch_stride;
     let m0 = wid.y * TM;
     let n0 = wid.x * TN;
     let tx = t % 16u;
@@ -101,11 +101,11 @@ const TK2: u32 = 8u;
 fn matmul_tiled_128(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                     @builtin(local_invocation_index) t: u32) {
     if (rowsum_tile(wid, nwg, t, TM2, 256u)) { return; }
-    let m = pu(0u);
-    let n = pu(1u);
-    let k = pu(2u);
-    let a_base = wid.z * pu(5u);
-    let b_base = wid.z * pu(6u);
+    let m = P.m;
+    let n = P.n;
+    let k = P.k;
+    let a_base = wid.z * P.a_batch_stride;
+    let b_base = wid.z * P.b_batch_stride;
     let m0 = wid.y * TM2;
     let n0 = wid.x * TM2;
     let tx = t % 16u;
@@ -139,8 +139,8 @@ fn matmul_tiled_128(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgrou
 
 // Write an 8-row x 4-column register block of C, skipping ragged edges.
 fn store_8x4(c_base: u32, row0: u32, col0: u32, acc: array<vec4<f32>, 8>) {
-    let m = pu(0u);
-    let n = pu(1u);
+    let m = P.m;
+    let n = P.n;
     for (var j = 0u; j < 4u; j++) {
         let col = col0 + j;
         if (col >= n) { break; }
@@ -159,13 +159,13 @@ fn store_8x4(c_base: u32, row0: u32, col0: u32, acc: array<vec4<f32>, 8>) {
 fn matmul_lanes(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                 @builtin(local_invocation_index) lid: u32) {
     if (rowsum_tile(wid, nwg, lid, 64u, 64u)) { return; }
-    let m = pu(0u);
-    let n = pu(1u);
-    let k = pu(2u);
-    let ta = pu(3u) == 1u;
-    let tb = pu(4u) == 1u;
-    let a_base = wid.z * pu(5u);
-    let b_base = wid.z * pu(6u);
+    let m = P.m;
+    let n = P.n;
+    let k = P.k;
+    let ta = P.trans_a == 1u;
+    let tb = P.trans_b == 1u;
+    let a_base = wid.z * P.a_batch_stride;
+    let b_base = wid.z * P.b_batch_stride;
     let row0 = wid.y * 64u + (lid / 8u) * 8u;
     let col0 = wid.x * 32u + (lid % 8u) * 4u;
     // Element strides of A along (row, k) and of B along (k, col) for either layout.
@@ -212,12 +212,12 @@ fn matmul_lanes(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) 
 fn matmul_lanes_vec4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                      @builtin(local_invocation_index) lid: u32) {
     if (rowsum_tile(wid, nwg, lid, 64u, 64u)) { return; }
-    let m = pu(0u);
-    let n = pu(1u);
-    let k = pu(2u);
-    let tb = pu(4u) == 1u;
-    let a_base = wid.z * pu(5u);
-    let b_base = wid.z * pu(6u);
+    let m = P.m;
+    let n = P.n;
+    let k = P.k;
+    let tb = P.trans_b == 1u;
+    let a_base = wid.z * P.a_batch_stride;
+    let b_base = wid.z * P.b_batch_stride;
     let row0 = wid.y * 64u + (lid / 8u) * 8u;
     let col0 = wid.x * 32u + (lid % 8u) * 4u;
     let q = vec4<u32>(0u, 1u, 2u, 3u);

@@ -17,13 +17,13 @@ fn bc8(v: f32) -> array<f32, 8> {
 fn matmul_subgroup(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                    @builtin(local_invocation_index) lid: u32, @builtin(subgroup_invocation_id) lane: u32) {
     if (rowsum_tile(wid, nwg, lid, 32u, 64u)) { return; }
-    let m = pu(0u);
-    let n = pu(1u);
-    let k = pu(2u);
-    let ta = pu(3u) == 1u;
-    let tb = pu(4u) == 1u;
-    let a_base = wid.z * pu(5u);
-    let b_base = wid.z * pu(6u);
+    let m = P.m;
+    let n = P.n;
+    let k = P.k;
+    let ta = P.trans_a == 1u;
+    let tb = P.trans_b == 1u;
+    let a_base = wid.z * P.a_batch_stride;
+    let b_base = wid.z * P.b_batch_stride;
     let row0 = wid.y * 32u + (lid / 32u) * 16u;
     let col = wid.x * 64u + lid % 32u;
     let a_rs = select(k, 1u, ta);

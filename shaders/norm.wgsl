@@ -11,13 +11,13 @@
 @group(0) @binding(11) var<storage, read_write> O3: array<f32>;
 @group(0) @binding(12) var<storage, read_write> O4: array<f32>;
 
-// softmax: P = [rows, cols]; I1 = x, O1 = y.
+// softmax: P: rows, cols; I1 = x, O1 = y.
 @compute @workgroup_size(256)
 fn softmax(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
            @builtin(local_invocation_index) lid: u32) {
     let row = linear_group(wid, nwg);
-    if (row >= pu(0u)) { return; }
-    let c = pu(1u);
+    if (row >= P.rows) { return; }
+    let c = P.cols;
     let base = row * c;
     var m = -3.4e38;
     for (var j = lid; j < c; j += 256u) { m = max(m, I1[base + j]); }
@@ -28,13 +28,13 @@ fn softmax(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: 
     for (var j = lid; j < c; j += 256u) { O1[base + j] = exp(I1[base + j] - m) / s; }
 }
 
-// softmax_backward: P = [rows, cols]; I1 = y, I2 = dy, O1 = dx = y (dy - Σ y dy).
+// softmax_backward: P: rows, cols; I1 = y, I2 = dy, O1 = dx = y (dy - Σ y dy).
 @compute @workgroup_size(256)
 fn softmax_backward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                     @builtin(local_invocation_index) lid: u32) {
     let row = linear_group(wid, nwg);
-    if (row >= pu(0u)) { return; }
-    let c = pu(1u);
+    if (row >= P.rows) { return; }
+    let c = P.cols;
     let base = row * c;
     var d = 0.0;
     for (var j = lid; j < c; j += 256u) { d += I1[base + j] * I2[base + j]; }
@@ -42,15 +42,15 @@ fn softmax_backward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgrou
     for (var j = lid; j < c; j += 256u) { O1[base + j] = I1[base + j] * (I2[base + j] - d); }
 }
 
-// batchnorm_stats: P = [n, c, eps, momentum]; I1 = x; O1 = mean, O2 = rstd,
+// batchnorm_stats: P: rows = n, cols = c, eps, momentum; I1 = x; O1 = mean, O2 = rstd,
 // O3 = running_mean, O4 = running_var (updated in place with the unbiased variance,
 // as torch.nn.BatchNorm1d does). One invocation per channel.
 @compute @workgroup_size(256)
 fn batchnorm_stats(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                    @builtin(local_invocation_index) lid: u32) {
     let j = linear_group(wid, nwg) * 256u + lid;
-    let n = pu(0u);
-    let c = pu(1u);
+    let n = P.rows;
+    let c = P.cols;
     if (j >= c) { return; }
     var s = 0.0;
     for (var i = 0u; i < n; i++) { s += I1[i * c + j]; }
@@ -59,37 +59,37 @@ fn batchnorm_stats(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroup
     for (var i = 0u; i < n; i++) { let d = I1[i * c + j] - mean; v += d * d; }
     v = v / f32(n);
     O1[j] = mean;
-    O2[j] = inverseSqrt(v + pf(2u));
-    let mom = pf(3u);
+    O2[j] = inverseSqrt(v + P.eps);
+    let mom = P.momentum;
     let unbias = select(1.0, f32(n) / (f32(n) - 1.0), n > 1u);
     O3[j] = (1.0 - mom) * O3[j] + mom * mean;
     O4[j] = (1.0 - mom) * O4[j] + mom * v * unbias;
 }
 
-// batchnorm_apply: P = [n, c, eps, eval]; I1 = x, I2 = gamma, I3 = beta, I4 = mean (or
+// batchnorm_apply: P: rows = n, cols = c, eps, eval; I1 = x, I2 = gamma, I3 = beta, I4 = mean (or
 // running mean), I5 = rstd (or, in eval mode, the running variance); O1 = y.
 @compute @workgroup_size(256)
 fn batchnorm_apply(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                    @builtin(local_invocation_index) lid: u32) {
     let i = linear_group(wid, nwg) * 256u + lid;
-    let c = pu(1u);
-    if (i >= pu(0u) * c) { return; }
+    let c = P.cols;
+    if (i >= P.rows * c) { return; }
     let j = i % c;
     var rstd = I5[j];
-    if (pu(3u) == 1u) { rstd = 1.0 / sqrt(I5[j] + pf(2u)); }
+    if (P.eval == 1u) { rstd = 1.0 / sqrt(I5[j] + P.eps); }
     O1[i] = (I1[i] - I4[j]) * rstd * I2[j] + I3[j];
 }
 
 // Backward kernels: I1 = x, I2 = gamma, I3 = mean, I4 = rstd, I5 = dy; O1 = dx,
 // O2 = dgamma, O3 = dbeta.
 
-// batchnorm_backward_params: P = [n, c]; per channel.
+// batchnorm_backward_params: P: rows = n, cols = c; per channel.
 @compute @workgroup_size(256)
 fn batchnorm_backward_params(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                              @builtin(local_invocation_index) lid: u32) {
     let j = linear_group(wid, nwg) * 256u + lid;
-    let n = pu(0u);
-    let c = pu(1u);
+    let n = P.rows;
+    let c = P.cols;
     if (j >= c) { return; }
     var dg = 0.0;
     var db = 0.0;
@@ -102,13 +102,13 @@ fn batchnorm_backward_params(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num
     O3[j] = db;
 }
 
-// batchnorm_backward_dx: P = [n, c]; reads dgamma/dbeta written by the kernel above.
+// batchnorm_backward_dx: P: rows = n, cols = c; reads dgamma/dbeta written by the kernel above.
 @compute @workgroup_size(256)
 fn batchnorm_backward_dx(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                          @builtin(local_invocation_index) lid: u32) {
     let i = linear_group(wid, nwg) * 256u + lid;
-    let n = pu(0u);
-    let c = pu(1u);
+    let n = P.rows;
+    let c = P.cols;
     if (i >= n * c) { return; }
     let j = i % c;
     let xhat = (I1[i] - I3[j]) * I4[j];
@@ -123,8 +123,8 @@ fn batchnorm_backward_dx(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_wor
 fn softmax_lanes(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                  @builtin(local_invocation_index) lid: u32) {
     let row = linear_group(wid, nwg) * 64u + lid;
-    if (row >= pu(0u)) { return; }
-    let c = pu(1u);
+    if (row >= P.rows) { return; }
+    let c = P.cols;
     let base = row * c;
     var m = -3.4e38;
     for (var j = 0u; j < c; j++) { m = max(m, I1[base + j]); }
@@ -138,8 +138,8 @@ fn softmax_lanes(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups)
 fn softmax_backward_lanes(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                           @builtin(local_invocation_index) lid: u32) {
     let row = linear_group(wid, nwg) * 64u + lid;
-    if (row >= pu(0u)) { return; }
-    let c = pu(1u);
+    if (row >= P.rows) { return; }
+    let c = P.cols;
     let base = row * c;
     var d = 0.0;
     for (var j = 0u; j < c; j++) { d += I1[base + j] * I2[base + j]; }

@@ -7,27 +7,30 @@
 // binding limit by src/gpu/multi.rs, which appends them to this file. The math lives
 // here; the generated entry points call it.
 
-// sumsq_multi: P = [chunk, first_slot, chunks, n_0, n_1, …]. Workgroup (c, ·, t) sums
-// x² over elements [c·chunk, (c+1)·chunk) of tensor t into SLOTS[first_slot + t·chunks + c]
+// P: OptimParams (src/gpu/params.rs). Length of tensor t of the dispatch:
+fn tensor_len(t: u32) -> u32 { return P.lens[t / 4u][t % 4u]; }
+
+// sumsq_multi: P = chunk, slot_base, chunks, lens. Workgroup (c, ·, t) sums x² over
+// elements [c·chunk, (c+1)·chunk) of tensor t into SLOTS[slot_base + t·chunks + c]
 // (0 past the tensor's end), so a long tensor is reduced by many workgroups.
 fn sumsq_range(lid: u32, t: u32, c: u32) -> vec2<u32> {
-    let start = c * pu(0u);
-    return vec2<u32>(start + lid, min(start + pu(0u), pu(3u + t)));
+    let start = c * P.chunk;
+    return vec2<u32>(start + lid, min(start + P.chunk, tensor_len(t)));
 }
-fn sumsq_slot(t: u32, c: u32) -> u32 { return pu(1u) + t * pu(2u) + c; }
+fn sumsq_slot(t: u32, c: u32) -> u32 { return P.slot_base + t * P.chunks + c; }
 
-// adamw_multi: P = [lr, beta1, beta2, eps, weight_decay, 1-beta1^t, 1-beta2^t, max_norm,
-// n_0, n_1, …]; SUMSQ = Σ g² over all parameters (1 element).
+// adamw_multi: P = lr, beta1, beta2, eps, weight_decay, bc1 = 1-beta1^t, bc2 = 1-beta2^t,
+// max_norm, lens; SUMSQ = Σ g² over all parameters (1 element).
 fn clip_factor(sumsq: f32) -> f32 {
-    let max_norm = pf(7u);
+    let max_norm = P.max_norm;
     if (max_norm > 0.0) { return min(1.0, max_norm / (sqrt(sumsq) + 1e-6)); }
     return 1.0;
 }
 // One element: returns the new (w, m, v).
 fn adamw_update(w: f32, g: f32, m0: f32, v0: f32) -> vec3<f32> {
-    let lr = pf(0u); let b1 = pf(1u); let b2 = pf(2u);
+    let lr = P.lr; let b1 = P.beta1; let b2 = P.beta2;
     let m = b1 * m0 + (1.0 - b1) * g;
     let v = b2 * v0 + (1.0 - b2) * g * g;
-    let step = (m / pf(5u)) / (sqrt(v / pf(6u)) + pf(3u));
-    return vec3<f32>(w * (1.0 - lr * pf(4u)) - lr * step, m, v);
+    let step = (m / P.bc1) / (sqrt(v / P.bc2) + P.eps);
+    return vec3<f32>(w * (1.0 - lr * P.weight_decay) - lr * step, m, v);
 }

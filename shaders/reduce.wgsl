@@ -6,27 +6,27 @@
 @group(0) @binding(1) var<storage, read> X: array<f32>;
 @group(0) @binding(9) var<storage, read_write> Y: array<f32>;
 
-// reduce_rows: P = [outer, n]
+// reduce_rows: P: outer, n
 @compute @workgroup_size(256)
 fn reduce_rows(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                @builtin(local_invocation_index) lid: u32) {
     let row = linear_group(wid, nwg);
-    if (row >= pu(0u)) { return; }
-    let n = pu(1u);
+    if (row >= P.outer) { return; }
+    let n = P.n;
     var acc = 0.0;
     for (var j = lid; j < n; j += 256u) { acc += X[row * n + j]; }
     let s = wg_sum(lid, acc);
     if (lid == 0u) { Y[row] = s; }
 }
 
-// reduce_cols: P = [outer, n, inner]
+// reduce_cols: P: outer, n, inner
 @compute @workgroup_size(256)
 fn reduce_cols(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                @builtin(local_invocation_index) lid: u32) {
     let idx = linear_group(wid, nwg) * 256u + lid;
-    let n = pu(1u);
-    let inner = pu(2u);
-    if (idx >= pu(0u) * inner) { return; }
+    let n = P.n;
+    let inner = P.inner;
+    if (idx >= P.outer * inner) { return; }
     let base = (idx / inner) * n * inner + idx % inner;
     var acc = 0.0;
     for (var r = 0u; r < n; r++) { acc += X[base + r * inner]; }

@@ -208,12 +208,71 @@ pub struct ResidualNormSpec {
     pub seed: u32,
 }
 
+impl ResidualNormSpec {
+    /// The LayerNorm part.
+    pub fn norm(&self) -> NormSpec {
+        NormSpec { rows: self.rows, cols: self.cols, eps: self.eps }
+    }
+}
+
+/// A LayerNorm over `rows` rows of `cols` values.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct NormSpec {
+    pub rows: usize,
+    pub cols: usize,
+    pub eps: f32,
+}
+
+/// A BatchNorm1d over `[n, c]` (statistics per channel over `n`), PyTorch's momentum.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct BatchNormSpec {
+    pub n: usize,
+    pub c: usize,
+    pub eps: f32,
+    pub momentum: f32,
+}
+
+/// A BatchNorm1d's affine parameters and running statistics (`[c]` each).
+pub struct BatchNormParams<'a> {
+    pub gamma: &'a Storage,
+    pub beta: &'a Storage,
+    pub running_mean: &'a Storage,
+    pub running_var: &'a Storage,
+}
+
+/// What a norm's forward keeps for its backward: the input and its mean and 1/std (per
+/// row for LayerNorm, per channel for BatchNorm).
+#[derive(Clone, Copy)]
+pub struct NormSaved<'a> {
+    pub x: &'a Storage,
+    pub mean: &'a Storage,
+    pub rstd: &'a Storage,
+}
+
+/// What the attention forward keeps for its backward: the inputs, the output and the
+/// per-row log-sum-exp (the probabilities are recomputed from it).
+#[derive(Clone, Copy)]
+pub struct AttnSaved<'a> {
+    pub q: &'a Storage,
+    pub k: &'a Storage,
+    pub v: &'a Storage,
+    pub o: &'a Storage,
+    pub lse: &'a Storage,
+}
+
 /// `y`, the LayerNorm input `s = x + dropout(a)` (for the backward) and its statistics.
 pub struct ResidualNormOut {
     pub y: Storage,
     pub s: Storage,
     pub mean: Storage,
     pub rstd: Storage,
+}
+
+impl ResidualNormOut {
+    /// What the LayerNorm backward reads: its input `s` and statistics.
+    pub fn saved(&self) -> NormSaved<'_> {
+        NormSaved { x: &self.s, mean: &self.mean, rstd: &self.rstd }
+    }
 }
 
 pub struct NormGrads {
@@ -309,26 +368,13 @@ pub trait Backend: Send + Sync {
     fn softmax(&self, x: &Storage, rows: usize, cols: usize) -> Result<Storage>;
     fn softmax_backward(&self, y: &Storage, dy: &Storage, rows: usize, cols: usize) -> Result<Storage>;
 
-    #[allow(clippy::too_many_arguments)]
-    fn layernorm(
-        &self,
-        x: &Storage,
-        gamma: &Storage,
-        beta: &Storage,
-        rows: usize,
-        cols: usize,
-        eps: f32,
-    ) -> Result<LayerNormOut>;
-    #[allow(clippy::too_many_arguments)]
+    fn layernorm(&self, x: &Storage, gamma: &Storage, beta: &Storage, s: &NormSpec) -> Result<LayerNormOut>;
     fn layernorm_backward(
         &self,
-        x: &Storage,
+        saved: &NormSaved,
         gamma: &Storage,
-        mean: &Storage,
-        rstd: &Storage,
         dy: &Storage,
-        rows: usize,
-        cols: usize,
+        s: &NormSpec,
     ) -> Result<NormGrads>;
 
     /// `y = LayerNorm(x + dropout(a))` in one pass where a backend can (the default
@@ -344,7 +390,7 @@ pub trait Backend: Send + Sync {
         let d = if r.dropout > 0.0 { self.dropout(a, r.dropout, r.seed)? } else { a.clone() };
         let view = StridedView::contiguous(&[r.rows, r.cols]);
         let s = self.binary(BinaryOp::Add, x, &view, &d, &view)?;
-        let ln = self.layernorm(&s, gamma, beta, r.rows, r.cols, r.eps)?;
+        let ln = self.layernorm(&s, gamma, beta, &r.norm())?;
         Ok(ResidualNormOut { y: ln.y, s, mean: ln.mean, rstd: ln.rstd })
     }
     /// Its backward: `(d s = dx, dγ, dβ)` and `da = dropout(ds)`.
@@ -355,48 +401,22 @@ pub trait Backend: Send + Sync {
         dy: &Storage,
         r: &ResidualNormSpec,
     ) -> Result<(NormGrads, Storage)> {
-        let g = self.layernorm_backward(&out.s, gamma, &out.mean, &out.rstd, dy, r.rows, r.cols)?;
+        let g = self.layernorm_backward(&out.saved(), gamma, dy, &r.norm())?;
         let da = if r.dropout > 0.0 { self.dropout(&g.dx, r.dropout, r.seed)? } else { g.dx.clone() };
         Ok((g, da))
     }
 
     /// BatchNorm1d over `[n, c]`: statistics over `n` per channel. In training it returns
     /// batch mean and rstd and updates `running_mean/var` in place (momentum, unbiased var).
-    #[allow(clippy::too_many_arguments)]
-    fn batchnorm_train(
-        &self,
-        x: &Storage,
-        gamma: &Storage,
-        beta: &Storage,
-        running_mean: &Storage,
-        running_var: &Storage,
-        n: usize,
-        c: usize,
-        eps: f32,
-        momentum: f32,
-    ) -> Result<LayerNormOut>;
-    #[allow(clippy::too_many_arguments)]
-    fn batchnorm_eval(
-        &self,
-        x: &Storage,
-        gamma: &Storage,
-        beta: &Storage,
-        running_mean: &Storage,
-        running_var: &Storage,
-        n: usize,
-        c: usize,
-        eps: f32,
-    ) -> Result<Storage>;
-    #[allow(clippy::too_many_arguments)]
+    fn batchnorm_train(&self, x: &Storage, p: &BatchNormParams, s: &BatchNormSpec) -> Result<LayerNormOut>;
+    /// With the running statistics (`s.momentum` unused).
+    fn batchnorm_eval(&self, x: &Storage, p: &BatchNormParams, s: &BatchNormSpec) -> Result<Storage>;
     fn batchnorm_backward(
         &self,
-        x: &Storage,
+        saved: &NormSaved,
         gamma: &Storage,
-        mean: &Storage,
-        rstd: &Storage,
         dy: &Storage,
-        n: usize,
-        c: usize,
+        s: &BatchNormSpec,
     ) -> Result<NormGrads>;
 
     /// Inverted dropout with a counter-based mask: element `i` survives when
@@ -405,14 +425,9 @@ pub trait Backend: Send + Sync {
 
     /// Returns `(out, lse)`; `lse` is the per-row log-sum-exp the backward pass reuses.
     fn attention(&self, q: &Storage, k: &Storage, v: &Storage, s: &AttnSpec) -> Result<(Storage, Storage)>;
-    #[allow(clippy::too_many_arguments)]
     fn attention_backward(
         &self,
-        q: &Storage,
-        k: &Storage,
-        v: &Storage,
-        o: &Storage,
-        lse: &Storage,
+        f: &AttnSaved,
         dout: &Storage,
         s: &AttnSpec,
     ) -> Result<(Storage, Storage, Storage)>;

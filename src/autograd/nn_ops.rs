@@ -1,8 +1,19 @@
 //! Functional neural-network ops with fused kernels: softmax, LayerNorm, BatchNorm1d,
 //! dropout, multi-head attention and MSE.
 use super::tensor::{same_device, Tensor};
-use crate::backend::{AttnSpec, ResidualNormSpec, RowLayout};
+use crate::backend::{
+    AttnSaved, AttnSpec, BatchNormParams, BatchNormSpec, NormSaved, NormSpec, ResidualNormSpec, RowLayout,
+};
 use crate::error::{shape_err, Result};
+
+/// A BatchNorm1d's tensors: affine `[c]` parameters and running statistics.
+#[derive(Clone, Copy)]
+pub struct BatchNormTensors<'a> {
+    pub gamma: &'a Tensor,
+    pub beta: &'a Tensor,
+    pub running_mean: &'a Tensor,
+    pub running_var: &'a Tensor,
+}
 
 impl Tensor {
     fn rows_cols(&self) -> (usize, usize) {
@@ -27,12 +38,13 @@ impl Tensor {
         if gamma.shape() != [cols] || beta.shape() != [cols] {
             return shape_err("layernorm", self.shape(), gamma.shape(), "gamma/beta must be [last dim]");
         }
-        let out = self.backend().layernorm(self.data(), gamma.data(), beta.data(), rows, cols, eps)?;
+        let spec = NormSpec { rows, cols, eps };
+        let out = self.backend().layernorm(self.data(), gamma.data(), beta.data(), &spec)?;
         let (x, g0) = (self.clone(), gamma.clone());
         let (mean, rstd) = (out.mean, out.rstd);
         Tensor::from_op("layernorm", out.y, self.shape().to_vec(), &[self, gamma, beta], move |g| {
-            let r =
-                x.backend().layernorm_backward(x.data(), g0.data(), &mean, &rstd, g.data(), rows, cols)?;
+            let saved = NormSaved { x: x.data(), mean: &mean, rstd: &rstd };
+            let r = x.backend().layernorm_backward(&saved, g0.data(), g.data(), &spec)?;
             let dev = x.device();
             Ok(vec![
                 Some(Tensor::make(dev, r.dx, x.shape().to_vec(), None)),
@@ -81,33 +93,28 @@ impl Tensor {
     /// BatchNorm1d on `[n, c]`. Training: batch statistics, running statistics updated in
     /// place (momentum as in PyTorch). Eval: running statistics; the backward pass is
     /// then the affine map it is.
-    #[allow(clippy::too_many_arguments)]
     pub fn batchnorm1d(
         &self,
-        gamma: &Tensor,
-        beta: &Tensor,
-        running_mean: &Tensor,
-        running_var: &Tensor,
+        p: &BatchNormTensors,
         training: bool,
         eps: f32,
         momentum: f32,
     ) -> Result<Tensor> {
+        let BatchNormTensors { gamma, beta, running_mean, running_var } = *p;
         let s = self.shape();
         if s.len() != 2 || gamma.shape() != [s[1]] || beta.shape() != [s[1]] {
             return shape_err("batchnorm1d", s, gamma.shape(), "x is [n, c]; gamma/beta are [c]");
         }
         let (n, c) = (s[0], s[1]);
+        let spec = BatchNormSpec { n, c, eps, momentum };
+        let params = BatchNormParams {
+            gamma: gamma.data(),
+            beta: beta.data(),
+            running_mean: running_mean.data(),
+            running_var: running_var.data(),
+        };
         if !training {
-            let y = self.backend().batchnorm_eval(
-                self.data(),
-                gamma.data(),
-                beta.data(),
-                running_mean.data(),
-                running_var.data(),
-                n,
-                c,
-                eps,
-            )?;
+            let y = self.backend().batchnorm_eval(self.data(), &params, &spec)?;
             let (g0, rv) = (gamma.clone(), running_var.clone());
             let (x, rm) = (self.clone(), running_mean.clone());
             return Tensor::from_op("batchnorm1d(eval)", y, s.to_vec(), &[self, gamma, beta], move |g| {
@@ -118,21 +125,12 @@ impl Tensor {
                 Ok(vec![Some(g.mul(&k)?), Some(g.mul(&xhat)?.sum(0)?), Some(g.sum(0)?)])
             });
         }
-        let out = self.backend().batchnorm_train(
-            self.data(),
-            gamma.data(),
-            beta.data(),
-            running_mean.data(),
-            running_var.data(),
-            n,
-            c,
-            eps,
-            momentum,
-        )?;
+        let out = self.backend().batchnorm_train(self.data(), &params, &spec)?;
         let (x, g0) = (self.clone(), gamma.clone());
         let (mean, rstd) = (out.mean, out.rstd);
         Tensor::from_op("batchnorm1d", out.y, s.to_vec(), &[self, gamma, beta], move |g| {
-            let r = x.backend().batchnorm_backward(x.data(), g0.data(), &mean, &rstd, g.data(), n, c)?;
+            let saved = NormSaved { x: x.data(), mean: &mean, rstd: &rstd };
+            let r = x.backend().batchnorm_backward(&saved, g0.data(), g.data(), &spec)?;
             let dev = x.device();
             Ok(vec![
                 Some(Tensor::make(dev, r.dx, vec![n, c], None)),
@@ -217,15 +215,8 @@ impl Tensor {
         let ot = Tensor::make(q.device(), o.clone(), o_shape.clone(), None);
         let (qc, kc, vc) = (q.clone(), k.clone(), v.clone());
         Tensor::from_op("attention", o, o_shape, &[q, k, v], move |g| {
-            let (dq, dk, dv) = qc.backend().attention_backward(
-                qc.data(),
-                kc.data(),
-                vc.data(),
-                ot.data(),
-                &lse,
-                g.data(),
-                &spec,
-            )?;
+            let saved = AttnSaved { q: qc.data(), k: kc.data(), v: vc.data(), o: ot.data(), lse: &lse };
+            let (dq, dk, dv) = qc.backend().attention_backward(&saved, g.data(), &spec)?;
             let dev = qc.device();
             Ok(vec![
                 Some(Tensor::make(dev, dq, qc.shape().to_vec(), None)),

@@ -197,7 +197,9 @@ fn bench_device(backend: &str, dev: &Device, o: &BenchOptions, out: &mut Vec<Mea
             out.push(Measurement { us: Some(t * 1e6), ..m("attention_forward", vec![bd, l, d, h]) });
             let (o, lse) = be.attention(q.data(), k.data(), v.data(), &spec)?;
             let t = time_per_call(dev, 3, min_secs, || {
-                be.attention_backward(q.data(), k.data(), v.data(), &o, &lse, q.data(), &spec).map(|_| ())
+                let saved =
+                    crate::backend::AttnSaved { q: q.data(), k: k.data(), v: v.data(), o: &o, lse: &lse };
+                be.attention_backward(&saved, q.data(), &spec).map(|_| ())
             })?;
             out.push(Measurement { us: Some(t * 1e6), ..m("attention_backward", vec![bd, l, d, h]) });
         }
@@ -206,7 +208,13 @@ fn bench_device(backend: &str, dev: &Device, o: &BenchOptions, out: &mut Vec<Mea
             let (rows, cols) = (16_384, 256);
             let (x, g, bt) = (randn(&[rows, cols], dev)?, randn(&[cols], dev)?, randn(&[cols], dev)?);
             let t = time_per_call(dev, 3, min_secs, || {
-                be.layernorm(x.data(), g.data(), bt.data(), rows, cols, 1e-5).map(|_| ())
+                be.layernorm(
+                    x.data(),
+                    g.data(),
+                    bt.data(),
+                    &crate::backend::NormSpec { rows, cols, eps: 1e-5 },
+                )
+                .map(|_| ())
             })?;
             let gbps = Some(2.0 * (rows * cols * 4) as f64 / t / 1e9);
             out.push(Measurement { gbps, ..m("layernorm_forward", vec![rows, cols]) });

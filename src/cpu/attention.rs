@@ -36,21 +36,9 @@ struct Mat<'a> {
     cs: usize,
 }
 
-/// `C (+)= scale · A·B` with `A` m×k, `B` k×n, `C` m×n at `c[off + i·ldc + j]`.
-#[allow(clippy::too_many_arguments)]
+/// `C = scale · A·B` with `(m, n, k)`: `A` m×k, `B` k×n, `C` m×n at `c[off + i·ldc + j]`.
 #[inline(always)]
-fn mm(
-    m: usize,
-    n: usize,
-    k: usize,
-    a: Mat,
-    b: Mat,
-    c: &mut [f32],
-    off: usize,
-    ldc: usize,
-    scale: f32,
-    acc: bool,
-) {
+fn mm((m, n, k): (usize, usize, usize), a: Mat, b: Mat, c: &mut [f32], off: usize, ldc: usize, scale: f32) {
     if m * n * k >= GEMM_MIN {
         // SAFETY: every index the strides reach lies inside the slices (the callers build
         // them from the spec's shapes), and `c` is exclusively borrowed.
@@ -62,7 +50,7 @@ fn mm(
                 c.as_mut_ptr().add(off),
                 1,
                 ldc as isize,
-                acc,
+                false,
                 a.data.as_ptr().add(a.off),
                 a.cs as isize,
                 a.rs as isize,
@@ -83,9 +71,7 @@ fn mm(
         // Rows of B are contiguous: C_i += Σ_d A_id · B_d (axpy over the row).
         for i in 0..m {
             let ci = &mut c[off + i * ldc..][..n];
-            if !acc {
-                ci.fill(0.0);
-            }
+            ci.fill(0.0);
             for d in 0..k {
                 let w = scale * a.data[a.off + i * a.rs + d * a.cs];
                 if w != 0.0 {
@@ -100,8 +86,7 @@ fn mm(
             let ai = &a.data[a.off + i * a.rs..][..k];
             for j in 0..n {
                 let v = scale * dot(ai, &b.data[b.off + j * b.cs..][..k]);
-                let cij = &mut c[off + i * ldc + j];
-                *cij = if acc { *cij + v } else { v };
+                c[off + i * ldc + j] = v;
             }
         }
     }
@@ -143,7 +128,7 @@ pub fn forward(q: &[f32], k: &[f32], v: &[f32], s: &AttnSpec) -> (Vec<f32>, Vec<
                 let mut keep = vec![1.0f32; lk];
                 for h in 0..s.heads {
                     let qh = head(q, &s.q_layout, s, b % s.q_batch, h);
-                    mm(lq, lk, dh, qh, head_t(k, &s.kv_layout, s, b, h), &mut p, 0, lk, scale, false);
+                    mm((lq, lk, dh), qh, head_t(k, &s.kv_layout, s, b, h), &mut p, 0, lk, scale);
                     for i in 0..lq {
                         let row = &mut p[i * lk..][..lk];
                         if s.causal {
@@ -171,7 +156,7 @@ pub fn forward(q: &[f32], k: &[f32], v: &[f32], s: &AttnSpec) -> (Vec<f32>, Vec<
                         }
                     }
                     let pm = Mat { data: &p, off: 0, rs: lk, cs: 1 };
-                    mm(lq, dh, lk, pm, head(v, &s.kv_layout, s, b, h), ob, h * dh, hd, 1.0, false);
+                    mm((lq, dh, lk), pm, head(v, &s.kv_layout, s, b, h), ob, h * dh, hd, 1.0);
                 }
             },
         )
@@ -210,8 +195,8 @@ pub fn backward(
                         let kh = head(k, &s.kv_layout, s, b, h);
                         let doh = head(dout, &s.o_layout, s, b, h);
                         // P from the stored log-sum-exp; dP̃ = dO·Vᵀ.
-                        mm(lq, lk, dh, qh, head_t(k, &s.kv_layout, s, b, h), &mut p, 0, lk, scale, false);
-                        mm(lq, lk, dh, doh, head_t(v, &s.kv_layout, s, b, h), &mut dp, 0, lk, 1.0, false);
+                        mm((lq, lk, dh), qh, head_t(k, &s.kv_layout, s, b, h), &mut p, 0, lk, scale);
+                        mm((lq, lk, dh), doh, head_t(v, &s.kv_layout, s, b, h), &mut dp, 0, lk, 1.0);
                         for i in 0..lq {
                             let l = lse[(b * s.heads + h) * lq + i];
                             let at = s.o_layout.row(b, i) + h * dh;
@@ -234,9 +219,9 @@ pub fn backward(
                             Mat { data: &dp, off: 0, rs: lk, cs: 1 },
                         );
                         let (pt, dst) = (Mat { rs: 1, cs: lk, ..pm }, Mat { rs: 1, cs: lk, ..dsm });
-                        mm(lk, dh, lq, pt, doh, dvb, h * dh, hd, 1.0, false);
-                        mm(lq, dh, lk, dsm, kh, dqb, h * dh, hd, 1.0, false);
-                        mm(lk, dh, lq, dst, qh, dkb, h * dh, hd, 1.0, false);
+                        mm((lk, dh, lq), pt, doh, dvb, h * dh, hd, 1.0);
+                        mm((lq, dh, lk), dsm, kh, dqb, h * dh, hd, 1.0);
+                        mm((lk, dh, lq), dst, qh, dkb, h * dh, hd, 1.0);
                     }
                 },
             )

@@ -175,38 +175,19 @@ impl Backend for CpuBackend {
         Ok(wrap(norm::softmax_backward(&read(y)?, &read(dy)?, rows, cols)))
     }
 
-    fn layernorm(
-        &self,
-        x: &Storage,
-        gamma: &Storage,
-        beta: &Storage,
-        rows: usize,
-        cols: usize,
-        eps: f32,
-    ) -> Result<LayerNormOut> {
-        let (y, mean, rstd) = norm::layernorm(&read(x)?, &read(gamma)?, &read(beta)?, rows, cols, eps);
+    fn layernorm(&self, x: &Storage, gamma: &Storage, beta: &Storage, s: &NormSpec) -> Result<LayerNormOut> {
+        let (y, mean, rstd) = norm::layernorm(&read(x)?, &read(gamma)?, &read(beta)?, s.rows, s.cols, s.eps);
         Ok(LayerNormOut { y: wrap(y), mean: wrap(mean), rstd: wrap(rstd) })
     }
     fn layernorm_backward(
         &self,
-        x: &Storage,
+        saved: &NormSaved,
         gamma: &Storage,
-        mean: &Storage,
-        rstd: &Storage,
         dy: &Storage,
-        rows: usize,
-        cols: usize,
+        s: &NormSpec,
     ) -> Result<NormGrads> {
-        let (dx, dg, db, _) = norm::layernorm_backward(
-            &read(x)?,
-            &read(gamma)?,
-            &read(mean)?,
-            &read(rstd)?,
-            &read(dy)?,
-            rows,
-            cols,
-            None,
-        );
+        let r = ResidualNormSpec { rows: s.rows, cols: s.cols, eps: s.eps, dropout: 0.0, seed: 0 };
+        let (dx, dg, db, _) = ln_backward(saved, gamma, dy, &r)?;
         Ok(NormGrads { dx: wrap(dx), dgamma: wrap(dg), dbeta: wrap(db) })
     }
 
@@ -230,17 +211,7 @@ impl Backend for CpuBackend {
         dy: &Storage,
         r: &ResidualNormSpec,
     ) -> Result<(NormGrads, Storage)> {
-        let mask = (r.dropout > 0.0).then_some((r.dropout, r.seed));
-        let (dx, dg, db, da) = norm::layernorm_backward(
-            &read(&out.s)?,
-            &read(gamma)?,
-            &read(&out.mean)?,
-            &read(&out.rstd)?,
-            &read(dy)?,
-            r.rows,
-            r.cols,
-            mask,
-        );
+        let (dx, dg, db, da) = ln_backward(&out.saved(), gamma, dy, r)?;
         let dx = wrap(dx);
         let da = match da {
             Some(da) => wrap(da),
@@ -249,41 +220,23 @@ impl Backend for CpuBackend {
         Ok((NormGrads { dx, dgamma: wrap(dg), dbeta: wrap(db) }, da))
     }
 
-    fn batchnorm_train(
-        &self,
-        x: &Storage,
-        gamma: &Storage,
-        beta: &Storage,
-        running_mean: &Storage,
-        running_var: &Storage,
-        n: usize,
-        c: usize,
-        eps: f32,
-        momentum: f32,
-    ) -> Result<LayerNormOut> {
-        let (y, mean, rstd, var) = norm::batchnorm_train(&read(x)?, &read(gamma)?, &read(beta)?, n, c, eps);
+    fn batchnorm_train(&self, x: &Storage, p: &BatchNormParams, s: &BatchNormSpec) -> Result<LayerNormOut> {
+        let BatchNormSpec { n, c, eps, momentum } = *s;
+        let (y, mean, rstd, var) =
+            norm::batchnorm_train(&read(x)?, &read(p.gamma)?, &read(p.beta)?, n, c, eps);
         let unbias = if n > 1 { n as f32 / (n as f32 - 1.0) } else { 1.0 };
-        let mut rm = write(running_mean)?;
-        let mut rv = write(running_var)?;
+        let mut rm = write(p.running_mean)?;
+        let mut rv = write(p.running_var)?;
         for j in 0..c {
             rm[j] = (1.0 - momentum) * rm[j] + momentum * mean[j];
             rv[j] = (1.0 - momentum) * rv[j] + momentum * var[j] * unbias;
         }
         Ok(LayerNormOut { y: wrap(y), mean: wrap(mean), rstd: wrap(rstd) })
     }
-    fn batchnorm_eval(
-        &self,
-        x: &Storage,
-        gamma: &Storage,
-        beta: &Storage,
-        running_mean: &Storage,
-        running_var: &Storage,
-        n: usize,
-        c: usize,
-        eps: f32,
-    ) -> Result<Storage> {
-        let (x, g, b) = (read(x)?, read(gamma)?, read(beta)?);
-        let (rm, rv) = (read(running_mean)?, read(running_var)?);
+    fn batchnorm_eval(&self, x: &Storage, p: &BatchNormParams, s: &BatchNormSpec) -> Result<Storage> {
+        let (n, c, eps) = (s.n, s.c, s.eps);
+        let (x, g, b) = (read(x)?, read(p.gamma)?, read(p.beta)?);
+        let (rm, rv) = (read(p.running_mean)?, read(p.running_var)?);
         Ok(wrap(generate(n * c, |i| {
             let j = i % c;
             (x[i] - rm[j]) / (rv[j] + eps).sqrt() * g[j] + b[j]
@@ -291,16 +244,13 @@ impl Backend for CpuBackend {
     }
     fn batchnorm_backward(
         &self,
-        x: &Storage,
+        saved: &NormSaved,
         gamma: &Storage,
-        mean: &Storage,
-        rstd: &Storage,
         dy: &Storage,
-        n: usize,
-        c: usize,
+        s: &BatchNormSpec,
     ) -> Result<NormGrads> {
-        let (dx, dg, db) =
-            norm::batchnorm_backward(&read(x)?, &read(gamma)?, &read(mean)?, &read(rstd)?, &read(dy)?, n, c);
+        let (x, mean, rstd) = (read(saved.x)?, read(saved.mean)?, read(saved.rstd)?);
+        let (dx, dg, db) = norm::batchnorm_backward(&x, &read(gamma)?, &mean, &rstd, &read(dy)?, s.n, s.c);
         Ok(NormGrads { dx: wrap(dx), dgamma: wrap(dg), dbeta: wrap(db) })
     }
 
@@ -325,16 +275,12 @@ impl Backend for CpuBackend {
     }
     fn attention_backward(
         &self,
-        q: &Storage,
-        k: &Storage,
-        v: &Storage,
-        o: &Storage,
-        lse: &Storage,
+        f: &AttnSaved,
         dout: &Storage,
         s: &AttnSpec,
     ) -> Result<(Storage, Storage, Storage)> {
-        let (dq, dk, dv) =
-            attention::backward(&read(q)?, &read(k)?, &read(v)?, &read(o)?, &read(lse)?, &read(dout)?, s);
+        let (q, k, v) = (read(f.q)?, read(f.k)?, read(f.v)?);
+        let (dq, dk, dv) = attention::backward(&q, &k, &v, &read(f.o)?, &read(f.lse)?, &read(dout)?, s);
         Ok((wrap(dq), wrap(dk), wrap(dv)))
     }
 
@@ -356,6 +302,14 @@ impl Backend for CpuBackend {
     fn counters(&self) -> Counters {
         Counters::default()
     }
+}
+
+/// `norm::layernorm_backward` on storages (`r.dropout > 0`: also the masked branch's `da`).
+type LnGrads = (Vec<f32>, Vec<f32>, Vec<f32>, Option<Vec<f32>>);
+fn ln_backward(saved: &NormSaved, gamma: &Storage, dy: &Storage, r: &ResidualNormSpec) -> Result<LnGrads> {
+    let (x, mean, rstd) = (read(saved.x)?, read(saved.mean)?, read(saved.rstd)?);
+    let s = norm::Saved { x: &x, mean: &mean, rstd: &rstd };
+    Ok(norm::layernorm_backward(&s, &read(gamma)?, &read(dy)?, r))
 }
 
 /// `matmul::matmul` on storages: `(pre, post)` of `act(A·B + bias)`.

@@ -98,9 +98,22 @@ struct RowStats {
     at: usize,
 }
 
+/// A LayerNorm forward's input and per-row statistics, as the backward reads them.
+#[derive(Clone, Copy)]
+pub struct Saved<'a> {
+    pub x: &'a [f32],
+    pub mean: &'a [f32],
+    pub rstd: &'a [f32],
+}
+
+/// Two scratch rows of a row backward: x̂ and dx̂ = dy∘γ.
+struct Scratch {
+    xhat: Vec<f32>,
+    dxhat: Vec<f32>,
+}
+
 /// The LayerNorm backward of one row (`dx`), and `da = dx ∘ mask` when `masked` gives
-/// the branch's output and `(p, seed)`. `xhat`, `dxhat` are scratch rows.
-#[allow(clippy::too_many_arguments)]
+/// the branch's output and `(p, seed)`.
 #[inline(always)]
 fn ln_row_backward(
     x: &[f32],
@@ -109,9 +122,9 @@ fn ln_row_backward(
     r: RowStats,
     dx: &mut [f32],
     masked: Option<(&mut [f32], (f32, u32))>,
-    xhat: &mut [f32],
-    dxhat: &mut [f32],
+    scratch: &mut Scratch,
 ) {
+    let Scratch { xhat, dxhat } = scratch;
     let cols = x.len() as f32;
     for (((h, d), &x), (&dy, &g)) in xhat.iter_mut().zip(dxhat.iter_mut()).zip(x).zip(dy.iter().zip(g)) {
         *h = (x - r.mean) * r.rstd;
@@ -207,17 +220,15 @@ pub fn residual_layernorm(
 /// Per-row: dx = rstd·(dx̂ − mean(dx̂) − x̂·mean(dx̂∘x̂)), dx̂ = dy∘γ; dγ = Σ dy∘x̂, dβ = Σ dy.
 /// With `mask = Some((p, seed))` also `da = dx ∘ mask`, the gradient of the dropped-out
 /// branch of `LayerNorm(x + dropout(a))`, in the same pass.
-#[allow(clippy::too_many_arguments)]
 pub fn layernorm_backward(
-    x: &[f32],
+    saved: &Saved,
     g: &[f32],
-    mean: &[f32],
-    rstd: &[f32],
     dy: &[f32],
-    rows: usize,
-    cols: usize,
-    mask: Option<(f32, u32)>,
+    spec: &crate::backend::ResidualNormSpec,
 ) -> (Vec<f32>, Vec<f32>, Vec<f32>, Option<Vec<f32>>) {
+    let Saved { x, mean, rstd } = *saved;
+    let (rows, cols) = (spec.rows, spec.cols);
+    let mask = (spec.dropout > 0.0).then_some((spec.dropout, spec.seed));
     let mut dx = vec![0.0; rows * cols];
     let mut da = if mask.is_some() { vec![0.0; rows * cols] } else { Vec::new() };
     let per = rows_per_task(cols);
@@ -227,14 +238,14 @@ pub fn layernorm_backward(
         super::par::simd(
             #[inline(always)]
             || {
-                let (mut xhat, mut dxhat) = (vec![0.0f32; cols], vec![0.0f32; cols]);
+                let mut scratch = Scratch { xhat: vec![0.0f32; cols], dxhat: vec![0.0f32; cols] };
                 for (k, dxr) in dxb.chunks_mut(cols).enumerate() {
                     let r = t * per + k;
                     let at = r * cols;
                     let rs = RowStats { mean: mean[r], rstd: rstd[r], at };
                     let dar = dab.as_deref_mut().map(|d| &mut d[k * cols..(k + 1) * cols]);
                     let (xr, dyr) = (&x[at..at + cols], &dy[at..at + cols]);
-                    ln_row_backward(xr, dyr, g, rs, dxr, dar.zip(mask), &mut xhat, &mut dxhat);
+                    ln_row_backward(xr, dyr, g, rs, dxr, dar.zip(mask), &mut scratch);
                 }
             },
         )

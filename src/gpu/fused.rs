@@ -2,8 +2,9 @@
 //! (bias, activation, accumulated gradient, activation derivative, row sums) and
 //! LayerNorm (plain or residual, forward and backward).
 use super::kernels::*;
+use super::params::{LayerNormParams, MatmulParams};
 use super::{groups_for, GpuBackend};
-use crate::backend::{unary_code, MatmulSpec, NormGrads, ResidualNormSpec, Storage, UnaryOp};
+use crate::backend::{unary_code, MatmulSpec, NormGrads, NormSaved, ResidualNormSpec, Storage, UnaryOp};
 use crate::error::{Error, Result};
 
 /// A tensor the matmul epilogue reads beside the product (`aux` in matmul_common.wgsl).
@@ -15,22 +16,31 @@ pub(super) enum Aux<'a> {
     ActGrad(&'a Storage),
 }
 
+/// What a matmul dispatch does besides the product (all optional, `Default` = nothing).
+#[derive(Clone, Copy, Default)]
+pub(super) struct Epilogue<'a> {
+    /// Added to every row.
+    pub bias: Option<&'a Storage>,
+    /// Applied last; `(op, true)` also returns the activation's input.
+    pub act: Option<(UnaryOp, bool)>,
+    /// One extra column of workgroups writes the row sums of op(A) here.
+    pub rowsum: Option<&'a Storage>,
+    /// A tensor added to the product, or act'(it) multiplied in (see `Aux`).
+    pub aux: Option<Aux<'a>>,
+}
+
 impl GpuBackend {
-    /// `act(op(A)·op(B) + bias)` in one dispatch of the device's matmul design. With
-    /// `act = (op, true)` it returns the activation's input and, second, its output; with
-    /// `rowsum`, one extra column of workgroups also writes the row sums of op(A) there;
-    /// `aux` adds a tensor to the product or multiplies it by act'(aux) (see `Aux`).
-    #[allow(clippy::too_many_arguments)]
+    /// `act(op(A)·op(B) + bias)` in one dispatch of the device's matmul design, with the
+    /// rest of `e` (see `Epilogue`). Returns the product (the activation's input when it
+    /// is kept) and, second, the kept activation's output.
     pub(super) fn matmul_fused(
         &self,
         a: &Storage,
         b: &Storage,
-        bias: Option<&Storage>,
         s: &MatmulSpec,
-        act: Option<(UnaryOp, bool)>,
-        rowsum: Option<&Storage>,
-        aux: Option<Aux>,
+        e: Epilogue,
     ) -> Result<(Storage, Option<Storage>)> {
+        let Epilogue { bias, act, rowsum, aux } = e;
         if s.batch > 65_535 {
             return Err(Error::Invalid(format!("matmul batch {} exceeds 65535", s.batch)));
         }
@@ -42,26 +52,27 @@ impl GpuBackend {
             let (code, a, b) = unary_code(op);
             (code + 1, a, b)
         });
-        let p = [
-            u(s.m),
-            u(s.n),
-            u(s.k),
-            s.trans_a as u32,
-            s.trans_b as u32,
-            u(s.a_batch_stride),
-            u(s.b_batch_stride),
-            bias.is_some() as u32,
-            act_code,
-            f(act_a),
-            f(act_b),
-            rowsum.is_some() as u32,
-            keep_pre as u32,
-            match aux {
+        let p = MatmulParams {
+            m: u(s.m),
+            n: u(s.n),
+            k: u(s.k),
+            trans_a: s.trans_a as u32,
+            trans_b: s.trans_b as u32,
+            a_batch_stride: u(s.a_batch_stride),
+            b_batch_stride: u(s.b_batch_stride),
+            has_bias: bias.is_some() as u32,
+            act: act_code,
+            act_a,
+            act_b,
+            rowsum: rowsum.is_some() as u32,
+            keep_pre: keep_pre as u32,
+            aux: match aux {
                 None => 0,
                 Some(Aux::Add(_)) => 1,
                 Some(Aux::ActGrad(_)) => 2,
             },
-        ];
+            ..Default::default()
+        };
         let bias = bias.unwrap_or(&dummy_in);
         let acc = match aux {
             Some(Aux::Add(t) | Aux::ActGrad(t)) => t,
@@ -105,7 +116,15 @@ impl GpuBackend {
         let (y, mean, rstd) = (self.alloc(rows * cols)?, self.alloc(rows)?, self.alloc(rows)?);
         let s = a.map(|_| self.alloc(rows * cols)).transpose()?;
         let (dummy_in, dummy_out) = (self.dummy()?, self.dummy()?);
-        let p = [u(rows), u(cols), f(r.eps), a.is_some() as u32, f(r.dropout), r.seed];
+        let p = LayerNormParams {
+            rows: u(rows),
+            cols: u(cols),
+            eps: r.eps,
+            residual: a.is_some() as u32,
+            dropout: r.dropout,
+            seed: r.seed,
+            ..Default::default()
+        };
         let (k, groups) = self.row_kernel(&LAYERNORM, &LAYERNORM_LANES, rows);
         let ins = [x, a.unwrap_or(&dummy_in), gamma, beta];
         self.dispatch(k, &p, &ins, &[&y, &mean, &rstd, s.as_ref().unwrap_or(&dummy_out)], groups)?;
@@ -117,23 +136,29 @@ impl GpuBackend {
     /// `r.dropout > 0` it also returns `dropout(dx)`, the gradient of a residual branch.
     pub(super) fn layernorm_backward_fused(
         &self,
-        x: &Storage,
+        saved: &NormSaved,
         gamma: &Storage,
-        mean: &Storage,
-        rstd: &Storage,
         dy: &Storage,
         r: &ResidualNormSpec,
     ) -> Result<(NormGrads, Option<Storage>)> {
+        let NormSaved { x, mean, rstd } = *saved;
         let (rows, cols) = (r.rows, r.cols);
         let (dx, dgamma, dbeta) = (self.alloc(rows * cols)?, self.alloc(cols)?, self.alloc(cols)?);
         let da = (r.dropout > 0.0).then(|| self.alloc(rows * cols)).transpose()?;
         let dummy = self.dummy()?;
         let ins = [x, gamma, mean, rstd, dy];
         let outs = [&dx, &dgamma, &dbeta, da.as_ref().unwrap_or(&dummy)];
+        let base = LayerNormParams {
+            rows: u(rows),
+            cols: u(cols),
+            dropout: r.dropout,
+            seed: r.seed,
+            ..Default::default()
+        };
         if self.row_lanes {
             // Software Vulkan: 64 rows per workgroup, then one serial loop per column.
             let row_groups = rows.div_ceil(64);
-            let p = [u(rows), u(cols), f(r.dropout), r.seed, u(row_groups), 0];
+            let p = LayerNormParams { param_group0: u(row_groups), chunk_rows: 0, ..base };
             let groups = groups_for(row_groups + cols.div_ceil(64));
             self.dispatch(&LAYERNORM_BACKWARD_DX_LANES, &p, &ins, &outs, groups)?;
         } else {
@@ -144,12 +169,12 @@ impl GpuBackend {
             let chunks = rows.div_ceil(CHUNK_ROWS).max(1);
             let partials = self.alloc(chunks * 2 * cols)?;
             let outs = [&dx, &partials, &dummy, da.as_ref().unwrap_or(&dummy)];
-            let p = [u(rows), u(cols), f(r.dropout), r.seed, u(rows), u(CHUNK_ROWS)];
+            let p = LayerNormParams { param_group0: u(rows), chunk_rows: u(CHUNK_ROWS), ..base };
             let groups = groups_for(rows + cols.div_ceil(256) * chunks);
             self.dispatch(&LAYERNORM_BACKWARD_DX, &p, &ins, &outs, groups)?;
             self.dispatch(
                 &LAYERNORM_PARAMS_FINISH,
-                &[u(chunks), u(cols)],
+                &LayerNormParams { chunks: u(chunks), cols: u(cols), ..Default::default() },
                 &[&partials],
                 &[&dgamma, &dbeta],
                 ew(cols),

@@ -1,17 +1,19 @@
 //! The op interface on wgpu: each method records its kernels into the open pass.
-//! Parameter words are laid out exactly as the comment above each WGSL entry says.
-use super::fused::Aux;
+//! Parameters are one typed struct per kernel family (`params.rs`), mirrored in WGSL.
+use super::fused::{Aux, Epilogue};
+use super::params::*;
 use super::{groups_for, GpuBackend, Kernel};
 use crate::backend::*;
 use crate::error::{Error, Result};
 use crate::shape::{StridedView, MAX_RANK};
 
 macro_rules! kernels {
-    ($($name:ident = $([$pre:literal])? $file:literal :: $entry:literal ($ins:literal -> $outs:literal);)*) => {
+    ($($name:ident = $params:ident $([$pre:literal])? $file:literal :: $entry:literal ($ins:literal -> $outs:literal);)*) => {
         $(pub(crate) const $name: Kernel = Kernel {
             file: $file,
             // `[pre] file`: a shared fragment (bindings, helpers) prepended to the file.
             src: concat!($(include_str!(concat!("../../shaders/", $pre)), "\n",)? include_str!(concat!("../../shaders/", $file))),
+            params: <$params as KernelParams>::WGSL,
             entry: $entry,
             inputs: $ins,
             outputs: $outs,
@@ -21,43 +23,40 @@ macro_rules! kernels {
 }
 
 kernels! {
-    UNARY = "elementwise.wgsl" :: "unary" (1 -> 1);
-    UNARY_BACKWARD = "elementwise.wgsl" :: "unary_backward" (2 -> 1);
-    BINARY = "elementwise.wgsl" :: "binary" (2 -> 1);
-    DROPOUT = "elementwise.wgsl" :: "dropout" (1 -> 1);
-    FILL = "elementwise.wgsl" :: "fill" (0 -> 1);
-    COPY_VIEW = "elementwise.wgsl" :: "copy_view" (1 -> 1);
-    COPY_INTO = "elementwise.wgsl" :: "copy_into" (1 -> 1);
-    REDUCE_ROWS = "reduce.wgsl" :: "reduce_rows" (1 -> 1);
-    REDUCE_COLS = "reduce.wgsl" :: "reduce_cols" (1 -> 1);
-    SOFTMAX = "norm.wgsl" :: "softmax" (1 -> 1);
-    SOFTMAX_LANES = "norm.wgsl" :: "softmax_lanes" (1 -> 1);
-    SOFTMAX_BACKWARD_LANES = "norm.wgsl" :: "softmax_backward_lanes" (2 -> 1);
-    SOFTMAX_BACKWARD = "norm.wgsl" :: "softmax_backward" (2 -> 1);
-    LAYERNORM = "layernorm.wgsl" :: "layernorm_forward" (4 -> 4);
-    LAYERNORM_LANES = "layernorm.wgsl" :: "layernorm_forward_lanes" (4 -> 4);
-    LAYERNORM_BACKWARD_DX = "layernorm.wgsl" :: "layernorm_backward_dx" (5 -> 4);
-    LAYERNORM_BACKWARD_DX_LANES = "layernorm.wgsl" :: "layernorm_backward_dx_lanes" (5 -> 4);
-    LAYERNORM_PARAMS_FINISH = "layernorm.wgsl" :: "layernorm_params_finish" (1 -> 2);
-    BATCHNORM_STATS = "norm.wgsl" :: "batchnorm_stats" (1 -> 4);
-    BATCHNORM_APPLY = "norm.wgsl" :: "batchnorm_apply" (5 -> 1);
-    BATCHNORM_BACKWARD_PARAMS = "norm.wgsl" :: "batchnorm_backward_params" (5 -> 3);
-    BATCHNORM_BACKWARD_DX = "norm.wgsl" :: "batchnorm_backward_dx" (5 -> 3);
-    MATMUL_TILED = ["matmul_common.wgsl"] "matmul.wgsl" :: "matmul_tiled" (6 -> 3);
-    MATMUL_TILED_128 = ["matmul_common.wgsl"] "matmul.wgsl" :: "matmul_tiled_128" (6 -> 3);
-    MATMUL_LANES = ["matmul_common.wgsl"] "matmul.wgsl" :: "matmul_lanes" (6 -> 3);
-    MATMUL_LANES_VEC4 = ["matmul_common.wgsl"] "matmul.wgsl" :: "matmul_lanes_vec4" (6 -> 3);
-    MATMUL_SUBGROUP = ["matmul_common.wgsl"] "matmul_subgroup.wgsl" :: "matmul_subgroup" (6 -> 3);
-    ATTENTION = "attention.wgsl" :: "attention_forward" (3 -> 2);
-    ATTENTION_BACKWARD = "attention.wgsl" :: "attention_backward" (6 -> 3);
-    ATTENTION_BACKWARD_LANES = "attention.wgsl" :: "attention_backward_lanes" (6 -> 3);
+    UNARY = ElementwiseParams "elementwise.wgsl" :: "unary" (1 -> 1);
+    UNARY_BACKWARD = ElementwiseParams "elementwise.wgsl" :: "unary_backward" (2 -> 1);
+    BINARY = ElementwiseParams "elementwise.wgsl" :: "binary" (2 -> 1);
+    DROPOUT = ElementwiseParams "elementwise.wgsl" :: "dropout" (1 -> 1);
+    FILL = ElementwiseParams "elementwise.wgsl" :: "fill" (0 -> 1);
+    COPY_VIEW = ElementwiseParams "elementwise.wgsl" :: "copy_view" (1 -> 1);
+    COPY_INTO = ElementwiseParams "elementwise.wgsl" :: "copy_into" (1 -> 1);
+    REDUCE_ROWS = ReduceParams "reduce.wgsl" :: "reduce_rows" (1 -> 1);
+    REDUCE_COLS = ReduceParams "reduce.wgsl" :: "reduce_cols" (1 -> 1);
+    SOFTMAX = NormParams "norm.wgsl" :: "softmax" (1 -> 1);
+    SOFTMAX_LANES = NormParams "norm.wgsl" :: "softmax_lanes" (1 -> 1);
+    SOFTMAX_BACKWARD_LANES = NormParams "norm.wgsl" :: "softmax_backward_lanes" (2 -> 1);
+    SOFTMAX_BACKWARD = NormParams "norm.wgsl" :: "softmax_backward" (2 -> 1);
+    LAYERNORM = LayerNormParams "layernorm.wgsl" :: "layernorm_forward" (4 -> 4);
+    LAYERNORM_LANES = LayerNormParams "layernorm.wgsl" :: "layernorm_forward_lanes" (4 -> 4);
+    LAYERNORM_BACKWARD_DX = LayerNormParams "layernorm.wgsl" :: "layernorm_backward_dx" (5 -> 4);
+    LAYERNORM_BACKWARD_DX_LANES = LayerNormParams "layernorm.wgsl" :: "layernorm_backward_dx_lanes" (5 -> 4);
+    LAYERNORM_PARAMS_FINISH = LayerNormParams "layernorm.wgsl" :: "layernorm_params_finish" (1 -> 2);
+    BATCHNORM_STATS = NormParams "norm.wgsl" :: "batchnorm_stats" (1 -> 4);
+    BATCHNORM_APPLY = NormParams "norm.wgsl" :: "batchnorm_apply" (5 -> 1);
+    BATCHNORM_BACKWARD_PARAMS = NormParams "norm.wgsl" :: "batchnorm_backward_params" (5 -> 3);
+    BATCHNORM_BACKWARD_DX = NormParams "norm.wgsl" :: "batchnorm_backward_dx" (5 -> 3);
+    MATMUL_TILED = MatmulParams ["matmul_common.wgsl"] "matmul.wgsl" :: "matmul_tiled" (6 -> 3);
+    MATMUL_TILED_128 = MatmulParams ["matmul_common.wgsl"] "matmul.wgsl" :: "matmul_tiled_128" (6 -> 3);
+    MATMUL_LANES = MatmulParams ["matmul_common.wgsl"] "matmul.wgsl" :: "matmul_lanes" (6 -> 3);
+    MATMUL_LANES_VEC4 = MatmulParams ["matmul_common.wgsl"] "matmul.wgsl" :: "matmul_lanes_vec4" (6 -> 3);
+    MATMUL_SUBGROUP = MatmulParams ["matmul_common.wgsl"] "matmul_subgroup.wgsl" :: "matmul_subgroup" (6 -> 3);
+    ATTENTION = AttentionParams "attention.wgsl" :: "attention_forward" (3 -> 2);
+    ATTENTION_BACKWARD = AttentionParams "attention.wgsl" :: "attention_backward" (6 -> 3);
+    ATTENTION_BACKWARD_LANES = AttentionParams "attention.wgsl" :: "attention_backward_lanes" (6 -> 3);
 }
 
 pub(super) fn u(x: usize) -> u32 {
     x as u32
-}
-pub(super) fn f(x: f32) -> u32 {
-    x.to_bits()
 }
 
 /// Elementwise launch: 256 invocations per workgroup, one element each.
@@ -66,18 +65,19 @@ pub(super) fn ew(n: usize) -> [u32; 3] {
 }
 
 /// Push a strided view as [offset, shape[6], strides[6]] (see `view_index` in WGSL).
-fn push_view(p: &mut Vec<u32>, v: &StridedView) -> Result<()> {
+/// The parameters of a gather/scatter of `n` elements through `v` (rank ≤ `MAX_RANK`).
+fn view_params(n: usize, v: &StridedView) -> Result<ElementwiseParams> {
     if v.shape.len() > MAX_RANK {
         return Err(Error::Invalid(format!("view of rank {} exceeds {MAX_RANK}", v.shape.len())));
     }
-    p.push(u(v.offset));
-    for d in 0..MAX_RANK {
-        p.push(v.shape.get(d).map_or(1, |&e| u(e)));
-    }
-    for d in 0..MAX_RANK {
-        p.push(v.strides.get(d).map_or(0, |&e| u(e)));
-    }
-    Ok(())
+    Ok(ElementwiseParams {
+        n: u(n),
+        rank: u(v.shape.len()),
+        a_off: u(v.offset),
+        shape: lanes((0..MAX_RANK).map(|d| v.shape.get(d).map_or(1, |&e| u(e)))),
+        strides: lanes((0..MAX_RANK).map(|d| v.strides.get(d).map_or(0, |&e| u(e)))),
+        ..Default::default()
+    })
 }
 
 impl GpuBackend {
@@ -121,16 +121,22 @@ impl Backend for GpuBackend {
     }
     fn fill(&self, n: usize, value: f32) -> Result<Storage> {
         let y = self.alloc(n)?;
-        self.dispatch(&FILL, &[u(n), f(value)], &[], &[&y], ew(n))?;
+        self.dispatch(
+            &FILL,
+            &ElementwiseParams { n: u(n), a: value, ..Default::default() },
+            &[],
+            &[&y],
+            ew(n),
+        )?;
         Ok(y)
     }
 
     fn matmul(&self, a: &Storage, b: &Storage, bias: Option<&Storage>, s: &MatmulSpec) -> Result<Storage> {
-        Ok(self.matmul_fused(a, b, bias, s, None, None, None)?.0)
+        Ok(self.matmul_fused(a, b, s, Epilogue { bias, ..Default::default() })?.0)
     }
 
     fn matmul_acc(&self, a: &Storage, b: &Storage, s: &MatmulSpec, acc: &Storage) -> Result<Storage> {
-        Ok(self.matmul_fused(a, b, None, s, None, None, Some(Aux::Add(acc)))?.0)
+        Ok(self.matmul_fused(a, b, s, Epilogue { aux: Some(Aux::Add(acc)), ..Default::default() })?.0)
     }
 
     fn matmul_act_backward(
@@ -141,7 +147,14 @@ impl Backend for GpuBackend {
         act: UnaryOp,
         pre: &Storage,
     ) -> Result<Storage> {
-        Ok(self.matmul_fused(a, b, None, s, Some((act, false)), None, Some(Aux::ActGrad(pre)))?.0)
+        Ok(self
+            .matmul_fused(
+                a,
+                b,
+                s,
+                Epilogue { act: Some((act, false)), aux: Some(Aux::ActGrad(pre)), ..Default::default() },
+            )?
+            .0)
     }
 
     fn matmul_act(
@@ -153,7 +166,8 @@ impl Backend for GpuBackend {
         act: UnaryOp,
         keep_pre: bool,
     ) -> Result<(Option<Storage>, Storage)> {
-        let (c, post) = self.matmul_fused(a, b, bias, s, Some((act, keep_pre)), None, None)?;
+        let (c, post) =
+            self.matmul_fused(a, b, s, Epilogue { bias, act: Some((act, keep_pre)), ..Default::default() })?;
         Ok(match post {
             Some(post) => (Some(c), post),
             None => (None, c),
@@ -171,7 +185,8 @@ impl Backend for GpuBackend {
     ) -> Result<(Storage, Option<Storage>)> {
         let spec = MatmulSpec { trans_a: true, ..MatmulSpec::plain(out, inp, rows) };
         let db = with_bias.then(|| self.alloc(out)).transpose()?;
-        let (dw, _) = self.matmul_fused(dy, x, None, &spec, None, db.as_ref(), None)?;
+        let (dw, _) =
+            self.matmul_fused(dy, x, &spec, Epilogue { rowsum: db.as_ref(), ..Default::default() })?;
         Ok((dw, db))
     }
 
@@ -190,17 +205,19 @@ impl Backend for GpuBackend {
         if av.shape.len() > MAX_RANK {
             return Err(Error::Invalid(format!("binary op of rank {} exceeds {MAX_RANK}", av.shape.len())));
         }
-        let mut p = vec![u(n), binary_code(op), u(av.shape.len()), u(av.offset), u(bv.offset)];
-        let (av, bv) = (av.clone(), bv.clone());
-        for d in 0..MAX_RANK {
-            p.push(av.shape.get(d).map_or(1, |&e| u(e)));
-        }
-        for v in [&av, &bv] {
-            for d in 0..MAX_RANK {
-                p.push(v.strides.get(d).map_or(0, |&e| u(e)));
-            }
-        }
-        p.push(contiguous as u32);
+        let stride = |v: &StridedView, d: usize| v.strides.get(d).map_or(0, |&e| u(e));
+        let p = ElementwiseParams {
+            n: u(n),
+            code: binary_code(op),
+            rank: u(av.shape.len()),
+            contiguous: contiguous as u32,
+            a_off: u(av.offset),
+            b_off: u(bv.offset),
+            shape: lanes((0..MAX_RANK).map(|d| av.shape.get(d).map_or(1, |&e| u(e)))),
+            // A's strides in entries 0..6, B's in 6..12.
+            strides: lanes((0..MAX_RANK).map(|d| stride(av, d)).chain((0..MAX_RANK).map(|d| stride(bv, d)))),
+            ..Default::default()
+        };
         self.dispatch(&BINARY, &p, &[a, b], &[&y], ew(n))?;
         Ok(y)
     }
@@ -209,7 +226,8 @@ impl Backend for GpuBackend {
         let n = x.len();
         let y = self.alloc(n)?;
         let (code, a, b) = unary_code(op);
-        self.dispatch(&UNARY, &[u(n), code, f(a), f(b)], &[x], &[&y], ew(n))?;
+        let p = ElementwiseParams { n: u(n), code, a, b, ..Default::default() };
+        self.dispatch(&UNARY, &p, &[x], &[&y], ew(n))?;
         Ok(y)
     }
 
@@ -217,7 +235,8 @@ impl Backend for GpuBackend {
         let n = x.len();
         let y = self.alloc(n)?;
         let (code, a, _) = unary_code(op);
-        self.dispatch(&UNARY_BACKWARD, &[u(n), code, f(a)], &[x, dy], &[&y], ew(n))?;
+        let p = ElementwiseParams { n: u(n), code, a, ..Default::default() };
+        self.dispatch(&UNARY_BACKWARD, &p, &[x, dy], &[&y], ew(n))?;
         Ok(y)
     }
 
@@ -225,26 +244,23 @@ impl Backend for GpuBackend {
         let view = view.simplified();
         let n = view.numel();
         let y = self.alloc(n)?;
-        let mut p = vec![u(n), u(view.shape.len())];
-        push_view(&mut p, &view)?;
-        self.dispatch(&COPY_VIEW, &p, &[src], &[&y], ew(n))?;
+        self.dispatch(&COPY_VIEW, &view_params(n, &view)?, &[src], &[&y], ew(n))?;
         Ok(y)
     }
 
     fn copy_into(&self, src: &Storage, dst: &Storage, view: &StridedView) -> Result<()> {
         let view = view.simplified();
         let n = view.numel();
-        let mut p = vec![u(n), u(view.shape.len())];
-        push_view(&mut p, &view)?;
-        self.dispatch(&COPY_INTO, &p, &[src], &[dst], ew(n))
+        self.dispatch(&COPY_INTO, &view_params(n, &view)?, &[src], &[dst], ew(n))
     }
 
     fn reduce_sum(&self, x: &Storage, outer: usize, n: usize, inner: usize) -> Result<Storage> {
         let y = self.alloc(outer * inner)?;
+        let p = ReduceParams { outer: u(outer), n: u(n), inner: u(inner), pad0: 0 };
         if inner == 1 {
-            self.dispatch(&REDUCE_ROWS, &[u(outer), u(n)], &[x], &[&y], groups_for(outer))?;
+            self.dispatch(&REDUCE_ROWS, &p, &[x], &[&y], groups_for(outer))?;
         } else {
-            self.dispatch(&REDUCE_COLS, &[u(outer), u(n), u(inner)], &[x], &[&y], ew(outer * inner))?;
+            self.dispatch(&REDUCE_COLS, &p, &[x], &[&y], ew(outer * inner))?;
         }
         Ok(y)
     }
@@ -252,41 +268,42 @@ impl Backend for GpuBackend {
     fn softmax(&self, x: &Storage, rows: usize, cols: usize) -> Result<Storage> {
         let y = self.alloc(rows * cols)?;
         let (k, groups) = self.row_kernel(&SOFTMAX, &SOFTMAX_LANES, rows);
-        self.dispatch(k, &[u(rows), u(cols)], &[x], &[&y], groups)?;
+        self.dispatch(
+            k,
+            &NormParams { rows: u(rows), cols: u(cols), ..Default::default() },
+            &[x],
+            &[&y],
+            groups,
+        )?;
         Ok(y)
     }
     fn softmax_backward(&self, y: &Storage, dy: &Storage, rows: usize, cols: usize) -> Result<Storage> {
         let dx = self.alloc(rows * cols)?;
         let (k, groups) = self.row_kernel(&SOFTMAX_BACKWARD, &SOFTMAX_BACKWARD_LANES, rows);
-        self.dispatch(k, &[u(rows), u(cols)], &[y, dy], &[&dx], groups)?;
+        self.dispatch(
+            k,
+            &NormParams { rows: u(rows), cols: u(cols), ..Default::default() },
+            &[y, dy],
+            &[&dx],
+            groups,
+        )?;
         Ok(dx)
     }
 
-    fn layernorm(
-        &self,
-        x: &Storage,
-        gamma: &Storage,
-        beta: &Storage,
-        rows: usize,
-        cols: usize,
-        eps: f32,
-    ) -> Result<LayerNormOut> {
-        let r = ResidualNormSpec { rows, cols, eps, dropout: 0.0, seed: 0 };
+    fn layernorm(&self, x: &Storage, gamma: &Storage, beta: &Storage, s: &NormSpec) -> Result<LayerNormOut> {
+        let r = ResidualNormSpec { rows: s.rows, cols: s.cols, eps: s.eps, dropout: 0.0, seed: 0 };
         let (y, mean, rstd, _) = self.layernorm_forward(x, None, gamma, beta, &r)?;
         Ok(LayerNormOut { y, mean, rstd })
     }
     fn layernorm_backward(
         &self,
-        x: &Storage,
+        saved: &NormSaved,
         gamma: &Storage,
-        mean: &Storage,
-        rstd: &Storage,
         dy: &Storage,
-        rows: usize,
-        cols: usize,
+        s: &NormSpec,
     ) -> Result<NormGrads> {
-        let r = ResidualNormSpec { rows, cols, eps: 0.0, dropout: 0.0, seed: 0 };
-        Ok(self.layernorm_backward_fused(x, gamma, mean, rstd, dy, &r)?.0)
+        let r = ResidualNormSpec { rows: s.rows, cols: s.cols, eps: s.eps, dropout: 0.0, seed: 0 };
+        Ok(self.layernorm_backward_fused(saved, gamma, dy, &r)?.0)
     }
     fn residual_layernorm(
         &self,
@@ -306,56 +323,27 @@ impl Backend for GpuBackend {
         dy: &Storage,
         r: &ResidualNormSpec,
     ) -> Result<(NormGrads, Storage)> {
-        let (g, da) = self.layernorm_backward_fused(&out.s, gamma, &out.mean, &out.rstd, dy, r)?;
+        let (g, da) = self.layernorm_backward_fused(&out.saved(), gamma, dy, r)?;
         let da = da.unwrap_or_else(|| g.dx.clone());
         Ok((g, da))
     }
 
-    fn batchnorm_train(
-        &self,
-        x: &Storage,
-        gamma: &Storage,
-        beta: &Storage,
-        running_mean: &Storage,
-        running_var: &Storage,
-        n: usize,
-        c: usize,
-        eps: f32,
-        momentum: f32,
-    ) -> Result<LayerNormOut> {
+    fn batchnorm_train(&self, x: &Storage, p: &BatchNormParams, s: &BatchNormSpec) -> Result<LayerNormOut> {
+        let BatchNormSpec { n, c, eps, momentum } = *s;
+        let (gamma, beta, running_mean, running_var) = (p.gamma, p.beta, p.running_mean, p.running_var);
         let (y, mean, rstd) = (self.alloc(n * c)?, self.alloc(c)?, self.alloc(c)?);
-        self.dispatch(
-            &BATCHNORM_STATS,
-            &[u(n), u(c), f(eps), f(momentum)],
-            &[x],
-            &[&mean, &rstd, running_mean, running_var],
-            ew(c),
-        )?;
-        self.dispatch(
-            &BATCHNORM_APPLY,
-            &[u(n), u(c), f(eps), 0],
-            &[x, gamma, beta, &mean, &rstd],
-            &[&y],
-            ew(n * c),
-        )?;
+        let np = NormParams { rows: u(n), cols: u(c), eps, momentum, ..Default::default() };
+        self.dispatch(&BATCHNORM_STATS, &np, &[x], &[&mean, &rstd, running_mean, running_var], ew(c))?;
+        self.dispatch(&BATCHNORM_APPLY, &np, &[x, gamma, beta, &mean, &rstd], &[&y], ew(n * c))?;
         Ok(LayerNormOut { y, mean, rstd })
     }
-    fn batchnorm_eval(
-        &self,
-        x: &Storage,
-        gamma: &Storage,
-        beta: &Storage,
-        running_mean: &Storage,
-        running_var: &Storage,
-        n: usize,
-        c: usize,
-        eps: f32,
-    ) -> Result<Storage> {
+    fn batchnorm_eval(&self, x: &Storage, p: &BatchNormParams, s: &BatchNormSpec) -> Result<Storage> {
+        let (n, c) = (s.n, s.c);
         let y = self.alloc(n * c)?;
         self.dispatch(
             &BATCHNORM_APPLY,
-            &[u(n), u(c), f(eps), 1],
-            &[x, gamma, beta, running_mean, running_var],
+            &NormParams { rows: u(n), cols: u(c), eps: s.eps, eval: 1, ..Default::default() },
+            &[x, p.gamma, p.beta, p.running_mean, p.running_var],
             &[&y],
             ew(n * c),
         )?;
@@ -363,26 +351,31 @@ impl Backend for GpuBackend {
     }
     fn batchnorm_backward(
         &self,
-        x: &Storage,
+        saved: &NormSaved,
         gamma: &Storage,
-        mean: &Storage,
-        rstd: &Storage,
         dy: &Storage,
-        n: usize,
-        c: usize,
+        s: &BatchNormSpec,
     ) -> Result<NormGrads> {
+        let (n, c) = (s.n, s.c);
         let (dx, dgamma, dbeta) = (self.alloc(n * c)?, self.alloc(c)?, self.alloc(c)?);
-        let ins = [x, gamma, mean, rstd, dy];
+        let ins = [saved.x, gamma, saved.mean, saved.rstd, dy];
         let outs = [&dx, &dgamma, &dbeta];
-        self.dispatch(&BATCHNORM_BACKWARD_PARAMS, &[u(n), u(c)], &ins, &outs, ew(c))?;
-        self.dispatch(&BATCHNORM_BACKWARD_DX, &[u(n), u(c)], &ins, &outs, ew(n * c))?;
+        let np = NormParams { rows: u(n), cols: u(c), ..Default::default() };
+        self.dispatch(&BATCHNORM_BACKWARD_PARAMS, &np, &ins, &outs, ew(c))?;
+        self.dispatch(&BATCHNORM_BACKWARD_DX, &np, &ins, &outs, ew(n * c))?;
         Ok(NormGrads { dx, dgamma, dbeta })
     }
 
     fn dropout(&self, x: &Storage, p: f32, seed: u32) -> Result<Storage> {
         let n = x.len();
         let y = self.alloc(n)?;
-        self.dispatch(&DROPOUT, &[u(n), f(p), seed], &[x], &[&y], ew(n))?;
+        self.dispatch(
+            &DROPOUT,
+            &ElementwiseParams { n: u(n), a: p, seed, ..Default::default() },
+            &[x],
+            &[&y],
+            ew(n),
+        )?;
         Ok(y)
     }
 
@@ -396,14 +389,11 @@ impl Backend for GpuBackend {
     }
     fn attention_backward(
         &self,
-        q: &Storage,
-        k: &Storage,
-        v: &Storage,
-        o: &Storage,
-        lse: &Storage,
+        f: &AttnSaved,
         dout: &Storage,
         s: &AttnSpec,
     ) -> Result<(Storage, Storage, Storage)> {
+        let AttnSaved { q, k, v, o, lse } = *f;
         check_dh(s)?;
         let dq = self.alloc(q.len())?;
         let dk = self.alloc(k.len())?;
@@ -412,8 +402,7 @@ impl Backend for GpuBackend {
         let outs = [&dq, &dk, &dv];
         let k_groups = (s.batch * s.heads * s.lk).div_ceil(64);
         let q_groups = (s.q_batch * s.heads * s.lq).div_ceil(64);
-        let mut p = attn_params(s);
-        p[10] = u(q_groups);
+        let p = AttentionParams { q_groups: u(q_groups), ..attn_params(s) };
         let k = if self.row_lanes { &ATTENTION_BACKWARD_LANES } else { &ATTENTION_BACKWARD };
         self.dispatch(k, &p, &ins, &outs, groups_for(q_groups + k_groups))?;
         Ok((dq, dk, dv))
@@ -429,8 +418,13 @@ impl Backend for GpuBackend {
         let k = super::multi::sumsq_multi(g);
         let dummy = self.dummy()?;
         for (gi, group) in xs.chunks(g).enumerate() {
-            let mut p = vec![u(chunk), u(gi * g * chunks), u(chunks)];
-            p.extend(group.iter().map(|x| u(x.len())));
+            let p = OptimParams {
+                chunk: u(chunk),
+                slot_base: u(gi * g * chunks),
+                chunks: u(chunks),
+                lens: lanes(group.iter().map(|x| u(x.len()))),
+                ..Default::default()
+            };
             let mut ins: Vec<&Storage> = group.to_vec();
             ins.resize(g, &dummy);
             self.dispatch(&k, &p, &ins, &[&slots], [u(chunks), 1, u(group.len())])?;
@@ -440,15 +434,24 @@ impl Backend for GpuBackend {
 
     fn adamw(&self, ts: &[AdamWTensors], sumsq: &Storage, h: &AdamWStep) -> Result<()> {
         let (bc1, bc2) = h.bias_corrections();
-        let hyper = [h.lr, h.beta1, h.beta2, h.eps, h.weight_decay, bc1, bc2, h.max_norm].map(f);
+        let hyper = OptimParams {
+            lr: h.lr,
+            beta1: h.beta1,
+            beta2: h.beta2,
+            eps: h.eps,
+            weight_decay: h.weight_decay,
+            bc1,
+            bc2,
+            max_norm: h.max_norm,
+            ..Default::default()
+        };
         let g = super::multi::adamw_group(self.report.max_storage_buffers_per_stage);
         let k = super::multi::adamw_multi(g);
         // Unused slots get placeholders: one read-only, one read-write (wgpu refuses a
         // buffer bound both ways in one dispatch).
         let (dummy, dummy_rw) = (self.dummy()?, self.dummy()?);
         for group in ts.chunks(g) {
-            let mut p = hyper.to_vec();
-            p.extend(group.iter().map(|t| u(t.param.len())));
+            let p = OptimParams { lens: lanes(group.iter().map(|t| u(t.param.len()))), ..hyper };
             let mut ins: Vec<&Storage> = group.iter().map(|t| t.grad).collect();
             ins.resize(g, &dummy);
             ins.push(sumsq);
@@ -490,24 +493,23 @@ fn check_dh(s: &AttnSpec) -> Result<()> {
     Ok(())
 }
 
-fn attn_params(s: &AttnSpec) -> Vec<u32> {
-    let (b, qb) = (u(s.batch), u(s.q_batch));
-    // Word 10 is the backward's q_groups (set by attention_backward).
-    let mut p = vec![
-        b,
-        u(s.heads),
-        u(s.lq),
-        u(s.lk),
-        u(s.dh),
-        s.causal as u32,
-        f(s.dropout),
-        s.seed,
-        f(s.scale()),
-        qb,
-        0,
-    ];
-    for l in [&s.q_layout, &s.o_layout, &s.kv_layout] {
-        p.extend([u(l.inner), u(l.outer_stride), u(l.inner_stride), u(l.row_stride)]);
+/// `q_groups` is the backward's (set by attention_backward).
+fn attn_params(s: &AttnSpec) -> AttentionParams {
+    let layout = |l: &RowLayout| [u(l.inner), u(l.outer_stride), u(l.inner_stride), u(l.row_stride)];
+    AttentionParams {
+        batch: u(s.batch),
+        heads: u(s.heads),
+        lq: u(s.lq),
+        lk: u(s.lk),
+        dh: u(s.dh),
+        causal: s.causal as u32,
+        dropout: s.dropout,
+        seed: s.seed,
+        scale: s.scale(),
+        q_batch: u(s.q_batch),
+        q_layout: layout(&s.q_layout),
+        o_layout: layout(&s.o_layout),
+        kv_layout: layout(&s.kv_layout),
+        ..Default::default()
     }
-    p
 }

@@ -6,6 +6,7 @@ pub mod context;
 mod fused;
 mod kernels;
 mod multi;
+mod params;
 
 pub use context::{AdapterChoice, AdapterReport};
 
@@ -40,7 +41,9 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 /// Bytes of kernel parameters per dispatch: 32 words, read as `array<vec4<u32>, 8>`.
-const PARAM_BYTES: u64 = 128;
+/// One uniform slot per dispatch: the largest parameter struct (`OptimParams`, 144 B)
+/// fits; most adapters align uniform offsets to 256 B anyway.
+const PARAM_BYTES: u64 = 256;
 /// One uniform arena chunk; a step with more dispatches than fit uses several chunks.
 const ARENA_CHUNK: u64 = 1 << 16;
 /// A read-back that takes longer than this is reported as a hung device.
@@ -57,6 +60,8 @@ pub(crate) enum Access {
 pub(crate) struct Kernel {
     pub file: &'static str,
     pub src: &'static str,
+    /// The WGSL declaration of its family's parameter struct (`KernelParams::WGSL`).
+    pub params: &'static str,
     pub entry: &'static str,
     pub inputs: u32,
     pub outputs: u32,
@@ -222,7 +227,8 @@ impl GpuBackend {
             modules
                 .entry(k.file)
                 .or_insert_with(|| {
-                    let src = format!("{}\n{}", include_str!("../../shaders/common.wgsl"), k.src);
+                    let src =
+                        format!("{}\n{}\n{}", k.params, include_str!("../../shaders/common.wgsl"), k.src);
                     self.device.create_shader_module(wgpu::ShaderModuleDescriptor {
                         label: Some(k.file),
                         source: wgpu::ShaderSource::Wgsl(src.into()),
@@ -331,14 +337,15 @@ impl GpuBackend {
     }
 
     /// Record one dispatch. `bufs` bind to bindings 1.. in the kernel's order.
-    pub(crate) fn dispatch(
+    pub(crate) fn dispatch<T: params::KernelParams>(
         &self,
         k: &Kernel,
-        params: &[u32],
+        params: &T,
         inputs: &[&Storage],
         outputs: &[&Storage],
         groups: [u32; 3],
     ) -> Result<()> {
+        debug_assert_eq!(k.params, T::WGSL, "{}: launched with another family's parameters", k.entry);
         debug_assert_eq!(inputs.len(), k.inputs as usize, "{}: inputs", k.entry);
         debug_assert_eq!(outputs.len(), k.outputs as usize, "{}: outputs", k.entry);
         let bufs: Vec<&Storage> = inputs.iter().chain(outputs).copied().collect();
@@ -368,10 +375,11 @@ impl GpuBackend {
         }
         let ci = rec.chunk;
         let offset = rec.chunks[ci].bytes.len() as u64;
-        let mut block = [0u32; (PARAM_BYTES / 4) as usize];
-        block[..params.len()].copy_from_slice(params);
+        let mut block = [0u8; PARAM_BYTES as usize];
+        let bytes = bytemuck::bytes_of(params);
+        block[..bytes.len()].copy_from_slice(bytes);
         let chunk = &mut rec.chunks[ci];
-        chunk.bytes.extend_from_slice(bytemuck::cast_slice(&block));
+        chunk.bytes.extend_from_slice(&block);
         chunk.bytes.resize((offset + self.param_align) as usize, 0);
         if chunk.bytes.len() as u64 + self.param_align > ARENA_CHUNK {
             rec.chunk += 1;

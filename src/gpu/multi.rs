@@ -4,6 +4,7 @@
 //! binding declarations and a `switch` over the tensor index are generated here for a
 //! group size that fits the adapter's storage-buffer limit (8 on the most limited
 //! adapters, 48 on lavapipe); the math stays in `shaders/optim.wgsl`.
+use super::params::{KernelParams, OptimParams};
 use super::Kernel;
 use std::collections::HashMap;
 use std::fmt::Write;
@@ -11,7 +12,7 @@ use std::sync::Mutex;
 
 const OPTIM: &str = include_str!("../../shaders/optim.wgsl");
 
-/// Parameter words are 32: `adamw_multi` uses 8 + G of them, `sumsq_multi` 3 + G.
+/// `OptimParams::lens` holds 24 lengths.
 pub(crate) const MAX_ADAMW_GROUP: usize = 16;
 pub(crate) const MAX_SUMSQ_GROUP: usize = 24;
 
@@ -37,7 +38,7 @@ fn cached(entry: &'static str, g: usize, make: impl FnOnce() -> String, inputs: 
         let src: &'static str = Box::leak(format!("{OPTIM}\n{}", make()).into_boxed_str());
         (file, src)
     });
-    Kernel { file, src, entry, inputs, outputs, first_output: inputs + 1 }
+    Kernel { file, src, params: OptimParams::WGSL, entry, inputs, outputs, first_output: inputs + 1 }
 }
 
 fn binding(out: &mut String, b: usize, name: &str, rw: bool) {
@@ -96,7 +97,7 @@ pub(crate) fn adamw_multi(g: usize) -> Kernel {
              \x20              @builtin(local_invocation_index) lid: u32) {\n\
              \x20   let t = wid.z;\n\
              \x20   let i = linear_group(wid, nwg) * 256u + lid;\n\
-             \x20   if (i >= pu(8u + t)) { return; }\n\
+             \x20   if (i >= tensor_len(t)) { return; }\n\
              \x20   let clip = clip_factor(SUMSQ[0]);\n\
              \x20   switch t {\n",
         );

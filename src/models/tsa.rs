@@ -2,6 +2,7 @@
 //! two-stage attention"), on tokens `[B, D, L, d]`: a time stage (attention over the L
 //! segments of each channel) and a dimension stage where c router vectors per segment
 //! gather from the D channel tokens (sender) and are read back by them (receiver).
+use super::config::ZlikConfig;
 use super::Ctx;
 use crate::autograd::Tensor;
 use crate::device::Device;
@@ -52,17 +53,10 @@ pub struct Tsa {
 }
 
 impl Tsa {
-    #[allow(clippy::too_many_arguments)]
-    pub fn new(
-        segments: usize,
-        router: usize,
-        d: usize,
-        d_ff: usize,
-        heads: usize,
-        dropout: f32,
-        rng: &mut SplitMix64,
-        dev: &Device,
-    ) -> Result<Self> {
+    /// A TSA layer over `segments` segments, sized by the config (d_model, d_ff, heads,
+    /// router vectors c, dropout).
+    pub fn new(segments: usize, cfg: &ZlikConfig, rng: &mut SplitMix64, dev: &Device) -> Result<Self> {
+        let (router, d, d_ff, heads, dropout) = (cfg.router, cfg.d_model, cfg.d_ff, cfg.heads, cfg.dropout);
         let r = Tensor::randn(&[segments, router, d], 1.0, rng, dev)?;
         r.set_requires_grad(true);
         Ok(Self {

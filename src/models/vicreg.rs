@@ -1,6 +1,7 @@
 //! The damage-representation encoders of SPEC §1.2, trained together with the VICReg
 //! loss (`nn::vicreg`): `h_σ` maps a sentence embedding to z_x, `h_ζ` maps the last
 //! H = 200 steps of (delta, command) to z_τ.
+use super::config::VicregConfig;
 use super::Ctx;
 use crate::autograd::Tensor;
 use crate::device::Device;
@@ -100,19 +101,11 @@ pub struct TrajectoryEncoder {
 }
 
 impl TrajectoryEncoder {
-    #[allow(clippy::too_many_arguments)]
-    pub fn new(
-        channels: usize,
-        history: usize,
-        d: usize,
-        heads: usize,
-        d_ff: usize,
-        layers: usize,
-        out: usize,
-        dropout: f32,
-        rng: &mut SplitMix64,
-        dev: &Device,
-    ) -> Result<Self> {
+    /// h_ζ over `channels` inputs, sized by the config (history H, d_model, heads, d_ff,
+    /// layers, out, dropout).
+    pub fn new(channels: usize, v: &VicregConfig, rng: &mut SplitMix64, dev: &Device) -> Result<Self> {
+        let (history, d, heads, d_ff) = (v.history, v.d_model, v.heads, v.d_ff);
+        let (layers, out, dropout) = (v.layers, v.out, v.dropout);
         let pos = Tensor::randn(&[1, history, d], 0.02, rng, dev)?;
         pos.set_requires_grad(true);
         let layers = (0..layers)
@@ -184,7 +177,9 @@ mod tests {
         h.set_trainable(false);
         assert!(h.params().iter().all(|p| !p.requires_grad()));
         // h_ζ at SPEC §1.2 sizes: H 200, d 128, 8 heads, FFN 512, 3 layers.
-        let t = TrajectoryEncoder::new(8, 200, 128, 8, 512, 3, 128, 0.2, &mut SplitMix64(4), &dev).unwrap();
+        let v = crate::models::config::load_named("paper").unwrap().vicreg;
+        assert_eq!((v.history, v.d_model, v.heads, v.d_ff, v.layers, v.out), (200, 128, 8, 512, 3, 128));
+        let t = TrajectoryEncoder::new(8, &v, &mut SplitMix64(4), &dev).unwrap();
         assert_eq!(t.num_params(), 654_848);
     }
 
@@ -194,7 +189,17 @@ mod tests {
         let dev = Device::cpu();
         let rng = &mut SplitMix64(3);
         let text = TextHead::new(16, rng, &dev).unwrap();
-        let traj = TrajectoryEncoder::new(8, 12, 16, 2, 32, 1, 128, 0.0, rng, &dev).unwrap();
+        let v = VicregConfig {
+            history: 12,
+            d_model: 16,
+            heads: 2,
+            d_ff: 32,
+            layers: 1,
+            out: 128,
+            dropout: 0.0,
+            ..crate::models::config::load_named("quick").unwrap().vicreg
+        };
+        let traj = TrajectoryEncoder::new(8, &v, rng, &dev).unwrap();
         let sent = Tensor::randn(&[32, 16], 1.0, rng, &dev).unwrap();
         let mix = Tensor::randn(&[16, 12 * 8], 0.3, rng, &dev).unwrap();
         let tau = sent.bmm(&mix, false, false).unwrap().reshape(&[32, 12, 8]).unwrap();

@@ -63,7 +63,7 @@ impl Zlik {
     pub fn new(cfg: &ZlikConfig, seed: u64, dev: &Device) -> Result<Self> {
         cfg.validate()?;
         let rng = &mut SplitMix64(seed);
-        let (d, dff, h, p) = (cfg.d_model, cfg.d_ff, cfg.heads, cfg.dropout);
+        let (d, h, p) = (cfg.d_model, cfg.heads, cfg.dropout);
         let mem = cfg.memory_segments();
         let mut blocks = Vec::new();
         for i in 0..cfg.e_layers {
@@ -75,13 +75,13 @@ impl Zlik {
                     proj: Linear::new(2 * d, d, true, rng, dev)?,
                 })
             };
-            blocks.push((merge, Tsa::new(mem[i + 1], cfg.router, d, dff, h, p, rng, dev)?));
+            blocks.push((merge, Tsa::new(mem[i + 1], cfg, rng, dev)?));
         }
         let lo = cfg.out_segments();
         let mut decoder = Vec::new();
         for _ in 0..=cfg.e_layers {
             decoder.push(DecoderLayer {
-                tsa: Tsa::new(lo, cfg.router, d, dff, h, p, rng, dev)?,
+                tsa: Tsa::new(lo, cfg, rng, dev)?,
                 cross: MultiHeadAttention::new(d, h, p, rng, dev)?,
                 norm1: LayerNorm::new(d, dev)?,
                 norm2: LayerNorm::new(d, dev)?,

@@ -136,15 +136,13 @@ impl BatchNorm1d {
         })
     }
     pub fn forward(&self, x: &Tensor, training: bool) -> Result<Tensor> {
-        x.batchnorm1d(
-            &self.gamma,
-            &self.beta,
-            &self.running_mean,
-            &self.running_var,
-            training,
-            self.eps,
-            self.momentum,
-        )
+        let p = crate::autograd::BatchNormTensors {
+            gamma: &self.gamma,
+            beta: &self.beta,
+            running_mean: &self.running_mean,
+            running_var: &self.running_var,
+        };
+        x.batchnorm1d(&p, training, self.eps, self.momentum)
     }
 }
 

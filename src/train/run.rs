@@ -40,9 +40,7 @@ pub fn pretrain(s: &Stage, table_path: &Path) -> Result<TrainState> {
     let rng = &mut SplitMix64(cfg.pretrain.seed);
     let dev = &s.device;
     let text = TextHead::new(table.dim, rng, dev)?;
-    let traj = TrajectoryEncoder::new(
-        8, v.history, v.d_model, v.heads, v.d_ff, v.layers, v.out, v.dropout, rng, dev,
-    )?;
+    let traj = TrajectoryEncoder::new(cfg.zlik.channels, v, rng, dev)?;
     let e_train = trial_vectors(&data.train, &table, table_path)?;
     let e_val = trial_vectors(&data.val, &table, table_path)?;
     let meta = BTreeMap::from([

@@ -65,7 +65,7 @@ fn mlp_curve(dev: &Device) -> Vec<f32> {
     let x = tensor(&randv(64 * 8, 1), &[64, 8], dev);
     let y = tensor(&randv(64 * 3, 2), &[64, 3], dev);
     let mut opt = AdamW::new(m.params(), 1e-2, 0.03).unwrap();
-    opt.max_norm = 1.0;
+    opt.h.max_norm = 1.0;
     (0..50)
         .map(|_| {
             opt.zero_grad();
@@ -82,7 +82,7 @@ fn block_curve(dev: &Device) -> Vec<f32> {
     let x = tensor(&randv(4 * 7 * 16, 3), &[4, 7, 16], dev);
     let y = tensor(&randv(4 * 7 * 2, 4), &[4, 7, 2], dev);
     let mut opt = AdamW::new(m.params(), 3e-3, 0.03).unwrap();
-    opt.max_norm = 1.0;
+    opt.h.max_norm = 1.0;
     (0..50)
         .map(|s| {
             opt.zero_grad();
@@ -124,7 +124,7 @@ fn one_submit_per_training_step() {
     let x = tensor(&randv(4 * 7 * 16, 3), &[4, 7, 16], &dev);
     let y = tensor(&randv(4 * 7 * 2, 4), &[4, 7, 2], &dev);
     let mut opt = AdamW::new(m.params(), 3e-3, 0.03).unwrap();
-    opt.max_norm = 1.0;
+    opt.h.max_norm = 1.0;
     let mut losses = Vec::new();
     for s in 0..3 {
         dev.flush().unwrap();
@@ -179,7 +179,7 @@ fn zlik_trains_identically_on_both_backends() {
         let z = tensor(&randv(8 * 8, 3), &[8, 8], dev);
         let y = tensor(&randv(8 * 10 * 6, 4), &[8, 10, 6], dev);
         let mut opt = AdamW::new(m.params(), 5e-4, 0.03).unwrap();
-        opt.max_norm = 1.0;
+        opt.h.max_norm = 1.0;
         let losses: Vec<Tensor> = (0..5)
             .map(|s| {
                 opt.zero_grad();
@@ -219,7 +219,7 @@ fn adamw_over_many_tensors_matches_cpu() {
         let weights: Vec<Tensor> =
             sizes.iter().enumerate().map(|(i, &n)| tensor(&randv(n, 200 + i as u64), &[n], dev)).collect();
         let mut opt = AdamW::new(params.clone(), 1e-2, 0.03).unwrap();
-        opt.max_norm = 1.0;
+        opt.h.max_norm = 1.0;
         for _ in 0..3 {
             opt.zero_grad();
             let mut loss = params[0].mul(&weights[0]).unwrap().square().unwrap().sum_all().unwrap();

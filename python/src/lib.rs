@@ -163,7 +163,7 @@ impl Dataset {
             .detach(|| -> zlik::Result<Vec<TrialSeries>> {
                 let mut out = vec![];
                 for set in zlik::data::shard_sets(&path)? {
-                    let (t, problems) = zlik::data::shard::read_dir(&set, zlik::sim::trial::RATE_HZ)?;
+                    let (t, problems) = zlik::data::shard::read_dir(&set, zlik::data::RATE_HZ)?;
                     zlik::data::report_problems(&problems);
                     out.extend(t.iter().map(TrialSeries::from_trial));
                 }
@@ -226,6 +226,8 @@ impl Dataset {
 
 #[pymodule]
 fn _zlik(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    // Library messages (resumed runs, skipped shards) on stderr, as from the CLI.
+    zlik::cli::logger::init();
     m.add_class::<Model>()?;
     m.add_class::<Dataset>()?;
     m.add_function(wrap_pyfunction!(rollout, m)?)?;

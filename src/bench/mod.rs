@@ -60,7 +60,7 @@ fn open_devices(kind: DeviceKind) -> Vec<(String, Device)> {
     };
     match wgpu {
         Some(Ok(d)) => out.push(("wgpu".to_string(), d)),
-        Some(Err(e)) => eprintln!("wgpu backend skipped: {e}"),
+        Some(Err(e)) => log::warn!("wgpu backend skipped: {e}"),
         None => {}
     }
     out
@@ -84,11 +84,11 @@ fn numpy_baseline(sizes: &[usize]) -> Vec<Measurement> {
         .args(["-c", script])
         .args(sizes.iter().map(|n| n.to_string()))
         .output();
-    let Ok(out) = out.map_err(|e| eprintln!("numpy baseline skipped: {e}")) else {
+    let Ok(out) = out.map_err(|e| log::warn!("numpy baseline skipped: {e}")) else {
         return vec![];
     };
     if !out.status.success() {
-        eprintln!(
+        log::warn!(
             "numpy baseline skipped ({}); install it with `python3 -m venv .venv && .venv/bin/pip install numpy`",
             String::from_utf8_lossy(&out.stderr).lines().last().unwrap_or("no output")
         );
@@ -246,7 +246,7 @@ pub fn kernels(kind: DeviceKind, o: &BenchOptions) -> anyhow::Result<()> {
         vec![]
     };
     for (backend, dev) in open_devices(kind) {
-        eprintln!("benchmarking {backend}: {}", dev.name());
+        log::info!("benchmarking {backend}: {}", dev.name());
         bench_device(&backend, &dev, o, &mut out)?;
     }
     if o.json {

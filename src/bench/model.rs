@@ -40,7 +40,7 @@ fn train_step<'a>(
 ) -> Result<impl FnMut(u32) -> Result<Tensor> + 'a> {
     let [h, u, z, y] = inputs(&m.cfg, batch, dev)?;
     let mut opt = AdamW::new(m.params(), 5e-4, 0.03)?;
-    opt.max_norm = 1.0;
+    opt.h.max_norm = 1.0;
     Ok(move |s: u32| -> Result<Tensor> {
         opt.zero_grad();
         let loss = m.forward(&h, &u, &z, &Ctx::train(s))?.mse(&y)?;
@@ -166,7 +166,7 @@ fn vicreg_step(dev: &Device, batch: usize) -> Result<impl FnMut(u32) -> Result<(
     let mut params = text.params();
     params.extend(traj.params());
     let mut opt = AdamW::new(params, 5e-4, 0.03)?;
-    opt.max_norm = 1.0;
+    opt.h.max_norm = 1.0;
     Ok(move |s: u32| -> Result<()> {
         opt.zero_grad();
         let ctx = Ctx::train(s);

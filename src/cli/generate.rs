@@ -53,7 +53,7 @@ pub fn run(preset_name: &str, out: &Path, seed: u64, force: bool) -> anyhow::Res
     }
     bar.finish_and_clear();
     let m = serde_json::json!({"preset": preset_name, "seed": seed, "zlik": env!("CARGO_PKG_VERSION"),
-        "rate_hz": crate::sim::trial::RATE_HZ, "sets": manifest});
+        "rate_hz": crate::data::RATE_HZ, "sets": manifest});
     // Written last and atomically: its presence means every set is complete.
     crate::util::write_atomic(&out.join("dataset.json"), serde_json::to_string_pretty(&m)?.as_bytes())?;
     println!("generated {total} trials in {:.1} s -> {}", t0.elapsed().as_secs_f64(), out.display());

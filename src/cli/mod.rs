@@ -3,6 +3,7 @@ mod data;
 mod doctor;
 mod embed;
 mod generate;
+pub mod logger;
 pub mod predict;
 pub mod reproduce;
 mod train;
@@ -252,7 +253,7 @@ pub enum DataWhat {
         #[command(flatten)]
         data: DataArg,
         /// Sample rate of the shards' messages.
-        #[arg(long, default_value_t = 20.0)]
+        #[arg(long, default_value_t = crate::data::RATE_HZ)]
         rate_hz: f64,
     },
 }
@@ -340,7 +341,7 @@ pub enum BenchWhat {
         #[command(flatten)]
         data: DataArg,
         /// Sample rate of the shards' messages.
-        #[arg(long, default_value_t = 20.0)]
+        #[arg(long, default_value_t = crate::data::RATE_HZ)]
         rate_hz: f64,
     },
     /// Matmul GFLOP/s, fused attention, LayerNorm GB/s and dispatch/submit overhead,

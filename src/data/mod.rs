@@ -9,6 +9,10 @@ pub mod window;
 use crate::error::{Error, Result};
 use std::path::{Path, PathBuf};
 
+/// Sample rate of every dataset, `dt` = 0.05 s (docs/data.md, conventions): the
+/// simulator logs at it, readers require it, windows and fine-tune budgets count in it.
+pub const RATE_HZ: f64 = 20.0;
+
 /// `dir` itself if it holds shards, else each sub-directory that does (a generated
 /// dataset has one per set), sorted.
 pub fn shard_sets(dir: &Path) -> Result<Vec<PathBuf>> {
@@ -40,6 +44,6 @@ pub fn shard_sets(dir: &Path) -> Result<Vec<PathBuf>> {
 /// Skipped files are never silent: each is printed with its file, trial and field.
 pub fn report_problems(problems: &[shard::ShardProblem]) {
     for p in problems {
-        eprintln!("skipped: {p}");
+        log::warn!("skipped: {p}");
     }
 }

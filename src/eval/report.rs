@@ -121,7 +121,7 @@ pub fn write(r: &Results, dir: &Path) -> Result<()> {
         Ok(()) => {
             let _ = writeln!(md, "![{name}]({name})\n");
         }
-        Err(e) => eprintln!("figure {name} skipped: {e}"),
+        Err(e) => log::warn!("figure {name} skipped: {e}"),
     };
     for (set, t) in &r.rq1 {
         let _ = writeln!(md, "## RQ1 — zero-shot on `{set}`\n");

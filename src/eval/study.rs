@@ -231,7 +231,7 @@ pub fn run_study(st: &Study, runs: &Path, prefix: &str) -> Result<Results> {
 
     let rq4_models = pick(&["zlik", "clean", "monolithic", "monolithic-large", "anycar"]);
     let rq3_passes = if loaded.iter().any(|(l, _)| l == "zlik") { RQ3_CLASSES.len() } else { 0 };
-    let say = |line: &str| st.bar.suspend(|| eprintln!("{line}"));
+    let say = |line: &str| st.bar.suspend(|| log::info!("{line}"));
     say("RQ1/RQ2 on test_fwd_test");
     let fwd = st.set("test_fwd_test", h, p)?;
     let rq1_models = pick(&[

@@ -60,7 +60,7 @@ fn tiny_model_learns_and_every_parameter_gets_a_gradient() {
     let z = Tensor::randn(&[16, 4], 1.0, &mut rng, &dev).unwrap();
     let target = Tensor::randn(&[16, 5, 6], 1.0, &mut rng, &dev).unwrap();
     let mut opt = crate::nn::AdamW::new(m.params(), 3e-3, 0.0).unwrap();
-    opt.max_norm = 1.0;
+    opt.h.max_norm = 1.0;
     let mut losses = vec![];
     for step in 0..40 {
         opt.zero_grad();

@@ -6,14 +6,9 @@ use crate::backend::{AdamWStep, AdamWTensors, Storage};
 use crate::error::Result;
 
 pub struct AdamW {
-    pub lr: f32,
-    pub beta1: f32,
-    pub beta2: f32,
-    pub eps: f32,
-    pub weight_decay: f32,
-    /// Global-norm clip threshold (SPEC §1.3: 1.0); `<= 0` disables it.
-    pub max_norm: f32,
-    pub t: u32,
+    /// The hyper-parameters of the next step; `h.t` counts the steps taken, `h.max_norm`
+    /// is the global-norm clip (the paper: 1.0; `<= 0` disables it).
+    pub h: AdamWStep,
     params: Vec<Tensor>,
     moments: Vec<(Tensor, Tensor)>,
     last_sumsq: Option<Tensor>,
@@ -26,18 +21,8 @@ impl AdamW {
             .iter()
             .map(|p| Ok((Tensor::zeros(p.shape(), p.device())?, Tensor::zeros(p.shape(), p.device())?)))
             .collect::<Result<_>>()?;
-        Ok(Self {
-            lr,
-            beta1: 0.9,
-            beta2: 0.999,
-            eps: 1e-8,
-            weight_decay,
-            max_norm: 0.0,
-            t: 0,
-            params,
-            moments,
-            last_sumsq: None,
-        })
+        let h = AdamWStep { lr, beta1: 0.9, beta2: 0.999, eps: 1e-8, weight_decay, t: 0, max_norm: 0.0 };
+        Ok(Self { h, params, moments, last_sumsq: None })
     }
 
     /// One update of every parameter that has a gradient and is not frozen.
@@ -46,7 +31,7 @@ impl AdamW {
             return Ok(());
         };
         let dev = first.device().clone();
-        self.t += 1;
+        self.h.t += 1;
         crate::autograd::bump_param_epoch();
         no_grad(|| {
             let live: Vec<(&Tensor, Tensor, &(Tensor, Tensor))> = self
@@ -58,15 +43,7 @@ impl AdamW {
                 .collect();
             let grads: Vec<&Storage> = live.iter().map(|(_, g, _)| g.data()).collect();
             let sumsq = Tensor::make(&dev, dev.0.sumsq(&grads)?, vec![1], None);
-            let h = AdamWStep {
-                lr: self.lr,
-                beta1: self.beta1,
-                beta2: self.beta2,
-                eps: self.eps,
-                weight_decay: self.weight_decay,
-                t: self.t,
-                max_norm: self.max_norm,
-            };
+            let h = self.h;
             let ts: Vec<AdamWTensors> = live
                 .iter()
                 .map(|(p, g, (m, v))| AdamWTensors {

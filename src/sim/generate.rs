@@ -2,10 +2,11 @@
 //! parallel with rayon, byte-identical for a seed.
 use super::damage::{draw, Corner, Health};
 use super::describe::describe;
-use super::trial::{run, TrialSpec, RATE_HZ};
+use super::trial::{run, TrialSpec};
 use super::vehicle::VehicleConfig;
 use crate::data::schema::{DamageClass, Trial};
 use crate::data::shard::ShardWriter;
+use crate::data::RATE_HZ;
 use crate::error::{Error, Result};
 use crate::rng::SplitMix64;
 use rayon::prelude::*;

@@ -7,7 +7,7 @@ use super::vehicle::{Inputs, Vehicle, VehicleConfig, PHYSICS_DT};
 use crate::data::schema::{Actuation, Step};
 use crate::rng::SplitMix64;
 
-pub const RATE_HZ: f64 = 20.0;
+pub use crate::data::RATE_HZ;
 const SUBSTEPS: usize = 5; // 5 x 10 ms physics per 50 ms sample
 const UNLOGGED: usize = 20;
 

@@ -16,7 +16,7 @@ pub fn dataset_descriptions(dirs: &[impl AsRef<Path>]) -> Result<Vec<String>> {
     let mut out = BTreeSet::new();
     for d in dirs {
         for set in crate::data::shard_sets(d.as_ref())? {
-            let (trials, problems) = crate::data::shard::read_dir(&set, crate::sim::trial::RATE_HZ)?;
+            let (trials, problems) = crate::data::shard::read_dir(&set, crate::data::RATE_HZ)?;
             crate::data::report_problems(&problems);
             out.extend(trials.into_iter().map(|t| t.meta.description));
         }

@@ -38,7 +38,7 @@ pub fn set_dir(root: &Path, set: &str) -> Result<PathBuf> {
 
 pub fn load_set(root: &Path, set: &str) -> Result<Vec<TrialSeries>> {
     let dir = set_dir(root, set)?;
-    let (trials, problems) = read_dir(&dir, crate::sim::trial::RATE_HZ)?;
+    let (trials, problems) = read_dir(&dir, crate::data::RATE_HZ)?;
     crate::data::report_problems(&problems);
     if trials.is_empty() {
         return Err(Error::Invalid(format!("{}: no readable trials", dir.display())));

@@ -188,11 +188,11 @@ pub fn fit(task: &dyn Task, cfg: &TrainConfig, o: &FitOptions) -> Result<TrainSt
     // Held to the end of this function: one trainer per run folder.
     let _lock = super::guard::RunLock::acquire(&o.run_dir)?;
     for p in super::guard::remove_stale_temp_files(&o.run_dir) {
-        eprintln!("removed {}, a temp file left by an interrupted write", p.display());
+        log::info!("removed {}, a temp file left by an interrupted write", p.display());
     }
     let ckpt_path = o.run_dir.join(CHECKPOINT);
     let mut opt = AdamW::new(task.params(), cfg.lr, cfg.weight_decay)?;
-    opt.max_norm = cfg.clip;
+    opt.h.max_norm = cfg.clip;
     let mut st = TrainState::default();
     if o.resume && ckpt_path.exists() {
         let c = Checkpoint::load(&ckpt_path)?;
@@ -201,8 +201,8 @@ pub fn fit(task: &dyn Task, cfg: &TrainConfig, o: &FitOptions) -> Result<TrainSt
         c.take_all("adam", &opt.moments(), &ckpt_path)?;
         st = serde_json::from_str(c.meta("state", &ckpt_path)?)
             .map_err(|e| Error::Invalid(format!("{}: trainer state unreadable: {e}", ckpt_path.display())))?;
-        opt.t = st.adam_t;
-        eprintln!("resumed {} at step {} (epoch {})", ckpt_path.display(), st.step, st.epoch);
+        opt.h.t = st.adam_t;
+        log::info!("resumed {} at step {} (epoch {})", ckpt_path.display(), st.step, st.epoch);
     } else if ckpt_path.exists() && !o.resume {
         return Err(Error::Invalid(format!(
             "{} exists; pass --resume to continue that run or choose another --name",
@@ -229,7 +229,7 @@ pub fn fit(task: &dyn Task, cfg: &TrainConfig, o: &FitOptions) -> Result<TrainSt
             if st.step >= total {
                 break;
             }
-            opt.lr = cosine_lr(cfg.lr, st.step, total);
+            opt.h.lr = cosine_lr(cfg.lr, st.step, total);
             opt.zero_grad();
             let loss = task.loss(&batch, &Ctx::train(step_seed(cfg.seed, st.step)))?;
             loss.backward()?;
@@ -238,7 +238,7 @@ pub fn fit(task: &dyn Task, cfg: &TrainConfig, o: &FitOptions) -> Result<TrainSt
             n_log += batch.size;
             st.step += 1;
             st.batch_in_epoch += 1;
-            st.adam_t = opt.t;
+            st.adam_t = opt.h.t;
             let interrupted = super::guard::interrupted();
             let stopping = o.stop_after == Some(st.step) || interrupted;
             if st.step % cfg.log_every.max(1) == 0 || st.step % cfg.checkpoint_every.max(1) == 0 || stopping {
@@ -253,8 +253,8 @@ pub fn fit(task: &dyn Task, cfg: &TrainConfig, o: &FitOptions) -> Result<TrainSt
                 let mean = vals.iter().map(|&v| v as f64).sum::<f64>() / vals.len().max(1) as f64;
                 st.epoch_losses.extend(&vals);
                 let sps = n_log as f64 / t_log.elapsed().as_secs_f64().max(1e-9);
-                log.train(st.step, st.epoch, mean, opt.lr, sps)?;
-                bar.set_message(format!("loss {mean:.4}  lr {:.2e}  {sps:.0} samples/s", opt.lr));
+                log.train(st.step, st.epoch, mean, opt.h.lr, sps)?;
+                bar.set_message(format!("loss {mean:.4}  lr {:.2e}  {sps:.0} samples/s", opt.h.lr));
                 (t_log, n_log) = (Instant::now(), 0);
             }
             bar.set_position(st.step as u64);
@@ -289,7 +289,7 @@ pub fn fit(task: &dyn Task, cfg: &TrainConfig, o: &FitOptions) -> Result<TrainSt
         };
         log.epoch(&rec)?;
         bar.suspend(|| {
-            eprintln!(
+            log::info!(
                 "epoch {:>3}  step {:>6}  train {:.4}  val {}  ({:.0} s)",
                 rec.epoch,
                 rec.step,
@@ -384,7 +384,7 @@ impl Metrics {
         }
         let title = dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
         if let Err(e) = crate::report::curves::draw(&dir.join("curves.png"), &title, &train, &val) {
-            eprintln!("curves.png skipped: {e}");
+            log::warn!("curves.png skipped: {e}");
         }
         Ok(())
     }

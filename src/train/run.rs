@@ -303,16 +303,16 @@ pub fn finetune(s: &Stage, from: &Path, budget_s: f64, damage: Option<&Path>) ->
     cfg.validate()?;
     let base = load_model(from, &s.device)?;
     let pool = load_set(&s.data, &cfg.data.finetune_set)?;
-    let picked = select_budget(&pool, budget_s, 1.0 / crate::sim::trial::RATE_HZ, cfg.finetune.seed);
+    let picked = select_budget(&pool, budget_s, 1.0 / crate::data::RATE_HZ, cfg.finetune.seed);
     let got: usize = picked.iter().map(|t| t.rows.len()).sum();
-    let secs = got as f64 / crate::sim::trial::RATE_HZ;
-    if (secs - budget_s).abs() > 0.5 / crate::sim::trial::RATE_HZ {
+    let secs = got as f64 / crate::data::RATE_HZ;
+    if (secs - budget_s).abs() > 0.5 / crate::data::RATE_HZ {
         return Err(invalid(format!(
             "the fine-tune pool {} holds only {secs:.1} s of damaged driving, less than the {budget_s} s asked",
             cfg.data.finetune_set
         )));
     }
-    eprintln!(
+    log::info!(
         "fine-tuning {} on {secs:.1} s of damaged {} driving: {} trials ({})",
         base.kind,
         cfg.data.finetune_set,

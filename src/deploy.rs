@@ -10,8 +10,8 @@ use crate::error::{Error, Result};
 use crate::models::vicreg::TextHead;
 use crate::models::Ctx;
 use crate::nn::Module;
+use crate::persist::{load_text_head, model_file, model_from, Loaded};
 use crate::text::{EmbeddingTable, SentenceEncoder};
-use crate::train::run::{load_text_head, model_file, model_from, Loaded};
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
@@ -32,7 +32,7 @@ pub struct Predictor {
 /// `damage.sentences`, `text_head.*`).
 fn embedded(
     model: &Loaded,
-    c: &crate::train::checkpoint::Checkpoint,
+    c: &crate::persist::checkpoint::Checkpoint,
     file: &Path,
     dev: &Device,
 ) -> Result<(Option<EmbeddingTable>, Option<TextHead>)> {
@@ -68,7 +68,7 @@ impl Predictor {
         // Read once: the model, and (format 2) the z_x rows and text head it carries;
         // older runs point at the z_x table instead.
         let file = model_file(path);
-        let c = crate::train::checkpoint::Checkpoint::load(&file)?;
+        let c = crate::persist::checkpoint::Checkpoint::load(&file)?;
         let model = model_from(&c, &file, device)?;
         let (inside, head) = embedded(&model, &c, &file, device)?;
         let recorded_table = match model.meta.get("damage_table") {

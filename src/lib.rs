@@ -17,6 +17,7 @@ pub mod eval;
 pub mod gpu;
 pub mod models;
 pub mod nn;
+pub mod persist;
 pub mod report;
 pub mod rng;
 pub mod shape;

@@ -3,6 +3,7 @@ pub mod inspect;
 mod mcap_guard;
 pub mod pose;
 pub mod schema;
+pub mod sets;
 pub mod shard;
 pub mod window;
 

@@ -29,11 +29,11 @@ pub fn evaluate(a: &EvalArgs) -> Result<study::Results> {
     let z = EmbeddingTable::load(a.damage)?;
     let first = study::model_runs(a.runs, a.prefix);
     let cfg = match first.first() {
-        Some((_, p)) => crate::train::run::load_model(p, a.device)?.cfg,
+        Some((_, p)) => crate::persist::load_model(p, a.device)?.cfg,
         None => crate::models::config::load_named("quick")?,
     };
     // One metric normaliser for all models: the damaged training set's statistics.
-    let damaged = crate::train::data::load_set(a.data, &cfg.data.damaged_set)?;
+    let damaged = crate::data::sets::load_set(a.data, &cfg.data.damaged_set)?;
     let reference = Normalizer::fit(&damaged.iter().collect::<Vec<_>>());
     let bar = a.progress.map_or_else(indicatif::ProgressBar::hidden, |make| make(0, "eval"));
     let st = study::Study {

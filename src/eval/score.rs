@@ -12,8 +12,8 @@ use crate::data::window::{assemble, Batch, Normalizer, TrialSeries, WindowSpec};
 use crate::device::Device;
 use crate::error::Result;
 use crate::models::Ctx;
+use crate::persist::Loaded;
 use crate::text::EmbeddingTable;
-use crate::train::run::Loaded;
 use serde::Serialize;
 use std::path::Path;
 

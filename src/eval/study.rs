@@ -3,13 +3,13 @@
 use super::score::{predict, score, summarize, Summary, WindowScore, Windows};
 use crate::data::batch::all_windows;
 use crate::data::schema::DamageClass;
+use crate::data::sets::load_set;
 use crate::data::window::{Normalizer, TrialSeries, WindowSpec};
 use crate::device::Device;
 use crate::error::{Error, Result};
+use crate::persist::{load_model, Loaded};
 use crate::rng::SplitMix64;
 use crate::text::EmbeddingTable;
-use crate::train::data::load_set;
-use crate::train::run::{load_model, Loaded};
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -31,7 +31,7 @@ pub fn model_runs(runs: &Path, prefix: &str) -> Vec<(String, PathBuf)> {
     MODEL_ORDER
         .iter()
         .map(|m| (m.to_string(), runs.join(format!("{prefix}{m}"))))
-        .filter(|(_, p)| p.join(crate::train::fit::BEST).exists())
+        .filter(|(_, p)| p.join(crate::persist::BEST).exists())
         .collect()
 }
 

@@ -1,50 +1,13 @@
 //! Loading the sets a stage trains on, splitting them by trial, and the per-trial vectors
 //! (sentence embeddings or z_x) that windows are paired with.
 use crate::data::batch::{all_windows, BatchStream};
-use crate::data::shard::read_dir;
 use crate::data::window::{assemble, split_trials, Batch, Normalizer, TrialSeries, WindowSpec};
-use crate::error::{Error, Result};
+use crate::error::Result;
 use crate::text::EmbeddingTable;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::Arc;
 
-/// `root/set`, which must exist: a missing set is an error naming it and the sets there
-/// (never a silent fall-back to whatever `root` holds). A flat folder of shards is the
-/// set `.`.
-pub fn set_dir(root: &Path, set: &str) -> Result<PathBuf> {
-    let p = root.join(set);
-    if p.is_dir() {
-        return Ok(p);
-    }
-    let have: Vec<String> = crate::data::shard_sets(root)
-        .unwrap_or_default()
-        .iter()
-        .map(|d| {
-            if d == root {
-                ".".to_string()
-            } else {
-                d.file_name().unwrap_or_default().to_string_lossy().into()
-            }
-        })
-        .collect();
-    Err(Error::NotFound(format!(
-        "dataset {}: no set `{set}` (a folder {}); sets here: {}; pass the dataset folder that \
-         holds it, or name another set in the config's [data] section (`.` for a flat folder of shards)",
-        root.display(),
-        p.display(),
-        if have.is_empty() { "none".to_string() } else { have.join(", ") }
-    )))
-}
-
-pub fn load_set(root: &Path, set: &str) -> Result<Vec<TrialSeries>> {
-    let dir = set_dir(root, set)?;
-    let (trials, problems) = read_dir(&dir, crate::data::RATE_HZ)?;
-    crate::data::report_problems(&problems);
-    if trials.is_empty() {
-        return Err(Error::Invalid(format!("{}: no readable trials", dir.display())));
-    }
-    Ok(trials.iter().map(TrialSeries::from_trial).collect())
-}
+pub use crate::data::sets::{load_set, set_dir};
 
 /// Training and validation trials (a seeded split by trial) and the training-split
 /// normaliser.

@@ -83,8 +83,7 @@ pub struct FitOptions {
 
 pub use crate::util::ProgressBarFn;
 
-pub const CHECKPOINT: &str = "checkpoint.safetensors";
-pub const BEST: &str = "best.safetensors";
+pub use crate::persist::{BEST, CHECKPOINT};
 
 fn cosine_lr(base: f32, step: usize, total: usize) -> f32 {
     let t = step as f64 / total.max(1) as f64;

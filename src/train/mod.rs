@@ -1,6 +1,7 @@
 //! Training: the shared loop (`fit`), its two tasks (kinodynamics, VICReg), checkpoints,
 //! and the stages the CLI runs.
-pub mod checkpoint;
+/// The checkpoint format lives in `persist`; this path stays for existing callers.
+pub use crate::persist::checkpoint;
 pub mod data;
 pub mod fit;
 pub mod guard;

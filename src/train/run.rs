@@ -1,18 +1,17 @@
 //! The training stages behind `zlik pretrain`, `zlik embed-damage`, `zlik train` and
 //! `zlik finetune`, and loading a trained model back from its checkpoint alone.
-use super::checkpoint::Checkpoint;
 use super::data::{load_set, split, trial_vectors, Split};
-use super::fit::{fit, FitOptions, TrainState, BEST};
+use super::fit::{fit, FitOptions, TrainState};
 use super::tasks::{KinoTask, VicregTask};
 use crate::autograd::{no_grad, Tensor};
 use crate::data::schema::DamageClass;
-use crate::data::window::{Normalizer, TrialSeries, WindowSpec};
+use crate::data::window::{TrialSeries, WindowSpec};
 use crate::device::Device;
 use crate::error::{Error, Result};
 use crate::models::config::RunConfig;
 use crate::models::vicreg::{TextHead, TrajectoryEncoder};
 use crate::models::{Model, ModelKind};
-use crate::nn::Module;
+pub use crate::persist::{load_model, load_text_head, model_file, model_from, Loaded};
 use crate::rng::SplitMix64;
 use crate::text::EmbeddingTable;
 use std::collections::BTreeMap;
@@ -63,21 +62,6 @@ pub fn pretrain(s: &Stage, table_path: &Path) -> Result<TrainState> {
     };
     task.build_val();
     fit(&task, &cfg.pretrain, &s.fit)
-}
-
-/// The frozen text head of a pre-training run (BatchNorm in eval mode).
-pub fn load_text_head(pretrain_dir: &Path, dev: &Device) -> Result<(TextHead, BTreeMap<String, String>)> {
-    let path = pretrain_dir.join(BEST);
-    let c = Checkpoint::load(&path)?;
-    let dim: usize = c
-        .meta("text_dim", &path)?
-        .parse()
-        .map_err(|_| invalid(format!("{}: bad text_dim", path.display())))?;
-    let head = TextHead::new(dim, &mut SplitMix64(0), dev)?;
-    // Format 1 stored the text head's tensors first, which `take_named` relies on.
-    c.take_named(&crate::nn::named_under(&[("text_head", &head)]), false, &path)?;
-    head.set_trainable(false);
-    Ok((head, c.meta))
 }
 
 /// z_x = h_σ(φ(x)) for every sentence of a table (SPEC §1.2, "the separate pass").
@@ -220,61 +204,6 @@ pub fn train(s: &Stage, kind: ModelKind, damage: Option<&Path>) -> Result<TrainS
 }
 
 /// A trained kinodynamics model, from its checkpoint alone.
-pub struct Loaded {
-    pub kind: ModelKind,
-    pub model: Model,
-    pub cfg: RunConfig,
-    pub norm: Normalizer,
-    pub meta: BTreeMap<String, String>,
-}
-
-/// The checkpoint file of `path`: a run folder's best.safetensors, or `path` itself.
-pub fn model_file(path: &Path) -> PathBuf {
-    if path.is_dir() {
-        path.join(BEST)
-    } else {
-        path.to_path_buf()
-    }
-}
-
-/// `path` is a run folder (its best.safetensors) or a checkpoint file.
-pub fn load_model(path: &Path, dev: &Device) -> Result<Loaded> {
-    let file = model_file(path);
-    model_from(&Checkpoint::load(&file)?, &file, dev)
-}
-
-/// [`load_model`] from a checkpoint already read (`file` names it in errors).
-pub fn model_from(c: &Checkpoint, file: &Path, dev: &Device) -> Result<Loaded> {
-    let file = file.to_path_buf();
-    let bad = |k: &str, e: String| invalid(format!("{}: metadata `{k}`: {e}", file.display()));
-    if c.meta("format", &file)? != "zlik-model-1" {
-        return Err(invalid(format!(
-            "{}: not a kinodynamics checkpoint (a pre-training run?)",
-            file.display()
-        )));
-    }
-    let kind: ModelKind = c.meta("kind", &file)?.parse()?;
-    let cfg: RunConfig =
-        toml::from_str(c.meta("config", &file)?).map_err(|e| bad("config", e.to_string()))?;
-    cfg.validate().map_err(|e| bad("config", e.to_string()))?;
-    let stored: usize =
-        c.tensors.iter().filter(|(k, _)| !k.starts_with("adam.")).map(|(_, (_, v))| v.len()).sum();
-    let floor = crate::models::param_floor(kind, &cfg);
-    if floor > stored {
-        return Err(bad(
-            "config",
-            format!(
-                "asks for at least {floor} parameters but the file holds {stored}; the metadata is corrupt"
-            ),
-        ));
-    }
-    let norm: Normalizer =
-        serde_json::from_str(c.meta("normalizer", &file)?).map_err(|e| bad("normalizer", e.to_string()))?;
-    let model = Model::build(kind, &cfg, 0, dev)?;
-    c.take_named(&crate::nn::named_under(&[("model", &model)]), true, &file)?;
-    Ok(Loaded { kind, model, cfg, norm, meta: c.meta.clone() })
-}
-
 /// Whole damaged trials of the pool, in a seeded order, until exactly `budget_s` of
 /// driving: the last trial is cut short when a whole one would overshoot.
 pub fn select_budget(pool: &[TrialSeries], budget_s: f64, dt: f64, seed: u64) -> Vec<TrialSeries> {

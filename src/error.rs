@@ -25,6 +25,23 @@ pub enum Error {
     /// which and what makes it.
     #[error("{0}")]
     NotFound(String),
+    /// A file-system operation on `path` failed; `action` says what was being done (and
+    /// how to fix it where we know); the OS error is kept as the source.
+    #[error("{}: {action}: {source}", path.display())]
+    Io {
+        path: std::path::PathBuf,
+        action: String,
+        #[source]
+        source: std::io::Error,
+    },
+}
+
+impl Error {
+    /// `Error::Io` for `path`: `map_err(Error::io(path, "cannot create the folder"))`.
+    pub fn io(path: &std::path::Path, action: impl Into<String>) -> impl FnOnce(std::io::Error) -> Error {
+        let (path, action) = (path.to_path_buf(), action.into());
+        move |source| Error::Io { path, action, source }
+    }
 }
 
 pub type Result<T> = std::result::Result<T, Error>;
@@ -36,4 +53,22 @@ pub(crate) fn shape_err<T>(
     why: impl Into<String>,
 ) -> Result<T> {
     Err(Error::Shape { op, lhs: lhs.to_vec(), rhs: rhs.to_vec(), why: why.into() })
+}
+
+#[cfg(test)]
+mod tests {
+    /// A failed write names the path and what was being done, and keeps the OS error as
+    /// its source (for `{:#}` chains and `downcast_ref`).
+    #[test]
+    fn io_errors_name_the_path_and_keep_the_os_error() {
+        let blocker = std::env::temp_dir().join(format!("zlik-io-{}", std::process::id()));
+        std::fs::write(&blocker, b"a file where a folder should be").expect("temp file");
+        let target = blocker.join("results.json");
+        let e = crate::util::write_atomic(&target, b"{}").expect_err("a file as parent folder");
+        let _ = std::fs::remove_file(&blocker);
+        assert!(matches!(e, super::Error::Io { .. }), "{e:?}");
+        assert!(e.to_string().contains(&blocker.display().to_string()), "{e}");
+        let source = std::error::Error::source(&e).expect("the io::Error is kept");
+        assert!(source.is::<std::io::Error>(), "{source}");
+    }
 }

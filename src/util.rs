@@ -6,11 +6,10 @@ use std::path::Path;
 /// Read `path` (a `what`); a missing file is `Error::NotFound`, and both say `fix`.
 pub fn read_file(path: &Path, what: &str, fix: &str) -> Result<Vec<u8>> {
     std::fs::read(path).map_err(|e| {
-        let m = format!("{}: cannot read {what} ({e}); {fix}", path.display());
         if e.kind() == std::io::ErrorKind::NotFound {
-            Error::NotFound(m)
+            Error::NotFound(format!("{}: cannot read {what} ({e}); {fix}", path.display()))
         } else {
-            Error::Invalid(m)
+            Error::io(path, format!("cannot read {what} ({fix})"))(e)
         }
     })
 }
@@ -29,7 +28,7 @@ pub fn absolute(path: &Path) -> String {
 /// Write `data` to `path` so that a reader (or a resumed run) sees either the old file or
 /// the complete new one: write a sibling temp file, fsync it, rename over the target.
 pub fn write_atomic(path: &Path, data: &[u8]) -> Result<()> {
-    let fail = |what: &str, e: std::io::Error| Error::Invalid(format!("{}: {what}: {e}", path.display()));
+    let fail = |what: &str, e: std::io::Error| Error::io(path, what)(e);
     if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
         std::fs::create_dir_all(dir).map_err(|e| fail("cannot create its folder", e))?;
     }

@@ -21,14 +21,13 @@ pub fn shard_sets(dir: &Path) -> Result<Vec<PathBuf>> {
         std::fs::read_dir(d)
             .map(|r| r.filter_map(|e| e.ok()).any(|e| e.path().extension().is_some_and(|x| x == "mcap")))
     };
-    let here = has_mcap(dir).map_err(|e| {
-        Error::Invalid(format!("dataset {}: {e}; generate one with `zlik generate`", dir.display()))
-    })?;
+    let here = has_mcap(dir)
+        .map_err(Error::io(dir, "cannot read the dataset folder (make one with `zlik generate`)"))?;
     if here {
         return Ok(vec![dir.to_path_buf()]);
     }
     let mut out: Vec<PathBuf> = std::fs::read_dir(dir)
-        .map_err(|e| Error::Invalid(format!("{}: {e}", dir.display())))?
+        .map_err(Error::io(dir, "cannot list the dataset folder"))?
         .filter_map(|e| e.ok().map(|e| e.path()))
         .filter(|p| p.is_dir() && has_mcap(p).unwrap_or(false))
         .collect();

@@ -52,7 +52,7 @@ impl ShardWriter {
         step_schema_name: &str,
         compression: Option<mcap::Compression>,
     ) -> crate::Result<Self> {
-        let file = std::fs::File::create(path).map_err(|e| io_err(path, e))?;
+        let file = std::fs::File::create(path).map_err(crate::Error::io(path, "cannot create the shard"))?;
         let opts = mcap::WriteOptions::new()
             .compression(compression)
             .profile("")

@@ -112,7 +112,7 @@ fn bars_by_channel(path: &Path, title: &str, t: &Table, class: &str) -> Result<(
 }
 
 pub fn write(r: &Results, dir: &Path) -> Result<()> {
-    std::fs::create_dir_all(dir).map_err(|e| Error::Invalid(format!("{}: {e}", dir.display())))?;
+    std::fs::create_dir_all(dir).map_err(Error::io(dir, "cannot create the report folder"))?;
     let json = serde_json::to_string_pretty(r).map_err(|e| Error::Invalid(format!("results.json: {e}")))?;
     crate::util::write_atomic(&dir.join("results.json"), json.as_bytes())?;
     let mut md = String::from("# ZLIK study report\n\n");

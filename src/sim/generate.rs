@@ -135,7 +135,7 @@ pub fn generate_set(
 ) -> Result<(usize, usize)> {
     let cfg = VehicleConfig::builtin(set.vehicle)?;
     let out = dir.join(set.name);
-    std::fs::create_dir_all(&out).map_err(|e| Error::Invalid(format!("{}: {e}", out.display())))?;
+    std::fs::create_dir_all(&out).map_err(Error::io(&out, "cannot create the dataset folder"))?;
     let trials: Vec<(Trial, Vec<crate::data::schema::Step>)> = (0..set.trials)
         .into_par_iter()
         .map(|i| {
@@ -175,7 +175,8 @@ pub fn generate_set(
         }
         w.finish()?;
         // Atomic: a shard is either complete or absent.
-        std::fs::rename(&tmp, &path).map_err(|e| Error::Invalid(format!("{}: {e}", path.display())))?;
+        std::fs::rename(&tmp, &path)
+            .map_err(Error::io(&path, "cannot move the finished shard into place"))?;
     }
     Ok((trials.len(), steps_total))
 }

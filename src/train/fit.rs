@@ -182,8 +182,7 @@ fn config_diff(a: &str, b: &str) -> Vec<String> {
 
 /// Train to the end (or resume and finish); returns the final state.
 pub fn fit(task: &dyn Task, cfg: &TrainConfig, o: &FitOptions) -> Result<TrainState> {
-    std::fs::create_dir_all(&o.run_dir)
-        .map_err(|e| Error::Invalid(format!("{}: {e}", o.run_dir.display())))?;
+    std::fs::create_dir_all(&o.run_dir).map_err(Error::io(&o.run_dir, "cannot create the run folder"))?;
     // Held to the end of this function: one trainer per run folder.
     let _lock = super::guard::RunLock::acquire(&o.run_dir)?;
     for p in super::guard::remove_stale_temp_files(&o.run_dir) {
@@ -352,12 +351,12 @@ impl Metrics {
         let file = std::fs::OpenOptions::new()
             .append(true)
             .open(&path)
-            .map_err(|e| Error::Invalid(format!("{}: {e}", path.display())))?;
+            .map_err(Error::io(&path, "cannot open the metrics log"))?;
         Ok(Self { file, path })
     }
 
     fn line(&mut self, v: serde_json::Value) -> Result<()> {
-        writeln!(self.file, "{v}").map_err(|e| Error::Invalid(format!("{}: {e}", self.path.display())))
+        writeln!(self.file, "{v}").map_err(Error::io(&self.path, "cannot append to the metrics log"))
     }
 
     fn train(&mut self, step: usize, epoch: usize, loss: f64, lr: f32, sps: f64) -> Result<()> {

@@ -19,7 +19,7 @@ pub struct RunLock {
 impl RunLock {
     pub fn acquire(run_dir: &Path) -> Result<Self> {
         let path = run_dir.join(LOCK);
-        let io = |what: &str, e: std::io::Error| Error::Invalid(format!("{}: {what}: {e}", path.display()));
+        let io = |what: &str, e: std::io::Error| Error::io(&path, what)(e);
         let mut file = std::fs::OpenOptions::new()
             .read(true)
             .write(true)

@@ -462,13 +462,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Model { what: ModelWhat::Params { config, json } } => {
             let cfg = crate::models::config::load_named(&config).map(|c| c.zlik)?;
             let m = crate::models::zlik::Zlik::new(&cfg, 0, &crate::device::Device::cpu())?;
-            use crate::nn::Module;
-            // The breakdown follows the tensor names: `encoder.*`, `decoder.*`, the rest.
-            let part = |p: &str| -> usize {
-                m.named_params().iter().filter(|(n, _)| n.starts_with(p)).map(|(_, t)| t.numel()).sum()
-            };
-            let (enc, dec) = (part("encoder."), part("decoder."));
-            let total = m.num_params();
+            let crate::models::zlik::ParamBreakdown { total, encoder: enc, decoder: dec } = m.param_breakdown();
             if json {
                 let j = serde_json::json!({
                     "config": config, "total": total, "encoder": enc, "decoder": dec,

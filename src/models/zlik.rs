@@ -59,7 +59,23 @@ fn trainable(t: Tensor) -> Tensor {
     t
 }
 
+/// Trainable parameters by part; embeddings (segment embedding, positional tensors,
+/// `W_d`, `W_u`, the first LayerNorm) are `total - encoder - decoder`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct ParamBreakdown {
+    pub total: usize,
+    pub encoder: usize,
+    pub decoder: usize,
+}
+
 impl Zlik {
+    /// The breakdown follows the tensor names: `encoder.*`, `decoder.*`, the rest.
+    pub fn param_breakdown(&self) -> ParamBreakdown {
+        let named = self.named_params();
+        let part = |p: &str| -> usize { named.iter().filter(|(n, _)| n.starts_with(p)).map(|(_, t)| t.numel()).sum() };
+        ParamBreakdown { total: self.num_params(), encoder: part("encoder."), decoder: part("decoder.") }
+    }
+
     pub fn new(cfg: &ZlikConfig, seed: u64, dev: &Device) -> Result<Self> {
         cfg.validate()?;
         let rng = &mut SplitMix64(seed);

@@ -25,6 +25,8 @@ fn paper_config_has_the_reference_parameter_count() {
     let m = Zlik::new(&cfg, 0, &Device::cpu()).unwrap();
     // The authors' modules: encoder 4,262,912 + decoder 6,887,440 + embeddings 63,744.
     assert_eq!(m.num_params(), 11_214_096);
+    let b = m.param_breakdown();
+    assert_eq!((b.total, b.encoder, b.decoder), (11_214_096, 4_262_912, 6_887_440));
     let quick = load_named("quick").map(|c| c.zlik).unwrap();
     let q = Zlik::new(&quick, 0, &Device::cpu()).unwrap().num_params();
     assert!((700_000..800_000).contains(&q), "quick: {q}");

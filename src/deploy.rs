@@ -5,6 +5,7 @@
 //! both sit on this.
 use crate::autograd::{no_grad, Tensor};
 use crate::data::pose::rollout;
+use crate::data::window::{CHANNELS, CMD_DIM, POSE_DIM};
 use crate::device::Device;
 use crate::error::{Error, Result};
 use crate::models::vicreg::TextHead;
@@ -176,7 +177,7 @@ impl Predictor {
         if b == 0 {
             return Err(Error::Invalid("predict: an empty batch (B = 0); give at least one history".into()));
         }
-        if history.len() != b * h * 8 || future.len() != b * p * 2 {
+        if history.len() != b * h * CHANNELS || future.len() != b * p * CMD_DIM {
             return Err(Error::Invalid(format!(
                 "predict: history must be [B, {h}, 8] and future_cmds [B, {p}, 2] for B = {b}; got {} and {} values",
                 history.len(),
@@ -187,8 +188,9 @@ impl Predictor {
             return Err(Error::Invalid(format!("predict: non-finite input value at flat index {i}")));
         }
         let n = &self.model.norm;
-        let hn: Vec<f32> = history.iter().enumerate().map(|(i, &x)| n.apply(i % 8, x)).collect();
-        let fut: Vec<f32> = future.iter().enumerate().map(|(i, &x)| n.apply(6 + i % 2, x)).collect();
+        let hn: Vec<f32> = history.iter().enumerate().map(|(i, &x)| n.apply(i % CHANNELS, x)).collect();
+        let fut: Vec<f32> =
+            future.iter().enumerate().map(|(i, &x)| n.apply(POSE_DIM + i % CMD_DIM, x)).collect();
         let d = &self.device;
         let zt = match (self.uses_damage(), z) {
             (true, Some(z)) if z.len() == b * zd => Some(Tensor::from_vec(z.to_vec(), &[b, zd], d)?),
@@ -207,12 +209,15 @@ impl Predictor {
             (false, _) => None,
         };
         let y = no_grad(|| -> Result<Vec<f32>> {
-            let ht = Tensor::from_vec(hn, &[b, h, 8], d)?;
+            let ht = Tensor::from_vec(hn, &[b, h, CHANNELS], d)?;
             let ft = Tensor::from_vec(fut, &[b, p, 2], d)?;
             self.model.model.forward(&ht, &ft, zt.as_ref(), &Ctx::eval())?.to_vec()
         })?;
-        let raw: Vec<f32> =
-            y.iter().enumerate().map(|(i, &v)| (v as f64 * n.std[i % 6] + n.mean[i % 6]) as f32).collect();
+        let raw: Vec<f32> = y
+            .iter()
+            .enumerate()
+            .map(|(i, &v)| (v as f64 * n.std[i % POSE_DIM] + n.mean[i % POSE_DIM]) as f32)
+            .collect();
         if let Some(i) = raw.iter().position(|x| !x.is_finite()) {
             return Err(Error::Invalid(format!(
                 "predict: the prediction for row {} is not finite (step {}, channel {}); the inputs are \

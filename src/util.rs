@@ -110,4 +110,19 @@ mod tests {
         assert_eq!(run_folder(Path::new("runs"), "q-zlik").unwrap(), Path::new("runs/q-zlik"));
         std::fs::remove_dir_all(&dir).ok();
     }
+
+    /// A failed write names the path and what was being done, and keeps the OS error as
+    /// its source (for `{:#}` chains and `downcast_ref`).
+    #[test]
+    fn io_errors_name_the_path_and_keep_the_os_error() {
+        let blocker = std::env::temp_dir().join(format!("zlik-io-{}", std::process::id()));
+        std::fs::write(&blocker, b"a file where a folder should be").expect("temp file");
+        let target = blocker.join("results.json");
+        let e = super::write_atomic(&target, b"{}").expect_err("a file as parent folder");
+        let _ = std::fs::remove_file(&blocker);
+        assert!(matches!(e, crate::error::Error::Io { .. }), "{e:?}");
+        assert!(e.to_string().contains(&blocker.display().to_string()), "{e}");
+        let source = std::error::Error::source(&e).expect("the io::Error is kept");
+        assert!(source.is::<std::io::Error>(), "{source}");
+    }
 }

@@ -160,7 +160,7 @@ fn vicreg_step(dev: &Device, batch: usize) -> Result<impl FnMut(u32) -> Result<(
     let rng = &mut SplitMix64(1);
     let text = TextHead::new(768, rng, dev)?;
     let v = crate::models::config::load_named("paper")?.vicreg;
-    let traj = TrajectoryEncoder::new(8, &v, rng, dev)?;
+    let traj = TrajectoryEncoder::new(crate::data::window::CHANNELS, &v, rng, dev)?;
     let tau = Tensor::randn(&[batch, 200, 8], 1.0, rng, dev)?;
     let sent = Tensor::randn(&[batch, 768], 1.0, rng, dev)?;
     let mut params = text.params();

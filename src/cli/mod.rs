@@ -462,7 +462,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Model { what: ModelWhat::Params { config, json } } => {
             let cfg = crate::models::config::load_named(&config).map(|c| c.zlik)?;
             let m = crate::models::zlik::Zlik::new(&cfg, 0, &crate::device::Device::cpu())?;
-            let crate::models::zlik::ParamBreakdown { total, encoder: enc, decoder: dec } = m.param_breakdown();
+            let crate::models::zlik::ParamBreakdown { total, encoder: enc, decoder: dec } =
+                m.param_breakdown();
             if json {
                 let j = serde_json::json!({
                     "config": config, "total": total, "encoder": enc, "decoder": dec,

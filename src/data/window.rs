@@ -9,8 +9,12 @@ use super::shard::TrialData;
 use crate::rng::SplitMix64;
 use serde::{Deserialize, Serialize};
 
-/// D = 8 input channels: 6 pose deltas, then 2 commands.
-pub const CHANNELS: usize = 8;
+/// A pose delta `[dx, dy, dz, droll, dpitch, dyaw]` (docs/data.md): the model's output.
+pub const POSE_DIM: usize = 6;
+/// A command `[v, ω]`.
+pub const CMD_DIM: usize = 2;
+/// D = 8 input channels: the 6 pose deltas, then the 2 commands.
+pub const CHANNELS: usize = POSE_DIM + CMD_DIM;
 
 /// One trial as model-ready columns (f64 deltas computed, stored as f32).
 #[derive(Clone, Debug)]

@@ -11,6 +11,7 @@
 use super::vicreg::EncoderLayer;
 use super::Ctx;
 use crate::autograd::Tensor;
+use crate::data::window::{CHANNELS, CMD_DIM, POSE_DIM};
 use crate::device::Device;
 use crate::error::{shape_err, Result};
 use crate::nn::{LayerNorm, Linear, Module, MultiHeadAttention, Visitor};
@@ -136,18 +137,18 @@ impl TokenTransformer {
             cfg: cfg.clone(),
             history,
             horizon,
-            state_in: Linear::new(8, d, true, rng, dev)?,
+            state_in: Linear::new(CHANNELS, d, true, rng, dev)?,
             enc_pos: positions(history + extra, d, rng, dev)?,
             damage_in: damage_dim.map(|z| Linear::new(z, d, true, rng, dev)).transpose()?,
             encoder: (0..cfg.enc_layers)
                 .map(|_| EncoderLayer::new(d, h, ff, p, rng, dev))
                 .collect::<Result<_>>()?,
-            cmd_in: Linear::new(2, d, true, rng, dev)?,
+            cmd_in: Linear::new(CMD_DIM, d, true, rng, dev)?,
             dec_pos: positions(horizon, d, rng, dev)?,
             decoder: (0..cfg.dec_layers)
                 .map(|_| DecoderLayer::new(d, h, ff, p, rng, dev))
                 .collect::<Result<_>>()?,
-            head: Linear::new(d, 6, true, rng, dev)?,
+            head: Linear::new(d, POSE_DIM, true, rng, dev)?,
         })
     }
 
@@ -217,23 +218,23 @@ impl AnyCar {
             cfg: cfg.clone(),
             history,
             horizon,
-            state_in: Linear::new(6, d, true, rng, dev)?,
-            cmd_mem_in: Linear::new(2, d, true, rng, dev)?,
+            state_in: Linear::new(POSE_DIM, d, true, rng, dev)?,
+            cmd_mem_in: Linear::new(CMD_DIM, d, true, rng, dev)?,
             mem_pos: positions(2 * history, d, rng, dev)?,
-            cmd_in: Linear::new(2, d, true, rng, dev)?,
+            cmd_in: Linear::new(CMD_DIM, d, true, rng, dev)?,
             dec_pos: positions(horizon, d, rng, dev)?,
             decoder: (0..cfg.dec_layers)
                 .map(|_| DecoderLayer::new(d, h, ff, p, rng, dev))
                 .collect::<Result<_>>()?,
-            head: Linear::new(d, 6, true, rng, dev)?,
+            head: Linear::new(d, POSE_DIM, true, rng, dev)?,
         })
     }
 
     pub fn forward(&self, history: &Tensor, future_cmds: &Tensor, ctx: &Ctx) -> Result<Tensor> {
         let b = check_inputs(history, future_cmds, self.history, self.horizon)?;
         let (h, d) = (self.history, self.cfg.d_model);
-        let s = self.state_in.forward(&history.narrow(2, 0, 6)?)?.reshape(&[b, h, 1, d])?;
-        let u = self.cmd_mem_in.forward(&history.narrow(2, 6, 2)?)?.reshape(&[b, h, 1, d])?;
+        let s = self.state_in.forward(&history.narrow(2, 0, POSE_DIM)?)?.reshape(&[b, h, 1, d])?;
+        let u = self.cmd_mem_in.forward(&history.narrow(2, POSE_DIM, CMD_DIM)?)?.reshape(&[b, h, 1, d])?;
         // [B, H, 2, d] → [B, 2H, d]: state then command of each step, interleaved.
         let mem = Tensor::concat(&[&s, &u], 2)?.reshape(&[b, 2 * h, d])?.add(&self.mem_pos)?;
         let mem = mem.dropout(self.cfg.dropout, ctx.next_seed(), ctx.training)?;

@@ -52,9 +52,10 @@ impl ZlikConfig {
     }
     pub fn validate(&self) -> Result<()> {
         let c = Check("zlik");
-        c.equal("channels", self.channels, 8, "the data's 6 pose deltas + 2 commands (SPEC §2.1)")?;
-        c.equal("out_channels", self.out_channels, 6, "the 6 pose deltas")?;
-        c.equal("command_dim", self.command_dim, 2, "[v, ω]")?;
+        use crate::data::window::{CHANNELS, CMD_DIM, POSE_DIM};
+        c.equal("channels", self.channels, CHANNELS, "the data's 6 pose deltas + 2 commands (docs/data.md)")?;
+        c.equal("out_channels", self.out_channels, POSE_DIM, "the 6 pose deltas")?;
+        c.equal("command_dim", self.command_dim, CMD_DIM, "[v, ω]")?;
         for (f, v) in [("history", self.history), ("horizon", self.horizon), ("seg_len", self.seg_len)] {
             c.size(f, v)?;
         }

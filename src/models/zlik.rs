@@ -72,7 +72,9 @@ impl Zlik {
     /// The breakdown follows the tensor names: `encoder.*`, `decoder.*`, the rest.
     pub fn param_breakdown(&self) -> ParamBreakdown {
         let named = self.named_params();
-        let part = |p: &str| -> usize { named.iter().filter(|(n, _)| n.starts_with(p)).map(|(_, t)| t.numel()).sum() };
+        let part = |p: &str| -> usize {
+            named.iter().filter(|(n, _)| n.starts_with(p)).map(|(_, t)| t.numel()).sum()
+        };
         ParamBreakdown { total: self.num_params(), encoder: part("encoder."), decoder: part("decoder.") }
     }
 

@@ -50,9 +50,9 @@ fn embedded(
     for (i, s) in sentences.iter().enumerate() {
         table.push_raw(s, &rows[i * shape[1]..(i + 1) * shape[1]])?;
     }
-    let head = match c.tensors.get("text_head.l1.weight") {
-        Some((s, _)) if s.len() == 2 => {
-            let head = TextHead::new(s[1], &mut crate::rng::SplitMix64(0), dev)?;
+    let head = match (c.tensors.get("text_head.l1.weight"), c.tensors.get("text_head.l3.weight")) {
+        (Some((s1, _)), Some((s3, _))) if s1.len() == 2 && s3.len() == 2 => {
+            let head = TextHead::new(s1[1], s3[0], &mut crate::rng::SplitMix64(0), dev)?;
             c.take_named(&crate::nn::named_under(&[("text_head", &head)]), false, file)?;
             head.set_trainable(false);
             Some(head)

@@ -158,7 +158,7 @@ pub fn time_model(
 fn vicreg_step(dev: &Device, batch: usize) -> Result<impl FnMut(u32) -> Result<()> + '_> {
     use crate::models::vicreg::{TextHead, TrajectoryEncoder};
     let rng = &mut SplitMix64(1);
-    let text = TextHead::new(768, rng, dev)?;
+    let text = TextHead::new(768, 128, rng, dev)?;
     let v = crate::models::config::load_named("paper")?.vicreg;
     let traj = TrajectoryEncoder::new(crate::data::window::CHANNELS, &v, rng, dev)?;
     let tau = Tensor::randn(&[batch, 200, 8], 1.0, rng, dev)?;

@@ -148,7 +148,7 @@ impl VicregConfig {
         c.size("d_ff", self.d_ff)?;
         c.size("layers", self.layers)?;
         c.dropout(self.dropout)?;
-        c.equal("out", self.out, 128, "the text head h_σ ends in 128 (SPEC §1.2)")?;
+        c.size("out", self.out)?;
         for (f, v) in
             [("invariance", self.invariance), ("variance", self.variance), ("covariance", self.covariance)]
         {
@@ -190,7 +190,7 @@ pub struct VicregConfig {
     pub d_ff: usize,
     pub layers: usize,
     pub dropout: f32,
-    /// Width of z (SPEC: 128; the text head's output).
+    /// Width of z, the text head's output (the paper: 128); must equal `[zlik] damage_dim`.
     pub out: usize,
     pub invariance: f32,
     pub variance: f32,
@@ -352,5 +352,22 @@ mod tests {
             let e = c.validate().unwrap_err().to_string();
             assert!(e.starts_with(want) && e.contains("must be"), "{want}: {e}");
         }
+    }
+
+    /// z's width is data: `[vicreg] out` sizes the text head, and `[zlik] damage_dim`
+    /// must agree with it.
+    #[test]
+    fn the_damage_width_is_configurable_and_checked_against_the_model() {
+        let mut c = load_named("quick").unwrap();
+        (c.vicreg.out, c.zlik.damage_dim) = (64, 64);
+        c.validate().unwrap();
+        c.zlik.damage_dim = 128;
+        let e = c.validate().unwrap_err().to_string();
+        assert!(e.contains("damage_dim") && e.contains("64"), "{e}");
+        let dev = crate::device::Device::cpu();
+        let head =
+            crate::models::vicreg::TextHead::new(16, 64, &mut crate::rng::SplitMix64(1), &dev).unwrap();
+        let e = crate::autograd::Tensor::randn(&[3, 16], 1.0, &mut crate::rng::SplitMix64(2), &dev).unwrap();
+        assert_eq!((head.out_dim(), head.forward(&e, false).unwrap().shape().to_vec()), (64, vec![3, 64]));
     }
 }

@@ -9,7 +9,8 @@ use crate::error::{shape_err, Result};
 use crate::nn::{BatchNorm1d, LayerNorm, Linear, Module, MultiHeadAttention, Visitor};
 use crate::rng::SplitMix64;
 
-/// h_σ: Linear(dim→256) BN ReLU, Linear(256→256) BN ReLU, Linear(256→128) (SPEC §1.2;
+/// h_σ: Linear(dim→256) BN ReLU, Linear(256→256) BN ReLU, Linear(256→out), out = z's
+/// width, the config's `[vicreg] out` (the paper: 128; docs/method.md step 2;
 /// the authors' `DamageEncoder`, 296,576 parameters for 768-d input). Frozen after
 /// pre-training and then run with BatchNorm in eval mode.
 pub struct TextHead {
@@ -21,16 +22,20 @@ pub struct TextHead {
 }
 
 impl TextHead {
-    pub fn new(input: usize, rng: &mut SplitMix64, dev: &Device) -> Result<Self> {
+    pub fn new(input: usize, out: usize, rng: &mut SplitMix64, dev: &Device) -> Result<Self> {
         Ok(Self {
             l1: Linear::new(input, 256, true, rng, dev)?,
             bn1: BatchNorm1d::new(256, dev)?,
             l2: Linear::new(256, 256, true, rng, dev)?,
             bn2: BatchNorm1d::new(256, dev)?,
-            l3: Linear::new(256, 128, true, rng, dev)?,
+            l3: Linear::new(256, out, true, rng, dev)?,
         })
     }
-    /// `[N, dim]` → `[N, 128]`.
+    /// The width of z.
+    pub fn out_dim(&self) -> usize {
+        self.l3.w.shape()[0]
+    }
+    /// `[N, dim]` → `[N, out]`.
     pub fn forward(&self, e: &Tensor, training: bool) -> Result<Tensor> {
         let h = self.bn1.forward(&self.l1.forward(e)?, training)?.relu()?;
         let h = self.bn2.forward(&self.l2.forward(&h)?, training)?.relu()?;
@@ -169,7 +174,7 @@ mod tests {
     #[test]
     fn text_head_matches_the_reference_size_and_freezes() {
         let dev = Device::cpu();
-        let h = TextHead::new(768, &mut SplitMix64(1), &dev).unwrap();
+        let h = TextHead::new(768, 128, &mut SplitMix64(1), &dev).unwrap();
         assert_eq!(h.num_params(), 296_576);
         let e = Tensor::randn(&[5, 768], 1.0, &mut SplitMix64(2), &dev).unwrap();
         // Eval mode uses running statistics: a single sentence is embeddable.
@@ -188,7 +193,7 @@ mod tests {
         // Each "trajectory" carries its "sentence" linearly: VICReg must align them.
         let dev = Device::cpu();
         let rng = &mut SplitMix64(3);
-        let text = TextHead::new(16, rng, &dev).unwrap();
+        let text = TextHead::new(16, 128, rng, &dev).unwrap();
         let v = VicregConfig {
             history: 12,
             d_model: 16,

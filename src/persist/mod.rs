@@ -88,7 +88,13 @@ pub fn load_text_head(pretrain_dir: &Path, dev: &Device) -> Result<(TextHead, BT
         .meta("text_dim", &path)?
         .parse()
         .map_err(|_| invalid(format!("{}: bad text_dim", path.display())))?;
-    let head = TextHead::new(dim, &mut SplitMix64(0), dev)?;
+    // z's width is the run's `[vicreg] out` (runs made before it was configurable: 128).
+    let out = c
+        .meta
+        .get("config")
+        .and_then(|t| toml::from_str::<RunConfig>(t).ok())
+        .map_or(128, |cfg| cfg.vicreg.out);
+    let head = TextHead::new(dim, out, &mut SplitMix64(0), dev)?;
     // Format 1 stored the text head's tensors first, which `take_named` relies on.
     c.take_named(&crate::nn::named_under(&[("text_head", &head)]), false, &path)?;
     head.set_trainable(false);

@@ -34,11 +34,11 @@ pub fn pretrain(s: &Stage, table_path: &Path) -> Result<TrainState> {
     let cfg = &s.cfg;
     cfg.validate()?;
     let table = EmbeddingTable::load(table_path)?;
-    let v = &cfg.vicreg; // v.out = 128, checked by RunConfig::validate
+    let v = &cfg.vicreg; // v.out = zlik.damage_dim, checked by RunConfig::validate
     let data = split(load_set(&s.data, &cfg.data.damaged_set)?, cfg.pretrain.val_fraction, cfg.pretrain.seed);
     let rng = &mut SplitMix64(cfg.pretrain.seed);
     let dev = &s.device;
-    let text = TextHead::new(table.dim, rng, dev)?;
+    let text = TextHead::new(table.dim, v.out, rng, dev)?;
     let traj = TrajectoryEncoder::new(cfg.zlik.channels, v, rng, dev)?;
     let e_train = trial_vectors(&data.train, &table, table_path)?;
     let e_val = trial_vectors(&data.val, &table, table_path)?;
@@ -84,8 +84,8 @@ pub fn embed_damage(
             meta.get("encoder").map_or("unknown encoder", String::as_str)
         )));
     }
-    let mut z =
-        EmbeddingTable::new(&format!("z_x of {} over {}", pretrain_dir.display(), table.encoder), 128);
+    let w = head.out_dim();
+    let mut z = EmbeddingTable::new(&format!("z_x of {} over {}", pretrain_dir.display(), table.encoder), w);
     z.source.insert("pretrain".into(), crate::util::absolute(pretrain_dir));
     z.source.insert("sentence_table".into(), crate::util::absolute(table_path));
     no_grad(|| -> Result<()> {
@@ -93,7 +93,7 @@ pub fn embed_damage(
             let e = Tensor::from_vec(rows.to_vec(), &[chunk.len(), table.dim], dev)?;
             let v = head.forward(&e, false)?.to_vec()?;
             for (i, s) in chunk.iter().enumerate() {
-                z.push_raw(s, &v[i * 128..(i + 1) * 128])?;
+                z.push_raw(s, &v[i * w..(i + 1) * w])?;
             }
         }
         Ok(())

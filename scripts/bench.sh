@@ -10,7 +10,9 @@ if [ ! -x .venv/bin/python3 ] || ! .venv/bin/python3 -c "import numpy" 2>/dev/nu
 fi
 cargo build --locked --release
 z=./target/release/zlik
+# The CPU backend (+ numpy) and a hardware GPU if there is one (`auto`); lavapipe beside them.
 $z bench kernels "$@"
+$z bench kernels --device lavapipe "$@" || true
 for c in quick paper; do $z bench model --config "$c" --device cpu; done
 $z bench model --config quick --device lavapipe --reps 2 || true
 $z bench vicreg --device cpu

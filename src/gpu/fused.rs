@@ -89,11 +89,11 @@ impl GpuBackend {
             && s.b_batch_stride % 4 == 0;
         // I4/I5 are A and B again, read as vec4 by matmul_lanes_vec4.
         let ins = [a, b, bias, a, b, acc];
-        let (kernel, dims) = match self.matmul {
+        let (kernel, dims) = match self.design.matmul {
             super::MatmulKernel::Subgroup => (&MATMUL_SUBGROUP, grid(64, 32)),
             super::MatmulKernel::Lanes if aligned => (&MATMUL_LANES_VEC4, grid(32, 64)),
             super::MatmulKernel::Lanes => (&MATMUL_LANES, grid(32, 64)),
-            super::MatmulKernel::Tiled if self.large_tiles && s.m >= 128 && s.n >= 128 => {
+            super::MatmulKernel::Tiled if self.design.large_tiles && s.m >= 128 && s.n >= 128 => {
                 (&MATMUL_TILED_128, grid(128, 128))
             }
             super::MatmulKernel::Tiled => (&MATMUL_TILED, grid(64, 64)),
@@ -155,7 +155,7 @@ impl GpuBackend {
             seed: r.seed,
             ..Default::default()
         };
-        if self.row_lanes {
+        if self.design.row_lanes {
             // Software Vulkan: 64 rows per workgroup, then one serial loop per column.
             let row_groups = rows.div_ceil(64);
             let p = LayerNormParams { param_group0: u(row_groups), chunk_rows: 0, ..base };

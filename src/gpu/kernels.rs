@@ -93,7 +93,7 @@ impl GpuBackend {
         lanes: &'k Kernel,
         rows: usize,
     ) -> (&'k Kernel, [u32; 3]) {
-        if self.row_lanes {
+        if self.design.row_lanes {
             (lanes, groups_for(rows.div_ceil(64)))
         } else {
             (gpu, groups_for(rows))
@@ -403,7 +403,7 @@ impl Backend for GpuBackend {
         let k_groups = (s.batch * s.heads * s.lk).div_ceil(64);
         let q_groups = (s.q_batch * s.heads * s.lq).div_ceil(64);
         let p = AttentionParams { q_groups: u(q_groups), ..attn_params(s) };
-        let k = if self.row_lanes { &ATTENTION_BACKWARD_LANES } else { &ATTENTION_BACKWARD };
+        let k = if self.design.row_lanes { &ATTENTION_BACKWARD_LANES } else { &ATTENTION_BACKWARD };
         self.dispatch(k, &p, &ins, &outs, groups_for(q_groups + k_groups))?;
         Ok((dq, dk, dv))
     }

@@ -18,8 +18,10 @@ impl GpuBackend {
         if !MatmulKernel::available(&self.report).contains(&k) {
             return None;
         }
-        self.matmul = k;
-        self.row_lanes = k != MatmulKernel::Tiled;
+        // The tiled design is the GPU profile, whose row kernels are a workgroup per row;
+        // the lanes and subgroup designs go with lane-per-row kernels (software Vulkan).
+        self.design.matmul = k;
+        self.design.row_lanes = k != MatmulKernel::Tiled;
         Some(self)
     }
 
@@ -112,16 +114,34 @@ pub struct GpuBackend {
     modules: Mutex<HashMap<&'static str, wgpu::ShaderModule>>,
     errors: Arc<Mutex<Vec<String>>>,
     param_align: u64,
-    /// Which matmul kernel this device runs (see `shaders/matmul*.wgsl`).
-    pub matmul: MatmulKernel,
-    /// Row kernels (softmax, LayerNorm) as an invocation per row (software Vulkan)
-    /// instead of a workgroup per row.
-    row_lanes: bool,
-    /// The tiled design's 128x128 tile fits this adapter (256 invocations, 16 KiB of
-    /// workgroup memory); products of at least 128x128 use it, smaller ones 64x64.
-    large_tiles: bool,
+    /// How kernels are shaped for this adapter.
+    pub design: AdapterProfile,
     /// `ZLIK_GPU_PROFILE=1`: time every dispatch on its own (see `profile_last`).
     profile: bool,
+}
+
+/// How a `GpuBackend` shapes its kernels, decided once from the adapter's report (no
+/// launcher infers "is this software Vulkan" from another choice).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct AdapterProfile {
+    /// Which matmul design runs (see `shaders/matmul*.wgsl`).
+    pub matmul: MatmulKernel,
+    /// Row kernels (softmax, LayerNorm, attention backward) as an invocation per row
+    /// (software Vulkan: lanes of a CPU core) instead of a workgroup per row.
+    pub row_lanes: bool,
+    /// The tiled design's 128x128 tile fits (256 invocations, 16 KiB of workgroup
+    /// memory); products of at least 128x128 use it, smaller ones 64x64.
+    pub large_tiles: bool,
+}
+
+impl AdapterProfile {
+    pub fn for_adapter(r: &AdapterReport) -> Self {
+        AdapterProfile {
+            matmul: MatmulKernel::choose(r),
+            row_lanes: r.is_software,
+            large_tiles: r.max_invocations >= 256 && r.shared_memory_bytes >= 16 * 1024,
+        }
+    }
 }
 
 /// The WGSL matmul designs: workgroup-memory tiles for GPUs; for software Vulkan
@@ -192,9 +212,7 @@ impl GpuBackend {
         });
         let param_align = (device.limits().min_uniform_buffer_offset_alignment as u64).max(PARAM_BYTES);
         Ok(Self {
-            matmul: MatmulKernel::choose(&report),
-            row_lanes: report.is_software,
-            large_tiles: report.max_invocations >= 256 && report.shared_memory_bytes >= 16 * 1024,
+            design: AdapterProfile::for_adapter(&report),
             report,
             device,
             queue,

@@ -65,6 +65,11 @@ pub(super) fn ew(n: usize) -> [u32; 3] {
 }
 
 /// Push a strided view as [offset, shape[6], strides[6]] (see `view_index` in WGSL).
+/// `xs` as `MAX_RANK` words, `fill` past its end (unit extents, zero strides).
+fn ranked(xs: &[usize], fill: u32) -> impl Iterator<Item = u32> + '_ {
+    (0..MAX_RANK).map(move |d| xs.get(d).map_or(fill, |&e| u(e)))
+}
+
 /// The parameters of a gather/scatter of `n` elements through `v` (rank ≤ `MAX_RANK`).
 fn view_params(n: usize, v: &StridedView) -> Result<ElementwiseParams> {
     if v.shape.len() > MAX_RANK {
@@ -74,8 +79,8 @@ fn view_params(n: usize, v: &StridedView) -> Result<ElementwiseParams> {
         n: u(n),
         rank: u(v.shape.len()),
         a_off: u(v.offset),
-        shape: lanes((0..MAX_RANK).map(|d| v.shape.get(d).map_or(1, |&e| u(e)))),
-        strides: lanes((0..MAX_RANK).map(|d| v.strides.get(d).map_or(0, |&e| u(e)))),
+        shape: lanes(ranked(&v.shape, 1)),
+        strides: lanes(ranked(&v.strides, 0)),
         ..Default::default()
     })
 }
@@ -205,7 +210,6 @@ impl Backend for GpuBackend {
         if av.shape.len() > MAX_RANK {
             return Err(Error::Invalid(format!("binary op of rank {} exceeds {MAX_RANK}", av.shape.len())));
         }
-        let stride = |v: &StridedView, d: usize| v.strides.get(d).map_or(0, |&e| u(e));
         let p = ElementwiseParams {
             n: u(n),
             code: binary_code(op),
@@ -213,9 +217,9 @@ impl Backend for GpuBackend {
             contiguous: contiguous as u32,
             a_off: u(av.offset),
             b_off: u(bv.offset),
-            shape: lanes((0..MAX_RANK).map(|d| av.shape.get(d).map_or(1, |&e| u(e)))),
+            shape: lanes(ranked(&av.shape, 1)),
             // A's strides in entries 0..6, B's in 6..12.
-            strides: lanes((0..MAX_RANK).map(|d| stride(av, d)).chain((0..MAX_RANK).map(|d| stride(bv, d)))),
+            strides: lanes(ranked(&av.strides, 0).chain(ranked(&bv.strides, 0))),
             ..Default::default()
         };
         self.dispatch(&BINARY, &p, &[a, b], &[&y], ew(n))?;

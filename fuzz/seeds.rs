@@ -130,7 +130,12 @@ pub fn tiny_run(dir: &Path) -> PathBuf {
         (t.d_model, t.d_ff, t.heads) = (16, 32, 2);
     }
     (cfg.train.batch, cfg.train.stride, cfg.train.max_steps, cfg.train.val_fraction) = (16, 25, 2, 0.2);
-    let set = SetSpec { name: "train_4wd_healthy", vehicle: "train_4wd", trials: 6, mix: Mix::Healthy };
+    let set = SetSpec {
+        name: "train_4wd_healthy".into(),
+        vehicle: "train_4wd".into(),
+        trials: 6,
+        mix: Mix::Healthy,
+    };
     generate_set(&set, &dir.join("data"), 0, &indicatif::ProgressBar::hidden()).expect("tiny set");
     let run_dir = dir.join("clean");
     let stage = zlik::train::run::Stage {

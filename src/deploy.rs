@@ -38,7 +38,7 @@ fn embedded(
     dev: &Device,
 ) -> Result<(Option<EmbeddingTable>, Option<TextHead>)> {
     let Some(names) = model.meta.get("damage.sentences") else { return Ok((None, None)) };
-    let bad = |what: &str| Error::Invalid(format!("{}: {what}; the checkpoint is corrupt", file.display()));
+    let bad = |what: &str| Error::checkpoint(file, format!("{what}; the checkpoint is corrupt"));
     let sentences: Vec<String> =
         serde_json::from_str(names).map_err(|_| bad("`damage.sentences` unreadable"))?;
     let (shape, rows) = c.tensors.get("damage.z").ok_or_else(|| bad("tensor `damage.z` is missing"))?;
@@ -175,17 +175,26 @@ impl Predictor {
     pub fn predict(&self, b: usize, history: &[f32], future: &[f32], z: Option<&[f32]>) -> Result<Vec<f32>> {
         let (h, p, zd) = (self.history(), self.horizon(), self.damage_dim());
         if b == 0 {
-            return Err(Error::Invalid("predict: an empty batch (B = 0); give at least one history".into()));
+            return Err(Error::Input {
+                op: "predict",
+                problem: "an empty batch (B = 0); give at least one history".into(),
+            });
         }
         if history.len() != b * h * CHANNELS || future.len() != b * p * CMD_DIM {
-            return Err(Error::Invalid(format!(
-                "predict: history must be [B, {h}, 8] and future_cmds [B, {p}, 2] for B = {b}; got {} and {} values",
+            return Err(Error::Input {
+                op: "predict",
+                problem: format!(
+                "history must be [B, {h}, 8] and future_cmds [B, {p}, 2] for B = {b}; got {} and {} values",
                 history.len(),
                 future.len()
-            )));
+            ),
+            });
         }
         if let Some(i) = history.iter().chain(future).position(|x| !x.is_finite()) {
-            return Err(Error::Invalid(format!("predict: non-finite input value at flat index {i}")));
+            return Err(Error::Input {
+                op: "predict",
+                problem: format!("non-finite input value at flat index {i}"),
+            });
         }
         let n = &self.model.norm;
         let hn: Vec<f32> = history.iter().enumerate().map(|(i, &x)| n.apply(i % CHANNELS, x)).collect();
@@ -195,16 +204,16 @@ impl Predictor {
         let zt = match (self.uses_damage(), z) {
             (true, Some(z)) if z.len() == b * zd => Some(Tensor::from_vec(z.to_vec(), &[b, zd], d)?),
             (true, Some(z)) => {
-                return Err(Error::Invalid(format!(
-                    "predict: the damage embedding must be [B, {zd}], got {} values",
-                    z.len()
-                )))
+                return Err(Error::Input {
+                    op: "predict",
+                    problem: format!("the damage embedding must be [B, {zd}], got {} values", z.len()),
+                })
             }
             (true, None) => {
-                return Err(Error::Invalid(format!(
-                    "predict: {} needs a damage description",
-                    self.model.kind
-                )))
+                return Err(Error::Input {
+                    op: "predict",
+                    problem: format!("{} needs a damage description", self.model.kind),
+                })
             }
             (false, _) => None,
         };
@@ -219,13 +228,16 @@ impl Predictor {
             .map(|(i, &v)| (v as f64 * n.std[i % POSE_DIM] + n.mean[i % POSE_DIM]) as f32)
             .collect();
         if let Some(i) = raw.iter().position(|x| !x.is_finite()) {
-            return Err(Error::Invalid(format!(
-                "predict: the prediction for row {} is not finite (step {}, channel {}); the inputs are \
+            return Err(Error::Input {
+                op: "predict",
+                problem: format!(
+                    "the prediction for row {} is not finite (step {}, channel {}); the inputs are \
                  far outside what the model was trained on",
-                i / (p * 6),
-                i / 6 % p,
-                i % 6
-            )));
+                    i / (p * 6),
+                    i / 6 % p,
+                    i % 6
+                ),
+            });
         }
         Ok(raw)
     }
@@ -235,11 +247,14 @@ impl Predictor {
 pub fn rollout_batch(pose: &[f64], deltas: &[f32], p: usize) -> Result<Vec<f64>> {
     let b = pose.len() / 6;
     if pose.len() % 6 != 0 || deltas.len() != b * p * 6 {
-        return Err(Error::Invalid(format!(
-            "rollout: {} pose values and {} delta values; poses must be [B, 6] and deltas [B, {p}, 6]",
-            pose.len(),
-            deltas.len()
-        )));
+        return Err(Error::Input {
+            op: "rollout",
+            problem: format!(
+                "{} pose values and {} delta values; poses must be [B, 6] and deltas [B, {p}, 6]",
+                pose.len(),
+                deltas.len()
+            ),
+        });
     }
     let mut out = Vec::with_capacity(b * p * 6);
     for i in 0..b {

@@ -21,6 +21,22 @@ pub enum Error {
     /// A config value out of range: `field` is `[section] key`.
     #[error("{field} = {value}: must be {allowed}")]
     Config { field: String, value: String, allowed: String },
+    /// A checkpoint, embedding table or other saved state at `path` that cannot be used
+    /// as it is (corrupt, truncated, of another model or format); `problem` says how to fix it.
+    #[error("{}: {problem}", path.display())]
+    Checkpoint { path: std::path::PathBuf, problem: String },
+    /// A dataset folder or shard at `path` that cannot be read as one; `problem` names the
+    /// record or field and the fix.
+    #[error("{}: {problem}", path.display())]
+    Data { path: std::path::PathBuf, problem: String },
+    /// Arrays handed to `op` (predict, rollout, …) of the wrong size or with non-finite
+    /// values; Python raises `ValueError`.
+    #[error("{op}: {problem}")]
+    Input { op: &'static str, problem: String },
+    /// A config file (a path, or a built-in `configs/…` label) that does not parse or
+    /// does not validate.
+    #[error("config {file}: {problem}")]
+    ConfigFile { file: String, problem: String },
     /// A file the user named (or a stage left behind) is not there; the message says
     /// which and what makes it.
     #[error("{0}")]
@@ -41,6 +57,16 @@ impl Error {
     pub fn io(path: &std::path::Path, action: impl Into<String>) -> impl FnOnce(std::io::Error) -> Error {
         let (path, action) = (path.to_path_buf(), action.into());
         move |source| Error::Io { path, action, source }
+    }
+}
+
+impl Error {
+    pub fn checkpoint(path: &std::path::Path, problem: impl Into<String>) -> Error {
+        Error::Checkpoint { path: path.to_path_buf(), problem: problem.into() }
+    }
+
+    pub fn data(path: &std::path::Path, problem: impl Into<String>) -> Error {
+        Error::Data { path: path.to_path_buf(), problem: problem.into() }
     }
 }
 

@@ -7,6 +7,7 @@
 pub mod autograd;
 pub mod backend;
 pub mod bench;
+pub mod builtin;
 pub mod cli;
 pub mod cpu;
 pub mod data;
@@ -23,6 +24,7 @@ pub mod rng;
 pub mod shape;
 pub mod sim;
 pub mod storage;
+pub mod study;
 pub mod text;
 pub mod train;
 pub mod util;

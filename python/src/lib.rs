@@ -23,7 +23,7 @@ fn err(e: zlik::Error) -> PyErr {
     match e {
         zlik::Error::NotFound(_) => PyFileNotFoundError::new_err(m),
         zlik::Error::Shape { .. } => PyValueError::new_err(m),
-        _ if m.starts_with("predict:") => PyValueError::new_err(m),
+        zlik::Error::Input { .. } => PyValueError::new_err(m),
         _ => ZlikError::new_err(m),
     }
 }

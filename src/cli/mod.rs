@@ -2,7 +2,6 @@
 mod data;
 mod doctor;
 mod embed;
-mod generate;
 pub mod logger;
 pub mod predict;
 pub mod reproduce;
@@ -193,6 +192,11 @@ pub enum Command {
         #[command(subcommand)]
         what: ModelWhat,
     },
+    /// The configs built into this binary (run configs, vehicles, dataset presets).
+    Config {
+        #[command(subcommand)]
+        what: ConfigWhat,
+    },
     /// Dataset tools.
     Data {
         #[command(subcommand)]
@@ -231,6 +235,17 @@ pub fn parse_budget(s: &str) -> Result<Budget, String> {
         return Err(format!("budget {t:?}: it must be a positive duration, e.g. 20s, 5m or 10min"));
     }
     Ok(Budget { text: t.to_string(), secs })
+}
+
+#[derive(Subcommand)]
+pub enum ConfigWhat {
+    /// Every built-in config with where its source lives in the checkout.
+    List,
+    /// Print one built-in config's TOML (copy it, edit it, pass the path to `--config`).
+    Show {
+        /// A run config (`quick`, `paper`), `vehicles/<id>` or `datasets`.
+        name: String,
+    },
 }
 
 #[derive(Subcommand)]
@@ -389,6 +404,35 @@ pub(crate) fn progress(len: u64, what: &str) -> indicatif::ProgressBar {
     indicatif::ProgressBar::new(len).with_style(style).with_message(what.to_string())
 }
 
+/// Every built-in config as (name for `zlik config show`, checkout path, text).
+fn builtin_configs() -> Vec<(String, String, &'static str)> {
+    use crate::builtin::{DATASETS, RUN_CONFIGS, VEHICLES};
+    let runs = RUN_CONFIGS.iter().map(|(n, t)| (n.to_string(), format!("configs/{n}.toml"), *t));
+    let vehicles =
+        VEHICLES.iter().map(|(n, t)| (format!("vehicles/{n}"), format!("configs/vehicles/{n}.toml"), *t));
+    let datasets = std::iter::once(("datasets".to_string(), "configs/datasets.toml".to_string(), DATASETS));
+    runs.chain(vehicles).chain(datasets).collect()
+}
+
+fn config_command(what: ConfigWhat) -> anyhow::Result<()> {
+    let all = builtin_configs();
+    match what {
+        ConfigWhat::List => {
+            for (name, path, _) in &all {
+                println!("{name:<22} {path}");
+            }
+        }
+        ConfigWhat::Show { name } => {
+            let Some((_, _, text)) = all.iter().find(|(n, _, _)| *n == name) else {
+                let names: Vec<&str> = all.iter().map(|(n, _, _)| n.as_str()).collect();
+                anyhow::bail!("no built-in config {name:?}: built in are {}", names.join(", "));
+            };
+            print!("{text}");
+        }
+    }
+    Ok(())
+}
+
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     if matches!(
         cli.command,
@@ -452,13 +496,20 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             println!("{}: weights of {} with the setup of {}", out.display(), state.display(), run.display());
             Ok(())
         }
-        Command::Generate { preset, out, seed, force } => generate::run(preset.name(), &out, seed, force),
+        Command::Generate { preset, out, seed, force } => {
+            let t = std::time::Instant::now();
+            let sets = crate::study::dataset::generate(preset.name(), &out, seed, force, Some(progress))?;
+            let trials: usize = sets.iter().map(|s| s.trials).sum();
+            println!("generated {trials} trials in {:.1} s -> {}", t.elapsed().as_secs_f64(), out.display());
+            Ok(())
+        }
         Command::Data { what: DataWhat::Inspect { data, rate_hz } } => data::inspect(data.path(), rate_hz),
         Command::Completions { shell } => {
             use clap::CommandFactory;
             clap_complete::generate(shell, &mut Cli::command(), "zlik", &mut std::io::stdout());
             Ok(())
         }
+        Command::Config { what } => config_command(what),
         Command::Model { what: ModelWhat::Params { config, json } } => {
             let cfg = crate::models::config::load_named(&config).map(|c| c.zlik)?;
             let m = crate::models::zlik::Zlik::new(&cfg, 0, &crate::device::Device::cpu())?;

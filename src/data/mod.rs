@@ -33,10 +33,10 @@ pub fn shard_sets(dir: &Path) -> Result<Vec<PathBuf>> {
         .collect();
     out.sort();
     if out.is_empty() {
-        return Err(Error::Invalid(format!(
-            "{}: no .mcap shards here or one level down; create them with `zlik generate`",
-            dir.display()
-        )));
+        return Err(Error::data(
+            dir,
+            "no .mcap shards here or one level down; create them with `zlik generate`",
+        ));
     }
     Ok(out)
 }

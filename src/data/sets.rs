@@ -38,7 +38,7 @@ pub fn load_set(root: &Path, set: &str) -> Result<Vec<TrialSeries>> {
     let (trials, problems) = read_dir(&dir, super::RATE_HZ)?;
     super::report_problems(&problems);
     if trials.is_empty() {
-        return Err(Error::Invalid(format!("{}: no readable trials", dir.display())));
+        return Err(Error::data(&dir, "no readable trials"));
     }
     Ok(trials.iter().map(TrialSeries::from_trial).collect())
 }

@@ -33,10 +33,12 @@ pub struct ShardWriter {
     trial_channel: u16,
     step_channel: u16,
     sequence: u32,
+    /// Named in write errors.
+    path: PathBuf,
 }
 
 fn io_err(path: &Path, e: impl std::fmt::Display) -> crate::Error {
-    crate::Error::Invalid(format!("{}: {e}", path.display()))
+    crate::Error::data(path, format!("{e}"))
 }
 
 impl ShardWriter {
@@ -67,7 +69,7 @@ impl ShardWriter {
             .map_err(|e| io_err(path, e))?;
         let trial_channel = inner.add_channel(ts, TRIAL_TOPIC, "json", &meta).map_err(|e| io_err(path, e))?;
         let step_channel = inner.add_channel(ss, STEP_TOPIC, "json", &meta).map_err(|e| io_err(path, e))?;
-        Ok(Self { inner, trial_channel, step_channel, sequence: 0 })
+        Ok(Self { inner, trial_channel, step_channel, sequence: 0, path: path.to_path_buf() })
     }
 
     /// A raw JSON message on the trial (`trial = true`) or step topic, for converters
@@ -83,13 +85,14 @@ impl ShardWriter {
             MessageHeader { channel_id: channel, sequence: self.sequence, log_time, publish_time: log_time };
         self.inner
             .write_to_known_channel(&header, json)
-            .map_err(|e| crate::Error::Invalid(format!("writing shard: {e}")))
+            .map_err(|e| crate::Error::data(&self.path, format!("cannot write a message ({e})")))
     }
 
     /// Append one trial; `start_ns` is its start time (log_time = start + t).
     pub fn write_trial(&mut self, trial: &Trial, steps: &[Step], start_ns: u64) -> crate::Result<()> {
+        let path = self.path.clone();
         let enc = |v: Result<Vec<u8>, serde_json::Error>| {
-            v.map_err(|e| crate::Error::Invalid(format!("trial {}: {e}", trial.trial_id)))
+            v.map_err(|e| crate::Error::data(&path, format!("trial {}: cannot encode ({e})", trial.trial_id)))
         };
         self.put(self.trial_channel, start_ns, &enc(serde_json::to_vec(trial))?)?;
         for s in steps {
@@ -99,7 +102,10 @@ impl ShardWriter {
     }
 
     pub fn finish(mut self) -> crate::Result<()> {
-        self.inner.finish().map_err(|e| crate::Error::Invalid(format!("finishing shard: {e}")))?;
+        let path = &self.path;
+        self.inner
+            .finish()
+            .map_err(|e| crate::Error::data(path, format!("cannot finish the shard ({e})")))?;
         Ok(())
     }
 }
@@ -332,7 +338,10 @@ fn trial_id_of(data: &[u8]) -> Option<String> {
 /// the trials that loaded; an empty or missing directory is an error.
 pub fn read_dir(dir: &Path, rate_hz: f64) -> crate::Result<(Vec<TrialData>, Vec<ShardProblem>)> {
     let entries = std::fs::read_dir(dir).map_err(|e| {
-        crate::Error::Invalid(format!("dataset {}: {e}; generate one with `zlik generate`", dir.display()))
+        crate::Error::data(
+            dir,
+            format!("cannot list the dataset folder ({e}); generate one with `zlik generate`"),
+        )
     })?;
     let mut files: Vec<PathBuf> = entries
         .filter_map(|e| e.ok().map(|e| e.path()))
@@ -340,11 +349,13 @@ pub fn read_dir(dir: &Path, rate_hz: f64) -> crate::Result<(Vec<TrialData>, Vec<
         .collect();
     files.sort();
     if files.is_empty() {
-        return Err(crate::Error::Invalid(format!(
-            "dataset {}: no .mcap files; generate one with `zlik generate --out {}`",
-            dir.display(),
-            dir.display()
-        )));
+        return Err(crate::Error::data(
+            dir,
+            format!(
+                "no .mcap files in this dataset folder; generate one with `zlik generate --out {}`",
+                dir.display()
+            ),
+        ));
     }
     let mut trials: Vec<TrialData> = Vec::new();
     let mut problems = Vec::new();
@@ -356,14 +367,16 @@ pub fn read_dir(dir: &Path, rate_hz: f64) -> crate::Result<(Vec<TrialData>, Vec<
             Ok(t) => {
                 for td in &t {
                     if let Some(first) = seen.insert(td.meta.trial_id.clone(), f.clone()) {
-                        return Err(crate::Error::Invalid(format!(
-                            "dataset {}: trial `{}` is in both {} and {}; remove the stale copy \
+                        return Err(crate::Error::data(
+                            dir,
+                            format!(
+                                "trial `{}` is in both {} and {}; remove the stale copy \
                              (regenerate with `zlik generate --force`)",
-                            dir.display(),
-                            td.meta.trial_id,
-                            first.display(),
-                            f.display()
-                        )));
+                                td.meta.trial_id,
+                                first.display(),
+                                f.display()
+                            ),
+                        ));
                     }
                 }
                 trials.extend(t)

@@ -187,7 +187,9 @@ fn wrong_rate() {
 #[test]
 fn empty_directory_and_partial_dataset() {
     let d = dir();
-    let e = read_dir(&d.0, 20.0).unwrap_err().to_string();
+    let e = read_dir(&d.0, 20.0).unwrap_err();
+    assert!(matches!(&e, crate::Error::Data { path, .. } if path == &d.0), "a Data error: {e:?}");
+    let e = e.to_string();
     assert!(e.contains("no .mcap files"), "{e}");
     good_shard(&d.file("a.mcap"), &["t0", "t1"]);
     std::fs::write(d.file("b.mcap"), b"\x89MCAP0\r\ngarbage").unwrap();

@@ -281,11 +281,14 @@ impl RunConfig {
     }
 }
 
+fn config_file(file: &str, problem: impl std::fmt::Display) -> Error {
+    Error::ConfigFile { file: file.to_string(), problem: problem.to_string() }
+}
+
 fn read_config(path: &Path) -> Result<RunConfig> {
     let text = crate::util::read_text(path, "config", "name one of configs/*.toml (paper, quick) or a path")?;
-    let f: RunConfig =
-        toml::from_str(&text).map_err(|e| Error::Invalid(format!("config {}: {e}", path.display())))?;
-    f.validate().map_err(|e| Error::Invalid(format!("config {}: {e}", path.display())))?;
+    let f: RunConfig = toml::from_str(&text).map_err(|e| config_file(&path.display().to_string(), e))?;
+    f.validate().map_err(|e| config_file(&path.display().to_string(), e))?;
     Ok(f)
 }
 
@@ -297,29 +300,23 @@ pub fn load(path: &Path) -> Result<RunConfig> {
     read_config(path)
 }
 
-/// The configs that ship inside the binary, so it works outside the checkout.
-pub const BUILTIN: [(&str, &str); 2] = [
-    ("paper", include_str!("../../configs/paper.toml")),
-    ("quick", include_str!("../../configs/quick.toml")),
-];
-
 /// `name` as a path to a TOML file if one exists there, else the built-in config of that
-/// name (`paper`, `quick`).
+/// name (`paper`, `quick`; `crate::builtin`).
 pub fn load_named(name: &str) -> Result<RunConfig> {
+    use crate::builtin::{find, names, RUN_CONFIGS};
     let p = Path::new(name);
     if p.exists() {
         return load(p);
     }
-    let Some((_, text)) = BUILTIN.iter().find(|(n, _)| *n == name) else {
-        let names: Vec<&str> = BUILTIN.iter().map(|(n, _)| *n).collect();
+    let Some(text) = find(&RUN_CONFIGS, name) else {
         return Err(Error::NotFound(format!(
             "config {name:?}: no such file, and the built-in configs are {}",
-            names.join(", ")
+            names(&RUN_CONFIGS)
         )));
     };
     let label = format!("configs/{name}.toml (built in)");
-    let f: RunConfig = toml::from_str(text).map_err(|e| Error::Invalid(format!("config {label}: {e}")))?;
-    f.validate().map_err(|e| Error::Invalid(format!("config {label}: {e}")))?;
+    let f: RunConfig = toml::from_str(text).map_err(|e| config_file(&label, e))?;
+    f.validate().map_err(|e| config_file(&label, e))?;
     Ok(f)
 }
 
@@ -352,6 +349,13 @@ mod tests {
             let e = c.validate().unwrap_err().to_string();
             assert!(e.starts_with(want) && e.contains("must be"), "{want}: {e}");
         }
+        // A file that does not parse names itself and the line.
+        let p = std::env::temp_dir().join(format!("zlik-bad-config-{}.toml", std::process::id()));
+        std::fs::write(&p, "[zlik]\nheads = \"two\"\n").unwrap();
+        let e = load(&p).unwrap_err();
+        std::fs::remove_file(&p).ok();
+        assert!(matches!(&e, Error::ConfigFile { file, .. } if file.contains("zlik-bad-config")), "{e:?}");
+        assert!(e.to_string().contains("heads"), "{e}");
     }
 
     /// z's width is data: `[vicreg] out` sizes the text head, and `[zlik] damage_dim`

@@ -42,12 +42,14 @@ impl Checkpoint {
         let count =
             self.tensors.keys().filter(|k| k.rsplit_once('.').is_some_and(|(p, _)| p == prefix)).count();
         if count != ts.len() {
-            return Err(Error::Invalid(format!(
-                "{}: `{prefix}` holds {count} tensors, the model built from the stored config has {}; \
+            return Err(Error::checkpoint(
+                path,
+                format!(
+                    "`{prefix}` holds {count} tensors, the model built from the stored config has {}; \
                  the checkpoint belongs to another model or config",
-                path.display(),
-                ts.len()
-            )));
+                    ts.len()
+                ),
+            ));
         }
         self.take_from(prefix, 0, ts, path)
     }
@@ -57,12 +59,14 @@ impl Checkpoint {
         let count =
             self.tensors.keys().filter(|k| k.rsplit_once('.').is_some_and(|(p, _)| p == prefix)).count();
         if count < offset + ts.len() {
-            return Err(Error::Invalid(format!(
-                "{}: `{prefix}` holds {count} tensors, the model built from the stored config has {}; \
+            return Err(Error::checkpoint(
+                path,
+                format!(
+                    "`{prefix}` holds {count} tensors, the model built from the stored config has {}; \
                  the checkpoint belongs to another model or config",
-                path.display(),
-                ts.len()
-            )));
+                    ts.len()
+                ),
+            ));
         }
         for (i, t) in ts.iter().enumerate() {
             let name = format!("{prefix}.{}", offset + i);
@@ -77,10 +81,10 @@ impl Checkpoint {
         match self.meta.get(FORMAT_KEY).map(String::as_str) {
             None => Ok(1),
             Some("2") => Ok(2),
-            Some(v) => Err(Error::Invalid(format!(
-                "{}: checkpoint format {v}; this zlik reads formats 1 and 2, upgrade zlik",
-                path.display()
-            ))),
+            Some(v) => Err(Error::checkpoint(
+                path,
+                format!("checkpoint format {v}; this zlik reads formats 1 and 2, upgrade zlik"),
+            )),
         }
     }
 
@@ -116,18 +120,20 @@ impl Checkpoint {
         let want: HashSet<&str> = named.iter().map(|x| x.0.as_str()).collect();
         if let Some(k) = self.tensors.keys().find(|k| roots.contains(&root(k)) && !want.contains(k.as_str()))
         {
-            return Err(Error::Invalid(format!(
-                "{}: extra tensor `{k}` the model built from the stored config does not have; the \
-                 checkpoint belongs to another model or config",
-                path.display()
-            )));
+            return Err(Error::checkpoint(
+                path,
+                format!(
+                    "extra tensor `{k}` the model built from the stored config does not have; the \
+                 checkpoint belongs to another model or config"
+                ),
+            ));
         }
         Ok(())
     }
 
     pub fn meta(&self, key: &str, path: &Path) -> Result<&str> {
         self.meta.get(key).map(String::as_str).ok_or_else(|| {
-            Error::Invalid(format!("{}: metadata `{key}` is missing; not a zlik checkpoint?", path.display()))
+            Error::checkpoint(path, format!("metadata `{key}` is missing; not a zlik checkpoint?"))
         })
     }
 
@@ -147,11 +153,11 @@ impl Checkpoint {
             .map(|(k, (shape, v))| {
                 TensorView::new(Dtype::F32, shape.clone(), bytemuck::cast_slice(v))
                     .map(|t| (k.clone(), t))
-                    .map_err(|e| Error::Invalid(format!("{}: tensor {k}: {e}", path.display())))
+                    .map_err(|e| Error::checkpoint(path, format!("tensor {k}: {e}")))
             })
             .collect::<Result<Vec<_>>>()?;
         let bytes = safetensors::serialize(views, Some(meta))
-            .map_err(|e| Error::Invalid(format!("{}: cannot serialise: {e}", path.display())))?;
+            .map_err(|e| Error::checkpoint(path, format!("cannot serialise: {e}")))?;
         crate::util::write_atomic(path, &bytes)
     }
 
@@ -163,7 +169,7 @@ impl Checkpoint {
     /// [`Checkpoint::load`] on bytes in memory; `path` only names them in errors.
     pub fn from_bytes(path: &Path, bytes: &[u8]) -> Result<Self> {
         let corrupt = |e: safetensors::SafeTensorError| {
-            Error::Invalid(format!("{}: corrupt or truncated checkpoint ({e})", path.display()))
+            Error::checkpoint(path, format!("corrupt or truncated checkpoint ({e})"))
         };
         let (_, header) = SafeTensors::read_metadata(bytes).map_err(corrupt)?;
         let st = SafeTensors::deserialize(bytes).map_err(corrupt)?;
@@ -172,9 +178,10 @@ impl Checkpoint {
         let mut out = Self { tensors: BTreeMap::new(), meta };
         let crcs: Option<BTreeMap<String, String>> = match out.format(path)? {
             1 => None,
-            _ => Some(serde_json::from_str(out.meta(CRC_KEY, path)?).map_err(|e| {
-                Error::Invalid(format!("{}: metadata `{CRC_KEY}` unreadable: {e}", path.display()))
-            })?),
+            _ => Some(
+                serde_json::from_str(out.meta(CRC_KEY, path)?)
+                    .map_err(|e| Error::checkpoint(path, format!("metadata `{CRC_KEY}` unreadable: {e}")))?,
+            ),
         };
         for (name, t) in st.tensors() {
             if let Some(crcs) = &crcs {
@@ -182,42 +189,34 @@ impl Checkpoint {
                 match crcs.get(&name) {
                     Some(want) if *want == got => {}
                     Some(want) => {
-                        return Err(Error::Invalid(format!(
-                        "{}: tensor `{name}` fails its checksum (stored {want}, computed {got}); the file \
-                             is corrupt, use an earlier checkpoint or retrain",
-                        path.display()
-                    )))
+                        return Err(Error::checkpoint(
+                            path,
+                            format!(
+                            "tensor `{name}` fails its checksum (stored {want}, computed {got}); the file \
+                             is corrupt, use an earlier checkpoint or retrain"
+                        ),
+                        ))
                     }
-                    None => {
-                        return Err(Error::Invalid(format!(
-                            "{}: tensor `{name}` has no checksum",
-                            path.display()
-                        )))
-                    }
+                    None => return Err(Error::checkpoint(path, format!("tensor `{name}` has no checksum"))),
                 }
             }
             if t.dtype() != Dtype::F32 {
-                return Err(Error::Invalid(format!(
-                    "{}: tensor {name} is {:?}, not f32",
-                    path.display(),
-                    t.dtype()
-                )));
+                return Err(Error::checkpoint(path, format!("tensor {name} is {:?}, not f32", t.dtype())));
             }
             let v: Vec<f32> =
                 t.data().chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
             if let Some(i) = v.iter().position(|x| !x.is_finite()) {
-                return Err(Error::Invalid(format!(
-                    "{}: tensor {name} holds a non-finite value at {i}; the run diverged before this save",
-                    path.display()
-                )));
+                return Err(Error::checkpoint(
+                    path,
+                    format!(
+                        "tensor {name} holds a non-finite value at {i}; the run diverged before this save"
+                    ),
+                ));
             }
             out.tensors.insert(name, (t.shape().to_vec(), v));
         }
         if let Some(missing) = crcs.iter().flatten().map(|(k, _)| k).find(|k| !out.tensors.contains_key(*k)) {
-            return Err(Error::Invalid(format!(
-                "{}: tensor `{missing}` is listed in the checksums but absent; the file is truncated or edited",
-                path.display()
-            )));
+            return Err(Error::checkpoint(path, format!("tensor `{missing}` is listed in the checksums but absent; the file is truncated or edited")));
         }
         Ok(out)
     }
@@ -233,14 +232,13 @@ pub fn assign_checked(
     path: &Path,
 ) -> Result<()> {
     let Some((shape, v)) = stored else {
-        return Err(Error::Invalid(format!("{}: tensor `{name}` is missing {why}", path.display())));
+        return Err(Error::checkpoint(path, format!("tensor `{name}` is missing {why}")));
     };
     if shape != t.shape() {
-        return Err(Error::Invalid(format!(
-            "{}: tensor `{name}` has shape {shape:?}, the model expects {:?}",
-            path.display(),
-            t.shape()
-        )));
+        return Err(Error::checkpoint(
+            path,
+            format!("tensor `{name}` has shape {shape:?}, the model expects {:?}", t.shape()),
+        ));
     }
     t.assign(v)
 }
@@ -275,7 +273,9 @@ mod tests {
         let mut bytes = std::fs::read(&p).unwrap();
         let n = bytes.len();
         bytes[n - 2] ^= 0x01;
-        let e = Checkpoint::from_bytes(&p, &bytes).err().expect("checksum").to_string();
+        let e = Checkpoint::from_bytes(&p, &bytes).err().expect("checksum");
+        assert!(matches!(&e, Error::Checkpoint { path, .. } if path == &p), "a Checkpoint error: {e:?}");
+        let e = e.to_string();
         assert!(e.contains("fails its checksum") && e.contains("model.a."), "{e}");
         // Missing and extra tensors, by name.
         let e = Checkpoint::load(&p).unwrap().take_named(&into[..1], true, &p).unwrap_err().to_string();

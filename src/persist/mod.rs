@@ -20,10 +20,6 @@ pub const CHECKPOINT: &str = "checkpoint.safetensors";
 /// A run folder's best checkpoint (lowest validation loss): what is loaded to predict.
 pub const BEST: &str = "best.safetensors";
 
-fn invalid(msg: String) -> Error {
-    Error::Invalid(msg)
-}
-
 /// A kinodynamics model loaded from its checkpoint alone.
 pub struct Loaded {
     pub kind: ModelKind,
@@ -51,12 +47,9 @@ pub fn load_model(path: &Path, dev: &Device) -> Result<Loaded> {
 /// [`load_model`] from a checkpoint already read (`file` names it in errors).
 pub fn model_from(c: &Checkpoint, file: &Path, dev: &Device) -> Result<Loaded> {
     let file = file.to_path_buf();
-    let bad = |k: &str, e: String| invalid(format!("{}: metadata `{k}`: {e}", file.display()));
+    let bad = |k: &str, e: String| Error::checkpoint(&file, format!("metadata `{k}`: {e}"));
     if c.meta("format", &file)? != "zlik-model-1" {
-        return Err(invalid(format!(
-            "{}: not a kinodynamics checkpoint (a pre-training run?)",
-            file.display()
-        )));
+        return Err(Error::checkpoint(&file, "not a kinodynamics checkpoint (a pre-training run?)"));
     }
     let kind: ModelKind = c.meta("kind", &file)?.parse()?;
     let cfg: RunConfig =
@@ -84,10 +77,8 @@ pub fn model_from(c: &Checkpoint, file: &Path, dev: &Device) -> Result<Loaded> {
 pub fn load_text_head(pretrain_dir: &Path, dev: &Device) -> Result<(TextHead, BTreeMap<String, String>)> {
     let path = pretrain_dir.join(BEST);
     let c = Checkpoint::load(&path)?;
-    let dim: usize = c
-        .meta("text_dim", &path)?
-        .parse()
-        .map_err(|_| invalid(format!("{}: bad text_dim", path.display())))?;
+    let dim: usize =
+        c.meta("text_dim", &path)?.parse().map_err(|_| Error::checkpoint(&path, "bad text_dim"))?;
     // z's width is the run's `[vicreg] out` (runs made before it was configurable: 128).
     let out = c
         .meta

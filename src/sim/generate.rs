@@ -17,7 +17,8 @@ const TRIALS_PER_SHARD: usize = 32;
 const TRIAL_SECONDS: f64 = 20.0;
 
 /// What a set's trials carry.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum Mix {
     /// All six classes, uniform (exact counts, round-robin).
     AllClasses,
@@ -29,12 +30,30 @@ pub enum Mix {
     CrossEmbodiment,
 }
 
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, serde::Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct SetSpec {
-    pub name: &'static str,
-    pub vehicle: &'static str,
+    pub name: String,
+    pub vehicle: String,
     pub trials: usize,
     pub mix: Mix,
+}
+
+/// `configs/datasets.toml`: the sets at the paper's sizes and how each preset scales them.
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct DatasetPresets {
+    presets: std::collections::BTreeMap<String, PresetSizes>,
+    sets: Vec<SetSpec>,
+}
+
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PresetSizes {
+    divisor: usize,
+    min_trials: usize,
+    #[serde(default)]
+    trials: std::collections::BTreeMap<String, usize>,
 }
 
 /// A dataset size: the sets `preset` simulates and the config `zlik reproduce` trains with.
@@ -64,32 +83,27 @@ impl std::fmt::Display for Preset {
     }
 }
 
-/// The preset's sets. `paper`: SPEC §2.3 / issue #3 sizes; `quick` (a 2-core laptop):
-/// the paper's training and test sets and a 32-trial fine-tune pool (its configs train
-/// on a subsample of windows); `tiny`: a smoke-test size.
+/// The preset's sets (`configs/datasets.toml`, built in): `paper` at SPEC §2.3's sizes,
+/// `quick` (a 2-core laptop) with the paper's training and test sets and a 32-trial
+/// fine-tune pool, `tiny` a smoke-test size.
 pub fn preset(name: &str) -> Result<Vec<SetSpec>> {
-    // Quick keeps the paper's training and test sets and trains on a subsample of
-    // windows (configs/quick.toml). With 90 training trials (15 per class) ZLIK memorised
-    // each training sentence's damage instead of learning the text → dynamics map (RQ3
-    // 2 of 4 diagonal columns at 90 and 300 trials, 3 of 4 at 900, same compute); with
-    // 36 test trials (6 per class) an RQ3 column's margin was below its standard error.
-    // Its fine-tune pool is the 30 damaged trials of 20 s a 10-minute budget needs.
-    let (div, pool) = match name {
-        "paper" => (1, 150),
-        "quick" => (1, 32),
-        "tiny" => (90, 32),
-        other => return Err(Error::Invalid(format!("unknown preset `{other}`: use quick, paper or tiny"))),
+    let file: DatasetPresets = toml::from_str(crate::builtin::DATASETS).map_err(|e| Error::ConfigFile {
+        file: "configs/datasets.toml (built in)".into(),
+        problem: e.to_string(),
+    })?;
+    let Some(p) = file.presets.get(name) else {
+        let names: Vec<&str> = file.presets.keys().map(String::as_str).collect();
+        return Err(Error::NotFound(format!("unknown preset `{name}`: use {}", names.join(", "))));
     };
-    let n = |paper: usize| (paper / div).max(6);
-    Ok(vec![
-        SetSpec { name: "train_4wd_damaged", vehicle: "train_4wd", trials: n(900), mix: Mix::AllClasses },
-        SetSpec { name: "train_4wd_healthy", vehicle: "train_4wd", trials: n(900), mix: Mix::Healthy },
-        SetSpec { name: "train_4wd_test", vehicle: "train_4wd", trials: n(90), mix: Mix::AllClasses },
-        SetSpec { name: "test_fwd_test", vehicle: "test_fwd", trials: n(90), mix: Mix::AllClasses },
-        // 10 min of driving per damaged class = 30 trials of 20 s each, x 5 classes.
-        SetSpec { name: "test_fwd_finetune", vehicle: "test_fwd", trials: pool, mix: Mix::Damaged },
-        SetSpec { name: "scale_10th_rq4", vehicle: "scale_10th", trials: n(90), mix: Mix::CrossEmbodiment },
-    ])
+    Ok(file
+        .sets
+        .into_iter()
+        .map(|s| {
+            let trials =
+                p.trials.get(&s.name).copied().unwrap_or((s.trials / p.divisor.max(1)).max(p.min_trials));
+            SetSpec { trials, ..s }
+        })
+        .collect())
 }
 
 fn class_and_health(mix: Mix, i: usize, cfg: &VehicleConfig, rng: &mut SplitMix64) -> (DamageClass, Health) {
@@ -133,13 +147,13 @@ pub fn generate_set(
     seed: u64,
     progress: &indicatif::ProgressBar,
 ) -> Result<(usize, usize)> {
-    let cfg = VehicleConfig::builtin(set.vehicle)?;
-    let out = dir.join(set.name);
+    let cfg = VehicleConfig::builtin(&set.vehicle)?;
+    let out = dir.join(&set.name);
     std::fs::create_dir_all(&out).map_err(Error::io(&out, "cannot create the dataset folder"))?;
     let trials: Vec<(Trial, Vec<crate::data::schema::Step>)> = (0..set.trials)
         .into_par_iter()
         .map(|i| {
-            let s = trial_seed(seed, set.name, i);
+            let s = trial_seed(seed, &set.name, i);
             let mut rng = SplitMix64(s);
             let (class, health) = class_and_health(set.mix, i, &cfg, &mut rng);
             let trial_id = format!("{}-{i:05}", set.name);
@@ -185,10 +199,25 @@ pub fn generate_set(
 mod tests {
     use super::*;
 
+    /// The built-in presets keep the sizes the studies were run with (a changed count
+    /// would silently invalidate every generated dataset's manifest).
+    #[test]
+    fn presets_scale_the_paper_sets_and_name_built_in_vehicles() {
+        let counts = |p: &str| preset(p).unwrap().iter().map(|s| s.trials).collect::<Vec<_>>();
+        assert_eq!(counts("paper"), [900, 900, 90, 90, 150, 90]);
+        assert_eq!(counts("quick"), [900, 900, 90, 90, 32, 90]);
+        assert_eq!(counts("tiny"), [10, 10, 6, 6, 32, 6]);
+        for s in preset("paper").unwrap() {
+            VehicleConfig::builtin(&s.vehicle).unwrap();
+        }
+        let e = preset("huge").unwrap_err().to_string();
+        assert!(e.contains("paper") && e.contains("quick") && e.contains("tiny"), "{e}");
+    }
+
     #[test]
     fn same_seed_gives_byte_identical_shards() {
         let base = std::env::temp_dir().join(format!("zlik-gen-{}", std::process::id()));
-        let set = SetSpec { name: "s", vehicle: "test_fwd", trials: 7, mix: Mix::AllClasses };
+        let set = SetSpec { name: "s".into(), vehicle: "test_fwd".into(), trials: 7, mix: Mix::AllClasses };
         let bar = indicatif::ProgressBar::hidden();
         let bytes = |d: &str, seed| {
             let dir = base.join(d);

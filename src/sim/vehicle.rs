@@ -17,7 +17,7 @@ use std::path::Path;
 pub const PHYSICS_DT: f32 = 0.01;
 const G: f32 = 9.81;
 
-/// A vehicle's parameters (`datasets/vehicles/*.toml`).
+/// A vehicle's parameters (`configs/vehicles/*.toml`).
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct VehicleConfig {
@@ -45,25 +45,21 @@ pub struct VehicleConfig {
 
 impl VehicleConfig {
     pub fn load(path: &Path) -> Result<Self> {
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| Error::Invalid(format!("vehicle file {}: {e}", path.display())))?;
-        toml::from_str(&text).map_err(|e| Error::Invalid(format!("vehicle file {}: {e}", path.display())))
+        let text = std::fs::read_to_string(path).map_err(Error::io(path, "cannot read the vehicle file"))?;
+        toml::from_str(&text)
+            .map_err(|e| Error::ConfigFile { file: path.display().to_string(), problem: e.to_string() })
     }
 
-    /// `datasets/vehicles/<id>.toml`, compiled in (the binary works outside the checkout).
+    /// `configs/vehicles/<id>.toml`, compiled in (the binary works outside the checkout).
     pub fn builtin(id: &str) -> Result<Self> {
-        const FILES: [(&str, &str); 3] = [
-            ("train_4wd", include_str!("../../datasets/vehicles/train_4wd.toml")),
-            ("test_fwd", include_str!("../../datasets/vehicles/test_fwd.toml")),
-            ("scale_10th", include_str!("../../datasets/vehicles/scale_10th.toml")),
-        ];
-        let Some((_, text)) = FILES.iter().find(|(n, _)| *n == id) else {
-            return Err(Error::NotFound(format!(
-                "vehicle {id:?}: built in are train_4wd, test_fwd, scale_10th"
-            )));
+        use crate::builtin::{find, names, VEHICLES};
+        let Some(text) = find(&VEHICLES, id) else {
+            return Err(Error::NotFound(format!("vehicle {id:?}: built in are {}", names(&VEHICLES))));
         };
-        toml::from_str(text)
-            .map_err(|e| Error::Invalid(format!("vehicle file datasets/vehicles/{id}.toml: {e}")))
+        toml::from_str(text).map_err(|e| Error::ConfigFile {
+            file: format!("configs/vehicles/{id}.toml"),
+            problem: e.to_string(),
+        })
     }
 
     pub fn info(&self) -> VehicleInfo {

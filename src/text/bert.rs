@@ -350,17 +350,16 @@ impl Weights<'_> {
     fn raw(&self, name: &str) -> Result<(Vec<usize>, Vec<f32>)> {
         let full = format!("{}{name}", self.prefix);
         let t = self.st.tensor(&full).map_err(|_| {
-            Error::Invalid(format!(
-                "{}: tensor `{full}` is missing (partial or non-BERT checkpoint)",
-                self.path.display()
-            ))
+            Error::checkpoint(
+                &self.path,
+                format!("tensor `{full}` is missing (partial or non-BERT checkpoint)"),
+            )
         })?;
         if t.dtype() != Dtype::F32 {
-            return Err(Error::Invalid(format!(
-                "{}: tensor `{full}` is {:?}; zlik loads f32 checkpoints",
-                self.path.display(),
-                t.dtype()
-            )));
+            return Err(Error::checkpoint(
+                &self.path,
+                format!("tensor `{full}` is {:?}; zlik loads f32 checkpoints", t.dtype()),
+            ));
         }
         let v = t.data().chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
         Ok((t.shape().to_vec(), v))
@@ -369,10 +368,10 @@ impl Weights<'_> {
     fn tensor(&self, name: &str, shape: &[usize]) -> Result<Tensor> {
         let (s, v) = self.raw(name)?;
         if s != shape {
-            return Err(Error::Invalid(format!(
-                "{}: tensor `{name}` has shape {s:?}, config.json implies {shape:?}",
-                self.path.display()
-            )));
+            return Err(Error::checkpoint(
+                &self.path,
+                format!("tensor `{name}` has shape {s:?}, config.json implies {shape:?}"),
+            ));
         }
         Tensor::from_vec(v, shape, self.device)
     }
@@ -381,11 +380,13 @@ impl Weights<'_> {
     fn host(&self, name: &str, rows: Option<usize>, d: usize) -> Result<Vec<f32>> {
         let (s, v) = self.raw(name)?;
         if s.len() != 2 || s[1] != d || rows.is_some_and(|r| r != s[0]) {
-            return Err(Error::Invalid(format!(
-                "{}: tensor `{name}` has shape {s:?}, expected [{}, {d}]",
-                self.path.display(),
-                rows.map_or("N".into(), |r| r.to_string())
-            )));
+            return Err(Error::checkpoint(
+                &self.path,
+                format!(
+                    "tensor `{name}` has shape {s:?}, expected [{}, {d}]",
+                    rows.map_or("N".into(), |r| r.to_string())
+                ),
+            ));
         }
         Ok(v)
     }

@@ -22,7 +22,7 @@ pub struct EmbeddingTable {
 }
 
 fn bad(path: &Path, what: impl std::fmt::Display) -> Error {
-    Error::Invalid(format!("{}: {what}", path.display()))
+    Error::checkpoint(path, format!("{what}"))
 }
 
 fn sources(meta: &HashMap<String, String>) -> std::collections::BTreeMap<String, String> {

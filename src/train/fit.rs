@@ -54,6 +54,15 @@ pub struct EpochRecord {
     pub seconds: f64,
 }
 
+/// Whether `run_dir` holds a finished run: its checkpoint's trainer state says so (an
+/// unreadable or missing checkpoint is not finished, so the stage reruns or resumes).
+pub fn is_finished(run_dir: &Path) -> bool {
+    Checkpoint::load(&run_dir.join(CHECKPOINT))
+        .ok()
+        .and_then(|c| c.meta.get("state").and_then(|s| serde_json::from_str::<TrainState>(s).ok()))
+        .is_some_and(|s| s.finished)
+}
+
 #[derive(Clone, Debug, Default, Serialize, Deserialize, PartialEq)]
 pub struct TrainState {
     pub step: usize,
@@ -141,12 +150,14 @@ fn check_resume(
     if diff.is_empty() {
         return Ok(());
     }
-    Err(Error::Invalid(format!(
-        "{}: cannot resume with another setup, it differs in {}; resume with the run's own \
+    Err(Error::checkpoint(
+        path,
+        format!(
+            "cannot resume with another setup, it differs in {}; resume with the run's own \
          config and data, or start a new run (another --name)",
-        path.display(),
-        diff.join(", ")
-    )))
+            diff.join(", ")
+        ),
+    ))
 }
 
 fn short(v: Option<&String>) -> String {
@@ -198,7 +209,7 @@ pub fn fit(task: &dyn Task, cfg: &TrainConfig, o: &FitOptions) -> Result<TrainSt
         c.take_named(&task.tensors(), true, &ckpt_path)?;
         c.take_all("adam", &opt.moments(), &ckpt_path)?;
         st = serde_json::from_str(c.meta("state", &ckpt_path)?)
-            .map_err(|e| Error::Invalid(format!("{}: trainer state unreadable: {e}", ckpt_path.display())))?;
+            .map_err(|e| Error::checkpoint(&ckpt_path, format!("trainer state unreadable: {e}")))?;
         opt.h.t = st.adam_t;
         log::info!("resumed {} at step {} (epoch {})", ckpt_path.display(), st.step, st.epoch);
     } else if ckpt_path.exists() && !o.resume {

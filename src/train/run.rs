@@ -26,10 +26,6 @@ pub struct Stage {
     pub fit: FitOptions,
 }
 
-fn invalid(msg: String) -> Error {
-    Error::Invalid(msg)
-}
-
 pub fn pretrain(s: &Stage, table_path: &Path) -> Result<TrainState> {
     let cfg = &s.cfg;
     cfg.validate()?;
@@ -75,14 +71,16 @@ pub fn embed_damage(
     let table = EmbeddingTable::load(table_path)?;
     let want = head.l1.w.shape()[1];
     if table.dim != want {
-        return Err(invalid(format!(
-            "{}: {}-d sentence vectors, but the text head of {} was pre-trained on {want}-d ones ({}); \
+        return Err(Error::checkpoint(
+            table_path,
+            format!(
+                "{}-d sentence vectors, but the text head of {} was pre-trained on {want}-d ones ({}); \
              embed with the same encoder or pre-train again",
-            table_path.display(),
-            table.dim,
-            pretrain_dir.display(),
-            meta.get("encoder").map_or("unknown encoder", String::as_str)
-        )));
+                table.dim,
+                pretrain_dir.display(),
+                meta.get("encoder").map_or("unknown encoder", String::as_str)
+            ),
+        ));
     }
     let w = head.out_dim();
     let mut z = EmbeddingTable::new(&format!("z_x of {} over {}", pretrain_dir.display(), table.encoder), w);
@@ -105,18 +103,20 @@ pub fn embed_damage(
 /// The z_x table a damage-conditioned model trains on, checked against its config.
 fn damage_table(path: Option<&Path>, kind: ModelKind, dim: usize) -> Result<(EmbeddingTable, PathBuf)> {
     let Some(p) = path else {
-        return Err(invalid(format!(
+        return Err(Error::Invalid(format!(
             "{kind} reads the damage representation: pass --damage Z (made by `zlik embed-damage`)"
         )));
     };
     let t = EmbeddingTable::load(p)?;
     if t.dim != dim {
-        return Err(invalid(format!(
-            "{}: {}-d vectors, but [zlik] damage_dim is {dim}; pass the z_x table of `zlik embed-damage`, \
+        return Err(Error::checkpoint(
+            p,
+            format!(
+                "{}-d vectors, but [zlik] damage_dim is {dim}; pass the z_x table of `zlik embed-damage`, \
              not the sentence table",
-            p.display(),
-            t.dim
-        )));
+                t.dim
+            ),
+        ));
     }
     Ok((t, p.to_path_buf()))
 }
@@ -236,7 +236,7 @@ pub fn finetune(s: &Stage, from: &Path, budget_s: f64, damage: Option<&Path>) ->
     let got: usize = picked.iter().map(|t| t.rows.len()).sum();
     let secs = got as f64 / crate::data::RATE_HZ;
     if (secs - budget_s).abs() > 0.5 / crate::data::RATE_HZ {
-        return Err(invalid(format!(
+        return Err(Error::Invalid(format!(
             "the fine-tune pool {} holds only {secs:.1} s of damaged driving, less than the {budget_s} s asked",
             cfg.data.finetune_set
         )));

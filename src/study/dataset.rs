@@ -1,80 +1,124 @@
-//! `zlik generate`: every set of a preset, with a progress bar and a manifest.
+//! A study's dataset folder: every set of a preset simulated into it, with a manifest
+//! (`dataset.json`, written last) that says the folder is complete and which preset and
+//! seed made it, so a later run reuses it or names what differs.
+use crate::error::{Error, Result};
 use crate::sim::generate::{generate_set, preset};
-use std::path::Path;
+use crate::util::ProgressBarFn;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-/// `force`: a non-empty `out` is cleared of what generate writes (the manifest and each
-/// set's `shard-*.mcap`) first; without it a non-empty `out` is refused, so stale shards of
-/// an older dataset never sit beside new ones.
-pub fn run(preset_name: &str, out: &Path, seed: u64, force: bool) -> anyhow::Result<()> {
+/// The manifest's name inside a dataset folder.
+pub const MANIFEST: &str = "dataset.json";
+
+/// What one set of a generated dataset holds.
+#[derive(Clone, Debug)]
+pub struct SetReport {
+    pub name: String,
+    pub vehicle: String,
+    pub trials: usize,
+    pub steps: usize,
+    pub bytes: u64,
+    pub seconds: f64,
+}
+
+impl std::fmt::Display for SetReport {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "{:<20} {:>5} trials on {:<11} {:>7} steps  {:>7.1} MiB  {:>6.1} s",
+            self.name,
+            self.trials,
+            self.vehicle,
+            self.steps,
+            self.bytes as f64 / (1 << 20) as f64,
+            self.seconds
+        )
+    }
+}
+
+/// Simulate every set of `preset_name` into `out` (each set in `out/<set>/`), then write
+/// the manifest. `force`: a non-empty `out` is cleared of what this writes (the manifest
+/// and each set's `shard-*.mcap`) first; without it a non-empty `out` is refused, so
+/// stale shards of an older dataset never sit beside new ones. Each finished set is
+/// logged as it completes.
+pub fn generate(
+    preset_name: &str,
+    out: &Path,
+    seed: u64,
+    force: bool,
+    progress: Option<ProgressBarFn>,
+) -> Result<Vec<SetReport>> {
     let sets = preset(preset_name)?;
-    let entries: Vec<std::path::PathBuf> = match std::fs::read_dir(out) {
+    let entries: Vec<PathBuf> = match std::fs::read_dir(out) {
         Ok(r) => r.filter_map(|e| e.ok().map(|e| e.path())).collect(),
         Err(_) => vec![], // created below
     };
     if !entries.is_empty() && !force {
-        anyhow::bail!(
+        return Err(Error::Invalid(format!(
             "{} is not empty ({} entries, e.g. {}); pass --force to replace the shards and manifest \
              `zlik generate` wrote there, or choose an empty --out",
             out.display(),
             entries.len(),
             entries[0].display()
-        );
+        )));
     }
     if force {
         remove_generated(&entries)?;
     }
     let total: usize = sets.iter().map(|s| s.trials).sum();
-    let bar = indicatif::ProgressBar::new(total as u64).with_style(indicatif::ProgressStyle::with_template(
-        "{bar:40} {pos}/{len} trials  {elapsed} (eta {eta})  {msg}",
-    )?);
-    let t0 = Instant::now();
-    let mut manifest = Vec::new();
+    let bar = progress.map_or_else(indicatif::ProgressBar::hidden, |make| make(total as u64, "generating"));
+    let mut reports = Vec::new();
     for set in &sets {
-        bar.set_message(set.name);
+        bar.set_message(set.name.clone());
         let t = Instant::now();
-        let (n, steps) = generate_set(set, out, seed, &bar)?;
-        let bytes: u64 = std::fs::read_dir(out.join(set.name))?
+        let (trials, steps) = generate_set(set, out, seed, &bar)?;
+        let dir = out.join(&set.name);
+        let bytes: u64 = std::fs::read_dir(&dir)
+            .map_err(Error::io(&dir, "cannot list the set just written"))?
             .filter_map(|e| e.ok()?.metadata().ok().map(|m| m.len()))
             .sum();
-        let line = format!(
-            "{:<20} {:>5} trials on {:<11} {:>7} steps  {:>7.1} MiB  {:>6.1} s",
-            set.name,
-            n,
-            set.vehicle,
+        let r = SetReport {
+            name: set.name.clone(),
+            vehicle: set.vehicle.clone(),
+            trials,
             steps,
-            bytes as f64 / (1 << 20) as f64,
-            t.elapsed().as_secs_f64()
-        );
-        bar.suspend(|| println!("{line}"));
-        manifest
-            .push(serde_json::json!({"set": set.name, "vehicle": set.vehicle, "trials": n, "steps": steps,
-            "mix": format!("{:?}", set.mix), "bytes": bytes}));
+            bytes,
+            seconds: t.elapsed().as_secs_f64(),
+        };
+        bar.suspend(|| log::info!("{r}"));
+        reports.push(r);
     }
     bar.finish_and_clear();
+    let sets_json: Vec<serde_json::Value> = sets
+        .iter()
+        .zip(&reports)
+        .map(|(s, r)| {
+            serde_json::json!({"set": s.name, "vehicle": s.vehicle, "trials": r.trials, "steps": r.steps,
+                "mix": format!("{:?}", s.mix), "bytes": r.bytes})
+        })
+        .collect();
     let m = serde_json::json!({"preset": preset_name, "seed": seed, "zlik": env!("CARGO_PKG_VERSION"),
-        "rate_hz": crate::data::RATE_HZ, "sets": manifest});
+        "rate_hz": crate::data::RATE_HZ, "sets": sets_json});
+    let text = serde_json::to_string_pretty(&m).map_err(|e| Error::Invalid(format!("manifest: {e}")))?;
     // Written last and atomically: its presence means every set is complete.
-    crate::util::write_atomic(&out.join("dataset.json"), serde_json::to_string_pretty(&m)?.as_bytes())?;
-    println!("generated {total} trials in {:.1} s -> {}", t0.elapsed().as_secs_f64(), out.display());
-    Ok(())
+    crate::util::write_atomic(&out.join(MANIFEST), text.as_bytes())?;
+    Ok(reports)
 }
 
 /// Only generate's own files: `dataset.json` and `<set>/shard-NNNN.mcap[.tmp]`; a set
 /// folder left empty goes too. Anything else (a sentence table, notes) stays.
-fn remove_generated(entries: &[std::path::PathBuf]) -> anyhow::Result<()> {
+fn remove_generated(entries: &[PathBuf]) -> Result<()> {
     let is_shard = |p: &Path| {
         let n = p.file_name().and_then(|n| n.to_str()).unwrap_or("");
         n.starts_with("shard-") && (n.ends_with(".mcap") || n.ends_with(".mcap.tmp"))
     };
-    let rm = |p: &Path| {
-        std::fs::remove_file(p).map_err(|e| anyhow::anyhow!("{}: cannot remove ({e})", p.display()))
-    };
+    let rm = |p: &Path| std::fs::remove_file(p).map_err(Error::io(p, "cannot remove a file generate wrote"));
     for e in entries {
-        if e.file_name().is_some_and(|n| n == "dataset.json") {
+        if e.file_name().is_some_and(|n| n == MANIFEST) {
             rm(e)?;
         } else if e.is_dir() {
-            for f in std::fs::read_dir(e)?.filter_map(|f| f.ok().map(|f| f.path())) {
+            let listing = std::fs::read_dir(e).map_err(Error::io(e, "cannot list the set folder"))?;
+            for f in listing.filter_map(|f| f.ok().map(|f| f.path())) {
                 if is_shard(&f) {
                     rm(&f)?;
                 }
@@ -87,13 +131,15 @@ fn remove_generated(entries: &[std::path::PathBuf]) -> anyhow::Result<()> {
 
 /// Whether `out` holds a complete dataset of `preset_name` with `seed`: its manifest lists
 /// the preset's sets with the preset's trial counts. `Err` names what differs.
-pub fn matches(preset_name: &str, out: &Path, seed: u64) -> anyhow::Result<bool> {
-    let path = out.join("dataset.json");
+pub fn matches(preset_name: &str, out: &Path, seed: u64) -> Result<bool> {
+    let path = out.join(MANIFEST);
     if !path.exists() {
         return Ok(false);
     }
-    let m: serde_json::Value = serde_json::from_slice(&std::fs::read(&path)?)
-        .map_err(|e| anyhow::anyhow!("{}: unreadable manifest ({e}); delete the folder", path.display()))?;
+    let bytes = crate::util::read_file(&path, "the dataset manifest", "delete the folder to regenerate")?;
+    let m: serde_json::Value = serde_json::from_slice(&bytes).map_err(|e| {
+        Error::Invalid(format!("{}: unreadable manifest ({e}); delete the folder", path.display()))
+    })?;
     let trials = |set: &str| -> Option<u64> {
         m["sets"].as_array()?.iter().find(|s| s["set"] == set)?["trials"].as_u64()
     };
@@ -102,7 +148,7 @@ pub fn matches(preset_name: &str, out: &Path, seed: u64) -> anyhow::Result<bool>
         diff.push(format!("seed {} (wanted {seed})", m["seed"]));
     }
     for s in preset(preset_name)? {
-        match trials(s.name) {
+        match trials(&s.name) {
             Some(n) if n == s.trials as u64 => {}
             Some(n) => diff.push(format!("{} has {n} trials (the preset makes {})", s.name, s.trials)),
             None => diff.push(format!("{} is missing", s.name)),
@@ -111,12 +157,12 @@ pub fn matches(preset_name: &str, out: &Path, seed: u64) -> anyhow::Result<bool>
     if diff.is_empty() {
         return Ok(true);
     }
-    anyhow::bail!(
+    Err(Error::Invalid(format!(
         "{} was generated by another version of preset `{preset_name}`: {}; delete it (and the \
          study's runs trained on it) to regenerate, or pass another --datasets folder",
         out.display(),
         diff.join(", ")
-    )
+    )))
 }
 
 #[cfg(test)]
@@ -156,7 +202,7 @@ mod tests {
         std::fs::write(set.join("shard-0007.mcap"), b"stale").unwrap();
         std::fs::write(dir.join("dataset.json"), b"{}").unwrap();
         std::fs::write(dir.join("notes.txt"), b"mine").unwrap();
-        let e = run("tiny", &dir, 0, false).unwrap_err().to_string();
+        let e = generate("tiny", &dir, 0, false, None).unwrap_err().to_string();
         assert!(e.contains("not empty") && e.contains("--force"), "{e}");
         assert!(set.join("shard-0007.mcap").exists(), "refused: nothing removed");
         remove_generated(&std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().path()).collect::<Vec<_>>())

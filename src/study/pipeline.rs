@@ -1,0 +1,166 @@
+//! The whole study of SPEC §3 as one call: generate → embed → pretrain → embed-damage →
+//! train every model → fine-tune AnyCar → eval. A stage whose output is already there
+//! and valid is skipped; an interrupted training stage resumes from its checkpoint.
+use super::dataset;
+use crate::device::Device;
+use crate::error::Result;
+use crate::eval::study::Results;
+use crate::models::config::RunConfig;
+use crate::models::ModelKind;
+use crate::sim::generate::Preset;
+use crate::text::{dataset_descriptions, embed_table, EmbeddingTable, SentenceEncoder};
+use crate::train::fit::is_finished;
+use crate::train::run::{self, Stage};
+use crate::train::FitOptions;
+use crate::util::ProgressBarFn;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// AnyCar's fine-tuning budgets (label, seconds of driving): SPEC §3 RQ1.
+pub const FINETUNE_BUDGETS: [(&str, f64); 3] = [("20s", 20.0), ("5m", 300.0), ("10m", 600.0)];
+
+/// Everything one study needs. The data goes to `<datasets>/<preset>`, the runs, the
+/// damage table and the report to `<runs>/<preset>/`.
+pub struct StudyPlan<'a> {
+    pub preset: Preset,
+    /// The config every training stage uses (the caller applies step caps and the like).
+    pub config: RunConfig,
+    pub datasets: &'a Path,
+    pub runs: &'a Path,
+    pub device: &'a Device,
+    /// Seed of the simulated datasets (training seeds come from the config).
+    pub seed: u64,
+    /// Score every n-th window of each test trial.
+    pub eval_stride: usize,
+    /// The sentence-encoder folder, asked for only when the sentence table must be (re)built.
+    pub encoder: &'a dyn Fn() -> Result<PathBuf>,
+    /// Makes the progress bars (generation, embedding, training, scoring); `None`: none.
+    pub progress: Option<ProgressBarFn>,
+}
+
+/// One stage's wall time, and whether it ran or was up to date.
+#[derive(Clone, Debug)]
+pub struct StageTime {
+    pub name: String,
+    pub seconds: f64,
+    pub skipped: bool,
+}
+
+pub struct StudyOutcome {
+    pub stages: Vec<StageTime>,
+    pub results: Results,
+    /// The folder holding `report.md`, `results.json`, the figures and every run.
+    pub study: PathBuf,
+}
+
+impl StudyPlan<'_> {
+    pub fn data_dir(&self) -> PathBuf {
+        self.datasets.join(self.preset.name())
+    }
+
+    pub fn study_dir(&self) -> PathBuf {
+        self.runs.join(self.preset.name())
+    }
+
+    fn stage(&self, name: &str) -> Stage {
+        Stage {
+            cfg: self.config.clone(),
+            data: self.data_dir(),
+            device: self.device.clone(),
+            fit: FitOptions {
+                run_dir: self.study_dir().join(name),
+                resume: true,
+                stop_after: None,
+                progress: self.progress,
+            },
+        }
+    }
+}
+
+/// Log a stage's end and keep its wall time.
+fn record(stages: &mut Vec<StageTime>, name: &str, t: Instant, skipped: bool) {
+    let seconds = t.elapsed().as_secs_f64();
+    log::info!("== {name}: {} ({seconds:.1} s)", if skipped { "up to date, skipped" } else { "done" });
+    stages.push(StageTime { name: name.to_string(), seconds, skipped });
+}
+
+/// Run (or finish) the study of `plan`; each stage is logged as it ends.
+pub fn run(plan: &StudyPlan) -> Result<StudyOutcome> {
+    let (data, study) = (plan.data_dir(), plan.study_dir());
+    let stages = &mut vec![];
+
+    let t = Instant::now();
+    let done = dataset::matches(plan.preset.name(), &data, plan.seed)?;
+    if !done {
+        // No manifest: an interrupted generation of ours (or an empty folder); redo it whole.
+        dataset::generate(plan.preset.name(), &data, plan.seed, true, plan.progress)?;
+    }
+    record(stages, "generate", t, done);
+
+    let t = Instant::now();
+    let table_path = data.join("sentences.safetensors");
+    let descriptions = dataset_descriptions(&[&data])?;
+    let valid =
+        EmbeddingTable::load(&table_path).is_ok_and(|tb| tb.lookup(&descriptions, &table_path).is_ok());
+    if !valid {
+        let model = (plan.encoder)()?;
+        let enc = SentenceEncoder::load(&model, plan.device)?;
+        let bar = plan
+            .progress
+            .map_or_else(indicatif::ProgressBar::hidden, |make| make(descriptions.len() as u64, "embedding"));
+        let tb = embed_table(&enc, &model, &descriptions, 64, &|n| bar.inc(n as u64))?;
+        bar.finish_and_clear();
+        tb.save(&table_path)?;
+    }
+    record(stages, "embed", t, valid);
+
+    let t = Instant::now();
+    let pretrained = is_finished(&study.join("pretrain"));
+    if !pretrained {
+        run::pretrain(&plan.stage("pretrain"), &table_path)?;
+    }
+    record(stages, "pretrain", t, pretrained);
+
+    let t = Instant::now();
+    let z_path = study.join("z.safetensors");
+    // A new pre-training invalidates the table built from the old one.
+    let skip =
+        pretrained && EmbeddingTable::load(&z_path).is_ok_and(|z| z.lookup(&descriptions, &z_path).is_ok());
+    if !skip {
+        run::embed_damage(&study.join("pretrain"), &table_path, &z_path, plan.device)?;
+    }
+    record(stages, "embed-damage", t, skip);
+
+    for kind in ModelKind::ALL {
+        let t = Instant::now();
+        let skip = is_finished(&study.join(kind.name()));
+        if !skip {
+            run::train(&plan.stage(kind.name()), kind, Some(&z_path))?;
+        }
+        record(stages, &format!("train {kind}"), t, skip);
+    }
+    for (budget, secs) in FINETUNE_BUDGETS {
+        let t = Instant::now();
+        let name = format!("anycar-ft-{budget}");
+        let skip = is_finished(&study.join(&name));
+        if !skip {
+            run::finetune(&plan.stage(&name), &study.join("anycar"), secs, None)?;
+        }
+        record(stages, &format!("finetune anycar {budget}"), t, skip);
+    }
+
+    let t = Instant::now();
+    let eval = crate::eval::EvalArgs {
+        data: &data,
+        runs: &study,
+        prefix: "",
+        damage: &z_path,
+        out: &study,
+        stride: plan.eval_stride,
+        device: plan.device,
+        progress: plan.progress,
+    };
+    let results = crate::eval::evaluate(&eval)?;
+    record(stages, "eval", t, false);
+    Ok(StudyOutcome { stages: std::mem::take(stages), results, study })
+}

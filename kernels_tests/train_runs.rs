@@ -35,6 +35,11 @@ pub(crate) fn dataset() -> &'static (PathBuf, PathBuf) {
 }
 
 pub(crate) fn tiny_config() -> RunConfig {
+    zlik::models::config::load_named("tiny").unwrap()
+}
+
+#[test]
+fn tiny_is_quick_scaled_down() {
     let mut c = zlik::models::config::load_named("quick").unwrap();
     (c.zlik.d_model, c.zlik.d_ff, c.zlik.heads) = (16, 32, 2);
     for t in [&mut c.clean, &mut c.monolithic, &mut c.monolithic_large, &mut c.anycar] {
@@ -45,7 +50,7 @@ pub(crate) fn tiny_config() -> RunConfig {
         t.max_val_windows = 64;
     }
     c.train.val_fraction = 0.2;
-    c
+    assert_eq!(serde_json::to_string(&c).unwrap(), serde_json::to_string(&tiny_config()).unwrap());
 }
 
 pub(crate) fn stage(cfg: &RunConfig, run_dir: &Path, resume: bool, stop_after: Option<usize>) -> Stage {

@@ -3,8 +3,11 @@
 //! (`configs/vehicles/*.toml`) and dataset presets (`configs/datasets.toml`).
 
 /// (name, text) of the run configs: model sizes, training schedules, data choices.
-pub const RUN_CONFIGS: [(&str, &str); 2] =
-    [("paper", include_str!("../configs/paper.toml")), ("quick", include_str!("../configs/quick.toml"))];
+pub const RUN_CONFIGS: [(&str, &str); 3] = [
+    ("paper", include_str!("../configs/paper.toml")),
+    ("quick", include_str!("../configs/quick.toml")),
+    ("tiny", include_str!("../configs/tiny.toml")),
+];
 
 /// (id, text) of the simulated vehicles.
 pub const VEHICLES: [(&str, &str); 3] = [

@@ -252,7 +252,7 @@ pub enum ConfigWhat {
 pub enum ModelWhat {
     /// Trainable parameters of the ZLIK model for a config, by part.
     Params {
-        /// Config name under configs/ (paper, quick) or a path.
+        /// A built-in config (paper, quick, tiny; `zlik config list`) or a path.
         #[arg(long, default_value = "paper")]
         config: String,
         /// Print one JSON object instead of text.
@@ -289,7 +289,7 @@ pub enum BenchWhat {
     },
     /// ZLIK training-step time and prediction latency (benches/README.md).
     Model {
-        /// Config name under configs/ (paper, quick) or a path.
+        /// A built-in config (paper, quick, tiny; `zlik config list`) or a path.
         #[arg(long, default_value = "quick")]
         config: String,
         /// Backend.
@@ -328,7 +328,7 @@ pub enum BenchWhat {
     /// CPU backend: both loss curves, their largest relative gap and the step times, as
     /// one JSON line (the GPU check of issue #13).
     Curve {
-        /// Config name under configs/ (paper, quick) or a path.
+        /// A built-in config (paper, quick, tiny; `zlik config list`) or a path.
         #[arg(long, default_value = "paper")]
         config: String,
         /// Backend held against the CPU: gpu, lavapipe, or auto.

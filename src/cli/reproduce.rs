@@ -13,7 +13,7 @@ pub struct ReproduceArgs {
     /// Dataset size and config.
     #[arg(long, value_enum, default_value_t = Preset::Quick)]
     pub preset: Preset,
-    /// Config name or path (default: the preset's; tiny uses quick).
+    /// Config name or path (default: the built-in config named like the preset).
     #[arg(long)]
     pub config: Option<String>,
     /// The folder holding dataset folders: the study's data is <datasets>/<preset>.
@@ -72,8 +72,8 @@ fn find_encoder(given: Option<&Path>) -> Result<PathBuf> {
 
 pub fn run(a: &ReproduceArgs) -> anyhow::Result<()> {
     let t_all = Instant::now();
-    let preset_config = if a.preset == Preset::Tiny { "quick" } else { a.preset.name() };
-    let mut config = load_named(a.config.as_deref().unwrap_or(preset_config))?;
+    // Each preset trains with the built-in config of its name.
+    let mut config = load_named(a.config.as_deref().unwrap_or(a.preset.name()))?;
     if let Some(m) = a.max_steps {
         for t in [&mut config.train, &mut config.pretrain, &mut config.finetune] {
             t.max_steps = m;

@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 /// Options every training command shares.
 #[derive(clap::Args, Clone)]
 pub struct Common {
-    /// Config name under configs/ (paper, quick) or a path to a TOML file.
+    /// A built-in config (paper, quick, tiny; `zlik config list`) or a path to a TOML file.
     #[arg(long, default_value = "quick")]
     pub config: String,
     /// A generated dataset (`zlik generate --out DIR`).

@@ -286,7 +286,11 @@ fn config_file(file: &str, problem: impl std::fmt::Display) -> Error {
 }
 
 fn read_config(path: &Path) -> Result<RunConfig> {
-    let text = crate::util::read_text(path, "config", "name one of configs/*.toml (paper, quick) or a path")?;
+    let text = crate::util::read_text(
+        path,
+        "config",
+        "name one of the built-in configs (paper, quick, tiny; `zlik config list`) or a path",
+    )?;
     let f: RunConfig = toml::from_str(&text).map_err(|e| config_file(&path.display().to_string(), e))?;
     f.validate().map_err(|e| config_file(&path.display().to_string(), e))?;
     Ok(f)

@@ -63,7 +63,7 @@ pub enum Preset {
     Quick,
     /// The paper's sizes and config (a GPU server).
     Paper,
-    /// A smoke test: a ninetieth of the trials, the quick config.
+    /// A smoke test: a ninetieth of the trials, the tiny config (widths of 16, 9 steps).
     Tiny,
 }
 

@@ -92,3 +92,75 @@ fn a_copied_binary_and_run_folder_predict_outside_the_checkout() {
     }
     std::fs::remove_dir_all(&root).ok();
 }
+
+fn copy_tree(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).unwrap();
+    for e in std::fs::read_dir(from).unwrap().map(|e| e.unwrap().path()) {
+        let dest = to.join(e.file_name().unwrap());
+        if e.is_dir() {
+            copy_tree(&e, &dest);
+        } else {
+            std::fs::copy(&e, &dest).unwrap();
+        }
+    }
+}
+
+/// A project folder (encoder, data, runs) moved as a whole: the run finds its encoder
+/// through the path it recorded relative to itself, with no --encoder and no
+/// $ZLIK_ENCODER; an encoder with other weights in that place is refused by name.
+#[test]
+fn a_moved_project_finds_its_encoder_and_another_encoder_is_refused() {
+    let Some(minilm) = std::env::var_os("ZLIK_MINILM") else {
+        eprintln!("ZLIK_MINILM unset: skipped (scripts/test.sh sets it)");
+        return;
+    };
+    let root = std::env::temp_dir().join(format!("zlik-moved-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    let (before, after) = (root.join("project"), root.join("moved"));
+    copy_tree(Path::new(&minilm), &before.join("encoders/minilm"));
+    let bin = env!("CARGO_BIN_EXE_zlik");
+    let z = |cwd: &Path, args: &[&str]| -> (bool, String) {
+        let out = std::process::Command::new(bin)
+            .current_dir(cwd)
+            .args(args)
+            .env_remove("ZLIK_MINILM")
+            .env_remove("ZLIK_ENCODER")
+            .output()
+            .unwrap();
+        let text =
+            format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+        (out.status.success(), text)
+    };
+    let ok = |cwd: &Path, args: &[&str]| {
+        let (success, text) = z(cwd, args);
+        assert!(success, "zlik {}: {text}", args.join(" "));
+    };
+    ok(&before, &["generate", "--preset", "tiny", "--out", "data"]);
+    ok(&before, &["embed", "--encoder", "encoders/minilm", "--data", "data", "--out", "sent.safetensors"]);
+    let common =
+        ["--config", "tiny", "--data", "data", "--runs", "runs", "--max-steps", "3", "--device", "cpu"];
+    ok(&before, &[&["pretrain", "--table", "sent.safetensors", "--name", "pre"][..], &common].concat());
+    ok(
+        &before,
+        &["embed-damage", "--run", "runs/pre", "--table", "sent.safetensors", "--out", "z.safetensors"],
+    );
+    ok(
+        &before,
+        &[&["train", "--model", "zlik", "--damage", "z.safetensors", "--name", "z"][..], &common].concat(),
+    );
+    std::fs::rename(&before, &after).unwrap();
+    let request = serde_json::json!({"history": vec![vec![[0.1f32; 8]; 40]; 1],
+        "future_cmds": vec![vec![[1.0f32, 0.0]; 10]; 1], "description": "the left mirror is hanging off"});
+    std::fs::write(after.join("req.json"), request.to_string()).unwrap();
+    let predict =
+        ["predict", "--run", "runs/z", "--input", "req.json", "--out", "out.json", "--device", "cpu"];
+    ok(&after, &predict);
+    // Other weights under the same folder name: refused, naming both encoders.
+    let weights = after.join("encoders/minilm/model.safetensors");
+    let mut bytes = std::fs::read(&weights).unwrap();
+    bytes[600_000] ^= 0x40;
+    std::fs::write(&weights, bytes).unwrap();
+    let (success, text) = z(&after, &predict);
+    assert!(!success && text.contains("embedded with") && text.contains("--encoder"), "{text}");
+    std::fs::remove_dir_all(&root).ok();
+}

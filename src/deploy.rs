@@ -26,6 +26,9 @@ pub struct Predictor {
     /// lacks, loaded on first use.
     encoder: OnceLock<std::result::Result<(SentenceEncoder, Option<TextHead>), String>>,
     minilm: Option<PathBuf>,
+    /// `SentenceEncoder::content` of the encoder the z_x rows were made with (runs
+    /// trained since it was recorded).
+    encoder_content: Option<String>,
     pretrain: Option<PathBuf>,
 }
 
@@ -79,12 +82,26 @@ impl Predictor {
             _ => None,
         };
         let pretrain = recorded_table.as_ref().and_then(|z| z.source.get("pretrain")).map(PathBuf::from);
-        let recorded = recorded_table
+        // The encoder for new sentences: the caller's, else $ZLIK_ENCODER, else the first
+        // recorded folder that exists: beside the run as it was (relative: the project
+        // moved together), where it was (absolute), or through an older run's tables.
+        let from_tables = recorded_table
             .as_ref()
             .and_then(|z| z.source.get("sentence_table"))
             .and_then(|t| EmbeddingTable::read_source(Path::new(t)).ok())
             .and_then(|s| s.get("model_path").cloned())
             .map(PathBuf::from);
+        let run_dir = file.parent().unwrap_or(Path::new("."));
+        let meta = &model.meta;
+        let recorded = [
+            meta.get("encoder_path_relative").map(|r| run_dir.join(r)),
+            meta.get("encoder_path").map(PathBuf::from),
+            from_tables,
+        ]
+        .into_iter()
+        .flatten()
+        .find(|p| p.join("config.json").is_file());
+        let encoder_content = meta.get("encoder_content").cloned();
         let z_table = inside.or(recorded_table);
         let minilm = minilm
             .map(Path::to_path_buf)
@@ -94,7 +111,16 @@ impl Predictor {
                     .map(PathBuf::from)
             })
             .or(recorded);
-        Ok(Self { model, device: device.clone(), z_table, head, encoder: OnceLock::new(), minilm, pretrain })
+        Ok(Self {
+            model,
+            device: device.clone(),
+            z_table,
+            head,
+            encoder: OnceLock::new(),
+            minilm,
+            encoder_content,
+            pretrain,
+        })
     }
 
     pub fn uses_damage(&self) -> bool {
@@ -132,7 +158,17 @@ impl Predictor {
                         )
                     }
                 };
-                Ok((SentenceEncoder::load(m, &self.device).map_err(|e| e.to_string())?, head))
+                let enc = SentenceEncoder::load(m, &self.device).map_err(|e| e.to_string())?;
+                match &self.encoder_content {
+                    Some(want) if *want != enc.content => Err(format!(
+                        "{}: this sentence encoder is {}, but the model's descriptions were embedded with \
+                         {want}; new sentences would land elsewhere in z_x space: pass --encoder (Python: \
+                         minilm=DIR) with the encoder the run was trained with",
+                        m.display(),
+                        enc.content
+                    )),
+                    _ => Ok((enc, head)),
+                }
             })
             .as_ref()
             .map_err(|e| Error::Invalid(e.clone()))?;

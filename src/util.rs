@@ -25,6 +25,32 @@ pub fn absolute(path: &Path) -> String {
     std::fs::canonicalize(path).unwrap_or_else(|_| path.to_path_buf()).display().to_string()
 }
 
+/// `target` as a path relative to the folder `base` (`../../models/x`), both made
+/// absolute against the working directory and normalised lexically (neither needs to
+/// exist); `None` on Windows path prefixes (another drive).
+pub fn relative_to(target: &Path, base: &Path) -> Option<std::path::PathBuf> {
+    use std::path::Component;
+    let parts = |p: &Path| -> Option<Vec<std::ffi::OsString>> {
+        let full = if p.is_absolute() { p.to_path_buf() } else { std::env::current_dir().ok()?.join(p) };
+        let mut out = Vec::new();
+        for c in full.components() {
+            match c {
+                Component::Prefix(_) => return None,
+                Component::RootDir | Component::CurDir => {}
+                Component::ParentDir => {
+                    out.pop();
+                }
+                Component::Normal(s) => out.push(s.to_os_string()),
+            }
+        }
+        Some(out)
+    };
+    let (t, b) = (parts(target)?, parts(base)?);
+    let common = t.iter().zip(&b).take_while(|(x, y)| x == y).count();
+    let ups = std::iter::repeat_n(std::ffi::OsString::from(".."), b.len() - common);
+    Some(ups.chain(t[common..].iter().cloned()).collect())
+}
+
 /// Write `data` to `path` so that a reader (or a resumed run) sees either the old file or
 /// the complete new one: write a sibling temp file, fsync it, rename over the target.
 pub fn write_atomic(path: &Path, data: &[u8]) -> Result<()> {
@@ -90,6 +116,15 @@ pub type ProgressBarFn = fn(u64, &str) -> indicatif::ProgressBar;
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn relative_paths_between_folders() {
+        let r = |t: &str, b: &str| relative_to(Path::new(t), Path::new(b)).unwrap();
+        assert_eq!(r("/p/models/enc", "/p/runs/quick/zlik"), Path::new("../../../models/enc"));
+        assert_eq!(r("/p/runs/x/enc", "/p/runs/x"), Path::new("enc"));
+        assert_eq!(r("/p/./a/../enc", "/p/runs"), Path::new("../enc"));
+        assert_eq!(r("/enc", "/p"), Path::new("../enc"));
+    }
 
     #[test]
     fn a_failed_atomic_write_leaves_no_temp_file_and_run_names_stay_inside_runs() {

@@ -71,6 +71,10 @@ struct Layer {
 pub struct SentenceEncoder {
     /// Names the model (folder, shape, a hash of its files): stored in every table.
     pub identity: String,
+    /// What the weights are, whatever the folder is called: architecture, pooling, size
+    /// and a hash of the weights file. A checkpoint records it, so the encoder found for
+    /// a moved run can be checked to be the one its z_x rows were made with.
+    pub content: String,
     pub dim: usize,
     tokenizer: Tokenizer,
     /// Host copies: a lookup is cheaper on the host than a gather kernel.
@@ -181,15 +185,16 @@ impl SentenceEncoder {
             w.host("embeddings.position_embeddings.weight", Some(cfg.max_position_embeddings), d)?;
         let token_type = w.host("embeddings.token_type_embeddings.weight", None, d)?;
         let name = model_name(dir);
-        let identity = format!(
-            "{name} (bert {}x{d}, {:?} pooling, model.safetensors {} bytes, fnv {:016x})",
+        let content = format!(
+            "bert {}x{d}, {:?} pooling, model.safetensors {} bytes, fnv {:016x}",
             cfg.num_hidden_layers,
             pooling,
             bytes.len(),
             fnv1a(&bytes[..bytes.len().min(1 << 20)])
         );
         Ok(Self {
-            identity,
+            identity: format!("{name} ({content})"),
+            content,
             dim: d,
             tokenizer,
             word,

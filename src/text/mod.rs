@@ -36,6 +36,7 @@ pub fn embed_table(
     let v = enc.embed(sentences, batch, progress)?;
     let mut t = EmbeddingTable::new(&enc.identity, enc.dim);
     t.source.insert("model_path".into(), crate::util::absolute(model));
+    t.source.insert("model_content".into(), enc.content.clone());
     for (i, s) in sentences.iter().enumerate() {
         t.push(s, &v[i * enc.dim..(i + 1) * enc.dim])?;
     }

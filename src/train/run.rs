@@ -86,6 +86,12 @@ pub fn embed_damage(
     let mut z = EmbeddingTable::new(&format!("z_x of {} over {}", pretrain_dir.display(), table.encoder), w);
     z.source.insert("pretrain".into(), crate::util::absolute(pretrain_dir));
     z.source.insert("sentence_table".into(), crate::util::absolute(table_path));
+    // The encoder travels as information with z: its folder and what it is.
+    for (from, to) in [("model_path", "encoder_path"), ("model_content", "encoder_content")] {
+        if let Some(v) = table.source.get(from) {
+            z.source.insert(to.into(), v.clone());
+        }
+    }
     no_grad(|| -> Result<()> {
         for (chunk, rows) in table.sentences.chunks(256).zip(table.vectors.chunks(256 * table.dim)) {
             let e = Tensor::from_vec(rows.to_vec(), &[chunk.len(), table.dim], dev)?;
@@ -175,6 +181,18 @@ fn embedded_damage(
     let sentences: Vec<String> = sentences.into_iter().collect();
     let rows = t.lookup(&sentences, p)?;
     meta.insert("damage.sentences".into(), serde_json::to_string(&sentences).unwrap_or_default());
+    // Where the encoder for new sentences was, and what it is (z tables older than these
+    // keys name it through their sentence table).
+    let from_sentence_table = || {
+        let table = t.source.get("sentence_table")?;
+        EmbeddingTable::read_source(Path::new(table)).ok()?.get("model_path").cloned()
+    };
+    if let Some(p) = t.source.get("encoder_path").cloned().or_else(from_sentence_table) {
+        meta.insert("encoder_path".into(), p);
+    }
+    if let Some(c) = t.source.get("encoder_content") {
+        meta.insert("encoder_content".into(), c.clone());
+    }
     let mut out = vec![("damage.z".to_string(), vec![sentences.len(), t.dim], rows)];
     match t.source.get("pretrain").map(|d| load_text_head(Path::new(d), dev)) {
         Some(Ok((head, _))) => {
@@ -192,6 +210,15 @@ fn embedded_damage(
     Ok(out)
 }
 
+/// `encoder_path_relative`: the encoder folder seen from the run folder, so a run moved
+/// together with its encoder (a project folder copied to another machine) finds it.
+fn record_relative_encoder(meta: &mut BTreeMap<String, String>, run_dir: &Path) {
+    let rel = meta.get("encoder_path").and_then(|p| crate::util::relative_to(Path::new(p), run_dir));
+    if let Some(rel) = rel {
+        meta.insert("encoder_path_relative".into(), rel.display().to_string());
+    }
+}
+
 pub fn train(s: &Stage, kind: ModelKind, damage: Option<&Path>) -> Result<TrainState> {
     let cfg = &s.cfg;
     cfg.validate()?;
@@ -200,7 +227,9 @@ pub fn train(s: &Stage, kind: ModelKind, damage: Option<&Path>) -> Result<TrainS
     let data = split(load_set(&s.data, set)?, cfg.train.val_fraction, cfg.train.seed);
     let model = Model::build(kind, cfg, cfg.train.seed, &s.device)?;
     let meta = BTreeMap::from([("train_set".to_string(), set.clone())]);
-    fit(&kino_task(cfg, &s.device, (kind, model), data, damage, &cfg.train, meta)?, &cfg.train, &s.fit)
+    let mut task = kino_task(cfg, &s.device, (kind, model), data, damage, &cfg.train, meta)?;
+    record_relative_encoder(&mut task.meta, &s.fit.run_dir);
+    fit(&task, &cfg.train, &s.fit)
 }
 
 /// A trained kinodynamics model, from its checkpoint alone.
@@ -261,6 +290,8 @@ pub fn finetune(s: &Stage, from: &Path, budget_s: f64, damage: Option<&Path>) ->
     meta.extend(
         base.meta.iter().filter(|(k, _)| k.as_str() == "train_set").map(|(k, v)| (k.clone(), v.clone())),
     );
-    let task = kino_task(&base.cfg, &s.device, (base.kind, base.model), data, damage, &cfg.finetune, meta)?;
+    let mut task =
+        kino_task(&base.cfg, &s.device, (base.kind, base.model), data, damage, &cfg.finetune, meta)?;
+    record_relative_encoder(&mut task.meta, &s.fit.run_dir);
     fit(&task, &cfg.finetune, &s.fit)
 }

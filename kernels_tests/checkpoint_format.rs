@@ -73,7 +73,7 @@ fn a_format_1_checkpoint_loads_and_predicts_bit_identically() {
             .unwrap();
     let bits = |y: Vec<f32>| y.iter().map(|v| v.to_bits()).collect::<Vec<u32>>();
     assert_eq!(bits(outputs(&v1)), want, "format 1, converted on load by module order");
-    // Saved again it is format 2: named, checksummed, and the same model.
+    // Saved again it is the current format: named, checksummed, and the same model.
     let dev = Device::cpu();
     let l = run::load_model(&v1, &dev).unwrap();
     let mut c2 = zlik::train::checkpoint::Checkpoint::new();
@@ -82,7 +82,7 @@ fn a_format_1_checkpoint_loads_and_predicts_bit_identically() {
     let v2 = std::env::temp_dir().join(format!("zlik-v2-{}.safetensors", std::process::id()));
     c2.save(&v2).unwrap();
     let back = zlik::train::checkpoint::Checkpoint::load(&v2).unwrap();
-    assert_eq!(back.format(&v2).unwrap(), 2);
+    assert_eq!(back.format(&v2).unwrap(), zlik::train::checkpoint::FORMAT);
     assert!(
         back.tensors.contains_key("model.decoder.2.head.bias"),
         "{:?}",

@@ -148,6 +148,20 @@ fn a_moved_project_finds_its_encoder_and_another_encoder_is_refused() {
         &before,
         &[&["train", "--model", "zlik", "--damage", "z.safetensors", "--name", "z"][..], &common].concat(),
     );
+    // BatchNorm counts travel as PyTorch stores them: 0-d int64, in the pre-training run
+    // and in the text head the kinodynamics checkpoint carries.
+    for (file, key) in [
+        ("runs/pre/best.safetensors", "text_head.bn1.num_batches_tracked"),
+        ("runs/pre/best.safetensors", "trajectory.proj_bn.num_batches_tracked"),
+        ("runs/z/best.safetensors", "text_head.bn2.num_batches_tracked"),
+    ] {
+        let bytes = std::fs::read(before.join(file)).unwrap();
+        let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+        let t = st.tensor(key).unwrap_or_else(|e| panic!("{file}: {key}: {e}"));
+        assert_eq!((t.dtype(), t.shape()), (safetensors::Dtype::I64, &[][..]), "{file}: {key}");
+        let n = i64::from_le_bytes(t.data().try_into().unwrap());
+        assert!(n > 0, "{file}: {key} = {n}: pre-training ran training batches");
+    }
     std::fs::rename(&before, &after).unwrap();
     let request = serde_json::json!({"history": vec![vec![[0.1f32; 8]; 40]; 1],
         "future_cmds": vec![vec![[1.0f32, 0.0]; 10]; 1], "description": "the left mirror is hanging off"});

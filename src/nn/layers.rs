@@ -120,6 +120,9 @@ pub struct BatchNorm1d {
     pub beta: Tensor,
     pub running_mean: Tensor,
     pub running_var: Tensor,
+    /// Training-mode forward passes so far (PyTorch's `num_batches_tracked`; with a
+    /// fixed momentum it only travels with the weights). On the host: bumped per batch.
+    pub num_batches_tracked: Tensor,
     pub eps: f32,
     pub momentum: f32,
 }
@@ -131,6 +134,7 @@ impl BatchNorm1d {
             beta: param(Tensor::zeros(&[c], dev)?),
             running_mean: Tensor::zeros(&[c], dev)?,
             running_var: Tensor::full(&[c], 1.0, dev)?,
+            num_batches_tracked: Tensor::zeros(&[], &Device::cpu())?,
             eps: 1e-5,
             momentum: 0.1,
         })
@@ -142,7 +146,12 @@ impl BatchNorm1d {
             running_mean: &self.running_mean,
             running_var: &self.running_var,
         };
-        x.batchnorm1d(&p, training, self.eps, self.momentum)
+        let y = x.batchnorm1d(&p, training, self.eps, self.momentum)?;
+        if training {
+            let n = self.num_batches_tracked.to_vec()?[0];
+            self.num_batches_tracked.assign(&[n + 1.0])?;
+        }
+        Ok(y)
     }
 }
 
@@ -152,6 +161,7 @@ impl Module for BatchNorm1d {
         v.param("bias", &self.beta);
         v.buffer("running_mean", &self.running_mean);
         v.buffer("running_var", &self.running_var);
+        v.counter("num_batches_tracked", &self.num_batches_tracked);
     }
 }
 
@@ -212,5 +222,26 @@ impl Module for MultiHeadAttention {
         for (name, l) in [("q", &self.q), ("k", &self.k), ("v", &self.v), ("o", &self.o)] {
             v.module(name, l);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// PyTorch counts training-mode batches only; the count is saved by name, as an int.
+    #[test]
+    fn batchnorm_counts_training_batches_like_pytorch() {
+        let dev = Device::cpu();
+        let bn = BatchNorm1d::new(3, &dev).unwrap();
+        let x = Tensor::randn(&[4, 3], 1.0, &mut SplitMix64(5), &dev).unwrap();
+        for _ in 0..3 {
+            bn.forward(&x, true).unwrap();
+        }
+        bn.forward(&x, false).unwrap();
+        assert_eq!(bn.num_batches_tracked.to_vec().unwrap(), vec![3.0]);
+        let names: Vec<(String, super::super::Role)> =
+            bn.named_tensors().into_iter().map(|(n, _, r)| (n, r)).collect();
+        assert!(names.contains(&("num_batches_tracked".into(), super::super::Role::Counter)), "{names:?}");
     }
 }

@@ -19,6 +19,9 @@ use crate::autograd::Tensor;
 pub enum Role {
     Param,
     Buffer,
+    /// A count saved as int64 (BatchNorm's `num_batches_tracked`, so a PyTorch
+    /// `load_state_dict(strict=True)` finds it); a 0-d host tensor, never trained.
+    Counter,
 }
 
 /// Walks a module tree and names every tensor by its path, as PyTorch's `state_dict()`
@@ -40,6 +43,10 @@ impl<'a> Visitor<'a> {
     pub fn buffer(&mut self, name: &str, t: &Tensor) {
         let full = format!("{}{name}", self.prefix);
         (self.f)(&full, t, Role::Buffer);
+    }
+    pub fn counter(&mut self, name: &str, t: &Tensor) {
+        let full = format!("{}{name}", self.prefix);
+        (self.f)(&full, t, Role::Counter);
     }
     /// `m`'s tensors under `name.`.
     pub fn module(&mut self, name: &str, m: &dyn Module) {

@@ -7,6 +7,9 @@
 //! `trajectory.`), AdamW moments as `adam.i`, and a CRC-32 of every tensor's bytes in
 //! `zlik.crc32`, checked on load. Format 1 (no version key) named tensors `param.i` /
 //! `buffer.i` by position in the module order; it still loads, converted by that order.
+//! Format 3 adds BatchNorm's `num_batches_tracked` as 0-d int64 tensors (the one
+//! non-f32 dtype), as in a PyTorch `state_dict`; format 1 and 2 files load with those
+//! counts at 0 and are written back as format 3.
 use crate::autograd::Tensor;
 use crate::error::{Error, Result};
 use crate::nn::{Named, Role};
@@ -15,17 +18,20 @@ use std::collections::{BTreeMap, BTreeSet, HashMap, HashSet};
 use std::path::Path;
 
 pub const FORMAT_KEY: &str = "zlik.checkpoint_format";
-pub const FORMAT: u32 = 2;
+pub const FORMAT: u32 = 3;
 const CRC_KEY: &str = "zlik.crc32";
 
 pub struct Checkpoint {
+    /// Every tensor as f32 values (counters too: exact below 2^24).
     pub tensors: BTreeMap<String, (Vec<usize>, Vec<f32>)>,
+    /// The tensors stored as int64 in the file (`Role::Counter`).
+    pub ints: BTreeSet<String>,
     pub meta: BTreeMap<String, String>,
 }
 
 impl Checkpoint {
     pub fn new() -> Self {
-        Self { tensors: BTreeMap::new(), meta: BTreeMap::new() }
+        Self { tensors: BTreeMap::new(), ints: BTreeSet::new(), meta: BTreeMap::new() }
     }
 
     /// Add `prefix.0`, `prefix.1`, … in order (a model's `params()` order is fixed by
@@ -81,17 +87,21 @@ impl Checkpoint {
         match self.meta.get(FORMAT_KEY).map(String::as_str) {
             None => Ok(1),
             Some("2") => Ok(2),
+            Some("3") => Ok(3),
             Some(v) => Err(Error::checkpoint(
                 path,
-                format!("checkpoint format {v}; this zlik reads formats 1 and 2, upgrade zlik"),
+                format!("checkpoint format {v}; this zlik reads formats 1 to 3, upgrade zlik"),
             )),
         }
     }
 
     /// Add named tensors (a task's or a module tree's) under their own names.
     pub fn put_named(&mut self, named: &[Named]) -> Result<()> {
-        for (n, t, _) in named {
+        for (n, t, role) in named {
             self.tensors.insert(n.clone(), (t.shape().to_vec(), t.to_vec()?));
+            if *role == Role::Counter {
+                self.ints.insert(n.clone());
+            }
         }
         Ok(())
     }
@@ -100,8 +110,10 @@ impl Checkpoint {
     /// an extra tensor under one of `named`'s top-level names is an error naming it.
     /// Format 1: by position (`param.i`, `buffer.i` in `named`'s order); `whole` says
     /// `named` is everything the file holds (a model), not its first part (a text head).
+    /// Formats 1 and 2 predate counters: theirs stay as they are (0).
     pub fn take_named(&self, named: &[Named], whole: bool, path: &Path) -> Result<()> {
-        if self.format(path)? == 1 {
+        let format = self.format(path)?;
+        if format == 1 {
             let of = |role| named.iter().filter(|x| x.2 == role).map(|x| x.1.clone()).collect::<Vec<_>>();
             let (params, buffers) = (of(Role::Param), of(Role::Buffer));
             if whole {
@@ -111,7 +123,10 @@ impl Checkpoint {
             self.take_from("param", 0, &params, path)?;
             return self.take_from("buffer", 0, &buffers, path);
         }
-        for (name, t, _) in named {
+        for (name, t, role) in named {
+            if *role == Role::Counter && format < 3 && !self.tensors.contains_key(name) {
+                continue;
+            }
             let why = "(the checkpoint belongs to another model or config)";
             assign_checked(name, self.tensors.get(name), t, why, path)?;
         }
@@ -139,19 +154,30 @@ impl Checkpoint {
 
     /// Written as format 2, whatever was loaded: every tensor gets its CRC-32.
     pub fn save(&self, path: &Path) -> Result<()> {
-        let crcs: BTreeMap<&str, String> = self
+        // The bytes as stored: f32, or int64 for counters.
+        let bytes_of: BTreeMap<&str, Vec<u8>> = self
             .tensors
             .iter()
-            .map(|(k, (_, v))| (k.as_str(), format!("{:08x}", crc32fast::hash(bytemuck::cast_slice(v)))))
+            .map(|(k, (_, v))| {
+                let b = if self.ints.contains(k) {
+                    v.iter().flat_map(|x| (*x as i64).to_le_bytes()).collect()
+                } else {
+                    bytemuck::cast_slice(v).to_vec()
+                };
+                (k.as_str(), b)
+            })
             .collect();
+        let crcs: BTreeMap<&str, String> =
+            bytes_of.iter().map(|(k, b)| (*k, format!("{:08x}", crc32fast::hash(b)))).collect();
         let mut meta: HashMap<String, String> = self.meta.clone().into_iter().collect();
         meta.insert(FORMAT_KEY.into(), FORMAT.to_string());
         meta.insert(CRC_KEY.into(), serde_json::to_string(&crcs).unwrap_or_default());
         let views = self
             .tensors
             .iter()
-            .map(|(k, (shape, v))| {
-                TensorView::new(Dtype::F32, shape.clone(), bytemuck::cast_slice(v))
+            .map(|(k, (shape, _))| {
+                let dtype = if self.ints.contains(k) { Dtype::I64 } else { Dtype::F32 };
+                TensorView::new(dtype, shape.clone(), &bytes_of[k.as_str()])
                     .map(|t| (k.clone(), t))
                     .map_err(|e| Error::checkpoint(path, format!("tensor {k}: {e}")))
             })
@@ -175,7 +201,7 @@ impl Checkpoint {
         let st = SafeTensors::deserialize(bytes).map_err(corrupt)?;
         let meta: BTreeMap<String, String> =
             header.metadata().clone().unwrap_or_default().into_iter().collect();
-        let mut out = Self { tensors: BTreeMap::new(), meta };
+        let mut out = Self { tensors: BTreeMap::new(), ints: BTreeSet::new(), meta };
         let crcs: Option<BTreeMap<String, String>> = match out.format(path)? {
             1 => None,
             _ => Some(
@@ -200,11 +226,25 @@ impl Checkpoint {
                     None => return Err(Error::checkpoint(path, format!("tensor `{name}` has no checksum"))),
                 }
             }
-            if t.dtype() != Dtype::F32 {
-                return Err(Error::checkpoint(path, format!("tensor {name} is {:?}, not f32", t.dtype())));
-            }
-            let v: Vec<f32> =
-                t.data().chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
+            let v: Vec<f32> = match t.dtype() {
+                Dtype::F32 => {
+                    t.data().chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect()
+                }
+                // Counters (num_batches_tracked), ours or a PyTorch state_dict's.
+                Dtype::I64 => {
+                    out.ints.insert(name.clone());
+                    t.data()
+                        .chunks_exact(8)
+                        .map(|b| i64::from_le_bytes(b.try_into().unwrap_or([0; 8])) as f32)
+                        .collect()
+                }
+                d => {
+                    return Err(Error::checkpoint(
+                        path,
+                        format!("tensor {name} is {d:?}; zlik reads f32 tensors (and int64 counters)"),
+                    ))
+                }
+            };
             if let Some(i) = v.iter().position(|x| !x.is_finite()) {
                 return Err(Error::checkpoint(
                     path,
@@ -284,8 +324,51 @@ mod tests {
         let e = Checkpoint::load(&p).unwrap().take_named(&more, true, &p).unwrap_err().to_string();
         assert!(e.contains("`model.b.bias` is missing"), "{e}");
         let mut future = Checkpoint::load(&p).unwrap();
-        future.meta.insert(FORMAT_KEY.into(), "3".into());
-        assert!(future.format(&p).unwrap_err().to_string().contains("format 3"));
+        future.meta.insert(FORMAT_KEY.into(), "4".into());
+        assert!(future.format(&p).unwrap_err().to_string().contains("format 4"));
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    /// Format 3: a BatchNorm count is a 0-d int64 tensor in the file (what PyTorch's
+    /// `load_state_dict(strict=True)` expects); a format-2 file, which has none, loads
+    /// with the count left at 0; a format-3 file without it is refused by name.
+    #[test]
+    fn counters_are_int64_and_older_files_load_without_them() {
+        let dev = crate::device::Device::cpu();
+        let count = |v: f32| Tensor::from_vec(vec![v], &[], &dev).unwrap();
+        let w = Tensor::from_vec(vec![1.0, 2.0], &[2], &dev).unwrap();
+        let named: Vec<Named> = vec![
+            ("text_head.bn1.weight".into(), w.clone(), Role::Param),
+            ("text_head.bn1.num_batches_tracked".into(), count(1234.0), Role::Counter),
+        ];
+        let mut c = Checkpoint::new();
+        c.put_named(&named).unwrap();
+        let dir = std::env::temp_dir().join(format!("zlik-ckpt-v3-{}", std::process::id()));
+        let p = dir.join("c.safetensors");
+        c.save(&p).unwrap();
+        let bytes = std::fs::read(&p).unwrap();
+        let st = SafeTensors::deserialize(&bytes).unwrap();
+        let stored = st.tensor("text_head.bn1.num_batches_tracked").unwrap();
+        assert_eq!((stored.dtype(), stored.shape()), (Dtype::I64, &[][..]));
+        assert_eq!(stored.data(), 1234i64.to_le_bytes());
+        let into: Vec<Named> =
+            vec![named[0].clone(), ("text_head.bn1.num_batches_tracked".into(), count(0.0), Role::Counter)];
+        Checkpoint::load(&p).unwrap().take_named(&into, true, &p).unwrap();
+        assert_eq!(into[1].1.to_vec().unwrap(), vec![1234.0]);
+        // The same file as format 2 wrote it: no counter.
+        let mut old = Checkpoint::load(&p).unwrap();
+        old.tensors.remove("text_head.bn1.num_batches_tracked");
+        old.meta.insert(FORMAT_KEY.into(), "2".into());
+        let fresh = count(0.0);
+        let into2: Vec<Named> = vec![
+            named[0].clone(),
+            ("text_head.bn1.num_batches_tracked".into(), fresh.clone(), Role::Counter),
+        ];
+        old.take_named(&into2, true, &p).unwrap();
+        assert_eq!(fresh.to_vec().unwrap(), vec![0.0]);
+        old.meta.insert(FORMAT_KEY.into(), "3".into());
+        let e = old.take_named(&into2, true, &p).unwrap_err().to_string();
+        assert!(e.contains("`text_head.bn1.num_batches_tracked` is missing"), "{e}");
         std::fs::remove_dir_all(&dir).ok();
     }
 

@@ -78,7 +78,7 @@ pub struct TrainState {
 }
 
 /// A tensor saved as is: name, shape, values.
-pub type Extra = (String, Vec<usize>, Vec<f32>);
+pub type Extra = crate::nn::Named;
 
 pub struct FitOptions {
     pub run_dir: PathBuf,
@@ -106,9 +106,7 @@ fn step_seed(seed: u64, step: usize) -> u32 {
 fn save(task: &dyn Task, opt: &AdamW, st: &TrainState, path: &Path, full: bool) -> Result<()> {
     let mut c = Checkpoint::new();
     c.put_named(&task.tensors())?;
-    for (name, shape, v) in task.extra() {
-        c.tensors.insert(name.clone(), (shape.clone(), v.clone()));
-    }
+    c.put_named(task.extra())?;
     if full {
         c.put_all("adam", &opt.moments())?;
     }

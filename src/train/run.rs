@@ -193,13 +193,11 @@ fn embedded_damage(
     if let Some(c) = t.source.get("encoder_content") {
         meta.insert("encoder_content".into(), c.clone());
     }
-    let mut out = vec![("damage.z".to_string(), vec![sentences.len(), t.dim], rows)];
+    let z = Tensor::from_vec(rows, &[sentences.len(), t.dim], &Device::cpu())?;
+    let mut out = vec![("damage.z".to_string(), z, crate::nn::Role::Buffer)];
     match t.source.get("pretrain").map(|d| load_text_head(Path::new(d), dev)) {
-        Some(Ok((head, _))) => {
-            for (name, tensor, _) in crate::nn::named_under(&[("text_head", &head)]) {
-                out.push((name, tensor.shape().to_vec(), tensor.to_vec()?));
-            }
-        }
+        // The loaded head's own tensors (a copy is taken at every save).
+        Some(Ok((head, _))) => out.extend(crate::nn::named_under(&[("text_head", &head)])),
         Some(Err(e)) => {
             meta.insert("text_head".into(), format!("not embedded: {e}"));
         }

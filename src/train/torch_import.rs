@@ -11,8 +11,8 @@ use std::path::Path;
 
 pub type StateDict = BTreeMap<String, (Vec<usize>, Vec<f32>)>;
 
-/// Every f32 tensor of a safetensors file; BatchNorm's `num_batches_tracked` (i64, unused
-/// at inference) is skipped, any other dtype is an error naming the tensor.
+/// Every f32 tensor of a safetensors file, and BatchNorm's `num_batches_tracked` (int64)
+/// as its value; any other dtype is an error naming the tensor.
 pub fn read_state_dict(path: &Path) -> Result<StateDict> {
     let bytes = crate::util::read_file(path, "state dict", "save one with safetensors.torch.save_file")?;
     let st = SafeTensors::deserialize(&bytes)
@@ -25,7 +25,10 @@ pub fn read_state_dict(path: &Path) -> Result<StateDict> {
                     t.data().chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
                 out.insert(name, (t.shape().to_vec(), v));
             }
-            _ if name.ends_with("num_batches_tracked") => {}
+            Dtype::I64 if name.ends_with("num_batches_tracked") && t.data().len() == 8 => {
+                let n = i64::from_le_bytes(t.data().try_into().unwrap_or([0; 8]));
+                out.insert(name, (t.shape().to_vec(), vec![n as f32]));
+            }
             d => {
                 return Err(Error::Invalid(format!(
                     "{}: tensor `{name}` is {d:?}; save the weights as float32 (model.float())",
@@ -42,7 +45,10 @@ pub fn assign(m: &dyn Module, sd: &StateDict, path: &Path) -> Result<()> {
     let strip = |k: &str| k.strip_prefix("model.").unwrap_or(k).to_string();
     let sd: BTreeMap<String, &(Vec<usize>, Vec<f32>)> = sd.iter().map(|(k, v)| (strip(k), v)).collect();
     let named = m.named_tensors();
-    for (name, t, _) in &named {
+    for (name, t, role) in &named {
+        if *role == crate::nn::Role::Counter && !sd.contains_key(name) {
+            continue; // a count, not a weight: a state dict without it still loads
+        }
         super::checkpoint::assign_checked(name, sd.get(name).copied(), t, "from the state dict", path)?;
     }
     if let Some(extra) = sd.keys().find(|k| !named.iter().any(|(n, _, _)| n == *k)) {
@@ -61,9 +67,7 @@ pub fn import(state: &Path, from: &Path, out: &Path) -> Result<()> {
     let mut c = Checkpoint::load(&base)?;
     let l = super::run::model_from(&c, &base, &crate::device::Device::cpu())?;
     assign(&l.model, &read_state_dict(state)?, state)?;
-    for (name, t, _) in crate::nn::named_under(&[("model", &l.model)]) {
-        c.tensors.insert(name, (t.shape().to_vec(), t.to_vec()?));
-    }
+    c.put_named(&crate::nn::named_under(&[("model", &l.model)]))?;
     c.meta.insert("imported_from".into(), crate::util::absolute(state));
     crate::util::ensure_writable_dir(out)?;
     c.save(&out.join(BEST))

@@ -92,6 +92,68 @@ fn a_format_1_checkpoint_loads_and_predicts_bit_identically() {
     std::fs::remove_file(&v2).ok();
 }
 
+/// ours vs torch within 1e-5 absolute, printing the worst element (llm.c style).
+fn assert_close(what: &str, ours: &[f32], torch: &[f32]) {
+    assert_eq!(ours.len(), torch.len(), "{what}: output sizes");
+    let (worst, at) = ours
+        .iter()
+        .zip(torch)
+        .enumerate()
+        .map(|(i, (a, b))| ((a - b).abs(), i))
+        .fold((0.0, 0), |m, x| if x.0 > m.0 { x } else { m });
+    println!("torch golden {what}: max |Δ| {worst:.2e} at {at} ({} outputs)", ours.len());
+    assert!(worst <= 1e-5, "{what}: max |Δ| {worst} at {at}: ours {} vs torch {}", ours[at], torch[at]);
+}
+
+fn golden_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("kernels_tests/fixtures/torch_golden")
+}
+
+/// The baselines and the text head (with BatchNorm statistics and its int64
+/// `num_batches_tracked`) from PyTorch state dicts: loaded strictly by name, the same
+/// outputs as torch.
+#[test]
+fn pytorch_baselines_and_text_head_load_by_name_and_match() {
+    use zlik::models::baselines::{AnyCar, TokenConfig, TokenTransformer};
+    use zlik::models::vicreg::TextHead;
+    use zlik::train::torch_import::{assign, read_state_dict};
+    let dir = golden_dir();
+    let io_path = dir.join("io.safetensors");
+    let io = zlik::train::checkpoint::Checkpoint::load(&io_path).unwrap();
+    let cfg: zlik::models::config::ZlikConfig = serde_json::from_str(&io.meta["config"]).unwrap();
+    let tok: TokenConfig = serde_json::from_str(&io.meta["token_config"]).unwrap();
+    let dev = Device::cpu();
+    let t = |k: &str| {
+        let (s, v) = &io.tensors[k];
+        Tensor::from_vec(v.clone(), s, &dev).unwrap()
+    };
+    let (h, p, ctx) = (cfg.history, cfg.horizon, Ctx::eval());
+    let load = |name: &str, m: &dyn zlik::nn::Module| {
+        let path = dir.join(format!("{name}_state_dict.safetensors"));
+        assign(m, &read_state_dict(&path).unwrap(), &path).unwrap();
+    };
+    let clean = TokenTransformer::new(&tok, h, p, None, 0, &dev).unwrap();
+    load("clean", &clean);
+    let mono = TokenTransformer::new(&tok, h, p, Some(cfg.damage_dim), 0, &dev).unwrap();
+    load("monolithic", &mono);
+    let anycar = AnyCar::new(&TokenConfig { enc_layers: 0, ..tok.clone() }, h, p, 0, &dev).unwrap();
+    load("anycar", &anycar);
+    let (hist, cmds, z) = (t("history"), t("future_cmds"), t("z"));
+    no_grad(|| {
+        let y = clean.forward(&hist, &cmds, None, &ctx).unwrap().to_vec().unwrap();
+        assert_close("clean", &y, &io.tensors["out.clean"].1);
+        let y = mono.forward(&hist, &cmds, Some(&z), &ctx).unwrap().to_vec().unwrap();
+        assert_close("monolithic", &y, &io.tensors["out.monolithic"].1);
+        let y = anycar.forward(&hist, &cmds, &ctx).unwrap().to_vec().unwrap();
+        assert_close("anycar", &y, &io.tensors["out.anycar"].1);
+    });
+    let head = TextHead::new(12, 8, &mut zlik::rng::SplitMix64(0), &dev).unwrap();
+    load("text_head", &head);
+    assert_eq!(head.bn1.num_batches_tracked.to_vec().unwrap(), vec![5.0], "PyTorch's count, read from int64");
+    let y = no_grad(|| head.forward(&t("sentence_vectors"), false)).unwrap().to_vec().unwrap();
+    assert_close("text_head", &y, &io.tensors["out.text_head"].1);
+}
+
 /// PyTorch → zlik-rs: a state dict and outputs written by `scripts/torch_golden.py` (the
 /// PyTorch reference, in the torch venv) load by name and give the same outputs.
 #[test]
@@ -114,15 +176,7 @@ fn pytorch_weights_load_by_name_and_give_the_reference_outputs() {
         .unwrap()
         .to_vec()
         .unwrap();
-    let want = &io.tensors["out"].1;
-    let (worst, at) = y
-        .iter()
-        .zip(want)
-        .enumerate()
-        .map(|(i, (a, b))| ((a - b).abs(), i))
-        .fold((0.0, 0), |m, x| if x.0 > m.0 { x } else { m });
-    println!("torch golden: max |Δ| {worst:.2e} at {at} ({} outputs)", y.len());
-    assert!(worst <= 1e-5, "max |Δ| {worst} at {at}: ours {} vs torch {}", y[at], want[at]);
+    assert_close("zlik", &y, &io.tensors["out"].1);
     // Strict: a missing or an extra tensor is named.
     let mut missing = sd.clone();
     missing.remove("decoder.1.head.bias");

@@ -137,16 +137,21 @@ def _safetensors(path):
     header = json.loads(raw[8:8 + n])
     meta = header.pop("__metadata__", {})
     body = raw[8 + n:]
-    tensors = {k: np.frombuffer(body[v["data_offsets"][0]:v["data_offsets"][1]], dtype="<f4").reshape(v["shape"])
-               for k, v in header.items() if v["dtype"] == "F32"}
+    dtypes = {"F32": "<f4", "I64": "<i8"}
+    tensors = {k: np.frombuffer(body[v["data_offsets"][0]:v["data_offsets"][1]], dtype=dtypes[v["dtype"]])
+               .reshape(v["shape"]) for k, v in header.items()}
     return tensors, meta
 
 
 def test_state_dict_is_the_checkpoint_under_model(model):
     sd = model.state_dict()
     tensors, meta = _safetensors(os.path.join(RUN, "best.safetensors"))
-    assert meta["zlik.checkpoint_format"] == "2"
+    assert meta["zlik.checkpoint_format"] == "3"
     assert sorted(sd) == sorted(k[len("model."):] for k in tensors if k.startswith("model."))
+    # The one int64 kind: BatchNorm counts of the carried text head, 0-d as PyTorch has them.
+    ints = {k: v for k, v in tensors.items() if v.dtype == np.int64}
+    assert ints and all(k.startswith("text_head.") and k.endswith(".num_batches_tracked") for k in ints), ints
+    assert all(v.shape == () and v > 0 for v in ints.values()), ints
     assert "seg_embed.weight" in sd and sd["seg_embed.weight"].dtype == np.float32
     for k, v in sd.items():
         np.testing.assert_array_equal(v, tensors["model." + k])

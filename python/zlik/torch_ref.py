@@ -185,6 +185,110 @@ class Zlik(nn.Module):
         return steps[:, : c["horizon"], : c["out_channels"]]
 
 
+# --- the baselines (SPEC §1.4), token-per-timestep, post-LN with ReLU FFNs -----------------
+
+
+class TokenEncoderLayer(nn.Module):
+    """torch.nn.TransformerEncoderLayer's function, with zlik-rs's names (attn.{q,k,v,o},
+    ffn1, ffn2) so a checkpoint loads strictly without a mapping."""
+
+    def __init__(self, d, heads, d_ff, dropout):
+        super().__init__()
+        self.attn = Attention(d, heads, dropout)
+        self.norm1, self.norm2 = nn.LayerNorm(d), nn.LayerNorm(d)
+        self.ffn1, self.ffn2 = nn.Linear(d, d_ff), nn.Linear(d_ff, d)
+        self.drop = nn.Dropout(dropout)
+
+    def forward(self, x):
+        x = self.norm1(x + self.drop(self.attn(x, x)))
+        return self.norm2(x + self.drop(self.ffn2(self.drop(F.relu(self.ffn1(x))))))
+
+
+class TokenDecoderLayer(nn.Module):
+    """torch.nn.TransformerDecoderLayer's function (self-attention, cross-attention, FFN)."""
+
+    def __init__(self, d, heads, d_ff, dropout):
+        super().__init__()
+        self.self_attn, self.cross = Attention(d, heads, dropout), Attention(d, heads, dropout)
+        self.norm1, self.norm2, self.norm3 = nn.LayerNorm(d), nn.LayerNorm(d), nn.LayerNorm(d)
+        self.ffn1, self.ffn2 = nn.Linear(d, d_ff), nn.Linear(d_ff, d)
+        self.drop = nn.Dropout(dropout)
+
+    def forward(self, x, mem):
+        x = self.norm1(x + self.drop(self.self_attn(x, x)))
+        x = self.norm2(x + self.drop(self.cross(x, mem)))
+        return self.norm3(x + self.drop(self.ffn2(self.drop(F.relu(self.ffn1(x))))))
+
+
+class TokenTransformer(nn.Module):
+    """CleanTransformer (`damage_dim=None`) or Monolithic (W z_x as a first encoder token)."""
+
+    def __init__(self, t, history, horizon, damage_dim=None, channels=8, cmd=2, out=6):
+        super().__init__()
+        d, extra = t["d_model"], int(damage_dim is not None)
+        args = (d, t["heads"], t["d_ff"], t["dropout"])
+        self.state_in = nn.Linear(channels, d)
+        self.enc_pos = nn.Parameter(torch.randn(1, history + extra, d) * 0.02)
+        self.damage_in = nn.Linear(damage_dim, d) if damage_dim else None
+        self.encoder = nn.ModuleList(TokenEncoderLayer(*args) for _ in range(t["enc_layers"]))
+        self.cmd_in = nn.Linear(cmd, d)
+        self.dec_pos = nn.Parameter(torch.randn(1, horizon, d) * 0.02)
+        self.decoder = nn.ModuleList(TokenDecoderLayer(*args) for _ in range(t["dec_layers"]))
+        self.head = nn.Linear(d, out)
+        self.drop = nn.Dropout(t["dropout"])
+
+    def forward(self, history, future_cmds, z=None):
+        x = self.state_in(history)
+        if self.damage_in is not None:
+            x = torch.cat([self.damage_in(z).unsqueeze(1), x], dim=1)
+        mem = self.drop(x + self.enc_pos)
+        for layer in self.encoder:
+            mem = layer(mem)
+        q = self.cmd_in(future_cmds) + self.dec_pos
+        for layer in self.decoder:
+            q = layer(q, mem)
+        return self.head(q)
+
+
+class AnyCar(nn.Module):
+    """A decoder whose memory interleaves each history step's state and command token."""
+
+    def __init__(self, t, history, horizon, pose=6, cmd=2):
+        super().__init__()
+        d = t["d_model"]
+        self.state_in, self.cmd_mem_in = nn.Linear(pose, d), nn.Linear(cmd, d)
+        self.mem_pos = nn.Parameter(torch.randn(1, 2 * history, d) * 0.02)
+        self.cmd_in = nn.Linear(cmd, d)
+        self.dec_pos = nn.Parameter(torch.randn(1, horizon, d) * 0.02)
+        self.decoder = nn.ModuleList(
+            TokenDecoderLayer(d, t["heads"], t["d_ff"], t["dropout"]) for _ in range(t["dec_layers"]))
+        self.head = nn.Linear(d, pose)
+        self.drop = nn.Dropout(t["dropout"])
+
+    def forward(self, history, future_cmds, z=None):
+        b, h, _ = history.shape
+        s, u = self.state_in(history[..., :6]), self.cmd_mem_in(history[..., 6:])
+        mem = self.drop(torch.stack([s, u], dim=2).reshape(b, 2 * h, -1) + self.mem_pos)
+        q = self.cmd_in(future_cmds) + self.dec_pos
+        for layer in self.decoder:
+            q = layer(q, mem)
+        return self.head(q)
+
+
+def model_for(kind, cfg):
+    """The reference module of a zlik model kind, from a run's config (TOML as a dict)."""
+    z = {**ZLIK_COMMON, **cfg["zlik"]}
+    h, p = z["history"], z["horizon"]
+    if kind == "zlik":
+        return Zlik(z)
+    if kind in ("clean", "monolithic", "monolithic-large"):
+        section = kind.replace("-", "_")
+        return TokenTransformer(cfg[section], h, p, None if kind == "clean" else z["damage_dim"])
+    if kind == "anycar":
+        return AnyCar(cfg["anycar"], h, p)
+    sys.exit(f"no reference for model kind {kind!r}")
+
+
 def rust_param_order(model):
     """State-dict names in zlik-rs's `params()` order. Within a module the registration
     orders agree; only `Zlik`'s own tensors (`enc_pos`, `dec_pos`), which PyTorch yields
@@ -217,11 +321,11 @@ def load_zlik_weights(model, ck):
 
 
 class TextHead(nn.Module):
-    def __init__(self, dim):
+    def __init__(self, dim, out=128):
         super().__init__()
         self.l1, self.bn1 = nn.Linear(dim, 256), nn.BatchNorm1d(256)
         self.l2, self.bn2 = nn.Linear(256, 256), nn.BatchNorm1d(256)
-        self.l3 = nn.Linear(256, 128)
+        self.l3 = nn.Linear(256, out)
 
     def forward(self, e):
         h = F.relu(self.bn1(self.l1(e)))
@@ -241,6 +345,43 @@ class TrajectoryEncoder(nn.Module):
     def forward(self, tau):
         x = self.layers(self.drop(self.input(tau) + self.pos))
         return self.proj2(F.relu(self.proj_bn(self.proj1(x.mean(1)))))
+
+
+def trajectory_state_from_zlik(sd):
+    """zlik-rs's h_zeta names -> this TrajectoryEncoder's. Ours keeps separate q/k/v/o
+    Linears per layer (`layers.i.attn.q.weight`); nn.TransformerEncoderLayer fuses them
+    as `self_attn.in_proj_weight` = cat(q, k, v) and names the FFN linear1/linear2."""
+    out = {}
+    for k, v in sd.items():
+        parts = k.split(".")
+        if parts[0] != "layers":
+            out[k] = v
+            continue
+        i, rest = parts[1], ".".join(parts[2:])
+        pre = f"layers.layers.{i}."
+        if rest.startswith("attn.o."):
+            out[pre + "self_attn.out_proj." + rest[len("attn.o."):]] = v
+        elif rest.startswith("attn."):
+            continue  # q, k, v: fused below
+        else:
+            out[pre + rest.replace("ffn1.", "linear1.").replace("ffn2.", "linear2.")] = v
+    layers = {k.split(".")[1] for k in sd if k.startswith("layers.")}
+    for i in layers:
+        for kind in ("weight", "bias"):
+            qkv = [sd[f"layers.{i}.attn.{x}.{kind}"] for x in "qkv"]
+            out[f"layers.layers.{i}.self_attn.in_proj_{kind}"] = torch.cat(qkv, 0)
+    return out
+
+
+def load_vicreg_weights(text_head, trajectory, ck):
+    """A zlik pre-training checkpoint into the pair, both strictly: `text_head.` by name,
+    `trajectory.` through `trajectory_state_from_zlik`."""
+    def under(prefix):
+        return {k[len(prefix):]: v for k, v in ck.items() if k.startswith(prefix)}
+
+    text_head.load_state_dict(under("text_head."), strict=True)
+    if trajectory is not None:
+        trajectory.load_state_dict(trajectory_state_from_zlik(under("trajectory.")), strict=True)
 
 
 def vicreg(za, zb, inv=25.0, var=10.0, cov=0.1):
@@ -342,9 +483,12 @@ def parity(args):
         ck = {k: f.get_tensor(k) for k in f.keys()}
     import tomllib
 
-    cfg = {**ZLIK_COMMON, **{k: v for k, v in tomllib.loads(meta["config"])["zlik"].items()}}
-    model = Zlik(cfg)
-    load_zlik_weights(model, ck)
+    kind = meta.get("kind", "zlik")
+    model = model_for(kind, tomllib.loads(meta["config"]))
+    if kind == "zlik":
+        load_zlik_weights(model, ck)  # format 1 too
+    else:
+        model.load_state_dict({k[6:]: v for k, v in ck.items() if k.startswith("model.")}, strict=True)
     model.eval()
     norm = json.loads(meta["normalizer"])
     mean, std = torch.tensor(norm["mean"]), torch.tensor(norm["std"])
@@ -358,8 +502,40 @@ def parity(args):
     # Compare on normalised outputs (the scale the 1e-5 criterion is stated in).
     diff = np.abs((y - ours) / std[:6].numpy())
     i = np.unravel_index(diff.argmax(), diff.shape)
-    print(f"torch_ref vs zlik-rs on {ours.shape[0]} windows: max |Δ| {diff.max():.2e} (normalised units) "
+    print(f"{kind}: torch_ref vs zlik-rs on {ours.shape[0]} windows: max |Δ| {diff.max():.2e} (normalised units) "
           f"at window {i[0]}, step {i[1]}, channel {i[2]}; mean |Δ| {diff.mean():.2e}")
+    sys.exit(0 if diff.max() < args.atol else 1)
+
+
+def vicreg_parity(args):
+    """A pre-training checkpoint's frozen text head (BatchNorm in eval mode) over a
+    sentence table vs zlik-rs's z_x table made from the same two files."""
+    import tomllib
+    from safetensors import safe_open
+
+    with safe_open(args.checkpoint, "pt") as f:
+        meta = f.metadata()
+        ck = {k: f.get_tensor(k) for k in f.keys()}
+    cfg = tomllib.loads(meta["config"])
+    v = cfg["vicreg"]
+    z_cfg = cfg["zlik"]
+    dim = ck["text_head.l1.weight"].shape[1]
+    head = TextHead(dim, v["out"])
+    traj = TrajectoryEncoder(z_cfg["channels"], v["history"], v["d_model"], v["heads"], v["d_ff"],
+                             v["layers"], v["out"], v["dropout"])
+    load_vicreg_weights(head, traj, ck)
+    head.eval()
+    with safe_open(args.sentences, "pt") as f:
+        e, sentences = f.get_tensor("embeddings"), json.loads(f.metadata()["sentences"])
+    with safe_open(args.z, "pt") as f:
+        z, z_sentences = f.get_tensor("embeddings"), json.loads(f.metadata()["sentences"])
+    row = {s: i for i, s in enumerate(sentences)}
+    with torch.inference_mode():
+        ours = head(e[[row[s] for s in z_sentences]])
+    diff = (ours - z).abs()
+    tracked = int(ck["text_head.bn1.num_batches_tracked"])
+    print(f"torch_ref TextHead vs zlik-rs z_x on {z.shape[0]} sentences: max |Δ| {diff.max():.2e}, "
+          f"mean {diff.mean():.2e}; both loaded strictly (text_head.bn1.num_batches_tracked = {tracked})")
     sys.exit(0 if diff.max() < args.atol else 1)
 
 
@@ -377,6 +553,11 @@ def main():
     q.add_argument("--checkpoint", required=True)
     q.add_argument("--io", required=True, help=".npz with history, future_cmds, z, ours")
     q.add_argument("--atol", type=float, default=1e-4)
+    r = sub.add_parser("vicreg-parity", help="the text head vs zlik-rs's z_x table")
+    r.add_argument("--checkpoint", required=True, help="a pre-training run's best.safetensors")
+    r.add_argument("--sentences", required=True, help="the sentence table it was trained on")
+    r.add_argument("--z", required=True, help="zlik embed-damage's output for that table")
+    r.add_argument("--atol", type=float, default=1e-4)
     args = ap.parse_args()
     torch.manual_seed(0)
     if args.cmd == "bench":
@@ -384,6 +565,8 @@ def main():
         print(json.dumps(bench(args.figure, args.reps, args.warmup)))
     elif args.cmd == "params":
         print(sum(p.numel() for p in Zlik(zlik_config(args.config)).parameters()))
+    elif args.cmd == "vicreg-parity":
+        vicreg_parity(args)
     else:
         parity(args)
 

@@ -207,8 +207,35 @@ impl Predictor {
     }
 
     /// Raw history `[B, H, 8]` and future commands `[B, P, 2]` (+ z `[B, damage_dim]`)
-    /// → raw predicted deltas `[B, P, 6]`; the model applies its own statistics.
+    /// → raw predicted deltas `[B, P, 6]`; the model applies its own statistics. A
+    /// non-finite prediction is an error naming its row.
     pub fn predict(&self, b: usize, history: &[f32], future: &[f32], z: Option<&[f32]>) -> Result<Vec<f32>> {
+        let raw = self.predict_unchecked(b, history, future, z)?;
+        let p = self.horizon();
+        if let Some(i) = raw.iter().position(|x| !x.is_finite()) {
+            return Err(Error::Input {
+                op: "predict",
+                problem: format!(
+                    "the prediction for row {} is not finite (step {}, channel {}); the inputs are \
+                 far outside what the model was trained on",
+                    i / (p * 6),
+                    i / 6 % p,
+                    i % 6
+                ),
+            });
+        }
+        Ok(raw)
+    }
+
+    /// [`Predictor::predict`] that passes a non-finite prediction through: a planner
+    /// scores that sample as infinitely costly instead of failing the whole call.
+    pub fn predict_unchecked(
+        &self,
+        b: usize,
+        history: &[f32],
+        future: &[f32],
+        z: Option<&[f32]>,
+    ) -> Result<Vec<f32>> {
         let (h, p, zd) = (self.history(), self.horizon(), self.damage_dim());
         if b == 0 {
             return Err(Error::Input {
@@ -258,24 +285,10 @@ impl Predictor {
             let ft = Tensor::from_vec(fut, &[b, p, 2], d)?;
             self.model.model.forward(&ht, &ft, zt.as_ref(), &Ctx::eval())?.to_vec()
         })?;
-        let raw: Vec<f32> = y
-            .iter()
+        Ok(y.iter()
             .enumerate()
             .map(|(i, &v)| (v as f64 * n.std[i % POSE_DIM] + n.mean[i % POSE_DIM]) as f32)
-            .collect();
-        if let Some(i) = raw.iter().position(|x| !x.is_finite()) {
-            return Err(Error::Input {
-                op: "predict",
-                problem: format!(
-                    "the prediction for row {} is not finite (step {}, channel {}); the inputs are \
-                 far outside what the model was trained on",
-                    i / (p * 6),
-                    i / 6 % p,
-                    i % 6
-                ),
-            });
-        }
-        Ok(raw)
+            .collect())
     }
 }
 

@@ -19,6 +19,7 @@ pub mod gpu;
 pub mod models;
 pub mod nn;
 pub mod persist;
+pub mod plan;
 pub mod report;
 pub mod rng;
 pub mod shape;

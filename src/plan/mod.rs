@@ -1,0 +1,8 @@
+//! Planning with a learned kinodynamics model: rollouts of many command sequences from
+//! one state ([`rollout`]), reference courses ([`course`]) and an MPPI controller
+//! ([`mppi`]) that uses any rollout model as its dynamics.
+pub mod course;
+pub mod mppi;
+pub mod rollout;
+
+pub use rollout::{history_from_poses, PlanState, Rollouts};

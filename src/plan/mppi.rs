@@ -1,0 +1,316 @@
+//! Model-predictive path integral control (Williams et al., "Information theoretic MPC
+//! for model-based reinforcement learning", ICRA 2017) over `[v, ω]` commands, with any
+//! [`Dynamics`] (the learned model, the simulator, a unicycle) as its rollout model.
+//!
+//! Each call: K noisy copies of the nominal sequence are rolled out, scored, and the
+//! nominal moves to their exp(−cost/λ)-weighted mean; its first command is driven and the
+//! sequence shifts one step for the next call.
+use super::course::Course;
+use super::rollout::Rollouts;
+use crate::data::pose::Pose;
+use crate::error::{Error, Result};
+use crate::rng::SplitMix64;
+use serde::{Deserialize, Serialize};
+
+/// `[mppi]` of a drive config (configs/drive.toml; every number's source noted there).
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct MppiConfig {
+    /// K: sampled command sequences per call.
+    pub samples: usize,
+    /// T: steps of each rollout (at the model's 20 Hz).
+    pub horizon: usize,
+    /// λ: lower follows the best sample more greedily.
+    pub temperature: f64,
+    /// Standard deviation of the sampled perturbation of v (m/s) and ω (rad/s).
+    pub noise: [f64; 2],
+    /// Commands are clamped to `[v_min, v_max]` and `|ω| ≤ omega_max`.
+    pub v_min: f64,
+    pub v_max: f64,
+    pub omega_max: f64,
+    pub weights: CostWeights,
+    /// Roll or pitch beyond this (rad) is rollover risk.
+    pub tilt_limit: f64,
+    /// γ/λ of the information-theoretic control cost γ·Σ u_nomᵀ Σ⁻¹ ε, i.e. 1 − α
+    /// (Williams et al. 2017); 0 leaves only the cost weights.
+    pub control_cost: f64,
+    pub seed: u64,
+}
+
+/// Cost of a rollout: Σ_t of each weight times its term.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct CostWeights {
+    /// (distance to the reference path, m)².
+    pub path: f64,
+    /// (speed − the course's speed, m/s)².
+    pub speed: f64,
+    /// (max(|roll|, |pitch|) − tilt_limit, rad)² where positive.
+    pub tilt: f64,
+    /// ω² + (Δv)²: steering and throttle effort.
+    pub effort: f64,
+}
+
+impl MppiConfig {
+    pub fn validate(&self) -> Result<()> {
+        let bad = |field: &str, value: String, allowed: &str| {
+            Err(Error::Config { field: format!("[mppi] {field}"), value, allowed: allowed.into() })
+        };
+        if self.samples == 0 {
+            return bad("samples", "0".into(), ">= 1");
+        }
+        if self.horizon == 0 {
+            return bad("horizon", "0".into(), ">= 1");
+        }
+        if self.temperature.is_nan() || self.temperature <= 0.0 {
+            return bad("temperature", self.temperature.to_string(), "> 0");
+        }
+        if self.noise.iter().any(|s| s.is_nan() || *s < 0.0) {
+            return bad("noise", format!("{:?}", self.noise), "two standard deviations >= 0");
+        }
+        if self.v_min.is_nan()
+            || self.v_max.is_nan()
+            || self.v_min > self.v_max
+            || self.omega_max.is_nan()
+            || self.omega_max < 0.0
+        {
+            return bad(
+                "v_min / v_max / omega_max",
+                format!("{} / {} / {}", self.v_min, self.v_max, self.omega_max),
+                "v_min <= v_max, omega_max >= 0",
+            );
+        }
+        Ok(())
+    }
+}
+
+/// What a planner rolls commands through: `cmds` `[K, T, 2]` → world poses `[K, T, 6]`.
+pub trait Dynamics {
+    fn rollouts(&self, cmds: &[f32], k: usize, t: usize) -> Result<Rollouts>;
+}
+
+/// The per-sample cost of `r` against `course` from `pose` (`prev_cmd`: the command
+/// being driven now, for the first step's effort). A non-finite rollout costs +∞.
+pub fn rollout_costs(
+    r: &Rollouts,
+    cmds: &[f32],
+    pose: &Pose,
+    prev_cmd: [f64; 2],
+    course: &Course,
+    cfg: &MppiConfig,
+    dt: f64,
+) -> Vec<f64> {
+    let w = &cfg.weights;
+    (0..r.k)
+        .map(|s| {
+            if !r.finite[s] {
+                return f64::INFINITY;
+            }
+            let (mut cost, mut last) = (0.0, [pose[0], pose[1]]);
+            let mut u_prev = prev_cmd;
+            for step in 0..r.t {
+                let q = r.pose(s, step);
+                let (x, y) = (q[0] as f64, q[1] as f64);
+                let speed = ((x - last[0]).powi(2) + (y - last[1]).powi(2)).sqrt() / dt;
+                last = [x, y];
+                let tilt = (q[3].abs().max(q[4].abs()) as f64 - cfg.tilt_limit).max(0.0);
+                let u = [cmds[(s * r.t + step) * 2] as f64, cmds[(s * r.t + step) * 2 + 1] as f64];
+                cost += w.path * course.distance(x, y).powi(2)
+                    + w.speed * (speed - course.speed).powi(2)
+                    + w.tilt * tilt.powi(2)
+                    + w.effort * (u[1].powi(2) + (u[0] - u_prev[0]).powi(2));
+                u_prev = u;
+            }
+            cost
+        })
+        .collect()
+}
+
+/// One planning call's outcome.
+#[derive(Clone, Debug)]
+pub struct PlanStep {
+    /// The command to drive now.
+    pub cmd: [f64; 2],
+    /// Lowest sample cost, and how many samples had a non-finite rollout.
+    pub best_cost: f64,
+    pub void_samples: usize,
+}
+
+pub struct Mppi {
+    pub cfg: MppiConfig,
+    /// The nominal sequence `[T]` of `[v, ω]`.
+    pub nominal: Vec<[f64; 2]>,
+    rng: SplitMix64,
+}
+
+impl Mppi {
+    /// Starting from `cmd` held over the horizon (the command being driven).
+    pub fn new(cfg: &MppiConfig, cmd: [f64; 2]) -> Result<Self> {
+        cfg.validate()?;
+        Ok(Self { cfg: cfg.clone(), nominal: vec![cmd; cfg.horizon], rng: SplitMix64(cfg.seed) })
+    }
+
+    fn clamp(&self, u: [f64; 2]) -> [f64; 2] {
+        let c = &self.cfg;
+        [u[0].clamp(c.v_min, c.v_max), u[1].clamp(-c.omega_max, c.omega_max)]
+    }
+
+    /// One MPPI update from `pose` (the current world pose; `dynamics` knows the
+    /// history), returning the command to drive; the nominal shifts by one step.
+    pub fn plan(
+        &mut self,
+        dynamics: &dyn Dynamics,
+        pose: &Pose,
+        course: &Course,
+        dt: f64,
+    ) -> Result<PlanStep> {
+        let (k, t) = (self.cfg.samples, self.cfg.horizon);
+        let sigma = self.cfg.noise;
+        // Sample 0 is the nominal itself, so a good plan is never lost to noise.
+        let mut eps = vec![[0.0f64; 2]; k * t];
+        for e in eps.iter_mut().skip(t) {
+            *e = [self.rng.normal() as f64 * sigma[0], self.rng.normal() as f64 * sigma[1]];
+        }
+        let mut cmds = vec![0f32; k * t * 2];
+        for s in 0..k {
+            for j in 0..t {
+                let n = self.nominal[j];
+                let u = self.clamp([n[0] + eps[s * t + j][0], n[1] + eps[s * t + j][1]]);
+                // The perturbation actually applied (after clamping) is what is averaged.
+                eps[s * t + j] = [u[0] - n[0], u[1] - n[1]];
+                cmds[(s * t + j) * 2] = u[0] as f32;
+                cmds[(s * t + j) * 2 + 1] = u[1] as f32;
+            }
+        }
+        let r = dynamics.rollouts(&cmds, k, t)?;
+        let mut costs = rollout_costs(&r, &cmds, pose, self.nominal[0], course, &self.cfg, dt);
+        // The information-theoretic term γ·Σ u_nomᵀ Σ⁻¹ ε (Williams et al. 2017, eq. 19).
+        let lambda = self.cfg.temperature;
+        let gamma = lambda * self.cfg.control_cost;
+        for (s, c) in costs.iter_mut().enumerate() {
+            let mut q = 0.0;
+            for j in 0..t {
+                for ch in 0..2 {
+                    if sigma[ch] > 0.0 {
+                        q += self.nominal[j][ch] * eps[s * t + j][ch] / sigma[ch].powi(2);
+                    }
+                }
+            }
+            *c += gamma * q;
+        }
+        let best = costs.iter().cloned().fold(f64::INFINITY, f64::min);
+        let void = r.finite.iter().filter(|f| !**f).count();
+        if !best.is_finite() {
+            return Err(Error::Invalid(format!(
+                "plan: every one of the {k} rollouts was non-finite; the model is far outside its training data here"
+            )));
+        }
+        let weights: Vec<f64> = costs.iter().map(|c| (-(c - best) / lambda).exp()).collect();
+        let total: f64 = weights.iter().sum();
+        for j in 0..t {
+            let mut du = [0.0; 2];
+            for (s, w) in weights.iter().enumerate() {
+                du[0] += w * eps[s * t + j][0];
+                du[1] += w * eps[s * t + j][1];
+            }
+            let n = self.nominal[j];
+            self.nominal[j] = self.clamp([n[0] + du[0] / total, n[1] + du[1] / total]);
+        }
+        let cmd = self.nominal[0];
+        // Shift for the next call; the new last step repeats the old last one.
+        self.nominal.rotate_left(1);
+        if t >= 2 {
+            self.nominal[t - 1] = self.nominal[t - 2];
+        }
+        Ok(PlanStep { cmd, best_cost: best, void_samples: void })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Exact kinematics x' = v cos ψ, y' = v sin ψ, ψ' = ω: MPPI must find the path.
+    struct Unicycle {
+        pose: Pose,
+        dt: f64,
+    }
+
+    impl Dynamics for Unicycle {
+        fn rollouts(&self, cmds: &[f32], k: usize, t: usize) -> Result<Rollouts> {
+            let mut poses = Vec::with_capacity(k * t * 6);
+            for s in 0..k {
+                let mut q = self.pose;
+                for j in 0..t {
+                    let (v, w) = (cmds[(s * t + j) * 2] as f64, cmds[(s * t + j) * 2 + 1] as f64);
+                    q[0] += v * q[5].cos() * self.dt;
+                    q[1] += v * q[5].sin() * self.dt;
+                    q[5] += w * self.dt;
+                    poses.extend(q.iter().map(|&x| x as f32));
+                }
+            }
+            Ok(Rollouts { k, t, poses, finite: vec![true; k] })
+        }
+    }
+
+    fn config() -> MppiConfig {
+        MppiConfig {
+            samples: 128,
+            horizon: 20,
+            temperature: 1.0,
+            noise: [1.0, 0.5],
+            v_min: 0.0,
+            v_max: 12.0,
+            omega_max: 1.0,
+            weights: CostWeights { path: 5.0, speed: 0.5, tilt: 100.0, effort: 0.1 },
+            tilt_limit: 0.3,
+            control_cost: 0.0,
+            seed: 3,
+        }
+    }
+
+    /// From 2 m beside a straight at rest, the car joins the line and holds the course
+    /// speed; the same seed gives the same commands.
+    #[test]
+    fn mppi_joins_the_path_at_speed_and_is_seeded() {
+        let course = Course::builtin("straight", 6.0, 1.0).unwrap();
+        let drive = || {
+            let mut car = Unicycle { pose: [0.0, 2.0, 0.0, 0.0, 0.0, 0.0], dt: 0.05 };
+            let mut mppi = Mppi::new(&config(), [0.0, 0.0]).unwrap();
+            let mut trace = vec![];
+            for _ in 0..160 {
+                let step = mppi.plan(&car, &car.pose.clone(), &course, 0.05).unwrap();
+                let u = [step.cmd[0] as f32, step.cmd[1] as f32];
+                let next = Unicycle { pose: car.pose, dt: 0.05 }.rollouts(&u, 1, 1).unwrap();
+                car.pose = std::array::from_fn(|c| next.poses[c] as f64);
+                trace.push((car.pose, step.cmd));
+            }
+            trace
+        };
+        let trace = drive();
+        // The last 4 s: on the line, at the course speed.
+        let late = &trace[80..];
+        let worst = late.iter().map(|(q, _)| q[1].abs()).fold(0.0, f64::max);
+        assert!(worst < 0.3, "cross-track error up to {worst} m once joined");
+        let speed = (late[late.len() - 1].0[0] - late[0].0[0]) / (0.05 * (late.len() - 1) as f64);
+        assert!((speed - 6.0).abs() < 0.5, "mean speed {speed} m/s, course 6");
+        let cmds: Vec<[f64; 2]> = trace.iter().map(|x| x.1).collect();
+        assert_eq!(drive().iter().map(|x| x.1).collect::<Vec<_>>(), cmds, "seeded: the same commands again");
+    }
+
+    #[test]
+    fn a_void_rollout_costs_infinity_and_bad_configs_are_named() {
+        let course = Course::builtin("straight", 6.0, 1.0).unwrap();
+        let r = Rollouts {
+            k: 2,
+            t: 1,
+            poses: vec![1.0, 0.0, 0.0, 0.0, 0.0, 0.0, f32::NAN, 0.0, 0.0, 0.0, 0.0, 0.0],
+            finite: vec![true, false],
+        };
+        let c = rollout_costs(&r, &[1.0, 0.0, 1.0, 0.0], &[0.0; 6], [1.0, 0.0], &course, &config(), 0.05);
+        assert!(c[0].is_finite() && c[1] == f64::INFINITY, "{c:?}");
+        let mut bad = config();
+        bad.temperature = 0.0;
+        assert!(Mppi::new(&bad, [0.0, 0.0]).err().unwrap().to_string().contains("[mppi] temperature"));
+    }
+}

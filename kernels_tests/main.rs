@@ -8,6 +8,7 @@ mod errors;
 mod gradcheck;
 mod hardening;
 mod layering;
+mod planning;
 mod portability;
 mod reproduce;
 mod text;

@@ -1,6 +1,7 @@
 //! Every TOML file that ships inside the binary, in one table, so `zlik` works outside
 //! the checkout and there is one place to look: run configs (`configs/*.toml`), vehicles
-//! (`configs/vehicles/*.toml`) and dataset presets (`configs/datasets.toml`).
+//! (`configs/vehicles/*.toml`), dataset presets (`configs/datasets.toml`) and closed-loop
+//! driving (`configs/drive*.toml`).
 
 /// (name, text) of the run configs: model sizes, training schedules, data choices.
 pub const RUN_CONFIGS: [(&str, &str); 3] = [
@@ -14,6 +15,12 @@ pub const VEHICLES: [(&str, &str); 3] = [
     ("train_4wd", include_str!("../configs/vehicles/train_4wd.toml")),
     ("test_fwd", include_str!("../configs/vehicles/test_fwd.toml")),
     ("scale_10th", include_str!("../configs/vehicles/scale_10th.toml")),
+];
+
+/// (name, text) of the closed-loop driving configs (`zlik drive --config`).
+pub const DRIVE_CONFIGS: [(&str, &str); 2] = [
+    ("drive", include_str!("../configs/drive.toml")),
+    ("drive-tiny", include_str!("../configs/drive-tiny.toml")),
 ];
 
 /// The dataset presets and their sets.

@@ -1,6 +1,7 @@
 //! The `zlik` command line.
 mod data;
 mod doctor;
+mod drive;
 mod embed;
 pub mod logger;
 pub mod predict;
@@ -187,6 +188,9 @@ pub enum Command {
         #[arg(long, env = "ZLIK_DEVICE", default_value = "auto")]
         device: DeviceKind,
     },
+    /// Closed-loop MPPI on damaged cars in the simulator, with each trained model of a
+    /// study as the planner's dynamics: drive.md, drive.json and figures.
+    Drive(drive::DriveArgs),
     /// Model tools.
     Model {
         #[command(subcommand)]
@@ -406,8 +410,11 @@ pub(crate) fn progress(len: u64, what: &str) -> indicatif::ProgressBar {
 
 /// Every built-in config as (name for `zlik config show`, checkout path, text).
 fn builtin_configs() -> Vec<(String, String, &'static str)> {
-    use crate::builtin::{DATASETS, RUN_CONFIGS, VEHICLES};
-    let runs = RUN_CONFIGS.iter().map(|(n, t)| (n.to_string(), format!("configs/{n}.toml"), *t));
+    use crate::builtin::{DATASETS, DRIVE_CONFIGS, RUN_CONFIGS, VEHICLES};
+    let runs = RUN_CONFIGS
+        .iter()
+        .chain(&DRIVE_CONFIGS)
+        .map(|(n, t)| (n.to_string(), format!("configs/{n}.toml"), *t));
     let vehicles =
         VEHICLES.iter().map(|(n, t)| (format!("vehicles/{n}"), format!("configs/vehicles/{n}.toml"), *t));
     let datasets = std::iter::once(("datasets".to_string(), "configs/datasets.toml".to_string(), DATASETS));
@@ -443,6 +450,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     }
     match cli.command {
         Command::Reproduce(args) => reproduce::run(&args),
+        Command::Drive(args) => drive::drive(&args),
         Command::Predict { run, input, out, minilm, device } => {
             predict::run(&run, &input, &out, minilm.as_deref(), device)
         }

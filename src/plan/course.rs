@@ -109,6 +109,15 @@ impl Course {
         best
     }
 
+    /// The course point at arc length `s` (clamped to the course).
+    pub fn point_at(&self, s: f64) -> [f64; 2] {
+        let i = self.arc.partition_point(|&a| a <= s).clamp(1, self.points.len() - 1);
+        let (a, b) = (self.points[i - 1], self.points[i]);
+        let span = self.arc[i] - self.arc[i - 1];
+        let f = if span > 0.0 { ((s - self.arc[i - 1]) / span).clamp(0.0, 1.0) } else { 0.0 };
+        [a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1])]
+    }
+
     pub fn distance(&self, x: f64, y: f64) -> f64 {
         self.nearest(x, y).0
     }
@@ -148,6 +157,8 @@ mod tests {
         let (d, at) = s.nearest(10.0, 2.0);
         assert!((d - 2.0).abs() < 1e-9 && (at - 10.0).abs() < 1e-9, "{d} {at}");
         assert!((s.length() - 60.0).abs() < 1e-9);
+        assert_eq!(s.point_at(12.25), [12.25, 0.0]);
+        assert_eq!(s.point_at(99.0), [60.0, 0.0], "clamped to the end");
         let c = Course::builtin("corner", 8.0, 1.0).unwrap();
         assert!(c.distance(45.0, 40.0) < 1e-9, "the exit straight runs north at x = 45");
         assert!(Course::builtin("moon", 8.0, 1.0).unwrap_err().to_string().contains("figure-eight"));

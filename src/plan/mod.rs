@@ -2,6 +2,8 @@
 //! one state ([`rollout`]), reference courses ([`course`]) and an MPPI controller
 //! ([`mppi`]) that uses any rollout model as its dynamics.
 pub mod course;
+pub mod drive;
+pub mod drive_study;
 pub mod mppi;
 pub mod rollout;
 

@@ -216,13 +216,19 @@ impl Mppi {
             let n = self.nominal[j];
             self.nominal[j] = self.clamp([n[0] + du[0] / total, n[1] + du[1] / total]);
         }
+        Ok(PlanStep { cmd: self.next_cmd(), best_cost: best, void_samples: void })
+    }
+
+    /// The nominal's first command, shifting the sequence one step (the new last step
+    /// repeats the old last one): what a step between two planning calls drives.
+    pub fn next_cmd(&mut self) -> [f64; 2] {
         let cmd = self.nominal[0];
-        // Shift for the next call; the new last step repeats the old last one.
+        let t = self.nominal.len();
         self.nominal.rotate_left(1);
         if t >= 2 {
             self.nominal[t - 1] = self.nominal[t - 2];
         }
-        Ok(PlanStep { cmd, best_cost: best, void_samples: void })
+        cmd
     }
 }
 

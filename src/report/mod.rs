@@ -2,6 +2,7 @@
 //! few standard system paths is loaded once (`ZLIK_FONT` overrides); Debian/Ubuntu
 //! ship one in `fonts-dejavu-core`.
 pub mod curves;
+pub mod drive_plots;
 pub mod inspect_plot;
 pub mod study_plots;
 

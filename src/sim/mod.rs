@@ -1,5 +1,6 @@
 //! Data generation (SPEC §2.3): a damaged-vehicle simulator on rapier3d, the random-walk
 //! driver, and damage descriptions.
+pub mod car;
 pub mod damage;
 pub mod describe;
 pub mod driver;

@@ -1,0 +1,143 @@
+//! The planner API (#16) on a trained tiny ZLIK: K rollouts from one state equal the
+//! same windows through `predict` + `rollout_batch`, chained windows equal a by-hand
+//! slide, and the closed loop runs end to end.
+use super::train_runs::{dataset, stage, tiny_config};
+use std::path::PathBuf;
+use std::sync::OnceLock;
+use zlik::deploy::{rollout_batch, Predictor};
+use zlik::models::ModelKind;
+use zlik::plan::PlanState;
+use zlik::train::run;
+use zlik::Device;
+
+fn zlik_run() -> &'static PathBuf {
+    static R: OnceLock<PathBuf> = OnceLock::new();
+    R.get_or_init(|| {
+        let dir = std::env::temp_dir().join(format!("zlik-planning-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        run::train(&stage(&tiny_config(), &dir, false, None), ModelKind::Zlik, Some(&dataset().1)).unwrap();
+        dir
+    })
+}
+
+fn wave(n: usize, k: f32, amp: f32) -> Vec<f32> {
+    (0..n).map(|i| ((i as f32) * k).sin() * amp).collect()
+}
+
+fn setup() -> (Predictor, PlanState, Vec<f32>) {
+    let p = Predictor::load(zlik_run(), &Device::cpu(), None).unwrap();
+    let sentence = p
+        .model
+        .meta
+        .get("damage.sentences")
+        .map(|s| serde_json::from_str::<Vec<String>>(s).unwrap()[0].clone());
+    let z = p.embed(&[sentence.expect("a trained sentence")]).unwrap();
+    let h = p.history();
+    let mut hist = wave(h * 8, 0.31, 0.2);
+    for r in 0..h {
+        hist[r * 8] += 0.4; // ~8 m/s forward
+        hist[r * 8 + 6] = 8.0;
+    }
+    (p, PlanState { history: hist, pose: [3.0, -1.0, 0.4, 0.0, 0.0, 0.7] }, z)
+}
+
+fn close(a: &[f32], b: &[f64], what: &str) {
+    let worst = a.iter().zip(b).map(|(x, y)| (*x as f64 - y).abs()).fold(0.0, f64::max);
+    assert!(worst < 1e-4, "{what}: max |Δ| {worst}");
+}
+
+#[test]
+fn k_rollouts_equal_predict_and_rollout_batch() {
+    let (p, st, z) = setup();
+    let (k, t) = (3, p.horizon());
+    let cmds: Vec<f32> = wave(k * t * 2, 0.7, 1.0)
+        .iter()
+        .enumerate()
+        .map(|(i, v)| if i % 2 == 0 { 7.0 + v } else { 0.3 * v })
+        .collect();
+    let r = p.rollouts(&st, &cmds, k, t, Some(&z)).unwrap();
+    let d = p.predict(k, &st.history.repeat(k), &cmds, Some(&z.repeat(k))).unwrap();
+    let want = rollout_batch(&st.pose.repeat(k), &d, t).unwrap();
+    close(&r.poses, &want, "one window");
+    assert!(r.finite.iter().all(|f| *f));
+}
+
+/// T = 2P + 3: three model calls, the window sliding over predicted deltas and the
+/// commands driven, by hand here.
+#[test]
+fn chained_rollouts_slide_the_window_by_p() {
+    let (p, st, z) = setup();
+    let (h, pp) = (p.history(), p.horizon());
+    let t = 2 * pp + 3;
+    let cmds: Vec<f32> = (0..t).flat_map(|j| [6.0 + 0.1 * j as f32, 0.2 - 0.02 * j as f32]).collect();
+    let r = p.rollouts(&st, &cmds, 1, t, Some(&z)).unwrap();
+    let (mut hist, mut pose, mut want) = (st.history.clone(), st.pose, vec![]);
+    for start in (0..t).step_by(pp) {
+        let fut: Vec<f32> = (0..pp)
+            .flat_map(|j| {
+                let s = (start + j).min(t - 1);
+                [cmds[2 * s], cmds[2 * s + 1]]
+            })
+            .collect();
+        let d = p.predict(1, &hist, &fut, Some(&z)).unwrap();
+        let poses = rollout_batch(&pose, &d, pp).unwrap();
+        want.extend_from_slice(&poses[..(t - start).min(pp) * 6]);
+        pose = std::array::from_fn(|c| poses[(pp - 1) * 6 + c]);
+        let mut rows = hist[pp * 8..].to_vec();
+        for j in 0..pp {
+            rows.extend_from_slice(&d[j * 6..j * 6 + 6]);
+            rows.extend_from_slice(&fut[j * 2..j * 2 + 2]);
+        }
+        assert_eq!(rows.len(), h * 8);
+        hist = rows;
+    }
+    close(&r.poses, &want, "three chained windows");
+}
+
+#[test]
+fn planner_inputs_are_checked_before_the_model_runs() {
+    let (p, st, z) = setup();
+    let t = p.horizon();
+    let e = p.rollouts(&st, &vec![1.0; 3 * t * 2 - 1], 3, t, Some(&z)).unwrap_err().to_string();
+    assert!(e.contains("[K, T, 2]"), "{e}");
+    let mut nan = vec![1.0; 2 * t * 2];
+    nan[2 * t * 2 - 1] = f32::NAN;
+    let e = p.rollouts(&st, &nan, 2, t, Some(&z)).unwrap_err().to_string();
+    assert!(e.contains("non-finite command") && e.contains("sample 1"), "{e}");
+    let short = PlanState { history: st.history[8..].to_vec(), pose: st.pose };
+    let e = p.rollouts(&short, &vec![1.0; t * 2], 1, t, Some(&z)).unwrap_err().to_string();
+    assert!(e.contains("history must be"), "{e}");
+    let e = p.rollouts(&st, &vec![1.0; t * 2], 1, t, None).unwrap_err().to_string();
+    assert!(e.contains("needs a damage description"), "{e}");
+}
+
+/// The loop end to end: MPPI over the tiny model on two damage classes, report written.
+#[test]
+fn a_tiny_closed_loop_drive_writes_its_report() {
+    use zlik::plan::drive::DriveFile;
+    use zlik::plan::drive_study::{run, write_report, DriveModel, Told};
+    let f = DriveFile::load_named("drive-tiny").unwrap();
+    // Each draw's description is a new sentence, which ZLIK embeds with a sentence
+    // encoder (the pytest suite drives it with MiniLM); CleanTransformer needs none.
+    let clean_dir = std::env::temp_dir().join(format!("zlik-planning-clean-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&clean_dir);
+    run::train(&stage(&tiny_config(), &clean_dir, false, None), ModelKind::Clean, Some(&dataset().1))
+        .unwrap();
+    let clean = Predictor::load(&clean_dir, &Device::cpu(), None).unwrap();
+    let models = [DriveModel { label: "clean".into(), predictor: &clean, told: Told::Truth }];
+    let episodes = run(&f, &models, &|_, _| {}).unwrap();
+    assert_eq!(episodes.len(), 2, "1 course x 2 classes x 1 draw");
+    assert!(episodes.iter().all(|e| e.time_s > f.drive.warmup_s && e.mean_cte.is_finite()), "{episodes:?}");
+    let again = run(&f, &models, &|_, _| {}).unwrap();
+    assert_eq!(
+        format!("{:?}", again.iter().map(|e| e.mean_cte).collect::<Vec<_>>()),
+        format!("{:?}", episodes.iter().map(|e| e.mean_cte).collect::<Vec<_>>()),
+        "seeded: the same drive again"
+    );
+    let out = clean_dir.join("drive");
+    write_report(&f, &episodes, &out).unwrap();
+    let md = std::fs::read_to_string(out.join("drive.md")).unwrap();
+    assert!(md.contains("## broken_axle") && md.contains("| clean |"), "{md}");
+    assert!(out.join("drive_none.png").exists());
+    std::fs::remove_dir_all(&clean_dir).ok();
+}

@@ -1,0 +1,234 @@
+//! Closed-loop driving in the simulator (issue #16): a damaged car follows a reference
+//! course under MPPI whose dynamics is a learned model. Protocol, the same for every
+//! model: the first `warmup_s` are driven by a pure-pursuit path follower (it fills
+//! the model's H-row history), then MPPI replans at `replan_hz`; simulated time stands
+//! still while the planner thinks (so the comparison is about the model, and planning
+//! latency is reported beside it); the episode ends on completion, a rollover, leaving
+//! the road (> `off_road_m` from the course) or the time limit.
+use super::course::Course;
+use super::mppi::{Dynamics, Mppi, MppiConfig};
+use super::rollout::{history_from_poses, PlanState, Rollouts};
+use crate::data::pose::Pose;
+use crate::data::schema::DamageClass;
+use crate::data::RATE_HZ;
+use crate::deploy::Predictor;
+use crate::error::{Error, Result};
+use crate::sim::car::SimCar;
+use crate::sim::damage::Health;
+use serde::{Deserialize, Serialize};
+use std::time::Instant;
+
+/// `[drive]` of configs/drive.toml.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct DriveConfig {
+    pub vehicle: String,
+    pub courses: Vec<String>,
+    pub classes: Vec<DamageClass>,
+    /// Damage draws per class (the same draws for every model: paired comparisons).
+    pub draws: usize,
+    /// Target speed on every course (m/s).
+    pub speed: f64,
+    pub warmup_s: f64,
+    pub replan_hz: f64,
+    pub off_road_m: f64,
+    /// Completion: the end reached within this × the course's length / speed.
+    pub time_factor: f64,
+    pub seed: u64,
+}
+
+/// configs/drive.toml: the protocol and the controller.
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct DriveFile {
+    pub drive: DriveConfig,
+    pub mppi: MppiConfig,
+}
+
+impl DriveFile {
+    /// `name` as a path to a TOML file if one exists there, else a built-in drive config.
+    pub fn load_named(name: &str) -> Result<Self> {
+        use crate::builtin::{find, names, DRIVE_CONFIGS};
+        let p = std::path::Path::new(name);
+        if p.exists() {
+            let text = crate::util::read_text(p, "drive config", "pass a TOML file or a built-in name")?;
+            return Self::parse(&text, &p.display().to_string());
+        }
+        let Some(text) = find(&DRIVE_CONFIGS, name) else {
+            return Err(Error::NotFound(format!(
+                "drive config {name:?}: no such file, and the built-in ones are {}",
+                names(&DRIVE_CONFIGS)
+            )));
+        };
+        Self::parse(text, &format!("configs/{name}.toml (built in)"))
+    }
+
+    pub fn parse(text: &str, label: &str) -> Result<Self> {
+        let f: DriveFile = toml::from_str(text)
+            .map_err(|e| Error::ConfigFile { file: label.into(), problem: e.to_string() })?;
+        f.mppi.validate()?;
+        let d = &f.drive;
+        let bad = |field: &str, value: String, allowed: &str| {
+            Err(Error::Config { field: format!("[drive] {field}"), value, allowed: allowed.into() })
+        };
+        if d.courses.is_empty() || d.classes.is_empty() || d.draws == 0 {
+            return bad("courses / classes / draws", "empty".into(), "at least one of each");
+        }
+        for c in &d.courses {
+            Course::builtin(c, 1.0, 1.0)?; // unknown names fail here, before any driving
+        }
+        let steps_per_plan = RATE_HZ / d.replan_hz;
+        if !(steps_per_plan >= 1.0 && steps_per_plan.fract() == 0.0) {
+            return bad(
+                "replan_hz",
+                d.replan_hz.to_string(),
+                "20 Hz divided by a whole number (20, 10, 5, …)",
+            );
+        }
+        if d.speed.is_nan() || d.speed <= 0.0 || d.off_road_m <= 0.0 || d.time_factor < 1.0 {
+            return bad(
+                "speed / off_road_m / time_factor",
+                format!("{} / {} / {}", d.speed, d.off_road_m, d.time_factor),
+                "> 0, > 0, >= 1",
+            );
+        }
+        Ok(f)
+    }
+}
+
+/// A learned model as MPPI's dynamics from one state.
+pub struct Learned<'a> {
+    pub predictor: &'a Predictor,
+    pub state: PlanState,
+    pub z: Option<&'a [f32]>,
+}
+
+impl Dynamics for Learned<'_> {
+    fn rollouts(&self, cmds: &[f32], k: usize, t: usize) -> Result<Rollouts> {
+        self.predictor.rollouts(&self.state, cmds, k, t, self.z)
+    }
+}
+
+/// How one episode went.
+#[derive(Clone, Debug, Serialize)]
+pub struct Episode {
+    pub model: String,
+    pub course: String,
+    pub class: DamageClass,
+    pub draw: usize,
+    pub description: String,
+    /// Cross-track error (m) over the MPPI part, mean and max.
+    pub mean_cte: f64,
+    pub max_cte: f64,
+    /// |speed − course speed| (m/s), mean over the MPPI part.
+    pub mean_speed_err: f64,
+    pub completed: bool,
+    pub rolled_over: bool,
+    pub left_road: bool,
+    /// Simulated seconds until the episode ended.
+    pub time_s: f64,
+    /// Wall time of one planning call (ms), mean.
+    pub plan_ms: f64,
+    /// Driven x-y path (for the figure), one point per step.
+    #[serde(skip)]
+    pub path: Vec<[f32; 2]>,
+}
+
+/// Pure pursuit toward the course point `lookahead` metres ahead of the nearest one.
+fn pursuit(course: &Course, pose: &Pose, speed: f64) -> [f64; 2] {
+    let (_, at) = course.nearest(pose[0], pose[1]);
+    let lookahead = (0.8 * speed).max(4.0);
+    let target = course.point_at(at + lookahead);
+    let (dx, dy) = (target[0] - pose[0], target[1] - pose[1]);
+    let alpha = dy.atan2(dx) - pose[5];
+    let alpha = crate::data::pose::wrap_angle(alpha);
+    [speed, 2.0 * speed * alpha.sin() / lookahead]
+}
+
+/// Drive one episode of `course` with `health` under MPPI over `predictor`.
+pub fn episode(
+    f: &DriveFile,
+    car_cfg: &crate::sim::vehicle::VehicleConfig,
+    course: &Course,
+    health: &Health,
+    predictor: &Predictor,
+    z: Option<&[f32]>,
+) -> Result<(Vec<[f32; 2]>, EpisodeStats)> {
+    let d = &f.drive;
+    let h = predictor.history();
+    let dt = 1.0 / RATE_HZ;
+    let warmup = (d.warmup_s * RATE_HZ).round() as usize;
+    if warmup < h {
+        return Err(Error::Config {
+            field: "[drive] warmup_s".into(),
+            value: d.warmup_s.to_string(),
+            allowed: format!(">= {} s: the model needs H = {h} rows of history", h as f64 / RATE_HZ),
+        });
+    }
+    let mut car = SimCar::new(car_cfg, health, 0.0);
+    let mut poses = vec![car.pose()];
+    let mut cmds: Vec<[f64; 2]> = vec![];
+    let mut mppi = Mppi::new(&f.mppi, [course.speed, 0.0])?;
+    let every = (RATE_HZ / d.replan_hz).round() as usize;
+    let limit = (d.time_factor * course.length() / course.speed * RATE_HZ).ceil() as usize + warmup;
+    let mut st = EpisodeStats::default();
+    let mut path = vec![];
+    for step in 0..limit {
+        let pose = *poses.last().unwrap_or(&[0.0; 6]);
+        let cmd = if step < warmup {
+            pursuit(course, &pose, course.speed)
+        } else if (step - warmup) % every == 0 {
+            let n = poses.len();
+            let state = PlanState {
+                history: history_from_poses(&poses[n - h - 1..], &cmds[cmds.len() - h..])?,
+                pose,
+            };
+            let t0 = Instant::now();
+            let planned = mppi.plan(&Learned { predictor, state, z }, &pose, course, dt)?;
+            st.plan_s += t0.elapsed().as_secs_f64();
+            st.plans += 1;
+            planned.cmd
+        } else {
+            mppi.next_cmd()
+        };
+        let next = car.step(cmd);
+        cmds.push(cmd);
+        poses.push(next);
+        path.push([next[0] as f32, next[1] as f32]);
+        let (cte, at) = course.nearest(next[0], next[1]);
+        st.time_s = (step + 1) as f64 * dt;
+        if step >= warmup {
+            st.cte_sum += cte;
+            st.cte_max = st.cte_max.max(cte);
+            st.speed_err_sum += (car.speed() - course.speed).abs();
+            st.n += 1;
+        }
+        if car.rolled_over() {
+            st.rolled_over = true;
+            break;
+        }
+        if cte > d.off_road_m {
+            st.left_road = true;
+            break;
+        }
+        if at >= course.length() - 1.0 {
+            st.completed = true;
+            break;
+        }
+    }
+    Ok((path, st))
+}
+
+#[derive(Clone, Debug, Default)]
+pub struct EpisodeStats {
+    pub cte_sum: f64,
+    pub cte_max: f64,
+    pub speed_err_sum: f64,
+    pub n: usize,
+    pub completed: bool,
+    pub rolled_over: bool,
+    pub left_road: bool,
+    pub time_s: f64,
+    pub plan_s: f64,
+    pub plans: usize,
+}

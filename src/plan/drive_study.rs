@@ -1,0 +1,183 @@
+//! `zlik drive`: every model over the same matrix of courses × damage classes × draws,
+//! each draw the same damage for every model (paired), then `drive.md`, `drive.json`
+//! and one figure of the driven paths per class.
+use super::course::Course;
+use super::drive::{episode, DriveFile, Episode};
+use crate::data::schema::DamageClass;
+use crate::deploy::Predictor;
+use crate::error::{Error, Result};
+use crate::rng::SplitMix64;
+use crate::sim::damage::{draw, Health};
+use crate::sim::describe::describe;
+use crate::sim::vehicle::VehicleConfig;
+use std::collections::BTreeMap;
+use std::fmt::Write;
+use std::path::Path;
+
+/// Which description a damage-aware model is given.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Told {
+    /// The true description of the draw.
+    Truth,
+    /// A healthy car's description, whatever the damage.
+    NoDamage,
+}
+
+pub struct DriveModel<'a> {
+    pub label: String,
+    pub predictor: &'a Predictor,
+    pub told: Told,
+}
+
+/// Seed of draw `i` of `class`: the same for every model.
+fn draw_seed(seed: u64, class: DamageClass, i: usize) -> u64 {
+    let mut r = SplitMix64(seed ^ (class as u64 + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ i as u64);
+    r.next_u64()
+}
+
+/// Drive every model over the matrix; `progress(done, total)` after each episode.
+pub fn run(f: &DriveFile, models: &[DriveModel], progress: &dyn Fn(usize, usize)) -> Result<Vec<Episode>> {
+    let d = &f.drive;
+    let car = VehicleConfig::builtin(&d.vehicle)?;
+    let scale = car.wheelbase_m / 2.9;
+    for m in models {
+        if m.predictor.model.cfg.zlik.horizon == 0 || (crate::data::RATE_HZ - 20.0).abs() > 1e-9 {
+            return Err(Error::Invalid(format!(
+                "{}: the model's rate or horizon does not fit the 20 Hz controller",
+                m.label
+            )));
+        }
+    }
+    let total = d.courses.len() * d.classes.len() * d.draws * models.len();
+    let mut out = Vec::with_capacity(total);
+    for course_name in &d.courses {
+        let course = Course::builtin(course_name, d.speed * scale.sqrt(), scale)?;
+        for &class in &d.classes {
+            for i in 0..d.draws {
+                let s = draw_seed(d.seed, class, i);
+                let health = draw(class, car.drivetrain, &mut SplitMix64(s));
+                let truth = describe(&health, s);
+                let healthy = describe(&Health::default(), s);
+                for m in models {
+                    let description = match m.told {
+                        Told::Truth => truth.clone(),
+                        Told::NoDamage => healthy.clone(),
+                    };
+                    let z = if m.predictor.uses_damage() {
+                        Some(m.predictor.embed(&[description.clone()])?)
+                    } else {
+                        None
+                    };
+                    let (path, st) = episode(f, &car, &course, &health, m.predictor, z.as_deref())?;
+                    let n = st.n.max(1) as f64;
+                    out.push(Episode {
+                        model: m.label.clone(),
+                        course: course_name.clone(),
+                        class,
+                        draw: i,
+                        description: if m.predictor.uses_damage() { description } else { String::new() },
+                        mean_cte: st.cte_sum / n,
+                        max_cte: st.cte_max,
+                        mean_speed_err: st.speed_err_sum / n,
+                        completed: st.completed,
+                        rolled_over: st.rolled_over,
+                        left_road: st.left_road,
+                        time_s: st.time_s,
+                        plan_ms: 1e3 * st.plan_s / st.plans.max(1) as f64,
+                        path,
+                    });
+                    progress(out.len(), total);
+                }
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// `drive.md`, `drive.json` and `drive_<class>.png` (first course, first draw) in `out`.
+pub fn write_report(f: &DriveFile, episodes: &[Episode], out: &Path) -> Result<()> {
+    crate::util::ensure_writable_dir(out)?;
+    let d = &f.drive;
+    let mut md = String::new();
+    let _ = writeln!(md, "# Closed-loop MPPI on `{}` (zero-shot)\n", d.vehicle);
+    let _ = writeln!(
+        md,
+        "Courses {:?} at {} m/s; {} draws per class, the same damage for every model. MPPI K = {}, T = {}, \
+         replanning at {} Hz after {} s of pure pursuit; off the road = more than {} m from the course; \
+         completed = the end within {}× length / speed. Errors are over the MPPI part.\n",
+        d.courses,
+        d.speed,
+        d.draws,
+        f.mppi.samples,
+        f.mppi.horizon,
+        d.replan_hz,
+        d.warmup_s,
+        d.off_road_m,
+        d.time_factor
+    );
+    let models: Vec<String> = {
+        let mut seen = vec![];
+        for e in episodes {
+            if !seen.contains(&e.model) {
+                seen.push(e.model.clone());
+            }
+        }
+        seen
+    };
+    for &class in &d.classes {
+        let _ = writeln!(md, "## {}\n", class.name());
+        let _ = writeln!(md, "| model | mean CTE (m) | max CTE (m) | speed err (m/s) | completed | off road | rolled | time (s) | plan (ms) |");
+        let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|");
+        for m in &models {
+            let es: Vec<&Episode> = episodes.iter().filter(|e| e.class == class && &e.model == m).collect();
+            if es.is_empty() {
+                continue;
+            }
+            let n = es.len() as f64;
+            let mean = |f: &dyn Fn(&Episode) -> f64| es.iter().map(|e| f(e)).sum::<f64>() / n;
+            let count = |f: &dyn Fn(&Episode) -> bool| es.iter().filter(|e| f(e)).count();
+            let _ = writeln!(
+                md,
+                "| {m} | {:.3} | {:.3} | {:.3} | {}/{} | {} | {} | {:.1} | {:.1} |",
+                mean(&|e| e.mean_cte),
+                es.iter().map(|e| e.max_cte).fold(0.0, f64::max),
+                mean(&|e| e.mean_speed_err),
+                count(&|e| e.completed),
+                es.len(),
+                count(&|e| e.left_road),
+                count(&|e| e.rolled_over),
+                mean(&|e| e.time_s),
+                mean(&|e| e.plan_ms),
+            );
+        }
+        let _ = writeln!(md);
+        let figure = out.join(format!("drive_{}.png", class.name()));
+        if let Some(first) = d.courses.first() {
+            let car = VehicleConfig::builtin(&d.vehicle)?;
+            let scale = car.wheelbase_m / 2.9;
+            let course = Course::builtin(first, d.speed, scale)?;
+            let runs: Vec<(String, Vec<[f32; 2]>)> = episodes
+                .iter()
+                .filter(|e| e.class == class && &e.course == first && e.draw == 0)
+                .map(|e| (e.model.clone(), e.path.clone()))
+                .collect();
+            let title = format!("{} on {first}, draw 0", class.name());
+            crate::report::drive_plots::driven_paths(&figure, &title, &course.points, &runs)?;
+            let _ = writeln!(
+                md,
+                "![{}]({})\n",
+                class.name(),
+                figure.file_name().and_then(|n| n.to_str()).unwrap_or("")
+            );
+        }
+    }
+    let json = serde_json::json!({"config": f, "episodes": episodes});
+    let by_model: BTreeMap<&str, usize> = episodes.iter().fold(BTreeMap::new(), |mut m, e| {
+        *m.entry(e.model.as_str()).or_default() += 1;
+        m
+    });
+    log::debug!("episodes per model: {by_model:?}");
+    crate::util::write_atomic(&out.join("drive.md"), md.as_bytes())?;
+    let text = serde_json::to_string_pretty(&json).map_err(|e| Error::Invalid(format!("drive.json: {e}")))?;
+    crate::util::write_atomic(&out.join("drive.json"), text.as_bytes())
+}

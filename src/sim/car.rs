@@ -1,0 +1,56 @@
+//! A simulated car driven one 20 Hz command at a time, for closed-loop control: the
+//! trial generator's vehicle, low-level controller and substeps (SPEC §2.3), with a
+//! damage state applied after a settle second, as in a logged trial.
+use super::damage::Health;
+use super::driver::{DriverLimits, LowLevel};
+use super::vehicle::{Inputs, Vehicle, VehicleConfig, PHYSICS_DT};
+use crate::data::pose::Pose;
+
+/// Physics substeps per 50 ms command (as the trial generator).
+const SUBSTEPS: usize = 5;
+/// Steps of standing still after the damage is applied, so the car rests on its wheels.
+const SETTLE_STEPS: usize = 20;
+
+pub struct SimCar {
+    car: Vehicle,
+    low: LowLevel,
+    pub limits: DriverLimits,
+}
+
+impl SimCar {
+    /// `cfg` at the origin heading `yaw`, with `health` applied and settled. A fall's
+    /// drop is not re-enacted here: its lasting damage (bent parts) is in `health`.
+    pub fn new(cfg: &VehicleConfig, health: &Health, yaw: f64) -> Self {
+        let mut car = Vehicle::new(cfg, 0.0, 0.0, yaw as f32, 0.0, [0.0, 0.0]);
+        car.apply_damage(health);
+        let scale = cfg.wheelbase_m / 2.9;
+        let limits = if scale < 0.5 { DriverLimits::scaled(scale) } else { DriverLimits::full_size() };
+        let low = LowLevel::new(cfg.wheelbase_m, cfg.max_steer_rad, limits.v_max / 9.0);
+        let mut s = Self { car, low, limits };
+        for _ in 0..SETTLE_STEPS {
+            s.step([0.0, 0.0]);
+        }
+        s
+    }
+
+    /// Drive `cmd` = `[v, ω]` for one 50 ms step; the pose at its end.
+    pub fn step(&mut self, cmd: [f64; 2]) -> Pose {
+        for _ in 0..SUBSTEPS {
+            let (throttle, steer) = self.low.control(cmd, self.car.speed() as f64, PHYSICS_DT as f64);
+            self.car.step(Inputs { throttle: throttle as f32, steer: steer as f32 });
+        }
+        self.car.pose()
+    }
+
+    pub fn pose(&self) -> Pose {
+        self.car.pose()
+    }
+
+    pub fn speed(&self) -> f64 {
+        self.car.speed() as f64
+    }
+
+    pub fn rolled_over(&self) -> bool {
+        self.car.rolled_over()
+    }
+}

@@ -64,7 +64,7 @@ pub fn run(f: &DriveFile, models: &[DriveModel], progress: &dyn Fn(usize, usize)
                         Told::NoDamage => healthy.clone(),
                     };
                     let z = if m.predictor.uses_damage() {
-                        Some(m.predictor.embed(&[description.clone()])?)
+                        Some(m.predictor.embed(std::slice::from_ref(&description))?)
                     } else {
                         None
                     };

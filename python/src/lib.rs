@@ -4,7 +4,7 @@
 use pyo3::create_exception;
 use pyo3::exceptions::{PyException, PyFileNotFoundError, PyValueError};
 use pyo3::prelude::*;
-use pyo3::types::PyBytes;
+use pyo3::types::{PyByteArray, PyBytes};
 use std::path::PathBuf;
 use zlik::data::window::{assemble, Batch, Normalizer, TrialSeries, WindowSpec};
 use zlik::deploy::{rollout_batch, Predictor};
@@ -33,6 +33,22 @@ fn f32s(b: &[u8]) -> PyResult<Vec<f32>> {
         return Err(PyValueError::new_err("float32 buffer length is not a multiple of 4"));
     }
     Ok(b.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect())
+}
+
+/// Float32 values of a `bytes` object, borrowed when its buffer is 4-byte aligned (as
+/// CPython allocates them): with `ndarray.tobytes()` on the Python side, one copy in.
+fn f32_view(b: &[u8]) -> PyResult<std::borrow::Cow<'_, [f32]>> {
+    match bytemuck::try_cast_slice::<u8, f32>(b) {
+        Ok(v) => Ok(std::borrow::Cow::Borrowed(v)),
+        Err(_) => f32s(b).map(std::borrow::Cow::Owned),
+    }
+}
+
+/// A writable `bytearray` holding `v`: the one copy out (`np.frombuffer` on it is
+/// writable and copies nothing). The abi3-py39 limited API has no buffer protocol, so
+/// numpy arrays cannot be handed over without a copy.
+fn f32_out<'py>(py: Python<'py>, v: &[f32]) -> Bound<'py, PyByteArray> {
+    PyByteArray::new(py, bytemuck::cast_slice(v))
 }
 
 fn bytes_of<'py, T: Copy>(py: Python<'py>, v: &[T], to: impl Fn(T) -> Vec<u8>) -> Bound<'py, PyBytes> {
@@ -129,6 +145,40 @@ impl Model {
             py.detach(|| zlik::cpu::on_pool(|| self.inner.predict(b, &h, &f, z.as_deref()))).map_err(err)?;
         Ok(bytes_of(py, &y, |x: f32| x.to_le_bytes().to_vec()))
     }
+
+    /// K rollouts from one state: history `[H, 8]`, pose `[6]` (f64), commands `[K, T, 2]`,
+    /// z `[damage_dim]` → (world poses `[K, T, 6]` f32 as a bytearray, finite per sample).
+    #[pyo3(signature = (history, pose, cmds, k, t, z = None))]
+    #[allow(clippy::too_many_arguments)]
+    fn rollouts<'py>(
+        &self,
+        py: Python<'py>,
+        history: &[u8],
+        pose: [f64; 6],
+        cmds: &[u8],
+        k: usize,
+        t: usize,
+        z: Option<&[u8]>,
+    ) -> PyResult<(Bound<'py, PyByteArray>, Vec<bool>)> {
+        let (h, u) = (f32_view(history)?, f32_view(cmds)?);
+        let z = z.map(f32_view).transpose()?;
+        let state = zlik::plan::PlanState { history: h.into_owned(), pose };
+        let r = py
+            .detach(|| zlik::cpu::on_pool(|| self.inner.rollouts(&state, &u, k, t, z.as_deref())))
+            .map_err(err)?;
+        Ok((f32_out(py, &r.poses), r.finite))
+    }
+}
+
+/// `[H, 8]` history rows (f32 bytearray) from world poses `[H+1, 6]` and commands `[H, 2]`.
+#[pyfunction]
+fn history_from_poses<'py>(
+    py: Python<'py>,
+    poses: Vec<[f64; 6]>,
+    cmds: Vec<[f64; 2]>,
+) -> PyResult<Bound<'py, PyByteArray>> {
+    let h = zlik::plan::history_from_poses(&poses, &cmds).map_err(err)?;
+    Ok(f32_out(py, &h))
 }
 
 /// World poses `[B, P, 6]` (float64 bytes) from poses `[B, 6]` (f64) and deltas `[B, P, 6]` (f32).
@@ -231,6 +281,7 @@ fn _zlik(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Model>()?;
     m.add_class::<Dataset>()?;
     m.add_function(wrap_pyfunction!(rollout, m)?)?;
+    m.add_function(wrap_pyfunction!(history_from_poses, m)?)?;
     m.add("ZlikError", m.py().get_type::<ZlikError>())?;
     Ok(())
 }

@@ -155,3 +155,57 @@ def test_state_dict_is_the_checkpoint_under_model(model):
     assert "seg_embed.weight" in sd and sd["seg_embed.weight"].dtype == np.float32
     for k, v in sd.items():
         np.testing.assert_array_equal(v, tensors["model." + k])
+
+
+def test_planner_rollouts_equal_predict_then_rollout(model, batch):
+    """K sequences from one history: one window equals predict + rollout; longer
+    horizons chain windows; unbatched in, unbatched out; writable float32 out."""
+    h, desc = batch["history"][0], batch["descriptions"][0]
+    pose = np.array([1.0, 2.0, 0.0, 0.0, 0.0, 0.5])
+    cmds = np.stack([batch["future_cmds"][i] for i in range(4)])
+    poses = model.rollouts(h, cmds, desc, pose)
+    assert poses.shape == (4, model.horizon, 6) and poses.dtype == np.float32 and poses.flags.writeable
+    want = model.rollout(pose, np.repeat(h[None], 4, axis=0), cmds, desc)
+    np.testing.assert_allclose(poses, want, rtol=1e-5, atol=1e-4)
+    long = model.rollouts(h, np.concatenate([cmds[0]] * 3)[:25], desc, pose)
+    assert long.shape == (25, 6) and np.all(np.isfinite(long))
+    np.testing.assert_allclose(long[:model.horizon], poses[0], rtol=1e-6, atol=1e-6)
+    with pytest.raises(ValueError, match="cmds"):
+        model.rollouts(h, cmds[..., :1], desc)
+
+
+def test_history_from_poses_gives_the_body_frame_deltas():
+    # 0.4 m forward and 0.05 rad left per step, from a pose facing +y.
+    poses, yaw = [[0.0, 0.0, 0.0, 0.0, 0.0, np.pi / 2]], np.pi / 2
+    for _ in range(5):
+        x, y = poses[-1][0] + 0.4 * np.cos(yaw), poses[-1][1] + 0.4 * np.sin(yaw)
+        yaw += 0.05
+        poses.append([x, y, 0.0, 0.0, 0.0, yaw])
+    rows = zlik.history_from_poses(poses, [[8.0, 1.0]] * 5)
+    assert rows.shape == (5, 8) and rows.dtype == np.float32
+    np.testing.assert_allclose(rows[:, 0], 0.4, atol=1e-6)
+    np.testing.assert_allclose(rows[:, 1], 0.0, atol=1e-6)
+    np.testing.assert_allclose(rows[:, 5], 0.05, atol=1e-6)
+    np.testing.assert_allclose(rows[:, 6:], [[8.0, 1.0]] * 5)
+    with pytest.raises(ValueError, match=r"\[H\+1, 6\]"):
+        zlik.history_from_poses(poses[:3], [[8.0, 1.0]] * 5)
+
+
+def test_a_tiny_closed_loop_drive(tmp_path):
+    """`zlik drive` on the tiny study: every model of the matrix, the same draws."""
+    runs = os.path.dirname(RUN)
+    subprocess.run([BIN, "drive", "--runs", runs, "--config", "drive-tiny", "--out", str(tmp_path), "--device", "cpu"],
+                   check=True, capture_output=True)
+    eps = json.loads((tmp_path / "drive.json").read_text())["episodes"]
+    models = {e["model"] for e in eps}
+    assert models == {"zlik (true description)", 'zlik ("no damage")', "clean", "anycar (zero-shot)"}, models
+    assert len(eps) == 8 and all(e["time_s"] > 2.0 for e in eps)
+    told = {(e["model"], e["class"]): e["description"] for e in eps}
+    assert told[("zlik (true description)", "broken_axle")] != told[('zlik ("no damage")', "broken_axle")]
+    assert (tmp_path / "drive_broken_axle.png").exists() and "## broken_axle" in (tmp_path / "drive.md").read_text()
+    bad = tmp_path / "bad.toml"
+    bad.write_text(open(os.path.join(os.path.dirname(__file__), "..", "..", "configs", "drive-tiny.toml")).read()
+                   .replace('courses = ["straight"]', 'courses = ["moon"]'))
+    r = subprocess.run([BIN, "drive", "--runs", runs, "--config", str(bad), "--out", str(tmp_path / "x")],
+                       capture_output=True, text=True)
+    assert r.returncode != 0 and "moon" in r.stderr and "figure-eight" in r.stderr, r.stderr

@@ -20,7 +20,7 @@ import numpy as np
 from . import _zlik
 from ._zlik import ZlikError
 
-__all__ = ["Model", "Dataset", "ZlikError"]
+__all__ = ["Model", "Dataset", "ZlikError", "history_from_poses"]
 
 Description = Union[str, Sequence[str], np.ndarray, None]
 
@@ -117,6 +117,46 @@ class Model:
             raise ValueError(f"pose: expected [6] or [{d.shape[0]}, 6], got {list(np.shape(pose))}")
         out = _zlik.rollout(np.ascontiguousarray(p).tobytes(), d.tobytes(), self.horizon)
         return np.frombuffer(out, dtype="<f8").reshape(d.shape[0], self.horizon, 6).copy()
+
+
+    def rollouts(self, history, cmds, description: Description = None, pose=None) -> np.ndarray:
+        """A planner's call: K command sequences from one state, to any horizon T.
+
+        history `[H, 8]` (raw, as `history_from_poses` makes it), cmds `[K, T, 2]` (or
+        `[T, 2]`: one sequence, unbatched out), pose `[6]` the current world pose
+        (default: zeros, so poses are relative to now). The description is embedded
+        once. Returns world poses `[K, T, 6]` (float32); a sample whose prediction went
+        non-finite has NaN poses from that step on (score it as infinitely costly).
+        The window slides by P steps per model call (SPEC §2.1)."""
+        h = np.ascontiguousarray(history, dtype="<f4")
+        if h.shape != (self.history, 8):
+            raise ValueError(f"history: expected [{self.history}, 8], got {list(h.shape)}")
+        u = np.ascontiguousarray(cmds, dtype="<f4")
+        single = u.ndim == 2
+        if single:
+            u = u[None]
+        if u.ndim != 3 or u.shape[2] != 2 or u.shape[0] == 0 or u.shape[1] == 0:
+            raise ValueError(f"cmds: expected [K, T, 2] or [T, 2], got {list(np.shape(cmds))}")
+        k, t = u.shape[0], u.shape[1]
+        p = [0.0] * 6 if pose is None else [float(x) for x in np.asarray(pose, dtype="<f8").reshape(-1)]
+        if len(p) != 6:
+            raise ValueError(f"pose: expected [6], got {list(np.shape(pose))}")
+        z = self._z(description, 1)
+        out, _finite = self._m.rollouts(h.tobytes(), p, u.tobytes(), k, t, z)
+        poses = np.frombuffer(out, dtype="<f4").reshape(k, t, 6)
+        return poses[0] if single else poses
+
+
+def history_from_poses(poses, cmds) -> np.ndarray:
+    """`[H, 8]` history rows (float32) from the last H+1 world poses `[H+1, 6]` and the H
+    commands `[H, 2]` driven between them: row k = (delta(pose_k, pose_k+1), cmd_k), the
+    body-frame deltas of SPEC §2.1."""
+    p = np.asarray(poses, dtype="<f8")
+    u = np.asarray(cmds, dtype="<f8")
+    if p.ndim != 2 or p.shape[1] != 6 or u.ndim != 2 or u.shape[1] != 2 or p.shape[0] != u.shape[0] + 1:
+        raise ValueError(f"poses must be [H+1, 6] and cmds [H, 2]; got {list(p.shape)} and {list(u.shape)}")
+    out = _zlik.history_from_poses(p.tolist(), u.tolist())
+    return np.frombuffer(out, dtype="<f4").reshape(u.shape[0], 8)
 
 
 class Dataset:

@@ -123,6 +123,21 @@ impl Predictor {
         })
     }
 
+    /// A predictor around a model with no tables or text head (benchmarks, tests): z_x
+    /// must be given as vectors.
+    pub fn from_loaded(model: Loaded, device: &Device) -> Self {
+        Self {
+            model,
+            device: device.clone(),
+            z_table: None,
+            head: None,
+            encoder: OnceLock::new(),
+            minilm: None,
+            encoder_content: None,
+            pretrain: None,
+        }
+    }
+
     pub fn uses_damage(&self) -> bool {
         self.model.kind.uses_damage()
     }

@@ -473,6 +473,43 @@ def bench(figure, reps, warmup):
     }
 
 
+def plan_rollouts(model, history, cmds, z, horizon):
+    """The planner call of `zlik bench plan` in eager PyTorch: K sequences [K, T, 2] from
+    one history [H, 8], one model call per P steps, the window sliding over predicted
+    deltas and the commands; returns the deltas [K, T, 6] (pose integration is the same
+    cheap host loop on both sides and is left out here)."""
+    k, t, _ = cmds.shape
+    h = history.expand(k, -1, -1).contiguous()
+    zk = z.expand(k, -1)
+    out = []
+    with torch.inference_mode():
+        for start in range(0, t, horizon):
+            idx = torch.clamp(torch.arange(start, start + horizon), max=t - 1)
+            fut = cmds[:, idx]
+            d = model(h, fut, zk)
+            out.append(d)
+            h = torch.cat([h, torch.cat([d, fut], dim=2)], dim=1)[:, -history.shape[0]:]
+    return torch.cat(out, dim=1)[:, :t]
+
+
+def bench_plan(args):
+    model = Zlik(zlik_config(args.config)).eval()
+    c = zlik_config(args.config)
+    history = torch.randn(c["history"], 8) * 0.5
+    z = torch.randn(1, c["damage_dim"]) * 0.1
+    for t in args.horizons:
+        for k in args.samples:
+            cmds = torch.randn(k, t, 2)
+            plan_rollouts(model, history, cmds, z, c["horizon"])
+            times = []
+            for _ in range(args.reps):
+                t0 = time.perf_counter()
+                plan_rollouts(model, history, cmds, z, c["horizon"])
+                times.append(time.perf_counter() - t0)
+            print(json.dumps({"impl": f"pytorch {torch.__version__} eager ({torch.get_num_threads()} threads)",
+                              "config": args.config, "k": k, "t": t, "ms": 1e3 * statistics.median(times)}))
+
+
 def parity(args):
     """Raw windows through the reference with a checkpoint's weights vs zlik-rs's output."""
     import numpy as np
@@ -558,6 +595,12 @@ def main():
     r.add_argument("--sentences", required=True, help="the sentence table it was trained on")
     r.add_argument("--z", required=True, help="zlik embed-damage's output for that table")
     r.add_argument("--atol", type=float, default=1e-4)
+    bp = sub.add_parser("bench-plan", help="`zlik bench plan`'s rollouts in PyTorch (JSON lines)")
+    bp.add_argument("--config", choices=ZLIK_CONFIGS, default="quick")
+    bp.add_argument("--samples", type=int, nargs="+", default=[128, 256, 1024])
+    bp.add_argument("--horizons", type=int, nargs="+", default=[10, 20])
+    bp.add_argument("--reps", type=int, default=3)
+    bp.add_argument("--threads", type=int, default=2)
     args = ap.parse_args()
     torch.manual_seed(0)
     if args.cmd == "bench":
@@ -565,6 +608,9 @@ def main():
         print(json.dumps(bench(args.figure, args.reps, args.warmup)))
     elif args.cmd == "params":
         print(sum(p.numel() for p in Zlik(zlik_config(args.config)).parameters()))
+    elif args.cmd == "bench-plan":
+        torch.set_num_threads(args.threads)
+        bench_plan(args)
     elif args.cmd == "vicreg-parity":
         vicreg_parity(args)
     else:

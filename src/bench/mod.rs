@@ -7,6 +7,7 @@ use crate::device::{Device, DeviceKind};
 use crate::error::Result;
 use crate::gpu::{AdapterChoice, GpuBackend};
 pub mod model;
+pub mod plan;
 
 use serde::Serialize;
 use std::sync::Arc;

@@ -312,6 +312,28 @@ pub enum BenchWhat {
         #[arg(long)]
         json: bool,
     },
+    /// One planning call's rollouts (K sequences from one state, horizon T) with an
+    /// untrained ZLIK of a config's sizes: median ms per (K, T).
+    Plan {
+        /// A built-in config (paper, quick, tiny; `zlik config list`) or a path.
+        #[arg(long, default_value = "quick")]
+        config: String,
+        /// Backend.
+        #[arg(long, env = "ZLIK_DEVICE", default_value = "auto")]
+        device: DeviceKind,
+        /// Sample counts K, comma-separated.
+        #[arg(long, value_delimiter = ',', default_value = "128,256,1024")]
+        samples: Vec<usize>,
+        /// Horizons T (steps at 20 Hz), comma-separated.
+        #[arg(long, value_delimiter = ',', default_value = "10,20")]
+        horizons: Vec<usize>,
+        /// Timed calls per (K, T), after one untimed.
+        #[arg(long, default_value_t = 3)]
+        reps: usize,
+        /// Print JSON Lines (one object per measurement) instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
     /// One issue-#12 figure timed in this process, as one JSON line (the Rust side of
     /// scripts/bench_vs_torch.sh; python/zlik/torch_ref.py is the PyTorch side).
     Figure {
@@ -585,6 +607,23 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
                         })
                         .collect();
                 println!("dispatches per step by kernel: {}", parts.join(", "));
+            }
+            Ok(())
+        }
+        Command::Bench { what: BenchWhat::Plan { config, device, samples, horizons, reps, json } } => {
+            let cfg = crate::models::config::load_named(&config)?;
+            let dev = crate::device::Device::open(device)?;
+            for r in crate::bench::plan::time_plans(&cfg, &dev, &samples, &horizons, reps)? {
+                if json {
+                    let j = serde_json::json!({"config": config, "device": dev.name(), "k": r.k, "t": r.t,
+                        "model_calls": r.model_calls, "ms": r.ms});
+                    println!("{j}");
+                } else {
+                    println!(
+                        "zlik {config} on {}: K {:>5}  T {:>3}  ({} model calls)  {:>8.1} ms per planning call",
+                        dev.name(), r.k, r.t, r.model_calls, r.ms
+                    );
+                }
             }
             Ok(())
         }

@@ -1,0 +1,63 @@
+//! `zlik bench plan`: one planning call's rollouts (K command sequences from one state,
+//! horizon T: ⌈T/P⌉ batched model calls plus the host-side window slides) with an
+//! untrained ZLIK of a config's sizes; timing only.
+use crate::data::window::{Normalizer, CHANNELS};
+use crate::deploy::Predictor;
+use crate::device::Device;
+use crate::error::Result;
+use crate::models::config::RunConfig;
+use crate::models::{Model, ModelKind};
+use crate::persist::Loaded;
+use crate::plan::PlanState;
+use crate::rng::SplitMix64;
+use serde::Serialize;
+use std::time::Instant;
+
+#[derive(Serialize)]
+pub struct PlanTime {
+    pub k: usize,
+    pub t: usize,
+    pub model_calls: usize,
+    /// Median wall time of one planning call (ms).
+    pub ms: f64,
+}
+
+/// Median of `reps` timed calls (after one untimed) per (K, T).
+pub fn time_plans(
+    cfg: &RunConfig,
+    dev: &Device,
+    ks: &[usize],
+    ts: &[usize],
+    reps: usize,
+) -> Result<Vec<PlanTime>> {
+    let model = Model::build(ModelKind::Zlik, cfg, 0, dev)?;
+    let norm = Normalizer { mean: [0.0; CHANNELS], std: [1.0; CHANNELS] };
+    let loaded = Loaded { kind: ModelKind::Zlik, model, cfg: cfg.clone(), norm, meta: Default::default() };
+    let p = Predictor::from_loaded(loaded, dev);
+    let rng = &mut SplitMix64(1);
+    let h = cfg.zlik.history;
+    let history: Vec<f32> = (0..h * CHANNELS).map(|_| rng.normal() * 0.5).collect();
+    let z: Vec<f32> = (0..cfg.zlik.damage_dim).map(|_| rng.normal() * 0.1).collect();
+    let state = PlanState { history, pose: [0.0; 6] };
+    let mut out = vec![];
+    for &t in ts {
+        for &k in ks {
+            let cmds: Vec<f32> = (0..k * t * 2).map(|_| rng.normal()).collect();
+            p.rollouts(&state, &cmds, k, t, Some(&z))?;
+            let mut times = Vec::with_capacity(reps);
+            for _ in 0..reps.max(1) {
+                let t0 = Instant::now();
+                p.rollouts(&state, &cmds, k, t, Some(&z))?;
+                times.push(t0.elapsed().as_secs_f64() * 1e3);
+            }
+            times.sort_by(f64::total_cmp);
+            out.push(PlanTime {
+                k,
+                t,
+                model_calls: t.div_ceil(cfg.zlik.horizon),
+                ms: times[times.len() / 2],
+            });
+        }
+    }
+    Ok(out)
+}

@@ -124,9 +124,18 @@ fn a_tiny_closed_loop_drive_writes_its_report() {
     run::train(&stage(&tiny_config(), &clean_dir, false, None), ModelKind::Clean, Some(&dataset().1))
         .unwrap();
     let clean = Predictor::load(&clean_dir, &Device::cpu(), None).unwrap();
-    let models = [DriveModel { label: "clean".into(), predictor: &clean, told: Told::Truth }];
+    let models = [
+        DriveModel { label: "clean".into(), predictor: Some(&clean), told: Told::Truth },
+        DriveModel { label: "oracle".into(), predictor: None, told: Told::Truth },
+    ];
     let episodes = run(&f, &models, &|_, _| {}).unwrap();
-    assert_eq!(episodes.len(), 2, "1 course x 2 classes x 1 draw");
+    assert_eq!(episodes.len(), 4, "1 course x 2 classes x 1 draw x 2 models");
+    // The simulator as the model keeps the healthy car on a straight (the ceiling).
+    let oracle = episodes
+        .iter()
+        .find(|e| e.model == "oracle" && e.class == zlik::data::schema::DamageClass::None)
+        .unwrap();
+    assert!(oracle.completed && oracle.max_cte < 1.0, "{oracle:?}");
     assert!(episodes.iter().all(|e| e.time_s > f.drive.warmup_s && e.mean_cte.is_finite()), "{episodes:?}");
     let again = run(&f, &models, &|_, _| {}).unwrap();
     assert_eq!(

@@ -198,8 +198,9 @@ def test_a_tiny_closed_loop_drive(tmp_path):
                    check=True, capture_output=True)
     eps = json.loads((tmp_path / "drive.json").read_text())["episodes"]
     models = {e["model"] for e in eps}
-    assert models == {"zlik (true description)", 'zlik ("no damage")', "clean", "anycar (zero-shot)"}, models
-    assert len(eps) == 8 and all(e["time_s"] > 2.0 for e in eps)
+    assert models == {"zlik (true description)", 'zlik ("no damage")', "clean", "anycar (zero-shot)",
+                      "oracle (simulator)"}, models
+    assert len(eps) == 10 and all(e["time_s"] > 2.0 for e in eps)
     told = {(e["model"], e["class"]): e["description"] for e in eps}
     assert told[("zlik (true description)", "broken_axle")] != told[('zlik ("no damage")', "broken_axle")]
     assert (tmp_path / "drive_broken_axle.png").exists() and "## broken_axle" in (tmp_path / "drive.md").read_text()

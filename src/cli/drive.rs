@@ -39,16 +39,26 @@ pub fn drive(a: &DriveArgs) -> anyhow::Result<()> {
     let (zlik, clean, anycar) = (load("zlik")?, load("clean")?, load("anycar")?);
     let mut models = vec![];
     if let Some(p) = &zlik {
-        models.push(DriveModel { label: "zlik (true description)".into(), predictor: p, told: Told::Truth });
-        models.push(DriveModel { label: "zlik (\"no damage\")".into(), predictor: p, told: Told::NoDamage });
+        models.push(DriveModel {
+            label: "zlik (true description)".into(),
+            predictor: Some(p),
+            told: Told::Truth,
+        });
+        models.push(DriveModel {
+            label: "zlik (\"no damage\")".into(),
+            predictor: Some(p),
+            told: Told::NoDamage,
+        });
     }
     if let Some(p) = &clean {
-        models.push(DriveModel { label: "clean".into(), predictor: p, told: Told::Truth });
+        models.push(DriveModel { label: "clean".into(), predictor: Some(p), told: Told::Truth });
     }
     if let Some(p) = &anycar {
-        models.push(DriveModel { label: "anycar (zero-shot)".into(), predictor: p, told: Told::Truth });
+        models.push(DriveModel { label: "anycar (zero-shot)".into(), predictor: Some(p), told: Told::Truth });
     }
-    if models.is_empty() {
+    // The ceiling: the simulator itself as the planner's model (the same MPPI).
+    models.push(DriveModel { label: "oracle (simulator)".into(), predictor: None, told: Told::Truth });
+    if models.len() == 1 {
         anyhow::bail!(
             "{}: none of zlik, clean, anycar is trained there; run `zlik reproduce` first",
             a.runs.display()

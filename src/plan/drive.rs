@@ -109,6 +109,40 @@ impl Dynamics for Learned<'_> {
     }
 }
 
+/// The simulator itself as MPPI's dynamics (the ceiling): each sample drives a copy of
+/// the car, damage and controller state included.
+pub struct Oracle<'a> {
+    pub car: &'a SimCar,
+}
+
+impl Dynamics for Oracle<'_> {
+    fn rollouts(&self, cmds: &[f32], k: usize, t: usize) -> Result<Rollouts> {
+        use rayon::prelude::*;
+        let per: Vec<Vec<f32>> = (0..k)
+            .into_par_iter()
+            .map(|s| {
+                let mut car = self.car.clone();
+                let mut out = Vec::with_capacity(t * 6);
+                for j in 0..t {
+                    let i = (s * t + j) * 2;
+                    let q = car.step([cmds[i] as f64, cmds[i + 1] as f64]);
+                    out.extend(q.iter().map(|&x| x as f32));
+                }
+                out
+            })
+            .collect();
+        Ok(Rollouts { k, t, poses: per.concat(), finite: vec![true; k] })
+    }
+}
+
+/// What plans: a learned model (with the z_x it is told, if it reads one), or the
+/// simulator.
+#[derive(Clone, Copy)]
+pub enum Planner<'a> {
+    Learned { predictor: &'a Predictor, z: Option<&'a [f32]> },
+    Oracle,
+}
+
 /// How one episode went.
 #[derive(Clone, Debug, Serialize)]
 pub struct Episode {
@@ -151,11 +185,13 @@ pub fn episode(
     car_cfg: &crate::sim::vehicle::VehicleConfig,
     course: &Course,
     health: &Health,
-    predictor: &Predictor,
-    z: Option<&[f32]>,
+    planner: Planner,
 ) -> Result<(Vec<[f32; 2]>, EpisodeStats)> {
     let d = &f.drive;
-    let h = predictor.history();
+    let h = match planner {
+        Planner::Learned { predictor, .. } => predictor.history(),
+        Planner::Oracle => 0,
+    };
     let dt = 1.0 / RATE_HZ;
     let warmup = (d.warmup_s * RATE_HZ).round() as usize;
     if warmup < h {
@@ -178,13 +214,16 @@ pub fn episode(
         let cmd = if step < warmup {
             pursuit(course, &pose, course.speed)
         } else if (step - warmup) % every == 0 {
-            let n = poses.len();
-            let state = PlanState {
-                history: history_from_poses(&poses[n - h - 1..], &cmds[cmds.len() - h..])?,
-                pose,
-            };
             let t0 = Instant::now();
-            let planned = mppi.plan(&Learned { predictor, state, z }, &pose, course, dt)?;
+            let planned = match planner {
+                Planner::Learned { predictor, z } => {
+                    let n = poses.len();
+                    let history = history_from_poses(&poses[n - h - 1..], &cmds[cmds.len() - h..])?;
+                    let state = PlanState { history, pose };
+                    mppi.plan(&Learned { predictor, state, z }, &pose, course, dt)?
+                }
+                Planner::Oracle => mppi.plan(&Oracle { car: &car }, &pose, course, dt)?,
+            };
             st.plan_s += t0.elapsed().as_secs_f64();
             st.plans += 1;
             planned.cmd

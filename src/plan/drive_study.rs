@@ -2,7 +2,7 @@
 //! each draw the same damage for every model (paired), then `drive.md`, `drive.json`
 //! and one figure of the driven paths per class.
 use super::course::Course;
-use super::drive::{episode, DriveFile, Episode};
+use super::drive::{episode, DriveFile, Episode, Planner};
 use crate::data::schema::DamageClass;
 use crate::deploy::Predictor;
 use crate::error::{Error, Result};
@@ -25,7 +25,8 @@ pub enum Told {
 
 pub struct DriveModel<'a> {
     pub label: String,
-    pub predictor: &'a Predictor,
+    /// `None`: the simulator itself plans (the oracle).
+    pub predictor: Option<&'a Predictor>,
     pub told: Told,
 }
 
@@ -40,12 +41,14 @@ pub fn run(f: &DriveFile, models: &[DriveModel], progress: &dyn Fn(usize, usize)
     let d = &f.drive;
     let car = VehicleConfig::builtin(&d.vehicle)?;
     let scale = car.wheelbase_m / 2.9;
-    for m in models {
-        if m.predictor.model.cfg.zlik.horizon == 0 || (crate::data::RATE_HZ - 20.0).abs() > 1e-9 {
-            return Err(Error::Invalid(format!(
-                "{}: the model's rate or horizon does not fit the 20 Hz controller",
-                m.label
-            )));
+    for p in models.iter().filter_map(|m| m.predictor) {
+        let h = p.history() as f64 / crate::data::RATE_HZ;
+        if h > d.warmup_s + 1e-9 {
+            return Err(Error::Config {
+                field: "[drive] warmup_s".into(),
+                value: d.warmup_s.to_string(),
+                allowed: format!(">= {h} s, the H rows of history the models read"),
+            });
         }
     }
     let total = d.courses.len() * d.classes.len() * d.draws * models.len();
@@ -63,19 +66,23 @@ pub fn run(f: &DriveFile, models: &[DriveModel], progress: &dyn Fn(usize, usize)
                         Told::Truth => truth.clone(),
                         Told::NoDamage => healthy.clone(),
                     };
-                    let z = if m.predictor.uses_damage() {
-                        Some(m.predictor.embed(std::slice::from_ref(&description))?)
-                    } else {
-                        None
+                    let reads = m.predictor.is_some_and(|p| p.uses_damage());
+                    let z = match m.predictor {
+                        Some(p) if reads => Some(p.embed(std::slice::from_ref(&description))?),
+                        _ => None,
                     };
-                    let (path, st) = episode(f, &car, &course, &health, m.predictor, z.as_deref())?;
+                    let planner = match m.predictor {
+                        Some(predictor) => Planner::Learned { predictor, z: z.as_deref() },
+                        None => Planner::Oracle,
+                    };
+                    let (path, st) = episode(f, &car, &course, &health, planner)?;
                     let n = st.n.max(1) as f64;
                     out.push(Episode {
                         model: m.label.clone(),
                         course: course_name.clone(),
                         class,
                         draw: i,
-                        description: if m.predictor.uses_damage() { description } else { String::new() },
+                        description: if reads { description } else { String::new() },
                         mean_cte: st.cte_sum / n,
                         max_cte: st.cte_max,
                         mean_speed_err: st.speed_err_sum / n,

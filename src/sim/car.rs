@@ -11,6 +11,8 @@ const SUBSTEPS: usize = 5;
 /// Steps of standing still after the damage is applied, so the car rests on its wheels.
 const SETTLE_STEPS: usize = 20;
 
+/// Clones step exactly as the original (the oracle planner's rollouts).
+#[derive(Clone)]
 pub struct SimCar {
     car: Vehicle,
     low: LowLevel,
@@ -52,5 +54,27 @@ impl SimCar {
 
     pub fn rolled_over(&self) -> bool {
         self.car.rolled_over()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_clone_drives_bit_identically_and_independently() {
+        let cfg = VehicleConfig::builtin("test_fwd").unwrap();
+        let mut a = SimCar::new(&cfg, &Health::default(), 0.3);
+        for k in 0..30 {
+            a.step([5.0, 0.2 * (k as f64 * 0.3).sin()]);
+        }
+        let mut b = a.clone();
+        for k in 0..40 {
+            let cmd = [6.0, 0.4 * (k as f64 * 0.2).cos()];
+            assert_eq!(a.step(cmd), b.step(cmd), "step {k}");
+        }
+        let before = a.pose();
+        b.step([0.0, 0.0]);
+        assert_eq!(a.pose(), before, "stepping the clone leaves the original alone");
     }
 }

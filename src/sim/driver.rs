@@ -68,6 +68,7 @@ impl RandomWalk {
 }
 
 /// Speed PI controller and bicycle-model steering: δ = atan(L·ω / v).
+#[derive(Clone)]
 pub struct LowLevel {
     pub kp: f64,
     pub ki: f64,

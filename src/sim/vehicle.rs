@@ -107,6 +107,38 @@ pub struct Vehicle {
     pub last: Inputs,
 }
 
+/// A copy that steps exactly as the original (an oracle planner rolls candidate
+/// commands out on copies). rapier's `PhysicsWorld` is not `Clone` as a whole: its
+/// state is (bodies, colliders, islands, broad and narrow phase with their contact
+/// caches, joints); its pipelines and CCD solver are per-step workspaces, made fresh.
+impl Clone for Vehicle {
+    fn clone(&self) -> Self {
+        let w = &self.world;
+        let world = PhysicsWorld {
+            gravity: w.gravity,
+            integration_parameters: w.integration_parameters,
+            islands: w.islands.clone(),
+            broad_phase: w.broad_phase.clone(),
+            narrow_phase: w.narrow_phase.clone(),
+            bodies: w.bodies.clone(),
+            colliders: w.colliders.clone(),
+            impulse_joints: w.impulse_joints.clone(),
+            multibody_joints: w.multibody_joints.clone(),
+            soft_bodies: w.soft_bodies.clone(),
+            ..PhysicsWorld::default()
+        };
+        Self {
+            cfg: self.cfg.clone(),
+            world,
+            ctl: self.ctl.clone(),
+            chassis: self.chassis,
+            wheels: self.wheels,
+            pull: self.pull,
+            last: self.last,
+        }
+    }
+}
+
 impl Vehicle {
     /// A healthy vehicle resting at `(x, y)` with heading `yaw`, `drop` metres above its
     /// ride height with an initial (roll, pitch) tilt.

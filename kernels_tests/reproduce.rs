@@ -46,6 +46,7 @@ fn tiny_reproduction_runs_every_stage_and_reports_finite_numbers() {
         seed: 0,
         max_steps: Some(3),
         eval_stride: 10,
+        no_drive: false,
     };
     run(&args).expect("reproduce");
     let study = root.join("runs/tiny");
@@ -65,6 +66,11 @@ fn tiny_reproduction_runs_every_stage_and_reports_finite_numbers() {
     for png in ["rq1_classes.png", "rq3_heatmap.png", "rq4_channels_tire_puncture.png"] {
         assert!(study.join(png).exists(), "{png} missing");
     }
+    // The closed-loop stage: every model of the study and the oracle, drive-tiny's matrix.
+    let drive: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(study.join("drive/drive.json")).unwrap()).unwrap();
+    let episodes = drive["episodes"].as_array().expect("episodes");
+    assert_eq!(episodes.len(), 2 * 5, "2 classes x (zlik twice, clean, anycar, oracle)");
     // A re-run finds every training stage finished and leaves its checkpoints alone.
     let ckpt = study.join("zlik/checkpoint.safetensors");
     let before = std::fs::metadata(&ckpt).unwrap().modified().unwrap();

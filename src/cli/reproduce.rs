@@ -38,6 +38,9 @@ pub struct ReproduceArgs {
     /// Score every n-th window of each test trial.
     #[arg(long, default_value_t = 2)]
     pub eval_stride: usize,
+    /// Leave out the closed-loop drive stage (`zlik drive`).
+    #[arg(long)]
+    pub no_drive: bool,
 }
 
 /// `--encoder`, else `$ZLIK_ENCODER`/`$ZLIK_MINILM`, else the checkout's fetch script
@@ -70,6 +73,10 @@ fn find_encoder(given: Option<&Path>) -> Result<PathBuf> {
     Ok(PathBuf::from(text.lines().last().unwrap_or("").trim()))
 }
 
+fn plan_drive_ran(stages: &[crate::study::StageTime]) -> bool {
+    stages.iter().any(|s| s.name == "drive")
+}
+
 pub fn run(a: &ReproduceArgs) -> anyhow::Result<()> {
     let t_all = Instant::now();
     // Each preset trains with the built-in config of its name.
@@ -90,6 +97,9 @@ pub fn run(a: &ReproduceArgs) -> anyhow::Result<()> {
         eval_stride: a.eval_stride,
         encoder: &|| find_encoder(a.minilm.as_deref()),
         progress: Some(super::progress),
+        // Tiny drives its smoke-test matrix; quick and paper the full one.
+        drive: (!a.no_drive)
+            .then(|| if a.preset == Preset::Tiny { "drive-tiny" } else { "drive" }.to_string()),
     };
     let StudyOutcome { stages, results, study } = crate::study::run(&plan)?;
 
@@ -105,5 +115,8 @@ pub fn run(a: &ReproduceArgs) -> anyhow::Result<()> {
     let dom = results.rq3_diagonal_dominant.values().filter(|v| **v).count();
     println!("RQ3 diagonal-dominant columns: {dom} of {}", results.rq3_diagonal_dominant.len());
     println!("report: {}", study.join("report.md").display());
+    if plan_drive_ran(&stages) {
+        println!("closed loop: {}", study.join("drive/drive.md").display());
+    }
     Ok(())
 }

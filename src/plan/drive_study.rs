@@ -101,6 +101,59 @@ pub fn run(f: &DriveFile, models: &[DriveModel], progress: &dyn Fn(usize, usize)
     Ok(out)
 }
 
+/// Every model of a study folder (`zlik`, told the truth and "no damage"; `clean`;
+/// `anycar`, zero-shot; the simulator as the oracle) over `f`'s matrix, reported in
+/// `out`. Runs not trained are left out with a warning. Returns the episode count.
+pub fn drive_study(
+    runs: &Path,
+    f: &DriveFile,
+    out: &Path,
+    dev: &crate::device::Device,
+    encoder: Option<&Path>,
+    progress: &dyn Fn(usize, usize),
+) -> Result<usize> {
+    crate::util::ensure_writable_dir(out)?; // before minutes of driving, not after
+    let load = |name: &str| -> Result<Option<Predictor>> {
+        let dir = runs.join(name);
+        if !dir.join(crate::persist::BEST).exists() {
+            log::warn!("{}: no trained run, left out of the drive", dir.display());
+            return Ok(None);
+        }
+        Predictor::load(&dir, dev, encoder).map(Some)
+    };
+    let (zlik, clean, anycar) = (load("zlik")?, load("clean")?, load("anycar")?);
+    if zlik.is_none() && clean.is_none() && anycar.is_none() {
+        return Err(Error::NotFound(format!(
+            "{}: none of zlik, clean, anycar is trained there; run `zlik reproduce` first",
+            runs.display()
+        )));
+    }
+    let mut models = vec![];
+    if let Some(p) = &zlik {
+        models.push(DriveModel {
+            label: "zlik (true description)".into(),
+            predictor: Some(p),
+            told: Told::Truth,
+        });
+        models.push(DriveModel {
+            label: "zlik (\"no damage\")".into(),
+            predictor: Some(p),
+            told: Told::NoDamage,
+        });
+    }
+    if let Some(p) = &clean {
+        models.push(DriveModel { label: "clean".into(), predictor: Some(p), told: Told::Truth });
+    }
+    if let Some(p) = &anycar {
+        models.push(DriveModel { label: "anycar (zero-shot)".into(), predictor: Some(p), told: Told::Truth });
+    }
+    // The ceiling: the simulator itself as the planner's model (the same MPPI).
+    models.push(DriveModel { label: "oracle (simulator)".into(), predictor: None, told: Told::Truth });
+    let episodes = run(f, &models, progress)?;
+    write_report(f, &episodes, out)?;
+    Ok(episodes.len())
+}
+
 /// `drive.md`, `drive.json` and `drive_<class>.png` (first course, first draw) in `out`.
 pub fn write_report(f: &DriveFile, episodes: &[Episode], out: &Path) -> Result<()> {
     crate::util::ensure_writable_dir(out)?;

@@ -1,5 +1,5 @@
 //! The whole study of SPEC §3 as one call: generate → embed → pretrain → embed-damage →
-//! train every model → fine-tune AnyCar → eval. A stage whose output is already there
+//! train every model → fine-tune AnyCar → eval → closed-loop drive (issue #16). A stage whose output is already there
 //! and valid is skipped; an interrupted training stage resumes from its checkpoint.
 use super::dataset;
 use crate::device::Device;
@@ -36,6 +36,8 @@ pub struct StudyPlan<'a> {
     pub encoder: &'a dyn Fn() -> Result<PathBuf>,
     /// Makes the progress bars (generation, embedding, training, scoring); `None`: none.
     pub progress: Option<ProgressBarFn>,
+    /// The closed-loop stage's drive config (`drive`, `drive-tiny`, a path); `None`: skipped.
+    pub drive: Option<String>,
 }
 
 /// One stage's wall time, and whether it ran or was up to date.
@@ -162,5 +164,26 @@ pub fn run(plan: &StudyPlan) -> Result<StudyOutcome> {
     };
     let results = crate::eval::evaluate(&eval)?;
     record(stages, "eval", t, false);
+
+    if let Some(name) = &plan.drive {
+        let t = Instant::now();
+        let out = study.join("drive");
+        let done = out.join("drive.json").exists();
+        if !done {
+            let f = crate::plan::drive::DriveFile::load_named(name)?;
+            let encoder = (plan.encoder)()?;
+            let d = &f.drive;
+            let total = (d.courses.len() * d.classes.len() * d.draws) as u64;
+            let bar =
+                plan.progress.map_or_else(indicatif::ProgressBar::hidden, |make| make(total, "driving"));
+            let tick = |done: usize, total: usize| {
+                bar.set_length(total as u64);
+                bar.set_position(done as u64)
+            };
+            crate::plan::drive_study::drive_study(&study, &f, &out, plan.device, Some(&encoder), &tick)?;
+            bar.finish_and_clear();
+        }
+        record(stages, "drive", t, done);
+    }
     Ok(StudyOutcome { stages: std::mem::take(stages), results, study })
 }

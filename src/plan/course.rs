@@ -86,6 +86,26 @@ impl Course {
         Course::new(name, pts, speed)
     }
 
+    /// The tightest turn radius along the course (m; through each three consecutive
+    /// points 2 m apart), ∞ for a straight.
+    pub fn min_radius(&self) -> f64 {
+        let step = (2.0 / SPACING).round().max(1.0) as usize;
+        let mut r = f64::INFINITY;
+        for i in step..self.points.len().saturating_sub(step) {
+            let (a, b, c) = (self.points[i - step], self.points[i], self.points[i + step]);
+            let cross = (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]);
+            let (ab, bc, ca) = (
+                (b[0] - a[0]).hypot(b[1] - a[1]),
+                (c[0] - b[0]).hypot(c[1] - b[1]),
+                (a[0] - c[0]).hypot(a[1] - c[1]),
+            );
+            if cross.abs() > 1e-12 {
+                r = r.min(ab * bc * ca / (2.0 * cross.abs()));
+            }
+        }
+        r
+    }
+
     /// Course length (m).
     pub fn length(&self) -> f64 {
         self.arc.last().copied().unwrap_or(0.0)
@@ -162,5 +182,7 @@ mod tests {
         let c = Course::builtin("corner", 8.0, 1.0).unwrap();
         assert!(c.distance(45.0, 40.0) < 1e-9, "the exit straight runs north at x = 45");
         assert!(Course::builtin("moon", 8.0, 1.0).unwrap_err().to_string().contains("figure-eight"));
+        assert!((c.min_radius() - 15.0).abs() < 0.5, "the corner's radius: {}", c.min_radius());
+        assert_eq!(s.min_radius(), f64::INFINITY);
     }
 }

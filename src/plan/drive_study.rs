@@ -51,6 +51,28 @@ pub fn run(f: &DriveFile, models: &[DriveModel], progress: &dyn Fn(usize, usize)
             });
         }
     }
+    // Courses the car cannot drive are named before any simulation: a turn tighter than
+    // the steering allows, or a speed the controller may not command.
+    let min_turn = car.wheelbase_m / car.max_steer_rad.tan();
+    for name in &d.courses {
+        let c = Course::builtin(name, d.speed * scale.sqrt(), scale)?;
+        if c.min_radius() < min_turn {
+            return Err(Error::Input {
+                op: "drive",
+                problem: format!(
+                    "course {name}: a {:.1} m turn, tighter than {}'s {min_turn:.1} m turning radius",
+                    c.min_radius(),
+                    d.vehicle
+                ),
+            });
+        }
+        if c.speed > f.mppi.v_max || c.speed < f.mppi.v_min {
+            return Err(Error::Input {
+                op: "drive",
+                problem: format!("course {name}: speed {:.1} m/s is outside [mppi] v_min..v_max", c.speed),
+            });
+        }
+    }
     let total = d.courses.len() * d.classes.len() * d.draws * models.len();
     let mut out = Vec::with_capacity(total);
     for course_name in &d.courses {

@@ -274,12 +274,49 @@ impl Dataset {
     }
 }
 
+/// The simulator one 20 Hz command at a time (closed-loop examples and tests).
+#[pyclass(module = "zlik._zlik")]
+struct Sim {
+    car: zlik::sim::car::SimCar,
+    #[pyo3(get)]
+    description: String,
+}
+
+#[pymethods]
+impl Sim {
+    #[new]
+    #[pyo3(signature = (vehicle = "test_fwd", damage = "none", seed = 0))]
+    fn new(vehicle: &str, damage: &str, seed: u64) -> PyResult<Self> {
+        let (car, description) = zlik::sim::car::SimCar::with_damage(vehicle, damage, seed).map_err(err)?;
+        Ok(Self { car, description })
+    }
+
+    /// Drive `[v, ω]` for 50 ms; the world pose `[x, y, z, roll, pitch, yaw]` after it.
+    fn step(&mut self, v: f64, omega: f64) -> PyResult<[f64; 6]> {
+        if !v.is_finite() || !omega.is_finite() {
+            return Err(PyValueError::new_err(format!("sim: non-finite command [{v}, {omega}]")));
+        }
+        Ok(self.car.step([v, omega]))
+    }
+
+    #[getter]
+    fn pose(&self) -> [f64; 6] {
+        self.car.pose()
+    }
+
+    #[getter]
+    fn rolled_over(&self) -> bool {
+        self.car.rolled_over()
+    }
+}
+
 #[pymodule]
 fn _zlik(m: &Bound<'_, PyModule>) -> PyResult<()> {
     // Library messages (resumed runs, skipped shards) on stderr, as from the CLI.
     zlik::cli::logger::init();
     m.add_class::<Model>()?;
     m.add_class::<Dataset>()?;
+    m.add_class::<Sim>()?;
     m.add_function(wrap_pyfunction!(rollout, m)?)?;
     m.add_function(wrap_pyfunction!(history_from_poses, m)?)?;
     m.add("ZlikError", m.py().get_type::<ZlikError>())?;

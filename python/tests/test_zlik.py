@@ -210,3 +210,20 @@ def test_a_tiny_closed_loop_drive(tmp_path):
     r = subprocess.run([BIN, "drive", "--runs", runs, "--config", str(bad), "--out", str(tmp_path / "x")],
                        capture_output=True, text=True)
     assert r.returncode != 0 and "moon" in r.stderr and "figure-eight" in r.stderr, r.stderr
+
+
+def test_the_numpy_mppi_example_closes_the_loop():
+    """examples/mppi.py over the tiny model and the simulator: it drives, stays finite,
+    and the simulator is seeded (the same damage and description for the same seed)."""
+    sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "..", "examples"))
+    import mppi
+
+    model = zlik.Model.load(RUN, device="cpu")
+    a, b = zlik.Sim("test_fwd", "broken_axle", 3), zlik.Sim("test_fwd", "broken_axle", 3)
+    assert a.description and a.description == b.description
+    assert zlik.Sim("test_fwd", "none", 3).description != a.description
+    poses, errors = mppi.drive(model, a, a.description, seconds=3.0, samples=16)
+    assert poses.shape[1] == 6 and np.all(np.isfinite(poses)) and len(errors) > 10
+    assert poses[-1, 0] > 5.0, "the car moved forward"
+    with pytest.raises(ValueError, match="damage"):
+        zlik.Sim("test_fwd", "a melted engine")

@@ -20,7 +20,7 @@ import numpy as np
 from . import _zlik
 from ._zlik import ZlikError
 
-__all__ = ["Model", "Dataset", "ZlikError", "history_from_poses"]
+__all__ = ["Model", "Dataset", "Sim", "ZlikError", "history_from_poses"]
 
 Description = Union[str, Sequence[str], np.ndarray, None]
 
@@ -157,6 +157,32 @@ def history_from_poses(poses, cmds) -> np.ndarray:
         raise ValueError(f"poses must be [H+1, 6] and cmds [H, 2]; got {list(p.shape)} and {list(u.shape)}")
     out = _zlik.history_from_poses(p.tolist(), u.tolist())
     return np.frombuffer(out, dtype="<f4").reshape(u.shape[0], 8)
+
+
+class Sim:
+    """The simulator, one 50 ms command at a time: `Sim("test_fwd", "broken_axle", seed)`
+    draws that class's damage (seeded) and settles the car at the origin facing +x.
+    `description` is the sentence a health monitor would give for it."""
+
+    def __init__(self, vehicle: str = "test_fwd", damage: str = "none", seed: int = 0):
+        self._s = _zlik.Sim(vehicle, damage, seed)
+
+    @property
+    def description(self) -> str:
+        return self._s.description
+
+    @property
+    def pose(self) -> np.ndarray:
+        return np.array(self._s.pose)
+
+    @property
+    def rolled_over(self) -> bool:
+        return self._s.rolled_over
+
+    def step(self, cmd) -> np.ndarray:
+        """Drive `[v, ω]` (m/s, rad/s) for one step; the world pose `[6]` after it."""
+        v, w = (float(x) for x in np.asarray(cmd, dtype=float).reshape(2))
+        return np.array(self._s.step(v, w))
 
 
 class Dataset:

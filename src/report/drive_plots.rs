@@ -1,17 +1,9 @@
 //! The closed-loop figure: each model's driven path over the reference course.
+use super::study_plots::PALETTE;
 use super::{draw_err, ensure_font};
 use crate::error::Result;
 use plotters::prelude::*;
 use std::path::Path;
-
-const COLORS: [RGBColor; 6] = [
-    RGBColor(31, 119, 180),
-    RGBColor(255, 127, 14),
-    RGBColor(44, 160, 44),
-    RGBColor(214, 39, 40),
-    RGBColor(148, 103, 189),
-    RGBColor(140, 86, 75),
-];
 
 /// Reference (thick grey) and `runs` (label, x-y points), equal scales on both axes.
 pub fn driven_paths(
@@ -49,7 +41,7 @@ pub fn driven_paths(
         .label("reference")
         .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], grey.stroke_width(6)));
     for (i, (label, xy)) in runs.iter().enumerate() {
-        let c = COLORS[i % COLORS.len()];
+        let c = PALETTE[i % PALETTE.len()];
         chart
             .draw_series(LineSeries::new(xy.iter().map(|p| (p[0] as f64, p[1] as f64)), c.stroke_width(2)))
             .map_err(draw_err)?

@@ -5,7 +5,8 @@ use crate::error::Result;
 use plotters::prelude::*;
 use std::path::Path;
 
-const PALETTE: [RGBColor; 8] = [
+/// Series colours of every figure (matplotlib's tab10).
+pub(crate) const PALETTE: [RGBColor; 8] = [
     RGBColor(31, 119, 180),
     RGBColor(255, 127, 14),
     RGBColor(44, 160, 44),

@@ -44,6 +44,22 @@ impl SimCar {
         self.car.pose()
     }
 
+    /// A car of `vehicle` (a built-in id) with a seeded draw of damage `class` (a
+    /// `DamageClass` name); also the description a health monitor would give.
+    pub fn with_damage(vehicle: &str, class: &str, seed: u64) -> crate::error::Result<(Self, String)> {
+        let cfg = VehicleConfig::builtin(vehicle)?;
+        let c: crate::data::schema::DamageClass = serde_json::from_value(serde_json::Value::from(class))
+            .map_err(|_| crate::error::Error::Input {
+                op: "sim",
+                problem: format!(
+                    "damage {class:?}: one of none, tire_puncture, tire_suspension, multi_tire_suspension, broken_axle, fall"
+                ),
+            })?;
+        let health = super::damage::draw(c, cfg.drivetrain, &mut crate::rng::SplitMix64(seed));
+        let text = super::describe::describe(&health, seed);
+        Ok((Self::new(&cfg, &health, 0.0), text))
+    }
+
     pub fn pose(&self) -> Pose {
         self.car.pose()
     }

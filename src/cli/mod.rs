@@ -1,4 +1,5 @@
 //! The `zlik` command line.
+mod config;
 mod data;
 mod doctor;
 mod drive;
@@ -199,7 +200,7 @@ pub enum Command {
     /// The configs built into this binary (run configs, vehicles, dataset presets).
     Config {
         #[command(subcommand)]
-        what: ConfigWhat,
+        what: config::ConfigWhat,
     },
     /// Dataset tools.
     Data {
@@ -239,17 +240,6 @@ pub fn parse_budget(s: &str) -> Result<Budget, String> {
         return Err(format!("budget {t:?}: it must be a positive duration, e.g. 20s, 5m or 10min"));
     }
     Ok(Budget { text: t.to_string(), secs })
-}
-
-#[derive(Subcommand)]
-pub enum ConfigWhat {
-    /// Every built-in config with where its source lives in the checkout.
-    List,
-    /// Print one built-in config's TOML (copy it, edit it, pass the path to `--config`).
-    Show {
-        /// A run config (`quick`, `paper`), `vehicles/<id>` or `datasets`.
-        name: String,
-    },
 }
 
 #[derive(Subcommand)]
@@ -430,38 +420,6 @@ pub(crate) fn progress(len: u64, what: &str) -> indicatif::ProgressBar {
     indicatif::ProgressBar::new(len).with_style(style).with_message(what.to_string())
 }
 
-/// Every built-in config as (name for `zlik config show`, checkout path, text).
-fn builtin_configs() -> Vec<(String, String, &'static str)> {
-    use crate::builtin::{DATASETS, DRIVE_CONFIGS, RUN_CONFIGS, VEHICLES};
-    let runs = RUN_CONFIGS
-        .iter()
-        .chain(&DRIVE_CONFIGS)
-        .map(|(n, t)| (n.to_string(), format!("configs/{n}.toml"), *t));
-    let vehicles =
-        VEHICLES.iter().map(|(n, t)| (format!("vehicles/{n}"), format!("configs/vehicles/{n}.toml"), *t));
-    let datasets = std::iter::once(("datasets".to_string(), "configs/datasets.toml".to_string(), DATASETS));
-    runs.chain(vehicles).chain(datasets).collect()
-}
-
-fn config_command(what: ConfigWhat) -> anyhow::Result<()> {
-    let all = builtin_configs();
-    match what {
-        ConfigWhat::List => {
-            for (name, path, _) in &all {
-                println!("{name:<22} {path}");
-            }
-        }
-        ConfigWhat::Show { name } => {
-            let Some((_, _, text)) = all.iter().find(|(n, _, _)| *n == name) else {
-                let names: Vec<&str> = all.iter().map(|(n, _, _)| n.as_str()).collect();
-                anyhow::bail!("no built-in config {name:?}: built in are {}", names.join(", "));
-            };
-            print!("{text}");
-        }
-    }
-    Ok(())
-}
-
 pub fn run(cli: Cli) -> anyhow::Result<()> {
     if matches!(
         cli.command,
@@ -539,7 +497,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             clap_complete::generate(shell, &mut Cli::command(), "zlik", &mut std::io::stdout());
             Ok(())
         }
-        Command::Config { what } => config_command(what),
+        Command::Config { what } => config::run(what),
         Command::Model { what: ModelWhat::Params { config, json } } => {
             let cfg = crate::models::config::load_named(&config).map(|c| c.zlik)?;
             let m = crate::models::zlik::Zlik::new(&cfg, 0, &crate::device::Device::cpu())?;
@@ -613,18 +571,8 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Bench { what: BenchWhat::Plan { config, device, samples, horizons, reps, json } } => {
             let cfg = crate::models::config::load_named(&config)?;
             let dev = crate::device::Device::open(device)?;
-            for r in crate::bench::plan::time_plans(&cfg, &dev, &samples, &horizons, reps)? {
-                if json {
-                    let j = serde_json::json!({"config": config, "device": dev.name(), "k": r.k, "t": r.t,
-                        "model_calls": r.model_calls, "ms": r.ms});
-                    println!("{j}");
-                } else {
-                    println!(
-                        "zlik {config} on {}: K {:>5}  T {:>3}  ({} model calls)  {:>8.1} ms per planning call",
-                        dev.name(), r.k, r.t, r.model_calls, r.ms
-                    );
-                }
-            }
+            let times = crate::bench::plan::time_plans(&cfg, &dev, &samples, &horizons, reps)?;
+            crate::bench::plan::print(&config, &dev, &times, json);
             Ok(())
         }
         Command::Bench { what: BenchWhat::Curve { config, device, steps, batch } } => {

@@ -10,7 +10,6 @@ use crate::rng::SplitMix64;
 use crate::sim::damage::{draw, Health};
 use crate::sim::describe::describe;
 use crate::sim::vehicle::VehicleConfig;
-use std::collections::BTreeMap;
 use std::fmt::Write;
 use std::path::Path;
 
@@ -254,11 +253,6 @@ pub fn write_report(f: &DriveFile, episodes: &[Episode], out: &Path) -> Result<(
         }
     }
     let json = serde_json::json!({"config": f, "episodes": episodes});
-    let by_model: BTreeMap<&str, usize> = episodes.iter().fold(BTreeMap::new(), |mut m, e| {
-        *m.entry(e.model.as_str()).or_default() += 1;
-        m
-    });
-    log::debug!("episodes per model: {by_model:?}");
     crate::util::write_atomic(&out.join("drive.md"), md.as_bytes())?;
     let text = serde_json::to_string_pretty(&json).map_err(|e| Error::Invalid(format!("drive.json: {e}")))?;
     crate::util::write_atomic(&out.join("drive.json"), text.as_bytes())

@@ -225,6 +225,18 @@ pub fn episode(
                 Planner::Oracle => mppi.plan(&Oracle { car: &car }, &pose, course, dt)?,
             };
             st.plan_s += t0.elapsed().as_secs_f64();
+            log::trace!(
+                "t {:5.2} s  at {:5.1} m  cte {:.2}  speed {:.2}  cmd [{:.2}, {:+.2}]  plan expects {:.2} m/s  cost {:.1}  void {}",
+                step as f64 * dt,
+                course.nearest(pose[0], pose[1]).1,
+                course.distance(pose[0], pose[1]),
+                car.speed(),
+                planned.cmd[0],
+                planned.cmd[1],
+                planned.best_speed,
+                planned.best_cost,
+                planned.void_samples
+            );
             st.plans += 1;
             planned.cmd
         } else {

@@ -24,6 +24,10 @@ pub struct MppiConfig {
     pub temperature: f64,
     /// Standard deviation of the sampled perturbation of v (m/s) and ω (rad/s).
     pub noise: [f64; 2],
+    /// β of the perturbations' AR(1) in time, ε_t = β ε_t−1 + √(1−β²) σ n_t: 0 is white
+    /// noise; near 1, smooth sequences (steering chatter stalls a car in the simulator).
+    #[serde(default)]
+    pub noise_correlation: f64,
     /// Commands are clamped to `[v_min, v_max]` and `|ω| ≤ omega_max`.
     pub v_min: f64,
     pub v_max: f64,
@@ -49,6 +53,9 @@ pub struct CostWeights {
     pub tilt: f64,
     /// ω² + (Δv)²: steering and throttle effort.
     pub effort: f64,
+    /// (Δω)²: steering rate, per step.
+    #[serde(default)]
+    pub steer_rate: f64,
 }
 
 impl MppiConfig {
@@ -67,6 +74,9 @@ impl MppiConfig {
         }
         if self.noise.iter().any(|s| s.is_nan() || *s < 0.0) {
             return bad("noise", format!("{:?}", self.noise), "two standard deviations >= 0");
+        }
+        if !(0.0..1.0).contains(&self.noise_correlation) {
+            return bad("noise_correlation", self.noise_correlation.to_string(), "0 <= β < 1");
         }
         if self.v_min.is_nan()
             || self.v_max.is_nan()
@@ -118,7 +128,8 @@ pub fn rollout_costs(
                 cost += w.path * course.distance(x, y).powi(2)
                     + w.speed * (speed - course.speed).powi(2)
                     + w.tilt * tilt.powi(2)
-                    + w.effort * (u[1].powi(2) + (u[0] - u_prev[0]).powi(2));
+                    + w.effort * (u[1].powi(2) + (u[0] - u_prev[0]).powi(2))
+                    + w.steer_rate * (u[1] - u_prev[1]).powi(2);
                 u_prev = u;
             }
             cost
@@ -134,6 +145,8 @@ pub struct PlanStep {
     /// Lowest sample cost, and how many samples had a non-finite rollout.
     pub best_cost: f64,
     pub void_samples: usize,
+    /// The lowest-cost rollout's mean speed (m/s): what the model expects of the plan.
+    pub best_speed: f64,
 }
 
 pub struct Mppi {
@@ -168,8 +181,15 @@ impl Mppi {
         let sigma = self.cfg.noise;
         // Sample 0 is the nominal itself, so a good plan is never lost to noise.
         let mut eps = vec![[0.0f64; 2]; k * t];
-        for e in eps.iter_mut().skip(t) {
-            *e = [self.rng.normal() as f64 * sigma[0], self.rng.normal() as f64 * sigma[1]];
+        let beta = self.cfg.noise_correlation;
+        let fresh = (1.0 - beta * beta).sqrt();
+        for s in 1..k {
+            for j in 0..t {
+                let n = [self.rng.normal() as f64 * sigma[0], self.rng.normal() as f64 * sigma[1]];
+                let prev = if j == 0 { n } else { eps[s * t + j - 1] };
+                let (a, b) = if j == 0 { (0.0, 1.0) } else { (beta, fresh) };
+                eps[s * t + j] = [a * prev[0] + b * n[0], a * prev[1] + b * n[1]];
+            }
         }
         let mut cmds = vec![0f32; k * t * 2];
         for s in 0..k {
@@ -198,7 +218,10 @@ impl Mppi {
             }
             *c += gamma * q;
         }
-        let best = costs.iter().cloned().fold(f64::INFINITY, f64::min);
+        let (arg, best) =
+            costs.iter().enumerate().fold((0, f64::INFINITY), |a, (i, &c)| if c < a.1 { (i, c) } else { a });
+        let end = r.pose(arg, t - 1);
+        let best_speed = (end[0] as f64 - pose[0]).hypot(end[1] as f64 - pose[1]) / (t as f64 * dt);
         let void = r.finite.iter().filter(|f| !**f).count();
         if !best.is_finite() {
             return Err(Error::Invalid(format!(
@@ -216,7 +239,7 @@ impl Mppi {
             let n = self.nominal[j];
             self.nominal[j] = self.clamp([n[0] + du[0] / total, n[1] + du[1] / total]);
         }
-        Ok(PlanStep { cmd: self.next_cmd(), best_cost: best, void_samples: void })
+        Ok(PlanStep { cmd: self.next_cmd(), best_cost: best, void_samples: void, best_speed })
     }
 
     /// The nominal's first command, shifting the sequence one step (the new last step
@@ -265,10 +288,11 @@ mod tests {
             horizon: 20,
             temperature: 1.0,
             noise: [1.0, 0.5],
+            noise_correlation: 0.0,
             v_min: 0.0,
             v_max: 12.0,
             omega_max: 1.0,
-            weights: CostWeights { path: 5.0, speed: 0.5, tilt: 100.0, effort: 0.1 },
+            weights: CostWeights { path: 5.0, speed: 0.5, tilt: 100.0, effort: 0.1, steer_rate: 0.0 },
             tilt_limit: 0.3,
             control_cost: 0.0,
             seed: 3,
@@ -318,5 +342,47 @@ mod tests {
         let mut bad = config();
         bad.temperature = 0.0;
         assert!(Mppi::new(&bad, [0.0, 0.0]).err().unwrap().to_string().contains("[mppi] temperature"));
+    }
+
+    /// Records the sampled commands instead of rolling anything out.
+    struct Recorder(std::cell::RefCell<Vec<f32>>);
+
+    impl Dynamics for Recorder {
+        fn rollouts(&self, cmds: &[f32], k: usize, t: usize) -> Result<Rollouts> {
+            *self.0.borrow_mut() = cmds.to_vec();
+            Ok(Rollouts { k, t, poses: vec![0.0; k * t * 6], finite: vec![true; k] })
+        }
+    }
+
+    /// The AR(1) perturbations have lag-1 autocorrelation β and standard deviation σ.
+    #[test]
+    fn correlated_noise_has_the_configured_correlation_and_spread() {
+        let course = Course::builtin("straight", 6.0, 1.0).unwrap();
+        for beta in [0.0, 0.8] {
+            let mut cfg = config();
+            cfg.noise_correlation = beta;
+            cfg.omega_max = 100.0; // no clamping: the raw perturbations
+            cfg.samples = 2000;
+            let mut mppi = Mppi::new(&cfg, [3.0, 0.0]).unwrap();
+            let rec = Recorder(Default::default());
+            mppi.plan(&rec, &[0.0; 6], &course, 0.05).unwrap();
+            let c = rec.0.borrow();
+            let t = cfg.horizon;
+            let w = |s: usize, j: usize| c[(s * t + j) * 2 + 1] as f64;
+            let (mut var, mut lag, mut n) = (0.0, 0.0, 0.0);
+            for s in 1..cfg.samples {
+                for j in 1..t {
+                    var += w(s, j).powi(2);
+                    lag += w(s, j) * w(s, j - 1);
+                    n += 1.0;
+                }
+            }
+            let (sd, rho) = ((var / n).sqrt(), lag / var);
+            assert!((sd - 0.5).abs() < 0.02, "β {beta}: σ of ω {sd}, configured 0.5");
+            assert!((rho - beta).abs() < 0.03, "β {beta}: lag-1 correlation {rho}");
+        }
+        let mut bad = config();
+        bad.noise_correlation = 1.0;
+        assert!(Mppi::new(&bad, [0.0, 0.0]).err().unwrap().to_string().contains("noise_correlation"));
     }
 }

@@ -94,6 +94,31 @@ fn chained_rollouts_slide_the_window_by_p() {
     close(&r.poses, &want, "three chained windows");
 }
 
+/// B states × the same K sequences in one call: block b equals state b's own rollouts.
+#[test]
+fn batched_states_broadcast_against_the_same_samples() {
+    let (p, st, z) = setup();
+    let (k, t) = (4, p.horizon() + 2);
+    let cmds: Vec<f32> = wave(k * t * 2, 0.37, 1.0)
+        .iter()
+        .enumerate()
+        .map(|(i, v)| if i % 2 == 0 { 6.5 + v } else { 0.4 * v })
+        .collect();
+    let mut other = st.clone();
+    other.history.iter_mut().enumerate().for_each(|(i, x)| *x += 0.05 * ((i % 8) as f32 - 3.0));
+    other.pose = [-2.0, 5.0, 0.0, 0.01, 0.0, -1.2];
+    let both = p.rollouts_batched(&[st.clone(), other.clone()], &cmds, k, t, Some(&z)).unwrap();
+    assert_eq!((both.k, both.t), (2 * k, t));
+    for (b, one) in [&st, &other].into_iter().enumerate() {
+        let r = p.rollouts(one, &cmds, k, t, Some(&z)).unwrap();
+        let block = &both.poses[b * k * t * 6..(b + 1) * k * t * 6];
+        let want: Vec<f64> = r.poses.iter().map(|&x| x as f64).collect();
+        close(block, &want, &format!("state {b}"));
+    }
+    let e = p.rollouts_batched(&[], &cmds, k, t, Some(&z)).unwrap_err().to_string();
+    assert!(e.contains("B = 0"), "{e}");
+}
+
 #[test]
 fn planner_inputs_are_checked_before_the_model_runs() {
     let (p, st, z) = setup();
@@ -128,7 +153,8 @@ fn a_tiny_closed_loop_drive_writes_its_report() {
         DriveModel { label: "clean".into(), predictor: Some(&clean), told: Told::Truth },
         DriveModel { label: "oracle".into(), predictor: None, told: Told::Truth },
     ];
-    let episodes = run(&f, &models, &|_, _| {}).unwrap();
+    let drive = run(&f, &models, &|_, _| {}).unwrap();
+    let episodes = &drive.episodes;
     assert_eq!(episodes.len(), 4, "1 course x 2 classes x 1 draw x 2 models");
     // The simulator as the model keeps the healthy car on a straight (the ceiling).
     let oracle = episodes
@@ -137,16 +163,20 @@ fn a_tiny_closed_loop_drive_writes_its_report() {
         .unwrap();
     assert!(oracle.completed && oracle.max_cte < 1.0, "{oracle:?}");
     assert!(episodes.iter().all(|e| e.time_s > f.drive.warmup_s && e.mean_cte.is_finite()), "{episodes:?}");
+    // Completion is measured against the healthy oracle's own time on the course.
+    assert_eq!(drive.references.len(), 1);
+    assert!((drive.references[0].time_s - oracle.time_s).abs() < 1e-9, "{:?}", drive.references);
     let again = run(&f, &models, &|_, _| {}).unwrap();
     assert_eq!(
-        format!("{:?}", again.iter().map(|e| e.mean_cte).collect::<Vec<_>>()),
+        format!("{:?}", again.episodes.iter().map(|e| e.mean_cte).collect::<Vec<_>>()),
         format!("{:?}", episodes.iter().map(|e| e.mean_cte).collect::<Vec<_>>()),
         "seeded: the same drive again"
     );
     let out = clean_dir.join("drive");
-    write_report(&f, &episodes, &out).unwrap();
+    write_report(&f, &drive, &out).unwrap();
     let md = std::fs::read_to_string(out.join("drive.md")).unwrap();
     assert!(md.contains("## broken_axle") && md.contains("| clean |"), "{md}");
+    assert!(md.contains("## Paired: clean against each model"), "{md}");
     assert!(out.join("drive_none.png").exists());
     std::fs::remove_dir_all(&clean_dir).ok();
 }

@@ -146,15 +146,16 @@ impl Model {
         Ok(bytes_of(py, &y, |x: f32| x.to_le_bytes().to_vec()))
     }
 
-    /// K rollouts from one state: history `[H, 8]`, pose `[6]` (f64), commands `[K, T, 2]`,
-    /// z `[damage_dim]` → (world poses `[K, T, 6]` f32 as a bytearray, finite per sample).
-    #[pyo3(signature = (history, pose, cmds, k, t, z = None))]
+    /// K rollouts from each of B states: histories `[B, H, 8]`, poses `[B][6]` (f64),
+    /// commands `[K, T, 2]`, z `[damage_dim]` → (world poses `[B, K, T, 6]` f32 as a
+    /// bytearray, finite per sample).
+    #[pyo3(signature = (history, poses, cmds, k, t, z = None))]
     #[allow(clippy::too_many_arguments)]
     fn rollouts<'py>(
         &self,
         py: Python<'py>,
         history: &[u8],
-        pose: [f64; 6],
+        poses: Vec<[f64; 6]>,
         cmds: &[u8],
         k: usize,
         t: usize,
@@ -162,9 +163,21 @@ impl Model {
     ) -> PyResult<(Bound<'py, PyByteArray>, Vec<bool>)> {
         let (h, u) = (f32_view(history)?, f32_view(cmds)?);
         let z = z.map(f32_view).transpose()?;
-        let state = zlik::plan::PlanState { history: h.into_owned(), pose };
+        let per = h.len() / poses.len().max(1);
+        if poses.is_empty() || per * poses.len() != h.len() {
+            return Err(PyValueError::new_err(format!(
+                "rollouts: {} history values do not split into {} states",
+                h.len(),
+                poses.len()
+            )));
+        }
+        let states: Vec<zlik::plan::PlanState> = h
+            .chunks(per)
+            .zip(poses)
+            .map(|(h, pose)| zlik::plan::PlanState { history: h.to_vec(), pose })
+            .collect();
         let r = py
-            .detach(|| zlik::cpu::on_pool(|| self.inner.rollouts(&state, &u, k, t, z.as_deref())))
+            .detach(|| zlik::cpu::on_pool(|| self.inner.rollouts_batched(&states, &u, k, t, z.as_deref())))
             .map_err(err)?;
         Ok((f32_out(py, &r.poses), r.finite))
     }

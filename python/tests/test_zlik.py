@@ -172,6 +172,15 @@ def test_planner_rollouts_equal_predict_then_rollout(model, batch):
     np.testing.assert_allclose(long[:model.horizon], poses[0], rtol=1e-6, atol=1e-6)
     with pytest.raises(ValueError, match="cmds"):
         model.rollouts(h, cmds[..., :1], desc)
+    # [B, H, 8] histories broadcast against the same K samples: [B, K, T, 6].
+    hs = np.stack([h, batch["history"][1]])
+    ps = np.stack([pose, np.array([-3.0, 0.5, 0.0, 0.0, 0.0, -1.0])])
+    both = model.rollouts(hs, cmds, desc, ps)
+    assert both.shape == (2, 4, model.horizon, 6)
+    np.testing.assert_allclose(both[0], poses, rtol=1e-6, atol=1e-5)
+    np.testing.assert_allclose(both[1], model.rollouts(hs[1], cmds, desc, ps[1]), rtol=1e-6, atol=1e-5)
+    with pytest.raises(ValueError, match="pose"):
+        model.rollouts(hs, cmds, desc, pose)
 
 
 def test_history_from_poses_gives_the_body_frame_deltas():

@@ -122,15 +122,19 @@ class Model:
     def rollouts(self, history, cmds, description: Description = None, pose=None) -> np.ndarray:
         """A planner's call: K command sequences from one state, to any horizon T.
 
-        history `[H, 8]` (raw, as `history_from_poses` makes it), cmds `[K, T, 2]` (or
-        `[T, 2]`: one sequence, unbatched out), pose `[6]` the current world pose
-        (default: zeros, so poses are relative to now). The description is embedded
-        once. Returns world poses `[K, T, 6]` (float32); a sample whose prediction went
-        non-finite has NaN poses from that step on (score it as infinitely costly).
-        The window slides by P steps per model call (SPEC §2.1)."""
+        history `[H, 8]` (raw, as `history_from_poses` makes it) or `[B, H, 8]` (B
+        states, each rolled out with the same K samples), cmds `[K, T, 2]` (or `[T, 2]`:
+        one sequence), pose `[6]` or `[B, 6]` the current world pose(s) (default: zeros,
+        so poses are relative to now). The description is embedded once. Returns world
+        poses `[K, T, 6]`, or `[B, K, T, 6]` for batched histories (float32), with the
+        unbatched axes dropped again; a sample whose prediction went non-finite has NaN
+        poses from that step on (score it as infinitely costly). The window slides by
+        P steps per model call (SPEC §2.1)."""
         h = np.ascontiguousarray(history, dtype="<f4")
-        if h.shape != (self.history, 8):
-            raise ValueError(f"history: expected [{self.history}, 8], got {list(h.shape)}")
+        batched = h.ndim == 3
+        if h.shape[-2:] != (self.history, 8) or h.ndim not in (2, 3) or (batched and h.shape[0] == 0):
+            raise ValueError(f"history: expected [{self.history}, 8] or [B, {self.history}, 8], got {list(h.shape)}")
+        b = h.shape[0] if batched else 1
         u = np.ascontiguousarray(cmds, dtype="<f4")
         single = u.ndim == 2
         if single:
@@ -138,13 +142,16 @@ class Model:
         if u.ndim != 3 or u.shape[2] != 2 or u.shape[0] == 0 or u.shape[1] == 0:
             raise ValueError(f"cmds: expected [K, T, 2] or [T, 2], got {list(np.shape(cmds))}")
         k, t = u.shape[0], u.shape[1]
-        p = [0.0] * 6 if pose is None else [float(x) for x in np.asarray(pose, dtype="<f8").reshape(-1)]
-        if len(p) != 6:
-            raise ValueError(f"pose: expected [6], got {list(np.shape(pose))}")
+        p = np.zeros((b, 6)) if pose is None else np.asarray(pose, dtype="<f8")
+        if p.shape != ((b, 6) if batched else (6,)):
+            want = f"[{b}, 6]" if batched else "[6]"
+            raise ValueError(f"pose: expected {want} for these histories, got {list(p.shape)}")
         z = self._z(description, 1)
-        out, _finite = self._m.rollouts(h.tobytes(), p, u.tobytes(), k, t, z)
-        poses = np.frombuffer(out, dtype="<f4").reshape(k, t, 6)
-        return poses[0] if single else poses
+        out, _finite = self._m.rollouts(h.tobytes(), p.reshape(b, 6).tolist(), u.tobytes(), k, t, z)
+        poses = np.frombuffer(out, dtype="<f4").reshape(b, k, t, 6)
+        if not batched:
+            poses = poses[0]
+        return poses[..., 0, :, :] if single else poses
 
 
 def history_from_poses(poses, cmds) -> np.ndarray:

@@ -32,7 +32,8 @@ pub struct DriveConfig {
     pub warmup_s: f64,
     pub replan_hz: f64,
     pub off_road_m: f64,
-    /// Completion: the end reached within this × the course's length / speed.
+    /// Completion: the end reached within this × the time the oracle (the simulator as
+    /// MPPI's model) takes on the healthy car.
     pub time_factor: f64,
     pub seed: u64,
 }
@@ -43,6 +44,9 @@ pub struct DriveConfig {
 pub struct DriveFile {
     pub drive: DriveConfig,
     pub mppi: MppiConfig,
+    /// The grid `zlik drive --tune` sweeps (the controller's one tuning).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub tune: Option<super::tune::TuneGrid>,
 }
 
 impl DriveFile {
@@ -156,6 +160,8 @@ pub struct Episode {
     pub max_cte: f64,
     /// |speed − course speed| (m/s), mean over the MPPI part.
     pub mean_speed_err: f64,
+    /// |Δω| between consecutive commands (rad/s per step), mean: steering chatter.
+    pub mean_steer_rate: f64,
     pub completed: bool,
     pub rolled_over: bool,
     pub left_road: bool,
@@ -166,6 +172,37 @@ pub struct Episode {
     /// Driven x-y path (for the figure), one point per step.
     #[serde(skip)]
     pub path: Vec<[f32; 2]>,
+}
+
+impl Episode {
+    pub fn new(
+        model: String,
+        course: &str,
+        class: DamageClass,
+        draw: usize,
+        description: Option<String>,
+        st: EpisodeStats,
+        path: Vec<[f32; 2]>,
+    ) -> Self {
+        let n = st.n.max(1) as f64;
+        Episode {
+            model,
+            course: course.into(),
+            class,
+            draw,
+            description: description.unwrap_or_default(),
+            mean_cte: st.cte_sum / n,
+            max_cte: st.cte_max,
+            mean_speed_err: st.speed_err_sum / n,
+            mean_steer_rate: st.steer_rate_sum / n,
+            completed: st.completed,
+            rolled_over: st.rolled_over,
+            left_road: st.left_road,
+            time_s: st.time_s,
+            plan_ms: 1e3 * st.plan_s / st.plans.max(1) as f64,
+            path,
+        }
+    }
 }
 
 /// Pure pursuit toward the course point `lookahead` metres ahead of the nearest one.
@@ -179,13 +216,15 @@ fn pursuit(course: &Course, pose: &Pose, speed: f64) -> [f64; 2] {
     [speed, 2.0 * speed * alpha.sin() / lookahead]
 }
 
-/// Drive one episode of `course` with `health` under MPPI over `predictor`.
+/// Drive one episode of `course` with `health` under MPPI over `planner`, for at most
+/// `limit_s` simulated seconds (warm-up included): completion is reaching the end by then.
 pub fn episode(
     f: &DriveFile,
     car_cfg: &crate::sim::vehicle::VehicleConfig,
     course: &Course,
     health: &Health,
     planner: Planner,
+    limit_s: f64,
 ) -> Result<(Vec<[f32; 2]>, EpisodeStats)> {
     let d = &f.drive;
     let h = match planner {
@@ -206,7 +245,7 @@ pub fn episode(
     let mut cmds: Vec<[f64; 2]> = vec![];
     let mut mppi = Mppi::new(&f.mppi, [course.speed, 0.0])?;
     let every = (RATE_HZ / d.replan_hz).round() as usize;
-    let limit = (d.time_factor * course.length() / course.speed * RATE_HZ).ceil() as usize + warmup;
+    let limit = (limit_s * RATE_HZ).round() as usize;
     let mut st = EpisodeStats::default();
     let mut path = vec![];
     for step in 0..limit {
@@ -252,6 +291,9 @@ pub fn episode(
             st.cte_sum += cte;
             st.cte_max = st.cte_max.max(cte);
             st.speed_err_sum += (car.speed() - course.speed).abs();
+            if let [.., a, b] = cmds[..] {
+                st.steer_rate_sum += (b[1] - a[1]).abs();
+            }
             st.n += 1;
         }
         if car.rolled_over() {
@@ -275,6 +317,8 @@ pub struct EpisodeStats {
     pub cte_sum: f64,
     pub cte_max: f64,
     pub speed_err_sum: f64,
+    /// Σ |Δω| between consecutive commands (rad/s).
+    pub steer_rate_sum: f64,
     pub n: usize,
     pub completed: bool,
     pub rolled_over: bool,

@@ -36,7 +36,7 @@ fn draw_seed(seed: u64, class: DamageClass, i: usize) -> u64 {
 }
 
 /// Drive every model over the matrix; `progress(done, total)` after each episode.
-pub fn run(f: &DriveFile, models: &[DriveModel], progress: &dyn Fn(usize, usize)) -> Result<Vec<Episode>> {
+pub fn run(f: &DriveFile, models: &[DriveModel], progress: &dyn Fn(usize, usize)) -> Result<DriveRun> {
     let d = &f.drive;
     let car = VehicleConfig::builtin(&d.vehicle)?;
     let scale = car.wheelbase_m / 2.9;
@@ -74,8 +74,12 @@ pub fn run(f: &DriveFile, models: &[DriveModel], progress: &dyn Fn(usize, usize)
     }
     let total = d.courses.len() * d.classes.len() * d.draws * models.len();
     let mut out = Vec::with_capacity(total);
+    let mut references = vec![];
     for course_name in &d.courses {
         let course = Course::builtin(course_name, d.speed * scale.sqrt(), scale)?;
+        let reference = healthy_reference(f, &car, &course)?;
+        references.push(Reference { course: course_name.clone(), time_s: reference });
+        let limit_s = d.time_factor * reference;
         for &class in &d.classes {
             for i in 0..d.draws {
                 let s = draw_seed(d.seed, class, i);
@@ -96,30 +100,61 @@ pub fn run(f: &DriveFile, models: &[DriveModel], progress: &dyn Fn(usize, usize)
                         Some(predictor) => Planner::Learned { predictor, z: z.as_deref() },
                         None => Planner::Oracle,
                     };
-                    let (path, st) = episode(f, &car, &course, &health, planner)?;
-                    let n = st.n.max(1) as f64;
-                    out.push(Episode {
-                        model: m.label.clone(),
-                        course: course_name.clone(),
+                    let (path, st) = episode(f, &car, &course, &health, planner, limit_s)?;
+                    out.push(Episode::new(
+                        m.label.clone(),
+                        course_name,
                         class,
-                        draw: i,
-                        description: if reads { description } else { String::new() },
-                        mean_cte: st.cte_sum / n,
-                        max_cte: st.cte_max,
-                        mean_speed_err: st.speed_err_sum / n,
-                        completed: st.completed,
-                        rolled_over: st.rolled_over,
-                        left_road: st.left_road,
-                        time_s: st.time_s,
-                        plan_ms: 1e3 * st.plan_s / st.plans.max(1) as f64,
+                        i,
+                        reads.then_some(description),
+                        st,
                         path,
-                    });
+                    ));
                     progress(out.len(), total);
                 }
             }
         }
     }
-    Ok(out)
+    Ok(DriveRun { references, episodes: out })
+}
+
+/// The time (s) the oracle takes on `course` with the healthy car: the yardstick of
+/// completion. A controller that cannot finish even then is a config error.
+pub fn healthy_reference(f: &DriveFile, car: &VehicleConfig, course: &Course) -> Result<f64> {
+    let cap = f.drive.warmup_s + 3.0 * course.length() / course.speed;
+    let (_, st) = episode(f, car, course, &Health::default(), Planner::Oracle, cap)?;
+    if !st.completed {
+        return Err(Error::Input {
+            op: "drive",
+            problem: format!(
+                "course {}: the controller does not finish it on the healthy car even with the simulator as \
+                 its model (stopped after {:.1} s, {}); retune [mppi] (`zlik drive --tune`)",
+                course.name,
+                st.time_s,
+                if st.rolled_over {
+                    "rolled over"
+                } else if st.left_road {
+                    "left the road"
+                } else {
+                    "out of time"
+                }
+            ),
+        });
+    }
+    Ok(st.time_s)
+}
+
+/// The healthy oracle's time on one course.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct Reference {
+    pub course: String,
+    pub time_s: f64,
+}
+
+/// Every episode of a drive, and the completion yardsticks.
+pub struct DriveRun {
+    pub references: Vec<Reference>,
+    pub episodes: Vec<Episode>,
 }
 
 /// Every model of a study folder (`zlik`, told the truth and "no damage"; `clean`;
@@ -170,14 +205,15 @@ pub fn drive_study(
     }
     // The ceiling: the simulator itself as the planner's model (the same MPPI).
     models.push(DriveModel { label: "oracle (simulator)".into(), predictor: None, told: Told::Truth });
-    let episodes = run(f, &models, progress)?;
-    write_report(f, &episodes, out)?;
-    Ok(episodes.len())
+    let drive = run(f, &models, progress)?;
+    write_report(f, &drive, out)?;
+    Ok(drive.episodes.len())
 }
 
 /// `drive.md`, `drive.json` and `drive_<class>.png` (first course, first draw) in `out`.
-pub fn write_report(f: &DriveFile, episodes: &[Episode], out: &Path) -> Result<()> {
+pub fn write_report(f: &DriveFile, drive: &DriveRun, out: &Path) -> Result<()> {
     crate::util::ensure_writable_dir(out)?;
+    let episodes = &drive.episodes;
     let d = &f.drive;
     let mut md = String::new();
     let _ = writeln!(md, "# Closed-loop MPPI on `{}` (zero-shot)\n", d.vehicle);
@@ -185,7 +221,8 @@ pub fn write_report(f: &DriveFile, episodes: &[Episode], out: &Path) -> Result<(
         md,
         "Courses {:?} at {} m/s; {} draws per class, the same damage for every model. MPPI K = {}, T = {}, \
          replanning at {} Hz after {} s of pure pursuit; off the road = more than {} m from the course; \
-         completed = the end within {}× length / speed. Errors are over the MPPI part.\n",
+         completed = the end within {}× the time the oracle (the simulator as MPPI's model) takes on the healthy car \
+         ({}). Errors are over the MPPI part; steer rate = mean |Δω| between commands.\n",
         d.courses,
         d.speed,
         d.draws,
@@ -194,7 +231,8 @@ pub fn write_report(f: &DriveFile, episodes: &[Episode], out: &Path) -> Result<(
         d.replan_hz,
         d.warmup_s,
         d.off_road_m,
-        d.time_factor
+        d.time_factor,
+        drive.references.iter().map(|r| format!("{} {:.1} s", r.course, r.time_s)).collect::<Vec<_>>().join(", ")
     );
     let models: Vec<String> = {
         let mut seen = vec![];
@@ -207,8 +245,8 @@ pub fn write_report(f: &DriveFile, episodes: &[Episode], out: &Path) -> Result<(
     };
     for &class in &d.classes {
         let _ = writeln!(md, "## {}\n", class.name());
-        let _ = writeln!(md, "| model | mean CTE (m) | max CTE (m) | speed err (m/s) | completed | off road | rolled | time (s) | plan (ms) |");
-        let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|");
+        let _ = writeln!(md, "| model | mean CTE (m) | max CTE (m) | speed err (m/s) | steer rate (rad/s) | completed | off road | rolled | time (s) | plan (ms) |");
+        let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|");
         for m in &models {
             let es: Vec<&Episode> = episodes.iter().filter(|e| e.class == class && &e.model == m).collect();
             if es.is_empty() {
@@ -219,10 +257,11 @@ pub fn write_report(f: &DriveFile, episodes: &[Episode], out: &Path) -> Result<(
             let count = |f: &dyn Fn(&Episode) -> bool| es.iter().filter(|e| f(e)).count();
             let _ = writeln!(
                 md,
-                "| {m} | {:.3} | {:.3} | {:.3} | {}/{} | {} | {} | {:.1} | {:.1} |",
+                "| {m} | {:.3} | {:.3} | {:.3} | {:.3} | {}/{} | {} | {} | {:.1} | {:.1} |",
                 mean(&|e| e.mean_cte),
                 es.iter().map(|e| e.max_cte).fold(0.0, f64::max),
                 mean(&|e| e.mean_speed_err),
+                mean(&|e| e.mean_steer_rate),
                 count(&|e| e.completed),
                 es.len(),
                 count(&|e| e.left_road),
@@ -252,8 +291,57 @@ pub fn write_report(f: &DriveFile, episodes: &[Episode], out: &Path) -> Result<(
             );
         }
     }
-    let json = serde_json::json!({"config": f, "episodes": episodes});
+    md.push_str(&paired_section(episodes, &d.classes, &models));
+    let json = serde_json::json!({"config": f, "references": drive.references, "episodes": episodes});
     crate::util::write_atomic(&out.join("drive.md"), md.as_bytes())?;
     let text = serde_json::to_string_pretty(&json).map_err(|e| Error::Invalid(format!("drive.json: {e}")))?;
     crate::util::write_atomic(&out.join("drive.json"), text.as_bytes())
+}
+
+/// Paired comparisons of the first model (ZLIK told the truth) with each other model
+/// (the oracle too: the distance to the ceiling), per class: on the same course and draw, who tracked better. An episode that
+/// did not complete loses to one that did, whatever its CTE.
+fn paired_section(episodes: &[Episode], classes: &[DamageClass], models: &[String]) -> String {
+    let mut md = String::new();
+    let Some(first) = models.first() else { return md };
+    let rivals: Vec<&String> = models[1..].iter().collect();
+    if rivals.is_empty() {
+        return md;
+    }
+    let _ = writeln!(md, "## Paired: {first} against each model\n");
+    let _ = writeln!(
+        md,
+        "Per episode pair (same course, damage draw and seeds): wins/ties/losses for {first} \
+         (completing beats not completing; then the lower mean CTE, ties within 1 cm), and the mean \
+         paired CTE difference (its − rival's; negative: {first} tracks closer).\n"
+    );
+    let _ = writeln!(md, "| class | {} |", rivals.iter().map(|r| r.as_str()).collect::<Vec<_>>().join(" | "));
+    let _ = writeln!(md, "|---|{}", "---|".repeat(rivals.len()));
+    for &class in classes {
+        let mut row = format!("| {} |", class.name());
+        for rival in &rivals {
+            let (mut w, mut t, mut l, mut diff, mut n) = (0, 0, 0, 0.0, 0);
+            for a in episodes.iter().filter(|e| e.class == class && &e.model == first) {
+                let Some(b) = episodes.iter().find(|e| {
+                    &e.model == *rival && e.class == class && e.course == a.course && e.draw == a.draw
+                }) else {
+                    continue;
+                };
+                let d = a.mean_cte - b.mean_cte;
+                match (a.completed, b.completed) {
+                    (true, false) => w += 1,
+                    (false, true) => l += 1,
+                    _ if d.abs() <= 0.01 => t += 1,
+                    _ if d < 0.0 => w += 1,
+                    _ => l += 1,
+                }
+                diff += d;
+                n += 1;
+            }
+            let _ = write!(row, " {w}/{t}/{l}, {:+.3} m |", diff / n.max(1) as f64);
+        }
+        let _ = writeln!(md, "{row}");
+    }
+    let _ = writeln!(md);
+    md
 }

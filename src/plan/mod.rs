@@ -6,5 +6,6 @@ pub mod drive;
 pub mod drive_study;
 pub mod mppi;
 pub mod rollout;
+pub mod tune;
 
 pub use rollout::{history_from_poses, PlanState, Rollouts};

@@ -72,6 +72,20 @@ impl Predictor {
         t: usize,
         z: Option<&[f32]>,
     ) -> Result<Rollouts> {
+        self.rollouts_batched(std::slice::from_ref(state), cmds, k, t, z)
+    }
+
+    /// The same K command sequences from each of B states (histories `[B, H, 8]`): one
+    /// model call per P steps for all B·K samples. Sample `b·K + s` of the result is
+    /// sequence s from state b (`Rollouts::k` = B·K).
+    pub fn rollouts_batched(
+        &self,
+        states: &[PlanState],
+        cmds: &[f32],
+        k: usize,
+        t: usize,
+        z: Option<&[f32]>,
+    ) -> Result<Rollouts> {
         let (h, p) = (self.history(), self.horizon());
         if k == 0 || t == 0 || cmds.len() != k * t * CMD_DIM {
             return Err(input_err(format!(
@@ -79,37 +93,43 @@ impl Predictor {
                 cmds.len()
             )));
         }
-        if state.history.len() != h * CHANNELS {
-            return Err(input_err(format!(
-                "the history must be [{h}, 8] (this model's H); got {} values",
-                state.history.len()
-            )));
+        if states.is_empty() {
+            return Err(input_err("no state to plan from (B = 0)".into()));
+        }
+        for (b, st) in states.iter().enumerate() {
+            if st.history.len() != h * CHANNELS {
+                return Err(input_err(format!(
+                    "the history must be [{h}, 8] (this model's H); got {} values (state {b})",
+                    st.history.len()
+                )));
+            }
         }
         if let Some(i) = cmds.iter().position(|x| !x.is_finite()) {
             return Err(input_err(format!("non-finite command at flat index {i} (sample {})", i / (t * 2))));
         }
+        let n = states.len() * k;
         let z_all: Option<Vec<f32>> = match z {
-            Some(z) if z.len() == self.damage_dim() => Some(z.repeat(k)),
+            Some(z) if z.len() == self.damage_dim() => Some(z.repeat(n)),
             Some(z) => {
                 return Err(input_err(format!("z must be [{}], got {} values", self.damage_dim(), z.len())))
             }
             None => None,
         };
-        let mut hist: Vec<f32> = state.history.repeat(k);
-        let mut pose = vec![state.pose; k];
-        let mut out = Rollouts { k, t, poses: vec![f32::NAN; k * t * POSE_DIM], finite: vec![true; k] };
-        let mut fut = vec![0f32; k * p * CMD_DIM];
+        let mut hist: Vec<f32> = states.iter().flat_map(|st| st.history.repeat(k)).collect();
+        let mut pose: Vec<_> = states.iter().flat_map(|st| vec![st.pose; k]).collect();
+        let mut out = Rollouts { k: n, t, poses: vec![f32::NAN; n * t * POSE_DIM], finite: vec![true; n] };
+        let mut fut = vec![0f32; n * p * CMD_DIM];
         for start in (0..t).step_by(p) {
-            for s in 0..k {
+            for e in 0..n {
                 for j in 0..p {
                     let step = (start + j).min(t - 1);
-                    let src = (s * t + step) * CMD_DIM;
-                    fut[(s * p + j) * CMD_DIM..][..CMD_DIM].copy_from_slice(&cmds[src..src + CMD_DIM]);
+                    let src = ((e % k) * t + step) * CMD_DIM;
+                    fut[(e * p + j) * CMD_DIM..][..CMD_DIM].copy_from_slice(&cmds[src..src + CMD_DIM]);
                 }
             }
-            let d = self.predict_unchecked(k, &hist, &fut, z_all.as_deref())?;
+            let d = self.predict_unchecked(n, &hist, &fut, z_all.as_deref())?;
             let mut next = Vec::with_capacity(hist.len());
-            for s in 0..k {
+            for s in 0..n {
                 let mut rows: Vec<f32> = Vec::with_capacity(p * CHANNELS);
                 for j in 0..p {
                     let mut dj: [f64; POSE_DIM] =

@@ -18,9 +18,10 @@ pub const VEHICLES: [(&str, &str); 3] = [
 ];
 
 /// (name, text) of the closed-loop driving configs (`zlik drive --config`).
-pub const DRIVE_CONFIGS: [(&str, &str); 2] = [
+pub const DRIVE_CONFIGS: [(&str, &str); 3] = [
     ("drive", include_str!("../configs/drive.toml")),
     ("drive-tiny", include_str!("../configs/drive-tiny.toml")),
+    ("drive-paper", include_str!("../configs/drive-paper.toml")),
 ];
 
 /// The dataset presets and their sets.

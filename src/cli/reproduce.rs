@@ -99,7 +99,12 @@ pub fn run(a: &ReproduceArgs) -> anyhow::Result<()> {
         progress: Some(super::progress),
         // Tiny drives its smoke-test matrix; quick and paper the full one.
         drive: (!a.no_drive)
-            .then(|| if a.preset == Preset::Tiny { "drive-tiny" } else { "drive" }.to_string()),
+            .then(|| match a.preset {
+                Preset::Tiny => "drive-tiny",
+                Preset::Quick => "drive",
+                Preset::Paper => "drive-paper",
+            })
+            .map(str::to_string),
     };
     let StudyOutcome { stages, results, study } = crate::study::run(&plan)?;
 

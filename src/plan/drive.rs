@@ -67,8 +67,13 @@ impl DriveFile {
         Self::parse(text, &format!("configs/{name}.toml (built in)"))
     }
 
+    /// A drive config's text. `base = "NAME"` at its top makes it an overlay: the named
+    /// config's tables, with this file's keys replacing theirs (so a preset restates
+    /// only its matrix, and the tuned controller lives in one file).
     pub fn parse(text: &str, label: &str) -> Result<Self> {
-        let f: DriveFile = toml::from_str(text)
+        let table = Self::resolve(text, label, 0)?;
+        let f: DriveFile = table
+            .try_into()
             .map_err(|e| Error::ConfigFile { file: label.into(), problem: e.to_string() })?;
         f.mppi.validate()?;
         let d = &f.drive;
@@ -97,6 +102,39 @@ impl DriveFile {
             );
         }
         Ok(f)
+    }
+}
+
+impl DriveFile {
+    fn resolve(text: &str, label: &str, depth: usize) -> Result<toml::Table> {
+        let file = |problem: String| Error::ConfigFile { file: label.into(), problem };
+        let mut table: toml::Table = toml::from_str(text).map_err(|e| file(e.to_string()))?;
+        let Some(base) = table.remove("base") else { return Ok(table) };
+        let Some(name) = base.as_str() else { return Err(file("`base` must be a config name".into())) };
+        let Some(text) = crate::builtin::find(&crate::builtin::DRIVE_CONFIGS, name) else {
+            return Err(file(format!(
+                "base {name:?} is not a built-in drive config ({})",
+                crate::builtin::names(&crate::builtin::DRIVE_CONFIGS)
+            )));
+        };
+        if depth > 4 {
+            return Err(file("`base` chains more than 4 deep (a cycle?)".into()));
+        }
+        let mut merged = Self::resolve(text, &format!("configs/{name}.toml (built in)"), depth + 1)?;
+        overlay(&mut merged, table);
+        Ok(merged)
+    }
+}
+
+/// `top`'s keys into `base`, tables merged key by key, anything else replaced.
+fn overlay(base: &mut toml::Table, top: toml::Table) {
+    for (k, v) in top {
+        match (base.get_mut(&k), v) {
+            (Some(toml::Value::Table(b)), toml::Value::Table(t)) => overlay(b, t),
+            (_, v) => {
+                base.insert(k, v);
+            }
+        }
     }
 }
 
@@ -326,4 +364,27 @@ pub struct EpisodeStats {
     pub time_s: f64,
     pub plan_s: f64,
     pub plans: usize,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The presets are overlays of configs/drive.toml: their own keys, its controller.
+    #[test]
+    fn drive_presets_overlay_the_tuned_controller() {
+        let base = DriveFile::load_named("drive").unwrap();
+        let tiny = DriveFile::load_named("drive-tiny").unwrap();
+        let paper = DriveFile::load_named("drive-paper").unwrap();
+        assert_eq!(tiny.mppi.samples, 16);
+        assert_eq!(tiny.drive.courses, ["straight"]);
+        assert_eq!(MppiConfig { samples: base.mppi.samples, ..tiny.mppi.clone() }, base.mppi);
+        assert_eq!(paper.mppi, base.mppi);
+        assert_eq!(paper.drive.courses.len(), super::super::course::NAMES.len());
+        assert_eq!((paper.drive.draws, paper.drive.speed), (5, base.drive.speed));
+        let e = DriveFile::parse("base = \"moon\"\n[drive]\ndraws = 1\n", "x.toml").unwrap_err().to_string();
+        assert!(e.contains("x.toml") && e.contains("drive-tiny"), "{e}");
+        let e = DriveFile::parse("base = \"drive\"\n[drive]\ndraws = \"two\"\n", "y.toml").unwrap_err();
+        assert!(matches!(e, Error::ConfigFile { .. }), "{e}");
+    }
 }

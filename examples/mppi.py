@@ -32,35 +32,43 @@ def distance_to_path(xy, path):
     return d.min(axis=-1)
 
 
-def costs(poses, cmds, pose, path, speed, prev_v, w_path=5.0, w_speed=0.5, w_effort=0.1):
+def costs(poses, cmds, pose, path, speed, prev, w_path=5.0, w_speed=0.5, w_effort=0.1, w_steer_rate=4.0):
     """Per-sample cost of rollouts `[K, T, 6]` from `pose` driven by `cmds` `[K, T, 2]`
-    (the weights of configs/drive.toml); NaN rollouts (a prediction went non-finite)
-    cost infinity."""
+    after `prev` `[2]`, the nominal's first command before this update (the weights of configs/drive.toml); NaN rollouts (a
+    prediction went non-finite) cost infinity."""
     xy = poses[..., :2].astype(np.float64)
     start = np.broadcast_to(np.asarray(pose[:2], dtype=np.float64), (len(xy), 1, 2))
     v = np.linalg.norm(np.diff(np.concatenate([start, xy], axis=1), axis=1), axis=-1) / DT
-    dv = np.diff(np.concatenate([np.full((len(cmds), 1), prev_v), cmds[..., 0]], axis=1), axis=1)
+    du = np.diff(np.concatenate([np.broadcast_to(prev, (len(cmds), 1, 2)), cmds], axis=1), axis=1)
     c = (w_path * distance_to_path(xy, path) ** 2 + w_speed * (v - speed) ** 2
-         + w_effort * (cmds[..., 1] ** 2 + dv**2)).sum(axis=1)
+         + w_effort * (cmds[..., 1] ** 2 + du[..., 0] ** 2) + w_steer_rate * du[..., 1] ** 2).sum(axis=1)
     c[~np.isfinite(c)] = np.inf
     return c
 
 
 class Mppi:
-    def __init__(self, horizon=10, samples=128, temperature=1.0, noise=(1.0, 0.4), v_max=9.0, w_max=1.0, seed=0):
-        self.t, self.k, self.lam = horizon, samples, temperature
+    """configs/drive.toml's controller: perturbations correlated in time (AR(1), β),
+    since steering chatter stalls a car in the simulator."""
+
+    def __init__(self, horizon=10, samples=128, temperature=0.3, noise=(1.0, 0.1), beta=0.9, v_max=9.0,
+                 w_max=1.0, seed=0):
+        self.t, self.k, self.lam, self.beta = horizon, samples, temperature, beta
         self.sigma, self.v_max, self.w_max = np.array(noise), v_max, w_max
         self.rng = np.random.default_rng(seed)
         self.nominal = np.zeros((horizon, 2))
 
     def plan(self, model, history, pose, description, path, speed):
-        eps = self.rng.normal(size=(self.k, self.t, 2)) * self.sigma
+        n = self.rng.normal(size=(self.k, self.t, 2)) * self.sigma
+        eps = np.empty_like(n)
+        eps[:, 0] = n[:, 0]
+        for j in range(1, self.t):
+            eps[:, j] = self.beta * eps[:, j - 1] + np.sqrt(1 - self.beta**2) * n[:, j]
         eps[0] = 0.0  # the nominal itself is always a candidate
         cmds = self.nominal + eps
         cmds[..., 0] = np.clip(cmds[..., 0], 0.0, self.v_max)
         cmds[..., 1] = np.clip(cmds[..., 1], -self.w_max, self.w_max)
         poses = model.rollouts(history, cmds.astype(np.float32), description, pose=pose)
-        c = costs(poses, cmds, pose, path, speed, self.nominal[0, 0])
+        c = costs(poses, cmds, pose, path, speed, self.nominal[0].copy())
         if not np.isfinite(c).any():
             raise RuntimeError("every rollout was non-finite")
         w = np.exp(-(c - c.min()) / self.lam)

@@ -99,8 +99,9 @@ pub trait Dynamics {
     fn rollouts(&self, cmds: &[f32], k: usize, t: usize) -> Result<Rollouts>;
 }
 
-/// The per-sample cost of `r` against `course` from `pose` (`prev_cmd`: the command
-/// being driven now, for the first step's effort). A non-finite rollout costs +∞.
+/// The per-sample cost of `r` against `course` from `pose` (`prev_cmd`: the nominal's
+/// first command before this update, what would be driven now without replanning, for
+/// the first step's effort and steering rate). A non-finite rollout costs +∞.
 pub fn rollout_costs(
     r: &Rollouts,
     cmds: &[f32],

@@ -11,6 +11,7 @@ mod layering;
 mod planning;
 mod portability;
 mod reproduce;
+mod ros2_import;
 mod text;
 mod train_runs;
 mod training;

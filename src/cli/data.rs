@@ -55,3 +55,104 @@ pub fn bench(dir: &Path, rate: f64) -> anyhow::Result<()> {
         series.len(), got as f64 / secs);
     Ok(())
 }
+
+/// `zlik data import-ros2`.
+#[derive(clap::Args, Clone)]
+pub struct ImportRos2Args {
+    /// A rosbag2 recording: its folder (metadata.yaml + .mcap files) or one .mcap file.
+    #[arg(value_name = "BAG")]
+    pub bag: PathBuf,
+    /// The dataset folder to write (one shard named after the bag).
+    #[arg(long, value_name = "DIR")]
+    pub out: PathBuf,
+    /// Pose topic: nav_msgs/msg/Odometry, geometry_msgs/msg/PoseStamped or /tf.
+    #[arg(long, default_value = "/odom")]
+    pub odom: String,
+    /// With --odom /tf: the robot's frame (REP 105).
+    #[arg(long, default_value = "base_link")]
+    pub child_frame: String,
+    /// Command topic: Twist, TwistStamped or AckermannDriveStamped.
+    #[arg(long, default_value = "/cmd_vel")]
+    pub cmd: String,
+    /// The clock that places each message.
+    #[arg(long, value_enum, default_value = "header")]
+    pub stamps: crate::data::ros2::Stamps,
+    /// A pose gap longer than this many seconds starts a new trial.
+    #[arg(long, default_value_t = 0.5)]
+    pub gap_s: f64,
+    /// Shorter stretches are left out (and reported): 2.5 s = H + P steps at 20 Hz.
+    #[arg(long, default_value_t = 2.5)]
+    pub min_trial_s: f64,
+    /// The robot: a built-in vehicle id (`zlik config list`) or a vehicle TOML.
+    #[arg(long, default_value = "scale_10th")]
+    pub vehicle: String,
+    /// What a health monitor says about the robot (the model's damage input).
+    #[arg(long, default_value = "Everything is working normally.")]
+    pub description: String,
+    /// The evaluation label of every imported trial.
+    #[arg(long, default_value = "none")]
+    pub damage_class: String,
+}
+
+pub fn import_ros2(a: &ImportRos2Args) -> anyhow::Result<()> {
+    use crate::sim::vehicle::VehicleConfig;
+    let vehicle = if Path::new(&a.vehicle).exists() {
+        VehicleConfig::load(Path::new(&a.vehicle))?
+    } else {
+        VehicleConfig::builtin(&a.vehicle)?
+    };
+    let damage_class = serde_json::from_value(serde_json::Value::from(a.damage_class.as_str())).map_err(|_| {
+        anyhow::anyhow!(
+            "--damage-class {:?}: one of none, tire_puncture, tire_suspension, multi_tire_suspension, broken_axle, fall",
+            a.damage_class
+        )
+    })?;
+    let o = crate::data::ros2::ImportOptions {
+        odom: a.odom.clone(),
+        child_frame: a.child_frame.clone(),
+        cmd: a.cmd.clone(),
+        stamps: a.stamps,
+        gap_s: a.gap_s,
+        min_trial_s: a.min_trial_s,
+        vehicle: vehicle.info(),
+        description: a.description.clone(),
+        damage_class,
+    };
+    let total: u64 = crate::data::ros2::bag::mcap_files(&a.bag)?
+        .iter()
+        .map(|f| std::fs::metadata(f).map(|m| m.len()).unwrap_or(0))
+        .sum();
+    let bar = super::progress(total, "importing");
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{msg} {bar:30} {bytes}/{total_bytes} {bytes_per_sec}")
+            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+    );
+    let t = Instant::now();
+    let rep = crate::data::ros2::import(&a.bag, &a.out, &o, &mut |n| bar.inc(n))?;
+    bar.finish_and_clear();
+    let secs = t.elapsed().as_secs_f64();
+    println!(
+        "{} file(s), {:.1} MB, read in {:.2} s ({:.0} MB/s of bag): {} poses, {} commands -> {} trials in {}",
+        rep.files.len(),
+        total as f64 / 1e6,
+        secs,
+        total as f64 / 1e6 / secs.max(1e-9),
+        rep.poses,
+        rep.commands,
+        rep.trials.len(),
+        a.out.display()
+    );
+    for (id, n) in &rep.trials {
+        println!("  {id}: {n} steps ({:.2} s)", *n as f64 / crate::data::RATE_HZ);
+    }
+    if rep.bad_poses > 0 {
+        println!(
+            "  skipped {} pose messages with a non-finite or zero quaternion or position",
+            rep.bad_poses
+        );
+    }
+    for (start, len) in &rep.too_short {
+        println!("  left out: {len:.2} s from {start:.2} s (shorter than --min-trial-s {})", a.min_trial_s);
+    }
+    Ok(())
+}

@@ -265,6 +265,8 @@ pub enum DataWhat {
         #[arg(long, default_value_t = crate::data::RATE_HZ)]
         rate_hz: f64,
     },
+    /// A real robot's ROS 2 bag (MCAP storage) → shards: odometry and commands at 20 Hz.
+    ImportRos2(data::ImportRos2Args),
 }
 
 #[derive(Subcommand)]
@@ -492,6 +494,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             Ok(())
         }
         Command::Data { what: DataWhat::Inspect { data, rate_hz } } => data::inspect(data.path(), rate_hz),
+        Command::Data { what: DataWhat::ImportRos2(a) } => data::import_ros2(&a),
         Command::Completions { shell } => {
             use clap::CommandFactory;
             clap_complete::generate(shell, &mut Cli::command(), "zlik", &mut std::io::stdout());

@@ -99,7 +99,7 @@ pub fn run(a: &ReproduceArgs) -> anyhow::Result<()> {
         progress: Some(super::progress),
         // Tiny drives its smoke-test matrix; quick and paper the full one.
         drive: (!a.no_drive)
-            .then(|| match a.preset {
+            .then_some(match a.preset {
                 Preset::Tiny => "drive-tiny",
                 Preset::Quick => "drive",
                 Preset::Paper => "drive-paper",

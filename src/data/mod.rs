@@ -2,6 +2,7 @@ pub mod batch;
 pub mod inspect;
 mod mcap_guard;
 pub mod pose;
+pub mod ros2;
 pub mod schema;
 pub mod sets;
 pub mod shard;

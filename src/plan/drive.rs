@@ -72,9 +72,8 @@ impl DriveFile {
     /// only its matrix, and the tuned controller lives in one file).
     pub fn parse(text: &str, label: &str) -> Result<Self> {
         let table = Self::resolve(text, label, 0)?;
-        let f: DriveFile = table
-            .try_into()
-            .map_err(|e| Error::ConfigFile { file: label.into(), problem: e.to_string() })?;
+        let f: DriveFile =
+            table.try_into().map_err(|e| Error::ConfigFile { file: label.into(), problem: e.to_string() })?;
         f.mppi.validate()?;
         let d = &f.drive;
         let bad = |field: &str, value: String, allowed: &str| {

@@ -1,0 +1,174 @@
+//! `zlik data import-ros2` against bags written by `rosbags` (an independent rosbag2
+//! writer; scripts/ros2_fixtures.py made the committed fixtures): poses and commands on
+//! the 20 Hz grid, trials split at gaps, and every faulty input named.
+use std::path::{Path, PathBuf};
+use zlik::data::ros2::{import, ImportOptions, ImportReport, Stamps};
+use zlik::data::schema::DamageClass;
+use zlik::data::shard::{read_shard, TrialData};
+use zlik::sim::vehicle::VehicleConfig;
+
+fn fixture(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("kernels_tests/fixtures/ros2").join(name)
+}
+
+fn options(odom: &str, cmd: &str, vehicle: &str) -> ImportOptions {
+    ImportOptions {
+        odom: odom.into(),
+        child_frame: "base_link".into(),
+        cmd: cmd.into(),
+        stamps: Stamps::Header,
+        gap_s: 0.5,
+        min_trial_s: 2.5,
+        vehicle: VehicleConfig::builtin(vehicle).unwrap().info(),
+        description: "The rear left half-shaft is snapped.".into(),
+        damage_class: DamageClass::BrokenAxle,
+    }
+}
+
+fn run(bag: &str, o: &ImportOptions) -> zlik::Result<(ImportReport, Vec<TrialData>)> {
+    static N: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+    let n = N.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let out = std::env::temp_dir().join(format!("zlik-ros2-{bag}-{}-{n}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let rep = import(&fixture(bag), &out, o, &mut |_| {})?;
+    let stem = Path::new(bag).file_stem().unwrap().to_str().unwrap();
+    let trials = read_shard(&out.join(format!("{stem}.mcap")), 20.0).unwrap();
+    std::fs::remove_dir_all(&out).ok();
+    Ok((rep, trials))
+}
+
+/// Pose after t s of constant v, ω (the fixtures' own trajectories).
+fn arc(t: f64, start: [f64; 6], v: f64, w: f64) -> [f64; 6] {
+    let [x, y, z, roll, pitch, yaw] = start;
+    if w == 0.0 {
+        return [x + v * t * yaw.cos(), y + v * t * yaw.sin(), z, roll, pitch, yaw];
+    }
+    let r = v / w;
+    [
+        x + r * ((yaw + w * t).sin() - yaw.sin()),
+        y - r * ((yaw + w * t).cos() - yaw.cos()),
+        z,
+        roll,
+        pitch,
+        yaw + w * t,
+    ]
+}
+
+fn worst(trial: &TrialData, t0: f64, want: impl Fn(f64) -> [f64; 6]) -> (f64, f64) {
+    let (mut pos, mut ang) = (0.0f64, 0.0f64);
+    for (k, p) in trial.poses.iter().enumerate() {
+        let q = want(t0 + k as f64 * 0.05);
+        for c in 0..3 {
+            pos = pos.max((p[c] - q[c]).abs());
+            ang = ang.max(zlik::data::pose::wrap_angle(p[c + 3] - q[c + 3]).abs());
+        }
+    }
+    (pos, ang)
+}
+
+#[test]
+fn odometry_at_50_hz_lands_on_the_grid_with_its_commands() {
+    let (rep, trials) = run("straight", &options("/odom", "/cmd_vel", "scale_10th")).unwrap();
+    assert_eq!((rep.poses, rep.commands, trials.len()), (201, 40, 1));
+    let t = &trials[0];
+    assert_eq!(t.poses.len(), 81, "4 s at 20 Hz, both ends");
+    let start = [10.0, -5.0, 0.2, 0.0, 0.0, 30f64.to_radians()];
+    let (pos, ang) = worst(t, 0.0, |s| arc(s, start, 2.0, 0.0));
+    assert!(pos < 1e-9 && ang < 1e-9, "straight line, interpolated: {pos} m, {ang} rad");
+    assert!(t.cmds.iter().all(|c| *c == [2.0, 0.0]));
+    assert_eq!(t.meta.damage_class, DamageClass::BrokenAxle);
+    assert_eq!(t.meta.vehicle.id, "scale_10th");
+    assert!(t.meta.description.contains("half-shaft"));
+}
+
+#[test]
+fn motion_capture_keeps_roll_and_the_circle() {
+    let (_, trials) = run("turn", &options("/mocap/pose", "/cmd", "scale_10th")).unwrap();
+    let t = &trials[0];
+    let (pos, ang) = worst(t, 0.0, |s| arc(s, [0.0, 0.0, 0.0, 0.05, 0.0, 0.0], 2.5, 0.5));
+    // 100 Hz samples fall on our grid every fifth one: taken as they are.
+    assert!(pos < 1e-9 && ang < 1e-9, "{pos} m, {ang} rad");
+    assert!(t.poses.iter().all(|p| (p[3] - 0.05).abs() < 1e-9), "ZYX roll survives the quaternion");
+    assert!(t.cmds.iter().all(|c| *c == [2.5, 0.5]));
+}
+
+/// /tf at 30 Hz (off our grid) with a second, unrelated frame; Ackermann commands;
+/// a camera topic that is most of the bytes.
+#[test]
+fn tf_at_30_hz_within_the_interpolation_bound_and_ackermann_commands() {
+    let (_, trials) = run("extra", &options("/tf", "/drive", "scale_10th")).unwrap();
+    let t = &trials[0];
+    let (v, steer) = (1.2f64, 0.2f64);
+    let wheelbase = VehicleConfig::builtin("scale_10th").unwrap().wheelbase_m;
+    let w = v * steer.tan() / wheelbase;
+    let (pos, ang) = worst(t, 0.0, |s| arc(s, [1.0, 2.0, 0.0, 0.0, 0.0, -0.3], v, w));
+    // Linear interpolation of a path of acceleration a = v·ω misses by ≤ a·τ²/8 (τ = 1/30 s);
+    // slerp at constant ω is exact.
+    let bound = v * w * (1.0f64 / 30.0).powi(2) / 8.0;
+    assert!(pos <= bound * 1.01 && ang < 1e-9, "{pos} m (bound {bound}), {ang} rad");
+    assert!(pos > bound * 0.1, "the interpolation error is real, not zero: {pos}");
+    for c in &t.cmds {
+        // The message's float32 fields: v and δ as f32, ω = v·tan δ / wheelbase.
+        let (v32, d32) = (v as f32 as f64, steer as f32 as f64);
+        assert!((c[0] - v32).abs() < 1e-12 && (c[1] - v32 * d32.tan() / wheelbase).abs() < 1e-12, "{c:?}");
+    }
+}
+
+#[test]
+fn a_dropout_splits_the_recording_into_trials() {
+    let (_, trials) = run("gap", &options("/odom", "/cmd_vel", "scale_10th")).unwrap();
+    assert_eq!(trials.len(), 2);
+    assert_eq!((trials[0].poses.len(), trials[1].poses.len()), (61, 61));
+    let (pos, _) = worst(&trials[1], 85.0 * 0.05, |s| arc(s, [0.0; 6], 1.5, 0.2));
+    assert!(pos < 1e-9, "the second trial starts after the gap: {pos}");
+    assert_ne!(trials[0].meta.trial_id, trials[1].meta.trial_id);
+}
+
+/// One of our simulated trials, exported by rosbags at 20 Hz on our grid, comes back.
+#[test]
+fn a_simulated_trial_round_trips_through_a_ros2_bag() {
+    let text = std::fs::read_to_string(fixture("roundtrip_trial.json")).unwrap();
+    let want: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let steps = want["steps"].as_array().unwrap();
+    let (_, trials) = run("roundtrip_20hz.mcap", &options("/odom", "/cmd_vel", "test_fwd")).unwrap();
+    let t = &trials[0];
+    assert_eq!(t.poses.len(), steps.len());
+    let (mut pos, mut ang) = (0.0f64, 0.0f64);
+    for (k, s) in steps.iter().enumerate() {
+        let p: Vec<f64> = serde_json::from_value(s["pose"].clone()).unwrap();
+        let c: Vec<f64> = serde_json::from_value(s["cmd"].clone()).unwrap();
+        for i in 0..3 {
+            pos = pos.max((t.poses[k][i] - p[i]).abs());
+            ang = ang.max(zlik::data::pose::wrap_angle(t.poses[k][i + 3] - p[i + 3]).abs());
+        }
+        assert_eq!(t.cmds[k].to_vec(), c, "step {k}");
+    }
+    assert!(pos < 1e-6 && ang < 1e-6, "round trip: {pos} m, {ang} rad");
+}
+
+#[test]
+fn faulty_bags_are_named_or_reported() {
+    let o = options("/odom", "/cmd_vel", "scale_10th");
+    let (rep, trials) = run("nan_quat", &o).unwrap();
+    assert_eq!(rep.bad_poses, 5, "NaN quaternions are skipped and counted");
+    assert_eq!(trials[0].poses.len(), 61, "a 0.3 s hole is interpolated across, not cut");
+    let e = run("backwards", &o).unwrap_err().to_string();
+    assert!(e.contains("message 40") && e.contains("--stamps log"), "{e}");
+    let log = ImportOptions { stamps: Stamps::Log, ..options("/odom", "/cmd_vel", "scale_10th") };
+    assert!(run("backwards", &log).is_ok(), "the bag's log times are in order");
+    let e = run("straight", &options("/odometry", "/cmd_vel", "scale_10th")).unwrap_err().to_string();
+    assert!(e.contains("no pose topic \"/odometry\"") && e.contains("/odom (nav_msgs/msg/Odometry)"), "{e}");
+    let e = run("extra", &options("/tf", "/camera/image_raw", "scale_10th")).unwrap_err().to_string();
+    assert!(e.contains("sensor_msgs/msg/Image") && e.contains("AckermannDriveStamped"), "{e}");
+    // A recording cut short, and a sqlite3 one.
+    let dir = std::env::temp_dir().join(format!("zlik-ros2-bad-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let bytes = std::fs::read(fixture("straight/straight.mcap")).unwrap();
+    std::fs::write(dir.join("cut.mcap"), &bytes[..bytes.len() / 2]).unwrap();
+    let e = import(&dir.join("cut.mcap"), &dir.join("out"), &o, &mut |_| {}).unwrap_err().to_string();
+    assert!(e.contains("cut.mcap") && e.contains("mcap recover"), "{e}");
+    std::fs::write(dir.join("rec.db3"), b"SQLite format 3\0").unwrap();
+    let e = import(&dir.join("rec.db3"), &dir.join("out"), &o, &mut |_| {}).unwrap_err().to_string();
+    assert!(e.contains("rosbags-convert"), "{e}");
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -170,5 +170,8 @@ fn faulty_bags_are_named_or_reported() {
     std::fs::write(dir.join("rec.db3"), b"SQLite format 3\0").unwrap();
     let e = import(&dir.join("rec.db3"), &dir.join("out"), &o, &mut |_| {}).unwrap_err().to_string();
     assert!(e.contains("rosbags-convert"), "{e}");
+    // A bag handed to the shard reader is named as one, with the command that converts it.
+    let e = read_shard(&fixture("straight/straight.mcap"), 20.0).unwrap_err().to_string();
+    assert!(e.contains("/cmd_vel, /odom") && e.contains("zlik data import-ros2"), "{e}");
     std::fs::remove_dir_all(&dir).ok();
 }

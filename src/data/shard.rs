@@ -137,9 +137,11 @@ pub fn parse_shard(path: &Path, bytes: &[u8], rate_hz: f64) -> Result<Vec<TrialD
     let mut trials: Vec<TrialData> = Vec::new();
     let mut index: HashMap<String, usize> = HashMap::new();
     let mut other_topics: std::collections::BTreeSet<String> = Default::default();
+    let mut ros2 = false; // CDR messages: a rosbag2 recording
     for msg in stream {
         let topic = msg.channel.topic.as_str();
         if topic != TRIAL_TOPIC && topic != STEP_TOPIC {
+            ros2 |= msg.channel.message_encoding == "cdr";
             other_topics.insert(topic.to_string());
             continue; // other topics (camera, diagnostics) may share the file
         }
@@ -261,13 +263,16 @@ pub fn parse_shard(path: &Path, bytes: &[u8], rate_hz: f64) -> Result<Vec<TrialD
         } else {
             format!("topics {}", topics.join(", "))
         };
-        return Err(problem(
-            None,
-            None,
+        let fix = if ros2 {
             format!(
-                "no {TRIAL_TOPIC} messages (the file has {has}); a ROS 2 bag or another recording must be converted to ZLIK shards first"
-            ),
-        ));
+                "it is a ROS 2 bag (CDR messages): convert it with `zlik data import-ros2 {} --out DIR` \
+                 (--odom and --cmd pick the topics)",
+                path.display()
+            )
+        } else {
+            "a recording of another kind must be converted to ZLIK shards first".to_string()
+        };
+        return Err(problem(None, None, format!("no {TRIAL_TOPIC} messages (the file has {has}); {fix}")));
     }
     if let Some(t) = trials.iter().find(|t| t.t.is_empty()) {
         return Err(problem(

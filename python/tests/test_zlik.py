@@ -236,3 +236,18 @@ def test_the_numpy_mppi_example_closes_the_loop():
     assert poses[-1, 0] > 5.0, "the car moved forward"
     with pytest.raises(ValueError, match="damage"):
         zlik.Sim("test_fwd", "a melted engine")
+
+
+def test_an_imported_ros2_bag_feeds_the_model(tmp_path, model, batch):
+    """A rosbags-written bag (kernels_tests/fixtures/ros2) through `zlik data import-ros2`:
+    its trials window and predict like generated ones, with finite errors."""
+    bag = os.path.join(os.path.dirname(__file__), "..", "..", "kernels_tests", "fixtures", "ros2", "straight")
+    out = tmp_path / "robot"
+    told = batch["descriptions"][0]  # a sentence the tiny model's table holds
+    subprocess.run([BIN, "data", "import-ros2", bag, "--out", str(out), "--vehicle", "scale_10th",
+                    "--description", told, "--damage-class", "tire_puncture"], check=True, capture_output=True)
+    got = next(zlik.Dataset(str(out)).windows(H=model.history, P=model.horizon, stride=5))
+    assert len(got["history"]) > 0 and set(got["classes"]) == {"tire_puncture"}
+    assert set(got["descriptions"]) == {told}
+    pred = model.predict(got["history"], got["future_cmds"], got["descriptions"])
+    assert pred.shape == got["targets"].shape and np.all(np.isfinite(pred))

@@ -56,6 +56,27 @@ pub fn bench(dir: &Path, rate: f64) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Every shard of every set of `dir` gains `/tf` and `/zlik/pose` (if it lacks them).
+pub fn export_foxglove(dir: &Path) -> anyhow::Result<()> {
+    let (mut done, mut had) = (0, 0);
+    for set in sets(dir)? {
+        let mut files: Vec<PathBuf> = std::fs::read_dir(&set)?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
+            .collect();
+        files.sort();
+        for f in files {
+            if crate::data::foxglove::add_to_shard(&f)? {
+                done += 1;
+            } else {
+                had += 1;
+            }
+        }
+    }
+    println!("{done} shards gained /tf and /zlik/pose; {had} had them already");
+    Ok(())
+}
+
 /// `zlik data import-ros2`.
 #[derive(clap::Args, Clone)]
 pub struct ImportRos2Args {

@@ -267,6 +267,11 @@ pub enum DataWhat {
     },
     /// A real robot's ROS 2 bag (MCAP storage) → shards: odometry and commands at 20 Hz.
     ImportRos2(data::ImportRos2Args),
+    /// Add Foxglove's /tf and /zlik/pose channels to shards written before they existed.
+    ExportFoxglove {
+        #[command(flatten)]
+        data: DataArg,
+    },
 }
 
 #[derive(Subcommand)]
@@ -495,6 +500,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         }
         Command::Data { what: DataWhat::Inspect { data, rate_hz } } => data::inspect(data.path(), rate_hz),
         Command::Data { what: DataWhat::ImportRos2(a) } => data::import_ros2(&a),
+        Command::Data { what: DataWhat::ExportFoxglove { data } } => data::export_foxglove(data.path()),
         Command::Completions { shell } => {
             use clap::CommandFactory;
             clap_complete::generate(shell, &mut Cli::command(), "zlik", &mut std::io::stdout());

@@ -1,4 +1,5 @@
 pub mod batch;
+pub mod foxglove;
 pub mod inspect;
 mod mcap_guard;
 pub mod pose;

@@ -32,6 +32,9 @@ pub struct ShardWriter {
     inner: mcap::Writer<BufWriter<std::fs::File>>,
     trial_channel: u16,
     step_channel: u16,
+    /// Foxglove's 3D panel: `/tf` and `/zlik/pose` (`super::foxglove`).
+    tf_channel: u16,
+    pose_channel: u16,
     sequence: u32,
     /// Named in write errors.
     path: PathBuf,
@@ -69,7 +72,16 @@ impl ShardWriter {
             .map_err(|e| io_err(path, e))?;
         let trial_channel = inner.add_channel(ts, TRIAL_TOPIC, "json", &meta).map_err(|e| io_err(path, e))?;
         let step_channel = inner.add_channel(ss, STEP_TOPIC, "json", &meta).map_err(|e| io_err(path, e))?;
-        Ok(Self { inner, trial_channel, step_channel, sequence: 0, path: path.to_path_buf() })
+        let (tf_channel, pose_channel) = foxglove_channels(&mut inner).map_err(|e| io_err(path, e))?;
+        Ok(Self {
+            inner,
+            trial_channel,
+            step_channel,
+            tf_channel,
+            pose_channel,
+            sequence: 0,
+            path: path.to_path_buf(),
+        })
     }
 
     /// A raw JSON message on the trial (`trial = true`) or step topic, for converters
@@ -96,9 +108,17 @@ impl ShardWriter {
         };
         self.put(self.trial_channel, start_ns, &enc(serde_json::to_vec(trial))?)?;
         for s in steps {
-            self.put(self.step_channel, start_ns + (s.t * 1e9).round() as u64, &enc(serde_json::to_vec(s))?)?;
+            let ns = start_ns + (s.t * 1e9).round() as u64;
+            self.put(self.step_channel, ns, &enc(serde_json::to_vec(s))?)?;
+            self.put_pose(ns, &s.pose)?;
         }
         Ok(())
+    }
+
+    /// The Foxglove messages of one pose (`/tf`, `/zlik/pose`).
+    pub fn put_pose(&mut self, ns: u64, pose: &[f64; 6]) -> crate::Result<()> {
+        self.put(self.tf_channel, ns, &super::foxglove::tf_message(ns, pose))?;
+        self.put(self.pose_channel, ns, &super::foxglove::pose_message(ns, pose))
     }
 
     pub fn finish(mut self) -> crate::Result<()> {
@@ -111,6 +131,17 @@ impl ShardWriter {
 }
 
 /// Read and validate one shard. `rate_hz` is the rate the consumer is configured for.
+/// The `/tf` and `/zlik/pose` channels (and their schemas) in `w`.
+pub fn foxglove_channels<W: std::io::Write + std::io::Seek>(
+    w: &mut mcap::Writer<W>,
+) -> mcap::McapResult<(u16, u16)> {
+    use super::foxglove::*;
+    let none = BTreeMap::new();
+    let ts = w.add_schema(TF_SCHEMA, "jsonschema", tf_schema().as_bytes())?;
+    let ps = w.add_schema(POSE_SCHEMA, "jsonschema", pose_schema().as_bytes())?;
+    Ok((w.add_channel(ts, TF_TOPIC, "json", &none)?, w.add_channel(ps, POSE_TOPIC, "json", &none)?))
+}
+
 pub fn read_shard(path: &Path, rate_hz: f64) -> Result<Vec<TrialData>, ShardProblem> {
     let bytes = std::fs::read(path).map_err(|e| ShardProblem {
         file: path.to_path_buf(),

@@ -274,3 +274,50 @@ fn the_same_trial_in_two_shards_refuses_the_set() {
     let e = read_dir(&d.0, 20.0).unwrap_err().to_string();
     assert!(e.contains("`t1`") && e.contains("a.mcap") && e.contains("b.mcap"), "{e}");
 }
+
+/// Shards carry Foxglove's `/tf` and `/zlik/pose`, one of each per step; a shard from
+/// before them (only the two zlik topics, log times from 0) gains them through
+/// `export-foxglove`, and reads back to the same trials.
+#[test]
+fn foxglove_channels_are_written_and_added_to_old_shards() {
+    use crate::data::foxglove::{add_to_shard, POSE_TOPIC, SIM_EPOCH_NS, TF_TOPIC};
+    let d = dir();
+    let new = d.file("new.mcap");
+    good_shard(&new, &["a", "b"]);
+    let counts = |p: &Path| {
+        let bytes = std::fs::read(p).unwrap();
+        let mut c: BTreeMap<String, (usize, u64)> = BTreeMap::new();
+        for m in mcap::MessageStream::new(&bytes).unwrap() {
+            let m = m.unwrap();
+            let e = c.entry(m.channel.topic.clone()).or_insert((0, u64::MAX));
+            *e = (e.0 + 1, e.1.min(m.log_time));
+        }
+        c
+    };
+    let c = counts(&new);
+    assert_eq!((c[TF_TOPIC].0, c[POSE_TOPIC].0, c[STEP_TOPIC].0), (120, 120, 120));
+    // The old layout: the same messages without the Foxglove topics.
+    let old = d.file("old.mcap");
+    let bytes = std::fs::read(&new).unwrap();
+    let mut w = mcap::Writer::new(std::io::BufWriter::new(std::fs::File::create(&old).unwrap())).unwrap();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        if m.channel.topic != TF_TOPIC && m.channel.topic != POSE_TOPIC {
+            w.write(&m).unwrap();
+        }
+    }
+    w.finish().unwrap();
+    drop(w);
+    let before = read_shard(&old, 20.0).unwrap();
+    assert!(!counts(&old).contains_key(TF_TOPIC));
+    assert!(add_to_shard(&old).unwrap(), "the old shard gains the channels");
+    assert!(!add_to_shard(&old).unwrap(), "a second run leaves it alone");
+    let c = counts(&old);
+    assert_eq!((c[TF_TOPIC].0, c[POSE_TOPIC].0), (120, 120));
+    assert!(c[STEP_TOPIC].1 >= SIM_EPOCH_NS, "log times from 0 move to a real epoch");
+    let after = read_shard(&old, 20.0).unwrap();
+    assert_eq!(before.len(), after.len());
+    for (a, b) in before.iter().zip(&after) {
+        assert_eq!((&a.meta, &a.t, &a.poses, &a.cmds), (&b.meta, &b.t, &b.poses, &b.cmds));
+    }
+}

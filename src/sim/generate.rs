@@ -182,8 +182,10 @@ pub fn generate_set(
         let tmp = path.with_extension("mcap.tmp");
         let mut w = ShardWriter::create(&tmp)?;
         for (j, (meta, steps)) in chunk.iter().enumerate() {
-            // Trials are laid end to end in log time, 30 s apart.
-            let start = ((k * TRIALS_PER_SHARD + j) as u64) * 30_000_000_000;
+            // Trials are laid end to end in log time, 30 s apart, from a real epoch.
+            let start = crate::data::foxglove::SIM_EPOCH_NS
+                + crate::data::foxglove::seed_offset_ns(seed)
+                + ((k * TRIALS_PER_SHARD + j) as u64) * 30_000_000_000;
             w.write_trial(meta, steps, start)?;
             steps_total += steps.len();
         }

@@ -81,6 +81,19 @@ fn odometry_at_50_hz_lands_on_the_grid_with_its_commands() {
     assert!(t.meta.description.contains("half-shaft"));
 }
 
+/// A 50 Hz source off our grid on a circle: within the bound of resample.rs,
+/// a·τ²/8 with a = v²/r (3 m/s on a 4 m circle) and τ = 20 ms: 0.056 mm.
+#[test]
+fn odometry_off_the_grid_is_within_the_interpolation_bound() {
+    let (_, trials) = run("arc50", &options("/odom", "/cmd_vel", "scale_10th")).unwrap();
+    let t = &trials[0];
+    // The grid starts at the first pose, 7 ms into the fixture's clock.
+    let (pos, ang) = worst(t, 0.007, |s| arc(s, [0.0; 6], 3.0, 0.75));
+    let bound = 3.0 * 0.75 * 0.02f64.powi(2) / 8.0;
+    assert!(pos <= bound * 1.01 && ang < 1e-9, "{pos} m (bound {bound} m), {ang} rad");
+    assert!(pos > bound * 0.1, "off the grid, the error is real: {pos}");
+}
+
 #[test]
 fn motion_capture_keeps_roll_and_the_circle() {
     let (_, trials) = run("turn", &options("/mocap/pose", "/cmd", "scale_10th")).unwrap();

@@ -116,6 +116,19 @@ def straight():
     b.close()
 
 
+def arc50():
+    """Odometry at 50 Hz, 7 ms off our grid (no sample lands on it), on a 4 m circle
+    at 3 m/s: what the interpolation bound is about."""
+    b = Bag("arc50")
+    start = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+    for i in range(201):
+        ns = EPOCH + 7_000_000 + i * 20_000_000
+        b.put("/odom", "nav_msgs/msg/Odometry", ns, odometry(ns, arc(ns_s(ns), start, 3.0, 0.75), 3.0, 0.75))
+    for i in range(41):
+        b.put("/cmd_vel", "geometry_msgs/msg/Twist", EPOCH + i * 100_000_000, twist(3.0, 0.75), log_delay_ns=0)
+    b.close()
+
+
 def turn():
     """Motion capture (PoseStamped, 100 Hz) on a 5 m circle at 2.5 m/s, with a constant
     0.05 rad roll, and TwistStamped commands at 20 Hz."""
@@ -229,6 +242,7 @@ if __name__ == "__main__":
     root = Path(__file__).resolve().parent.parent
     shard = Path(sys.argv[1]) if len(sys.argv) > 1 else sorted((root / "datasets/quick/test_fwd_test").glob("*.mcap"))[0]
     straight()
+    arc50()
     turn()
     gap()
     extra()

@@ -22,6 +22,7 @@ fn options(odom: &str, cmd: &str, vehicle: &str) -> ImportOptions {
         vehicle: VehicleConfig::builtin(vehicle).unwrap().info(),
         description: "The rear left half-shaft is snapped.".into(),
         damage_class: DamageClass::BrokenAxle,
+        ranges: vec![],
     }
 }
 
@@ -82,7 +83,8 @@ fn odometry_at_50_hz_lands_on_the_grid_with_its_commands() {
 }
 
 /// A 50 Hz source off our grid on a circle: within the bound of resample.rs,
-/// a·τ²/8 with a = v²/r (3 m/s on a 4 m circle) and τ = 20 ms: 0.056 mm.
+/// a·τ²/8 with a = v²/r (3 m/s on a 4 m circle) and τ = 20 ms: 0.11 mm (reached: every
+/// grid point falls midway between two samples).
 #[test]
 fn odometry_off_the_grid_is_within_the_interpolation_bound() {
     let (_, trials) = run("arc50", &options("/odom", "/cmd_vel", "scale_10th")).unwrap();
@@ -125,6 +127,34 @@ fn tf_at_30_hz_within_the_interpolation_bound_and_ackermann_commands() {
         let (v32, d32) = (v as f32 as f64, steer as f32 as f64);
         assert!((c[0] - v32).abs() < 1e-12 && (c[1] - v32 * d32.tan() / wheelbase).abs() < 1e-12, "{c:?}");
     }
+}
+
+/// Health by time range: the recording splits where it changes; what no range covers is
+/// left out and reported.
+#[test]
+fn descriptions_by_time_range_split_and_label_trials() {
+    let dir = std::env::temp_dir().join(format!("zlik-ros2-ranges-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("health.toml");
+    std::fs::write(
+        &file,
+        "[[range]]\nfrom_s = 0.0\nto_s = 2.0\ndescription = \"All good.\"\ndamage_class = \"none\"\n\n\
+         [[range]]\nfrom_s = 2.0\nto_s = 6.0\ndescription = \"The front-left tyre is flat.\"\n\
+         damage_class = \"tire_puncture\"\n",
+    )
+    .unwrap();
+    let ranges = zlik::data::ros2::read_ranges(&file).unwrap();
+    let o = ImportOptions { ranges, min_trial_s: 1.0, ..options("/odom", "/cmd_vel", "scale_10th") };
+    let (rep, trials) = run("straight", &o).unwrap();
+    let got: Vec<(DamageClass, usize)> =
+        trials.iter().map(|t| (t.meta.damage_class, t.poses.len())).collect();
+    assert_eq!(got, [(DamageClass::None, 40), (DamageClass::TirePuncture, 41)], "split at 2.0 s");
+    assert_eq!(trials[1].meta.description, "The front-left tyre is flat.");
+    assert!(rep.undescribed.is_empty());
+    std::fs::write(&file, "[[range]]\nfrom_s = 0.0\nto_s = 3.0\ndescription = \"a\"\n[[range]]\nfrom_s = 2.0\nto_s = 4.0\ndescription = \"b\"\n").unwrap();
+    let e = zlik::data::ros2::read_ranges(&file).unwrap_err().to_string();
+    assert!(e.contains("health.toml") && e.contains("overlap"), "{e}");
+    std::fs::remove_dir_all(&dir).ok();
 }
 
 #[test]

@@ -113,6 +113,11 @@ pub struct ImportRos2Args {
     /// The evaluation label of every imported trial.
     #[arg(long, default_value = "none")]
     pub damage_class: String,
+    /// Health by time range instead: a TOML file of `[[range]]` tables (`from_s`, `to_s`
+    /// from the first pose, `description`, optional `damage_class`); trials split where
+    /// it changes.
+    #[arg(long, value_name = "FILE")]
+    pub descriptions: Option<PathBuf>,
 }
 
 pub fn import_ros2(a: &ImportRos2Args) -> anyhow::Result<()> {
@@ -138,6 +143,10 @@ pub fn import_ros2(a: &ImportRos2Args) -> anyhow::Result<()> {
         vehicle: vehicle.info(),
         description: a.description.clone(),
         damage_class,
+        ranges: match &a.descriptions {
+            Some(f) => crate::data::ros2::read_ranges(f)?,
+            None => vec![],
+        },
     };
     let total: u64 = crate::data::ros2::bag::mcap_files(&a.bag)?
         .iter()
@@ -171,6 +180,9 @@ pub fn import_ros2(a: &ImportRos2Args) -> anyhow::Result<()> {
             "  skipped {} pose messages with a non-finite or zero quaternion or position",
             rep.bad_poses
         );
+    }
+    for (start, len) in &rep.undescribed {
+        println!("  left out: {len:.2} s from {start:.2} s (no --descriptions range covers it)");
     }
     for (start, len) in &rep.too_short {
         println!("  left out: {len:.2} s from {start:.2} s (shorter than --min-trial-s {})", a.min_trial_s);

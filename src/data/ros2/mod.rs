@@ -35,6 +35,79 @@ pub struct ImportOptions {
     pub vehicle: VehicleInfo,
     pub description: String,
     pub damage_class: DamageClass,
+    /// Health by time range (`--descriptions`); empty: `description` and `damage_class`
+    /// for the whole recording.
+    pub ranges: Vec<HealthRange>,
+}
+
+/// What the robot's health was from `from_s` to `to_s` (seconds from the first pose).
+#[derive(Clone, Debug, serde::Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct HealthRange {
+    pub from_s: f64,
+    pub to_s: f64,
+    pub description: String,
+    pub damage_class: Option<DamageClass>,
+}
+
+/// `--descriptions FILE`: `[[range]]` tables of `HealthRange`, not overlapping.
+pub fn read_ranges(path: &Path) -> Result<Vec<HealthRange>> {
+    #[derive(serde::Deserialize)]
+    #[serde(deny_unknown_fields)]
+    struct File {
+        range: Vec<HealthRange>,
+    }
+    let text = crate::util::read_text(path, "descriptions file", "pass a TOML file of [[range]] tables")?;
+    let label = path.display().to_string();
+    let f: File = toml::from_str(&text)
+        .map_err(|e| Error::ConfigFile { file: label.clone(), problem: e.to_string() })?;
+    let mut r = f.range;
+    r.sort_by(|a, b| a.from_s.total_cmp(&b.from_s));
+    for (i, x) in r.iter().enumerate() {
+        let overlaps = r.get(i + 1).is_some_and(|n| n.from_s < x.to_s);
+        if !(x.from_s.is_finite() && x.to_s.is_finite() && x.from_s < x.to_s) || overlaps {
+            return Err(Error::ConfigFile {
+                file: label,
+                problem: format!(
+                    "range {}..{} s: each needs from_s < to_s, and ranges may not overlap",
+                    x.from_s, x.to_s
+                ),
+            });
+        }
+    }
+    Ok(r)
+}
+
+/// `seg` cut where the health ranges change: (range index or None, the part). Parts no
+/// range covers have `None`.
+fn split_by_ranges(
+    seg: &resample::Segment,
+    first_ns: i128,
+    ranges: &[HealthRange],
+) -> Vec<(Option<usize>, resample::Segment)> {
+    let which = |k: usize| {
+        let t = (seg.start_ns + k as i128 * resample::STEP_NS - first_ns) as f64 * 1e-9;
+        ranges.iter().position(|r| r.from_s <= t && t < r.to_s)
+    };
+    let mut out: Vec<(Option<usize>, resample::Segment)> = vec![];
+    for k in 0..seg.poses.len() {
+        let w = which(k);
+        match out.last_mut() {
+            Some((last, part)) if *last == w => {
+                part.poses.push(seg.poses[k]);
+                part.cmds.push(seg.cmds[k]);
+            }
+            _ => out.push((
+                w,
+                resample::Segment {
+                    start_ns: seg.start_ns + k as i128 * resample::STEP_NS,
+                    poses: vec![seg.poses[k]],
+                    cmds: vec![seg.cmds[k]],
+                },
+            )),
+        }
+    }
+    out
 }
 
 /// A pose sample: time (ns), position, orientation.
@@ -57,6 +130,8 @@ pub struct ImportReport {
     pub trials: Vec<(String, usize)>,
     /// Segments shorter than `min_trial_s`: (start s into the recording, length s).
     pub too_short: Vec<(f64, f64)>,
+    /// Stretches no `--descriptions` range covers: (start s, length s).
+    pub undescribed: Vec<(f64, f64)>,
 }
 
 fn quat(q: &msgs::Quaternion) -> Option<DQuat> {
@@ -220,7 +295,26 @@ pub fn import(
     let shard = out.join(format!("{stem}.mcap"));
     let tmp = shard.with_extension("mcap.partial");
     let mut w = crate::data::shard::ShardWriter::create(&tmp)?;
-    for (i, seg) in segments.iter().enumerate() {
+    let first_ns = poses.first().map_or(0, |p| p.ns);
+    let secs = |ns: i128| (ns - first_ns) as f64 * 1e-9;
+    let mut parts: Vec<(String, DamageClass, resample::Segment)> = vec![];
+    for seg in &segments {
+        if o.ranges.is_empty() {
+            parts.push((o.description.clone(), o.damage_class, seg.clone()));
+            continue;
+        }
+        for (r, part) in split_by_ranges(seg, first_ns, &o.ranges) {
+            let len_s = part.poses.len() as f64 / crate::data::RATE_HZ;
+            match r.map(|r| &o.ranges[r]) {
+                None => rep.undescribed.push((secs(part.start_ns), len_s)),
+                Some(_) if len_s < o.min_trial_s => rep.too_short.push((secs(part.start_ns), len_s)),
+                Some(h) => {
+                    parts.push((h.description.clone(), h.damage_class.unwrap_or(o.damage_class), part))
+                }
+            }
+        }
+    }
+    for (i, (description, damage_class, seg)) in parts.iter().enumerate() {
         let id = format!("{stem}-{i:03}");
         let steps: Vec<Step> = seg
             .poses
@@ -241,13 +335,18 @@ pub fn import(
             trial_id: id.clone(),
             rate_hz: crate::data::RATE_HZ,
             vehicle: o.vehicle.clone(),
-            damage_class: o.damage_class,
-            health: serde_json::json!({"source": "ros2", "bag": bag.display().to_string()}),
-            description: o.description.clone(),
+            damage_class: *damage_class,
+            health: serde_json::json!({"source": "ros2", "bag": bag.display().to_string(), "from_s": secs(seg.start_ns)}),
+            description: description.clone(),
         };
         let start = u64::try_from(seg.start_ns.max(0)).unwrap_or(0);
         w.write_trial(&trial, &steps, start)?;
         rep.trials.push((id, steps.len()));
+    }
+    if parts.is_empty() {
+        drop(w);
+        std::fs::remove_file(&tmp).ok();
+        return Err(Error::data(bag, "no stretch with a --descriptions range at least --min-trial-s long"));
     }
     w.finish()?;
     std::fs::rename(&tmp, &shard).map_err(Error::io(&shard, "cannot move the finished shard into place"))?;

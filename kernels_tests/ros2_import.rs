@@ -138,17 +138,22 @@ fn descriptions_by_time_range_split_and_label_trials() {
     let file = dir.join("health.toml");
     std::fs::write(
         &file,
-        "[[range]]\nfrom_s = 0.0\nto_s = 2.0\ndescription = \"All good.\"\ndamage_class = \"none\"\n\n\
+        "[[range]]\nfrom_s = 0.0\nto_s = 2.0\ndescription = \"All good, we think.\"\n\n\
          [[range]]\nfrom_s = 2.0\nto_s = 6.0\ndescription = \"The front-left tyre is flat.\"\n\
          damage_class = \"tire_puncture\"\n",
     )
     .unwrap();
     let ranges = zlik::data::ros2::read_ranges(&file).unwrap();
-    let o = ImportOptions { ranges, min_trial_s: 1.0, ..options("/odom", "/cmd_vel", "scale_10th") };
+    let o = ImportOptions {
+        ranges,
+        min_trial_s: 1.0,
+        damage_class: DamageClass::Unknown, // a range without a label gets this one
+        ..options("/odom", "/cmd_vel", "scale_10th")
+    };
     let (rep, trials) = run("straight", &o).unwrap();
     let got: Vec<(DamageClass, usize)> =
         trials.iter().map(|t| (t.meta.damage_class, t.poses.len())).collect();
-    assert_eq!(got, [(DamageClass::None, 40), (DamageClass::TirePuncture, 41)], "split at 2.0 s");
+    assert_eq!(got, [(DamageClass::Unknown, 40), (DamageClass::TirePuncture, 41)], "split at 2.0 s");
     assert_eq!(trials[1].meta.description, "The front-left tyre is flat.");
     assert!(rep.undescribed.is_empty());
     std::fs::write(&file, "[[range]]\nfrom_s = 0.0\nto_s = 3.0\ndescription = \"a\"\n[[range]]\nfrom_s = 2.0\nto_s = 4.0\ndescription = \"b\"\n").unwrap();

@@ -1,4 +1,4 @@
-//! `zlik data inspect --data DIR` and `zlik bench data --data DIR`.
+//! `zlik data inspect|import-ros2|export-foxglove` and `zlik bench data --data DIR`.
 use crate::data::batch::{all_windows, BatchStream};
 use crate::data::inspect::{class_stats, print_table};
 use crate::data::shard::{read_dir, TrialData};
@@ -6,6 +6,33 @@ use crate::data::window::{Normalizer, TrialSeries, WindowSpec};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
+
+#[derive(clap::Subcommand)]
+pub enum DataWhat {
+    /// Per-class trial counts and damage signatures of a dataset (or each of its sets).
+    Inspect {
+        #[command(flatten)]
+        data: super::DataArg,
+        /// Sample rate of the shards' messages.
+        #[arg(long, default_value_t = crate::data::RATE_HZ)]
+        rate_hz: f64,
+    },
+    /// A real robot's ROS 2 bag (MCAP storage) → shards: odometry and commands at 20 Hz.
+    ImportRos2(ImportRos2Args),
+    /// Add Foxglove's /tf and /zlik/pose channels to shards written before they existed.
+    ExportFoxglove {
+        #[command(flatten)]
+        data: super::DataArg,
+    },
+}
+
+pub fn run(what: DataWhat) -> anyhow::Result<()> {
+    match what {
+        DataWhat::Inspect { data, rate_hz } => inspect(data.path(), rate_hz),
+        DataWhat::ImportRos2(a) => import_ros2(&a),
+        DataWhat::ExportFoxglove { data } => export_foxglove(data.path()),
+    }
+}
 
 fn sets(dir: &Path) -> anyhow::Result<Vec<PathBuf>> {
     Ok(crate::data::shard_sets(dir)?)
@@ -110,8 +137,8 @@ pub struct ImportRos2Args {
     /// What a health monitor says about the robot (the model's damage input).
     #[arg(long, default_value = "Everything is working normally.")]
     pub description: String,
-    /// The evaluation label of every imported trial.
-    #[arg(long, default_value = "none")]
+    /// The evaluation label of every imported trial (`unknown`: nobody labelled it).
+    #[arg(long, default_value = "unknown")]
     pub damage_class: String,
     /// Health by time range instead: a TOML file of `[[range]]` tables (`from_s`, `to_s`
     /// from the first pose, `description`, optional `damage_class`); trials split where
@@ -129,7 +156,7 @@ pub fn import_ros2(a: &ImportRos2Args) -> anyhow::Result<()> {
     };
     let damage_class = serde_json::from_value(serde_json::Value::from(a.damage_class.as_str())).map_err(|_| {
         anyhow::anyhow!(
-            "--damage-class {:?}: one of none, tire_puncture, tire_suspension, multi_tire_suspension, broken_axle, fall",
+            "--damage-class {:?}: one of unknown, none, tire_puncture, tire_suspension, multi_tire_suspension, broken_axle, fall",
             a.damage_class
         )
     })?;

@@ -205,7 +205,7 @@ pub enum Command {
     /// Dataset tools.
     Data {
         #[command(subcommand)]
-        what: DataWhat,
+        what: data::DataWhat,
     },
     /// Benchmarks (a baseline is measured in the same run).
     Bench {
@@ -252,25 +252,6 @@ pub enum ModelWhat {
         /// Print one JSON object instead of text.
         #[arg(long)]
         json: bool,
-    },
-}
-
-#[derive(Subcommand)]
-pub enum DataWhat {
-    /// Per-class trial counts and damage signatures of a dataset (or each of its sets).
-    Inspect {
-        #[command(flatten)]
-        data: DataArg,
-        /// Sample rate of the shards' messages.
-        #[arg(long, default_value_t = crate::data::RATE_HZ)]
-        rate_hz: f64,
-    },
-    /// A real robot's ROS 2 bag (MCAP storage) → shards: odometry and commands at 20 Hz.
-    ImportRos2(data::ImportRos2Args),
-    /// Add Foxglove's /tf and /zlik/pose channels to shards written before they existed.
-    ExportFoxglove {
-        #[command(flatten)]
-        data: DataArg,
     },
 }
 
@@ -498,9 +479,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             println!("generated {trials} trials in {:.1} s -> {}", t.elapsed().as_secs_f64(), out.display());
             Ok(())
         }
-        Command::Data { what: DataWhat::Inspect { data, rate_hz } } => data::inspect(data.path(), rate_hz),
-        Command::Data { what: DataWhat::ImportRos2(a) } => data::import_ros2(&a),
-        Command::Data { what: DataWhat::ExportFoxglove { data } } => data::export_foxglove(data.path()),
+        Command::Data { what } => data::run(what),
         Command::Completions { shell } => {
             use clap::CommandFactory;
             clap_complete::generate(shell, &mut Cli::command(), "zlik", &mut std::io::stdout());

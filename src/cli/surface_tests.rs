@@ -96,7 +96,7 @@ fn old_spellings_still_parse() {
         .expect("--pretrain is the old name of --run");
     assert!(matches!(cli.command, C::EmbedDamage { ref run, .. } if run.as_os_str() == "p"));
     let cli = Cli::try_parse_from(["zlik", "data", "inspect", "datasets/quick"]).expect("positional DIR");
-    assert!(matches!(cli.command, C::Data { what: super::DataWhat::Inspect { ref data, .. } }
+    assert!(matches!(cli.command, C::Data { what: super::data::DataWhat::Inspect { ref data, .. } }
         if data.path().as_os_str() == "datasets/quick"));
     let cli = Cli::try_parse_from(["zlik", "finetune", "--from", "runs/anycar", "--budget", "1m30s"])
         .expect("--from and a humantime budget");

@@ -29,6 +29,9 @@ pub enum DamageClass {
     MultiTireSuspension,
     BrokenAxle,
     Fall,
+    /// A real recording whose damage nobody labelled (`zlik data import-ros2`): never
+    /// simulated, in no per-class table.
+    Unknown,
 }
 
 impl DamageClass {
@@ -48,6 +51,7 @@ impl DamageClass {
             DamageClass::MultiTireSuspension => "multi_tire_suspension",
             DamageClass::BrokenAxle => "broken_axle",
             DamageClass::Fall => "fall",
+            DamageClass::Unknown => "unknown",
         }
     }
 }
@@ -146,7 +150,7 @@ pub fn trial_schema() -> String {
                     "track_m": {"type": "number"}
                 }
             },
-            "damage_class": {"enum": DamageClass::ALL.iter().map(|c| c.name()).collect::<Vec<_>>(),
+            "damage_class": {"enum": DamageClass::ALL.iter().chain([&DamageClass::Unknown]).map(|c| c.name()).collect::<Vec<_>>(),
                 "description": "evaluation label only, never model input"},
             "health": {"type": "object", "description": "structured per-wheel health state"},
             "description": {"type": "string", "description": "natural-language damage report"}

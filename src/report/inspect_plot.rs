@@ -19,6 +19,7 @@ fn color(c: DamageClass) -> RGBColor {
         DamageClass::MultiTireSuspension => RGBColor(44, 160, 44),
         DamageClass::BrokenAxle => RGBColor(214, 39, 40),
         DamageClass::Fall => RGBColor(148, 103, 189),
+        DamageClass::Unknown => RGBColor(127, 127, 127),
     }
 }
 

@@ -106,7 +106,8 @@ fn axle_corners(drive: Drivetrain) -> &'static [Corner] {
 pub fn draw(class: DamageClass, drive: Drivetrain, rng: &mut SplitMix64) -> Health {
     let mut h = Health::default();
     match class {
-        DamageClass::None => {}
+        // Unknown is a label of real recordings; nothing of it can be simulated.
+        DamageClass::None | DamageClass::Unknown => {}
         DamageClass::TirePuncture => {
             let c = pick(rng, &CORNERS);
             puncture(&mut h.wheels[c.index()], severity(rng));

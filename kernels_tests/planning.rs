@@ -10,7 +10,7 @@ use zlik::plan::PlanState;
 use zlik::train::run;
 use zlik::Device;
 
-fn zlik_run() -> &'static PathBuf {
+pub fn zlik_run() -> &'static PathBuf {
     static R: OnceLock<PathBuf> = OnceLock::new();
     R.get_or_init(|| {
         let dir = std::env::temp_dir().join(format!("zlik-planning-{}", std::process::id()));

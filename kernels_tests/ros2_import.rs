@@ -19,6 +19,7 @@ fn options(odom: &str, cmd: &str, vehicle: &str) -> ImportOptions {
         stamps: Stamps::Header,
         gap_s: 0.5,
         min_trial_s: 2.5,
+        max_trial_s: 600.0,
         vehicle: VehicleConfig::builtin(vehicle).unwrap().info(),
         description: "The rear left half-shaft is snapped.".into(),
         damage_class: DamageClass::BrokenAxle,
@@ -147,6 +148,7 @@ fn descriptions_by_time_range_split_and_label_trials() {
     let o = ImportOptions {
         ranges,
         min_trial_s: 1.0,
+        max_trial_s: 600.0,
         damage_class: DamageClass::Unknown, // a range without a label gets this one
         ..options("/odom", "/cmd_vel", "scale_10th")
     };
@@ -222,4 +224,46 @@ fn faulty_bags_are_named_or_reported() {
     let e = read_shard(&fixture("straight/straight.mcap"), 20.0).unwrap_err().to_string();
     assert!(e.contains("/cmd_vel, /odom") && e.contains("zlik data import-ros2"), "{e}");
     std::fs::remove_dir_all(&dir).ok();
+}
+
+/// `zlik score` on an imported recording: a trained model scores every trial with the
+/// checkpoint alone; `unknown` trials count overall but in no class row; a description
+/// the run never saw needs the sentence encoder, and says so.
+#[test]
+fn an_imported_recording_is_scored_by_a_trained_model() {
+    use zlik::deploy::Predictor;
+    let run_dir = super::planning::zlik_run();
+    let pred = Predictor::load(run_dir, &zlik::Device::cpu(), None).unwrap();
+    let told: Vec<String> = serde_json::from_str(&pred.model.meta["damage.sentences"]).unwrap();
+    let out = std::env::temp_dir().join(format!("zlik-ros2-score-{}", std::process::id()));
+    let score = |class: DamageClass, description: &str| {
+        let _ = std::fs::remove_dir_all(&out);
+        let o = ImportOptions {
+            damage_class: class,
+            description: description.into(),
+            ..options("/odom", "/cmd_vel", "scale_10th")
+        };
+        import(&fixture("gap"), &out, &o, &mut |_| {}).unwrap();
+        zlik::eval::set::score_set(&pred, &out, 3)
+    };
+    let s = score(DamageClass::Unknown, &told[0]).unwrap();
+    assert_eq!(s.trials.len(), 2, "the gap splits the recording into two trials");
+    assert!(s.by_class.is_empty(), "unknown is no class row: {:?}", s.by_class.keys());
+    let (h, p) = (pred.history(), pred.horizon());
+    let trials = read_shard(&out.join("gap.mcap"), 20.0).unwrap();
+    // Windows t = H, H+3, … while t + P ≤ rows (= poses − 1).
+    let want: usize = trials.iter().map(|t| (t.poses.len() - 1 - p - h) / 3 + 1).sum();
+    assert_eq!(s.overall.windows, want);
+    assert_eq!(s.trials.iter().map(|t| t.summary.windows).sum::<usize>(), want);
+    let m = &s.overall;
+    for v in [m.mse, m.pos_err_m, m.pos_err_end_m, m.yaw_err_rad].into_iter().chain(s.delta_rmse) {
+        assert!(v.is_finite() && v >= 0.0, "{m:?}");
+    }
+    assert!(m.pos_err_end_m > m.pos_err_m, "errors grow over the horizon: {m:?}");
+    let labelled = score(DamageClass::BrokenAxle, &told[0]).unwrap();
+    assert_eq!(labelled.by_class.keys().collect::<Vec<_>>(), ["broken_axle"]);
+    assert_eq!(labelled.by_class["broken_axle"].mse, labelled.overall.mse);
+    let e = score(DamageClass::Unknown, "A sentence this run has never seen.").err().unwrap().to_string();
+    assert!(e.contains("--encoder"), "{e}");
+    std::fs::remove_dir_all(&out).ok();
 }

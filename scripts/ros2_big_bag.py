@@ -3,7 +3,10 @@
 unrelated camera topic (66 kB images at 10 Hz) the rest, interleaved in time as a
 robot would record them. Written by `rosbags` (see scripts/ros2_fixtures.py).
 
-    .venv-ros/bin/python scripts/ros2_big_bag.py OUT_DIR [SECONDS]
+    .venv-ros/bin/python scripts/ros2_big_bag.py OUT_DIR [SECONDS] [--no-camera]
+
+`--no-camera` leaves the camera out: then every byte is odometry or commands, the case
+where the importer's memory would grow with the bag if it kept the samples.
 """
 import math
 import sys
@@ -18,6 +21,7 @@ import ros2_fixtures as fx  # noqa: E402
 def main():
     out = Path(sys.argv[1])
     seconds = float(sys.argv[2]) if len(sys.argv) > 2 else 1430.0
+    camera = "--no-camera" not in sys.argv[3:]
     w = fx.Writer(out, version=9, storage_plugin=fx.StoragePlugin.MCAP)
     w.open()
     odom = w.add_connection("/odom", "nav_msgs/msg/Odometry", typestore=fx.ts)
@@ -34,7 +38,7 @@ def main():
             w.write(odom, ns, fx.ts.serialize_cdr(msg, "nav_msgs/msg/Odometry"))
         if i % 5 == 0:
             w.write(cmd, ns, fx.ts.serialize_cdr(fx.twist(v, om), "geometry_msgs/msg/Twist"))
-        if i % 10 == 0:
+        if camera and i % 10 == 0:
             img = fx.T["sensor_msgs/msg/Image"](header=fx.header(ns, "camera"), height=100, width=220,
                                                 encoding="rgb8", is_bigendian=0, step=660, data=pixels)
             w.write(cam, ns, fx.ts.serialize_cdr(img, "sensor_msgs/msg/Image"))

@@ -246,8 +246,15 @@ def test_an_imported_ros2_bag_feeds_the_model(tmp_path, model, batch):
     told = batch["descriptions"][0]  # a sentence the tiny model's table holds
     subprocess.run([BIN, "data", "import-ros2", bag, "--out", str(out), "--vehicle", "scale_10th",
                     "--description", told, "--damage-class", "tire_puncture"], check=True, capture_output=True)
-    got = next(zlik.Dataset(str(out)).windows(H=model.history, P=model.horizon, stride=5))
+    got = next(zlik.Dataset(str(out)).windows(H=model.history, P=model.horizon, stride=5, batch_size=10**6))
     assert len(got["history"]) > 0 and set(got["classes"]) == {"tire_puncture"}
     assert set(got["descriptions"]) == {told}
     pred = model.predict(got["history"], got["future_cmds"], got["descriptions"])
     assert pred.shape == got["targets"].shape and np.all(np.isfinite(pred))
+    # `zlik score` on the same windows: its raw delta RMSE is numpy's on these predictions.
+    subprocess.run([BIN, "score", "--run", RUN, "--data", str(out), "--stride", "5", "--device", "cpu",
+                    "--out", str(tmp_path / "score.json")], check=True, capture_output=True)
+    s = json.loads((tmp_path / "score.json").read_text())
+    assert s["overall"]["windows"] == len(pred) and list(s["by_class"]) == ["tire_puncture"]
+    rmse = np.sqrt(np.mean((pred.astype(np.float64) - got["targets"]) ** 2, axis=(0, 1)))
+    np.testing.assert_allclose(s["delta_rmse"], rmse, rtol=1e-4, atol=1e-7)

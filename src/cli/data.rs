@@ -131,6 +131,9 @@ pub struct ImportRos2Args {
     /// Shorter stretches are left out (and reported): 2.5 s = H + P steps at 20 Hz.
     #[arg(long, default_value_t = 2.5)]
     pub min_trial_s: f64,
+    /// Longer stretches are cut into trials of this many seconds (bounds memory).
+    #[arg(long, default_value_t = 600.0)]
+    pub max_trial_s: f64,
     /// The robot: a built-in vehicle id (`zlik config list`) or a vehicle TOML.
     #[arg(long, default_value = "scale_10th")]
     pub vehicle: String,
@@ -154,6 +157,13 @@ pub fn import_ros2(a: &ImportRos2Args) -> anyhow::Result<()> {
     } else {
         VehicleConfig::builtin(&a.vehicle)?
     };
+    if !(a.max_trial_s >= a.min_trial_s && a.min_trial_s >= 0.0) {
+        anyhow::bail!(
+            "--max-trial-s {} must be at least --min-trial-s {} (and both non-negative)",
+            a.max_trial_s,
+            a.min_trial_s
+        );
+    }
     let damage_class = serde_json::from_value(serde_json::Value::from(a.damage_class.as_str())).map_err(|_| {
         anyhow::anyhow!(
             "--damage-class {:?}: one of unknown, none, tire_puncture, tire_suspension, multi_tire_suspension, broken_axle, fall",
@@ -167,6 +177,7 @@ pub fn import_ros2(a: &ImportRos2Args) -> anyhow::Result<()> {
         stamps: a.stamps,
         gap_s: a.gap_s,
         min_trial_s: a.min_trial_s,
+        max_trial_s: a.max_trial_s,
         vehicle: vehicle.info(),
         description: a.description.clone(),
         damage_class,
@@ -199,6 +210,7 @@ pub fn import_ros2(a: &ImportRos2Args) -> anyhow::Result<()> {
         rep.trials.len(),
         a.out.display()
     );
+    println!("  resampling held at most {} samples at once", rep.peak_held);
     for (id, n) in &rep.trials {
         println!("  {id}: {n} steps ({:.2} s)", *n as f64 / crate::data::RATE_HZ);
     }

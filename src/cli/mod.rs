@@ -189,6 +189,9 @@ pub enum Command {
         #[arg(long, env = "ZLIK_DEVICE", default_value = "auto")]
         device: DeviceKind,
     },
+    /// Score one trained run on any dataset folder (a test set, an imported robot
+    /// recording) with the checkpoint alone: per trial, per class and overall.
+    Score(predict::ScoreArgs),
     /// Closed-loop MPPI on damaged cars in the simulator, with each trained model of a
     /// study as the planner's dynamics: drive.md, drive.json and figures.
     Drive(drive::DriveArgs),
@@ -419,6 +422,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Reproduce(args) => reproduce::run(&args),
         Command::Drive(args) => drive::drive(&args),
+        Command::Score(args) => predict::score(&args),
         Command::Predict { run, input, out, minilm, device } => {
             predict::run(&run, &input, &out, minilm.as_deref(), device)
         }

@@ -111,3 +111,59 @@ pub fn predict_json(pred: &Predictor, text: &str, input: &Path) -> anyhow::Resul
 fn nest<T: Copy>(v: &[T], p: usize) -> Vec<Vec<Vec<T>>> {
     v.chunks(p * 6).map(|s| s.chunks(6).map(<[T]>::to_vec).collect()).collect()
 }
+
+/// `zlik score`.
+#[derive(clap::Args)]
+pub struct ScoreArgs {
+    /// The trained run (a run folder, or a checkpoint file in one).
+    #[arg(long, value_name = "DIR")]
+    pub run: std::path::PathBuf,
+    /// A folder of shards: a test set, or `zlik data import-ros2 --out`.
+    #[arg(long, value_name = "DIR")]
+    pub data: std::path::PathBuf,
+    /// The scores to write (.json): overall, per class, per trial.
+    #[arg(long)]
+    pub out: std::path::PathBuf,
+    /// Score every n-th window of each trial.
+    #[arg(long, default_value_t = 1)]
+    pub stride: usize,
+    /// Sentence-encoder folder for descriptions outside the model's table.
+    #[arg(long = "encoder", env = "ZLIK_ENCODER", value_name = "DIR")]
+    pub minilm: Option<std::path::PathBuf>,
+    /// Backend of the model.
+    #[arg(long, env = "ZLIK_DEVICE", default_value = "auto")]
+    pub device: DeviceKind,
+}
+
+pub fn score(a: &ScoreArgs) -> anyhow::Result<()> {
+    if a.stride == 0 {
+        bail!("--stride 0: give a positive window stride");
+    }
+    let pred = Predictor::load(&a.run, &Device::open(a.device)?, a.minilm.as_deref())?;
+    let s = crate::eval::set::score_set(&pred, &a.data, a.stride)?;
+    crate::util::write_atomic(&a.out, serde_json::to_string_pretty(&s)?.as_bytes())?;
+    let line = |name: &str, m: &crate::eval::score::Summary| {
+        println!(
+            "  {name:<24} {:>7} {:>9.4} {:>9.4} {:>9.4} {:>9.4}",
+            m.windows, m.mse, m.pos_err_m, m.pos_err_end_m, m.yaw_err_rad
+        )
+    };
+    println!("{} on {} (every {} window):", s.model, a.data.display(), s.stride);
+    println!("  {:<24} {:>7} {:>9} {:>9} {:>9} {:>9}", "", "windows", "MSE", "pos m", "end m", "yaw rad");
+    line("overall", &s.overall);
+    for (c, m) in &s.by_class {
+        line(c, m);
+    }
+    for t in s.trials.iter().take(20) {
+        line(&t.trial_id, &t.summary);
+    }
+    if s.trials.len() > 20 {
+        println!("  … {} more trials in {}", s.trials.len() - 20, a.out.display());
+    }
+    if !s.too_short.is_empty() {
+        println!("  left out (shorter than one window): {}", s.too_short.join(", "));
+    }
+    let rmse: Vec<String> = s.delta_rmse.iter().map(|v| format!("{v:.3e}")).collect();
+    println!("  delta RMSE per channel [dx, dy, dz, droll, dpitch, dyaw]: {}", rmse.join(", "));
+    Ok(())
+}

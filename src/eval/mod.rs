@@ -2,6 +2,7 @@
 pub mod report;
 pub mod score;
 pub mod separation;
+pub mod set;
 pub mod study;
 
 use crate::data::window::Normalizer;

@@ -102,15 +102,20 @@ pub fn topics(s: &mcap::Summary) -> Vec<Topic> {
 /// What `for_each` hands each message to: (topic, log time ns, CDR bytes).
 pub type OnMessage<'a> = dyn FnMut(&str, u64, &[u8]) -> Result<()> + 'a;
 
-/// Every message on `wanted` topics of `path`, in file order: `f(topic, log_time, cdr)`.
-/// `read(bytes)` after each chunk, for a progress bar.
-pub fn for_each(path: &Path, wanted: &[&str], f: &mut OnMessage, read: &mut dyn FnMut(u64)) -> Result<()> {
-    let mut file = std::fs::File::open(path).map_err(Error::io(path, "cannot open the bag file"))?;
-    let s = summary(&mut file, path)?;
+/// Every message on `wanted` topics of `path` (open as `file`, its summary `s`), in file
+/// order: `f(topic, log_time, cdr)`. `read(bytes)` after each chunk, for a progress bar.
+pub fn for_each(
+    path: &Path,
+    file: &mut std::fs::File,
+    s: &mcap::Summary,
+    wanted: &[&str],
+    f: &mut OnMessage,
+    read: &mut dyn FnMut(u64),
+) -> Result<()> {
     let opts = IndexedReaderOptions::new()
         .with_order(ReadOrder::File)
         .include_topics(wanted.iter().map(|t| t.to_string()));
-    let mut reader = IndexedReader::new_with_options(&s, opts)
+    let mut reader = IndexedReader::new_with_options(s, opts)
         .map_err(|e| Error::data(path, format!("MCAP index: {e}")))?;
     let mut buf = vec![];
     while let Some(event) = reader.next_event() {

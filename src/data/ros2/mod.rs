@@ -32,6 +32,9 @@ pub struct ImportOptions {
     pub gap_s: f64,
     /// Trials shorter than this (s) are left out, and reported.
     pub min_trial_s: f64,
+    /// Longer stretches are cut into trials of this length (s): it bounds the memory
+    /// one open trial takes, whatever the recording's length.
+    pub max_trial_s: f64,
     pub vehicle: VehicleInfo,
     pub description: String,
     pub damage_class: DamageClass,
@@ -132,6 +135,8 @@ pub struct ImportReport {
     pub too_short: Vec<(f64, f64)>,
     /// Stretches no `--descriptions` range covers: (start s, length s).
     pub undescribed: Vec<(f64, f64)>,
+    /// The most pose and command samples held at once while resampling.
+    pub peak_held: usize,
 }
 
 fn quat(q: &msgs::Quaternion) -> Option<DQuat> {
@@ -149,17 +154,19 @@ fn pose_sample(ns: i128, p: &msgs::Vector3, q: &msgs::Quaternion) -> Option<Pose
 /// A command sample: time (ns), `[v, ω]`.
 pub type CmdSample = (i128, [f64; 2]);
 
-/// Poses `[ns, sample]` and commands `[ns, [v, ω]]` of every file of the bag.
+/// Every file of the bag, message by message into `rs`; finished trials into `sink`.
 fn read_streams(
     files: &[PathBuf],
     o: &ImportOptions,
     rep: &mut ImportReport,
+    rs: &mut resample::Resampler,
+    sink: &mut TrialSink,
     progress: &mut dyn FnMut(u64),
-) -> Result<(Vec<PoseSample>, Vec<CmdSample>)> {
-    let (mut poses, mut cmds) = (vec![], vec![]);
+) -> Result<()> {
     for file in files {
         let mut f = std::fs::File::open(file).map_err(Error::io(file, "cannot open the bag file"))?;
-        let topics = bag::topics(&bag::summary(&mut f, file)?);
+        let summary = bag::summary(&mut f, file)?;
+        let topics = bag::topics(&summary);
         let kind = |name: &str, what: &str, flag: &str| -> Result<String> {
             let Some(t) = topics.iter().find(|t| t.name == name) else {
                 let list: Vec<String> =
@@ -229,7 +236,10 @@ fn read_streams(
                     }
                 };
                 match sample {
-                    Some(Some(s)) => poses.push(s),
+                    Some(Some(s)) => {
+                        rep.poses += 1;
+                        rs.push_pose(s)?
+                    }
                     Some(None) => rep.bad_poses += 1,
                     None => {}
                 }
@@ -253,69 +263,67 @@ fn read_streams(
                 if u.iter().any(|x| !x.is_finite()) {
                     return Err(bad(format!("a non-finite command {u:?}")));
                 }
-                cmds.push((ns, u));
+                rep.commands += 1;
+                rs.push_cmd((ns, u))?;
             }
-            Ok(())
+            sink.take(rs)
         };
         let wanted = [o.odom.as_str(), o.cmd.as_str()];
-        bag::for_each(file, &wanted, &mut handle, &mut |n| {
+        bag::for_each(file, &mut f, &summary, &wanted, &mut handle, &mut |n| {
             rep.bytes_read += n;
             progress(n)
         })?;
     }
-    rep.poses = poses.len();
-    rep.commands = cmds.len();
-    Ok((poses, cmds))
+    Ok(())
 }
 
-/// Import `bag` into `out` (a dataset folder; one shard named after the bag).
-pub fn import(
-    bag: &Path,
-    out: &Path,
-    o: &ImportOptions,
-    progress: &mut dyn FnMut(u64),
-) -> Result<ImportReport> {
-    let files = bag::mcap_files(bag)?;
-    let mut rep = ImportReport { files: files.clone(), ..Default::default() };
-    let (poses, cmds) = read_streams(&files, o, &mut rep, progress)?;
-    resample::check_monotonic(&poses.iter().map(|p| p.ns).collect::<Vec<_>>(), &o.odom, o.stamps)?;
-    resample::check_monotonic(&cmds.iter().map(|c| c.0).collect::<Vec<_>>(), &o.cmd, o.stamps)?;
-    let segments = resample::segments(&poses, &cmds, o.gap_s, o.min_trial_s, &mut rep.too_short);
-    if segments.is_empty() {
-        return Err(Error::data(
-            bag,
-            format!(
-                "no stretch of at least {} s with both poses ({} read, {} skipped as non-finite) and commands ({}) to import",
-                o.min_trial_s, rep.poses, rep.bad_poses, rep.commands
-            ),
-        ));
-    }
-    crate::util::ensure_writable_dir(out)?;
-    let stem = bag.file_stem().and_then(|s| s.to_str()).unwrap_or("bag").to_string();
-    let shard = out.join(format!("{stem}.mcap"));
-    let tmp = shard.with_extension("mcap.partial");
-    let mut w = crate::data::shard::ShardWriter::create(&tmp)?;
-    let first_ns = poses.first().map_or(0, |p| p.ns);
-    let secs = |ns: i128| (ns - first_ns) as f64 * 1e-9;
-    let mut parts: Vec<(String, DamageClass, resample::Segment)> = vec![];
-    for seg in &segments {
-        if o.ranges.is_empty() {
-            parts.push((o.description.clone(), o.damage_class, seg.clone()));
-            continue;
-        }
-        for (r, part) in split_by_ranges(seg, first_ns, &o.ranges) {
-            let len_s = part.poses.len() as f64 / crate::data::RATE_HZ;
-            match r.map(|r| &o.ranges[r]) {
-                None => rep.undescribed.push((secs(part.start_ns), len_s)),
-                Some(_) if len_s < o.min_trial_s => rep.too_short.push((secs(part.start_ns), len_s)),
-                Some(h) => {
-                    parts.push((h.description.clone(), h.damage_class.unwrap_or(o.damage_class), part))
+/// Where finished trials go: cut where the health ranges change, labelled, and written
+/// to the shard (created with the first trial, so a failed import leaves no file).
+struct TrialSink<'a> {
+    o: &'a ImportOptions,
+    bag: &'a Path,
+    stem: String,
+    tmp: PathBuf,
+    w: Option<crate::data::shard::ShardWriter>,
+    segments: usize,
+    rep: ImportReport,
+}
+
+impl TrialSink<'_> {
+    fn take(&mut self, rs: &mut resample::Resampler) -> Result<()> {
+        let first_ns = rs.first_ns.unwrap_or(0);
+        while let Some(seg) = rs.done.pop_front() {
+            self.segments += 1;
+            let secs = |ns: i128| (ns - first_ns) as f64 * 1e-9;
+            if self.o.ranges.is_empty() {
+                self.write(self.o.description.clone(), self.o.damage_class, &seg, secs(seg.start_ns))?;
+                continue;
+            }
+            for (r, part) in split_by_ranges(&seg, first_ns, &self.o.ranges) {
+                let len_s = part.poses.len() as f64 / crate::data::RATE_HZ;
+                match r.map(|r| &self.o.ranges[r]) {
+                    None => self.rep.undescribed.push((secs(part.start_ns), len_s)),
+                    Some(_) if len_s < self.o.min_trial_s => {
+                        self.rep.too_short.push((secs(part.start_ns), len_s))
+                    }
+                    Some(h) => {
+                        let class = h.damage_class.unwrap_or(self.o.damage_class);
+                        self.write(h.description.clone(), class, &part, secs(part.start_ns))?
+                    }
                 }
             }
         }
+        Ok(())
     }
-    for (i, (description, damage_class, seg)) in parts.iter().enumerate() {
-        let id = format!("{stem}-{i:03}");
+
+    fn write(
+        &mut self,
+        description: String,
+        damage_class: DamageClass,
+        seg: &resample::Segment,
+        from_s: f64,
+    ) -> Result<()> {
+        let id = format!("{}-{:03}", self.stem, self.rep.trials.len());
         let steps: Vec<Step> = seg
             .poses
             .iter()
@@ -334,20 +342,82 @@ pub fn import(
         let trial = Trial {
             trial_id: id.clone(),
             rate_hz: crate::data::RATE_HZ,
-            vehicle: o.vehicle.clone(),
-            damage_class: *damage_class,
-            health: serde_json::json!({"source": "ros2", "bag": bag.display().to_string(), "from_s": secs(seg.start_ns)}),
-            description: description.clone(),
+            vehicle: self.o.vehicle.clone(),
+            damage_class,
+            health: serde_json::json!({"source": "ros2", "bag": self.bag.display().to_string(), "from_s": from_s}),
+            description,
         };
-        let start = u64::try_from(seg.start_ns.max(0)).unwrap_or(0);
-        w.write_trial(&trial, &steps, start)?;
-        rep.trials.push((id, steps.len()));
+        let w = match &mut self.w {
+            Some(w) => w,
+            None => self.w.insert(crate::data::shard::ShardWriter::create(&self.tmp)?),
+        };
+        w.write_trial(&trial, &steps, u64::try_from(seg.start_ns.max(0)).unwrap_or(0))?;
+        self.rep.trials.push((id, steps.len()));
+        Ok(())
     }
-    if parts.is_empty() {
+}
+
+/// Import `bag` into `out` (a dataset folder; one shard named after the bag), streaming:
+/// memory holds one chunk, the samples not yet on the grid and one open trial.
+pub fn import(
+    bag: &Path,
+    out: &Path,
+    o: &ImportOptions,
+    progress: &mut dyn FnMut(u64),
+) -> Result<ImportReport> {
+    let files = bag::mcap_files(bag)?;
+    crate::util::ensure_writable_dir(out)?;
+    let stem = bag.file_stem().and_then(|s| s.to_str()).unwrap_or("bag").to_string();
+    let shard = out.join(format!("{stem}.mcap"));
+    let tmp = shard.with_extension("mcap.partial");
+    let mut sink = TrialSink {
+        o,
+        bag,
+        stem,
+        tmp: tmp.clone(),
+        w: None,
+        segments: 0,
+        rep: ImportReport { files: files.clone(), ..Default::default() },
+    };
+    let mut rs = resample::Resampler::new(
+        [o.odom.as_str(), o.cmd.as_str()],
+        o.stamps,
+        o.gap_s,
+        o.min_trial_s,
+        o.max_trial_s,
+    );
+    let mut rep = ImportReport::default();
+    let read = read_streams(&files, o, &mut rep, &mut rs, &mut sink, progress).and_then(|()| {
+        rs.finish();
+        sink.take(&mut rs)
+    });
+    let w = sink.w.take();
+    if let Err(e) = read {
         drop(w);
         std::fs::remove_file(&tmp).ok();
-        return Err(Error::data(bag, "no stretch with a --descriptions range at least --min-trial-s long"));
+        return Err(e);
     }
+    let mut rep = ImportReport {
+        bytes_read: rep.bytes_read,
+        poses: rep.poses,
+        commands: rep.commands,
+        bad_poses: rep.bad_poses,
+        peak_held: rs.peak_held,
+        ..sink.rep
+    };
+    rep.too_short.append(&mut rs.too_short);
+    rep.too_short.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let Some(w) = w else {
+        let why = if sink.segments > 0 {
+            "no stretch with a --descriptions range at least --min-trial-s long".to_string()
+        } else {
+            format!(
+                "no stretch of at least {} s with both poses ({} read, {} skipped as non-finite) and commands ({}) to import",
+                o.min_trial_s, rep.poses, rep.bad_poses, rep.commands
+            )
+        };
+        return Err(Error::data(bag, why));
+    };
     w.finish()?;
     std::fs::rename(&tmp, &shard).map_err(Error::io(&shard, "cannot move the finished shard into place"))?;
     Ok(rep)

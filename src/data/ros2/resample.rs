@@ -8,16 +8,23 @@
 //! bound on the rotation angle). At 50 Hz (τ = 20 ms) and a = 10 m/s², α = 10 rad/s²,
 //! that is 0.5 mm and 0.5 mrad. On the grid itself (a 20 Hz source stamped at our
 //! times), samples are taken as they are.
+//!
+//! Streaming: `Resampler` takes the two streams message by message, in any interleaving,
+//! and hands out each trial as soon as it is complete. Both streams must be monotonic,
+//! so a grid point is settled once a pose and a command stamped after it have arrived;
+//! memory holds the samples between the oldest unsettled grid point and the newest
+//! message (plus one open trial of at most `max_steps`), not the recording.
 use super::{CmdSample, PoseSample, Stamps};
 use crate::data::pose::{euler, Pose};
 use crate::error::{Error, Result};
 use glam::DMat3;
+use std::collections::VecDeque;
 
 /// 50 ms in ns (`crate::data::RATE_HZ` = 20).
 pub const STEP_NS: i128 = 50_000_000;
 
 /// A stretch of the recording on the grid: poses and the commands driven from them.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, PartialEq)]
 pub struct Segment {
     pub start_ns: i128,
     pub poses: Vec<Pose>,
@@ -25,25 +32,19 @@ pub struct Segment {
 }
 
 /// Stamps that go backwards are an error: they mean several clocks in one topic.
-pub fn check_monotonic(ns: &[i128], topic: &str, stamps: Stamps) -> Result<()> {
-    if let Some(i) = (1..ns.len()).find(|&i| ns[i] < ns[i - 1]) {
-        let hint = match stamps {
-            Stamps::Header => {
-                "header stamps from more than one clock? `--stamps log` uses the bag's log times"
-            }
-            Stamps::Log => "the bag's log times are out of order; re-record or sort the bag (`mcap sort`)",
-        };
-        return Err(Error::Input {
-            op: "import-ros2",
-            problem: format!(
-                "topic {topic}: message {i} is stamped {} ns, before message {} at {} ns ({hint})",
-                ns[i],
-                i - 1,
-                ns[i - 1]
-            ),
-        });
+/// `i` is the message's index in its topic, `prev` the stamp before it.
+fn backwards(topic: &str, stamps: Stamps, i: usize, ns: i128, prev: i128) -> Error {
+    let hint = match stamps {
+        Stamps::Header => "header stamps from more than one clock? `--stamps log` uses the bag's log times",
+        Stamps::Log => "the bag's log times are out of order; re-record or sort the bag (`mcap sort`)",
+    };
+    Error::Input {
+        op: "import-ros2",
+        problem: format!(
+            "topic {topic}: message {i} is stamped {ns} ns, before message {} at {prev} ns ({hint})",
+            i - 1
+        ),
     }
-    Ok(())
 }
 
 fn pose_at(a: &PoseSample, b: &PoseSample, ns: i128) -> Pose {
@@ -55,56 +56,206 @@ fn pose_at(a: &PoseSample, b: &PoseSample, ns: i128) -> Pose {
     [p[0], p[1], p[2], roll, pitch, yaw]
 }
 
-/// The trials of a recording. `poses` and `cmds` are in time order. Segments shorter
-/// than `min_s` go to `too_short` as (start s, length s) from the first pose.
+/// The grid of one recording, built as the messages arrive.
+pub struct Resampler {
+    gap_ns: i128,
+    min_steps: usize,
+    max_steps: usize,
+    stamps: Stamps,
+    topics: [String; 2],
+    /// Received counts (for error messages) and the last stamps.
+    n: [usize; 2],
+    last: [Option<i128>; 2],
+    /// The first pose's stamp: the origin of every reported time.
+    pub first_ns: Option<i128>,
+    /// Pose samples from the bracket's lower end on; commands from the one in force on.
+    poses: VecDeque<PoseSample>,
+    cmds: VecDeque<CmdSample>,
+    /// The current run (a stretch without a gap): its first stamp and the next grid index.
+    run_t0: i128,
+    k: i128,
+    run_emitted: bool,
+    open: Option<Segment>,
+    /// Finished trials, oldest first; the caller drains them.
+    pub done: VecDeque<Segment>,
+    /// Stretches shorter than `min_steps`: (start s from the first pose, length s).
+    pub too_short: Vec<(f64, f64)>,
+    /// The most samples held at once (poses + commands): what the streaming costs.
+    pub peak_held: usize,
+}
+
+impl Resampler {
+    /// `topics`: the pose and command topic (for errors). Stretches under `min_s` are
+    /// reported, not kept; a run longer than `max_s` is cut into trials of `max_s`.
+    pub fn new(topics: [&str; 2], stamps: Stamps, gap_s: f64, min_s: f64, max_s: f64) -> Self {
+        // 1e-6: a length like 0.1 s × 20 Hz lands a hair above its whole number.
+        let steps = |s: f64| ((s * crate::data::RATE_HZ - 1e-6).ceil() as usize).max(2);
+        Resampler {
+            gap_ns: (gap_s * 1e9) as i128,
+            min_steps: steps(min_s),
+            max_steps: steps(max_s),
+            stamps,
+            topics: topics.map(str::to_string),
+            n: [0; 2],
+            last: [None; 2],
+            first_ns: None,
+            poses: VecDeque::new(),
+            cmds: VecDeque::new(),
+            run_t0: 0,
+            k: 0,
+            run_emitted: false,
+            open: None,
+            done: VecDeque::new(),
+            too_short: vec![],
+            peak_held: 0,
+        }
+    }
+
+    /// Checks stream `i`'s next stamp; false for a repeat (the first message counts).
+    fn accept(&mut self, i: usize, ns: i128, repeat_ok: bool) -> Result<bool> {
+        self.n[i] += 1;
+        if let Some(prev) = self.last[i] {
+            if ns < prev {
+                return Err(backwards(&self.topics[i], self.stamps, self.n[i] - 1, ns, prev));
+            }
+            if ns == prev && !repeat_ok {
+                return Ok(false);
+            }
+        }
+        self.last[i] = Some(ns);
+        Ok(true)
+    }
+
+    pub fn push_pose(&mut self, s: PoseSample) -> Result<()> {
+        if !self.accept(0, s.ns, false)? {
+            return Ok(());
+        }
+        if self.first_ns.is_none() {
+            (self.first_ns, self.run_t0, self.k) = (Some(s.ns), s.ns, 0);
+        }
+        self.poses.push_back(s);
+        self.advance(false);
+        Ok(())
+    }
+
+    /// Of commands with equal stamps the last one is in force. A command repeating the
+    /// one before it changes nothing a hold gives, so only its stamp is kept (`last`).
+    pub fn push_cmd(&mut self, c: CmdSample) -> Result<()> {
+        self.accept(1, c.0, true)?;
+        match self.cmds.back_mut() {
+            Some(b) if b.1 == c.1 => {}
+            Some(b) if b.0 == c.0 => b.1 = c.1,
+            _ => self.cmds.push_back(c),
+        }
+        self.advance(false);
+        Ok(())
+    }
+
+    /// The end of the recording: everything left is settled.
+    pub fn finish(&mut self) {
+        self.advance(true);
+        self.close();
+    }
+
+    fn secs(&self, ns: i128) -> f64 {
+        (ns - self.first_ns.unwrap_or(ns)) as f64 * 1e-9
+    }
+
+    /// The open trial is finished: kept, or reported as too short.
+    fn close(&mut self) {
+        if let Some(seg) = self.open.take() {
+            if seg.poses.len() < self.min_steps {
+                let len_s = seg.poses.len() as f64 / crate::data::RATE_HZ;
+                self.too_short.push((self.secs(seg.start_ns), len_s));
+            } else {
+                self.done.push_back(seg);
+            }
+        }
+    }
+
+    /// The run ends at the front pose; the next one (if any) starts a new grid.
+    fn end_run(&mut self) {
+        let last = self.poses.pop_front().map_or(self.run_t0, |p| p.ns);
+        if !self.run_emitted {
+            // Nothing on the grid (all of it before the first command).
+            self.too_short.push((self.secs(self.run_t0), (last - self.run_t0) as f64 * 1e-9));
+        }
+        self.close();
+        if let Some(next) = self.poses.front() {
+            (self.run_t0, self.k, self.run_emitted) = (next.ns, 0, false);
+        }
+    }
+
+    /// Settles every grid point the messages so far decide (all of them at the `end`).
+    fn advance(&mut self, end: bool) {
+        self.peak_held = self.peak_held.max(self.poses.len() + self.cmds.len());
+        loop {
+            let t = self.run_t0 + self.k * STEP_NS;
+            while self.poses.len() >= 2
+                && self.poses[1].ns <= t
+                && self.poses[1].ns - self.poses[0].ns <= self.gap_ns
+            {
+                self.poses.pop_front();
+            }
+            let Some(&a) = self.poses.front() else { return };
+            let b = match self.poses.get(1) {
+                Some(b) if b.ns - a.ns > self.gap_ns && t > a.ns => {
+                    self.end_run();
+                    continue;
+                }
+                Some(b) if b.ns - a.ns > self.gap_ns => a,
+                Some(b) => *b,
+                None if t == a.ns => a,
+                None if end => {
+                    self.end_run();
+                    continue;
+                }
+                None => return, // the next pose decides
+            };
+            // A command stamped at or before t may still come, unless one after it has.
+            if !end && self.last[1].is_none_or(|ns| ns <= t) {
+                return;
+            }
+            while self.cmds.len() >= 2 && self.cmds[1].0 <= t {
+                self.cmds.pop_front();
+            }
+            let Some(&(c_ns, u)) = self.cmds.front() else {
+                self.poses.clear(); // no command in the whole recording
+                return;
+            };
+            self.k += 1;
+            if c_ns > t {
+                continue; // before the first command: the grid starts later
+            }
+            self.run_emitted = true;
+            let seg = self.open.get_or_insert_with(|| Segment { start_ns: t, poses: vec![], cmds: vec![] });
+            seg.poses.push(pose_at(&a, &b, t));
+            seg.cmds.push(u);
+            if seg.poses.len() >= self.max_steps {
+                self.close();
+            }
+        }
+    }
+}
+
+/// A whole recording at once (poses and commands each in time order).
 pub fn segments(
     poses: &[PoseSample],
     cmds: &[CmdSample],
     gap_s: f64,
     min_s: f64,
     too_short: &mut Vec<(f64, f64)>,
-) -> Vec<Segment> {
-    let mut poses = poses.to_vec();
-    poses.dedup_by_key(|p| p.ns); // a repeated stamp: the first message counts
-    let gap = (gap_s * 1e9) as i128;
-    let (Some(first), Some(first_cmd)) = (poses.first().map(|p| p.ns), cmds.first().map(|c| c.0)) else {
-        return vec![];
-    };
-    let mut out = vec![];
-    let mut start = 0;
-    for end in 1..=poses.len() {
-        if end < poses.len() && poses[end].ns - poses[end - 1].ns <= gap {
-            continue;
-        }
-        let run = &poses[start..end];
-        start = end;
-        let (t0, t1) = (run[0].ns, run[run.len() - 1].ns);
-        // The grid keeps the run's first stamp as its origin; it starts at the first grid
-        // point with a command already given.
-        let skip = if first_cmd > t0 { (first_cmd - t0 + STEP_NS - 1) / STEP_NS } else { 0 };
-        let n = if t1 >= t0 + skip * STEP_NS { ((t1 - t0) / STEP_NS - skip + 1) as usize } else { 0 };
-        let len_s = n as f64 / crate::data::RATE_HZ;
-        if n < 2 || len_s < min_s {
-            too_short.push(((t0 - first) as f64 * 1e-9, (t1 - t0) as f64 * 1e-9));
-            continue;
-        }
-        let (mut j, mut c) = (0usize, 0usize);
-        let mut seg = Segment { start_ns: t0 + skip * STEP_NS, poses: vec![], cmds: vec![] };
-        for k in 0..n {
-            let t = seg.start_ns + k as i128 * STEP_NS;
-            while j + 1 < run.len() && run[j + 1].ns <= t {
-                j += 1;
-            }
-            let b = if j + 1 < run.len() { &run[j + 1] } else { &run[j] };
-            seg.poses.push(pose_at(&run[j], b, t));
-            while c + 1 < cmds.len() && cmds[c + 1].0 <= t {
-                c += 1;
-            }
-            seg.cmds.push(cmds[c].1);
-        }
-        out.push(seg);
+) -> Result<Vec<Segment>> {
+    let mut r = Resampler::new(["poses", "commands"], Stamps::Header, gap_s, min_s, f64::INFINITY);
+    for &p in poses {
+        r.push_pose(p)?;
     }
-    out
+    for &c in cmds {
+        r.push_cmd(c)?;
+    }
+    r.finish();
+    too_short.append(&mut r.too_short);
+    Ok(r.done.into())
 }
 
 #[cfg(test)]
@@ -116,18 +267,23 @@ mod tests {
         PoseSample { ns, position: [x, 0.0, 0.0], orientation: DQuat::from_rotation_z(yaw) }
     }
 
-    #[test]
-    fn grid_interpolation_hold_and_gaps() {
-        // 50 Hz poses moving 2 m/s and turning 0.5 rad/s for 3 s, a 1 s gap, 3 s more.
+    /// 50 Hz poses moving 2 m/s and turning 0.5 rad/s for 3 s, a 1 s gap, 3 s more.
+    fn recording() -> (Vec<PoseSample>, Vec<CmdSample>) {
         let mut poses: Vec<PoseSample> =
             (0..=150).map(|i| sample(i * 20_000_000, 0.04 * i as f64, 0.01 * i as f64)).collect();
         poses.extend((200..=350).map(|i| sample(i * 20_000_000, 0.04 * i as f64, 0.01 * i as f64)));
-        let cmds = vec![(30_000_000, [2.0, 0.5]), (1_000_000_000, [3.0, -0.5])];
+        (poses, vec![(30_000_000, [2.0, 0.5]), (1_000_000_000, [3.0, -0.5])])
+    }
+
+    #[test]
+    fn grid_interpolation_hold_and_gaps() {
+        let (poses, cmds) = recording();
         let mut short = vec![];
-        let s = segments(&poses, &cmds, 0.5, 2.5, &mut short);
+        let s = segments(&poses, &cmds, 0.5, 2.5, &mut short).unwrap();
         assert_eq!(s.len(), 2, "the 1 s gap splits the recording");
         // The first grid point with a command is 50 ms after the first pose.
         assert_eq!(s[0].start_ns, 50_000_000);
+        assert_eq!(s[0].poses.len(), 60, "50 ms .. 3.0 s");
         for (k, p) in s[0].poses.iter().enumerate() {
             let t = 0.05 * (k + 1) as f64;
             assert!((p[0] - 2.0 * t).abs() < 1e-9 && (p[5] - 0.5 * t).abs() < 1e-9, "step {k}: {p:?}");
@@ -135,12 +291,62 @@ mod tests {
         assert_eq!(s[0].cmds[0], [2.0, 0.5]);
         assert_eq!(s[0].cmds[19], [3.0, -0.5], "held from t = 1.0 s on");
         assert_eq!(s[0].cmds[18], [2.0, 0.5]);
-        assert_eq!(s[1].start_ns, 4_000_000_000);
+        assert_eq!((s[1].start_ns, s[1].poses.len()), (4_000_000_000, 61));
         assert!(short.is_empty());
         // A minimum length longer than each stretch: both reported, none imported.
-        assert!(segments(&poses, &cmds, 0.5, 3.5, &mut short).is_empty());
+        assert!(segments(&poses, &cmds, 0.5, 3.5, &mut short).unwrap().is_empty());
         assert_eq!(short.len(), 2);
-        let e = check_monotonic(&[0, 5, 3], "/odom", Stamps::Header).unwrap_err().to_string();
-        assert!(e.contains("/odom") && e.contains("message 2") && e.contains("--stamps log"), "{e}");
+        let backwards = [sample(0, 0.0, 0.0), sample(5, 0.0, 0.0), sample(3, 0.0, 0.0)];
+        let e = segments(&backwards, &cmds, 0.5, 0.0, &mut short).unwrap_err().to_string();
+        assert!(e.contains("poses") && e.contains("message 2") && e.contains("--stamps log"), "{e}");
+    }
+
+    /// Fed message by message in time order (as a bag plays), the grid is the same as
+    /// from the whole recording, and only a few samples are held at a time. (While the
+    /// poses pause, changing commands pile up: a gap's end is only known at the next
+    /// pose. Here they repeat during the gap, and repeats are not held.)
+    #[test]
+    fn streaming_equals_whole_and_holds_little() {
+        let (poses, _) = recording();
+        // 100 Hz commands that change every message, but during the gap (3 s .. 4 s).
+        let wobble = |i: i128| if (300..400).contains(&i) { 0.0 } else { 1e-3 * (i % 2) as f64 };
+        let cmds: Vec<CmdSample> = (3..700)
+            .map(|i| (i * 10_000_000, if i < 100 { [2.0, 0.5] } else { [3.0, -0.5 - wobble(i)] }))
+            .collect();
+        let whole = segments(&poses, &cmds, 0.5, 2.5, &mut vec![]).unwrap();
+        let mut r = Resampler::new(["p", "c"], Stamps::Header, 0.5, 2.5, f64::INFINITY);
+        let (mut i, mut j) = (0, 0);
+        while i < poses.len() || j < cmds.len() {
+            if j == cmds.len() || i < poses.len() && poses[i].ns <= cmds[j].0 {
+                r.push_pose(poses[i]).unwrap();
+                i += 1;
+            } else {
+                r.push_cmd(cmds[j]).unwrap();
+                j += 1;
+            }
+        }
+        r.finish();
+        assert_eq!(Vec::from(r.done), whole);
+        // About one grid step of messages: 2.5 poses and 5 commands per 50 ms.
+        assert!(r.peak_held <= 10, "held {} samples at once", r.peak_held);
+    }
+
+    /// A long run is cut into trials of `max_s` that continue one another on the grid;
+    /// a short remainder is reported.
+    #[test]
+    fn long_runs_are_cut() {
+        let (poses, cmds) = recording();
+        let whole = segments(&poses, &cmds, 0.5, 0.0, &mut vec![]).unwrap();
+        let mut r = Resampler::new(["p", "c"], Stamps::Header, 0.5, 1.0, 1.4);
+        poses.iter().for_each(|&p| r.push_pose(p).unwrap());
+        cmds.iter().for_each(|&c| r.push_cmd(c).unwrap());
+        r.finish();
+        let cut: Vec<Segment> = r.done.into();
+        // 60 steps → 28 + 28 + 4 (too short); 61 → 28 + 28 + 5 (too short).
+        assert_eq!(cut.iter().map(|s| s.poses.len()).collect::<Vec<_>>(), [28, 28, 28, 28]);
+        assert_eq!(r.too_short.len(), 2);
+        assert_eq!(cut[1].start_ns, cut[0].start_ns + 28 * STEP_NS);
+        assert_eq!(cut[1].poses[..], whole[0].poses[28..56]);
+        assert_eq!(cut[2].poses[..], whole[1].poses[..28]);
     }
 }

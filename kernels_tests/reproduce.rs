@@ -44,6 +44,7 @@ fn tiny_reproduction_runs_every_stage_and_reports_finite_numbers() {
         minilm: Some(minilm),
         device: zlik::DeviceKind::Cpu,
         seed: 0,
+        seeds: 2,
         max_steps: Some(3),
         eval_stride: 10,
         no_drive: false,
@@ -63,6 +64,21 @@ fn tiny_reproduction_runs_every_stage_and_reports_finite_numbers() {
     assert!(spread.as_f64().is_some_and(|v| v >= 0.0), "rq3_separation: {spread}");
     assert!(results["rq3_margin"]["fall"]["std_err"].is_number(), "rq3_margin missing");
     assert!(report.contains("closest rival"), "report lacks the RQ3 margins");
+    // Two training seeds: seed 1 trained in its own folder, and pooled with seed 0.
+    assert!(study.join("seed1/zlik/best.safetensors").exists() && study.join("seed1/z.safetensors").exists());
+    let ci = &results["seed_ci"]["rq1"]["test_fwd_test"]["overall"]["zlik"];
+    assert_eq!(ci["seeds"].as_array().map(Vec::len), Some(2), "seed_ci: {ci}");
+    assert!(ci["ci_low"].as_f64() <= ci["mean"].as_f64() && ci["mean"].as_f64() <= ci["ci_high"].as_f64());
+    let comparisons = results["comparisons"].as_array().expect("comparisons");
+    for family in ["RQ1", "RQ2", "RQ3", "RQ4"] {
+        assert!(comparisons.iter().any(|c| c["family"] == family), "no {family} comparison");
+    }
+    for c in comparisons {
+        let (lo, hi, p) =
+            (c["ci_low"].as_f64().unwrap(), c["ci_high"].as_f64().unwrap(), c["p_value"].as_f64().unwrap());
+        assert!(lo <= hi && (0.0..=1.0).contains(&p) && p >= c["p_raw"].as_f64().unwrap(), "{c}");
+    }
+    assert!(report.contains("Training seeds: 2") && report.contains("Paired comparisons"));
     for png in ["rq1_classes.png", "rq3_heatmap.png", "rq4_channels_tire_puncture.png"] {
         assert!(study.join(png).exists(), "{png} missing");
     }
@@ -72,9 +88,16 @@ fn tiny_reproduction_runs_every_stage_and_reports_finite_numbers() {
     let episodes = drive["episodes"].as_array().expect("episodes");
     assert_eq!(episodes.len(), 2 * 5, "2 classes x (zlik twice, clean, anycar, oracle)");
     // A re-run finds every training stage finished and leaves its checkpoints alone.
-    let ckpt = study.join("zlik/checkpoint.safetensors");
-    let before = std::fs::metadata(&ckpt).unwrap().modified().unwrap();
+    let ckpts = [study.join("zlik/checkpoint.safetensors"), study.join("seed1/clean/checkpoint.safetensors")];
+    let before: Vec<_> = ckpts.iter().map(|c| std::fs::metadata(c).unwrap().modified().unwrap()).collect();
     run(&args).expect("second reproduce");
-    assert_eq!(std::fs::metadata(&ckpt).unwrap().modified().unwrap(), before, "finished stage re-ran");
+    for (c, b) in ckpts.iter().zip(before) {
+        assert_eq!(
+            std::fs::metadata(c).unwrap().modified().unwrap(),
+            b,
+            "finished stage re-ran: {}",
+            c.display()
+        );
+    }
     std::fs::remove_dir_all(&root).ok();
 }

@@ -167,6 +167,10 @@ pub enum Command {
         /// Also print results.json on stdout.
         #[arg(long)]
         json: bool,
+        /// Pool this many training seeds (<runs>, <runs>/seed1, …); default: every seed
+        /// folder found.
+        #[arg(long)]
+        seeds: Option<usize>,
     },
     /// The whole study: generate, embed, pretrain, embed-damage, train all models,
     /// fine-tune AnyCar, eval. Re-run to resume; finished stages are skipped.
@@ -426,7 +430,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Predict { run, input, out, minilm, device } => {
             predict::run(&run, &input, &out, minilm.as_deref(), device)
         }
-        Command::Eval { data, runs, prefix, damage, out, stride, device, json } => {
+        Command::Eval { data, runs, prefix, damage, out, stride, device, json, seeds } => {
             let device = crate::device::Device::open(device)?;
             let a = crate::eval::EvalArgs {
                 data: &data,
@@ -437,6 +441,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
                 stride,
                 device: &device,
                 progress: Some(progress),
+                seeds,
             };
             crate::eval::evaluate(&a)?;
             if json {

@@ -32,6 +32,10 @@ pub struct ReproduceArgs {
     /// Seed of the simulated datasets (training seeds come from the config).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Repeat every training stage with N seeds (the config's seeds + 0 … N−1: model
+    /// init, data order, validation split) on the same data; the report pools them.
+    #[arg(long, default_value_t = 1)]
+    pub seeds: usize,
     /// Cap optimiser steps of every training stage (smoke runs).
     #[arg(long)]
     pub max_steps: Option<usize>,
@@ -79,6 +83,9 @@ fn plan_drive_ran(stages: &[crate::study::StageTime]) -> bool {
 
 pub fn run(a: &ReproduceArgs) -> anyhow::Result<()> {
     let t_all = Instant::now();
+    if a.seeds == 0 {
+        anyhow::bail!("--seeds 0: give at least one training seed");
+    }
     // Each preset trains with the built-in config of its name.
     let mut config = load_named(a.config.as_deref().unwrap_or(a.preset.name()))?;
     if let Some(m) = a.max_steps {
@@ -94,6 +101,7 @@ pub fn run(a: &ReproduceArgs) -> anyhow::Result<()> {
         runs: &a.runs,
         device: &device,
         seed: a.seed,
+        seeds: a.seeds,
         eval_stride: a.eval_stride,
         encoder: &|| find_encoder(a.minilm.as_deref()),
         progress: Some(super::progress),

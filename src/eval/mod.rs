@@ -1,8 +1,10 @@
 //! Evaluation (SPEC §3): scoring, the four experiments, and the report.
 pub mod report;
 pub mod score;
+pub mod seeds;
 pub mod separation;
 pub mod set;
+pub mod stats;
 pub mod study;
 
 use crate::data::window::Normalizer;
@@ -22,12 +24,17 @@ pub struct EvalArgs<'a> {
     pub device: &'a Device,
     /// Makes the scoring progress bar (the CLI's); `None`: no bar.
     pub progress: Option<crate::util::ProgressBarFn>,
+    /// Training seeds to pool: `runs` and `runs/seed1` … (`seeds::seed_dirs`); `None`:
+    /// every seed folder found.
+    pub seeds: Option<usize>,
 }
 
 /// Run every experiment and write `report.md`, the figures and `results.json` to `out`.
+/// With several seeds the tables are the seeds' mean, each MSE carries its 95 % CI over
+/// seeds, and the paired statistics pool the seeds per trial.
 pub fn evaluate(a: &EvalArgs) -> Result<study::Results> {
     crate::util::ensure_writable_dir(a.out)?; // before minutes of scoring, not after
-    let z = EmbeddingTable::load(a.damage)?;
+    let dirs = seeds::seed_dirs(a.runs, a.prefix, a.seeds)?;
     let first = study::model_runs(a.runs, a.prefix);
     let cfg = match first.first() {
         Some((_, p)) => crate::persist::load_model(p, a.device)?.cfg,
@@ -36,17 +43,29 @@ pub fn evaluate(a: &EvalArgs) -> Result<study::Results> {
     // One metric normaliser for all models: the damaged training set's statistics.
     let damaged = crate::data::sets::load_set(a.data, &cfg.data.damaged_set)?;
     let reference = Normalizer::fit(&damaged.iter().collect::<Vec<_>>());
-    let bar = a.progress.map_or_else(indicatif::ProgressBar::hidden, |make| make(0, "eval"));
-    let st = study::Study {
-        data: a.data,
-        z: &z,
-        z_path: a.damage,
-        device: a.device,
-        stride: a.stride,
-        reference,
-        bar,
-    };
-    let r = study::run_study(&st, a.runs, a.prefix)?;
+    let mut all = vec![];
+    for (i, dir) in dirs.iter().enumerate() {
+        // Each seed pre-trained its own text head: its own z_x table.
+        let z_path = if i == 0 { a.damage.to_path_buf() } else { dir.join("z.safetensors") };
+        let z = EmbeddingTable::load(&z_path)?;
+        let label = if dirs.len() > 1 { format!("eval seed {i}") } else { "eval".to_string() };
+        let st = study::Study {
+            data: a.data,
+            z: &z,
+            z_path: &z_path,
+            device: a.device,
+            stride: a.stride,
+            reference: reference.clone(),
+            bar: a.progress.map_or_else(indicatif::ProgressBar::hidden, |make| make(0, &label)),
+        };
+        all.push(study::score_study(&st, dir, a.prefix)?);
+    }
+    let pooled = seeds::pool(&all)?;
+    let mut r = study::tabulate(&pooled);
+    r.comparisons = stats::comparisons(&pooled);
+    if all.len() > 1 {
+        r.seed_ci = seeds::seed_tables(&all.iter().map(study::tabulate).collect::<Vec<_>>());
+    }
     report::write(&r, a.out)?;
     Ok(r)
 }

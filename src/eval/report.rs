@@ -1,6 +1,7 @@
 //! `report.md` (tables laid out like the paper's, its numbers beside ours), the figures,
 //! and `results.json` (the same numbers, machine-readable).
-use super::study::{Results, Table, MODEL_ORDER, RQ3_CLASSES};
+use super::stats::Comparison;
+use super::study::{Results, SeedTable, Table, MODEL_ORDER, RQ3_CLASSES};
 use crate::data::schema::DamageClass;
 use crate::error::{Error, Result};
 use crate::report::study_plots::{grouped_bars, heatmap, trajectories};
@@ -40,14 +41,29 @@ fn separation_table(out: &mut String, sep: &super::separation::Separation, names
     let _ = writeln!(out);
 }
 
-fn mse_table(out: &mut String, t: &Table, with_paper: bool) {
+/// The MSE table: mean ± std over windows, or with several seeds the mean over seeds
+/// and its 95 % CI.
+fn mse_table(out: &mut String, t: &Table, with_paper: bool, seeds: Option<&SeedTable>) {
     let models = models_of(t);
+    if let Some(n) = seeds.and_then(|s| s.values().next()?.values().next()).map(|c| c.seeds.len()) {
+        let _ = writeln!(out, "MSE: mean over {n} training seeds [95 % CI over seeds].\n");
+    }
     let _ = writeln!(out, "| class | {} |", models.join(" | "));
     let _ = writeln!(out, "|---|{}", "---|".repeat(models.len()));
     for c in class_rows(t) {
         let cells: Vec<String> = models
             .iter()
-            .map(|m| t[&c].get(m).map_or("–".into(), |s| format!("{:.3} ± {:.3}", s.mse, s.mse_std)))
+            .map(|m| {
+                let ci = seeds.and_then(|s| s.get(&c)?.get(m));
+                match (t[&c].get(m), ci) {
+                    (_, Some(ci)) => match (ci.ci_low, ci.ci_high) {
+                        (Some(lo), Some(hi)) => format!("{:.3} [{lo:.3}, {hi:.3}]", ci.mean),
+                        _ => format!("{:.3}", ci.mean),
+                    },
+                    (Some(s), None) => format!("{:.3} ± {:.3}", s.mse, s.mse_std),
+                    (None, None) => "–".into(),
+                }
+            })
             .collect();
         let _ = writeln!(out, "| {c} | {} |", cells.join(" | "));
     }
@@ -71,6 +87,60 @@ fn mse_table(out: &mut String, t: &Table, with_paper: bool) {
             );
         }
     }
+}
+
+/// The family's comparisons: a sentence per overall comparison (the words follow the
+/// statistics), then every comparison in a table.
+fn comparisons(out: &mut String, all: &[Comparison], family: &str) {
+    let c: Vec<&Comparison> = all.iter().filter(|c| c.family == family).collect();
+    if c.is_empty() {
+        return;
+    }
+    let _ = writeln!(out, "\nPaired comparisons (bootstrap over test trials, pooled over seeds; p Holm-corrected over the {} comparisons of {family}; Δ = MSE of the first − the second, negative = the first predicts better; CIs are per comparison, unadjusted):\n", c.len());
+    for x in c.iter().filter(|x| x.class == "overall") {
+        let _ = writeln!(
+            out,
+            "- **{}** (Δ = {:+.4}, 95 % CI [{:+.4}, {:+.4}], {} trials)",
+            x.verdict(),
+            x.effect,
+            x.ci_low,
+            x.ci_high,
+            x.trials
+        );
+    }
+    let _ = writeln!(out, "\n| class | comparison | MSE | Δ | 95 % CI | p |\n|---|---|---|---|---|---|");
+    for x in &c {
+        let _ = writeln!(
+            out,
+            "| {} | {} vs {} | {:.3} vs {:.3} | {:+.4} | [{:+.4}, {:+.4}] | {}{} |",
+            x.class,
+            x.a,
+            x.b,
+            x.a_mse,
+            x.b_mse,
+            x.effect,
+            x.ci_low,
+            x.ci_high,
+            x.p(),
+            if x.significant() { " *" } else { "" }
+        );
+    }
+    if family == "RQ3" {
+        let cols: Vec<&str> = RQ3_CLASSES.iter().map(|c| c.name()).collect();
+        let beats_all = cols
+            .iter()
+            .filter(|col| {
+                let v: Vec<&&Comparison> = c.iter().filter(|x| x.class == **col).collect();
+                !v.is_empty() && v.iter().all(|x| x.significant() && x.effect < 0.0)
+            })
+            .count();
+        let _ = writeln!(
+            out,
+            "\nColumns whose true description beats every rival significantly: **{beats_all} of {}**.",
+            cols.len()
+        );
+    }
+    out.push('\n');
 }
 
 fn channel_table(out: &mut String, t: &Table, class: &str) {
@@ -111,12 +181,19 @@ fn bars_by_channel(path: &Path, title: &str, t: &Table, class: &str) -> Result<(
     grouped_bars(path, title, "MSE (normalised)", &groups, &series)
 }
 
+fn seeds<'a>(r: &'a Results, experiment: &str, set: &str) -> Option<&'a SeedTable> {
+    r.seed_ci.get(experiment)?.get(set)
+}
+
 pub fn write(r: &Results, dir: &Path) -> Result<()> {
     std::fs::create_dir_all(dir).map_err(Error::io(dir, "cannot create the report folder"))?;
     let json = serde_json::to_string_pretty(r).map_err(|e| Error::Invalid(format!("results.json: {e}")))?;
     crate::util::write_atomic(&dir.join("results.json"), json.as_bytes())?;
     let mut md = String::from("# ZLIK study report\n\n");
     let _ = writeln!(md, "Models: {}. Windows every {} steps of each test trial. Metric: MSE of deltas normalised with the damaged training set's statistics (one normaliser for every model), mean ± std over windows. `results.json` holds every number below (experiment → set → class → model → metric).\n", r.meta.get("models").map_or("", String::as_str), r.meta.get("eval_stride").map_or("?", String::as_str));
+    if let Some(n) = r.meta.get("seeds") {
+        let _ = writeln!(md, "Training seeds: {n} (each pre-training, text head and model trained {n} times on the same data; tables give the mean over seeds with a 95 % t-interval, comparisons pool the seeds per test trial).\n");
+    }
     let figure = |md: &mut String, name: &str, res: Result<()>| match res {
         Ok(()) => {
             let _ = writeln!(md, "![{name}]({name})\n");
@@ -125,7 +202,8 @@ pub fn write(r: &Results, dir: &Path) -> Result<()> {
     };
     for (set, t) in &r.rq1 {
         let _ = writeln!(md, "## RQ1 — zero-shot on `{set}`\n");
-        mse_table(&mut md, t, true);
+        mse_table(&mut md, t, true, seeds(r, "rq1", set));
+        comparisons(&mut md, &r.comparisons, "RQ1");
         figure(
             &mut md,
             "rq1_classes.png",
@@ -134,7 +212,8 @@ pub fn write(r: &Results, dir: &Path) -> Result<()> {
     }
     for (set, t) in &r.rq2 {
         let _ = writeln!(md, "## RQ2 — state decomposition on `{set}`\n");
-        mse_table(&mut md, t, true);
+        mse_table(&mut md, t, true, seeds(r, "rq2", set));
+        comparisons(&mut md, &r.comparisons, "RQ2");
         for class in ["fall", "multi_tire_suspension"] {
             let _ = writeln!(md, "\nPer channel, `{class}`:\n");
             channel_table(&mut md, t, class);
@@ -187,13 +266,15 @@ pub fn write(r: &Results, dir: &Path) -> Result<()> {
                 "description",
             ),
         );
+        comparisons(&mut md, &r.comparisons, "RQ3");
         if let Some(sep) = r.rq3_separation.get(set) {
             separation_table(&mut md, sep, &names);
         }
     }
     for (set, t) in &r.rq4 {
         let _ = writeln!(md, "## RQ4 — cross-embodiment on `{set}` (all zero-shot)\n");
-        mse_table(&mut md, t, false);
+        mse_table(&mut md, t, false, seeds(r, "rq4", set));
+        comparisons(&mut md, &r.comparisons, "RQ4");
         for class in ["tire_puncture", "broken_axle"] {
             let label = if class == "broken_axle" {
                 "rear-left wheel removed (labelled broken_axle)"

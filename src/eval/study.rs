@@ -57,7 +57,37 @@ pub struct Results {
     /// Example trajectories: class → model → (true xy, predicted xy) over the horizon.
     #[serde(skip)]
     pub examples: BTreeMap<String, Vec<Example>>,
+    /// Every comparison the report states in words (issue #19), Holm-corrected per family.
+    pub comparisons: Vec<super::stats::Comparison>,
+    /// With several training seeds: experiment → set → class → model → MSE over seeds.
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    pub seed_ci: BTreeMap<String, BTreeMap<String, SeedTable>>,
 }
+
+/// class|overall → model → MSE over seeds.
+pub type SeedTable = BTreeMap<String, BTreeMap<String, super::stats::SeedCi>>;
+
+/// Every window score behind one seed's tables: what pooling seeds and the paired
+/// statistics work from. Every model of a set scores the same windows, in one order.
+#[derive(Clone, Default)]
+pub struct Scores {
+    /// set → model → window scores (RQ1/RQ2 on test_fwd_test, RQ4 on scale_10th_rq4).
+    pub sets: BTreeMap<String, BTreeMap<String, Vec<WindowScore>>>,
+    /// RQ3 on train_4wd_test: description class → ZLIK's window scores when every window
+    /// outside that class is told a sentence of it.
+    pub rq3: BTreeMap<String, Vec<WindowScore>>,
+    pub rq3_separation: BTreeMap<String, super::separation::Separation>,
+    pub examples: BTreeMap<String, Vec<Example>>,
+    pub meta: BTreeMap<String, String>,
+}
+
+pub const RQ1_MODELS: [&str; 6] =
+    ["zlik", "clean", "anycar", "anycar-ft-20s", "anycar-ft-5m", "anycar-ft-10m"];
+pub const RQ2_MODELS: [&str; 3] = ["zlik", "monolithic", "monolithic-large"];
+pub const RQ4_MODELS: [&str; 5] = ["zlik", "clean", "monolithic", "monolithic-large", "anycar"];
+pub const FWD_SET: &str = "test_fwd_test";
+pub const RQ3_SET: &str = "train_4wd_test";
+pub const RQ4_SET: &str = "scale_10th_rq4";
 
 pub const RQ3_CLASSES: [DamageClass; 4] =
     [DamageClass::BrokenAxle, DamageClass::Fall, DamageClass::None, DamageClass::MultiTireSuspension];
@@ -97,48 +127,26 @@ impl Study<'_> {
         s.picks.iter().map(|&(t, _)| s.trials[t as usize].description.clone()).collect()
     }
 
-    /// class|overall → metrics of one model on one set.
-    fn by_class(scores: &[WindowScore]) -> BTreeMap<String, Summary> {
-        let mut out = BTreeMap::new();
-        for c in DamageClass::ALL {
-            let v: Vec<&WindowScore> = scores.iter().filter(|s| s.class == c).collect();
-            if !v.is_empty() {
-                out.insert(c.name().to_string(), summarize(v));
-            }
-        }
-        out.insert("overall".to_string(), summarize(scores));
-        out
-    }
-
-    fn table(
-        &self,
-        models: &[(String, &Loaded)],
-        s: &Set,
-    ) -> Result<(Table, BTreeMap<String, Vec<WindowScore>>)> {
+    /// model → window scores, each model told its trial's own description.
+    fn scores(&self, models: &[(String, &Loaded)], s: &Set) -> Result<BTreeMap<String, Vec<WindowScore>>> {
         let descs = Self::own_descriptions(s);
-        let mut t: Table = BTreeMap::new();
         let mut all = BTreeMap::new();
         for (label, m) in models {
             self.bar.set_message(format!("{label}: {} windows", s.picks.len()));
-            let sc = self.run(m, s, &descs)?;
+            all.insert(label.clone(), self.run(m, s, &descs)?);
             self.bar.inc(1);
-            for (class, sum) in Self::by_class(&sc) {
-                t.entry(class).or_default().insert(label.clone(), sum);
-            }
-            all.insert(label.clone(), sc);
         }
-        Ok((t, all))
+        Ok(all)
     }
 
     /// RQ3 on the training vehicle: every window of the 4 classes scored by ZLIK with its
     /// own description and with one drawn (seeded) from each other class's trials.
-    /// Returns true class → description class → MSE, and each column's margin.
-    fn confusion(&self, zlik: &Loaded, s: &Set) -> Result<(Confusion, BTreeMap<String, Margin>)> {
+    fn rq3_scores(&self, zlik: &Loaded, s: &Set) -> Result<BTreeMap<String, Vec<WindowScore>>> {
         let mut rng = SplitMix64(17);
         let of_class = |c: DamageClass| -> Vec<&str> {
             s.trials.iter().filter(|t| t.class == c).map(|t| t.description.as_str()).collect()
         };
-        let mut by_desc: Vec<Vec<WindowScore>> = Vec::new();
+        let mut by_desc = BTreeMap::new();
         for desc_class in RQ3_CLASSES {
             let pool = of_class(desc_class);
             if pool.is_empty() {
@@ -157,28 +165,59 @@ impl Study<'_> {
                 })
                 .collect();
             self.bar.set_message(format!("zlik, {} descriptions", desc_class.name()));
-            by_desc.push(self.run(zlik, s, &descs)?);
+            by_desc.insert(desc_class.name().to_string(), self.run(zlik, s, &descs)?);
             self.bar.inc(1);
         }
-        let mut m = Confusion::new();
-        let mut margins = BTreeMap::new();
-        for (ti, true_class) in RQ3_CLASSES.iter().enumerate() {
-            let windows: Vec<usize> =
-                (0..s.picks.len()).filter(|&w| by_desc[ti][w].class == *true_class).collect();
-            let row = m.entry(true_class.name().into()).or_default();
-            for (di, desc_class) in RQ3_CLASSES.iter().enumerate() {
-                row.insert(desc_class.name().into(), summarize(windows.iter().map(|&w| &by_desc[di][w])).mse);
-            }
-            let closest = (0..RQ3_CLASSES.len())
-                .filter(|&d| d != ti)
-                .map(|d| margin(&windows, &by_desc[ti], &by_desc[d], RQ3_CLASSES[d]))
-                .min_by(|a, b| a.margin.total_cmp(&b.margin));
-            if let Some(c) = closest {
-                margins.insert(true_class.name().to_string(), c);
-            }
-        }
-        Ok((m, margins))
+        Ok(by_desc)
     }
+}
+
+/// class|overall → metrics of one model's window scores.
+fn by_class(scores: &[WindowScore]) -> BTreeMap<String, Summary> {
+    let mut out = BTreeMap::new();
+    for c in DamageClass::ALL {
+        let v: Vec<&WindowScore> = scores.iter().filter(|s| s.class == c).collect();
+        if !v.is_empty() {
+            out.insert(c.name().to_string(), summarize(v));
+        }
+    }
+    out.insert("overall".to_string(), summarize(scores));
+    out
+}
+
+/// The table of `names` (those scored) over one set's window scores.
+fn table(scores: &BTreeMap<String, Vec<WindowScore>>, names: &[&str]) -> Table {
+    let mut t: Table = BTreeMap::new();
+    for (label, sc) in scores.iter().filter(|(l, _)| names.contains(&l.as_str())) {
+        for (class, sum) in by_class(sc) {
+            t.entry(class).or_default().insert(label.clone(), sum);
+        }
+    }
+    t
+}
+
+/// RQ3's matrix (true class → description class → MSE) and each column's margin.
+fn confusion(by_desc: &BTreeMap<String, Vec<WindowScore>>) -> (Confusion, BTreeMap<String, Margin>) {
+    let mut m = Confusion::new();
+    let mut margins = BTreeMap::new();
+    let col = |c: &DamageClass| &by_desc[c.name()];
+    for true_class in RQ3_CLASSES.iter() {
+        let own = col(true_class);
+        let windows: Vec<usize> = (0..own.len()).filter(|&w| own[w].class == *true_class).collect();
+        let row = m.entry(true_class.name().into()).or_default();
+        for desc_class in RQ3_CLASSES.iter() {
+            row.insert(desc_class.name().into(), summarize(windows.iter().map(|&w| &col(desc_class)[w])).mse);
+        }
+        let closest = RQ3_CLASSES
+            .iter()
+            .filter(|d| *d != true_class)
+            .map(|d| margin(&windows, own, col(d), *d))
+            .min_by(|a, b| a.margin.total_cmp(&b.margin));
+        if let Some(c) = closest {
+            margins.insert(true_class.name().to_string(), c);
+        }
+    }
+    (m, margins)
 }
 
 /// true class → description class → MSE.
@@ -209,8 +248,8 @@ fn margin(windows: &[usize], own: &[WindowScore], rival: &[WindowScore], rival_c
     Margin { closest: rival_class.name().into(), margin: mean, std_err: (var / n).sqrt(), trials: d.len() }
 }
 
-/// Every experiment over the models found in `runs` (run folders `<prefix><model>`).
-pub fn run_study(st: &Study, runs: &Path, prefix: &str) -> Result<Results> {
+/// Every window score of one seed's runs in `runs` (run folders `<prefix><model>`).
+pub fn score_study(st: &Study, runs: &Path, prefix: &str) -> Result<Scores> {
     let found = model_runs(runs, prefix);
     if found.is_empty() {
         return Err(Error::Invalid(format!(
@@ -224,74 +263,67 @@ pub fn run_study(st: &Study, runs: &Path, prefix: &str) -> Result<Results> {
     let pick = |names: &[&str]| -> Vec<(String, &Loaded)> {
         loaded.iter().filter(|(l, _)| names.contains(&l.as_str())).map(|(l, m)| (l.clone(), m)).collect()
     };
-    let mut r = Results::default();
-    r.meta.insert("runs".into(), runs.display().to_string());
-    r.meta.insert("eval_stride".into(), st.stride.to_string());
-    r.meta.insert("models".into(), found.iter().map(|(l, _)| l.as_str()).collect::<Vec<_>>().join(", "));
+    let mut sc = Scores::default();
+    sc.meta.insert("runs".into(), runs.display().to_string());
+    sc.meta.insert("eval_stride".into(), st.stride.to_string());
+    sc.meta.insert("models".into(), found.iter().map(|(l, _)| l.as_str()).collect::<Vec<_>>().join(", "));
 
-    let rq4_models = pick(&["zlik", "clean", "monolithic", "monolithic-large", "anycar"]);
-    let rq3_passes = if loaded.iter().any(|(l, _)| l == "zlik") { RQ3_CLASSES.len() } else { 0 };
+    let fwd_models: Vec<&str> = RQ1_MODELS.iter().chain(&RQ2_MODELS[1..]).copied().collect();
+    let (fwd_models, rq4_models) = (pick(&fwd_models), pick(&RQ4_MODELS));
+    let zlik = loaded.iter().find(|(l, _)| l == "zlik").map(|(_, m)| m);
+    let rq3_passes = if zlik.is_some() { RQ3_CLASSES.len() } else { 0 };
+    st.bar.set_length((fwd_models.len() + rq3_passes + rq4_models.len()) as u64);
     let say = |line: &str| st.bar.suspend(|| log::info!("{line}"));
+
     say("RQ1/RQ2 on test_fwd_test");
-    let fwd = st.set("test_fwd_test", h, p)?;
-    let rq1_models = pick(&[
-        "zlik",
-        "clean",
-        "anycar",
-        "anycar-ft-20s",
-        "anycar-ft-5m",
-        "anycar-ft-10m",
-        "monolithic",
-        "monolithic-large",
-    ]);
-    st.bar.set_length((rq1_models.len() + rq3_passes + rq4_models.len()) as u64);
-    let (t, scores) = st.table(&rq1_models, &fwd)?;
-    let keep = |t: &Table, names: &[&str]| -> Table {
-        t.iter()
-            .map(|(c, row)| {
-                (
-                    c.clone(),
-                    row.iter()
-                        .filter(|(m, _)| names.contains(&m.as_str()))
-                        .map(|(m, s)| (m.clone(), s.clone()))
-                        .collect(),
-                )
-            })
-            .collect()
-    };
-    r.rq1.insert(
-        "test_fwd_test".into(),
-        keep(&t, &["zlik", "clean", "anycar", "anycar-ft-20s", "anycar-ft-5m", "anycar-ft-10m"]),
-    );
-    r.rq2.insert("test_fwd_test".into(), keep(&t, &["zlik", "monolithic", "monolithic-large"]));
-    examples(&mut r, &fwd, &scores, &loaded, st)?;
+    let fwd = st.set(FWD_SET, h, p)?;
+    let fwd_scores = st.scores(&fwd_models, &fwd)?;
+    examples(&mut sc.examples, &fwd, &fwd_scores, &loaded, st)?;
+    sc.sets.insert(FWD_SET.into(), fwd_scores);
 
     say("RQ3 on train_4wd_test");
-    if let Some((_, zl)) = loaded.iter().find(|(l, _)| l == "zlik") {
-        let s = st.set("train_4wd_test", h, p)?;
-        let (m, margins) = st.confusion(zl, &s)?;
+    if let Some(zl) = zlik {
+        let s = st.set(RQ3_SET, h, p)?;
+        sc.rq3 = st.rq3_scores(zl, &s)?;
+        let sep = super::separation::class_separation(st.z, st.z_path, &s.trials, &RQ3_CLASSES)?;
+        sc.rq3_separation.insert(RQ3_SET.into(), sep);
+    }
+
+    say("RQ4 on scale_10th_rq4");
+    let s = st.set(RQ4_SET, h, p)?;
+    sc.sets.insert(RQ4_SET.into(), st.scores(&rq4_models, &s)?);
+    st.bar.finish_and_clear();
+    Ok(sc)
+}
+
+/// The four experiments' tables from window scores (one seed's, or pooled).
+pub fn tabulate(sc: &Scores) -> Results {
+    let mut r = Results { meta: sc.meta.clone(), examples: sc.examples.clone(), ..Default::default() };
+    if let Some(fwd) = sc.sets.get(FWD_SET) {
+        r.rq1.insert(FWD_SET.into(), table(fwd, &RQ1_MODELS));
+        r.rq2.insert(FWD_SET.into(), table(fwd, &RQ2_MODELS));
+    }
+    if !sc.rq3.is_empty() {
+        let (m, margins) = confusion(&sc.rq3);
         r.rq3_margin = margins;
         for (true_class, row) in &m {
             let own = row.get(true_class).copied().unwrap_or(f64::INFINITY);
             let dominant = row.iter().all(|(c, v)| c == true_class || own <= *v);
             r.rq3_diagonal_dominant.insert(true_class.clone(), dominant);
         }
-        r.rq3.insert("train_4wd_test".into(), m);
-        let sep = super::separation::class_separation(st.z, st.z_path, &s.trials, &RQ3_CLASSES)?;
-        r.rq3_separation.insert("train_4wd_test".into(), sep);
+        r.rq3.insert(RQ3_SET.into(), m);
     }
-
-    say("RQ4 on scale_10th_rq4");
-    let s = st.set("scale_10th_rq4", h, p)?;
-    r.rq4.insert("scale_10th_rq4".into(), st.table(&rq4_models, &s)?.0);
-    st.bar.finish_and_clear();
-    Ok(r)
+    r.rq3_separation = sc.rq3_separation.clone();
+    if let Some(s) = sc.sets.get(RQ4_SET) {
+        r.rq4.insert(RQ4_SET.into(), table(s, &RQ4_MODELS));
+    }
+    r
 }
 
 /// Per class, the window where ZLIK's error is median: true vs predicted xy paths of
 /// every model, anchored at the current pose.
 fn examples(
-    r: &mut Results,
+    out: &mut BTreeMap<String, Vec<Example>>,
     s: &Set,
     scores: &BTreeMap<String, Vec<WindowScore>>,
     loaded: &[(String, Loaded)],
@@ -330,7 +362,7 @@ fn examples(
             let xy = path.iter().map(body).collect();
             rows.push((label.clone(), truth.clone(), xy));
         }
-        r.examples.insert(c.name().to_string(), rows);
+        out.insert(c.name().to_string(), rows);
     }
     Ok(())
 }

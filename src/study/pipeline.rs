@@ -30,6 +30,9 @@ pub struct StudyPlan<'a> {
     pub device: &'a Device,
     /// Seed of the simulated datasets (training seeds come from the config).
     pub seed: u64,
+    /// Training seeds: seed i trains with the config's seeds + i, into
+    /// `eval::seeds::seed_dir(study, i)` (seed 0: the study folder itself).
+    pub seeds: usize,
     /// Score every n-th window of each test trial.
     pub eval_stride: usize,
     /// The sentence-encoder folder, asked for only when the sentence table must be (re)built.
@@ -64,13 +67,22 @@ impl StudyPlan<'_> {
         self.runs.join(self.preset.name())
     }
 
-    fn stage(&self, name: &str) -> Stage {
+    /// Seed i's config: every training seed moved by i.
+    fn seed_config(&self, i: usize) -> RunConfig {
+        let mut c = self.config.clone();
+        for s in [&mut c.train.seed, &mut c.pretrain.seed, &mut c.finetune.seed] {
+            *s += i as u64;
+        }
+        c
+    }
+
+    fn stage(&self, dir: &Path, cfg: &RunConfig, name: &str) -> Stage {
         Stage {
-            cfg: self.config.clone(),
+            cfg: cfg.clone(),
             data: self.data_dir(),
             device: self.device.clone(),
             fit: FitOptions {
-                run_dir: self.study_dir().join(name),
+                run_dir: dir.join(name),
                 resume: true,
                 stop_after: None,
                 progress: self.progress,
@@ -116,39 +128,8 @@ pub fn run(plan: &StudyPlan) -> Result<StudyOutcome> {
     }
     record(stages, "embed", t, valid);
 
-    let t = Instant::now();
-    let pretrained = is_finished(&study.join("pretrain"));
-    if !pretrained {
-        run::pretrain(&plan.stage("pretrain"), &table_path)?;
-    }
-    record(stages, "pretrain", t, pretrained);
-
-    let t = Instant::now();
-    let z_path = study.join("z.safetensors");
-    // A new pre-training invalidates the table built from the old one.
-    let skip =
-        pretrained && EmbeddingTable::load(&z_path).is_ok_and(|z| z.lookup(&descriptions, &z_path).is_ok());
-    if !skip {
-        run::embed_damage(&study.join("pretrain"), &table_path, &z_path, plan.device)?;
-    }
-    record(stages, "embed-damage", t, skip);
-
-    for kind in ModelKind::ALL {
-        let t = Instant::now();
-        let skip = is_finished(&study.join(kind.name()));
-        if !skip {
-            run::train(&plan.stage(kind.name()), kind, Some(&z_path))?;
-        }
-        record(stages, &format!("train {kind}"), t, skip);
-    }
-    for (budget, secs) in FINETUNE_BUDGETS {
-        let t = Instant::now();
-        let name = format!("anycar-ft-{budget}");
-        let skip = is_finished(&study.join(&name));
-        if !skip {
-            run::finetune(&plan.stage(&name), &study.join("anycar"), secs, None)?;
-        }
-        record(stages, &format!("finetune anycar {budget}"), t, skip);
+    for i in 0..plan.seeds.max(1) {
+        train_seed(plan, i, &table_path, &descriptions, stages)?;
     }
 
     let t = Instant::now();
@@ -156,11 +137,12 @@ pub fn run(plan: &StudyPlan) -> Result<StudyOutcome> {
         data: &data,
         runs: &study,
         prefix: "",
-        damage: &z_path,
+        damage: &study.join("z.safetensors"),
         out: &study,
         stride: plan.eval_stride,
         device: plan.device,
         progress: plan.progress,
+        seeds: Some(plan.seeds.max(1)),
     };
     let results = crate::eval::evaluate(&eval)?;
     record(stages, "eval", t, false);
@@ -186,4 +168,52 @@ pub fn run(plan: &StudyPlan) -> Result<StudyOutcome> {
         record(stages, "drive", t, done);
     }
     Ok(StudyOutcome { stages: std::mem::take(stages), results, study })
+}
+
+/// Seed i's training stages: pretrain → embed-damage → every model → AnyCar's fine-tunes.
+fn train_seed(
+    plan: &StudyPlan,
+    i: usize,
+    table_path: &Path,
+    descriptions: &[String],
+    stages: &mut Vec<StageTime>,
+) -> Result<()> {
+    let dir = crate::eval::seeds::seed_dir(&plan.study_dir(), i);
+    let cfg = plan.seed_config(i);
+    let tag = if plan.seeds > 1 { format!(" (seed {i})") } else { String::new() };
+    let t = Instant::now();
+    let pretrained = is_finished(&dir.join("pretrain"));
+    if !pretrained {
+        run::pretrain(&plan.stage(&dir, &cfg, "pretrain"), table_path)?;
+    }
+    record(stages, &format!("pretrain{tag}"), t, pretrained);
+
+    let t = Instant::now();
+    let z_path = dir.join("z.safetensors");
+    // A new pre-training invalidates the table built from the old one.
+    let skip =
+        pretrained && EmbeddingTable::load(&z_path).is_ok_and(|z| z.lookup(descriptions, &z_path).is_ok());
+    if !skip {
+        run::embed_damage(&dir.join("pretrain"), table_path, &z_path, plan.device)?;
+    }
+    record(stages, &format!("embed-damage{tag}"), t, skip);
+
+    for kind in ModelKind::ALL {
+        let t = Instant::now();
+        let skip = is_finished(&dir.join(kind.name()));
+        if !skip {
+            run::train(&plan.stage(&dir, &cfg, kind.name()), kind, Some(&z_path))?;
+        }
+        record(stages, &format!("train {kind}{tag}"), t, skip);
+    }
+    for (budget, secs) in FINETUNE_BUDGETS {
+        let t = Instant::now();
+        let name = format!("anycar-ft-{budget}");
+        let skip = is_finished(&dir.join(&name));
+        if !skip {
+            run::finetune(&plan.stage(&dir, &cfg, &name), &dir.join("anycar"), secs, None)?;
+        }
+        record(stages, &format!("finetune anycar {budget}{tag}"), t, skip);
+    }
+    Ok(())
 }

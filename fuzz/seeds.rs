@@ -135,6 +135,8 @@ pub fn tiny_run(dir: &Path) -> PathBuf {
         vehicle: "train_4wd".into(),
         trials: 6,
         mix: Mix::Healthy,
+        physics_of: None,
+        wording: Default::default(),
     };
     generate_set(&set, &dir.join("data"), 0, &indicatif::ProgressBar::hidden()).expect("tiny set");
     let run_dir = dir.join("clean");

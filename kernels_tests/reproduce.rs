@@ -70,7 +70,7 @@ fn tiny_reproduction_runs_every_stage_and_reports_finite_numbers() {
     assert_eq!(ci["seeds"].as_array().map(Vec::len), Some(2), "seed_ci: {ci}");
     assert!(ci["ci_low"].as_f64() <= ci["mean"].as_f64() && ci["mean"].as_f64() <= ci["ci_high"].as_f64());
     let comparisons = results["comparisons"].as_array().expect("comparisons");
-    for family in ["RQ1", "RQ2", "RQ3", "RQ4"] {
+    for family in ["RQ1", "RQ2", "RQ3", "RQ4", "RQ1 held-out wording", "RQ3 held-out wording", "Wording"] {
         assert!(comparisons.iter().any(|c| c["family"] == family), "no {family} comparison");
     }
     for c in comparisons {
@@ -79,6 +79,12 @@ fn tiny_reproduction_runs_every_stage_and_reports_finite_numbers() {
         assert!(lo <= hi && (0.0..=1.0).contains(&p) && p >= c["p_raw"].as_f64().unwrap(), "{c}");
     }
     assert!(report.contains("Training seeds: 2") && report.contains("Paired comparisons"));
+    // The held-out wording set: RQ1 and RQ3 on it, and the paired wording difference.
+    assert!(results["rq1"]["test_fwd_heldout_wording"]["overall"]["zlik"]["mse"].is_number());
+    assert!(results["rq3"]["test_fwd_heldout_wording"]["none"]["fall"].is_number());
+    assert!(report.contains("## Wording robustness"), "report lacks the wording section");
+    let clean = |set: &str| results["rq1"][set]["overall"]["clean"]["mse"].as_f64();
+    assert_eq!(clean("test_fwd_test"), clean("test_fwd_heldout_wording"), "no text input: same scores");
     for png in ["rq1_classes.png", "rq3_heatmap.png", "rq4_channels_tire_puncture.png"] {
         assert!(study.join(png).exists(), "{png} missing");
     }

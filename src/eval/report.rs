@@ -1,7 +1,7 @@
 //! `report.md` (tables laid out like the paper's, its numbers beside ours), the figures,
 //! and `results.json` (the same numbers, machine-readable).
-use super::stats::Comparison;
-use super::study::{Results, SeedTable, Table, MODEL_ORDER, RQ3_CLASSES};
+use super::stats::{family, Comparison};
+use super::study::{Results, SeedTable, Table, FWD_SET, MODEL_ORDER, RQ3_CLASSES, RQ3_SET};
 use crate::data::schema::DamageClass;
 use crate::error::{Error, Result};
 use crate::report::study_plots::{grouped_bars, heatmap, trajectories};
@@ -93,6 +93,7 @@ fn mse_table(out: &mut String, t: &Table, with_paper: bool, seeds: Option<&SeedT
 /// statistics), then every comparison in a table.
 fn comparisons(out: &mut String, all: &[Comparison], family: &str) {
     let c: Vec<&Comparison> = all.iter().filter(|c| c.family == family).collect();
+    let rq3 = family.starts_with("RQ3");
     if c.is_empty() {
         return;
     }
@@ -125,7 +126,7 @@ fn comparisons(out: &mut String, all: &[Comparison], family: &str) {
             if x.significant() { " *" } else { "" }
         );
     }
-    if family == "RQ3" {
+    if rq3 {
         let cols: Vec<&str> = RQ3_CLASSES.iter().map(|c| c.name()).collect();
         let beats_all = cols
             .iter()
@@ -181,6 +182,15 @@ fn bars_by_channel(path: &Path, title: &str, t: &Table, class: &str) -> Result<(
     grouped_bars(path, title, "MSE (normalised)", &groups, &series)
 }
 
+/// `<stem>.png` for the experiment's usual set, `<stem>_<set>.png` for another.
+fn figure_name(stem: &str, set: &str, usual: &str) -> String {
+    if set == usual {
+        format!("{stem}.png")
+    } else {
+        format!("{stem}_{set}.png")
+    }
+}
+
 fn seeds<'a>(r: &'a Results, experiment: &str, set: &str) -> Option<&'a SeedTable> {
     r.seed_ci.get(experiment)?.get(set)
 }
@@ -203,12 +213,9 @@ pub fn write(r: &Results, dir: &Path) -> Result<()> {
     for (set, t) in &r.rq1 {
         let _ = writeln!(md, "## RQ1 — zero-shot on `{set}`\n");
         mse_table(&mut md, t, true, seeds(r, "rq1", set));
-        comparisons(&mut md, &r.comparisons, "RQ1");
-        figure(
-            &mut md,
-            "rq1_classes.png",
-            bars_by_class(&dir.join("rq1_classes.png"), "RQ1: MSE per damage class", t),
-        );
+        comparisons(&mut md, &r.comparisons, &family("RQ1", set));
+        let png = figure_name("rq1_classes", set, FWD_SET);
+        figure(&mut md, &png, bars_by_class(&dir.join(&png), "RQ1: MSE per damage class", t));
     }
     for (set, t) in &r.rq2 {
         let _ = writeln!(md, "## RQ2 — state decomposition on `{set}`\n");
@@ -239,25 +246,30 @@ pub fn write(r: &Results, dir: &Path) -> Result<()> {
             let _ = writeln!(md, "| {d} | {} |", cells.join(" | "));
             values.push(row);
         }
-        let dom = r.rq3_diagonal_dominant.values().filter(|v| **v).count();
+        // Column j is dominant when its diagonal cell (row j) is its lowest.
+        let dom = (0..names.len()).filter(|&j| values.iter().all(|row| values[j][j] <= row[j])).count();
         let _ = writeln!(md, "\nDiagonal-dominant columns: **{dom} of {}**.\n", names.len());
-        let _ = writeln!(md, "Margin of each column's true description over its closest rival (mean over trials of rival − own MSE ± standard error over trials; positive = the true description wins):\n");
-        let _ = writeln!(md, "| true | closest rival | margin | ± s.e. | trials |\n|---|---|---|---|---|");
-        for t in &names {
-            if let Some(g) = r.rq3_margin.get(t) {
-                let _ = writeln!(
-                    md,
-                    "| {t} | {} | {:+.4} | {:.4} | {} |",
-                    g.closest, g.margin, g.std_err, g.trials
-                );
+        if set == RQ3_SET {
+            let _ = writeln!(md, "Margin of each column's true description over its closest rival (mean over trials of rival − own MSE ± standard error over trials; positive = the true description wins):\n");
+            let _ =
+                writeln!(md, "| true | closest rival | margin | ± s.e. | trials |\n|---|---|---|---|---|");
+            for t in &names {
+                if let Some(g) = r.rq3_margin.get(t) {
+                    let _ = writeln!(
+                        md,
+                        "| {t} | {} | {:+.4} | {:.4} | {} |",
+                        g.closest, g.margin, g.std_err, g.trials
+                    );
+                }
             }
+            let _ = writeln!(md);
         }
-        let _ = writeln!(md);
+        let png = figure_name("rq3_heatmap", set, RQ3_SET);
         figure(
             &mut md,
-            "rq3_heatmap.png",
+            &png,
             heatmap(
-                &dir.join("rq3_heatmap.png"),
+                &dir.join(&png),
                 "RQ3: MSE, description vs true damage",
                 &names,
                 &names,
@@ -266,7 +278,7 @@ pub fn write(r: &Results, dir: &Path) -> Result<()> {
                 "description",
             ),
         );
-        comparisons(&mut md, &r.comparisons, "RQ3");
+        comparisons(&mut md, &r.comparisons, &family("RQ3", set));
         if let Some(sep) = r.rq3_separation.get(set) {
             separation_table(&mut md, sep, &names);
         }
@@ -286,6 +298,11 @@ pub fn write(r: &Results, dir: &Path) -> Result<()> {
             let name = format!("rq4_channels_{class}.png");
             figure(&mut md, &name, bars_by_channel(&dir.join(&name), &format!("RQ4: {label}"), t, class));
         }
+    }
+    if r.comparisons.iter().any(|c| c.family == "Wording") {
+        let _ = writeln!(md, "## Wording robustness (ZLIK)\n");
+        let _ = writeln!(md, "`test_fwd_heldout_wording` is `test_fwd_test` trial for trial (the same physics), described in a vocabulary no training set uses: other templates, synonyms, corner phrases and severity words (`src/sim/describe.rs`). Models without text input score the same on both.");
+        comparisons(&mut md, &r.comparisons, "Wording");
     }
     let _ =
         writeln!(md, "## Example trajectories (test_fwd_test, the window of median ZLIK error per class)\n");

@@ -77,9 +77,13 @@ pub fn pool(all: &[Scores]) -> Result<Scores> {
             }
         }
     }
-    for class in first.rq3.keys() {
-        if let Some(v) = all.iter().map(|s| s.rq3.get(class)).collect::<Option<Vec<_>>>() {
-            out.rq3.insert(class.clone(), mean_windows(&v, &format!("RQ3, {class} descriptions"))?);
+    for (set, by_desc) in &first.rq3 {
+        for class in by_desc.keys() {
+            let v: Option<Vec<&Vec<WindowScore>>> = all.iter().map(|s| s.rq3.get(set)?.get(class)).collect();
+            if let Some(v) = v {
+                let pooled = mean_windows(&v, &format!("RQ3 on {set}, {class} descriptions"))?;
+                out.rq3.entry(set.clone()).or_default().insert(class.clone(), pooled);
+            }
         }
     }
     for (set, sep) in &first.rq3_separation {
@@ -147,7 +151,7 @@ mod tests {
             .collect();
         let mut s = Scores::default();
         s.sets.entry("set".into()).or_default().insert("zlik".into(), w.clone());
-        s.rq3.insert("fall".into(), w);
+        s.rq3.entry("set".into()).or_default().insert("fall".into(), w);
         s
     }
 
@@ -158,7 +162,7 @@ mod tests {
         assert_eq!(w.iter().map(|s| s.mse).collect::<Vec<_>>(), [2.0; 4]);
         assert_eq!(w[0].pos_mean, 4.0);
         assert_eq!(p.meta["seeds"], "2");
-        assert_eq!(p.rq3["fall"][3].channel_mse, [2.0; 6]);
+        assert_eq!(p.rq3["set"]["fall"][3].channel_mse, [2.0; 6]);
         let e = pool(&[scores(&[1.0, 2.0]), scores(&[1.0, 2.0, 3.0])]).err().unwrap().to_string();
         assert!(e.contains("seed 1 scored other windows"), "{e}");
     }

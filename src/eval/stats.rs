@@ -9,7 +9,7 @@
 //! gives the percentile CI; the p-value is the share of resampled means at least as far
 //! from the effect as the effect is from 0 (the bootstrap distribution shifted to the null).
 use super::score::{summarize, WindowScore};
-use super::study::{Scores, FWD_SET, RQ1_MODELS, RQ2_MODELS, RQ3_CLASSES, RQ3_SET, RQ4_MODELS, RQ4_SET};
+use super::study::{Scores, FWD_SET, HELDOUT_SET, RQ1_MODELS, RQ2_MODELS, RQ3_CLASSES, RQ4_MODELS, RQ4_SET};
 use crate::data::schema::DamageClass;
 use crate::rng::SplitMix64;
 use serde::Serialize;
@@ -21,7 +21,8 @@ pub const RESAMPLES: usize = 9999;
 /// One paired comparison: side `a` against side `b` on the windows of `class`.
 #[derive(Clone, Debug, Serialize, PartialEq)]
 pub struct Comparison {
-    /// RQ1, RQ2, RQ3 or RQ4: the family the Holm correction runs over.
+    /// RQ1 … RQ4 (`… held-out wording` on that set) or Wording: the family the Holm
+    /// correction runs over.
     pub family: String,
     pub set: String,
     /// A damage class, or `overall`.
@@ -185,10 +186,21 @@ fn compare(
     }
 }
 
-/// Every comparison the report states in words: ZLIK against each baseline (RQ1), both
-/// Monolithics (RQ2) and the other models on the new embodiment (RQ4), overall and per
-/// class; RQ3's true description against each rival description, per column. Holm runs
-/// within each family.
+/// The Holm family of an experiment on a set: the experiment's name, with the set named
+/// where it is not the experiment's usual one.
+pub fn family(experiment: &str, set: &str) -> String {
+    if set == HELDOUT_SET {
+        format!("{experiment} held-out wording")
+    } else {
+        experiment.to_string()
+    }
+}
+
+/// Every comparison the report states in words: ZLIK against each baseline (RQ1, also on
+/// the held-out wording), both Monolithics (RQ2) and the other models on the new
+/// embodiment (RQ4), overall and per class; RQ3's true description against each rival
+/// description, per column; ZLIK on the held-out wording against the standard wording
+/// (the same trials). Holm runs within each family.
 pub fn comparisons(sc: &Scores) -> Vec<Comparison> {
     let mut out = vec![];
     let classes = |v: &[WindowScore]| -> Vec<String> {
@@ -201,30 +213,43 @@ pub fn comparisons(sc: &Scores) -> Vec<Comparison> {
         );
         c
     };
-    let families: [(&str, &str, &[&str]); 3] = [
+    let families: [(&str, &str, &[&str]); 4] = [
         ("RQ1", FWD_SET, &RQ1_MODELS[1..]),
+        ("RQ1", HELDOUT_SET, &RQ1_MODELS[1..]),
         ("RQ2", FWD_SET, &RQ2_MODELS[1..]),
         ("RQ4", RQ4_SET, &RQ4_MODELS[1..]),
     ];
-    for (family, set, rivals) in families {
+    for (experiment, set, rivals) in families {
         let Some(models) = sc.sets.get(set) else { continue };
         let Some(zlik) = models.get("zlik") else { continue };
+        let family = family(experiment, set);
         for rival in rivals.iter().filter_map(|r| models.get_key_value(*r)) {
             for class in classes(zlik) {
-                out.push(compare(family, set, &class, ("zlik", zlik), (rival.0, rival.1)));
+                out.push(compare(&family, set, &class, ("zlik", zlik), (rival.0, rival.1)));
             }
         }
     }
-    for c in RQ3_CLASSES {
-        let Some(own) = sc.rq3.get(c.name()) else { continue };
-        for d in RQ3_CLASSES.iter().filter(|d| **d != c) {
-            if let Some(rival) = sc.rq3.get(d.name()) {
-                let b = format!("{} description", d.name());
-                out.push(compare("RQ3", RQ3_SET, c.name(), ("true description", own), (&b, rival)));
+    for (set, by_desc) in &sc.rq3 {
+        let family = family("RQ3", set);
+        for c in RQ3_CLASSES {
+            let Some(own) = by_desc.get(c.name()) else { continue };
+            for d in RQ3_CLASSES.iter().filter(|d| **d != c) {
+                if let Some(rival) = by_desc.get(d.name()) {
+                    let b = format!("{} description", d.name());
+                    out.push(compare(&family, set, c.name(), ("true description", own), (&b, rival)));
+                }
             }
         }
     }
-    for family in ["RQ1", "RQ2", "RQ3", "RQ4"] {
+    let zlik_on = |set: &str| sc.sets.get(set).and_then(|m| m.get("zlik"));
+    if let (Some(held), Some(std)) = (zlik_on(HELDOUT_SET), zlik_on(FWD_SET)) {
+        for class in classes(std) {
+            let a = ("zlik, held-out wording", held.as_slice());
+            out.push(compare("Wording", HELDOUT_SET, &class, a, ("zlik, standard wording", std)));
+        }
+    }
+    let names: std::collections::BTreeSet<String> = out.iter().map(|c| c.family.clone()).collect();
+    for family in names {
         let idx: Vec<usize> = (0..out.len()).filter(|&i| out[i].family == family).collect();
         let adjusted = holm(&idx.iter().map(|&i| out[i].p_raw).collect::<Vec<_>>());
         for (&i, p) in idx.iter().zip(adjusted) {

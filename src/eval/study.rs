@@ -73,9 +73,9 @@ pub type SeedTable = BTreeMap<String, BTreeMap<String, super::stats::SeedCi>>;
 pub struct Scores {
     /// set → model → window scores (RQ1/RQ2 on test_fwd_test, RQ4 on scale_10th_rq4).
     pub sets: BTreeMap<String, BTreeMap<String, Vec<WindowScore>>>,
-    /// RQ3 on train_4wd_test: description class → ZLIK's window scores when every window
-    /// outside that class is told a sentence of it.
-    pub rq3: BTreeMap<String, Vec<WindowScore>>,
+    /// RQ3: set (train_4wd_test, and the held-out wording set) → description class →
+    /// ZLIK's window scores when every window outside that class is told a sentence of it.
+    pub rq3: BTreeMap<String, BTreeMap<String, Vec<WindowScore>>>,
     pub rq3_separation: BTreeMap<String, super::separation::Separation>,
     pub examples: BTreeMap<String, Vec<Example>>,
     pub meta: BTreeMap<String, String>,
@@ -88,6 +88,8 @@ pub const RQ4_MODELS: [&str; 5] = ["zlik", "clean", "monolithic", "monolithic-la
 pub const FWD_SET: &str = "test_fwd_test";
 pub const RQ3_SET: &str = "train_4wd_test";
 pub const RQ4_SET: &str = "scale_10th_rq4";
+/// test_fwd_test's trials in words no training set uses (issue #19), when generated.
+pub const HELDOUT_SET: &str = "test_fwd_heldout_wording";
 
 pub const RQ3_CLASSES: [DamageClass; 4] =
     [DamageClass::BrokenAxle, DamageClass::Fall, DamageClass::None, DamageClass::MultiTireSuspension];
@@ -271,22 +273,47 @@ pub fn score_study(st: &Study, runs: &Path, prefix: &str) -> Result<Scores> {
     let fwd_models: Vec<&str> = RQ1_MODELS.iter().chain(&RQ2_MODELS[1..]).copied().collect();
     let (fwd_models, rq4_models) = (pick(&fwd_models), pick(&RQ4_MODELS));
     let zlik = loaded.iter().find(|(l, _)| l == "zlik").map(|(_, m)| m);
-    let rq3_passes = if zlik.is_some() { RQ3_CLASSES.len() } else { 0 };
-    st.bar.set_length((fwd_models.len() + rq3_passes + rq4_models.len()) as u64);
+    let held = st.data.join(HELDOUT_SET).is_dir() as usize;
+    let rq3_passes = if zlik.is_some() { RQ3_CLASSES.len() * (1 + held) } else { 0 };
+    let readers = fwd_models.iter().filter(|(_, m)| m.kind.uses_damage()).count();
+    st.bar.set_length((fwd_models.len() + held * readers + rq3_passes + rq4_models.len()) as u64);
     let say = |line: &str| st.bar.suspend(|| log::info!("{line}"));
 
     say("RQ1/RQ2 on test_fwd_test");
     let fwd = st.set(FWD_SET, h, p)?;
     let fwd_scores = st.scores(&fwd_models, &fwd)?;
     examples(&mut sc.examples, &fwd, &fwd_scores, &loaded, st)?;
+
+    let mut rq3_sets = vec![RQ3_SET];
+    if st.data.join(HELDOUT_SET).is_dir() {
+        say("RQ1 on the held-out wording");
+        let held = st.set(HELDOUT_SET, h, p)?;
+        if held.picks != fwd.picks {
+            return Err(Error::data(
+                &st.data.join(HELDOUT_SET),
+                format!("its windows differ from {FWD_SET}'s; regenerate the dataset (the set must be {FWD_SET} reworded)"),
+            ));
+        }
+        // Models without text input see the same physics: their scores carry over.
+        let readers: Vec<(String, &Loaded)> =
+            fwd_models.iter().filter(|(_, m)| m.kind.uses_damage()).cloned().collect();
+        let mut held_scores = st.scores(&readers, &held)?;
+        for (label, v) in &fwd_scores {
+            held_scores.entry(label.clone()).or_insert_with(|| v.clone());
+        }
+        sc.sets.insert(HELDOUT_SET.into(), held_scores);
+        rq3_sets.push(HELDOUT_SET);
+    }
     sc.sets.insert(FWD_SET.into(), fwd_scores);
 
-    say("RQ3 on train_4wd_test");
     if let Some(zl) = zlik {
-        let s = st.set(RQ3_SET, h, p)?;
-        sc.rq3 = st.rq3_scores(zl, &s)?;
-        let sep = super::separation::class_separation(st.z, st.z_path, &s.trials, &RQ3_CLASSES)?;
-        sc.rq3_separation.insert(RQ3_SET.into(), sep);
+        for set in rq3_sets {
+            say(&format!("RQ3 on {set}"));
+            let s = st.set(set, h, p)?;
+            sc.rq3.insert(set.into(), st.rq3_scores(zl, &s)?);
+            let sep = super::separation::class_separation(st.z, st.z_path, &s.trials, &RQ3_CLASSES)?;
+            sc.rq3_separation.insert(set.into(), sep);
+        }
     }
 
     say("RQ4 on scale_10th_rq4");
@@ -299,19 +326,25 @@ pub fn score_study(st: &Study, runs: &Path, prefix: &str) -> Result<Scores> {
 /// The four experiments' tables from window scores (one seed's, or pooled).
 pub fn tabulate(sc: &Scores) -> Results {
     let mut r = Results { meta: sc.meta.clone(), examples: sc.examples.clone(), ..Default::default() };
+    for set in [FWD_SET, HELDOUT_SET] {
+        if let Some(s) = sc.sets.get(set) {
+            r.rq1.insert(set.into(), table(s, &RQ1_MODELS));
+        }
+    }
     if let Some(fwd) = sc.sets.get(FWD_SET) {
-        r.rq1.insert(FWD_SET.into(), table(fwd, &RQ1_MODELS));
         r.rq2.insert(FWD_SET.into(), table(fwd, &RQ2_MODELS));
     }
-    if !sc.rq3.is_empty() {
-        let (m, margins) = confusion(&sc.rq3);
-        r.rq3_margin = margins;
-        for (true_class, row) in &m {
-            let own = row.get(true_class).copied().unwrap_or(f64::INFINITY);
-            let dominant = row.iter().all(|(c, v)| c == true_class || own <= *v);
-            r.rq3_diagonal_dominant.insert(true_class.clone(), dominant);
+    for (set, by_desc) in &sc.rq3 {
+        let (m, margins) = confusion(by_desc);
+        if set == RQ3_SET {
+            r.rq3_margin = margins;
+            for (true_class, row) in &m {
+                let own = row.get(true_class).copied().unwrap_or(f64::INFINITY);
+                let dominant = row.iter().all(|(c, v)| c == true_class || own <= *v);
+                r.rq3_diagonal_dominant.insert(true_class.clone(), dominant);
+            }
         }
-        r.rq3.insert(RQ3_SET.into(), m);
+        r.rq3.insert(set.clone(), m);
     }
     r.rq3_separation = sc.rq3_separation.clone();
     if let Some(s) = sc.sets.get(RQ4_SET) {

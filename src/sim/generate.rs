@@ -1,7 +1,7 @@
 //! `zlik generate`: the datasets of SPEC §2.3 / issue #3 as MCAP shards, trials run in
 //! parallel with rayon, byte-identical for a seed.
 use super::damage::{draw, Corner, Health};
-use super::describe::describe;
+use super::describe::{describe_in, Wording};
 use super::trial::{run, TrialSpec};
 use super::vehicle::VehicleConfig;
 use crate::data::schema::{DamageClass, Trial};
@@ -37,6 +37,13 @@ pub struct SetSpec {
     pub vehicle: String,
     pub trials: usize,
     pub mix: Mix,
+    /// Simulate the trials of this other set (its trial seeds, so the same physics,
+    /// trial for trial) and only word them differently: a derived set.
+    #[serde(default)]
+    pub physics_of: Option<String>,
+    /// The descriptions' vocabulary (`held_out`: never used for training).
+    #[serde(default)]
+    pub wording: Wording,
 }
 
 /// `configs/datasets.toml`: the sets at the paper's sizes and how each preset scales them.
@@ -95,7 +102,7 @@ pub fn preset(name: &str) -> Result<Vec<SetSpec>> {
         let names: Vec<&str> = file.presets.keys().map(String::as_str).collect();
         return Err(Error::NotFound(format!("unknown preset `{name}`: use {}", names.join(", "))));
     };
-    Ok(file
+    let mut sets: Vec<SetSpec> = file
         .sets
         .into_iter()
         .map(|s| {
@@ -103,7 +110,20 @@ pub fn preset(name: &str) -> Result<Vec<SetSpec>> {
                 p.trials.get(&s.name).copied().unwrap_or((s.trials / p.divisor.max(1)).max(p.min_trials));
             SetSpec { trials, ..s }
         })
-        .collect())
+        .collect();
+    // A derived set has its source's trials, whatever the preset scales.
+    for i in 0..sets.len() {
+        if let Some(src) = sets[i].physics_of.clone() {
+            let Some(n) = sets.iter().find(|s| s.name == src).map(|s| s.trials) else {
+                return Err(Error::ConfigFile {
+                    file: "configs/datasets.toml (built in)".into(),
+                    problem: format!("set {}: physics_of names no set `{src}`", sets[i].name),
+                });
+            };
+            sets[i].trials = n;
+        }
+    }
+    Ok(sets)
 }
 
 fn class_and_health(mix: Mix, i: usize, cfg: &VehicleConfig, rng: &mut SplitMix64) -> (DamageClass, Health) {
@@ -153,7 +173,7 @@ pub fn generate_set(
     let trials: Vec<(Trial, Vec<crate::data::schema::Step>)> = (0..set.trials)
         .into_par_iter()
         .map(|i| {
-            let s = trial_seed(seed, &set.name, i);
+            let s = trial_seed(seed, set.physics_of.as_deref().unwrap_or(&set.name), i);
             let mut rng = SplitMix64(s);
             let (class, health) = class_and_health(set.mix, i, &cfg, &mut rng);
             let trial_id = format!("{}-{i:05}", set.name);
@@ -170,7 +190,7 @@ pub fn generate_set(
                 vehicle: cfg.info(),
                 damage_class: class,
                 health: serde_json::to_value(&health).unwrap_or_default(),
-                description: describe(&health, s),
+                description: describe_in(&health, s, set.wording),
             };
             progress.inc(1);
             (meta, steps)
@@ -206,9 +226,9 @@ mod tests {
     #[test]
     fn presets_scale_the_paper_sets_and_name_built_in_vehicles() {
         let counts = |p: &str| preset(p).unwrap().iter().map(|s| s.trials).collect::<Vec<_>>();
-        assert_eq!(counts("paper"), [900, 900, 90, 90, 150, 90]);
-        assert_eq!(counts("quick"), [900, 900, 90, 90, 32, 90]);
-        assert_eq!(counts("tiny"), [10, 10, 6, 6, 32, 6]);
+        assert_eq!(counts("paper"), [900, 900, 90, 90, 150, 90, 90]);
+        assert_eq!(counts("quick"), [900, 900, 90, 90, 32, 90, 90]);
+        assert_eq!(counts("tiny"), [10, 10, 6, 6, 32, 6, 6]);
         for s in preset("paper").unwrap() {
             VehicleConfig::builtin(&s.vehicle).unwrap();
         }
@@ -219,7 +239,14 @@ mod tests {
     #[test]
     fn same_seed_gives_byte_identical_shards() {
         let base = std::env::temp_dir().join(format!("zlik-gen-{}", std::process::id()));
-        let set = SetSpec { name: "s".into(), vehicle: "test_fwd".into(), trials: 7, mix: Mix::AllClasses };
+        let set = SetSpec {
+            name: "s".into(),
+            vehicle: "test_fwd".into(),
+            trials: 7,
+            mix: Mix::AllClasses,
+            physics_of: None,
+            wording: Wording::Standard,
+        };
         let bar = indicatif::ProgressBar::hidden();
         let bytes = |d: &str, seed| {
             let dir = base.join(d);
@@ -247,6 +274,53 @@ mod tests {
         let png = base.join("inspect.png");
         crate::report::inspect_plot::draw(&png, "test", &trials, &stats).unwrap();
         assert!(std::fs::read(&png).unwrap().starts_with(b"\x89PNG"), "a PNG file");
+        let _ = std::fs::remove_dir_all(&base);
+    }
+
+    /// The training vocabulary is frozen: these are the sentences of datasets generated
+    /// before the held-out vocabulary existed (quick, seed 0), so old datasets, their
+    /// sentence tables and trained runs stay valid.
+    #[test]
+    fn standard_descriptions_are_those_of_older_datasets() {
+        let golden = [
+            ("train_4wd_damaged", 2, "Warning: the rear left tyre has totally lost its pressure and its suspension spring has somewhat collapsed."),
+            ("train_4wd_damaged", 3, "The left front tire is completely deflated, its suspension is totally damaged, the rear-left tire is badly deflated and its strut is somewhat damaged."),
+            ("train_4wd_damaged", 4, "Inspection shows the left front drive shaft has sheared off and the left front wheel is toed out visibly."),
+            ("train_4wd_damaged", 6, "Health check passed: nothing is broken."),
+            ("test_fwd_test", 1, "The front right tyre has a puncture and is a little deflated; everything else is fine."),
+            ("test_fwd_test", 4, "The rear-left half-shaft is snapped and the rear-left wheel is toed out a bit; everything else is fine."),
+            ("test_fwd_test", 5, "After a 6 meter drop, the front-left damper has failed and sags a little, the front-left wheel is toed in a bit, the front right wheel is toed in slightly, the rear left tire is partially deflated, the rear right tire is punctured and partially flat, the rear right half-shaft is broken and the rear right wheel is toed out a bit."),
+        ];
+        for (set, i, want) in golden {
+            let vehicle = if set == "test_fwd_test" { "test_fwd" } else { "train_4wd" };
+            let cfg = VehicleConfig::builtin(vehicle).unwrap();
+            let s = trial_seed(0, set, i);
+            let (_, health) = class_and_health(Mix::AllClasses, i, &cfg, &mut SplitMix64(s));
+            assert_eq!(describe_in(&health, s, Wording::Standard), want, "{set} trial {i}");
+        }
+    }
+
+    /// The held-out set is test_fwd_test trial for trial: the same physics, other words.
+    #[test]
+    fn the_held_out_wording_set_shares_its_sources_physics() {
+        let sets = preset("tiny").unwrap();
+        let held = sets.iter().find(|s| s.wording == Wording::HeldOut).expect("a held-out set");
+        assert_eq!(held.physics_of.as_deref(), Some("test_fwd_test"));
+        let src = sets.iter().find(|s| s.name == "test_fwd_test").unwrap();
+        let base = std::env::temp_dir().join(format!("zlik-heldout-{}", std::process::id()));
+        let bar = indicatif::ProgressBar::hidden();
+        generate_set(src, &base, 5, &bar).unwrap();
+        generate_set(held, &base, 5, &bar).unwrap();
+        let read = |name: &str| crate::data::shard::read_dir(&base.join(name), RATE_HZ).unwrap().0;
+        let (a, b) = (read(&src.name), read(&held.name));
+        assert_eq!(a.len(), b.len());
+        for (x, y) in a.iter().zip(&b) {
+            assert_eq!(
+                (x.poses.clone(), x.cmds.clone(), x.meta.damage_class),
+                (y.poses.clone(), y.cmds.clone(), y.meta.damage_class)
+            );
+            assert_ne!(x.meta.description, y.meta.description, "{}", x.meta.trial_id);
+        }
         let _ = std::fs::remove_dir_all(&base);
     }
 }

@@ -2,7 +2,7 @@
 //! (`dataset.json`, written last) that says the folder is complete and which preset and
 //! seed made it, so a later run reuses it or names what differs.
 use crate::error::{Error, Result};
-use crate::sim::generate::{generate_set, preset};
+use crate::sim::generate::{generate_set, preset, SetSpec};
 use crate::util::ProgressBarFn;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -69,39 +69,88 @@ pub fn generate(
     let bar = progress.map_or_else(indicatif::ProgressBar::hidden, |make| make(total as u64, "generating"));
     let mut reports = Vec::new();
     for set in &sets {
-        bar.set_message(set.name.clone());
-        let t = Instant::now();
-        let (trials, steps) = generate_set(set, out, seed, &bar)?;
-        let dir = out.join(&set.name);
-        let bytes: u64 = std::fs::read_dir(&dir)
-            .map_err(Error::io(&dir, "cannot list the set just written"))?
-            .filter_map(|e| e.ok()?.metadata().ok().map(|m| m.len()))
-            .sum();
-        let r = SetReport {
-            name: set.name.clone(),
-            vehicle: set.vehicle.clone(),
-            trials,
-            steps,
-            bytes,
-            seconds: t.elapsed().as_secs_f64(),
-        };
-        bar.suspend(|| log::info!("{r}"));
+        reports.push(generate_one(set, out, seed, &bar)?);
+    }
+    bar.finish_and_clear();
+    write_manifest(
+        preset_name,
+        out,
+        seed,
+        &sets.iter().zip(&reports).map(|(s, r)| set_entry(s, r)).collect::<Vec<_>>(),
+    )?;
+    Ok(reports)
+}
+
+/// One set simulated into `out/<set>/`, logged.
+fn generate_one(set: &SetSpec, out: &Path, seed: u64, bar: &indicatif::ProgressBar) -> Result<SetReport> {
+    bar.set_message(set.name.clone());
+    let t = Instant::now();
+    let (trials, steps) = generate_set(set, out, seed, bar)?;
+    let dir = out.join(&set.name);
+    let bytes: u64 = std::fs::read_dir(&dir)
+        .map_err(Error::io(&dir, "cannot list the set just written"))?
+        .filter_map(|e| e.ok()?.metadata().ok().map(|m| m.len()))
+        .sum();
+    let r = SetReport {
+        name: set.name.clone(),
+        vehicle: set.vehicle.clone(),
+        trials,
+        steps,
+        bytes,
+        seconds: t.elapsed().as_secs_f64(),
+    };
+    bar.suspend(|| log::info!("{r}"));
+    Ok(r)
+}
+
+fn set_entry(s: &SetSpec, r: &SetReport) -> serde_json::Value {
+    serde_json::json!({"set": s.name, "vehicle": s.vehicle, "trials": r.trials, "steps": r.steps,
+        "mix": format!("{:?}", s.mix), "bytes": r.bytes})
+}
+
+/// Written last and atomically: its presence means every set it lists is complete.
+fn write_manifest(preset_name: &str, out: &Path, seed: u64, sets: &[serde_json::Value]) -> Result<()> {
+    let m = serde_json::json!({"preset": preset_name, "seed": seed, "zlik": env!("CARGO_PKG_VERSION"),
+        "rate_hz": crate::data::RATE_HZ, "sets": sets});
+    let text = serde_json::to_string_pretty(&m).map_err(|e| Error::Invalid(format!("manifest: {e}")))?;
+    crate::util::write_atomic(&out.join(MANIFEST), text.as_bytes())
+}
+
+/// The upgrade path for a dataset made before a derived set (`physics_of`, e.g. the
+/// held-out wording set) existed: simulate just the missing derived sets and add them to
+/// the manifest; every other set stays as it is, so runs trained on it stay valid.
+pub fn complete_derived(
+    preset_name: &str,
+    out: &Path,
+    seed: u64,
+    progress: Option<ProgressBarFn>,
+) -> Result<Vec<SetReport>> {
+    let path = out.join(MANIFEST);
+    let bytes = crate::util::read_file(&path, "the dataset manifest", "delete the folder to regenerate")?;
+    let mut m: serde_json::Value = serde_json::from_slice(&bytes).map_err(|e| {
+        Error::Invalid(format!("{}: unreadable manifest ({e}); delete the folder", path.display()))
+    })?;
+    let listed = |m: &serde_json::Value, name: &str| {
+        m["sets"].as_array().is_some_and(|v| v.iter().any(|s| s["set"] == name))
+    };
+    let missing: Vec<SetSpec> =
+        preset(preset_name)?.into_iter().filter(|s| s.physics_of.is_some() && !listed(&m, &s.name)).collect();
+    if missing.is_empty() {
+        return Ok(vec![]);
+    }
+    let total = missing.iter().map(|s| s.trials).sum::<usize>() as u64;
+    let bar = progress.map_or_else(indicatif::ProgressBar::hidden, |make| make(total, "generating"));
+    let mut reports = vec![];
+    let mut sets: Vec<serde_json::Value> = m["sets"].as_array().cloned().unwrap_or_default();
+    for set in &missing {
+        let r = generate_one(set, out, seed, &bar)?;
+        sets.push(set_entry(set, &r));
         reports.push(r);
     }
     bar.finish_and_clear();
-    let sets_json: Vec<serde_json::Value> = sets
-        .iter()
-        .zip(&reports)
-        .map(|(s, r)| {
-            serde_json::json!({"set": s.name, "vehicle": s.vehicle, "trials": r.trials, "steps": r.steps,
-                "mix": format!("{:?}", s.mix), "bytes": r.bytes})
-        })
-        .collect();
-    let m = serde_json::json!({"preset": preset_name, "seed": seed, "zlik": env!("CARGO_PKG_VERSION"),
-        "rate_hz": crate::data::RATE_HZ, "sets": sets_json});
+    m["sets"] = serde_json::Value::Array(sets);
     let text = serde_json::to_string_pretty(&m).map_err(|e| Error::Invalid(format!("manifest: {e}")))?;
-    // Written last and atomically: its presence means every set is complete.
-    crate::util::write_atomic(&out.join(MANIFEST), text.as_bytes())?;
+    crate::util::write_atomic(&path, text.as_bytes())?;
     Ok(reports)
 }
 
@@ -150,6 +199,8 @@ pub fn matches(preset_name: &str, out: &Path, seed: u64) -> Result<bool> {
     for s in preset(preset_name)? {
         match trials(&s.name) {
             Some(n) if n == s.trials as u64 => {}
+            // Added by `complete_derived` without touching the rest.
+            None if s.physics_of.is_some() => {}
             Some(n) => diff.push(format!("{} has {n} trials (the preset makes {})", s.name, s.trials)),
             None => diff.push(format!("{} is missing", s.name)),
         }
@@ -185,6 +236,18 @@ mod tests {
         };
         write(&sets);
         assert!(matches("tiny", &dir, 0).unwrap());
+        // An older manifest without the derived held-out set still matches; only that
+        // set is then simulated and listed.
+        let derived = sets.pop().unwrap();
+        assert_eq!(derived["set"], "test_fwd_heldout_wording");
+        write(&sets);
+        assert!(matches("tiny", &dir, 0).unwrap());
+        let added = complete_derived("tiny", &dir, 0, None).unwrap();
+        assert_eq!(added.iter().map(|r| r.name.as_str()).collect::<Vec<_>>(), ["test_fwd_heldout_wording"]);
+        assert!(dir.join("test_fwd_heldout_wording/shard-0000.mcap").exists());
+        assert!(complete_derived("tiny", &dir, 0, None).unwrap().is_empty(), "listed now");
+        sets.push(derived);
+        write(&sets);
         let e = matches("tiny", &dir, 1).unwrap_err().to_string();
         assert!(e.contains("seed"), "{e}");
         sets[2]["trials"] = serde_json::json!(36);

@@ -109,7 +109,8 @@ pub fn run(plan: &StudyPlan) -> Result<StudyOutcome> {
         // No manifest: an interrupted generation of ours (or an empty folder); redo it whole.
         dataset::generate(plan.preset.name(), &data, plan.seed, true, plan.progress)?;
     }
-    record(stages, "generate", t, done);
+    let added = dataset::complete_derived(plan.preset.name(), &data, plan.seed, plan.progress)?;
+    record(stages, "generate", t, done && added.is_empty());
 
     let t = Instant::now();
     let table_path = data.join("sentences.safetensors");

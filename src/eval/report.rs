@@ -182,6 +182,13 @@ fn bars_by_channel(path: &Path, title: &str, t: &Table, class: &str) -> Result<(
     grouped_bars(path, title, "MSE (normalised)", &groups, &series)
 }
 
+/// An experiment's sets in report order: its usual set first, then the others.
+fn usual_first<'a, V>(m: &'a std::collections::BTreeMap<String, V>, usual: &str) -> Vec<(&'a String, &'a V)> {
+    let mut v: Vec<(&String, &V)> = m.iter().collect();
+    v.sort_by_key(|(k, _)| k.as_str() != usual);
+    v
+}
+
 /// `<stem>.png` for the experiment's usual set, `<stem>_<set>.png` for another.
 fn figure_name(stem: &str, set: &str, usual: &str) -> String {
     if set == usual {
@@ -210,7 +217,7 @@ pub fn write(r: &Results, dir: &Path) -> Result<()> {
         }
         Err(e) => log::warn!("figure {name} skipped: {e}"),
     };
-    for (set, t) in &r.rq1 {
+    for (set, t) in usual_first(&r.rq1, FWD_SET) {
         let _ = writeln!(md, "## RQ1 — zero-shot on `{set}`\n");
         mse_table(&mut md, t, true, seeds(r, "rq1", set));
         comparisons(&mut md, &r.comparisons, &family("RQ1", set));
@@ -232,7 +239,7 @@ pub fn write(r: &Results, dir: &Path) -> Result<()> {
             );
         }
     }
-    for (set, m) in &r.rq3 {
+    for (set, m) in usual_first(&r.rq3, RQ3_SET) {
         let _ = writeln!(md, "## RQ3 — semantic grounding on `{set}` (ZLIK)\n");
         let _ = writeln!(md, "Rows: the description's class; columns: the true damage. A column is diagonal-dominant when the true description gives its lowest MSE.\n");
         let names: Vec<String> = RQ3_CLASSES.iter().map(|c| c.name().to_string()).collect();

@@ -18,6 +18,10 @@ use std::collections::BTreeMap;
 /// Resamples per comparison: the smallest p-value it can give is 1 / (B + 1) ≈ 1e-4.
 pub const RESAMPLES: usize = 9999;
 
+/// Fewer trials than this and the bootstrap cannot test (one trial resamples to itself
+/// every time): the comparison gets p = 1 and says so.
+pub const MIN_TRIALS: usize = 5;
+
 /// One paired comparison: side `a` against side `b` on the windows of `class`.
 #[derive(Clone, Debug, Serialize, PartialEq)]
 pub struct Comparison {
@@ -48,6 +52,9 @@ impl Comparison {
 
     /// "zlik < clean: significant, p ≤ 0.004", the words the report uses.
     pub fn verdict(&self) -> String {
+        if self.trials < MIN_TRIALS {
+            return format!("{} vs {}: not testable on {} trials", self.a, self.b, self.trials);
+        }
         let rel = if self.effect < 0.0 { "<" } else { ">" };
         let word = if self.significant() { "significant" } else { "not significant" };
         format!("{} {rel} {}: {word}, p {}", self.a, self.b, self.p())
@@ -86,7 +93,8 @@ pub fn trial_differences(
     per.values().map(|(s, n)| s / *n as f64).collect()
 }
 
-/// (effect, ci_low, ci_high, p) of per-trial differences `d`, from a seeded bootstrap.
+/// (effect, ci_low, ci_high, p) of per-trial differences `d`, from a seeded bootstrap;
+/// p = 1 under `MIN_TRIALS` trials.
 pub fn bootstrap(d: &[f64], resamples: usize, seed: u64) -> (f64, f64, f64, f64) {
     let n = d.len();
     if n == 0 {
@@ -100,7 +108,7 @@ pub fn bootstrap(d: &[f64], resamples: usize, seed: u64) -> (f64, f64, f64, f64)
     means.sort_by(f64::total_cmp);
     let at = |q: f64| means[((q * (resamples - 1) as f64).round() as usize).min(resamples - 1)];
     let extreme = means.iter().filter(|m| (*m - effect).abs() >= effect.abs()).count();
-    let p = (1 + extreme) as f64 / (resamples + 1) as f64;
+    let p = if n < MIN_TRIALS { 1.0 } else { (1 + extreme) as f64 / (resamples + 1) as f64 };
     (effect, at(0.025), at(0.975), p.min(1.0))
 }
 
@@ -302,6 +310,9 @@ mod tests {
         let se = 0.289 / 60f64.sqrt();
         assert!(((hi - lo) / 2.0 / se - 1.96).abs() < 0.25, "half-width {}", (hi - lo) / 2.0);
         assert_eq!(bootstrap(&shifted, RESAMPLES, 1), bootstrap(&shifted, RESAMPLES, 1), "seeded");
+        // One trial resamples to itself: no test, however large the difference.
+        assert_eq!(bootstrap(&[0.3], RESAMPLES, 1).3, 1.0);
+        assert_eq!(bootstrap(&shifted[..4], RESAMPLES, 1).3, 1.0);
     }
 
     #[test]

@@ -70,7 +70,16 @@ fn tiny_reproduction_runs_every_stage_and_reports_finite_numbers() {
     assert_eq!(ci["seeds"].as_array().map(Vec::len), Some(2), "seed_ci: {ci}");
     assert!(ci["ci_low"].as_f64() <= ci["mean"].as_f64() && ci["mean"].as_f64() <= ci["ci_high"].as_f64());
     let comparisons = results["comparisons"].as_array().expect("comparisons");
-    for family in ["RQ1", "RQ2", "RQ3", "RQ4", "RQ1 held-out wording", "RQ3 held-out wording", "Wording"] {
+    for family in [
+        "RQ1",
+        "RQ2",
+        "RQ3",
+        "RQ4",
+        "RQ1 held-out wording",
+        "RQ3 on test_fwd_test",
+        "RQ3 held-out wording",
+        "Wording",
+    ] {
         assert!(comparisons.iter().any(|c| c["family"] == family), "no {family} comparison");
     }
     for c in comparisons {

@@ -264,6 +264,8 @@ fn an_imported_recording_is_scored_by_a_trained_model() {
     assert_eq!(labelled.by_class.keys().collect::<Vec<_>>(), ["broken_axle"]);
     assert_eq!(labelled.by_class["broken_axle"].mse, labelled.overall.mse);
     let e = score(DamageClass::Unknown, "A sentence this run has never seen.").err().unwrap().to_string();
-    assert!(e.contains("--encoder"), "{e}");
+    // Without an encoder, the error asks for one; with one (CI sets ZLIK_MINILM), this
+    // test checkpoint has no text head to run it through, and says that.
+    assert!(e.contains("--encoder") || e.contains("new sentences cannot be embedded"), "{e}");
     std::fs::remove_dir_all(&out).ok();
 }

@@ -1,7 +1,7 @@
 //! `report.md` (tables laid out like the paper's, its numbers beside ours), the figures,
 //! and `results.json` (the same numbers, machine-readable).
 use super::stats::{family, Comparison};
-use super::study::{Results, SeedTable, Table, FWD_SET, MODEL_ORDER, RQ3_CLASSES, RQ3_SET};
+use super::study::{Results, SeedTable, Table, FWD_SET, HELDOUT_SET, MODEL_ORDER, RQ3_CLASSES, RQ3_SET};
 use crate::data::schema::DamageClass;
 use crate::error::{Error, Result};
 use crate::report::study_plots::{grouped_bars, heatmap, trajectories};
@@ -182,10 +182,10 @@ fn bars_by_channel(path: &Path, title: &str, t: &Table, class: &str) -> Result<(
     grouped_bars(path, title, "MSE (normalised)", &groups, &series)
 }
 
-/// An experiment's sets in report order: its usual set first, then the others.
+/// An experiment's sets in report order: its usual set first, the held-out wording last.
 fn usual_first<'a, V>(m: &'a std::collections::BTreeMap<String, V>, usual: &str) -> Vec<(&'a String, &'a V)> {
     let mut v: Vec<(&String, &V)> = m.iter().collect();
-    v.sort_by_key(|(k, _)| k.as_str() != usual);
+    v.sort_by_key(|(k, _)| (k.as_str() != usual, k.as_str() == HELDOUT_SET));
     v
 }
 

@@ -9,7 +9,9 @@
 //! gives the percentile CI; the p-value is the share of resampled means at least as far
 //! from the effect as the effect is from 0 (the bootstrap distribution shifted to the null).
 use super::score::{summarize, WindowScore};
-use super::study::{Scores, FWD_SET, HELDOUT_SET, RQ1_MODELS, RQ2_MODELS, RQ3_CLASSES, RQ4_MODELS, RQ4_SET};
+use super::study::{
+    Scores, FWD_SET, HELDOUT_SET, RQ1_MODELS, RQ2_MODELS, RQ3_CLASSES, RQ3_SET, RQ4_MODELS, RQ4_SET,
+};
 use crate::data::schema::DamageClass;
 use crate::rng::SplitMix64;
 use serde::Serialize;
@@ -194,13 +196,18 @@ fn compare(
     }
 }
 
-/// The Holm family of an experiment on a set: the experiment's name, with the set named
-/// where it is not the experiment's usual one.
+/// The Holm family of an experiment on a set: the experiment's name on its usual set,
+/// else with the set named.
 pub fn family(experiment: &str, set: &str) -> String {
-    if set == HELDOUT_SET {
-        format!("{experiment} held-out wording")
-    } else {
-        experiment.to_string()
+    let usual = match experiment {
+        "RQ3" => RQ3_SET,
+        "RQ4" => RQ4_SET,
+        _ => FWD_SET,
+    };
+    match set {
+        s if s == usual => experiment.to_string(),
+        HELDOUT_SET => format!("{experiment} held-out wording"),
+        s => format!("{experiment} on {s}"),
     }
 }
 

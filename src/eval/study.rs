@@ -274,7 +274,7 @@ pub fn score_study(st: &Study, runs: &Path, prefix: &str) -> Result<Scores> {
     let (fwd_models, rq4_models) = (pick(&fwd_models), pick(&RQ4_MODELS));
     let zlik = loaded.iter().find(|(l, _)| l == "zlik").map(|(_, m)| m);
     let held = st.data.join(HELDOUT_SET).is_dir() as usize;
-    let rq3_passes = if zlik.is_some() { RQ3_CLASSES.len() * (1 + held) } else { 0 };
+    let rq3_passes = if zlik.is_some() { RQ3_CLASSES.len() * (1 + 2 * held) } else { 0 };
     let readers = fwd_models.iter().filter(|(_, m)| m.kind.uses_damage()).count();
     st.bar.set_length((fwd_models.len() + held * readers + rq3_passes + rq4_models.len()) as u64);
     let say = |line: &str| st.bar.suspend(|| log::info!("{line}"));
@@ -302,7 +302,8 @@ pub fn score_study(st: &Study, runs: &Path, prefix: &str) -> Result<Scores> {
             held_scores.entry(label.clone()).or_insert_with(|| v.clone());
         }
         sc.sets.insert(HELDOUT_SET.into(), held_scores);
-        rq3_sets.push(HELDOUT_SET);
+        // RQ3 on both wordings of the same trials: the wording's effect on grounding.
+        rq3_sets.extend([FWD_SET, HELDOUT_SET]);
     }
     sc.sets.insert(FWD_SET.into(), fwd_scores);
 

@@ -13,14 +13,13 @@ Parameter names: `state_dict()` keys follow the module tree (`encoder.1.tsa.time
 format-1 checkpoint's `param.0 … param.N` line up with them.
 
 This file is run as a script (`python python/zlik/torch_ref.py bench FIGURE`), so it
-never imports the compiled `zlik` package.
+never imports the compiled `zlik` package; the benchmark figures live beside it in
+`torch_bench.py`.
 """
 import argparse
 import json
 import math
-import statistics
 import sys
-import time
 
 import torch
 import torch.nn.functional as F
@@ -397,119 +396,6 @@ def vicreg(za, zb, inv=25.0, var=10.0, cov=0.1):
     return inv * F.mse_loss(za, zb) + var * (variance(za) + variance(zb)) + cov * (covariance(za) + covariance(zb))
 
 
-# --- the benchmark figures (issue #12; `zlik bench figure` is the Rust twin) -------------
-
-FIGURES = ("quick-train", "paper-train", "vicreg", "quick-predict", "paper-predict")
-
-
-def vmhwm_kb():
-    with open("/proc/self/status") as f:
-        for line in f:
-            if line.startswith("VmHWM:"):
-                return int(line.split()[1])
-    return 0
-
-
-def make_step(figure):
-    g = torch.Generator().manual_seed(9)
-
-    def randn(*s):
-        return torch.randn(*s, generator=g)
-
-    if figure == "vicreg":
-        text, traj = TextHead(768), TrajectoryEncoder()
-        tau, sent = randn(64, 200, 8), randn(64, 768)
-        params = list(text.parameters()) + list(traj.parameters())
-        opt = torch.optim.AdamW(params, lr=5e-4, weight_decay=0.03)
-
-        def step():
-            opt.zero_grad(set_to_none=True)
-            vicreg(traj(tau), text(sent)).backward()
-            torch.nn.utils.clip_grad_norm_(params, 1.0)
-            opt.step()
-
-        return step
-    config, kind = figure.split("-")
-    c = zlik_config(config)
-    model = Zlik(c)
-    b = 64 if kind == "train" else (1024 if config == "quick" else 1)
-    h, u, z = randn(b, c["history"], c["channels"]), randn(b, c["horizon"], 2), randn(b, c["damage_dim"])
-    if kind == "train":
-        y = randn(b, c["horizon"], c["out_channels"])
-        opt = torch.optim.AdamW(model.parameters(), lr=5e-4, weight_decay=0.03)
-
-        def step():
-            opt.zero_grad(set_to_none=True)
-            F.mse_loss(model(h, u, z), y).backward()
-            torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
-            opt.step()
-
-        return step
-    model.eval()
-
-    def predict():
-        with torch.inference_mode():
-            model(h, u, z).numpy()
-
-    return predict
-
-
-def bench(figure, reps, warmup):
-    step = make_step(figure)
-    for _ in range(warmup):
-        step()
-    times = []
-    for _ in range(reps):
-        t0 = time.perf_counter()
-        step()
-        times.append(time.perf_counter() - t0)
-    return {
-        "figure": figure,
-        "impl": f"pytorch {torch.__version__} eager ({torch.get_num_threads()} threads)",
-        "median_s": statistics.median(times),
-        "min_s": min(times),
-        "times_s": times,
-        "vmhwm_kb": vmhwm_kb(),
-    }
-
-
-def plan_rollouts(model, history, cmds, z, horizon):
-    """The planner call of `zlik bench plan` in eager PyTorch: K sequences [K, T, 2] from
-    one history [H, 8], one model call per P steps, the window sliding over predicted
-    deltas and the commands; returns the deltas [K, T, 6] (pose integration is the same
-    cheap host loop on both sides and is left out here)."""
-    k, t, _ = cmds.shape
-    h = history.expand(k, -1, -1).contiguous()
-    zk = z.expand(k, -1)
-    out = []
-    with torch.inference_mode():
-        for start in range(0, t, horizon):
-            idx = torch.clamp(torch.arange(start, start + horizon), max=t - 1)
-            fut = cmds[:, idx]
-            d = model(h, fut, zk)
-            out.append(d)
-            h = torch.cat([h, torch.cat([d, fut], dim=2)], dim=1)[:, -history.shape[0]:]
-    return torch.cat(out, dim=1)[:, :t]
-
-
-def bench_plan(args):
-    model = Zlik(zlik_config(args.config)).eval()
-    c = zlik_config(args.config)
-    history = torch.randn(c["history"], 8) * 0.5
-    z = torch.randn(1, c["damage_dim"]) * 0.1
-    for t in args.horizons:
-        for k in args.samples:
-            cmds = torch.randn(k, t, 2)
-            plan_rollouts(model, history, cmds, z, c["horizon"])
-            times = []
-            for _ in range(args.reps):
-                t0 = time.perf_counter()
-                plan_rollouts(model, history, cmds, z, c["horizon"])
-                times.append(time.perf_counter() - t0)
-            print(json.dumps({"impl": f"pytorch {torch.__version__} eager ({torch.get_num_threads()} threads)",
-                              "config": args.config, "k": k, "t": t, "ms": 1e3 * statistics.median(times)}))
-
-
 def parity(args):
     """Raw windows through the reference with a checkpoint's weights vs zlik-rs's output."""
     import numpy as np
@@ -580,7 +466,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
     b = sub.add_parser("bench", help="time one figure; prints one JSON line")
-    b.add_argument("figure", choices=FIGURES)
+    b.add_argument("figure", choices=("quick-train", "paper-train", "vicreg", "quick-predict", "paper-predict"))
     b.add_argument("--reps", type=int, default=10)
     b.add_argument("--warmup", type=int, default=2)
     b.add_argument("--threads", type=int, default=2)
@@ -603,14 +489,16 @@ def main():
     bp.add_argument("--threads", type=int, default=2)
     args = ap.parse_args()
     torch.manual_seed(0)
+    if args.cmd in ("bench", "bench-plan"):
+        import torch_bench  # a sibling file: this one runs as a script
     if args.cmd == "bench":
         torch.set_num_threads(args.threads)
-        print(json.dumps(bench(args.figure, args.reps, args.warmup)))
+        print(json.dumps(torch_bench.bench(args.figure, args.reps, args.warmup)))
     elif args.cmd == "params":
         print(sum(p.numel() for p in Zlik(zlik_config(args.config)).parameters()))
     elif args.cmd == "bench-plan":
         torch.set_num_threads(args.threads)
-        bench_plan(args)
+        torch_bench.bench_plan(args)
     elif args.cmd == "vicreg-parity":
         vicreg_parity(args)
     else:

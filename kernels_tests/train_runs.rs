@@ -153,6 +153,47 @@ fn training_inputs_are_checked_with_the_fix_named() {
     let _ = z;
 }
 
+/// Paraphrase augmentation (issue #19): a table without the paraphrases is refused with
+/// the command that builds one; with them the model trains on other vectors than without,
+/// and a killed run still resumes bit for bit.
+#[test]
+fn paraphrase_augmentation_trains_on_tabled_paraphrases_and_resumes() {
+    let (root, plain) = dataset();
+    let mut cfg = tiny_config();
+    cfg.train.paraphrases = 3;
+    let base = std::env::temp_dir().join(format!("zlik-paraphrase-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&base);
+    let m = run::train(&stage(&cfg, &base.join("refused"), false, None), ModelKind::Zlik, Some(plain))
+        .unwrap_err()
+        .to_string();
+    assert!(m.contains("not in the embedding table") && m.contains("--paraphrases 3"), "{m}");
+    // The plain table's vectors for the stored descriptions, random ones for paraphrases.
+    let old = EmbeddingTable::load(plain).unwrap();
+    let mut z = EmbeddingTable::new("random test vectors", 128);
+    let mut r = SplitMix64(6);
+    let index = old.index();
+    let sentences = zlik::text::dataset_sentences(&[root], 3).unwrap();
+    assert!(sentences.len() > 2 * index.len(), "{} sentences, {} stored", sentences.len(), index.len());
+    for s in &sentences {
+        let v: Vec<f32> = match index.get(s.as_str()) {
+            Some(&i) => old.row(i).to_vec(),
+            None => (0..128).map(|_| r.next_f32() - 0.5).collect(),
+        };
+        z.push_raw(s, &v).unwrap();
+    }
+    let zp = base.join("z-paraphrased.safetensors");
+    z.save(&zp).unwrap();
+    let (a, b, c) = (base.join("a"), base.join("b"), base.join("plain"));
+    let full = run::train(&stage(&cfg, &a, false, None), ModelKind::Zlik, Some(&zp)).unwrap();
+    run::train(&stage(&tiny_config(), &c, false, None), ModelKind::Zlik, Some(&zp)).unwrap();
+    assert_ne!(weights(&a), weights(&c), "the paraphrases changed nothing");
+    run::train(&stage(&cfg, &b, false, Some(5)), ModelKind::Zlik, Some(&zp)).unwrap();
+    let resumed = run::train(&stage(&cfg, &b, true, None), ModelKind::Zlik, Some(&zp)).unwrap();
+    assert_eq!((resumed.step, resumed.best_val), (full.step, full.best_val));
+    assert!(weights(&a) == weights(&b), "a resumed paraphrase run differs");
+    std::fs::remove_dir_all(&base).ok();
+}
+
 #[test]
 fn finetune_budget_is_exact_and_reproducible() {
     let (root, _) = dataset();

@@ -1,6 +1,6 @@
 //! `zlik embed`: sentences or dataset descriptions → an embedding table (SPEC §2.4).
 use crate::device::{Device, DeviceKind};
-use crate::text::{dataset_descriptions, embed_table, read_sentences, EmbeddingTable, SentenceEncoder};
+use crate::text::{dataset_sentences, embed_table, read_sentences, EmbeddingTable, SentenceEncoder};
 use anyhow::bail;
 use std::path::{Path, PathBuf};
 
@@ -8,6 +8,8 @@ pub struct EmbedArgs {
     pub model: Option<PathBuf>,
     pub sentences: Option<PathBuf>,
     pub dataset: Vec<PathBuf>,
+    /// Paraphrases per trial of the datasets (a config's `paraphrases`).
+    pub paraphrases: usize,
     pub import: Option<PathBuf>,
     pub import_sentences: Option<PathBuf>,
     pub out: PathBuf,
@@ -22,7 +24,7 @@ pub fn run(a: &EmbedArgs) -> anyhow::Result<()> {
         let t = EmbeddingTable::import(src, a.import_sentences.as_deref(), &name)?;
         if !a.dataset.is_empty() {
             // Every dataset sentence must be present, else training would fail later.
-            t.lookup(&dataset_descriptions(&a.dataset)?, src)?;
+            t.lookup(&dataset_sentences(&a.dataset, a.paraphrases)?, src)?;
         }
         t.save(&a.out)?;
         println!("{}: imported {} sentences x {} from {}", a.out.display(), t.len(), t.dim, src.display());
@@ -33,7 +35,7 @@ pub fn run(a: &EmbedArgs) -> anyhow::Result<()> {
     };
     let sentences = match (&a.sentences, a.dataset.is_empty()) {
         (Some(f), true) => read_sentences(f)?,
-        (None, false) => dataset_descriptions(&a.dataset)?,
+        (None, false) => dataset_sentences(&a.dataset, a.paraphrases)?,
         _ => bail!("give exactly one of --sentences FILE or --data DIR..."),
     };
     let dev = Device::open(a.device)?;

@@ -74,6 +74,10 @@ pub enum Command {
         /// Dataset folders whose unique descriptions are embedded (repeatable).
         #[arg(long, alias = "dataset", num_args = 1.., value_name = "DIR")]
         data: Vec<std::path::PathBuf>,
+        /// With --data: also K paraphrases of each trial's health, for a config whose
+        /// `paraphrases` is K (issue #19 paraphrase augmentation).
+        #[arg(long, default_value_t = 0, value_name = "K")]
+        paraphrases: usize,
         /// Precomputed vectors instead of running a model: a table (.safetensors) or .npy.
         #[arg(long)]
         import: Option<std::path::PathBuf>,
@@ -109,6 +113,11 @@ pub enum Command {
         /// The z_x table to write (.safetensors).
         #[arg(long)]
         out: std::path::PathBuf,
+        /// The dataset pre-trained on: also print the z_x class separation over the
+        /// pre-training's validation trials and save it as <run>/val_separation.json
+        /// (how a pre-training change is screened; docs/experiments.md).
+        #[arg(long, value_name = "DIR")]
+        data: Option<std::path::PathBuf>,
         /// Backend of the text head.
         #[arg(long, env = "ZLIK_DEVICE", default_value = "auto")]
         device: DeviceKind,
@@ -456,25 +465,36 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             Ok(())
         }
         Command::Pretrain { common, table } => train::pretrain(&common, &table),
-        Command::EmbedDamage { run, table, out, device } => train::embed_damage(&run, &table, &out, device),
+        Command::EmbedDamage { run, table, out, data, device } => {
+            train::embed_damage(&run, &table, &out, data.as_deref(), device)
+        }
         Command::Train { model, common, damage, print_params } => {
             train::train(&common, model, damage.as_deref(), print_params)
         }
         Command::Finetune { run, budget, common, damage } => {
             train::finetune(&common, &run, &budget, damage.as_deref())
         }
-        Command::Embed { encoder, sentences, data, import, import_sentences, out, batch, device } => {
-            embed::run(&embed::EmbedArgs {
-                model: encoder,
-                sentences,
-                dataset: data,
-                import,
-                import_sentences,
-                out,
-                batch,
-                device,
-            })
-        }
+        Command::Embed {
+            encoder,
+            sentences,
+            data,
+            paraphrases,
+            import,
+            import_sentences,
+            out,
+            batch,
+            device,
+        } => embed::run(&embed::EmbedArgs {
+            model: encoder,
+            sentences,
+            dataset: data,
+            paraphrases,
+            import,
+            import_sentences,
+            out,
+            batch,
+            device,
+        }),
         Command::Doctor { json } => doctor::run(json),
         Command::ImportTorch { state, run, out } => {
             crate::train::torch_import::import(&state, &run, &out)?;

@@ -89,10 +89,29 @@ pub fn pretrain(c: &Common, table: &Path) -> anyhow::Result<()> {
     Ok(())
 }
 
-pub fn embed_damage(pretrain: &Path, table: &Path, out: &Path, device: DeviceKind) -> anyhow::Result<()> {
+pub fn embed_damage(
+    pretrain: &Path,
+    table: &Path,
+    out: &Path,
+    data: Option<&Path>,
+    device: DeviceKind,
+) -> anyhow::Result<()> {
     let dev = Device::open(device)?;
     let z = run::embed_damage(pretrain, table, out, &dev)?;
     println!("{}: z_x for {} sentences ({}-d) from {}", out.display(), z.len(), z.dim, pretrain.display());
+    if let Some(data) = data {
+        let sep = crate::eval::separation::validation_separation(pretrain, &z, out, data)?;
+        println!("z_x class separation over the pre-training's validation trials (diagonal: spread):");
+        let names: Vec<&String> = sep.keys().collect();
+        println!("{:>22} {}", "", names.iter().map(|n| format!("{:>8.8}", n)).collect::<Vec<_>>().join(" "));
+        for a in &names {
+            let row = names.iter().map(|b| format!("{:>8.2}", sep[*a][*b])).collect::<Vec<_>>().join(" ");
+            println!("{a:>22} {row}");
+        }
+        let path = pretrain.join("val_separation.json");
+        crate::util::write_atomic(&path, serde_json::to_string_pretty(&sep)?.as_bytes())?;
+        println!("{}", path.display());
+    }
     Ok(())
 }
 

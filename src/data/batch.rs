@@ -85,6 +85,7 @@ mod tests {
             trial_id: format!("t{seed}"),
             class: DamageClass::None,
             description: String::new(),
+            health: serde_json::Value::Null,
             rows,
             poses: vec![],
         }

@@ -22,6 +22,8 @@ pub struct TrialSeries {
     pub trial_id: String,
     pub class: DamageClass,
     pub description: String,
+    /// The producer's structured health state (shard `health`; paraphrases are made from it).
+    pub health: serde_json::Value,
     /// Row k = (delta_k, cmd_k), k = 0 … N−2.
     pub rows: Vec<[f32; CHANNELS]>,
     /// World pose s_k, k = 0 … N−1 (physical errors integrate from s_t).
@@ -47,6 +49,7 @@ impl TrialSeries {
             trial_id: t.meta.trial_id.clone(),
             class: t.meta.damage_class,
             description: t.meta.description.clone(),
+            health: t.meta.health.clone(),
             rows,
             poses: t.poses.clone(),
         }
@@ -141,6 +144,9 @@ pub struct Batch {
     pub targets: Vec<f32>,
     /// Per window: index into the window set's trials (descriptions, labels).
     pub trial: Vec<u32>,
+    /// Per window: the row of the per-trial text vectors it is paired with: `trial`, or
+    /// with paraphrase augmentation the epoch's draw among the trial's descriptions.
+    pub text: Vec<u32>,
     pub size: usize,
 }
 
@@ -157,6 +163,7 @@ pub fn assemble(
     b.future_cmds.clear();
     b.targets.clear();
     b.trial.clear();
+    b.text.clear();
     for &(ti, t) in picks {
         let rows = &trials[ti as usize].rows;
         let t = t as usize;
@@ -168,6 +175,7 @@ pub fn assemble(
             b.targets.extend((0..6).map(|c| norm.apply(c, r[c])));
         }
         b.trial.push(ti);
+        b.text.push(ti);
     }
     b.size = picks.len();
 }

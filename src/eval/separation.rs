@@ -49,6 +49,25 @@ pub fn class_separation(
     Ok(out)
 }
 
+/// The separation of every class over the pre-training run's own validation trials (its
+/// config's damaged set, split and seed): how a pre-training change is screened (issue
+/// #19), on no test set. `z` holds z_x of those trials' descriptions.
+pub fn validation_separation(
+    pretrain_dir: &Path,
+    z: &EmbeddingTable,
+    z_path: &Path,
+    data: &Path,
+) -> Result<Separation> {
+    let best = pretrain_dir.join(crate::persist::BEST);
+    let c = crate::persist::checkpoint::Checkpoint::load(&best)?;
+    let cfg: crate::models::config::RunConfig = toml::from_str(c.meta("config", &best)?)
+        .map_err(|e| crate::error::Error::checkpoint(&best, format!("its config does not parse: {e}")))?;
+    let p = &cfg.pretrain;
+    let trials = crate::train::data::load_set(data, &cfg.data.damaged_set)?;
+    let val = crate::train::data::split(trials, p.val_fraction, p.seed).val;
+    class_separation(z, z_path, &val, &DamageClass::ALL)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -58,6 +77,7 @@ mod tests {
             trial_id: description.into(),
             class,
             description: description.into(),
+            health: serde_json::Value::Null,
             rows: Vec::new(),
             poses: Vec::new(),
         }

@@ -222,6 +222,11 @@ pub struct TrainConfig {
     pub checkpoint_every: usize,
     pub log_every: usize,
     pub seed: u64,
+    /// Paraphrase augmentation (issue #19): each training trial is told one of its stored
+    /// description and this many paraphrases of its health, drawn per epoch (0 = off, the
+    /// paper's method). Damage-conditioned stages only.
+    #[serde(default)]
+    pub paraphrases: usize,
 }
 
 /// Which sets of a generated dataset each stage reads.

@@ -9,6 +9,7 @@
 //! same damage in words the text head never saw.
 use super::damage::{Corner, Health, WheelHealth, CORNERS};
 use crate::rng::SplitMix64;
+use serde::Deserialize;
 
 /// Which vocabulary a description is drawn from.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
@@ -255,6 +256,29 @@ pub fn describe_in(h: &Health, seed: u64, wording: Wording) -> String {
     template.replace("{Body}", &sentence(&body)).replace("{body}", &body)
 }
 
+/// `k` more descriptions of `h` in the training vocabulary, for paraphrase augmentation
+/// (issue #19): deterministic in the trial's id, so every stage and the embed step that
+/// tables them agree without storing them.
+pub fn paraphrases(h: &Health, trial_id: &str, k: usize) -> Vec<String> {
+    // FNV-1a of the id, then one SplitMix64 draw per paraphrase.
+    let key =
+        trial_id.bytes().fold(0xCBF2_9CE4_8422_2325u64, |a, b| (a ^ b as u64).wrapping_mul(0x100_0000_01B3));
+    let mut rng = SplitMix64(key ^ 0x9A2A_9F2A_5E5D_0001);
+    (0..k).map(|_| describe(h, rng.next_u64())).collect()
+}
+
+/// A trial's descriptions under paraphrase augmentation: its own, then `k` paraphrases
+/// of its `health` (the shard field). A health that is not ours (an imported recording)
+/// repeats its own, so every trial has `k + 1`.
+pub fn with_paraphrases(own: &str, health: &serde_json::Value, trial_id: &str, k: usize) -> Vec<String> {
+    let mut out = vec![own.to_string()];
+    match Health::deserialize(health) {
+        Ok(h) if k > 0 => out.extend(paraphrases(&h, trial_id, k)),
+        _ => out.resize(k + 1, own.to_string()),
+    }
+    out
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -412,6 +436,32 @@ mod tests {
         assert_eq!(describe(&h, 42), describe(&h, 42));
         let all: std::collections::HashSet<String> = (0..50).map(|s| describe(&h, s)).collect();
         assert!(all.len() > 10, "wording varies with the seed");
+    }
+
+    /// Paraphrases say the same damage (its corners, its drop height) in other words,
+    /// and are the same wherever they are made.
+    #[test]
+    fn paraphrases_vary_the_words_not_the_damage() {
+        let mut rng = SplitMix64(7);
+        for class in DamageClass::ALL.iter().filter(|c| **c != DamageClass::None) {
+            let h = draw(*class, Drivetrain::Awd, &mut rng);
+            let p = paraphrases(&h, "train_4wd_damaged-0042", 6);
+            assert_eq!(p, paraphrases(&h, "train_4wd_damaged-0042", 6), "deterministic");
+            assert_ne!(p, paraphrases(&h, "train_4wd_damaged-0043", 6), "seeded by the trial");
+            let distinct: std::collections::HashSet<&String> = p.iter().collect();
+            assert!(distinct.len() >= 3, "{class:?}: {p:?}");
+            for d in &p {
+                let lower = d.to_lowercase();
+                for c in CORNERS.iter().filter(|c| !h.wheel(**c).is_healthy()) {
+                    let (fb, lr) = corner_words(*c);
+                    assert!(lower.contains(fb) && lower.contains(lr), "corner {c:?} missing: {d}");
+                }
+                if let Some(m) = h.fall_height_m {
+                    assert!(d.contains(&format!("{m:.0}")), "drop height missing: {d}");
+                }
+            }
+        }
+        assert!(paraphrases(&Health::default(), "x", 0).is_empty());
     }
 
     #[test]

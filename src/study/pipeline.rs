@@ -114,7 +114,13 @@ pub fn run(plan: &StudyPlan) -> Result<StudyOutcome> {
 
     let t = Instant::now();
     let table_path = data.join("sentences.safetensors");
-    let descriptions = dataset_descriptions(&[&data])?;
+    let mut descriptions = dataset_descriptions(&[&data])?;
+    // Paraphrase augmentation (issue #19) trains on sentences no shard holds.
+    let c = &plan.config;
+    let k = c.pretrain.paraphrases.max(c.train.paraphrases);
+    descriptions.extend(crate::train::data::paraphrase_sentences(&data, &c.data.damaged_set, k)?);
+    descriptions.sort();
+    descriptions.dedup();
     let valid =
         EmbeddingTable::load(&table_path).is_ok_and(|tb| tb.lookup(&descriptions, &table_path).is_ok());
     if !valid {

@@ -13,12 +13,20 @@ use std::path::Path;
 /// Unique damage descriptions of one or more datasets (a dataset folder holding shards,
 /// or a folder of sets, each holding shards), sorted so tables are reproducible.
 pub fn dataset_descriptions(dirs: &[impl AsRef<Path>]) -> Result<Vec<String>> {
+    dataset_sentences(dirs, 0)
+}
+
+/// The unique descriptions of every trial under `dirs`, each with `k` paraphrases of its
+/// health (`sim::describe::with_paraphrases`; 0: the stored descriptions only).
+pub fn dataset_sentences(dirs: &[impl AsRef<Path>], k: usize) -> Result<Vec<String>> {
     let mut out = BTreeSet::new();
     for d in dirs {
         for set in crate::data::shard_sets(d.as_ref())? {
             let (trials, problems) = crate::data::shard::read_dir(&set, crate::data::RATE_HZ)?;
             crate::data::report_problems(&problems);
-            out.extend(trials.into_iter().map(|t| t.meta.description));
+            for m in trials.iter().map(|t| &t.meta) {
+                out.extend(crate::sim::describe::with_paraphrases(&m.description, &m.health, &m.trial_id, k));
+            }
         }
     }
     Ok(out.into_iter().collect())

@@ -2,7 +2,9 @@
 //! (sentence embeddings or z_x) that windows are paired with.
 use crate::data::batch::{all_windows, BatchStream};
 use crate::data::window::{assemble, split_trials, Batch, Normalizer, TrialSeries, WindowSpec};
-use crate::error::Result;
+use crate::error::{Error, Result};
+use crate::rng::SplitMix64;
+use crate::sim::describe::with_paraphrases;
 use crate::text::EmbeddingTable;
 use std::path::Path;
 use std::sync::Arc;
@@ -28,17 +30,59 @@ pub fn split(trials: Vec<TrialSeries>, val_fraction: f64, seed: u64) -> Split {
 
 /// Row `i` = the vector of trial `i`'s description, looked up in `table`.
 pub fn trial_vectors(trials: &[TrialSeries], table: &EmbeddingTable, path: &Path) -> Result<Vec<f32>> {
-    let wanted: Vec<String> = trials.iter().map(|t| t.description.clone()).collect();
-    table.lookup(&wanted, path)
+    text_rows(trials, table, path, 0)
 }
 
-/// The rows of `per_trial` ([trials, dim]) picked by a batch's trial indices.
+/// Trial `t`'s descriptions: its own, then `k` paraphrases of its stored health (issue #19).
+pub fn trial_descriptions(t: &TrialSeries, k: usize) -> Vec<String> {
+    with_paraphrases(&t.description, &t.health, &t.trial_id, k)
+}
+
+/// Rows `i·(k+1) + j` = the vector of trial `i`'s description `j` (`trial_descriptions`).
+pub fn text_rows(trials: &[TrialSeries], table: &EmbeddingTable, path: &Path, k: usize) -> Result<Vec<f32>> {
+    let wanted: Vec<String> = trials.iter().flat_map(|t| trial_descriptions(t, k)).collect();
+    table.lookup(&wanted, path).map_err(|e| match k {
+        0 => e,
+        _ => Error::Invalid(format!(
+            "{e}\n(the config asks for {k} paraphrases per trial: build the table with \
+             `zlik embed --data DIR --paraphrases {k}`, or let `zlik reproduce` do it)"
+        )),
+    })
+}
+
+/// Every paraphrase the trials of `set` train with at `k` per trial (the embed stage
+/// tables them beside the stored descriptions).
+pub fn paraphrase_sentences(data: &Path, set: &str, k: usize) -> Result<Vec<String>> {
+    if k == 0 {
+        return Ok(vec![]);
+    }
+    Ok(load_set(data, set)?.iter().flat_map(|t| trial_descriptions(t, k).into_iter().skip(1)).collect())
+}
+
+/// The rows of `per_trial` ([rows, dim]) picked by a batch's text rows.
 pub fn gather(per_trial: &[f32], dim: usize, batch: &Batch) -> Vec<f32> {
     batch
-        .trial
+        .text
         .iter()
         .flat_map(|&t| per_trial[t as usize * dim..(t as usize + 1) * dim].iter().copied())
         .collect()
+}
+
+/// Paraphrase augmentation: each trial of a batch is told description `j` of its `n`
+/// this epoch, one seeded draw per (epoch, trial), so all its windows agree.
+pub fn draw_descriptions(mut b: Batch, n: usize, seed: u64, epoch: usize) -> Batch {
+    for (row, &t) in b.text.iter_mut().zip(&b.trial) {
+        let j = match n {
+            0 | 1 => 0,
+            _ => {
+                let key =
+                    seed ^ (epoch as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (t as u64).rotate_left(32);
+                SplitMix64(key).next_u64() % n as u64
+            }
+        };
+        *row = t * n.max(1) as u32 + j as u32;
+    }
+    b
 }
 
 /// A fixed set of evaluation batches: every window (or an even subsample of at most
@@ -64,10 +108,18 @@ pub fn eval_batches(
         .collect()
 }
 
-/// One epoch of shuffled training batches, assembled on a background thread.
-pub fn epoch_stream(s: &Split, spec: WindowSpec, batch: usize, seed: u64, epoch: usize) -> BatchStream {
+/// One epoch of shuffled training batches, assembled on a background thread; each
+/// trial told one of its `paraphrases + 1` descriptions (`draw_descriptions`).
+pub fn epoch_stream(
+    s: &Split,
+    spec: WindowSpec,
+    batch: usize,
+    (seed, paraphrases): (u64, usize),
+    epoch: usize,
+) -> impl Iterator<Item = Batch> {
     let epoch_seed = seed.wrapping_add((epoch as u64 + 1).wrapping_mul(0xA076_1D64_78BD_642F));
     BatchStream::spawn(s.train.clone(), spec, s.norm.clone(), batch, 1, epoch_seed, 4)
+        .map(move |b| draw_descriptions(b, paraphrases + 1, epoch_seed, epoch))
 }
 
 pub fn batches_per_epoch(s: &Split, spec: &WindowSpec, batch: usize) -> usize {
@@ -76,6 +128,30 @@ pub fn batches_per_epoch(s: &Split, spec: &WindowSpec, batch: usize) -> usize {
 
 #[cfg(test)]
 mod tests {
+    use super::*;
+
+    /// Each trial's windows agree on one description per epoch, rows stay inside the
+    /// trial's block, the draw moves between epochs, and without paraphrases it is the trial.
+    #[test]
+    fn each_trial_draws_one_of_its_descriptions_per_epoch() {
+        let trial: Vec<u32> = (0..40).flat_map(|t| [t, t, t]).collect();
+        let b = Batch { text: trial.clone(), trial: trial.clone(), size: trial.len(), ..Batch::default() };
+        assert_eq!(draw_descriptions(b.clone(), 1, 9, 0).text, trial);
+        let n = 4u32;
+        let epochs: Vec<Vec<u32>> =
+            (0..3).map(|e| draw_descriptions(b.clone(), n as usize, 9, e).text).collect();
+        for rows in &epochs {
+            for (w, (&r, &t)) in rows.iter().zip(&trial).enumerate() {
+                assert!(r / n == t, "window {w}: row {r} is not trial {t}'s");
+                assert_eq!(r, rows[w - w % 3], "trial {t}'s windows disagree");
+            }
+            let used: std::collections::HashSet<u32> = rows.iter().map(|r| r % n).collect();
+            assert_eq!(used.len(), n as usize, "every description is drawn: {used:?}");
+        }
+        assert_ne!(epochs[0], epochs[1]);
+        assert_eq!(epochs[2], draw_descriptions(b, n as usize, 9, 2).text, "deterministic");
+    }
+
     #[test]
     fn a_missing_set_is_named_not_replaced_by_the_root() {
         let root = std::env::temp_dir().join(format!("zlik-sets-{}", std::process::id()));

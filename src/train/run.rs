@@ -1,6 +1,6 @@
 //! The training stages behind `zlik pretrain`, `zlik embed-damage`, `zlik train` and
 //! `zlik finetune`, and loading a trained model back from its checkpoint alone.
-use super::data::{load_set, split, trial_vectors, Split};
+use super::data::{load_set, split, text_rows, trial_vectors, Split};
 use super::fit::{fit, FitOptions, TrainState};
 use super::tasks::{KinoTask, VicregTask};
 use crate::autograd::{no_grad, Tensor};
@@ -36,7 +36,7 @@ pub fn pretrain(s: &Stage, table_path: &Path) -> Result<TrainState> {
     let dev = &s.device;
     let text = TextHead::new(table.dim, v.out, rng, dev)?;
     let traj = TrajectoryEncoder::new(cfg.zlik.channels, v, rng, dev)?;
-    let e_train = trial_vectors(&data.train, &table, table_path)?;
+    let e_train = text_rows(&data.train, &table, table_path, cfg.pretrain.paraphrases)?;
     let e_val = trial_vectors(&data.val, &table, table_path)?;
     let meta = BTreeMap::from([
         ("encoder".to_string(), table.encoder.clone()),
@@ -142,7 +142,10 @@ fn kino_task(
         meta.insert("encoder".into(), t.encoder.clone());
         meta.insert("damage_table".into(), crate::util::absolute(&p));
         extra = embedded_damage(&t, &p, &data, device, &mut meta)?;
-        (Some(trial_vectors(&data.train, &t, &p)?), Some(trial_vectors(&data.val, &t, &p)?))
+        (
+            Some(text_rows(&data.train, &t, &p, train_cfg.paraphrases)?),
+            Some(trial_vectors(&data.val, &t, &p)?),
+        )
     } else {
         (None, None)
     };

@@ -80,7 +80,9 @@ impl Task for KinoTask {
         batches_per_epoch(&self.data, &self.spec, self.train_cfg.batch)
     }
     fn epoch(&self, epoch: usize) -> Box<dyn Iterator<Item = Batch> + '_> {
-        Box::new(epoch_stream(&self.data, self.spec, self.train_cfg.batch, self.train_cfg.seed, epoch))
+        let c = &self.train_cfg;
+        let paraphrases = if self.z_train.is_some() { c.paraphrases } else { 0 };
+        Box::new(epoch_stream(&self.data, self.spec, c.batch, (c.seed, paraphrases), epoch))
     }
     fn loss(&self, b: &Batch, ctx: &Ctx) -> Result<Tensor> {
         let (h, u, y, z) = self.inputs(b, self.z_train.as_deref())?;
@@ -163,7 +165,10 @@ impl Task for VicregTask {
     fn epoch(&self, epoch: usize) -> Box<dyn Iterator<Item = Batch> + '_> {
         let p = &self.cfg.pretrain;
         // A batch of 1 has no variance: drop a short last batch.
-        Box::new(epoch_stream(&self.data, self.spec, p.batch, p.seed, epoch).filter(|b| b.size > 1))
+        Box::new(
+            epoch_stream(&self.data, self.spec, p.batch, (p.seed, p.paraphrases), epoch)
+                .filter(|b| b.size > 1),
+        )
     }
     fn loss(&self, b: &Batch, ctx: &Ctx) -> Result<Tensor> {
         self.loss_with(b, &self.e_train, ctx)

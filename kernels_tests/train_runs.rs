@@ -194,6 +194,33 @@ fn paraphrase_augmentation_trains_on_tabled_paraphrases_and_resumes() {
     std::fs::remove_dir_all(&base).ok();
 }
 
+/// Per-trial pooling (`[vicreg] pool`, issue #19): pre-training on runs of windows of one
+/// trial trains to finite losses with fewer, larger examples, differs from single
+/// windows, and resumes bit for bit. The 128-d test table stands in for sentence vectors.
+#[test]
+fn pooled_pretraining_trains_and_resumes() {
+    let (_, table) = dataset();
+    let mut plain = tiny_config();
+    plain.pretrain.batch = 4;
+    let mut pooled = plain.clone();
+    pooled.vicreg.pool = 3;
+    let base = std::env::temp_dir().join(format!("zlik-pool-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&base);
+    let (a, b, c) = (base.join("a"), base.join("b"), base.join("plain"));
+    let full = run::pretrain(&stage(&pooled, &a, false, None), table).unwrap();
+    let single = run::pretrain(&stage(&plain, &c, false, None), table).unwrap();
+    let loss = full.epochs.last().unwrap().train_loss;
+    assert!(loss.is_finite() && loss > 0.0, "pooled loss {loss}");
+    // 9 training trials x 5 windows: 45 single windows, or 9 runs of 3, per epoch.
+    assert!(full.step * 3 < single.step, "{} pooled steps vs {} single", full.step, single.step);
+    assert_ne!(weights(&a), weights(&c));
+    run::pretrain(&stage(&pooled, &b, false, Some(5)), table).unwrap();
+    let resumed = run::pretrain(&stage(&pooled, &b, true, None), table).unwrap();
+    assert_eq!(resumed.step, full.step);
+    assert!(weights(&a) == weights(&b), "a resumed pooled pre-training differs");
+    std::fs::remove_dir_all(&base).ok();
+}
+
 #[test]
 fn finetune_budget_is_exact_and_reproducible() {
     let (root, _) = dataset();

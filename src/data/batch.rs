@@ -21,6 +21,32 @@ pub struct BatchStream {
     handle: Option<JoinHandle<()>>,
 }
 
+/// Fisher–Yates with `rng`.
+fn shuffle<T>(v: &mut [T], rng: &mut SplitMix64) {
+    for i in (1..v.len()).rev() {
+        v.swap(i, (rng.next_u64() % (i as u64 + 1)) as usize);
+    }
+}
+
+/// Runs of `group` windows of one trial, in shuffled order (VICReg's per-trial pooling,
+/// `[vicreg] pool`): each trial's windows are shuffled and cut into full runs; the few
+/// that fill no run sit this epoch out. `windows` is `all_windows`' trial-major order.
+pub fn grouped_order(windows: &[(u32, u32)], group: usize, rng: &mut SplitMix64) -> Vec<(u32, u32)> {
+    let mut runs: Vec<Vec<(u32, u32)>> = Vec::new();
+    for trial in windows.chunk_by(|a, b| a.0 == b.0) {
+        let mut w = trial.to_vec();
+        shuffle(&mut w, rng);
+        runs.extend(w.chunks_exact(group).map(<[_]>::to_vec));
+    }
+    shuffle(&mut runs, rng);
+    runs.concat()
+}
+
+/// How many runs of `group` windows an epoch has (`grouped_order`).
+pub fn group_count(trials: &[TrialSeries], spec: &WindowSpec, group: usize) -> usize {
+    trials.iter().map(|t| spec.starts(t.rows.len()).count() / group.max(1)).sum()
+}
+
 impl BatchStream {
     /// Batches of `batch` windows for `epochs` epochs (the last partial batch of an
     /// epoch is kept). The order depends only on `seed` and the epoch number.
@@ -33,15 +59,35 @@ impl BatchStream {
         seed: u64,
         depth: usize,
     ) -> Self {
+        Self::spawn_grouped(trials, spec, norm, (batch, 1), epochs, seed, depth)
+    }
+
+    /// With `group > 1`, batches of `batch` runs of `group` windows of one trial each
+    /// (`grouped_order`), so `batch · group` windows.
+    pub fn spawn_grouped(
+        trials: Arc<Vec<TrialSeries>>,
+        spec: WindowSpec,
+        norm: Normalizer,
+        (batch, group): (usize, usize),
+        epochs: usize,
+        seed: u64,
+        depth: usize,
+    ) -> Self {
         let (tx, rx) = sync_channel(depth.max(1));
+        let group = group.max(1);
         let handle = std::thread::spawn(move || {
             let mut windows = all_windows(&trials, &spec);
             for epoch in 0..epochs {
                 let mut rng = SplitMix64(seed ^ (epoch as u64).wrapping_mul(0x9E37_79B9));
-                for i in (1..windows.len()).rev() {
-                    windows.swap(i, (rng.next_u64() % (i as u64 + 1)) as usize);
-                }
-                for picks in windows.chunks(batch.max(1)) {
+                let grouped;
+                let order = if group == 1 {
+                    shuffle(&mut windows, &mut rng); // in place, epoch after epoch
+                    &windows
+                } else {
+                    grouped = grouped_order(&windows, group, &mut rng);
+                    &grouped
+                };
+                for picks in order.chunks(batch.max(1) * group) {
                     let mut b = Batch::default();
                     assemble(&trials, picks, &spec, &norm, &mut b);
                     if tx.send(b).is_err() {
@@ -123,6 +169,33 @@ mod tests {
         assert_eq!(a, order(5));
         assert_ne!(a, order(6));
         assert_eq!(a.len(), 2 * 2 * 45);
+    }
+
+    /// Per-trial pooling: every run of `group` windows is one trial's, no window repeats
+    /// within an epoch, and only the remainder of each trial sits out.
+    #[test]
+    fn grouped_batches_hold_runs_of_one_trial() {
+        let spec = WindowSpec { history: 4, horizon: 2, stride: 1 };
+        let trials = Arc::new(vec![series(50, 1), series(30, 2), series(9, 3)]);
+        let norm = Normalizer { mean: [0.0; 8], std: [1.0; 8] };
+        let g = 4;
+        let batches: Vec<Batch> =
+            BatchStream::spawn_grouped(trials.clone(), spec, norm, (3, g), 1, 7, 2).collect();
+        let picks: Vec<u32> = batches.iter().flat_map(|b| b.trial.clone()).collect();
+        // 45, 25 and 4 windows: 11 + 6 + 1 runs.
+        assert_eq!(group_count(&trials, &spec, g), 18);
+        assert_eq!(picks.len(), 18 * g);
+        assert!(batches.iter().all(|b| b.size % g == 0));
+        for run in picks.chunks(g) {
+            assert!(run.iter().all(|&t| t == run[0]), "a run mixes trials: {run:?}");
+        }
+        let per: Vec<usize> = (0..3).map(|t| picks.iter().filter(|&&x| x == t).count()).collect();
+        assert_eq!(per, [44, 24, 4]);
+        let hist: std::collections::HashSet<Vec<u32>> = batches
+            .iter()
+            .flat_map(|b| b.history.chunks(4 * 8).map(|h| h.iter().map(|x| x.to_bits()).collect()))
+            .collect();
+        assert_eq!(hist.len(), picks.len(), "a window was drawn twice");
     }
 
     #[test]

@@ -195,6 +195,14 @@ pub struct VicregConfig {
     pub invariance: f32,
     pub variance: f32,
     pub covariance: f32,
+    /// Windows of one trial averaged into one z_τ per VICReg example (issue #19: more
+    /// driving per sentence; 1 = one window, the paper).
+    #[serde(default = "one")]
+    pub pool: usize,
+}
+
+fn one() -> usize {
+    1
 }
 
 /// Optimisation and bookkeeping of one training run.

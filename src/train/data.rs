@@ -1,6 +1,6 @@
 //! Loading the sets a stage trains on, splitting them by trial, and the per-trial vectors
 //! (sentence embeddings or z_x) that windows are paired with.
-use crate::data::batch::{all_windows, BatchStream};
+use crate::data::batch::{all_windows, group_count, BatchStream};
 use crate::data::window::{assemble, split_trials, Batch, Normalizer, TrialSeries, WindowSpec};
 use crate::error::{Error, Result};
 use crate::rng::SplitMix64;
@@ -59,13 +59,9 @@ pub fn paraphrase_sentences(data: &Path, set: &str, k: usize) -> Result<Vec<Stri
     Ok(load_set(data, set)?.iter().flat_map(|t| trial_descriptions(t, k).into_iter().skip(1)).collect())
 }
 
-/// The rows of `per_trial` ([rows, dim]) picked by a batch's text rows.
-pub fn gather(per_trial: &[f32], dim: usize, batch: &Batch) -> Vec<f32> {
-    batch
-        .text
-        .iter()
-        .flat_map(|&t| per_trial[t as usize * dim..(t as usize + 1) * dim].iter().copied())
-        .collect()
+/// The rows of `per_trial` ([rows, dim]) picked by `rows` (a batch's `text`).
+pub fn gather(per_trial: &[f32], dim: usize, rows: &[u32]) -> Vec<f32> {
+    rows.iter().flat_map(|&t| per_trial[t as usize * dim..(t as usize + 1) * dim].iter().copied()).collect()
 }
 
 /// Paraphrase augmentation: each trial of a batch is told description `j` of its `n`
@@ -94,12 +90,30 @@ pub fn eval_batches(
     batch: usize,
     cap: usize,
 ) -> Vec<Batch> {
-    let mut w = all_windows(trials, spec);
+    grouped_eval_batches(trials, spec, norm, (batch, 1), cap)
+}
+
+/// `eval_batches` in runs of `group` consecutive windows of one trial (`[vicreg] pool`):
+/// `batch` runs per batch, at most `cap` windows in all.
+pub fn grouped_eval_batches(
+    trials: &[TrialSeries],
+    spec: &WindowSpec,
+    norm: &Normalizer,
+    (batch, group): (usize, usize),
+    cap: usize,
+) -> Vec<Batch> {
+    let group = group.max(1);
+    let mut w: Vec<Vec<(u32, u32)>> = all_windows(trials, spec)
+        .chunk_by(|a, b| a.0 == b.0)
+        .flat_map(|t| t.chunks_exact(group).map(<[_]>::to_vec))
+        .collect();
+    let cap = cap / group;
     if cap > 0 && w.len() > cap {
         let step = w.len() as f64 / cap as f64;
-        w = (0..cap).map(|i| w[(i as f64 * step) as usize]).collect();
+        w = (0..cap).map(|i| w[(i as f64 * step) as usize].clone()).collect();
     }
-    w.chunks(batch.max(1))
+    w.concat()
+        .chunks(batch.max(1) * group)
         .map(|picks| {
             let mut b = Batch::default();
             assemble(trials, picks, spec, norm, &mut b);
@@ -108,22 +122,31 @@ pub fn eval_batches(
         .collect()
 }
 
-/// One epoch of shuffled training batches, assembled on a background thread; each
-/// trial told one of its `paraphrases + 1` descriptions (`draw_descriptions`).
-pub fn epoch_stream(
-    s: &Split,
-    spec: WindowSpec,
-    batch: usize,
-    (seed, paraphrases): (u64, usize),
-    epoch: usize,
-) -> impl Iterator<Item = Batch> {
-    let epoch_seed = seed.wrapping_add((epoch as u64 + 1).wrapping_mul(0xA076_1D64_78BD_642F));
-    BatchStream::spawn(s.train.clone(), spec, s.norm.clone(), batch, 1, epoch_seed, 4)
-        .map(move |b| draw_descriptions(b, paraphrases + 1, epoch_seed, epoch))
+/// How an epoch's training batches are drawn.
+#[derive(Clone, Copy, Debug)]
+pub struct Draw {
+    /// Examples per batch: windows, or runs of `group` windows.
+    pub batch: usize,
+    pub seed: u64,
+    /// Each trial is told one of its `paraphrases + 1` descriptions (`draw_descriptions`).
+    pub paraphrases: usize,
+    /// Windows of one trial per example (VICReg's per-trial pooling; 1: single windows).
+    pub group: usize,
 }
 
-pub fn batches_per_epoch(s: &Split, spec: &WindowSpec, batch: usize) -> usize {
-    all_windows(&s.train, spec).len().div_ceil(batch.max(1))
+/// One epoch of shuffled training batches, assembled on a background thread.
+pub fn epoch_stream(s: &Split, spec: WindowSpec, d: Draw, epoch: usize) -> impl Iterator<Item = Batch> {
+    let epoch_seed = d.seed.wrapping_add((epoch as u64 + 1).wrapping_mul(0xA076_1D64_78BD_642F));
+    BatchStream::spawn_grouped(s.train.clone(), spec, s.norm.clone(), (d.batch, d.group), 1, epoch_seed, 4)
+        .map(move |b| draw_descriptions(b, d.paraphrases + 1, epoch_seed, epoch))
+}
+
+pub fn batches_per_epoch(s: &Split, spec: &WindowSpec, d: &Draw) -> usize {
+    match d.group {
+        0 | 1 => all_windows(&s.train, spec).len(),
+        g => group_count(&s.train, spec, g),
+    }
+    .div_ceil(d.batch.max(1))
 }
 
 #[cfg(test)]

@@ -226,6 +226,11 @@ pub fn fit(task: &dyn Task, cfg: &TrainConfig, o: &FitOptions) -> Result<TrainSt
         0 => cfg.epochs * bpe,
         m => m.min(cfg.epochs * bpe),
     };
+    log::info!(
+        "{bpe} batches per epoch x {} epochs = {} steps planned; this run: {total}",
+        cfg.epochs,
+        cfg.epochs * bpe
+    );
     let mut log = Metrics::open(&o.run_dir, st.step)?;
     let bar = o.progress.map_or_else(indicatif::ProgressBar::hidden, |make| make(total as u64, "train"));
     bar.set_position(st.step as u64);

@@ -1,6 +1,6 @@
 //! The two things we train: a kinodynamics model on windows (MSE of normalised deltas,
 //! SPEC §1.3) and the VICReg damage representation (SPEC §1.2).
-use super::data::{batches_per_epoch, epoch_stream, eval_batches, gather, Split};
+use super::data::{batches_per_epoch, epoch_stream, eval_batches, gather, grouped_eval_batches, Draw, Split};
 use super::fit::Task;
 use crate::autograd::{no_grad, Tensor};
 use crate::data::window::{Batch, WindowSpec};
@@ -47,7 +47,7 @@ impl KinoTask {
         let (h, p, n) = (self.spec.history, self.spec.horizon, b.size);
         let d = &self.device;
         let z = match z_rows {
-            Some(rows) => Some(Tensor::from_vec(gather(rows, self.z_dim, b), &[n, self.z_dim], d)?),
+            Some(rows) => Some(Tensor::from_vec(gather(rows, self.z_dim, &b.text), &[n, self.z_dim], d)?),
             None => None,
         };
         Ok((
@@ -56,6 +56,12 @@ impl KinoTask {
             Tensor::from_vec(b.targets.clone(), &[n, p, 6], d)?,
             z,
         ))
+    }
+
+    fn draw(&self) -> Draw {
+        let c = &self.train_cfg;
+        let paraphrases = if self.z_train.is_some() { c.paraphrases } else { 0 };
+        Draw { batch: c.batch, seed: c.seed, paraphrases, group: 1 }
     }
 
     pub fn build_val(&mut self) {
@@ -77,12 +83,10 @@ impl Task for KinoTask {
         &self.extra
     }
     fn batches_per_epoch(&self) -> usize {
-        batches_per_epoch(&self.data, &self.spec, self.train_cfg.batch)
+        batches_per_epoch(&self.data, &self.spec, &self.draw())
     }
     fn epoch(&self, epoch: usize) -> Box<dyn Iterator<Item = Batch> + '_> {
-        let c = &self.train_cfg;
-        let paraphrases = if self.z_train.is_some() { c.paraphrases } else { 0 };
-        Box::new(epoch_stream(&self.data, self.spec, c.batch, (c.seed, paraphrases), epoch))
+        Box::new(epoch_stream(&self.data, self.spec, self.draw(), epoch))
     }
     fn loss(&self, b: &Batch, ctx: &Ctx) -> Result<Tensor> {
         let (h, u, y, z) = self.inputs(b, self.z_train.as_deref())?;
@@ -137,21 +141,38 @@ impl VicregTask {
         VicregWeights { invariance: v.invariance, variance: v.variance, covariance: v.covariance }
     }
 
+    /// Windows of one trial per VICReg example (`[vicreg] pool`).
+    fn group(&self) -> usize {
+        self.cfg.vicreg.pool.max(1)
+    }
+
+    fn draw(&self) -> Draw {
+        let p = &self.cfg.pretrain;
+        Draw { batch: p.batch, seed: p.seed, paraphrases: p.paraphrases, group: self.group() }
+    }
+
+    /// With per-trial pooling, z_τ of an example is the mean of h_ζ over its `group`
+    /// windows (all of one trial), paired with that trial's sentence once.
     fn loss_with(&self, b: &Batch, rows: &[f32], ctx: &Ctx) -> Result<Tensor> {
-        let d = &self.device;
+        let (d, g) = (&self.device, self.group());
+        let n = b.size / g;
         let tau = Tensor::from_vec(b.history.clone(), &[b.size, self.spec.history, 8], d)?;
-        let e = Tensor::from_vec(gather(rows, self.e_dim, b), &[b.size, self.e_dim], d)?;
-        let terms =
-            vicreg(&self.traj.forward(&tau, ctx)?, &self.text.forward(&e, ctx.training)?, self.weights())?;
-        Ok(terms.total)
+        let mut z_tau = self.traj.forward(&tau, ctx)?;
+        if g > 1 {
+            let w = z_tau.shape()[1];
+            z_tau = z_tau.reshape(&[n, g, w])?.mean(1)?;
+        }
+        let text: Vec<u32> = b.text.iter().step_by(g).copied().collect();
+        let e = Tensor::from_vec(gather(rows, self.e_dim, &text), &[n, self.e_dim], d)?;
+        Ok(vicreg(&z_tau, &self.text.forward(&e, ctx.training)?, self.weights())?.total)
     }
 
     pub fn build_val(&mut self) {
         // Full batches only: VICReg's variance and covariance terms depend on batch size.
-        let b = self.cfg.pretrain.batch;
-        self.val_batches =
-            eval_batches(&self.data.val, &self.spec, &self.data.norm, b, self.cfg.pretrain.max_val_windows);
-        self.val_batches.retain(|x| x.size == b);
+        let (b, g) = (self.cfg.pretrain.batch, self.group());
+        let cap = self.cfg.pretrain.max_val_windows;
+        self.val_batches = grouped_eval_batches(&self.data.val, &self.spec, &self.data.norm, (b, g), cap);
+        self.val_batches.retain(|x| x.size == b * g);
     }
 }
 
@@ -160,15 +181,12 @@ impl Task for VicregTask {
         crate::nn::named_under(&[("text_head", &self.text), ("trajectory", &self.traj)])
     }
     fn batches_per_epoch(&self) -> usize {
-        batches_per_epoch(&self.data, &self.spec, self.cfg.pretrain.batch)
+        batches_per_epoch(&self.data, &self.spec, &self.draw())
     }
     fn epoch(&self, epoch: usize) -> Box<dyn Iterator<Item = Batch> + '_> {
-        let p = &self.cfg.pretrain;
-        // A batch of 1 has no variance: drop a short last batch.
-        Box::new(
-            epoch_stream(&self.data, self.spec, p.batch, (p.seed, p.paraphrases), epoch)
-                .filter(|b| b.size > 1),
-        )
+        // A batch of 1 example has no variance: drop a short last batch.
+        let g = self.group();
+        Box::new(epoch_stream(&self.data, self.spec, self.draw(), epoch).filter(move |b| b.size > g))
     }
     fn loss(&self, b: &Batch, ctx: &Ctx) -> Result<Tensor> {
         self.loss_with(b, &self.e_train, ctx)

@@ -88,6 +88,31 @@ fn tiny_reproduction_runs_every_stage_and_reports_finite_numbers() {
         assert!(lo <= hi && (0.0..=1.0).contains(&p) && p >= c["p_raw"].as_f64().unwrap(), "{c}");
     }
     assert!(report.contains("Training seeds: 2") && report.contains("Paired comparisons"));
+    // Each claim in words is the one its numbers give: every overall comparison's verdict
+    // (significance from results.json's Holm p), and each RQ3 set's dominant columns.
+    for c in comparisons.iter().filter(|c| c["class"] == "overall") {
+        let (p, trials) = (c["p_value"].as_f64().unwrap(), c["trials"].as_u64().unwrap());
+        let (a, b) = (c["a"].as_str().unwrap(), c["b"].as_str().unwrap());
+        let line = match (trials < 5, p < 0.05) {
+            (true, _) => format!("**{a} vs {b}: not testable"),
+            (false, sig) => {
+                let rel = if c["effect"].as_f64().unwrap() < 0.0 { "<" } else { ">" };
+                format!("**{a} {rel} {b}: {}", if sig { "significant" } else { "not significant" })
+            }
+        };
+        assert!(report.contains(&line), "report lacks `{line}` for {c}");
+    }
+    let classes = ["broken_axle", "fall", "multi_tire_suspension", "none"];
+    for (set, m) in results["rq3"].as_object().unwrap() {
+        let cell = |desc: &str, truth: &str| m[truth][desc].as_f64().unwrap();
+        let dom = classes.iter().filter(|t| classes.iter().all(|d| cell(t, t) <= cell(d, t))).count();
+        let claim = format!("Diagonal-dominant columns: **{dom} of 4**");
+        let section = report.split(&format!("semantic grounding on `{set}`")).nth(1).expect(set);
+        assert!(
+            section.split("## ").next().unwrap().contains(&claim),
+            "{set}: report does not say `{claim}`"
+        );
+    }
     // The held-out wording set: RQ1 and RQ3 on it, and the paired wording difference.
     assert!(results["rq1"]["test_fwd_heldout_wording"]["overall"]["zlik"]["mse"].is_number());
     assert!(results["rq3"]["test_fwd_heldout_wording"]["none"]["fall"].is_number());

@@ -127,18 +127,11 @@ fn comparisons(out: &mut String, all: &[Comparison], family: &str) {
         );
     }
     if rq3 {
-        let cols: Vec<&str> = RQ3_CLASSES.iter().map(|c| c.name()).collect();
-        let beats_all = cols
-            .iter()
-            .filter(|col| {
-                let v: Vec<&&Comparison> = c.iter().filter(|x| x.class == **col).collect();
-                !v.is_empty() && v.iter().all(|x| x.significant() && x.effect < 0.0)
-            })
-            .count();
         let _ = writeln!(
             out,
-            "\nColumns whose true description beats every rival significantly: **{beats_all} of {}**.",
-            cols.len()
+            "\nColumns whose true description beats every rival significantly: **{} of {}**.",
+            columns_beating_every_rival(&c),
+            RQ3_CLASSES.len()
         );
     }
     out.push('\n');
@@ -202,6 +195,22 @@ fn seeds<'a>(r: &'a Results, experiment: &str, set: &str) -> Option<&'a SeedTabl
     r.seed_ci.get(experiment)?.get(set)
 }
 
+/// RQ3 columns (true classes) whose true description beats each rival: every comparison
+/// of that column significant with a negative Δ (the report's "k of 4" claim).
+fn columns_beating_every_rival(c: &[&Comparison]) -> usize {
+    let beats = |col: &str| {
+        let v: Vec<&&Comparison> = c.iter().filter(|x| x.class == col).collect();
+        !v.is_empty() && v.iter().all(|x| x.significant() && x.effect < 0.0)
+    };
+    RQ3_CLASSES.iter().filter(|col| beats(col.name())).count()
+}
+
+/// Columns j of an RQ3 matrix (`values[description][true]`) whose diagonal cell is the
+/// column's lowest: the true description predicts best.
+fn dominant_columns(values: &[Vec<f64>]) -> usize {
+    (0..values.len()).filter(|&j| values.iter().all(|row| values[j][j] <= row[j])).count()
+}
+
 pub fn write(r: &Results, dir: &Path) -> Result<()> {
     std::fs::create_dir_all(dir).map_err(Error::io(dir, "cannot create the report folder"))?;
     let json = serde_json::to_string_pretty(r).map_err(|e| Error::Invalid(format!("results.json: {e}")))?;
@@ -253,9 +262,12 @@ pub fn write(r: &Results, dir: &Path) -> Result<()> {
             let _ = writeln!(md, "| {d} | {} |", cells.join(" | "));
             values.push(row);
         }
-        // Column j is dominant when its diagonal cell (row j) is its lowest.
-        let dom = (0..names.len()).filter(|&j| values.iter().all(|row| values[j][j] <= row[j])).count();
-        let _ = writeln!(md, "\nDiagonal-dominant columns: **{dom} of {}**.\n", names.len());
+        let _ = writeln!(
+            md,
+            "\nDiagonal-dominant columns: **{} of {}**.\n",
+            dominant_columns(&values),
+            names.len()
+        );
         if set == RQ3_SET {
             let _ = writeln!(md, "Margin of each column's true description over its closest rival (mean over trials of rival − own MSE ± standard error over trials; positive = the true description wins):\n");
             let _ =
@@ -325,4 +337,67 @@ pub fn write(r: &Results, dir: &Path) -> Result<()> {
         );
     }
     crate::util::write_atomic(&dir.join("report.md"), md.as_bytes())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cmp(class: &str, effect: f64, p_value: f64, trials: usize) -> Comparison {
+        Comparison {
+            family: "RQ3".into(),
+            set: RQ3_SET.into(),
+            class: class.into(),
+            a: "true".into(),
+            b: "rival".into(),
+            a_mse: 0.1,
+            b_mse: 0.1 - effect,
+            effect,
+            ci_low: effect - 0.01,
+            ci_high: effect + 0.01,
+            p_value,
+            p_raw: p_value / 3.0,
+            trials,
+        }
+    }
+
+    /// The report's words follow the statistics: the direction from Δ, "significant"
+    /// only under 0.05 after Holm, the bootstrap's floor as "≤", too few trials untested.
+    #[test]
+    fn verdicts_follow_the_statistics() {
+        assert_eq!(cmp("x", -0.2, 0.03, 30).verdict(), "true < rival: significant, p = 0.030");
+        assert_eq!(cmp("x", -0.2, 0.17, 30).verdict(), "true < rival: not significant, p = 0.170");
+        assert_eq!(cmp("x", 0.2, 0.01, 30).verdict(), "true > rival: significant, p = 0.010");
+        let mut floor = cmp("x", -0.2, 0.0004, 30);
+        floor.p_raw = 1e-4;
+        assert_eq!(floor.verdict(), "true < rival: significant, p ≤ 4.0e-4");
+        assert!(cmp("x", -0.2, 1.0, 3).verdict().contains("not testable on 3 trials"));
+    }
+
+    /// "k of 4 columns beat every rival": a column counts only when all its comparisons
+    /// are significant wins; a significant loss or one non-significant win spoils it.
+    #[test]
+    fn a_column_beats_every_rival_only_with_every_comparison_won() {
+        let c = [
+            cmp("fall", -0.1, 0.01, 30),
+            cmp("fall", -0.2, 0.001, 30),
+            cmp("none", -0.1, 0.01, 30),
+            cmp("none", -0.1, 0.2, 30),
+            cmp("broken_axle", 0.1, 0.01, 30),
+            cmp("multi_tire_suspension", -0.3, 0.001, 30),
+        ];
+        assert_eq!(columns_beating_every_rival(&c.iter().collect::<Vec<_>>()), 2);
+        assert_eq!(columns_beating_every_rival(&[]), 0);
+    }
+
+    /// "Diagonal-dominant columns": the true description's cell is its column's lowest
+    /// (a tie counts, as the RQ3 sentence says "lowest").
+    #[test]
+    fn dominant_columns_have_their_lowest_cell_on_the_diagonal() {
+        let v = vec![vec![0.1, 0.5, 0.3], vec![0.2, 0.4, 0.3], vec![0.3, 0.6, 0.3]];
+        // Column 0: 0.1 lowest; column 1: 0.4 lowest; column 2: 0.3 ties its rivals.
+        assert_eq!(dominant_columns(&v), 3);
+        let v = vec![vec![0.2, 0.5], vec![0.1, 0.4]];
+        assert_eq!(dominant_columns(&v), 1);
+    }
 }

@@ -8,6 +8,7 @@ pub mod logger;
 pub mod predict;
 pub mod reproduce;
 mod train;
+pub use train::{parse_budget, Budget};
 
 #[cfg(test)]
 mod surface_tests;
@@ -234,28 +235,6 @@ pub enum Command {
         #[arg(value_enum)]
         shell: clap_complete::Shell,
     },
-}
-
-/// A fine-tuning budget: the duration as written (it names the run) and in seconds.
-#[derive(Clone, Debug)]
-pub struct Budget {
-    pub text: String,
-    pub secs: f64,
-}
-
-/// `--budget`: a human duration (`humantime`: 20s, 5m, 10min, 1m30s) or plain seconds.
-pub fn parse_budget(s: &str) -> Result<Budget, String> {
-    let t = s.trim();
-    let secs = match t.parse::<f64>() {
-        Ok(v) => v,
-        Err(_) => humantime::parse_duration(t)
-            .map_err(|e| format!("{e}: write it as 20s, 5m or 10min"))?
-            .as_secs_f64(),
-    };
-    if !(secs > 0.0 && secs.is_finite()) {
-        return Err(format!("budget {t:?}: it must be a positive duration, e.g. 20s, 5m or 10min"));
-    }
-    Ok(Budget { text: t.to_string(), secs })
 }
 
 #[derive(Subcommand)]

@@ -132,16 +132,33 @@ pub fn train(c: &Common, kind: ModelKind, damage: Option<&Path>, print_params: b
     Ok(())
 }
 
-pub fn finetune(
-    c: &Common,
-    from: &Path,
-    budget: &super::Budget,
-    damage: Option<&Path>,
-) -> anyhow::Result<()> {
+pub fn finetune(c: &Common, from: &Path, budget: &Budget, damage: Option<&Path>) -> anyhow::Result<()> {
     let base = from.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
     let s = c.stage(&format!("{base}-ft-{}", budget.text))?;
     let t0 = std::time::Instant::now();
     let st = run::finetune(&s, from, budget.secs, damage)?;
     report("finetune", &s, &st, t0);
     Ok(())
+}
+
+/// A fine-tuning budget: the duration as written (it names the run) and in seconds.
+#[derive(Clone, Debug)]
+pub struct Budget {
+    pub text: String,
+    pub secs: f64,
+}
+
+/// `--budget`: a human duration (`humantime`: 20s, 5m, 10min, 1m30s) or plain seconds.
+pub fn parse_budget(s: &str) -> Result<Budget, String> {
+    let t = s.trim();
+    let secs = match t.parse::<f64>() {
+        Ok(v) => v,
+        Err(_) => humantime::parse_duration(t)
+            .map_err(|e| format!("{e}: write it as 20s, 5m or 10min"))?
+            .as_secs_f64(),
+    };
+    if !(secs > 0.0 && secs.is_finite()) {
+        return Err(format!("budget {t:?}: it must be a positive duration, e.g. 20s, 5m or 10min"));
+    }
+    Ok(Budget { text: t.to_string(), secs })
 }

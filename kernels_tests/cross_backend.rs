@@ -277,7 +277,7 @@ fn dropout_masks_match() {
 
 #[test]
 fn attention_fused() {
-    // Both backward designs (workgroup-memory D on GPUs, per-pair D on software Vulkan).
+    // Every adapter profile (the attention kernels are the same; their neighbours differ).
     let devs = every_design();
     // (B, Lq, Lk, H, dh)
     for (b, lq, lk, h, dh) in [
@@ -287,8 +287,7 @@ fn attention_fused() {
         (2, 33, 33, 1, 8),
         (1, 7, 33, 2, 8),
         (2, 5, 3, 2, 64),
-        // 64 (batch, head) pairs per dK/dV workgroup x 40 queries: more D_i than the
-        // kernel keeps in workgroup memory, so it recomputes them per pair.
+        // 64 (batch, head) pairs per dK/dV workgroup, each key summing over 40 queries.
         (40, 40, 1, 2, 4),
     ] {
         for causal in [false, true] {

@@ -51,14 +51,20 @@ fn matmul_subgroup(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroup
         acc0 += b0 * a0; acc1 += b0 * a1; acc2 += b0 * a2; acc3 += b0 * a3;
         acc4 += b1 * a0; acc5 += b1 * a1; acc6 += b1 * a2; acc7 += b1 * a3;
     }
+    // Stores with constant register indices: a loop indexing `array<vec4>` by r / 4
+    // would put the accumulators in per-lane scratch memory (a gather per element).
     let c_base = wid.z * m * n;
-    let acc = array<vec4<f32>, 8>(acc0, acc1, acc2, acc3, acc4, acc5, acc6, acc7);
-    for (var r = 0u; r < 16u; r++) {
-        let row = row0 + r;
-        if (row < m) {
-            if (col < n) { store_c(c_base + row * n + col, acc[r / 4u][r % 4u], col); }
-            if (col + 32u < n) { store_c(c_base + row * n + col + 32u, acc[4u + r / 4u][r % 4u], col + 32u); }
-        }
-    }
+    store_rows4(c_base, row0, col, acc0); store_rows4(c_base, row0 + 4u, col, acc1);
+    store_rows4(c_base, row0 + 8u, col, acc2); store_rows4(c_base, row0 + 12u, col, acc3);
+    store_rows4(c_base, row0, col + 32u, acc4); store_rows4(c_base, row0 + 4u, col + 32u, acc5);
+    store_rows4(c_base, row0 + 8u, col + 32u, acc6); store_rows4(c_base, row0 + 12u, col + 32u, acc7);
 }
 
+// Rows row0..row0+3 of column `col` from one accumulator.
+fn store_rows4(c_base: u32, row0: u32, col: u32, v: vec4<f32>) {
+    if (col >= P.n) { return; }
+    if (row0 < P.m) { store_c(c_base + row0 * P.n + col, v.x, col); }
+    if (row0 + 1u < P.m) { store_c(c_base + (row0 + 1u) * P.n + col, v.y, col); }
+    if (row0 + 2u < P.m) { store_c(c_base + (row0 + 2u) * P.n + col, v.z, col); }
+    if (row0 + 3u < P.m) { store_c(c_base + (row0 + 3u) * P.n + col, v.w, col); }
+}

@@ -27,6 +27,20 @@ pub struct Measurement {
     pub us: Option<f64>,
 }
 
+/// CPU seconds this process has used, all threads (llvmpipe's workers included), from
+/// /proc/self/stat; `None` off Linux. Unlike wall time it leaves out the time a VM's
+/// host gives to its other guests ("steal"), which on a shared 2-core machine can double
+/// a benchmark's wall time from one minute to the next.
+pub fn process_cpu_seconds() -> Option<f64> {
+    let stat = std::fs::read_to_string("/proc/self/stat").ok()?;
+    // Fields after the command name, which is in parentheses and may contain spaces;
+    // utime and stime are fields 14 and 15, in USER_HZ ticks (100 per second on Linux).
+    let rest = &stat[stat.rfind(')')? + 2..];
+    let f: Vec<&str> = rest.split(' ').collect();
+    let ticks = f.get(11)?.parse::<f64>().ok()? + f.get(12)?.parse::<f64>().ok()?;
+    Some(ticks / 100.0)
+}
+
 /// Seconds per call of `f` (device-synchronised), after one warm-up call that also
 /// compiles pipelines. Runs at least `min_reps` calls and at least `min_secs`.
 fn time_per_call(

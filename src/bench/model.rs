@@ -14,6 +14,9 @@ use std::time::Instant;
 pub struct ModelTimes {
     pub params: usize,
     pub train_step_s: f64,
+    /// Process CPU seconds per step, all threads (`process_cpu_seconds`); robust to VM
+    /// steal, so A/B comparisons on a shared machine use it.
+    pub train_step_cpu_s: Option<f64>,
     pub dispatches_per_step: u64,
     pub submits_per_step: u64,
     /// Per step by kernel entry point: dispatches and profiled seconds, costliest first.
@@ -118,12 +121,13 @@ pub fn time_model(
     dev.sync()?;
     let before = dev.counters();
     let by_kernel_before = dev.dispatches_by_kernel();
-    let t0 = Instant::now();
+    let (t0, cpu0) = (Instant::now(), super::process_cpu_seconds());
     for s in 1..=reps as u32 {
         step(s)?;
     }
     dev.sync()?;
     let train_step_s = t0.elapsed().as_secs_f64() / reps as f64;
+    let train_step_cpu_s = cpu0.zip(super::process_cpu_seconds()).map(|(a, b)| (b - a) / reps as f64);
     let d = dev.counters() - before;
     let mut kernels_per_step: Vec<(&'static str, u64, f64)> = dev
         .dispatches_by_kernel()
@@ -145,6 +149,7 @@ pub fn time_model(
     Ok(ModelTimes {
         params: m.num_params(),
         train_step_s,
+        train_step_cpu_s,
         // The sync after the loop is one extra submit: counted out.
         dispatches_per_step: d.dispatches / reps as u64,
         submits_per_step: d.submits.saturating_sub(1) / reps as u64,

@@ -535,7 +535,7 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
                     .collect();
                 let j = serde_json::json!({
                     "config": config, "device": dev.name(), "params": t.params, "batch": batch,
-                    "train_step_s": t.train_step_s, "dispatches_per_step": t.dispatches_per_step,
+                    "train_step_s": t.train_step_s, "train_step_cpu_s": t.train_step_cpu_s, "dispatches_per_step": t.dispatches_per_step,
                     "submits_per_step": t.submits_per_step, "predict_batch": predict_batch,
                     "predict_s": t.predict_s, "kernels_per_step": kernels,
                 });
@@ -543,9 +543,15 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
                 return Ok(());
             }
             println!(
-                "zlik {config} ({} params) on {}: train step (batch {batch}) {:.3} s, {} dispatches and {} submits \
-                 per step; predict (batch {predict_batch}) {:.1} ms",
-                t.params, dev.name(), t.train_step_s, t.dispatches_per_step, t.submits_per_step, t.predict_s * 1e3
+                "zlik {config} ({} params) on {}: train step (batch {batch}) {:.3} s{}, {} dispatches and {} \
+                 submits per step; predict (batch {predict_batch}) {:.1} ms",
+                t.params,
+                dev.name(),
+                t.train_step_s,
+                t.train_step_cpu_s.map(|c| format!(" ({c:.3} CPU s)")).unwrap_or_default(),
+                t.dispatches_per_step,
+                t.submits_per_step,
+                t.predict_s * 1e3
             );
             if !t.kernels_per_step.is_empty() {
                 let profiled = t.kernels_per_step.iter().any(|e| e.2 > 0.0);

@@ -51,8 +51,8 @@ kernels! {
     MATMUL_LANES_VEC4 = MatmulParams ["matmul_common.wgsl"] "matmul.wgsl" :: "matmul_lanes_vec4" (6 -> 3);
     MATMUL_SUBGROUP = MatmulParams ["matmul_common.wgsl"] "matmul_subgroup.wgsl" :: "matmul_subgroup" (6 -> 3);
     ATTENTION = AttentionParams "attention.wgsl" :: "attention_forward" (3 -> 2);
-    ATTENTION_BACKWARD = AttentionParams "attention.wgsl" :: "attention_backward" (6 -> 3);
-    ATTENTION_BACKWARD_LANES = AttentionParams "attention.wgsl" :: "attention_backward_lanes" (6 -> 3);
+    ATTENTION_BACKWARD_D = AttentionParams "attention.wgsl" :: "attention_backward_d" (6 -> 1);
+    ATTENTION_BACKWARD = AttentionParams "attention.wgsl" :: "attention_backward" (7 -> 3);
 }
 
 pub(super) fn u(x: usize) -> u32 {
@@ -388,7 +388,8 @@ impl Backend for GpuBackend {
         let o = self.alloc(s.batch * s.lq * s.heads * s.dh)?;
         let lse = self.alloc(s.batch * s.heads * s.lq)?;
         let rows = s.batch * s.heads * s.lq;
-        self.dispatch(&ATTENTION, &attn_params(s), &[q, k, v], &[&o, &lse], groups_for(rows.div_ceil(64)))?;
+        let kernel = with_head_dim(&ATTENTION, s.dh);
+        self.dispatch(&kernel, &attn_params(s), &[q, k, v], &[&o, &lse], groups_for(rows.div_ceil(64)))?;
         Ok((o, lse))
     }
     fn attention_backward(
@@ -402,13 +403,17 @@ impl Backend for GpuBackend {
         let dq = self.alloc(q.len())?;
         let dk = self.alloc(k.len())?;
         let dv = self.alloc(v.len())?;
+        let di = self.alloc(lse.len())?;
+        let rows = s.batch * s.heads * s.lq;
+        let d_kernel = with_head_dim(&ATTENTION_BACKWARD_D, s.dh);
         let ins = [q, k, v, o, lse, dout];
-        let outs = [&dq, &dk, &dv];
+        self.dispatch(&d_kernel, &attn_params(s), &ins, &[&di], groups_for(rows.div_ceil(64)))?;
         let k_groups = (s.batch * s.heads * s.lk).div_ceil(64);
         let q_groups = (s.q_batch * s.heads * s.lq).div_ceil(64);
         let p = AttentionParams { q_groups: u(q_groups), ..attn_params(s) };
-        let k = if self.design.row_lanes { &ATTENTION_BACKWARD_LANES } else { &ATTENTION_BACKWARD };
-        self.dispatch(k, &p, &ins, &outs, groups_for(q_groups + k_groups))?;
+        let kernel = with_head_dim(&ATTENTION_BACKWARD, s.dh);
+        let ins = [q, k, v, o, lse, dout, &di];
+        self.dispatch(&kernel, &p, &ins, &[&dq, &dk, &dv], groups_for(q_groups + k_groups))?;
         Ok((dq, dk, dv))
     }
 
@@ -483,7 +488,15 @@ impl Backend for GpuBackend {
     }
 }
 
-/// The attention kernels keep dh-long accumulators in registers (MAX_DH in WGSL).
+/// An attention kernel for head dim `dh`: attention.wgsl with its `DH` constant defined.
+fn with_head_dim(k: &Kernel, dh: usize) -> Kernel {
+    let (file, src) = super::generated_source(format!("{}+dh{dh}", k.file), || {
+        format!("const DH: u32 = {dh}u;\n{}", k.src)
+    });
+    Kernel { file, src, ..*k }
+}
+
+/// The attention kernels keep dh-long rows in registers (at most 128 floats each).
 fn check_dh(s: &AttnSpec) -> Result<()> {
     if s.q_batch == 0 || s.batch % s.q_batch != 0 {
         return Err(Error::Invalid(format!(
@@ -505,7 +518,6 @@ fn attn_params(s: &AttnSpec) -> AttentionParams {
         heads: u(s.heads),
         lq: u(s.lq),
         lk: u(s.lk),
-        dh: u(s.dh),
         causal: s.causal as u32,
         dropout: s.dropout,
         seed: s.seed,

@@ -74,6 +74,23 @@ pub(crate) struct Kernel {
 
 pub(crate) const FIRST_OUTPUT: u32 = 9;
 
+/// The (file name, source) of a kernel whose WGSL is made at run time (specialised or
+/// generated), made once per process and kept for it: pipelines and modules are cached
+/// by file name, so each distinct source needs a name of its own that lives as long.
+pub(crate) fn generated_source(file: String, make: impl FnOnce() -> String) -> (&'static str, &'static str) {
+    type Sources = std::collections::HashMap<String, (&'static str, &'static str)>;
+    static CACHE: Mutex<Option<Sources>> = Mutex::new(None);
+    let mut cache = lock(&CACHE);
+    let sources = cache.get_or_insert_with(Sources::new);
+    if let Some(&entry) = sources.get(&file) {
+        return entry;
+    }
+    let entry: (&'static str, &'static str) =
+        (Box::leak(file.clone().into_boxed_str()), Box::leak(make().into_boxed_str()));
+    sources.insert(file, entry);
+    entry
+}
+
 impl Kernel {
     fn bindings(&self) -> impl Iterator<Item = (u32, Access)> {
         let first_output = self.first_output;

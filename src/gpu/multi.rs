@@ -6,9 +6,7 @@
 //! adapters, 48 on lavapipe); the math stays in `shaders/optim.wgsl`.
 use super::params::{KernelParams, OptimParams};
 use super::Kernel;
-use std::collections::HashMap;
 use std::fmt::Write;
-use std::sync::Mutex;
 
 const OPTIM: &str = include_str!("../../shaders/optim.wgsl");
 
@@ -26,18 +24,10 @@ pub(crate) fn sumsq_group(max_storage_buffers: u32) -> usize {
     (max_storage_buffers as usize).saturating_sub(1).clamp(1, MAX_SUMSQ_GROUP)
 }
 
-/// (file name, source) of a generated kernel, keyed by (entry, group size).
-type Generated = HashMap<(&'static str, usize), (&'static str, &'static str)>;
-
 /// Generated kernels live for the process; one per (entry, group size).
 fn cached(entry: &'static str, g: usize, make: impl FnOnce() -> String, inputs: u32, outputs: u32) -> Kernel {
-    static CACHE: Mutex<Option<Generated>> = Mutex::new(None);
-    let mut cache = CACHE.lock().unwrap_or_else(|p| p.into_inner());
-    let (file, src) = *cache.get_or_insert_with(HashMap::new).entry((entry, g)).or_insert_with(|| {
-        let file: &'static str = Box::leak(format!("optim.wgsl+{entry}x{g}").into_boxed_str());
-        let src: &'static str = Box::leak(format!("{OPTIM}\n{}", make()).into_boxed_str());
-        (file, src)
-    });
+    let (file, src) =
+        super::generated_source(format!("optim.wgsl+{entry}x{g}"), || format!("{OPTIM}\n{}", make()));
     Kernel { file, src, params: OptimParams::WGSL, entry, inputs, outputs, first_output: inputs + 1 }
 }
 

@@ -143,7 +143,7 @@ pub struct GpuBackend {
 pub struct AdapterProfile {
     /// Which matmul design runs (see `shaders/matmul*.wgsl`).
     pub matmul: MatmulKernel,
-    /// Row kernels (softmax, LayerNorm, attention backward) as an invocation per row
+    /// Row kernels (softmax, LayerNorm) as an invocation per row
     /// (software Vulkan: lanes of a CPU core) instead of a workgroup per row.
     pub row_lanes: bool,
     /// The tiled design's 128x128 tile fits (256 invocations, 16 KiB of workgroup

@@ -18,6 +18,7 @@ fn trial(id: &str, class: DamageClass) -> Trial {
         damage_class: class,
         health: serde_json::json!({"wheels": [{"pressure": 0.2}, {"pressure": 1.0}]}),
         description: "The front left tire is flat.".into(),
+        onset: None,
     }
 }
 

@@ -5,7 +5,8 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 venv=.venv-py
 if [ ! -x "$venv/bin/python" ]; then python3 -m venv "$venv"; fi
-"$venv/bin/pip" install -q --disable-pip-version-check "maturin>=1.16,<2" numpy pytest
+# mcap and jsonschema: the official MCAP reader and a JSON Schema validator check our shards.
+"$venv/bin/pip" install -q --disable-pip-version-check "maturin>=1.16,<2" numpy pytest "mcap==1.6.0" "jsonschema==4.26.0"
 # ZLIK_PROFILE=release for a release wheel; the test command uses the debug profile,
 # whose dependencies `cargo test` has already built.
 profile="${ZLIK_PROFILE:-debug}"

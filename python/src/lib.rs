@@ -280,7 +280,9 @@ impl Dataset {
         let mut b = Batch::default();
         py.detach(|| assemble(&trials, &picks, &spec, &raw, &mut b));
         let class = b.trial.iter().map(|&t| trials[t as usize].class.name().to_string()).collect();
-        let desc = b.trial.iter().map(|&t| trials[t as usize].description.clone()).collect();
+        // What the monitor says at each window's first future step (an onset switches it).
+        let desc =
+            picks.iter().map(|&(t, k)| trials[t as usize].description_at(k as usize).to_string()).collect();
         let tid = b.trial.iter().map(|&t| trials[t as usize].trial_id.clone()).collect();
         let f = |v: &[f32]| bytes_of(py, v, |x: f32| x.to_le_bytes().to_vec());
         Ok((b.size, f(&b.history), f(&b.future_cmds), f(&b.targets), class, desc, tid))

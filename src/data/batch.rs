@@ -134,6 +134,7 @@ mod tests {
             health: serde_json::Value::Null,
             rows,
             poses: vec![],
+            onset: None,
         }
     }
 

@@ -6,9 +6,17 @@ pub const TRIAL_TOPIC: &str = "/zlik/trial";
 pub const STEP_TOPIC: &str = "/zlik/step";
 pub const TRIAL_SCHEMA: &str = "zlik.Trial";
 pub const STEP_SCHEMA: &str = "zlik.Step";
-/// Written as channel metadata `zlik.schema_version`; a reader rejects any other value
-/// (an absent key is read as this version, so other producers need not set it).
+/// Written as channel metadata `zlik.schema_version`; a reader rejects any version it
+/// does not know (an absent key is read as this version, so other producers need not
+/// set it).
 pub const SCHEMA_VERSION: &str = "1";
+/// `zlik.Trial` with an `onset` record (damage that strikes mid-drive). Shards holding
+/// such trials carry it on the trial channel, so a reader that knows only version 1
+/// refuses them by name instead of reading the damaged description as the whole
+/// trial's; shards without onsets keep version 1, byte for byte.
+pub const ONSET_SCHEMA_VERSION: &str = "2";
+/// The trial-channel versions this reader knows.
+pub const TRIAL_SCHEMA_VERSIONS: [&str; 2] = [SCHEMA_VERSION, ONSET_SCHEMA_VERSION];
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize, PartialOrd, Ord)]
 pub enum Drivetrain {
@@ -76,6 +84,50 @@ pub struct Trial {
     pub damage_class: DamageClass,
     pub health: serde_json::Value,
     pub description: String,
+    /// Damage that strikes mid-drive: before `onset.onset_s` the car is in
+    /// `onset.health_before` and the monitor says `onset.description_before`; `health`
+    /// and `description` hold from the onset on. Absent: one state for the whole trial.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub onset: Option<OnsetRecord>,
+}
+
+/// When and how a trial's damage struck (`zlik.Trial` schema version 2).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct OnsetRecord {
+    /// Seconds from the trial's first step; the first damaged motion is the step from
+    /// this sample to the next.
+    pub onset_s: f64,
+    /// Seconds a puncture took to deflate fully (0: at once).
+    pub deflate_s: f64,
+    /// Seconds a damaged suspension took to collapse (0: at once).
+    pub collapse_s: f64,
+    pub health_before: serde_json::Value,
+    pub description_before: String,
+}
+
+impl OnsetRecord {
+    /// The first problem with the record of a trial lasting `duration_s`, as (field, why).
+    pub fn problem(&self, duration_s: f64) -> Option<(&'static str, String)> {
+        if !(self.onset_s.is_finite() && self.onset_s >= 0.0 && self.onset_s < duration_s) {
+            return Some((
+                "onset.onset_s",
+                format!("{} lies outside the trial [0, {duration_s}) s", self.onset_s),
+            ));
+        }
+        for (f, v) in [("onset.deflate_s", self.deflate_s), ("onset.collapse_s", self.collapse_s)] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Some((f, format!("{v}: a transition time is finite seconds ≥ 0")));
+            }
+        }
+        if !self.health_before.is_object() {
+            return Some((
+                "onset.health_before",
+                "must be a JSON object (the structured health state)".into(),
+            ));
+        }
+        None
+    }
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -129,9 +181,19 @@ fn num_array(n: usize, what: &str) -> serde_json::Value {
         "description": what})
 }
 
-/// JSON Schema (draft 2020-12) of `zlik.Trial`.
+/// JSON Schema (draft 2020-12) of `zlik.Trial` version 1 (no onset; the text older
+/// shards carry, kept as it was).
 pub fn trial_schema() -> String {
-    serde_json::json!({
+    trial_schema_value(false).to_string()
+}
+
+/// JSON Schema of `zlik.Trial` version 2: version 1 plus the optional `onset` record.
+pub fn onset_trial_schema() -> String {
+    trial_schema_value(true).to_string()
+}
+
+fn trial_schema_value(onset: bool) -> serde_json::Value {
+    let mut v = serde_json::json!({
         "$schema": "https://json-schema.org/draft/2020-12/schema",
         "title": TRIAL_SCHEMA,
         "type": "object",
@@ -155,8 +217,23 @@ pub fn trial_schema() -> String {
             "health": {"type": "object", "description": "structured per-wheel health state"},
             "description": {"type": "string", "description": "natural-language damage report"}
         }
-    })
-    .to_string()
+    });
+    if onset {
+        v["properties"]["onset"] = serde_json::json!({
+                "type": "object",
+                "description": "damage that strikes mid-drive (schema version 2): health and description hold from onset_s on",
+                "required": ["onset_s", "deflate_s", "collapse_s", "health_before", "description_before"],
+                "additionalProperties": false,
+                "properties": {
+                    "onset_s": {"type": "number", "minimum": 0, "description": "seconds from the trial's first step"},
+                    "deflate_s": {"type": "number", "minimum": 0},
+                    "collapse_s": {"type": "number", "minimum": 0},
+                    "health_before": {"type": "object"},
+                    "description_before": {"type": "string"}
+                }
+        });
+    }
+    v
 }
 
 /// JSON Schema (draft 2020-12) of `zlik.Step`.

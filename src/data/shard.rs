@@ -36,6 +36,8 @@ pub struct ShardWriter {
     tf_channel: u16,
     pose_channel: u16,
     sequence: u32,
+    /// The trial channel is schema version 2: trials may carry an onset record.
+    onset: bool,
     /// Named in write errors.
     path: PathBuf,
 }
@@ -49,6 +51,11 @@ impl ShardWriter {
         Self::create_named(path, TRIAL_SCHEMA, STEP_SCHEMA, Some(mcap::Compression::Zstd))
     }
 
+    /// A shard whose trials may carry an `onset` record (`zlik.Trial` version 2).
+    pub fn create_onset(path: &Path) -> crate::Result<Self> {
+        Self::create_versioned(path, TRIAL_SCHEMA, STEP_SCHEMA, Some(mcap::Compression::Zstd), true)
+    }
+
     /// With other schema names or chunk compression: for tests of the reader's checks
     /// and the fuzz seeds (LZ4 and uncompressed chunks, as other MCAP tools write).
     pub fn create_named(
@@ -57,20 +64,34 @@ impl ShardWriter {
         step_schema_name: &str,
         compression: Option<mcap::Compression>,
     ) -> crate::Result<Self> {
+        Self::create_versioned(path, trial_schema_name, step_schema_name, compression, false)
+    }
+
+    fn create_versioned(
+        path: &Path,
+        trial_schema_name: &str,
+        step_schema_name: &str,
+        compression: Option<mcap::Compression>,
+        onset: bool,
+    ) -> crate::Result<Self> {
         let file = std::fs::File::create(path).map_err(crate::Error::io(path, "cannot create the shard"))?;
         let opts = mcap::WriteOptions::new()
             .compression(compression)
             .profile("")
             .library(concat!("zlik ", env!("CARGO_PKG_VERSION")));
         let mut inner = opts.create(BufWriter::new(file)).map_err(|e| io_err(path, e))?;
-        let meta = BTreeMap::from([("zlik.schema_version".to_string(), SCHEMA_VERSION.to_string())]);
+        let version = |v: &str| BTreeMap::from([("zlik.schema_version".to_string(), v.to_string())]);
+        let (meta, trial_meta) =
+            (version(SCHEMA_VERSION), version(if onset { ONSET_SCHEMA_VERSION } else { SCHEMA_VERSION }));
+        let schema = if onset { onset_trial_schema() } else { trial_schema() };
         let ts = inner
-            .add_schema(trial_schema_name, "jsonschema", trial_schema().as_bytes())
+            .add_schema(trial_schema_name, "jsonschema", schema.as_bytes())
             .map_err(|e| io_err(path, e))?;
         let ss = inner
             .add_schema(step_schema_name, "jsonschema", step_schema().as_bytes())
             .map_err(|e| io_err(path, e))?;
-        let trial_channel = inner.add_channel(ts, TRIAL_TOPIC, "json", &meta).map_err(|e| io_err(path, e))?;
+        let trial_channel =
+            inner.add_channel(ts, TRIAL_TOPIC, "json", &trial_meta).map_err(|e| io_err(path, e))?;
         let step_channel = inner.add_channel(ss, STEP_TOPIC, "json", &meta).map_err(|e| io_err(path, e))?;
         let (tf_channel, pose_channel) = foxglove_channels(&mut inner).map_err(|e| io_err(path, e))?;
         Ok(Self {
@@ -80,6 +101,7 @@ impl ShardWriter {
             tf_channel,
             pose_channel,
             sequence: 0,
+            onset,
             path: path.to_path_buf(),
         })
     }
@@ -103,6 +125,12 @@ impl ShardWriter {
     /// Append one trial; `start_ns` is its start time (log_time = start + t).
     pub fn write_trial(&mut self, trial: &Trial, steps: &[Step], start_ns: u64) -> crate::Result<()> {
         let path = self.path.clone();
+        if trial.onset.is_some() && !self.onset {
+            return Err(crate::Error::data(
+                &path,
+                format!("trial {} has an onset: write it with ShardWriter::create_onset", trial.trial_id),
+            ));
+        }
         let enc = |v: Result<Vec<u8>, serde_json::Error>| {
             v.map_err(|e| crate::Error::data(&path, format!("trial {}: cannot encode ({e})", trial.trial_id)))
         };
@@ -186,13 +214,16 @@ pub fn parse_shard(path: &Path, bytes: &[u8], rate_hz: f64) -> Result<Vec<TrialD
             ));
         }
         if let Some(v) = msg.channel.metadata.get("zlik.schema_version") {
-            if v != SCHEMA_VERSION {
+            let known: &[&str] =
+                if topic == TRIAL_TOPIC { &TRIAL_SCHEMA_VERSIONS } else { &[SCHEMA_VERSION] };
+            if !known.contains(&v.as_str()) {
                 return Err(problem(
                     None,
                     None,
                     format!(
-                    "unknown {want} schema version {v} (this reader knows {SCHEMA_VERSION}); upgrade zlik"
-                ),
+                        "unknown {want} schema version {v} (this reader knows {}); upgrade zlik",
+                        known.join(", ")
+                    ),
                 ));
             }
         }
@@ -311,6 +342,13 @@ pub fn parse_shard(path: &Path, bytes: &[u8], rate_hz: f64) -> Result<Vec<TrialD
             Some("step"),
             format!("trial has no {STEP_TOPIC} messages"),
         ));
+    }
+    // Only now is a trial's length known: an onset must fall inside it.
+    for t in &trials {
+        if let Some((field, why)) = t.meta.onset.as_ref().and_then(|o| o.problem(t.t.len() as f64 / rate_hz))
+        {
+            return Err(problem(Some(&t.meta.trial_id), Some(field), why));
+        }
     }
     Ok(trials)
 }

@@ -15,6 +15,7 @@ fn trial(id: &str) -> Trial {
         damage_class: DamageClass::TirePuncture,
         health: serde_json::json!({"wheels": []}),
         description: "The front left tire is flat.".into(),
+        onset: None,
     }
 }
 
@@ -320,4 +321,93 @@ fn foxglove_channels_are_written_and_added_to_old_shards() {
     for (a, b) in before.iter().zip(&after) {
         assert_eq!((&a.meta, &a.t, &a.poses, &a.cmds), (&b.meta, &b.t, &b.poses, &b.cmds));
     }
+}
+
+fn onset_trial(id: &str, onset_s: f64) -> Trial {
+    Trial {
+        onset: Some(OnsetRecord {
+            onset_s,
+            deflate_s: 0.5,
+            collapse_s: 0.2,
+            health_before: serde_json::json!({"wheels": []}),
+            description_before: "Health check passed: nothing is broken.".into(),
+        }),
+        ..trial(id)
+    }
+}
+
+/// The trial channel's `zlik.schema_version`, read with the mcap crate's own reader.
+fn trial_channel_version(path: &Path) -> String {
+    let bytes = std::fs::read(path).unwrap();
+    let summary = mcap::Summary::read(&bytes).unwrap().expect("a summary section");
+    let ch = summary.channels.values().find(|c| c.topic == TRIAL_TOPIC).expect("a trial channel");
+    ch.metadata.get("zlik.schema_version").cloned().unwrap_or_default()
+}
+
+#[test]
+fn onset_trials_round_trip_under_schema_version_2_and_plain_shards_stay_version_1() {
+    let d = dir();
+    let (plain, onset) = (d.file("plain.mcap"), d.file("onset.mcap"));
+    good_shard(&plain, &["t0"]);
+    assert_eq!(trial_channel_version(&plain), SCHEMA_VERSION);
+    let mut w = ShardWriter::create_onset(&onset).unwrap();
+    w.write_trial(&onset_trial("o1", 1.5), &steps("o1", 60), 0).unwrap();
+    w.write_trial(&trial("o2"), &steps("o2", 60), 30_000_000_000).unwrap();
+    w.finish().unwrap();
+    assert_eq!(trial_channel_version(&onset), ONSET_SCHEMA_VERSION);
+    let back = read_shard(&onset, 20.0).unwrap();
+    assert_eq!(back[0].meta, onset_trial("o1", 1.5));
+    assert_eq!(back[1].meta.onset, None, "a trial of an onset shard may have none");
+    // A version-1 shard cannot carry an onset: its readers would silently drop it.
+    let mut v1 = ShardWriter::create(&d.file("v1.mcap")).unwrap();
+    let e = v1.write_trial(&onset_trial("o1", 1.5), &steps("o1", 60), 0).unwrap_err().to_string();
+    assert!(e.contains("create_onset"), "{e}");
+}
+
+#[test]
+fn an_onset_outside_its_trial_is_named() {
+    let d = dir();
+    let f = d.file("a.mcap");
+    let mut w = ShardWriter::create_onset(&f).unwrap();
+    // 60 steps at 20 Hz: the trial lasts 3 s.
+    w.write_trial(&onset_trial("late", 3.0), &steps("late", 60), 0).unwrap();
+    w.finish().unwrap();
+    let e = err(&f);
+    assert_eq!((e.trial.as_deref(), e.field.as_deref()), (Some("late"), Some("onset.onset_s")), "{e}");
+    assert!(e.message.contains("outside the trial"), "{e}");
+    let mut bad = onset_trial("neg", 1.0);
+    bad.onset.as_mut().unwrap().deflate_s = -0.2;
+    let mut w = ShardWriter::create_onset(&f).unwrap();
+    w.write_trial(&bad, &steps("neg", 60), 0).unwrap();
+    w.finish().unwrap();
+    assert_eq!(err(&f).field.as_deref(), Some("onset.deflate_s"));
+}
+
+#[test]
+fn an_unknown_trial_schema_version_is_refused_by_name() {
+    let d = dir();
+    let f = d.file("a.mcap");
+    let mut w = mcap::Writer::new(std::io::BufWriter::new(std::fs::File::create(&f).unwrap())).unwrap();
+    let meta = BTreeMap::from([("zlik.schema_version".to_string(), "3".to_string())]);
+    let s = w.add_schema(TRIAL_SCHEMA, "jsonschema", onset_trial_schema().as_bytes()).unwrap();
+    let ch = w.add_channel(s, TRIAL_TOPIC, "json", &meta).unwrap();
+    let header = MessageHeader { channel_id: ch, sequence: 1, log_time: 0, publish_time: 0 };
+    w.write_to_known_channel(&header, &serde_json::to_vec(&trial("t")).unwrap()).unwrap();
+    w.finish().unwrap();
+    let e = err(&f);
+    assert!(e.message.contains("schema version 3") && e.message.contains("knows 1, 2"), "{e}");
+}
+
+/// A shard our writer made before onsets existed (committed on 2026-12-15) loads as it
+/// did: every trial damaged from its first step.
+#[test]
+fn a_shard_written_before_onsets_loads_unchanged() {
+    let f = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("kernels_tests/fixtures/shards/v1_written_2026-12-15.mcap");
+    assert_eq!(trial_channel_version(&f), SCHEMA_VERSION);
+    let trials = read_shard(&f, 20.0).unwrap();
+    assert!(!trials.is_empty());
+    assert!(trials.iter().all(|t| t.meta.onset.is_none()));
+    let series = crate::data::window::TrialSeries::from_trial(&trials[0]);
+    assert_eq!(series.description_at(0), trials[0].meta.description);
 }

@@ -28,9 +28,28 @@ pub struct TrialSeries {
     pub rows: Vec<[f32; CHANNELS]>,
     /// World pose s_k, k = 0 … N−1 (physical errors integrate from s_t).
     pub poses: Vec<[f64; 6]>,
+    /// Damage that struck mid-drive: `description` holds from row `onset.row` on.
+    pub onset: Option<TrialOnset>,
+}
+
+/// A trial's onset on its rows: row `row` (the step from pose `row` to the next) is the
+/// first damaged motion; before it the monitor said `description_before`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TrialOnset {
+    pub row: usize,
+    pub description_before: String,
 }
 
 impl TrialSeries {
+    /// What the health monitor says at row `k`: the description before the onset, then
+    /// the damaged one (always the latter for a trial damaged from its start).
+    pub fn description_at(&self, k: usize) -> &str {
+        match &self.onset {
+            Some(o) if k < o.row => &o.description_before,
+            _ => &self.description,
+        }
+    }
+
     pub fn from_trial(t: &TrialData) -> Self {
         let rows = deltas(&t.poses)
             .iter()
@@ -52,6 +71,10 @@ impl TrialSeries {
             health: t.meta.health.clone(),
             rows,
             poses: t.poses.clone(),
+            onset: t.meta.onset.as_ref().map(|o| TrialOnset {
+                row: (o.onset_s * t.meta.rate_hz).round() as usize,
+                description_before: o.description_before.clone(),
+            }),
         }
     }
 }

@@ -80,6 +80,7 @@ mod tests {
             health: serde_json::Value::Null,
             rows: Vec::new(),
             poses: Vec::new(),
+            onset: None,
         }
     }
 

@@ -72,6 +72,84 @@ impl Health {
     }
 }
 
+/// Damage that strikes mid-drive (docs/data.md, "Damage onset"): the car runs healthy
+/// until `onset_s`, then each kind of damage arrives at its own pace. A tyre deflates
+/// and a suspension collapses over a short time; a half-shaft snaps, toe bends and a
+/// fall's lasting damage lands at once.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Onset {
+    /// Logged time at which the damage strikes, seconds from the trial's first step.
+    pub onset_s: f64,
+    /// Seconds a puncture takes to reach its full severity (0: at once).
+    pub deflate_s: f64,
+    /// Seconds a damaged suspension takes to collapse fully (0: at once).
+    pub collapse_s: f64,
+}
+
+impl Onset {
+    /// Seconds until every part of the damage has fully arrived.
+    pub fn transient_s(&self) -> f64 {
+        self.deflate_s.max(self.collapse_s)
+    }
+
+    /// Named errors for an onset that cannot be simulated within `duration_s`.
+    pub fn check(&self, duration_s: f64) -> Result<(), String> {
+        if !(self.onset_s.is_finite() && self.onset_s >= 0.0 && self.onset_s < duration_s) {
+            return Err(format!(
+                "onset_s = {} lies outside the trial (0 ≤ onset_s < {duration_s} s)",
+                self.onset_s
+            ));
+        }
+        for (name, v) in [("deflate_s", self.deflate_s), ("collapse_s", self.collapse_s)] {
+            if !(v.is_finite() && v >= 0.0) {
+                return Err(format!("{name} = {v}: a transition time is a finite number of seconds ≥ 0"));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Linear ramp from 0 at onset to 1 after `len` seconds; a zero length is a step.
+fn ramp(since_s: f64, len: f64) -> f64 {
+    if len <= 0.0 {
+        1.0
+    } else {
+        (since_s / len).clamp(0.0, 1.0)
+    }
+}
+
+impl Health {
+    /// The state `since_s` seconds after the damage `self` began to strike under `o`:
+    /// severities ramp, shafts, toe and removed wheels are there at once. A fall's drop
+    /// is not re-enacted: the health carries what the fall left.
+    pub fn at(&self, since_s: f64, o: &Onset) -> Health {
+        let (p, s) = (ramp(since_s, o.deflate_s), ramp(since_s, o.collapse_s));
+        let mut h = self.clone();
+        for w in &mut h.wheels {
+            w.puncture *= p;
+            w.suspension *= s;
+        }
+        h
+    }
+}
+
+/// A seeded onset for a trial of `duration_s` logged seconds: t₀ on a logged step in
+/// [`window.0`, `window.1`] s, deflation over 0.3–1 s, collapse over 0.1–0.3 s (our
+/// choice), everything at once after a fall (its damage is what the fall left).
+pub fn draw_onset(h: &Health, window: (f64, f64), rate_hz: f64, rng: &mut SplitMix64) -> Onset {
+    let (lo, hi) = ((window.0 * rate_hz).round() as u64, (window.1 * rate_hz).round() as u64);
+    let step = lo + rng.next_u64() % (hi.saturating_sub(lo) + 1);
+    let deflate = 0.3 + 0.7 * rng.next_f32() as f64;
+    let collapse = 0.1 + 0.2 * rng.next_f32() as f64;
+    let fall = h.fall_height_m.is_some();
+    Onset {
+        onset_s: step as f64 / rate_hz,
+        deflate_s: if fall { 0.0 } else { deflate },
+        collapse_s: if fall { 0.0 } else { collapse },
+    }
+}
+
 fn pick<T: Copy>(rng: &mut SplitMix64, xs: &[T]) -> T {
     xs[(rng.next_u64() % xs.len() as u64) as usize]
 }

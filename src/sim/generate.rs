@@ -1,10 +1,10 @@
 //! `zlik generate`: the datasets of SPEC §2.3 / issue #3 as MCAP shards, trials run in
 //! parallel with rayon, byte-identical for a seed.
-use super::damage::{draw, Corner, Health};
+use super::damage::{draw, draw_onset, Corner, Health, Onset};
 use super::describe::{describe_in, Wording};
 use super::trial::{run, TrialSpec};
 use super::vehicle::VehicleConfig;
-use crate::data::schema::{DamageClass, Trial};
+use crate::data::schema::{DamageClass, OnsetRecord, Trial};
 use crate::data::shard::ShardWriter;
 use crate::data::RATE_HZ;
 use crate::error::{Error, Result};
@@ -44,6 +44,11 @@ pub struct SetSpec {
     /// The descriptions' vocabulary (`held_out`: never used for training).
     #[serde(default)]
     pub wording: Wording,
+    /// Damage strikes mid-drive, at a seeded t₀ in this range of logged seconds
+    /// (docs/data.md, "Damage onset"); healthy trials stay healthy. With `physics_of`,
+    /// the source's trials re-simulated with an onset, trial for trial.
+    #[serde(default)]
+    pub onset_window_s: Option<[f64; 2]>,
 }
 
 /// `configs/datasets.toml`: the sets at the paper's sizes and how each preset scales them.
@@ -111,6 +116,14 @@ pub fn preset(name: &str) -> Result<Vec<SetSpec>> {
             SetSpec { trials, ..s }
         })
         .collect();
+    for set in &sets {
+        if let Some(w) = set.onset_window_s {
+            check_onset_window(w, TRIAL_SECONDS).map_err(|problem| Error::ConfigFile {
+                file: "configs/datasets.toml (built in)".into(),
+                problem: format!("set {}: onset_window_s {problem}", set.name),
+            })?;
+        }
+    }
     // A derived set has its source's trials, whatever the preset scales.
     for i in 0..sets.len() {
         if let Some(src) = sets[i].physics_of.clone() {
@@ -124,6 +137,16 @@ pub fn preset(name: &str) -> Result<Vec<SetSpec>> {
         }
     }
     Ok(sets)
+}
+
+/// An onset window must lie inside the logged trial, low end first.
+pub fn check_onset_window([lo, hi]: [f64; 2], duration_s: f64) -> std::result::Result<(), String> {
+    if !(lo.is_finite() && hi.is_finite() && 0.0 <= lo && lo <= hi && hi < duration_s) {
+        return Err(format!(
+            "[{lo}, {hi}] must satisfy 0 ≤ low ≤ high < {duration_s} s (the trial's length)"
+        ));
+    }
+    Ok(())
 }
 
 fn class_and_health(mix: Mix, i: usize, cfg: &VehicleConfig, rng: &mut SplitMix64) -> (DamageClass, Health) {
@@ -147,6 +170,19 @@ fn class_and_health(mix: Mix, i: usize, cfg: &VehicleConfig, rng: &mut SplitMix6
         _ => h = draw(class, cfg.drivetrain, rng),
     }
     (class, h)
+}
+
+/// The shard's record of an onset: the car was healthy before it, and the monitor said so
+/// (a healthy sentence drawn with the trial's seed).
+fn onset_record(o: &Onset, seed: u64, wording: Wording) -> OnsetRecord {
+    let healthy = Health::default();
+    OnsetRecord {
+        onset_s: o.onset_s,
+        deflate_s: o.deflate_s,
+        collapse_s: o.collapse_s,
+        health_before: serde_json::to_value(&healthy).unwrap_or_default(),
+        description_before: describe_in(&healthy, seed, wording),
+    }
 }
 
 /// Seed of trial `i` of set `set`: independent of thread scheduling and of other sets.
@@ -177,11 +213,16 @@ pub fn generate_set(
             let mut rng = SplitMix64(s);
             let (class, health) = class_and_health(set.mix, i, &cfg, &mut rng);
             let trial_id = format!("{}-{i:05}", set.name);
+            // Its own stream: the trial's physics stays its source's, draw for draw.
+            let onset = set.onset_window_s.filter(|_| !health.is_healthy()).map(|[lo, hi]| {
+                draw_onset(&health, (lo, hi), RATE_HZ, &mut SplitMix64(s ^ 0x0A5E_7000_0000_0001))
+            });
             let spec = TrialSpec {
                 trial_id: trial_id.clone(),
                 health: health.clone(),
                 seed: rng.next_u64(),
                 duration_s: TRIAL_SECONDS,
+                onset,
             };
             let (steps, _rolled) = run(&cfg, &spec);
             let meta = Trial {
@@ -191,6 +232,7 @@ pub fn generate_set(
                 damage_class: class,
                 health: serde_json::to_value(&health).unwrap_or_default(),
                 description: describe_in(&health, s, set.wording),
+                onset: onset.map(|o| onset_record(&o, s, set.wording)),
             };
             progress.inc(1);
             (meta, steps)
@@ -200,7 +242,11 @@ pub fn generate_set(
     for (k, chunk) in trials.chunks(TRIALS_PER_SHARD).enumerate() {
         let path = out.join(format!("shard-{k:04}.mcap"));
         let tmp = path.with_extension("mcap.tmp");
-        let mut w = ShardWriter::create(&tmp)?;
+        let mut w = if set.onset_window_s.is_some() {
+            ShardWriter::create_onset(&tmp)?
+        } else {
+            ShardWriter::create(&tmp)?
+        };
         for (j, (meta, steps)) in chunk.iter().enumerate() {
             // Trials are laid end to end in log time, 30 s apart, from a real epoch.
             let start = crate::data::foxglove::SIM_EPOCH_NS
@@ -226,9 +272,9 @@ mod tests {
     #[test]
     fn presets_scale_the_paper_sets_and_name_built_in_vehicles() {
         let counts = |p: &str| preset(p).unwrap().iter().map(|s| s.trials).collect::<Vec<_>>();
-        assert_eq!(counts("paper"), [900, 900, 90, 90, 150, 90, 90]);
-        assert_eq!(counts("quick"), [900, 900, 90, 90, 32, 90, 90]);
-        assert_eq!(counts("tiny"), [10, 10, 6, 6, 32, 6, 6]);
+        assert_eq!(counts("paper"), [900, 900, 90, 90, 150, 90, 90, 90]);
+        assert_eq!(counts("quick"), [900, 900, 90, 90, 32, 90, 90, 90]);
+        assert_eq!(counts("tiny"), [10, 10, 6, 6, 32, 6, 6, 6]);
         for s in preset("paper").unwrap() {
             VehicleConfig::builtin(&s.vehicle).unwrap();
         }
@@ -246,6 +292,7 @@ mod tests {
             mix: Mix::AllClasses,
             physics_of: None,
             wording: Wording::Standard,
+            onset_window_s: None,
         };
         let bar = indicatif::ProgressBar::hidden();
         let bytes = |d: &str, seed| {
@@ -322,5 +369,53 @@ mod tests {
             assert_ne!(x.meta.description, y.meta.description, "{}", x.meta.trial_id);
         }
         let _ = std::fs::remove_dir_all(&base);
+    }
+
+    /// The onset set is test_fwd_test trial for trial: the same damage, description and
+    /// driver, the damage striking at a seeded t₀ instead of before the start.
+    #[test]
+    fn the_onset_set_re_simulates_its_sources_trials_with_an_onset() {
+        let sets = preset("tiny").unwrap();
+        let onset = sets.iter().find(|s| s.onset_window_s.is_some()).expect("an onset set");
+        assert_eq!(
+            (onset.name.as_str(), onset.physics_of.as_deref()),
+            ("test_fwd_onset", Some("test_fwd_test"))
+        );
+        let src = sets.iter().find(|s| s.name == "test_fwd_test").unwrap();
+        let base = std::env::temp_dir().join(format!("zlik-onset-{}", std::process::id()));
+        let bar = indicatif::ProgressBar::hidden();
+        generate_set(src, &base, 5, &bar).unwrap();
+        generate_set(onset, &base, 5, &bar).unwrap();
+        let read = |name: &str| crate::data::shard::read_dir(&base.join(name), RATE_HZ).unwrap().0;
+        let (a, b) = (read(&src.name), read(&onset.name));
+        assert_eq!(a.len(), b.len());
+        for (x, y) in a.iter().zip(&b) {
+            let (m, n) = (&x.meta, &y.meta);
+            assert_eq!(
+                (&m.damage_class, &m.health, &m.description),
+                (&n.damage_class, &n.health, &n.description)
+            );
+            let k = x.cmds.len().min(y.cmds.len());
+            assert_eq!(x.cmds[..k], y.cmds[..k], "{}: the same driver", n.trial_id);
+            match &n.onset {
+                None => assert_eq!(m.damage_class, DamageClass::None, "only healthy trials have no onset"),
+                Some(o) => {
+                    let [lo, hi] = onset.onset_window_s.unwrap();
+                    assert!((lo..=hi).contains(&o.onset_s), "{o:?}");
+                    assert_ne!(x.poses[1], y.poses[1], "{}: healthy at first, unlike its source", n.trial_id);
+                    assert!(!o.description_before.is_empty() && o.description_before != m.description);
+                }
+            }
+        }
+        let _ = std::fs::remove_dir_all(&base);
+    }
+
+    #[test]
+    fn an_onset_window_outside_the_trial_is_refused() {
+        assert!(check_onset_window([4.0, 12.0], 20.0).is_ok());
+        for w in [[-1.0, 3.0], [5.0, 20.0], [8.0, 4.0], [f64::NAN, 3.0]] {
+            let e = check_onset_window(w, 20.0).unwrap_err();
+            assert!(e.contains("0 ≤ low ≤ high < 20"), "{w:?}: {e}");
+        }
     }
 }

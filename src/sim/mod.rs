@@ -9,4 +9,6 @@ pub mod trial;
 pub mod vehicle;
 
 #[cfg(test)]
+mod onset_tests;
+#[cfg(test)]
 mod sanity_tests;

@@ -1,7 +1,9 @@
 //! One trial (SPEC §2.3): damage applied before logging, a settle second whose 20 steps
 //! are not logged, then 20 s of driving logged at 20 Hz, ended early by the rollover
-//! watchdog. A fall trial first drops the car from its height and lets it land.
-use super::damage::Health;
+//! watchdog. A fall trial first drops the car from its height and lets it land. A trial
+//! with an onset (docs/data.md, "Damage onset") instead drives healthy and takes its
+//! damage at t₀, mid-drive.
+use super::damage::{Health, Onset};
 use super::driver::{DriverLimits, LowLevel, RandomWalk};
 use super::vehicle::{Inputs, Vehicle, VehicleConfig, PHYSICS_DT};
 use crate::data::schema::{Actuation, Step};
@@ -18,14 +20,17 @@ pub struct TrialSpec {
     pub seed: u64,
     /// Logged duration, seconds.
     pub duration_s: f64,
+    /// Damage that strikes mid-drive instead of before the trial (a fall's drop is then
+    /// not enacted: its damage lands at t₀).
+    pub onset: Option<Onset>,
 }
 
 /// The logged steps; fewer than `duration · 20` when the watchdog ended the trial.
 pub fn run(cfg: &VehicleConfig, spec: &TrialSpec) -> (Vec<Step>, bool) {
     let mut rng = SplitMix64(spec.seed);
     let yaw = (rng.next_f32() * 2.0 - 1.0) * std::f32::consts::PI;
-    let (drop, tilt) = match (spec.health.fall_height_m, spec.health.fall_tilt_rad) {
-        (Some(h), Some(t)) => (h as f32, [t[0] as f32, t[1] as f32]),
+    let (drop, tilt) = match (spec.health.fall_height_m, spec.health.fall_tilt_rad, spec.onset) {
+        (Some(h), Some(t), None) => (h as f32, [t[0] as f32, t[1] as f32]),
         _ => (0.0, [0.0, 0.0]),
     };
     let mut car = Vehicle::new(cfg, 0.0, 0.0, yaw, drop, tilt);
@@ -36,7 +41,11 @@ pub fn run(cfg: &VehicleConfig, spec: &TrialSpec) -> (Vec<Step>, bool) {
             car.step(Inputs::default());
         }
     }
-    car.apply_damage(&spec.health);
+    if spec.onset.is_none() {
+        car.apply_damage(&spec.health);
+    }
+    // The logged step at whose start the damage strikes (t₀ on the 20 Hz grid).
+    let strike_at = spec.onset.map(|o| UNLOGGED + (o.onset_s * RATE_HZ).round() as usize);
     let scale = cfg.wheelbase_m / 2.9;
     let lim = if scale < 0.5 { DriverLimits::scaled(scale) } else { DriverLimits::full_size() };
     let mut driver = RandomWalk::new(lim, SplitMix64(rng.next_u64()));
@@ -48,6 +57,11 @@ pub fn run(cfg: &VehicleConfig, spec: &TrialSpec) -> (Vec<Step>, bool) {
     for k in 0..total {
         // The settle second drives nothing: the car comes to rest on its (damaged) wheels.
         let cmd = if k < UNLOGGED { [0.0, 0.0] } else { driver.next(dt) };
+        if let (Some(at), Some(o)) = (strike_at, &spec.onset) {
+            if k == at {
+                car.strike(&spec.health, o);
+            }
+        }
         let (pose, twist) = (car.pose(), car.twist());
         let mut act = Actuation { throttle: 0.0, steer: 0.0, brake: 0.0 };
         for _ in 0..SUBSTEPS {

@@ -5,7 +5,7 @@
 //! engine force is set), tyre grip is car-like, FWD/RWD/4WD with open differentials,
 //! Ackermann steering. Damage from `damage::Health` edits the wheel parameters.
 //! World frame ENU (z up), body x forward, y left.
-use super::damage::{Health, CORNERS};
+use super::damage::{Health, Onset, CORNERS};
 use crate::data::schema::{Drivetrain, VehicleInfo};
 use crate::error::{Error, Result};
 use rapier3d::control::{DynamicRayCastVehicleController, WheelTuning};
@@ -79,6 +79,15 @@ impl VehicleConfig {
     }
 }
 
+/// Share of the drive force a healthy wheel gets (open differentials).
+fn drive_share(drive: Drivetrain, front: bool) -> f32 {
+    match (drive, front) {
+        (Drivetrain::Awd, _) => 0.25,
+        (Drivetrain::Fwd, true) | (Drivetrain::Rwd, false) => 0.5,
+        _ => 0.0,
+    }
+}
+
 /// Per-wheel parameters after damage, and the drive share of each wheel.
 #[derive(Clone, Copy, Debug)]
 struct WheelState {
@@ -104,6 +113,8 @@ pub struct Vehicle {
     wheels: [WheelState; 4],
     /// Steering pull toward a flat tyre (rad, added to both front wheels).
     pull: f32,
+    /// Damage on its way in: (final health, its onset, physics steps since it struck).
+    striking: Option<(Health, Onset, u32)>,
     pub last: Inputs,
 }
 
@@ -134,6 +145,7 @@ impl Clone for Vehicle {
             chassis: self.chassis,
             wheels: self.wheels,
             pull: self.pull,
+            striking: self.striking.clone(),
             last: self.last,
         }
     }
@@ -187,36 +199,33 @@ impl Vehicle {
                 &tuning,
             );
         }
-        let share = |front: bool| match cfg.drivetrain {
-            Drivetrain::Awd => 0.25,
-            Drivetrain::Fwd => {
-                if front {
-                    0.5
-                } else {
-                    0.0
-                }
-            }
-            Drivetrain::Rwd => {
-                if front {
-                    0.0
-                } else {
-                    0.5
-                }
-            }
-        };
         let bump_zone = (0.05f32).min(0.25 * cfg.suspension_travel_m as f32);
         let wheels = CORNERS.map(|c| WheelState {
-            drive_share: share(c.is_front()),
+            drive_share: drive_share(cfg.drivetrain, c.is_front()),
             rolling_drag: cfg.rolling_drag as f32,
             toe: 0.0,
             bump_zone,
         });
-        Self { cfg: cfg.clone(), world, ctl, chassis, wheels, pull: 0.0, last: Inputs::default() }
+        Self {
+            cfg: cfg.clone(),
+            world,
+            ctl,
+            chassis,
+            wheels,
+            pull: 0.0,
+            striking: None,
+            last: Inputs::default(),
+        }
     }
 
-    /// Apply a health state (SPEC §2.3's parameterisation) to the wheels.
+    /// Set the wheels to health `h` (SPEC §2.3's parameterisation), from the healthy
+    /// parameters each time: applying a state twice, or a ramp of states, is exact.
     pub fn apply_damage(&mut self, h: &Health) {
         let cfg = &self.cfg;
+        self.pull = 0.0;
+        for (i, c) in CORNERS.iter().enumerate() {
+            self.wheels[i].drive_share = drive_share(cfg.drivetrain, c.is_front());
+        }
         for (i, c) in CORNERS.iter().enumerate() {
             let d = h.wheel(*c);
             let (p, s) = (d.puncture as f32, d.suspension as f32);
@@ -253,9 +262,23 @@ impl Vehicle {
         }
     }
 
+    /// Damage `h` begins to strike now and arrives over `o`'s transition times, one
+    /// physics step at a time (the car keeps its momentum: only wheel parameters change).
+    pub fn strike(&mut self, h: &Health, o: &Onset) {
+        self.striking = Some((h.clone(), *o, 0));
+    }
+
     /// One 10 ms physics step under `inp`.
     pub fn step(&mut self, inp: Inputs) {
         self.last = inp;
+        if let Some((h, o, n)) = self.striking.take() {
+            // The state at the end of this step: a zero-length transition lands at once.
+            let since = (n + 1) as f64 * PHYSICS_DT as f64;
+            self.apply_damage(&h.at(since, &o));
+            if since < o.transient_s() {
+                self.striking = Some((h, o, n + 1));
+            }
+        }
         let (mass, v_fwd, up, com) = {
             let b = &self.world.bodies[self.chassis];
             let fwd = b.position().rotation * Vector::X;

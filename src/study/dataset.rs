@@ -238,15 +238,22 @@ mod tests {
         assert!(matches("tiny", &dir, 0).unwrap());
         // An older manifest without the derived held-out set still matches; only that
         // set is then simulated and listed.
-        let derived = sets.pop().unwrap();
-        assert_eq!(derived["set"], "test_fwd_heldout_wording");
+        // An older manifest without the derived sets (held-out wording, onset) still
+        // matches; only those sets are then simulated and listed.
+        let derived = sets.split_off(sets.len() - 2);
+        assert_eq!(derived[0]["set"], "test_fwd_heldout_wording");
+        assert_eq!(derived[1]["set"], "test_fwd_onset");
         write(&sets);
         assert!(matches("tiny", &dir, 0).unwrap());
         let added = complete_derived("tiny", &dir, 0, None).unwrap();
-        assert_eq!(added.iter().map(|r| r.name.as_str()).collect::<Vec<_>>(), ["test_fwd_heldout_wording"]);
+        assert_eq!(
+            added.iter().map(|r| r.name.as_str()).collect::<Vec<_>>(),
+            ["test_fwd_heldout_wording", "test_fwd_onset"]
+        );
         assert!(dir.join("test_fwd_heldout_wording/shard-0000.mcap").exists());
+        assert!(dir.join("test_fwd_onset/shard-0000.mcap").exists());
         assert!(complete_derived("tiny", &dir, 0, None).unwrap().is_empty(), "listed now");
-        sets.push(derived);
+        sets.extend(derived);
         write(&sets);
         let e = matches("tiny", &dir, 1).unwrap_err().to_string();
         assert!(e.contains("seed"), "{e}");

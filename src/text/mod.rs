@@ -26,6 +26,8 @@ pub fn dataset_sentences(dirs: &[impl AsRef<Path>], k: usize) -> Result<Vec<Stri
             crate::data::report_problems(&problems);
             for m in trials.iter().map(|t| &t.meta) {
                 out.extend(crate::sim::describe::with_paraphrases(&m.description, &m.health, &m.trial_id, k));
+                // What the monitor said before a mid-drive onset is told to models too.
+                out.extend(m.onset.as_ref().map(|o| o.description_before.clone()));
             }
         }
     }

@@ -346,6 +346,7 @@ impl TrialSink<'_> {
             damage_class,
             health: serde_json::json!({"source": "ros2", "bag": self.bag.display().to_string(), "from_s": from_s}),
             description,
+            onset: None,
         };
         let w = match &mut self.w {
             Some(w) => w,

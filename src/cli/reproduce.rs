@@ -121,7 +121,12 @@ pub fn run(a: &ReproduceArgs) -> anyhow::Result<()> {
         println!("{:<26} {:>7.1}   {}", s.name, s.seconds, if s.skipped { "skipped" } else { "ran" });
     }
     println!("{:<26} {:>7.1}", "total", t_all.elapsed().as_secs_f64());
-    if let Some(o) = results.rq1.get(crate::eval::study::FWD_SET).and_then(|t| t.get("overall")) {
+    if let Some(o) = results
+        .tables
+        .get("rq1")
+        .and_then(|e| e.get(crate::eval::experiments::FWD_SET))
+        .and_then(|t| t.get("overall"))
+    {
         let line: Vec<String> = o.iter().map(|(m, s)| format!("{m} {:.3}", s.mse)).collect();
         println!("RQ1 overall MSE: {}", line.join(", "));
     }

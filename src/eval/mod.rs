@@ -1,4 +1,5 @@
 //! Evaluation (SPEC §3): scoring, the four experiments, and the report.
+pub mod experiments;
 pub mod report;
 pub mod score;
 pub mod seeds;

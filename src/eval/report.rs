@@ -1,7 +1,10 @@
 //! `report.md` (tables laid out like the paper's, its numbers beside ours), the figures,
 //! and `results.json` (the same numbers, machine-readable).
-use super::stats::{family, Comparison};
-use super::study::{Results, SeedTable, Table, FWD_SET, HELDOUT_SET, MODEL_ORDER, RQ3_CLASSES, RQ3_SET};
+#[cfg(test)]
+use super::experiments::RQ3_SET;
+use super::experiments::{family, model_order, Experiment, Scoring, EXPERIMENTS, HELDOUT_SET};
+use super::stats::Comparison;
+use super::study::{Results, SeedTable, Table, RQ3_CLASSES};
 use crate::data::schema::DamageClass;
 use crate::error::{Error, Result};
 use crate::report::study_plots::{grouped_bars, heatmap, trajectories};
@@ -16,7 +19,7 @@ const PAPER_OVERALL: [(&str, f64); 4] =
 
 fn models_of(t: &Table) -> Vec<String> {
     let present: std::collections::BTreeSet<&String> = t.values().flat_map(|r| r.keys()).collect();
-    MODEL_ORDER.iter().filter(|m| present.iter().any(|p| p == *m)).map(|m| m.to_string()).collect()
+    model_order().filter(|m| present.iter().any(|p| p == m)).map(|m| m.to_string()).collect()
 }
 
 fn class_rows(t: &Table) -> Vec<String> {
@@ -211,45 +214,44 @@ fn dominant_columns(values: &[Vec<f64>]) -> usize {
     (0..values.len()).filter(|&j| values.iter().all(|row| values[j][j] <= row[j])).count()
 }
 
-pub fn write(r: &Results, dir: &Path) -> Result<()> {
-    std::fs::create_dir_all(dir).map_err(Error::io(dir, "cannot create the report folder"))?;
-    let json = serde_json::to_string_pretty(r).map_err(|e| Error::Invalid(format!("results.json: {e}")))?;
-    crate::util::write_atomic(&dir.join("results.json"), json.as_bytes())?;
-    let mut md = String::from("# ZLIK study report\n\n");
-    let _ = writeln!(md, "Models: {}. Windows every {} steps of each test trial. Metric: MSE of deltas normalised with the damaged training set's statistics (one normaliser for every model), mean ± std over windows. `results.json` holds every number below (experiment → set → class → model → metric).\n", r.meta.get("models").map_or("", String::as_str), r.meta.get("eval_stride").map_or("?", String::as_str));
-    if let Some(n) = r.meta.get("seeds") {
-        let _ = writeln!(md, "Training seeds: {n} (each pre-training, text head and model trained {n} times on the same data; tables give the mean over seeds with a 95 % t-interval, comparisons pool the seeds per test trial).\n");
-    }
-    let figure = |md: &mut String, name: &str, res: Result<()>| match res {
+/// A figure's line in the report, or a warning when it could not be drawn.
+fn figure(md: &mut String, name: &str, res: Result<()>) {
+    match res {
         Ok(()) => {
             let _ = writeln!(md, "![{name}]({name})\n");
         }
         Err(e) => log::warn!("figure {name} skipped: {e}"),
-    };
-    for (set, t) in usual_first(&r.rq1, FWD_SET) {
-        let _ = writeln!(md, "## RQ1 — zero-shot on `{set}`\n");
-        mse_table(&mut md, t, true, seeds(r, "rq1", set));
-        comparisons(&mut md, &r.comparisons, &family("RQ1", set));
-        let png = figure_name("rq1_classes", set, FWD_SET);
-        figure(&mut md, &png, bars_by_class(&dir.join(&png), "RQ1: MSE per damage class", t));
     }
-    for (set, t) in &r.rq2 {
-        let _ = writeln!(md, "## RQ2 — state decomposition on `{set}`\n");
-        mse_table(&mut md, t, true, seeds(r, "rq2", set));
-        comparisons(&mut md, &r.comparisons, "RQ2");
-        for class in ["fall", "multi_tire_suspension"] {
-            let _ = writeln!(md, "\nPer channel, `{class}`:\n");
-            channel_table(&mut md, t, class);
-            let name = format!("rq2_channels_{class}.png");
-            figure(
-                &mut md,
-                &name,
-                bars_by_channel(&dir.join(&name), &format!("RQ2: per channel, {class}"), t, class),
-            );
+}
+
+/// A per-class experiment on each of its sets: the MSE table, its comparisons, and the
+/// figures and per-channel tables the experiment asks for.
+fn own_sections(md: &mut String, r: &Results, e: &Experiment, dir: &Path) {
+    let Some(tables) = r.tables.get(e.key) else { return };
+    for (set, t) in usual_first(tables, e.usual_set()) {
+        let _ = writeln!(md, "## {} — {}\n", e.name, e.heading.replace("{set}", set));
+        mse_table(md, t, e.report.paper_row, seeds(r, e.key, set));
+        comparisons(md, &r.comparisons, &family(e, set));
+        if let Some(stem) = e.report.class_figure {
+            let png = figure_name(stem, set, e.usual_set());
+            let title = format!("{}: MSE per damage class", e.name);
+            figure(md, &png, bars_by_class(&dir.join(&png), &title, t));
+        }
+        for (class, label) in e.report.channels {
+            let _ = writeln!(md, "\nPer channel, {label}:\n");
+            channel_table(md, t, class);
+            let png = figure_name(&format!("{}_channels_{class}", e.key), set, e.usual_set());
+            let title = format!("{}: per channel, {}", e.name, label.replace('`', ""));
+            figure(md, &png, bars_by_channel(&dir.join(&png), &title, t, class));
         }
     }
-    for (set, m) in usual_first(&r.rq3, RQ3_SET) {
-        let _ = writeln!(md, "## RQ3 — semantic grounding on `{set}` (ZLIK)\n");
+}
+
+/// RQ3's matrix on each set it ran on, with its margins, heat map, comparisons and the
+/// z_x separation that explains ties.
+fn confusion_sections(md: &mut String, r: &Results, e: &Experiment, dir: &Path) {
+    for (set, m) in usual_first(&r.rq3, e.usual_set()) {
+        let _ = writeln!(md, "## {} — {}\n", e.name, e.heading.replace("{set}", set));
         let _ = writeln!(md, "Rows: the description's class; columns: the true damage. A column is diagonal-dominant when the true description gives its lowest MSE.\n");
         let names: Vec<String> = RQ3_CLASSES.iter().map(|c| c.name().to_string()).collect();
         let _ = writeln!(md, "| description \\ true | {} |", names.join(" | "));
@@ -268,7 +270,7 @@ pub fn write(r: &Results, dir: &Path) -> Result<()> {
             dominant_columns(&values),
             names.len()
         );
-        if set == RQ3_SET {
+        if set == e.usual_set() {
             let _ = writeln!(md, "Margin of each column's true description over its closest rival (mean over trials of rival − own MSE ± standard error over trials; positive = the true description wins):\n");
             let _ =
                 writeln!(md, "| true | closest rival | margin | ± s.e. | trials |\n|---|---|---|---|---|");
@@ -283,9 +285,9 @@ pub fn write(r: &Results, dir: &Path) -> Result<()> {
             }
             let _ = writeln!(md);
         }
-        let png = figure_name("rq3_heatmap", set, RQ3_SET);
+        let png = figure_name("rq3_heatmap", set, e.usual_set());
         figure(
-            &mut md,
+            md,
             &png,
             heatmap(
                 &dir.join(&png),
@@ -297,25 +299,26 @@ pub fn write(r: &Results, dir: &Path) -> Result<()> {
                 "description",
             ),
         );
-        comparisons(&mut md, &r.comparisons, &family("RQ3", set));
+        comparisons(md, &r.comparisons, &family(e, set));
         if let Some(sep) = r.rq3_separation.get(set) {
-            separation_table(&mut md, sep, &names);
+            separation_table(md, sep, &names);
         }
     }
-    for (set, t) in &r.rq4 {
-        let _ = writeln!(md, "## RQ4 — cross-embodiment on `{set}` (all zero-shot)\n");
-        mse_table(&mut md, t, false, seeds(r, "rq4", set));
-        comparisons(&mut md, &r.comparisons, "RQ4");
-        for class in ["tire_puncture", "broken_axle"] {
-            let label = if class == "broken_axle" {
-                "rear-left wheel removed (labelled broken_axle)"
-            } else {
-                "front-left puncture"
-            };
-            let _ = writeln!(md, "\nPer channel, {label}:\n");
-            channel_table(&mut md, t, class);
-            let name = format!("rq4_channels_{class}.png");
-            figure(&mut md, &name, bars_by_channel(&dir.join(&name), &format!("RQ4: {label}"), t, class));
+}
+
+pub fn write(r: &Results, dir: &Path) -> Result<()> {
+    std::fs::create_dir_all(dir).map_err(Error::io(dir, "cannot create the report folder"))?;
+    let json = serde_json::to_string_pretty(r).map_err(|e| Error::Invalid(format!("results.json: {e}")))?;
+    crate::util::write_atomic(&dir.join("results.json"), json.as_bytes())?;
+    let mut md = String::from("# ZLIK study report\n\n");
+    let _ = writeln!(md, "Models: {}. Windows every {} steps of each test trial. Metric: MSE of deltas normalised with the damaged training set's statistics (one normaliser for every model), mean ± std over windows. `results.json` holds every number below (experiment → set → class → model → metric).\n", r.meta.get("models").map_or("", String::as_str), r.meta.get("eval_stride").map_or("?", String::as_str));
+    if let Some(n) = r.meta.get("seeds") {
+        let _ = writeln!(md, "Training seeds: {n} (each pre-training, text head and model trained {n} times on the same data; tables give the mean over seeds with a 95 % t-interval, comparisons pool the seeds per test trial).\n");
+    }
+    for e in &EXPERIMENTS {
+        match e.scoring {
+            Scoring::Own => own_sections(&mut md, r, e, dir),
+            Scoring::Confusion => confusion_sections(&mut md, r, e, dir),
         }
     }
     if r.comparisons.iter().any(|c| c.family == "Wording") {

@@ -101,17 +101,25 @@ pub fn pool(all: &[Scores]) -> Result<Scores> {
 }
 
 /// experiment → set → class → model → MSE over seeds, from each seed's own tables.
+/// One per-class experiment's tables (none when it was not run).
+fn tables_of<'a>(r: &'a Results, key: &str) -> &'a BTreeMap<String, Table> {
+    static NONE: BTreeMap<String, Table> = BTreeMap::new();
+    r.tables.get(key).unwrap_or(&NONE)
+}
+
 pub fn seed_tables(per_seed: &[Results]) -> BTreeMap<String, BTreeMap<String, SeedTable>> {
     let mut out = BTreeMap::new();
-    type Experiment = fn(&Results) -> &BTreeMap<String, Table>;
-    let pick: [(&str, Experiment); 3] = [("rq1", |r| &r.rq1), ("rq2", |r| &r.rq2), ("rq4", |r| &r.rq4)];
-    for (name, get) in pick {
+    let keys =
+        super::experiments::EXPERIMENTS.iter().filter(|e| e.scoring == super::experiments::Scoring::Own);
+    for name in keys.map(|e| e.key) {
         let mut sets: BTreeMap<String, SeedTable> = BTreeMap::new();
-        for (set, table) in get(&per_seed[0]) {
+        for (set, table) in tables_of(&per_seed[0], name) {
             for (class, row) in table {
                 for model in row.keys() {
-                    let v: Option<Vec<f64>> =
-                        per_seed.iter().map(|r| Some(get(r).get(set)?.get(class)?.get(model)?.mse)).collect();
+                    let v: Option<Vec<f64>> = per_seed
+                        .iter()
+                        .map(|r| Some(tables_of(r, name).get(set)?.get(class)?.get(model)?.mse))
+                        .collect();
                     if let Some(v) = v {
                         let ci: SeedCi = seed_ci(&v);
                         sets.entry(set.clone())

@@ -8,10 +8,9 @@
 //! same trials); the effect is the mean over trials. Resampling trials with replacement
 //! gives the percentile CI; the p-value is the share of resampled means at least as far
 //! from the effect as the effect is from 0 (the bootstrap distribution shifted to the null).
+use super::experiments::{experiment, family, Scoring, EXPERIMENTS, FWD_SET, HELDOUT_SET};
 use super::score::{summarize, WindowScore};
-use super::study::{
-    Scores, FWD_SET, HELDOUT_SET, RQ1_MODELS, RQ2_MODELS, RQ3_CLASSES, RQ3_SET, RQ4_MODELS, RQ4_SET,
-};
+use super::study::{Scores, RQ3_CLASSES};
 use crate::data::schema::DamageClass;
 use crate::rng::SplitMix64;
 use serde::Serialize;
@@ -196,21 +195,6 @@ fn compare(
     }
 }
 
-/// The Holm family of an experiment on a set: the experiment's name on its usual set,
-/// else with the set named.
-pub fn family(experiment: &str, set: &str) -> String {
-    let usual = match experiment {
-        "RQ3" => RQ3_SET,
-        "RQ4" => RQ4_SET,
-        _ => FWD_SET,
-    };
-    match set {
-        s if s == usual => experiment.to_string(),
-        HELDOUT_SET => format!("{experiment} held-out wording"),
-        s => format!("{experiment} on {s}"),
-    }
-}
-
 /// Every comparison the report states in words: ZLIK against each baseline (RQ1, also on
 /// the held-out wording), both Monolithics (RQ2) and the other models on the new
 /// embodiment (RQ4), overall and per class; RQ3's true description against each rival
@@ -228,24 +212,22 @@ pub fn comparisons(sc: &Scores) -> Vec<Comparison> {
         );
         c
     };
-    let families: [(&str, &str, &[&str]); 4] = [
-        ("RQ1", FWD_SET, &RQ1_MODELS[1..]),
-        ("RQ1", HELDOUT_SET, &RQ1_MODELS[1..]),
-        ("RQ2", FWD_SET, &RQ2_MODELS[1..]),
-        ("RQ4", RQ4_SET, &RQ4_MODELS[1..]),
-    ];
-    for (experiment, set, rivals) in families {
-        let Some(models) = sc.sets.get(set) else { continue };
-        let Some(zlik) = models.get("zlik") else { continue };
-        let family = family(experiment, set);
-        for rival in rivals.iter().filter_map(|r| models.get_key_value(*r)) {
-            for class in classes(zlik) {
-                out.push(compare(&family, set, &class, ("zlik", zlik), (rival.0, rival.1)));
+    // Each per-class experiment: its reference model against each other model it names.
+    for e in EXPERIMENTS.iter().filter(|e| e.scoring == Scoring::Own) {
+        for set in e.sets {
+            let Some(models) = sc.sets.get(*set) else { continue };
+            let Some(reference) = models.get(e.reference()) else { continue };
+            let family = family(e, set);
+            for rival in e.models[1..].iter().filter_map(|r| models.get_key_value(*r)) {
+                for class in classes(reference) {
+                    out.push(compare(&family, set, &class, (e.reference(), reference), (rival.0, rival.1)));
+                }
             }
         }
     }
+    let rq3 = experiment("rq3").expect("RQ3 is in the experiment table");
     for (set, by_desc) in &sc.rq3 {
-        let family = family("RQ3", set);
+        let family = family(rq3, set);
         for c in RQ3_CLASSES {
             let Some(own) = by_desc.get(c.name()) else { continue };
             for d in RQ3_CLASSES.iter().filter(|d| **d != c) {

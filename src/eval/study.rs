@@ -1,5 +1,6 @@
 //! The four experiments of SPEC §3 over a folder of trained runs, into one results tree:
 //! experiment → test set → class (or `overall`) → model → metrics.
+use super::experiments::{model_order, models_on, Scoring, EXPERIMENTS, FWD_SET, HELDOUT_SET, RQ3_SET};
 use super::score::{predict, score, summarize, Summary, WindowScore, Windows};
 use crate::data::batch::all_windows;
 use crate::data::schema::DamageClass;
@@ -14,22 +15,9 @@ use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
-/// Every model label of a study, in report order.
-pub const MODEL_ORDER: [&str; 8] = [
-    "zlik",
-    "clean",
-    "monolithic",
-    "monolithic-large",
-    "anycar",
-    "anycar-ft-20s",
-    "anycar-ft-5m",
-    "anycar-ft-10m",
-];
-
 /// Model label → run folder, in report order; runs not trained are left out.
 pub fn model_runs(runs: &Path, prefix: &str) -> Vec<(String, PathBuf)> {
-    MODEL_ORDER
-        .iter()
+    model_order()
         .map(|m| (m.to_string(), runs.join(format!("{prefix}{m}"))))
         .filter(|(_, p)| p.join(crate::persist::BEST).exists())
         .collect()
@@ -42,10 +30,10 @@ pub type Example = (String, Vec<(f64, f64)>, Vec<(f64, f64)>);
 #[derive(Serialize, Default)]
 pub struct Results {
     pub meta: BTreeMap<String, String>,
-    /// rq1/rq2/rq4: set → class|overall → model → metrics.
-    pub rq1: BTreeMap<String, Table>,
-    pub rq2: BTreeMap<String, Table>,
-    pub rq4: BTreeMap<String, Table>,
+    /// Each per-class experiment (`experiments::Scoring::Own`: rq1, rq2, rq4), under its
+    /// key: set → class|overall → model → metrics.
+    #[serde(flatten)]
+    pub tables: BTreeMap<String, BTreeMap<String, Table>>,
     /// rq3: set → true class → description class → MSE (ZLIK).
     pub rq3: BTreeMap<String, Confusion>,
     /// Per true class of RQ3: the true description's margin over its closest rival.
@@ -81,16 +69,6 @@ pub struct Scores {
     pub meta: BTreeMap<String, String>,
 }
 
-pub const RQ1_MODELS: [&str; 6] =
-    ["zlik", "clean", "anycar", "anycar-ft-20s", "anycar-ft-5m", "anycar-ft-10m"];
-pub const RQ2_MODELS: [&str; 3] = ["zlik", "monolithic", "monolithic-large"];
-pub const RQ4_MODELS: [&str; 5] = ["zlik", "clean", "monolithic", "monolithic-large", "anycar"];
-pub const FWD_SET: &str = "test_fwd_test";
-pub const RQ3_SET: &str = "train_4wd_test";
-pub const RQ4_SET: &str = "scale_10th_rq4";
-/// test_fwd_test's trials in words no training set uses (issue #19), when generated.
-pub const HELDOUT_SET: &str = "test_fwd_heldout_wording";
-
 pub const RQ3_CLASSES: [DamageClass; 4] =
     [DamageClass::BrokenAxle, DamageClass::Fall, DamageClass::None, DamageClass::MultiTireSuspension];
 
@@ -109,6 +87,8 @@ pub struct Study<'a> {
 struct Set {
     trials: Vec<TrialSeries>,
     picks: Vec<(u32, u32)>,
+    history: usize,
+    horizon: usize,
 }
 
 impl Study<'_> {
@@ -116,7 +96,7 @@ impl Study<'_> {
         let trials = load_set(self.data, name)?;
         let spec = WindowSpec { history, horizon, stride: self.stride };
         let picks = all_windows(&trials, &spec);
-        Ok(Set { trials, picks })
+        Ok(Set { trials, picks, history, horizon })
     }
 
     fn run(&self, m: &Loaded, s: &Set, descriptions: &[String]) -> Result<Vec<WindowScore>> {
@@ -139,6 +119,30 @@ impl Study<'_> {
             self.bar.inc(1);
         }
         Ok(all)
+    }
+
+    /// `s` is test_fwd_test reworded (the held-out wording): the models that read the
+    /// text are scored again; the others saw the same physics, so their scores carry over.
+    fn reworded_scores(
+        &self,
+        models: &[(String, &Loaded)],
+        s: &Set,
+        sc: &Scores,
+    ) -> Result<BTreeMap<String, Vec<WindowScore>>> {
+        let source = self.set(FWD_SET, s.history, s.horizon)?;
+        if s.picks != source.picks {
+            return Err(Error::data(
+                &self.data.join(HELDOUT_SET),
+                format!("its windows differ from {FWD_SET}'s; regenerate the dataset (the set must be {FWD_SET} reworded)"),
+            ));
+        }
+        let readers: Vec<(String, &Loaded)> =
+            models.iter().filter(|(_, m)| m.kind.uses_damage()).cloned().collect();
+        let mut out = self.scores(&readers, s)?;
+        for (label, v) in sc.sets.get(FWD_SET).into_iter().flatten() {
+            out.entry(label.clone()).or_insert_with(|| v.clone());
+        }
+        Ok(out)
     }
 
     /// RQ3 on the training vehicle: every window of the 4 classes scored by ZLIK with its
@@ -270,45 +274,52 @@ pub fn score_study(st: &Study, runs: &Path, prefix: &str) -> Result<Scores> {
     sc.meta.insert("eval_stride".into(), st.stride.to_string());
     sc.meta.insert("models".into(), found.iter().map(|(l, _)| l.as_str()).collect::<Vec<_>>().join(", "));
 
-    let fwd_models: Vec<&str> = RQ1_MODELS.iter().chain(&RQ2_MODELS[1..]).copied().collect();
-    let (fwd_models, rq4_models) = (pick(&fwd_models), pick(&RQ4_MODELS));
     let zlik = loaded.iter().find(|(l, _)| l == "zlik").map(|(_, m)| m);
-    let held = st.data.join(HELDOUT_SET).is_dir() as usize;
-    let rq3_passes = if zlik.is_some() { RQ3_CLASSES.len() * (1 + 2 * held) } else { 0 };
-    let readers = fwd_models.iter().filter(|(_, m)| m.kind.uses_damage()).count();
-    st.bar.set_length((fwd_models.len() + held * readers + rq3_passes + rq4_models.len()) as u64);
+    // An experiment's usual set must be there (loading it names what is missing); the
+    // others are scored when the dataset has them.
+    let present = |set: &str| st.data.join(set).is_dir();
+    let sets_of = |scoring: Scoring| {
+        let mut v: Vec<&'static str> = vec![];
+        for e in EXPERIMENTS.iter().filter(|e| e.scoring == scoring) {
+            for (i, set) in e.sets.iter().enumerate() {
+                if (i == 0 || present(set)) && !v.contains(set) {
+                    v.push(set);
+                }
+            }
+        }
+        v
+    };
+    // Each set is scored once for every model some per-class experiment names on it.
+    let own_sets = sets_of(Scoring::Own);
+    let confusion_sets = if zlik.is_some() { sets_of(Scoring::Confusion) } else { vec![] };
+    let passes: usize = own_sets
+        .iter()
+        .map(|set| {
+            let m = pick(&models_on(set));
+            // The reworded set only re-scores the models that read the text.
+            if *set == HELDOUT_SET {
+                m.iter().filter(|(_, m)| m.kind.uses_damage()).count()
+            } else {
+                m.len()
+            }
+        })
+        .sum();
+    st.bar.set_length((passes + confusion_sets.len() * RQ3_CLASSES.len()) as u64);
     let say = |line: &str| st.bar.suspend(|| log::info!("{line}"));
 
-    say("RQ1/RQ2 on test_fwd_test");
-    let fwd = st.set(FWD_SET, h, p)?;
-    let fwd_scores = st.scores(&fwd_models, &fwd)?;
-    examples(&mut sc.examples, &fwd, &fwd_scores, &loaded, st)?;
-
-    let mut rq3_sets = vec![RQ3_SET];
-    if st.data.join(HELDOUT_SET).is_dir() {
-        say("RQ1 on the held-out wording");
-        let held = st.set(HELDOUT_SET, h, p)?;
-        if held.picks != fwd.picks {
-            return Err(Error::data(
-                &st.data.join(HELDOUT_SET),
-                format!("its windows differ from {FWD_SET}'s; regenerate the dataset (the set must be {FWD_SET} reworded)"),
-            ));
+    for set in own_sets {
+        say(&format!("scoring every model on {set}"));
+        let s = st.set(set, h, p)?;
+        let models = pick(&models_on(set));
+        let scores =
+            if set == HELDOUT_SET { st.reworded_scores(&models, &s, &sc)? } else { st.scores(&models, &s)? };
+        if set == FWD_SET {
+            examples(&mut sc.examples, &s, &scores, &loaded, st)?;
         }
-        // Models without text input see the same physics: their scores carry over.
-        let readers: Vec<(String, &Loaded)> =
-            fwd_models.iter().filter(|(_, m)| m.kind.uses_damage()).cloned().collect();
-        let mut held_scores = st.scores(&readers, &held)?;
-        for (label, v) in &fwd_scores {
-            held_scores.entry(label.clone()).or_insert_with(|| v.clone());
-        }
-        sc.sets.insert(HELDOUT_SET.into(), held_scores);
-        // RQ3 on both wordings of the same trials: the wording's effect on grounding.
-        rq3_sets.extend([FWD_SET, HELDOUT_SET]);
+        sc.sets.insert(set.into(), scores);
     }
-    sc.sets.insert(FWD_SET.into(), fwd_scores);
-
     if let Some(zl) = zlik {
-        for set in rq3_sets {
+        for set in confusion_sets {
             say(&format!("RQ3 on {set}"));
             let s = st.set(set, h, p)?;
             sc.rq3.insert(set.into(), st.rq3_scores(zl, &s)?);
@@ -316,10 +327,6 @@ pub fn score_study(st: &Study, runs: &Path, prefix: &str) -> Result<Scores> {
             sc.rq3_separation.insert(set.into(), sep);
         }
     }
-
-    say("RQ4 on scale_10th_rq4");
-    let s = st.set(RQ4_SET, h, p)?;
-    sc.sets.insert(RQ4_SET.into(), st.scores(&rq4_models, &s)?);
     st.bar.finish_and_clear();
     Ok(sc)
 }
@@ -327,13 +334,13 @@ pub fn score_study(st: &Study, runs: &Path, prefix: &str) -> Result<Scores> {
 /// The four experiments' tables from window scores (one seed's, or pooled).
 pub fn tabulate(sc: &Scores) -> Results {
     let mut r = Results { meta: sc.meta.clone(), examples: sc.examples.clone(), ..Default::default() };
-    for set in [FWD_SET, HELDOUT_SET] {
-        if let Some(s) = sc.sets.get(set) {
-            r.rq1.insert(set.into(), table(s, &RQ1_MODELS));
+    for e in EXPERIMENTS.iter().filter(|e| e.scoring == Scoring::Own) {
+        let tables = r.tables.entry(e.key.to_string()).or_default();
+        for set in e.sets {
+            if let Some(s) = sc.sets.get(*set) {
+                tables.insert(set.to_string(), table(s, e.models));
+            }
         }
-    }
-    if let Some(fwd) = sc.sets.get(FWD_SET) {
-        r.rq2.insert(FWD_SET.into(), table(fwd, &RQ2_MODELS));
     }
     for (set, by_desc) in &sc.rq3 {
         let (m, margins) = confusion(by_desc);
@@ -348,9 +355,6 @@ pub fn tabulate(sc: &Scores) -> Results {
         r.rq3.insert(set.clone(), m);
     }
     r.rq3_separation = sc.rq3_separation.clone();
-    if let Some(s) = sc.sets.get(RQ4_SET) {
-        r.rq4.insert(RQ4_SET.into(), table(s, &RQ4_MODELS));
-    }
     r
 }
 
@@ -372,7 +376,7 @@ fn examples(
         idx.sort_by(|&a, &b| z[a].mse.total_cmp(&z[b].mse));
         let i = idx[idx.len() / 2];
         let (ti, t) = s.picks[i];
-        let one = Set { trials: s.trials.clone(), picks: vec![(ti, t)] };
+        let one = Set { trials: s.trials.clone(), picks: vec![(ti, t)], ..*s };
         let tr = &s.trials[ti as usize];
         let horizon = loaded[0].1.cfg.zlik.horizon;
         // In the body frame of the current pose (x ahead, y left): drift shows as y.

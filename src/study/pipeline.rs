@@ -4,9 +4,9 @@
 use super::dataset;
 use crate::device::Device;
 use crate::error::Result;
+use crate::eval::experiments::{Training, MODELS};
 use crate::eval::study::Results;
 use crate::models::config::RunConfig;
-use crate::models::ModelKind;
 use crate::sim::generate::Preset;
 use crate::text::{dataset_descriptions, embed_table, EmbeddingTable, SentenceEncoder};
 use crate::train::fit::is_finished;
@@ -15,9 +15,6 @@ use crate::train::FitOptions;
 use crate::util::ProgressBarFn;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
-
-/// AnyCar's fine-tuning budgets (label, seconds of driving): SPEC §3 RQ1.
-pub const FINETUNE_BUDGETS: [(&str, f64); 3] = [("20s", 20.0), ("5m", 300.0), ("10m", 600.0)];
 
 /// Everything one study needs. The data goes to `<datasets>/<preset>`, the runs, the
 /// damage table and the report to `<runs>/<preset>/`.
@@ -177,7 +174,7 @@ pub fn run(plan: &StudyPlan) -> Result<StudyOutcome> {
     Ok(StudyOutcome { stages: std::mem::take(stages), results, study })
 }
 
-/// Seed i's training stages: pretrain → embed-damage → every model → AnyCar's fine-tunes.
+/// Seed i's training stages: pretrain → embed-damage → every model of the registry.
 fn train_seed(
     plan: &StudyPlan,
     i: usize,
@@ -205,22 +202,26 @@ fn train_seed(
     }
     record(stages, &format!("embed-damage{tag}"), t, skip);
 
-    for kind in ModelKind::ALL {
+    // Every model of the registry, in its order: the kinds, then fine-tunes of them.
+    for m in &MODELS {
         let t = Instant::now();
-        let skip = is_finished(&dir.join(kind.name()));
-        if !skip {
-            run::train(&plan.stage(&dir, &cfg, kind.name()), kind, Some(&z_path))?;
-        }
-        record(stages, &format!("train {kind}{tag}"), t, skip);
-    }
-    for (budget, secs) in FINETUNE_BUDGETS {
-        let t = Instant::now();
-        let name = format!("anycar-ft-{budget}");
-        let skip = is_finished(&dir.join(&name));
-        if !skip {
-            run::finetune(&plan.stage(&dir, &cfg, &name), &dir.join("anycar"), secs, None)?;
-        }
-        record(stages, &format!("finetune anycar {budget}{tag}"), t, skip);
+        let skip = is_finished(&dir.join(m.label));
+        let stage = plan.stage(&dir, &cfg, m.label);
+        let name = match m.training {
+            Training::Kind(kind) => {
+                if !skip {
+                    run::train(&stage, kind, Some(&z_path))?;
+                }
+                format!("train {kind}{tag}")
+            }
+            Training::Finetune { of, seconds } => {
+                if !skip {
+                    run::finetune(&stage, &dir.join(of), seconds, None)?;
+                }
+                format!("finetune {}{tag}", m.label)
+            }
+        };
+        record(stages, &name, t, skip);
     }
     Ok(())
 }

@@ -47,6 +47,8 @@ pub const RQ3_SET: &str = "train_4wd_test";
 pub const RQ4_SET: &str = "scale_10th_rq4";
 /// test_fwd_test's trials in words no training set uses, when generated.
 pub const HELDOUT_SET: &str = "test_fwd_heldout_wording";
+/// test_fwd_test's trials with the damage striking mid-drive, when generated.
+pub const ONSET_SET: &str = "test_fwd_onset";
 
 /// How an experiment scores its windows.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -55,6 +57,10 @@ pub enum Scoring {
     Own,
     /// The reference model told each class's descriptions in turn: RQ3's matrix.
     Confusion,
+    /// Windows around a mid-drive onset, each model told what the monitor says at the
+    /// window's first future step, the reference also told "no damage" throughout;
+    /// tables per time-since-onset bucket (`eval::onset`).
+    Onset,
 }
 
 /// What the report shows beside an experiment's MSE table.
@@ -97,7 +103,7 @@ impl Experiment {
 const NO_PARTS: ReportParts = ReportParts { paper_row: false, class_figure: None, channels: &[] };
 
 /// The experiments of docs/experiments.md, in report order.
-pub const EXPERIMENTS: [Experiment; 4] = [
+pub const EXPERIMENTS: [Experiment; 5] = [
     Experiment {
         key: "rq1",
         name: "RQ1",
@@ -145,6 +151,24 @@ pub const EXPERIMENTS: [Experiment; 4] = [
                 ("broken_axle", "rear-left wheel removed (labelled broken_axle)"),
             ],
         },
+    },
+    Experiment {
+        key: "onset",
+        name: "Onset",
+        heading: "damage that strikes mid-drive, on `{set}`",
+        sets: &[ONSET_SET],
+        models: &[
+            "zlik",
+            "monolithic",
+            "monolithic-large",
+            "clean",
+            "anycar",
+            "anycar-ft-20s",
+            "anycar-ft-5m",
+            "anycar-ft-10m",
+        ],
+        scoring: Scoring::Onset,
+        report: NO_PARTS,
     },
 ];
 

@@ -1,5 +1,6 @@
 //! Evaluation (SPEC §3): scoring, the four experiments, and the report.
 pub mod experiments;
+pub mod onset;
 pub mod report;
 pub mod score;
 pub mod seeds;

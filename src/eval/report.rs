@@ -18,8 +18,15 @@ const PAPER_OVERALL: [(&str, f64); 4] =
     [("zlik", 0.50), ("clean", 1.59), ("anycar", 2.59), ("monolithic", 0.81)];
 
 fn models_of(t: &Table) -> Vec<String> {
-    let present: std::collections::BTreeSet<&String> = t.values().flat_map(|r| r.keys()).collect();
-    model_order().filter(|m| present.iter().any(|p| p == m)).map(|m| m.to_string()).collect()
+    in_report_order(t.values().flat_map(|r| r.keys()))
+}
+
+/// Model labels in report order; ZLIK told "no damage" stands beside ZLIK.
+fn in_report_order<'a>(labels: impl Iterator<Item = &'a String>) -> Vec<String> {
+    let present: std::collections::BTreeSet<&String> = labels.collect();
+    let order =
+        model_order().flat_map(|m| if m == "zlik" { vec![m, super::onset::NO_DAMAGE] } else { vec![m] });
+    order.filter(|m| present.iter().any(|p| p == m)).map(|m| m.to_string()).collect()
 }
 
 fn class_rows(t: &Table) -> Vec<String> {
@@ -104,7 +111,8 @@ fn comparisons(out: &mut String, all: &[Comparison], family: &str) {
     for x in c.iter().filter(|x| x.class == "overall") {
         let _ = writeln!(
             out,
-            "- **{}** (Δ = {:+.4}, 95 % CI [{:+.4}, {:+.4}], {} trials)",
+            "- {}**{}** (Δ = {:+.4}, 95 % CI [{:+.4}, {:+.4}], {} trials)",
+            x.bucket.as_ref().map_or(String::new(), |b| format!("*{b}*: ")),
             x.verdict(),
             x.effect,
             x.ci_low,
@@ -117,7 +125,7 @@ fn comparisons(out: &mut String, all: &[Comparison], family: &str) {
         let _ = writeln!(
             out,
             "| {} | {} vs {} | {:.3} vs {:.3} | {:+.4} | [{:+.4}, {:+.4}] | {}{} |",
-            x.class,
+            x.bucket.as_ref().map_or(x.class.clone(), |b| format!("{}, {b}", x.class)),
             x.a,
             x.b,
             x.a_mse,
@@ -247,6 +255,46 @@ fn own_sections(md: &mut String, r: &Results, e: &Experiment, dir: &Path) {
     }
 }
 
+/// The onset experiment on each onset set: what the buckets mean, a table per bucket,
+/// both comparison families and a figure of MSE by bucket.
+fn onset_sections(md: &mut String, r: &Results, e: &Experiment, dir: &Path) {
+    use super::onset::{BUCKETS, NO_DAMAGE};
+    for (set, buckets) in &r.onset {
+        let _ = writeln!(md, "## {} — {}\n", e.name, e.heading.replace("{set}", set));
+        let _ = writeln!(md, "`{set}` is `test_fwd_test` trial for trial with the damage striking mid-drive at a seeded t₀ (a puncture deflates over 0.3–1 s, a suspension collapses over 0.1–0.3 s, a shaft, toe or a fall's damage lands at once). Each window is told what the health monitor says at its first future step; τ is the time from t₀ to that step. Buckets: *before* (τ < 0: the healthy sentence), *announced* (0 ≤ τ < 0.25 s: the damaged sentence, at most 4 of the history's steps damaged), *straddling* (0.25 s ≤ τ < the history's length), *settled* (the history wholly after t₀). Every window from 1 s before t₀ to 1 s into *settled* is scored. `{NO_DAMAGE}` is ZLIK told the trial's healthy sentence on every window.\n");
+        for b in BUCKETS {
+            let Some(t) = buckets.get(b) else { continue };
+            let n = t.get("overall").and_then(|row| row.values().next()).map_or(0, |s| s.windows);
+            let _ = writeln!(md, "### *{b}* ({n} windows)\n");
+            mse_table(md, t, false, None);
+            let _ = writeln!(md);
+        }
+        comparisons(md, &r.comparisons, &family(e, set));
+        comparisons(md, &r.comparisons, &format!("{} models", family(e, set)));
+        let groups: Vec<String> = BUCKETS.iter().map(|b| b.to_string()).collect();
+        let overall = |b: &str, m: &str| {
+            buckets.get(b).and_then(|t| t.get("overall")?.get(m)).map_or(f64::NAN, |s| s.mse)
+        };
+        let series: Vec<(String, Vec<f64>)> =
+            in_report_order(buckets.values().flat_map(|t| t.values().flat_map(|r| r.keys())))
+                .into_iter()
+                .map(|m| (m.clone(), BUCKETS.iter().map(|b| overall(b, &m)).collect()))
+                .collect();
+        let png = figure_name("onset_buckets", set, e.usual_set());
+        figure(
+            md,
+            &png,
+            grouped_bars(
+                &dir.join(&png),
+                "Onset: MSE by time since onset",
+                "MSE (normalised deltas)",
+                &groups,
+                &series,
+            ),
+        );
+    }
+}
+
 /// RQ3's matrix on each set it ran on, with its margins, heat map, comparisons and the
 /// z_x separation that explains ties.
 fn confusion_sections(md: &mut String, r: &Results, e: &Experiment, dir: &Path) {
@@ -319,6 +367,7 @@ pub fn write(r: &Results, dir: &Path) -> Result<()> {
         match e.scoring {
             Scoring::Own => own_sections(&mut md, r, e, dir),
             Scoring::Confusion => confusion_sections(&mut md, r, e, dir),
+            Scoring::Onset => onset_sections(&mut md, r, e, dir),
         }
     }
     if r.comparisons.iter().any(|c| c.family == "Wording") {
@@ -351,6 +400,7 @@ mod tests {
             family: "RQ3".into(),
             set: RQ3_SET.into(),
             class: class.into(),
+            bucket: None,
             a: "true".into(),
             b: "rival".into(),
             a_mse: 0.1,

@@ -86,6 +86,18 @@ pub fn pool(all: &[Scores]) -> Result<Scores> {
             }
         }
     }
+    for (set, o) in &first.onset {
+        let mut pooled =
+            super::onset::OnsetScores { tau: o.tau.clone(), history: o.history, ..Default::default() };
+        for model in o.models.keys() {
+            let v: Option<Vec<&Vec<WindowScore>>> =
+                all.iter().map(|s| s.onset.get(set)?.models.get(model)).collect();
+            if let Some(v) = v {
+                pooled.models.insert(model.clone(), mean_windows(&v, &format!("onset on {set}, {model}"))?);
+            }
+        }
+        out.onset.insert(set.clone(), pooled);
+    }
     for (set, sep) in &first.rq3_separation {
         let mut m = sep.clone();
         for (a, row) in m.iter_mut() {

@@ -32,6 +32,9 @@ pub struct Comparison {
     pub set: String,
     /// A damage class, or `overall`.
     pub class: String,
+    /// The onset experiment's time-since-onset bucket of the windows compared.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub bucket: Option<String>,
     pub a: String,
     pub b: String,
     pub a_mse: f64,
@@ -167,25 +170,46 @@ fn seed_of(name: &str) -> u64 {
 }
 
 /// `a` against `b` on the windows of `class` (or every window for `overall`).
-fn compare(
+fn compare_class(
     family: &str,
     set: &str,
     class: &str,
+    a: (&str, &[WindowScore]),
+    b: (&str, &[WindowScore]),
+) -> Comparison {
+    compare(family, set, class, None, &|_| true, a, b)
+}
+
+/// `a` against `b` on the windows of `class` (every class for `overall`) whose index
+/// `keep_at` accepts, labelled with the onset `bucket` they were picked by.
+pub fn compare(
+    family: &str,
+    set: &str,
+    class: &str,
+    bucket: Option<&str>,
+    keep_at: &dyn Fn(usize) -> bool,
     (a, x): (&str, &[WindowScore]),
     (b, y): (&str, &[WindowScore]),
 ) -> Comparison {
-    let keep = |s: &WindowScore| class == "overall" || s.class.name() == class;
-    let d = trial_differences(x, y, &keep);
-    let name = format!("{family}/{set}/{class}/{a}/{b}");
+    let of_class = |s: &WindowScore| class == "overall" || s.class.name() == class;
+    let kept: Vec<usize> = (0..x.len().min(y.len())).filter(|&i| keep_at(i) && of_class(&x[i])).collect();
+    let pick = |v: &[WindowScore]| kept.iter().map(|&i| v[i].clone()).collect::<Vec<_>>();
+    let (x, y) = (pick(x), pick(y));
+    let d = trial_differences(&x, &y, &|_| true);
+    let name = match bucket {
+        None => format!("{family}/{set}/{class}/{a}/{b}"),
+        Some(k) => format!("{family}/{set}/{class}/{k}/{a}/{b}"),
+    };
     let (effect, ci_low, ci_high, p) = bootstrap(&d, RESAMPLES, seed_of(&name));
     Comparison {
         family: family.into(),
         set: set.into(),
         class: class.into(),
+        bucket: bucket.map(str::to_string),
         a: a.into(),
         b: b.into(),
-        a_mse: summarize(x.iter().filter(|s| keep(s))).mse,
-        b_mse: summarize(y.iter().filter(|s| keep(s))).mse,
+        a_mse: summarize(&x).mse,
+        b_mse: summarize(&y).mse,
         effect,
         ci_low,
         ci_high,
@@ -220,7 +244,13 @@ pub fn comparisons(sc: &Scores) -> Vec<Comparison> {
             let family = family(e, set);
             for rival in e.models[1..].iter().filter_map(|r| models.get_key_value(*r)) {
                 for class in classes(reference) {
-                    out.push(compare(&family, set, &class, (e.reference(), reference), (rival.0, rival.1)));
+                    out.push(compare_class(
+                        &family,
+                        set,
+                        &class,
+                        (e.reference(), reference),
+                        (rival.0, rival.1),
+                    ));
                 }
             }
         }
@@ -233,16 +263,21 @@ pub fn comparisons(sc: &Scores) -> Vec<Comparison> {
             for d in RQ3_CLASSES.iter().filter(|d| **d != c) {
                 if let Some(rival) = by_desc.get(d.name()) {
                     let b = format!("{} description", d.name());
-                    out.push(compare(&family, set, c.name(), ("true description", own), (&b, rival)));
+                    out.push(compare_class(&family, set, c.name(), ("true description", own), (&b, rival)));
                 }
             }
+        }
+    }
+    for e in EXPERIMENTS.iter().filter(|e| e.scoring == Scoring::Onset) {
+        for (set, o) in sc.onset.iter().filter(|(set, _)| e.sets.contains(&set.as_str())) {
+            out.extend(super::onset::comparisons(e, set, o));
         }
     }
     let zlik_on = |set: &str| sc.sets.get(set).and_then(|m| m.get("zlik"));
     if let (Some(held), Some(std)) = (zlik_on(HELDOUT_SET), zlik_on(FWD_SET)) {
         for class in classes(std) {
             let a = ("zlik, held-out wording", held.as_slice());
-            out.push(compare("Wording", HELDOUT_SET, &class, a, ("zlik, standard wording", std)));
+            out.push(compare_class("Wording", HELDOUT_SET, &class, a, ("zlik, standard wording", std)));
         }
     }
     let names: std::collections::BTreeSet<String> = out.iter().map(|c| c.family.clone()).collect();

@@ -1,6 +1,8 @@
 //! The four experiments of SPEC §3 over a folder of trained runs, into one results tree:
 //! experiment → test set → class (or `overall`) → model → metrics.
-use super::experiments::{model_order, models_on, Scoring, EXPERIMENTS, FWD_SET, HELDOUT_SET, RQ3_SET};
+use super::experiments::{
+    model_order, models_on, Experiment, Scoring, EXPERIMENTS, FWD_SET, HELDOUT_SET, RQ3_SET,
+};
 use super::score::{predict, score, summarize, Summary, WindowScore, Windows};
 use crate::data::batch::all_windows;
 use crate::data::schema::DamageClass;
@@ -47,6 +49,10 @@ pub struct Results {
     pub examples: BTreeMap<String, Vec<Example>>,
     /// Every comparison the report states in words (issue #19), Holm-corrected per family.
     pub comparisons: Vec<super::stats::Comparison>,
+    /// The onset experiment: set → time-since-onset bucket → class|overall → model →
+    /// metrics (`onset::NO_DAMAGE` is ZLIK told "no damage").
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    pub onset: BTreeMap<String, super::onset::BucketTables>,
     /// With several training seeds: experiment → set → class → model → MSE over seeds.
     #[serde(skip_serializing_if = "BTreeMap::is_empty")]
     pub seed_ci: BTreeMap<String, BTreeMap<String, SeedTable>>,
@@ -65,6 +71,8 @@ pub struct Scores {
     /// ZLIK's window scores when every window outside that class is told a sentence of it.
     pub rq3: BTreeMap<String, BTreeMap<String, Vec<WindowScore>>>,
     pub rq3_separation: BTreeMap<String, super::separation::Separation>,
+    /// The onset experiment's window scores per onset set.
+    pub onset: BTreeMap<String, super::onset::OnsetScores>,
     pub examples: BTreeMap<String, Vec<Example>>,
     pub meta: BTreeMap<String, String>,
 }
@@ -141,6 +149,32 @@ impl Study<'_> {
         let mut out = self.scores(&readers, s)?;
         for (label, v) in sc.sets.get(FWD_SET).into_iter().flatten() {
             out.entry(label.clone()).or_insert_with(|| v.clone());
+        }
+        Ok(out)
+    }
+
+    /// The onset experiment on one set: its windows around each trial's onset (stride
+    /// 1), each model told the monitor's sentence, the reference also told "no damage".
+    fn onset_scores(
+        &self,
+        models: &[(String, &Loaded)],
+        reference: &str,
+        s: &Set,
+        set: &str,
+    ) -> Result<super::onset::OnsetScores> {
+        let (picks, tau) = super::onset::windows(&s.trials, s.history, s.horizon, &self.data.join(set))?;
+        let (told, healthy) = super::onset::descriptions(&s.trials, &picks);
+        let near = Set { trials: s.trials.clone(), picks, ..*s };
+        let mut out = super::onset::OnsetScores { tau, history: s.history, ..Default::default() };
+        for (label, m) in models {
+            self.bar.set_message(format!("{label}: {} onset windows", near.picks.len()));
+            out.models.insert(label.clone(), self.run(m, &near, &told)?);
+            self.bar.inc(1);
+            if label == reference {
+                self.bar.set_message(format!("{label} told \"no damage\""));
+                out.models.insert(super::onset::NO_DAMAGE.into(), self.run(m, &near, &healthy)?);
+                self.bar.inc(1);
+            }
         }
         Ok(out)
     }
@@ -292,18 +326,26 @@ pub fn score_study(st: &Study, runs: &Path, prefix: &str) -> Result<Scores> {
     // Each set is scored once for every model some per-class experiment names on it.
     let own_sets = sets_of(Scoring::Own);
     let confusion_sets = if zlik.is_some() { sets_of(Scoring::Confusion) } else { vec![] };
-    let passes: usize = own_sets
+    let onset_sets: Vec<(&Experiment, &str)> = EXPERIMENTS
         .iter()
-        .map(|set| {
-            let m = pick(&models_on(set));
-            // The reworded set only re-scores the models that read the text.
-            if *set == HELDOUT_SET {
-                m.iter().filter(|(_, m)| m.kind.uses_damage()).count()
-            } else {
-                m.len()
-            }
-        })
-        .sum();
+        .filter(|e| e.scoring == Scoring::Onset)
+        .flat_map(|e| e.sets.iter().filter(|s| present(s)).map(move |s| (e, *s)))
+        .collect();
+    let onset_passes: usize =
+        onset_sets.iter().map(|(e, _)| pick(e.models).len() + pick(&[e.reference()]).len()).sum();
+    let passes: usize = onset_passes
+        + own_sets
+            .iter()
+            .map(|set| {
+                let m = pick(&models_on(set));
+                // The reworded set only re-scores the models that read the text.
+                if *set == HELDOUT_SET {
+                    m.iter().filter(|(_, m)| m.kind.uses_damage()).count()
+                } else {
+                    m.len()
+                }
+            })
+            .sum::<usize>();
     st.bar.set_length((passes + confusion_sets.len() * RQ3_CLASSES.len()) as u64);
     let say = |line: &str| st.bar.suspend(|| log::info!("{line}"));
 
@@ -317,6 +359,11 @@ pub fn score_study(st: &Study, runs: &Path, prefix: &str) -> Result<Scores> {
             examples(&mut sc.examples, &s, &scores, &loaded, st)?;
         }
         sc.sets.insert(set.into(), scores);
+    }
+    for (e, set) in onset_sets {
+        say(&format!("damage onset on {set}"));
+        let s = st.set(set, h, p)?;
+        sc.onset.insert(set.into(), st.onset_scores(&pick(e.models), e.reference(), &s, set)?);
     }
     if let Some(zl) = zlik {
         for set in confusion_sets {
@@ -355,6 +402,9 @@ pub fn tabulate(sc: &Scores) -> Results {
         r.rq3.insert(set.clone(), m);
     }
     r.rq3_separation = sc.rq3_separation.clone();
+    for (set, o) in &sc.onset {
+        r.onset.insert(set.clone(), super::onset::tabulate(o));
+    }
     r
 }
 

@@ -1,0 +1,210 @@
+//! The onset experiment (docs/experiments.md, "Damage onset"): the moment ZLIK exists for.
+//! Damage strikes mid-drive at t₀ and the health monitor says so; a window's description
+//! is what the monitor says at its first future step t, and τ = t − t₀ sorts windows
+//! into buckets: *before* (τ < 0, the healthy sentence), *announced* (0 ≤ τ < 0.25 s:
+//! the damaged sentence, at most 4 of the history's steps damaged), *straddling*
+//! (0.25 s ≤ τ < the history's length) and *settled* (the history wholly after t₀).
+//! Every window from 1 s before t₀ to 1 s into *settled* is scored (stride 1); ZLIK is
+//! also told "no damage" (the trial's own healthy sentence) on every window.
+use super::experiments::{family, Experiment};
+use super::score::{summarize, WindowScore};
+use super::stats::{compare, Comparison};
+use super::study::Table;
+use crate::data::schema::DamageClass;
+use crate::data::window::TrialSeries;
+use crate::error::{Error, Result};
+use std::collections::BTreeMap;
+use std::path::Path;
+
+/// ZLIK told the healthy sentence on every window, as a model label of the tables.
+pub const NO_DAMAGE: &str = "zlik-no-damage";
+/// The buckets of time since onset, in report order.
+pub const BUCKETS: [&str; 4] = ["before", "announced", "straddling", "settled"];
+/// Steps of *announced*: 0.25 s at 20 Hz.
+const ANNOUNCED_STEPS: i64 = 5;
+/// Steps scored before t₀ and after the history has filled with damaged steps (1 s).
+const MARGIN_STEPS: i64 = 20;
+
+/// The bucket of a window whose first future step is `tau` steps after the onset, for a
+/// history of `history` steps.
+pub fn bucket(tau: i64, history: usize) -> &'static str {
+    match tau {
+        t if t < 0 => BUCKETS[0],
+        t if t < ANNOUNCED_STEPS => BUCKETS[1],
+        t if t < history as i64 => BUCKETS[2],
+        _ => BUCKETS[3],
+    }
+}
+
+/// The windows `(trial, t)` scored on an onset set and each one's τ in steps: every
+/// window of a trial with an onset whose τ lies in [−1 s, history + 1 s).
+pub fn windows(
+    trials: &[TrialSeries],
+    history: usize,
+    horizon: usize,
+    set_dir: &Path,
+) -> Result<(Vec<(u32, u32)>, Vec<i64>)> {
+    if trials.iter().all(|t| t.onset.is_none()) {
+        return Err(Error::data(
+            set_dir,
+            "no trial carries an onset record (a `zlik.Trial` version-2 `onset`): this is not an \
+             onset set; regenerate it with `zlik generate` (or `zlik reproduce`, which adds it to an \
+             older dataset)",
+        ));
+    }
+    let (mut picks, mut taus) = (vec![], vec![]);
+    for (i, tr) in trials.iter().enumerate() {
+        let Some(o) = &tr.onset else { continue };
+        let k0 = o.row as i64;
+        let (lo, hi) = (k0 - MARGIN_STEPS, k0 + history as i64 + MARGIN_STEPS);
+        for t in lo.max(history as i64)..hi {
+            if t as usize + horizon > tr.rows.len() {
+                break;
+            }
+            picks.push((i as u32, t as u32));
+            taus.push(t - k0);
+        }
+    }
+    Ok((picks, taus))
+}
+
+/// The monitor's sentence at each window's first future step, and "no damage" throughout.
+pub fn descriptions(trials: &[TrialSeries], picks: &[(u32, u32)]) -> (Vec<String>, Vec<String>) {
+    let at = |&(i, t): &(u32, u32)| trials[i as usize].description_at(t as usize).to_string();
+    let healthy = |&(i, _): &(u32, u32)| {
+        let tr = &trials[i as usize];
+        tr.onset.as_ref().map_or(tr.description.clone(), |o| o.description_before.clone())
+    };
+    (picks.iter().map(at).collect(), picks.iter().map(healthy).collect())
+}
+
+/// One onset set's scores: model → window scores (`NO_DAMAGE` among them) and each
+/// window's τ in steps.
+#[derive(Clone, Debug, Default)]
+pub struct OnsetScores {
+    pub models: BTreeMap<String, Vec<WindowScore>>,
+    pub tau: Vec<i64>,
+    pub history: usize,
+}
+
+/// bucket → class|overall → model → metrics.
+pub type BucketTables = BTreeMap<String, Table>;
+
+/// The tables of one onset set, per bucket (damaged classes only: a healthy trial has
+/// no onset).
+pub fn tabulate(sc: &OnsetScores) -> BucketTables {
+    let mut out = BucketTables::new();
+    for b in BUCKETS {
+        let t = out.entry(b.to_string()).or_default();
+        for (label, v) in &sc.models {
+            let in_bucket: Vec<&WindowScore> = v
+                .iter()
+                .zip(&sc.tau)
+                .filter(|(_, &tau)| bucket(tau, sc.history) == b)
+                .map(|(w, _)| w)
+                .collect();
+            if in_bucket.is_empty() {
+                continue;
+            }
+            for c in DamageClass::ALL {
+                let of: Vec<&WindowScore> = in_bucket.iter().copied().filter(|w| w.class == c).collect();
+                if !of.is_empty() {
+                    t.entry(c.name().to_string()).or_default().insert(label.clone(), summarize(of));
+                }
+            }
+            t.entry("overall".into()).or_default().insert(label.clone(), summarize(in_bucket));
+        }
+    }
+    out
+}
+
+/// Two families: *Onset* — ZLIK told the truth against ZLIK told "no damage", per class
+/// and bucket (the paper's promise); *Onset models* — ZLIK told the truth against each
+/// other model, per bucket over every class.
+pub fn comparisons(e: &Experiment, set: &str, sc: &OnsetScores) -> Vec<Comparison> {
+    let mut out = vec![];
+    let Some(truth) = sc.models.get(e.reference()) else { return out };
+    let classes: Vec<&str> = DamageClass::ALL
+        .iter()
+        .filter(|c| truth.iter().any(|w| w.class == **c))
+        .map(|c| c.name())
+        .chain(["overall"])
+        .collect();
+    let fam = family(e, set);
+    let in_bucket = |b: &'static str| {
+        let tau = &sc.tau;
+        let history = sc.history;
+        move |i: usize| bucket(tau[i], history) == b
+    };
+    if let Some(none) = sc.models.get(NO_DAMAGE) {
+        for b in BUCKETS {
+            for class in &classes {
+                let keep = in_bucket(b);
+                out.push(compare(
+                    &fam,
+                    set,
+                    class,
+                    Some(b),
+                    &keep,
+                    (e.reference(), truth),
+                    (NO_DAMAGE, none.as_slice()),
+                ));
+            }
+        }
+    }
+    let fam_models = format!("{fam} models");
+    for b in BUCKETS {
+        for rival in e.models[1..].iter().filter_map(|m| sc.models.get_key_value(*m)) {
+            let keep = in_bucket(b);
+            let (a, r) = ((e.reference(), truth.as_slice()), (rival.0.as_str(), rival.1.as_slice()));
+            out.push(compare(&fam_models, set, "overall", Some(b), &keep, a, r));
+        }
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::data::window::TrialOnset;
+
+    fn trial(rows: usize, onset_row: Option<usize>) -> TrialSeries {
+        TrialSeries {
+            trial_id: "t".into(),
+            class: DamageClass::TirePuncture,
+            description: "The front left tyre is flat.".into(),
+            health: serde_json::Value::Null,
+            rows: vec![[0.0; 8]; rows],
+            poses: vec![],
+            onset: onset_row.map(|row| TrialOnset { row, description_before: "All fine.".into() }),
+        }
+    }
+
+    #[test]
+    fn buckets_follow_time_since_onset() {
+        let h = 40;
+        let got: Vec<&str> = [-1, 0, 4, 5, 39, 40, 100].iter().map(|&t| bucket(t, h)).collect();
+        assert_eq!(
+            got,
+            ["before", "announced", "announced", "straddling", "straddling", "settled", "settled"]
+        );
+    }
+
+    #[test]
+    fn windows_surround_each_onset_and_are_told_what_the_monitor_says() {
+        let trials = [trial(400, Some(100)), trial(400, None), trial(130, Some(90))];
+        let (picks, tau) = windows(&trials, 40, 10, Path::new("set")).unwrap();
+        // Trial 0: t from 80 to 159 (1 s before, 1 s into settled); trial 2 ends at row 120.
+        let of = |i: u32| picks.iter().filter(|p| p.0 == i).count();
+        assert_eq!((of(0), of(1), of(2)), (80, 0, 120 - 70 + 1));
+        assert_eq!((tau[0], tau[79]), (-20, 59));
+        let (told, healthy) = descriptions(&trials, &picks);
+        assert_eq!((told[19].as_str(), told[20].as_str()), ("All fine.", "The front left tyre is flat."));
+        assert!(healthy.iter().all(|d| d == "All fine."));
+        let e = windows(&[trial(400, None)], 40, 10, Path::new("test_fwd_onset")).unwrap_err().to_string();
+        assert!(
+            e.contains("test_fwd_onset") && e.contains("not an onset set") && e.contains("zlik generate"),
+            "{e}"
+        );
+    }
+}

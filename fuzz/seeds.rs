@@ -138,6 +138,7 @@ pub fn tiny_run(dir: &Path) -> PathBuf {
         mix: Mix::Healthy,
         physics_of: None,
         wording: Default::default(),
+        onset_window_s: None,
     };
     generate_set(&set, &dir.join("data"), 0, &indicatif::ProgressBar::hidden()).expect("tiny set");
     let run_dir = dir.join("clean");

@@ -79,6 +79,8 @@ fn tiny_reproduction_runs_every_stage_and_reports_finite_numbers() {
         "RQ3 on test_fwd_test",
         "RQ3 held-out wording",
         "Wording",
+        "Onset",
+        "Onset models",
     ] {
         assert!(comparisons.iter().any(|c| c["family"] == family), "no {family} comparison");
     }
@@ -96,7 +98,14 @@ fn tiny_reproduction_runs_every_stage_and_reports_finite_numbers() {
         let line = match (trials < 5, p < 0.05) {
             (true, _) => format!("**{a} vs {b}: not testable"),
             (false, sig) => {
-                let rel = if c["effect"].as_f64().unwrap() < 0.0 { "<" } else { ">" };
+                let e = c["effect"].as_f64().unwrap();
+                let rel = if e < 0.0 {
+                    "<"
+                } else if e > 0.0 {
+                    ">"
+                } else {
+                    "="
+                };
                 format!("**{a} {rel} {b}: {}", if sig { "significant" } else { "not significant" })
             }
         };
@@ -127,6 +136,30 @@ fn tiny_reproduction_runs_every_stage_and_reports_finite_numbers() {
         serde_json::from_str(&std::fs::read_to_string(study.join("drive/drive.json")).unwrap()).unwrap();
     let episodes = drive["episodes"].as_array().expect("episodes");
     assert_eq!(episodes.len(), 2 * 5, "2 classes x (zlik twice, clean, anycar, oracle)");
+    // Damage that strikes mid-drive: the onset entry per bucket (ZLIK also told "no
+    // damage"), and the closed loop with a mid-course onset (drive-onset-tiny's matrix).
+    let onset = &results["onset"]["test_fwd_onset"];
+    for bucket in ["before", "announced", "straddling", "settled"] {
+        for model in ["zlik", "zlik-no-damage", "clean", "anycar-ft-10m"] {
+            assert!(onset[bucket]["overall"][model]["mse"].is_number(), "onset {bucket} {model}: {onset}");
+        }
+    }
+    let before = &onset["before"]["overall"];
+    assert_eq!(
+        before["zlik"]["mse"], before["zlik-no-damage"]["mse"],
+        "before t₀ both hear the healthy sentence"
+    );
+    assert!(report.contains("## Onset") && report.contains("*announced*"), "report lacks the onset section");
+    let drive: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(study.join("drive-onset/drive.json")).unwrap())
+            .unwrap();
+    let episodes = drive["episodes"].as_array().expect("episodes");
+    assert_eq!(episodes.len(), 5, "1 course x 1 class x (zlik twice, clean, anycar, oracle)");
+    assert!(episodes
+        .iter()
+        .all(|e| e["onset_s"].as_f64().is_some_and(|t| t > 2.0) && e["post_mean_cte"].is_number()));
+    let md = std::fs::read_to_string(study.join("drive-onset/drive.md")).unwrap();
+    assert!(md.contains("## Damage onset") && md.contains("all damaged"), "{md}");
     // A re-run finds every training stage finished and leaves its checkpoints alone.
     let ckpts = [study.join("zlik/checkpoint.safetensors"), study.join("seed1/clean/checkpoint.safetensors")];
     let before: Vec<_> = ckpts.iter().map(|c| std::fs::metadata(c).unwrap().modified().unwrap()).collect();

@@ -18,10 +18,13 @@ pub const VEHICLES: [(&str, &str); 3] = [
 ];
 
 /// (name, text) of the closed-loop driving configs (`zlik drive --config`).
-pub const DRIVE_CONFIGS: [(&str, &str); 3] = [
+pub const DRIVE_CONFIGS: [(&str, &str); 6] = [
     ("drive", include_str!("../configs/drive.toml")),
     ("drive-tiny", include_str!("../configs/drive-tiny.toml")),
     ("drive-paper", include_str!("../configs/drive-paper.toml")),
+    ("drive-onset", include_str!("../configs/drive-onset.toml")),
+    ("drive-onset-quick", include_str!("../configs/drive-onset-quick.toml")),
+    ("drive-onset-tiny", include_str!("../configs/drive-onset-tiny.toml")),
 ];
 
 /// The dataset presets and their sets.

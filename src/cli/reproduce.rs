@@ -42,7 +42,8 @@ pub struct ReproduceArgs {
     /// Score every n-th window of each test trial.
     #[arg(long, default_value_t = 2)]
     pub eval_stride: usize,
-    /// Leave out the closed-loop drive stage (`zlik drive`).
+    /// Leave out the closed-loop drive stages (`zlik drive`: damaged from the start, and
+    /// with the damage striking mid-course).
     #[arg(long)]
     pub no_drive: bool,
 }
@@ -105,14 +106,18 @@ pub fn run(a: &ReproduceArgs) -> anyhow::Result<()> {
         eval_stride: a.eval_stride,
         encoder: &|| find_encoder(a.minilm.as_deref()),
         progress: Some(super::progress),
-        // Tiny drives its smoke-test matrix; quick and paper the full one.
-        drive: (!a.no_drive)
-            .then_some(match a.preset {
-                Preset::Tiny => "drive-tiny",
-                Preset::Quick => "drive",
-                Preset::Paper => "drive-paper",
-            })
-            .map(str::to_string),
+        // Tiny drives its smoke-test matrices; quick and paper the full ones; each preset
+        // also drives with the damage striking mid-course (docs/experiments.md).
+        drives: if a.no_drive {
+            vec![]
+        } else {
+            let (plain, onset) = match a.preset {
+                Preset::Tiny => ("drive-tiny", "drive-onset-tiny"),
+                Preset::Quick => ("drive", "drive-onset-quick"),
+                Preset::Paper => ("drive-paper", "drive-onset"),
+            };
+            vec![(plain.to_string(), "drive".to_string()), (onset.to_string(), "drive-onset".to_string())]
+        },
     };
     let StudyOutcome { stages, results, study } = crate::study::run(&plan)?;
 
@@ -135,6 +140,7 @@ pub fn run(a: &ReproduceArgs) -> anyhow::Result<()> {
     println!("report: {}", study.join("report.md").display());
     if plan_drive_ran(&stages) {
         println!("closed loop: {}", study.join("drive/drive.md").display());
+        println!("closed loop with onset: {}", study.join("drive-onset/drive.md").display());
     }
     Ok(())
 }

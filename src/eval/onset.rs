@@ -36,6 +36,9 @@ pub fn bucket(tau: i64, history: usize) -> &'static str {
     }
 }
 
+/// Windows `(trial, t)` and each one's τ (steps from t₀ to its first future step).
+pub type OnsetWindows = (Vec<(u32, u32)>, Vec<i64>);
+
 /// The windows `(trial, t)` scored on an onset set and each one's τ in steps: every
 /// window of a trial with an onset whose τ lies in [−1 s, history + 1 s).
 pub fn windows(
@@ -43,7 +46,7 @@ pub fn windows(
     history: usize,
     horizon: usize,
     set_dir: &Path,
-) -> Result<(Vec<(u32, u32)>, Vec<i64>)> {
+) -> Result<OnsetWindows> {
     if trials.iter().all(|t| t.onset.is_none()) {
         return Err(Error::data(
             set_dir,

@@ -59,7 +59,11 @@ impl Comparison {
         if self.trials < MIN_TRIALS {
             return format!("{} vs {}: not testable on {} trials", self.a, self.b, self.trials);
         }
-        let rel = if self.effect < 0.0 { "<" } else { ">" };
+        let rel = match self.effect {
+            e if e < 0.0 => "<",
+            e if e > 0.0 => ">",
+            _ => "=",
+        };
         let word = if self.significant() { "significant" } else { "not significant" };
         format!("{} {rel} {}: {word}, p {}", self.a, self.b, self.p())
     }

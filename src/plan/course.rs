@@ -90,20 +90,35 @@ impl Course {
     /// points 2 m apart), ∞ for a straight.
     pub fn min_radius(&self) -> f64 {
         let step = (2.0 / SPACING).round().max(1.0) as usize;
-        let mut r = f64::INFINITY;
-        for i in step..self.points.len().saturating_sub(step) {
-            let (a, b, c) = (self.points[i - step], self.points[i], self.points[i + step]);
-            let cross = (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]);
-            let (ab, bc, ca) = (
-                (b[0] - a[0]).hypot(b[1] - a[1]),
-                (c[0] - b[0]).hypot(c[1] - b[1]),
-                (a[0] - c[0]).hypot(a[1] - c[1]),
-            );
-            if cross.abs() > 1e-12 {
-                r = r.min(ab * bc * ca / (2.0 * cross.abs()));
-            }
+        (step..self.points.len().saturating_sub(step))
+            .map(|i| self.radius_at(i, step))
+            .fold(f64::INFINITY, f64::min)
+    }
+
+    /// Arc length (m) where the first demanding section begins: the first point where the
+    /// course turns tighter than a 100 m radius (a corner, a lane change); `None` for a
+    /// straight.
+    pub fn demanding_from_m(&self) -> Option<f64> {
+        let step = (2.0 / SPACING).round().max(1.0) as usize;
+        (step..self.points.len().saturating_sub(step))
+            .find(|&i| self.radius_at(i, step) < 100.0)
+            .map(|i| self.arc[i])
+    }
+
+    /// Radius of the circle through the points `step` before and after point `i`.
+    fn radius_at(&self, i: usize, step: usize) -> f64 {
+        let (a, b, c) = (self.points[i - step], self.points[i], self.points[i + step]);
+        let cross = (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]);
+        let (ab, bc, ca) = (
+            (b[0] - a[0]).hypot(b[1] - a[1]),
+            (c[0] - b[0]).hypot(c[1] - b[1]),
+            (a[0] - c[0]).hypot(a[1] - c[1]),
+        );
+        if cross.abs() > 1e-12 {
+            ab * bc * ca / (2.0 * cross.abs())
+        } else {
+            f64::INFINITY
         }
-        r
     }
 
     /// Course length (m).

@@ -36,6 +36,10 @@ pub struct DriveConfig {
     /// MPPI's model) takes on the healthy car.
     pub time_factor: f64,
     pub seed: u64,
+    /// Damage that strikes mid-course (docs/experiments.md, "Damage onset"); absent:
+    /// every episode is damaged from its start.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub onset: Option<super::drive_onset::DriveOnset>,
 }
 
 /// configs/drive.toml: the protocol and the controller.
@@ -92,6 +96,9 @@ impl DriveFile {
                 d.replan_hz.to_string(),
                 "20 Hz divided by a whole number (20, 10, 5, …)",
             );
+        }
+        if let Some(o) = &d.onset {
+            o.validate()?;
         }
         if d.speed.is_nan() || d.speed <= 0.0 || d.off_road_m <= 0.0 || d.time_factor < 1.0 {
             return bad(
@@ -176,11 +183,11 @@ impl Dynamics for Oracle<'_> {
     }
 }
 
-/// What plans: a learned model (with the z_x it is told, if it reads one), or the
-/// simulator.
+/// What plans: a learned model (with the z_x it is told, if it reads one, and the one
+/// it is told once a mid-course onset is announced), or the simulator.
 #[derive(Clone, Copy)]
 pub enum Planner<'a> {
-    Learned { predictor: &'a Predictor, z: Option<&'a [f32]> },
+    Learned { predictor: &'a Predictor, z: Option<&'a [f32]>, z_announced: Option<&'a [f32]> },
     Oracle,
 }
 
@@ -206,6 +213,14 @@ pub struct Episode {
     pub time_s: f64,
     /// Wall time of one planning call (ms), mean.
     pub plan_ms: f64,
+    /// When a mid-course onset struck (simulated s), and the cross-track error (m) over
+    /// the seconds after it (`[drive.onset] window_s`), mean and max.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub onset_s: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub post_mean_cte: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub post_max_cte: Option<f64>,
     /// Driven x-y path (for the figure), one point per step.
     #[serde(skip)]
     pub path: Vec<[f32; 2]>,
@@ -237,6 +252,9 @@ impl Episode {
             left_road: st.left_road,
             time_s: st.time_s,
             plan_ms: 1e3 * st.plan_s / st.plans.max(1) as f64,
+            onset_s: st.onset_step.map(|k| k as f64 / RATE_HZ),
+            post_mean_cte: st.onset_step.map(|_| st.post_cte_sum / st.post_n.max(1) as f64),
+            post_max_cte: st.onset_step.map(|_| st.post_cte_max),
             path,
         }
     }
@@ -253,8 +271,20 @@ fn pursuit(course: &Course, pose: &Pose, speed: f64) -> [f64; 2] {
     [speed, 2.0 * speed * alpha.sin() / lookahead]
 }
 
+/// How far along `course` the warm-up leaves the car: pure pursuit on the healthy car
+/// for `warmup_s`, the same for every planner (a mid-course onset must strike later).
+pub fn warmup_end_m(d: &DriveConfig, car_cfg: &crate::sim::vehicle::VehicleConfig, course: &Course) -> f64 {
+    let mut car = SimCar::new(car_cfg, &Health::default(), 0.0);
+    let mut pose = car.pose();
+    for _ in 0..(d.warmup_s * RATE_HZ).round() as usize {
+        pose = car.step(pursuit(course, &pose, course.speed));
+    }
+    course.nearest(pose[0], pose[1]).1
+}
+
 /// Drive one episode of `course` with `health` under MPPI over `planner`, for at most
 /// `limit_s` simulated seconds (warm-up included): completion is reaching the end by then.
+/// With `onset` the car starts healthy and `health` strikes mid-course.
 pub fn episode(
     f: &DriveFile,
     car_cfg: &crate::sim::vehicle::VehicleConfig,
@@ -262,6 +292,7 @@ pub fn episode(
     health: &Health,
     planner: Planner,
     limit_s: f64,
+    onset: Option<&super::drive_onset::EpisodeOnset>,
 ) -> Result<(Vec<[f32; 2]>, EpisodeStats)> {
     let d = &f.drive;
     let h = match planner {
@@ -277,7 +308,9 @@ pub fn episode(
             allowed: format!(">= {} s: the model needs H = {h} rows of history", h as f64 / RATE_HZ),
         });
     }
-    let mut car = SimCar::new(car_cfg, health, 0.0);
+    let healthy = Health::default();
+    let mut car = SimCar::new(car_cfg, if onset.is_some() { &healthy } else { health }, 0.0);
+    let mut progress = 0.0; // arc length reached (m)
     let mut poses = vec![car.pose()];
     let mut cmds: Vec<[f64; 2]> = vec![];
     let mut mppi = Mppi::new(&f.mppi, [course.speed, 0.0])?;
@@ -287,15 +320,23 @@ pub fn episode(
     let mut path = vec![];
     for step in 0..limit {
         let pose = *poses.last().unwrap_or(&[0.0; 6]);
+        if let Some(o) = onset.filter(|o| st.onset_step.is_none() && progress >= o.at_m) {
+            car.strike(health, &o.transition);
+            st.onset_step = Some(step);
+        }
+        // What the planner is told: the announced sentence once the monitor has spoken.
+        let announced =
+            |k: usize| onset.is_some_and(|o| st.onset_step.is_some_and(|s| k >= s + o.announce_steps));
         let cmd = if step < warmup {
             pursuit(course, &pose, course.speed)
         } else if (step - warmup) % every == 0 {
             let t0 = Instant::now();
             let planned = match planner {
-                Planner::Learned { predictor, z } => {
+                Planner::Learned { predictor, z, z_announced } => {
                     let n = poses.len();
                     let history = history_from_poses(&poses[n - h - 1..], &cmds[cmds.len() - h..])?;
                     let state = PlanState { history, pose };
+                    let z = if announced(step) { z_announced.or(z) } else { z };
                     mppi.plan(&Learned { predictor, state, z }, &pose, course, dt)?
                 }
                 Planner::Oracle => mppi.plan(&Oracle { car: &car }, &pose, course, dt)?,
@@ -323,7 +364,15 @@ pub fn episode(
         poses.push(next);
         path.push([next[0] as f32, next[1] as f32]);
         let (cte, at) = course.nearest(next[0], next[1]);
+        progress = at;
         st.time_s = (step + 1) as f64 * dt;
+        if let (Some(k), Some(o)) = (st.onset_step, onset) {
+            if step < k + o.window_steps {
+                st.post_cte_sum += cte;
+                st.post_cte_max = st.post_cte_max.max(cte);
+                st.post_n += 1;
+            }
+        }
         if step >= warmup {
             st.cte_sum += cte;
             st.cte_max = st.cte_max.max(cte);
@@ -363,6 +412,11 @@ pub struct EpisodeStats {
     pub time_s: f64,
     pub plan_s: f64,
     pub plans: usize,
+    /// The step at whose start a mid-course onset struck.
+    pub onset_step: Option<usize>,
+    pub post_cte_sum: f64,
+    pub post_cte_max: f64,
+    pub post_n: usize,
 }
 
 #[cfg(test)]

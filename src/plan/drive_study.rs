@@ -80,27 +80,42 @@ pub fn run(f: &DriveFile, models: &[DriveModel], progress: &dyn Fn(usize, usize)
         let reference = healthy_reference(f, &car, &course)?;
         references.push(Reference { course: course_name.clone(), time_s: reference });
         let limit_s = d.time_factor * reference;
+        let warmup_m = super::drive::warmup_end_m(d, &car, &course);
         for &class in &d.classes {
             for i in 0..d.draws {
                 let s = draw_seed(d.seed, class, i);
                 let health = draw(class, car.drivetrain, &mut SplitMix64(s));
                 let truth = describe(&health, s);
                 let healthy = describe(&Health::default(), s);
+                let onset = d
+                    .onset
+                    .as_ref()
+                    .map(|o| super::drive_onset::place(o, warmup_m, &course, &health, s, limit_s))
+                    .transpose()?;
                 for m in models {
-                    let description = match m.told {
-                        Told::Truth => truth.clone(),
-                        Told::NoDamage => healthy.clone(),
+                    // With an onset the planner hears "no damage" until the monitor speaks.
+                    let (description, announced) = match (m.told, &onset) {
+                        (Told::Truth, None) => (truth.clone(), None),
+                        (Told::Truth, Some(_)) => (healthy.clone(), Some(truth.clone())),
+                        (Told::NoDamage, _) => (healthy.clone(), None),
                     };
                     let reads = m.predictor.is_some_and(|p| p.uses_damage());
-                    let z = match m.predictor {
-                        Some(p) if reads => Some(p.embed(std::slice::from_ref(&description))?),
-                        _ => None,
+                    let embed = |text: &String| match m.predictor {
+                        Some(p) if reads => p.embed(std::slice::from_ref(text)).map(Some),
+                        _ => Ok(None),
                     };
+                    let z = embed(&description)?;
+                    let z_announced = announced.as_ref().map(embed).transpose()?.flatten();
                     let planner = match m.predictor {
-                        Some(predictor) => Planner::Learned { predictor, z: z.as_deref() },
+                        Some(predictor) => Planner::Learned {
+                            predictor,
+                            z: z.as_deref(),
+                            z_announced: z_announced.as_deref(),
+                        },
                         None => Planner::Oracle,
                     };
-                    let (path, st) = episode(f, &car, &course, &health, planner, limit_s)?;
+                    let (path, st) = episode(f, &car, &course, &health, planner, limit_s, onset.as_ref())?;
+                    let description = announced.unwrap_or(description);
                     out.push(Episode::new(
                         m.label.clone(),
                         course_name,
@@ -122,7 +137,7 @@ pub fn run(f: &DriveFile, models: &[DriveModel], progress: &dyn Fn(usize, usize)
 /// completion. A controller that cannot finish even then is a config error.
 pub fn healthy_reference(f: &DriveFile, car: &VehicleConfig, course: &Course) -> Result<f64> {
     let cap = f.drive.warmup_s + 3.0 * course.length() / course.speed;
-    let (_, st) = episode(f, car, course, &Health::default(), Planner::Oracle, cap)?;
+    let (_, st) = episode(f, car, course, &Health::default(), Planner::Oracle, cap, None)?;
     if !st.completed {
         return Err(Error::Input {
             op: "drive",
@@ -292,6 +307,9 @@ pub fn write_report(f: &DriveFile, drive: &DriveRun, out: &Path) -> Result<()> {
         }
     }
     md.push_str(&paired_section(episodes, &d.classes, &models));
+    if let Some(o) = &d.onset {
+        md.push_str(&super::drive_onset::section(episodes, &d.classes, &models, o));
+    }
     let json = serde_json::json!({"config": f, "references": drive.references, "episodes": episodes});
     crate::util::write_atomic(&out.join("drive.md"), md.as_bytes())?;
     let text = serde_json::to_string_pretty(&json).map_err(|e| Error::Invalid(format!("drive.json: {e}")))?;

@@ -60,6 +60,12 @@ impl SimCar {
         Ok((Self::new(&cfg, &health, 0.0), text))
     }
 
+    /// Damage `health` begins to strike now (mid-drive), arriving over `onset`'s
+    /// transition times (`Vehicle::strike`).
+    pub fn strike(&mut self, health: &Health, onset: &super::damage::Onset) {
+        self.car.strike(health, onset);
+    }
+
     pub fn pose(&self) -> Pose {
         self.car.pose()
     }

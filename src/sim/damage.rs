@@ -140,11 +140,17 @@ impl Health {
 pub fn draw_onset(h: &Health, window: (f64, f64), rate_hz: f64, rng: &mut SplitMix64) -> Onset {
     let (lo, hi) = ((window.0 * rate_hz).round() as u64, (window.1 * rate_hz).round() as u64);
     let step = lo + rng.next_u64() % (hi.saturating_sub(lo) + 1);
+    Onset { onset_s: step as f64 / rate_hz, ..draw_transition(h, rng) }
+}
+
+/// Seeded transition times of damage `h` (onset_s 0): deflation over 0.3–1 s, collapse
+/// over 0.1–0.3 s, at once after a fall.
+pub fn draw_transition(h: &Health, rng: &mut SplitMix64) -> Onset {
     let deflate = 0.3 + 0.7 * rng.next_f32() as f64;
     let collapse = 0.1 + 0.2 * rng.next_f32() as f64;
     let fall = h.fall_height_m.is_some();
     Onset {
-        onset_s: step as f64 / rate_hz,
+        onset_s: 0.0,
         deflate_s: if fall { 0.0 } else { deflate },
         collapse_s: if fall { 0.0 } else { collapse },
     }

@@ -36,8 +36,9 @@ pub struct StudyPlan<'a> {
     pub encoder: &'a dyn Fn() -> Result<PathBuf>,
     /// Makes the progress bars (generation, embedding, training, scoring); `None`: none.
     pub progress: Option<ProgressBarFn>,
-    /// The closed-loop stage's drive config (`drive`, `drive-tiny`, a path); `None`: skipped.
-    pub drive: Option<String>,
+    /// The closed-loop stages: (drive config — `drive`, `drive-tiny`, a path —, the
+    /// folder of the study it writes); empty: none.
+    pub drives: Vec<(String, String)>,
 }
 
 /// One stage's wall time, and whether it ran or was up to date.
@@ -151,9 +152,9 @@ pub fn run(plan: &StudyPlan) -> Result<StudyOutcome> {
     let results = crate::eval::evaluate(&eval)?;
     record(stages, "eval", t, false);
 
-    if let Some(name) = &plan.drive {
+    for (name, folder) in &plan.drives {
         let t = Instant::now();
-        let out = study.join("drive");
+        let out = study.join(folder);
         let done = out.join("drive.json").exists();
         if !done {
             let f = crate::plan::drive::DriveFile::load_named(name)?;
@@ -169,7 +170,7 @@ pub fn run(plan: &StudyPlan) -> Result<StudyOutcome> {
             crate::plan::drive_study::drive_study(&study, &f, &out, plan.device, Some(&encoder), &tick)?;
             bar.finish_and_clear();
         }
-        record(stages, "drive", t, done);
+        record(stages, folder, t, done);
     }
     Ok(StudyOutcome { stages: std::mem::take(stages), results, study })
 }

@@ -13,7 +13,8 @@ pub struct DriveArgs {
     /// with the simulator as MPPI's model, and rank the settings (tune.md in --out).
     #[arg(long)]
     pub tune: bool,
-    /// A built-in drive config (drive, drive-tiny; `zlik config list`) or a TOML path.
+    /// A built-in drive config by name (`zlik config list` names them all, e.g. drive,
+    /// drive-paper, drive-onset) or a TOML path.
     #[arg(long, default_value = "drive")]
     pub config: String,
     /// Where drive.md, drive.json and the figures go (default: <runs>/drive; with

@@ -11,8 +11,9 @@ use super::score::{summarize, WindowScore};
 use super::stats::{compare, Comparison};
 use super::study::Table;
 use crate::data::schema::DamageClass;
-use crate::data::window::TrialSeries;
+use crate::data::window::{Normalizer, TrialSeries};
 use crate::error::{Error, Result};
+use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::Path;
 
@@ -88,6 +89,68 @@ pub struct OnsetScores {
     pub models: BTreeMap<String, Vec<WindowScore>>,
     pub tau: Vec<i64>,
     pub history: usize,
+    /// Per window: how far the sentence moves the reference model's prediction (`shift`).
+    pub shift: Vec<f64>,
+}
+
+/// Per window, the mean over the horizon's steps and channels of the squared difference
+/// between two predictions, in the MSE's normalised units: how far telling the truth
+/// instead of "no damage" moves ZLIK's prediction (docs/experiments.md, "Damage onset").
+pub fn shift(a: &[f64], b: &[f64], horizon: usize, reference: &Normalizer) -> Vec<f64> {
+    a.chunks(horizon * 6)
+        .zip(b.chunks(horizon * 6))
+        .map(|(x, y)| {
+            let sq = x.iter().zip(y).enumerate().map(|(i, (p, q))| ((p - q) / reference.std[i % 6]).powi(2));
+            sq.sum::<f64>() / (horizon * 6) as f64
+        })
+        .collect()
+}
+
+/// The sentence's effect on the reference model's prediction over one group of windows.
+#[derive(Clone, Debug, Serialize)]
+pub struct Shift {
+    pub windows: usize,
+    /// Mean `shift` (normalised squared units, like the MSE).
+    pub shift: f64,
+    /// MSE told the truth and told "no damage".
+    pub truth_mse: f64,
+    pub no_damage_mse: f64,
+}
+
+/// bucket → class|overall → the sentence's effect.
+pub type ShiftTables = BTreeMap<String, BTreeMap<String, Shift>>;
+
+pub fn shift_tables(sc: &OnsetScores, reference: &str) -> ShiftTables {
+    let mut out = ShiftTables::new();
+    let (Some(truth), Some(none)) = (sc.models.get(reference), sc.models.get(NO_DAMAGE)) else { return out };
+    if sc.shift.len() != truth.len() {
+        return out;
+    }
+    for b in BUCKETS {
+        let idx: Vec<usize> = (0..truth.len()).filter(|&i| bucket(sc.tau[i], sc.history) == b).collect();
+        let row = |of: &[usize]| {
+            let n = of.len().max(1) as f64;
+            let mean = |f: &dyn Fn(usize) -> f64| of.iter().map(|&i| f(i)).sum::<f64>() / n;
+            Shift {
+                windows: of.len(),
+                shift: mean(&|i| sc.shift[i]),
+                truth_mse: mean(&|i| truth[i].mse),
+                no_damage_mse: mean(&|i| none[i].mse),
+            }
+        };
+        if idx.is_empty() {
+            continue;
+        }
+        let t = out.entry(b.to_string()).or_default();
+        for c in DamageClass::ALL {
+            let of: Vec<usize> = idx.iter().copied().filter(|&i| truth[i].class == c).collect();
+            if !of.is_empty() {
+                t.insert(c.name().to_string(), row(&of));
+            }
+        }
+        t.insert("overall".into(), row(&idx));
+    }
+    out
 }
 
 /// bucket → class|overall → model → metrics.
@@ -181,6 +244,44 @@ mod tests {
             poses: vec![],
             onset: onset_row.map(|row| TrialOnset { row, description_before: "All fine.".into() }),
         }
+    }
+
+    /// The shift is in the MSE's units: one reference std on every value is 1; the
+    /// tables split it by bucket and class beside both sides' MSE.
+    #[test]
+    fn the_shift_is_normalised_like_the_mse_and_tabulated_per_bucket() {
+        let norm = Normalizer { mean: [0.0; 8], std: [2.0, 1.0, 1.0, 1.0, 1.0, 0.5, 1.0, 1.0] };
+        let a = vec![0.0; 2 * 3 * 6];
+        let b: Vec<f64> = (0..2 * 3 * 6).map(|i| if i < 18 { norm.std[i % 6] } else { 0.0 }).collect();
+        assert_eq!(shift(&a, &b, 3, &norm), vec![1.0, 0.0]);
+        let w = |mse: f64| WindowScore {
+            class: DamageClass::TirePuncture,
+            trial: 0,
+            t: 0,
+            mse,
+            channel_mse: [mse; 6],
+            pos_mean: 0.0,
+            pos_end: 0.0,
+            yaw_mean: 0.0,
+            yaw_end: 0.0,
+        };
+        let sc = OnsetScores {
+            models: BTreeMap::from([
+                ("zlik".into(), vec![w(1.0), w(0.5)]),
+                (NO_DAMAGE.into(), vec![w(1.0), w(1.0)]),
+            ]),
+            tau: vec![-3, 2],
+            history: 40,
+            shift: vec![0.0, 0.25],
+        };
+        let t = shift_tables(&sc, "zlik");
+        let announced = &t["announced"]["tire_puncture"];
+        assert_eq!(
+            (announced.windows, announced.shift, announced.truth_mse, announced.no_damage_mse),
+            (1, 0.25, 0.5, 1.0)
+        );
+        assert_eq!(t["before"]["overall"].shift, 0.0);
+        assert!(!t.contains_key("settled"));
     }
 
     #[test]

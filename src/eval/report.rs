@@ -269,6 +269,9 @@ fn onset_sections(md: &mut String, r: &Results, e: &Experiment, dir: &Path) {
             mse_table(md, t, false, None);
             let _ = writeln!(md);
         }
+        if let Some(shift) = r.onset_shift.get(set) {
+            shift_table(md, shift);
+        }
         comparisons(md, &r.comparisons, &family(e, set));
         comparisons(md, &r.comparisons, &format!("{} models", family(e, set)));
         let groups: Vec<String> = BUCKETS.iter().map(|b| b.to_string()).collect();
@@ -293,6 +296,29 @@ fn onset_sections(md: &mut String, r: &Results, e: &Experiment, dir: &Path) {
             ),
         );
     }
+}
+
+/// How far the sentence moves ZLIK's prediction, beside the error it has to close.
+fn shift_table(md: &mut String, t: &super::onset::ShiftTables) {
+    use super::onset::{BUCKETS, NO_DAMAGE};
+    let _ = writeln!(md, "How far the sentence moves ZLIK's prediction: *shift* is the mean squared difference between its predictions told the truth and told \"no damage\" (normalised units, like the MSE); *gain* is the share of the \"no damage\" error that telling the truth removes.\n");
+    let _ = writeln!(md, "| bucket | class | windows | shift | zlik MSE | {NO_DAMAGE} MSE | gain |\n|---|---|---|---|---|---|---|");
+    let rows = DamageClass::ALL.iter().map(|c| c.name()).chain(["overall"]);
+    for b in BUCKETS {
+        for (class, s) in rows.clone().filter_map(|c| Some((c, t.get(b)?.get(c)?))) {
+            let gain = 1.0 - s.truth_mse / s.no_damage_mse;
+            let _ = writeln!(
+                md,
+                "| {b} | {class} | {} | {:.4} | {:.3} | {:.3} | {:+.1} % |",
+                s.windows,
+                s.shift,
+                s.truth_mse,
+                s.no_damage_mse,
+                100.0 * gain
+            );
+        }
+    }
+    let _ = writeln!(md);
 }
 
 /// RQ3's matrix on each set it ran on, with its margins, heat map, comparisons and the

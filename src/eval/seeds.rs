@@ -96,6 +96,11 @@ pub fn pool(all: &[Scores]) -> Result<Scores> {
                 pooled.models.insert(model.clone(), mean_windows(&v, &format!("onset on {set}, {model}"))?);
             }
         }
+        let shifts: Vec<&Vec<f64>> = all.iter().filter_map(|s| Some(&s.onset.get(set)?.shift)).collect();
+        if shifts.len() == all.len() && shifts.iter().all(|v| v.len() == o.shift.len()) {
+            let n = shifts.len() as f64;
+            pooled.shift = (0..o.shift.len()).map(|i| shifts.iter().map(|v| v[i]).sum::<f64>() / n).collect();
+        }
         out.onset.insert(set.clone(), pooled);
     }
     for (set, sep) in &first.rq3_separation {

@@ -53,6 +53,10 @@ pub struct Results {
     /// metrics (`onset::NO_DAMAGE` is ZLIK told "no damage").
     #[serde(skip_serializing_if = "BTreeMap::is_empty")]
     pub onset: BTreeMap<String, super::onset::BucketTables>,
+    /// How far the sentence moves ZLIK's prediction on each onset set: bucket →
+    /// class|overall → mean shift and both MSEs.
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    pub onset_shift: BTreeMap<String, super::onset::ShiftTables>,
     /// With several training seeds: experiment → set → class → model → MSE over seeds.
     #[serde(skip_serializing_if = "BTreeMap::is_empty")]
     pub seed_ci: BTreeMap<String, BTreeMap<String, SeedTable>>,
@@ -108,9 +112,19 @@ impl Study<'_> {
     }
 
     fn run(&self, m: &Loaded, s: &Set, descriptions: &[String]) -> Result<Vec<WindowScore>> {
+        Ok(self.predict_and_score(m, s, descriptions)?.1)
+    }
+
+    fn predict_and_score(
+        &self,
+        m: &Loaded,
+        s: &Set,
+        descriptions: &[String],
+    ) -> Result<(Vec<f64>, Vec<WindowScore>)> {
         let w = Windows { trials: &s.trials, picks: &s.picks, descriptions };
         let pred = predict(m, &w, Some((self.z, self.z_path)), self.device)?;
-        Ok(score(&pred, &w, m.cfg.zlik.horizon, &self.reference))
+        let scores = score(&pred, &w, m.cfg.zlik.horizon, &self.reference);
+        Ok((pred, scores))
     }
 
     fn own_descriptions(s: &Set) -> Vec<String> {
@@ -168,11 +182,14 @@ impl Study<'_> {
         let mut out = super::onset::OnsetScores { tau, history: s.history, ..Default::default() };
         for (label, m) in models {
             self.bar.set_message(format!("{label}: {} onset windows", near.picks.len()));
-            out.models.insert(label.clone(), self.run(m, &near, &told)?);
+            let (pred, scores) = self.predict_and_score(m, &near, &told)?;
+            out.models.insert(label.clone(), scores);
             self.bar.inc(1);
             if label == reference {
                 self.bar.set_message(format!("{label} told \"no damage\""));
-                out.models.insert(super::onset::NO_DAMAGE.into(), self.run(m, &near, &healthy)?);
+                let (pred_none, scores) = self.predict_and_score(m, &near, &healthy)?;
+                out.models.insert(super::onset::NO_DAMAGE.into(), scores);
+                out.shift = super::onset::shift(&pred, &pred_none, m.cfg.zlik.horizon, &self.reference);
                 self.bar.inc(1);
             }
         }
@@ -402,8 +419,12 @@ pub fn tabulate(sc: &Scores) -> Results {
         r.rq3.insert(set.clone(), m);
     }
     r.rq3_separation = sc.rq3_separation.clone();
+    let onset_reference = EXPERIMENTS.iter().find(|e| e.scoring == Scoring::Onset).map(|e| e.reference());
     for (set, o) in &sc.onset {
         r.onset.insert(set.clone(), super::onset::tabulate(o));
+        if let Some(reference) = onset_reference {
+            r.onset_shift.insert(set.clone(), super::onset::shift_tables(o, reference));
+        }
     }
     r
 }

@@ -183,7 +183,8 @@ pub enum Command {
         seeds: Option<usize>,
     },
     /// The whole study: generate, embed, pretrain, embed-damage, train all models,
-    /// fine-tune AnyCar, eval. Re-run to resume; finished stages are skipped.
+    /// fine-tune AnyCar, eval, then drive (damaged from the start, and struck mid-course;
+    /// --no-drive skips both). Re-run to resume; finished stages are skipped.
     Reproduce(reproduce::ReproduceArgs),
     /// Predict raw deltas (and world poses) from a JSON file with a checkpoint alone.
     Predict {

@@ -218,7 +218,7 @@ impl Vehicle {
         }
     }
 
-    /// Set the wheels to health `h` (SPEC §2.3's parameterisation), from the healthy
+    /// Set the wheels to health `h` (docs/data.md, "Damage classes"), from the healthy
     /// parameters each time: applying a state twice, or a ramp of states, is exact.
     pub fn apply_damage(&mut self, h: &Health) {
         let cfg = &self.cfg;

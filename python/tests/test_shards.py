@@ -25,11 +25,16 @@ def records(path):
 
 
 def validate(path):
-    """Every message valid under its channel's schema; returns (trial channel version, trials)."""
-    versions, trials, steps = set(), [], 0
+    """Every message valid under its channel's schema; returns (trial channel version, trials).
+    One validator per schema: `jsonschema.validate` would re-check the schema for each of
+    the thousands of step messages, which is most of the cost."""
+    versions, trials, steps, validators = set(), [], 0, {}
     for channel, schema, msg in records(path):
-        jsonschema.Draft202012Validator.check_schema(schema)
-        jsonschema.validate(msg, schema, cls=jsonschema.Draft202012Validator)
+        key = json.dumps(schema, sort_keys=True)
+        if key not in validators:
+            jsonschema.Draft202012Validator.check_schema(schema)
+            validators[key] = jsonschema.Draft202012Validator(schema)
+        validators[key].validate(msg)
         if channel.topic == "/zlik/trial":
             versions.add(channel.metadata.get("zlik.schema_version", "1"))
             trials.append(msg)

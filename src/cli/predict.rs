@@ -115,12 +115,19 @@ fn nest<T: Copy>(v: &[T], p: usize) -> Vec<Vec<Vec<T>>> {
 /// `zlik score`.
 #[derive(clap::Args)]
 pub struct ScoreArgs {
-    /// The trained run (a run folder, or a checkpoint file in one).
-    #[arg(long, value_name = "DIR")]
-    pub run: std::path::PathBuf,
-    /// A folder of shards: a test set, or `zlik data import-ros2 --out`.
+    /// The trained run (a run folder, or a checkpoint file in one). On an onset set,
+    /// repeat it to compare runs: the first against each other, paired.
+    #[arg(long, value_name = "DIR", required = true)]
+    pub run: Vec<std::path::PathBuf>,
+    /// A folder of shards: a test set, or `zlik data import-ros2 --out`. On an onset set
+    /// (test_fwd_onset, train_4wd_onset) windows are scored by time since onset
+    /// (docs/experiments.md, "Damage onset").
     #[arg(long, value_name = "DIR")]
     pub data: std::path::PathBuf,
+    /// Onset sets: only the trials the first run held out for validation (an onset copy
+    /// of its training set; docs/experiments.md, "Training for the onset").
+    #[arg(long)]
+    pub validation: bool,
     /// The scores to write (.json): overall, per class, per trial.
     #[arg(long)]
     pub out: std::path::PathBuf,
@@ -139,7 +146,19 @@ pub fn score(a: &ScoreArgs) -> anyhow::Result<()> {
     if a.stride == 0 {
         bail!("--stride 0: give a positive window stride");
     }
-    let pred = Predictor::load(&a.run, &Device::open(a.device)?, a.minilm.as_deref())?;
+    let device = Device::open(a.device)?;
+    let onset = crate::data::sets::load_set(&a.data, ".")?.iter().any(|t| t.onset.is_some());
+    if onset {
+        return score_onset(a, &device);
+    }
+    if a.run.len() > 1 || a.validation {
+        bail!(
+            "{} holds no onset set: several --run and --validation compare runs by time since onset \
+             on an onset set (a `zlik.Trial` version-2 set such as test_fwd_onset)",
+            a.data.display()
+        );
+    }
+    let pred = Predictor::load(&a.run[0], &device, a.minilm.as_deref())?;
     let s = crate::eval::set::score_set(&pred, &a.data, a.stride)?;
     crate::util::write_atomic(&a.out, serde_json::to_string_pretty(&s)?.as_bytes())?;
     let line = |name: &str, m: &crate::eval::score::Summary| {
@@ -165,5 +184,59 @@ pub fn score(a: &ScoreArgs) -> anyhow::Result<()> {
     }
     let rmse: Vec<String> = s.delta_rmse.iter().map(|v| format!("{v:.3e}")).collect();
     println!("  delta RMSE per channel [dx, dy, dz, droll, dpitch, dyaw]: {}", rmse.join(", "));
+    Ok(())
+}
+
+/// A run's label in the tables: its folder's name, or the path when two share a name.
+fn run_labels(runs: &[std::path::PathBuf]) -> Vec<String> {
+    let name = |p: &std::path::Path| {
+        let dir = if p.is_dir() { p } else { p.parent().unwrap_or(p) };
+        dir.file_name().map_or_else(|| p.display().to_string(), |n| n.to_string_lossy().into_owned())
+    };
+    let names: Vec<String> = runs.iter().map(|p| name(p)).collect();
+    let unique = names.iter().collect::<std::collections::BTreeSet<_>>().len() == names.len();
+    if unique {
+        names
+    } else {
+        runs.iter().map(|p| p.display().to_string()).collect()
+    }
+}
+
+/// `zlik score` on an onset set: per bucket of time since onset, paired.
+fn score_onset(a: &ScoreArgs, device: &Device) -> anyhow::Result<()> {
+    if a.stride != 1 {
+        bail!("--stride {}: an onset set is scored at stride 1 (every window near each onset)", a.stride);
+    }
+    let mut runs = vec![];
+    for (label, path) in run_labels(&a.run).into_iter().zip(&a.run) {
+        runs.push((label, Predictor::load(path, device, a.minilm.as_deref())?));
+    }
+    let s = crate::eval::onset_set::score_onset_set(&runs, &a.data, a.validation)?;
+    crate::util::write_atomic(&a.out, serde_json::to_string_pretty(&s)?.as_bytes())?;
+    let only = if a.validation { ", validation trials only" } else { "" };
+    println!("{} trials of {}{only}, by time since onset (MSE, windows):", s.trials, a.data.display());
+    for b in crate::eval::onset::BUCKETS {
+        for (class, models) in s.buckets.get(b).into_iter().flatten() {
+            let cells: Vec<String> =
+                models.iter().map(|(m, v)| format!("{m} {:.4} ({})", v.mse, v.windows)).collect();
+            println!("  {b:<10} {class:<22} {}", cells.join("  "));
+        }
+    }
+    println!("paired, per trial (a − b; Holm within each family):");
+    for c in s.comparisons.iter().filter(|c| c.class == "overall" || c.significant()) {
+        println!(
+            "  {:<16} {:<10} {:<22} {} − {}: {:+.4} [{:+.4}, {:+.4}] p = {}",
+            c.family,
+            c.bucket.as_deref().unwrap_or(""),
+            c.class,
+            c.a,
+            c.b,
+            c.effect,
+            c.ci_low,
+            c.ci_high,
+            crate::eval::stats::p_text(c.p_value)
+        );
+    }
+    println!("all comparisons: {}", a.out.display());
     Ok(())
 }

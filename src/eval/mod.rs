@@ -1,6 +1,7 @@
 //! Evaluation (SPEC §3): scoring, the four experiments, and the report.
 pub mod experiments;
 pub mod onset;
+pub mod onset_set;
 pub mod report;
 pub mod score;
 pub mod seeds;

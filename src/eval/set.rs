@@ -41,6 +41,50 @@ pub struct SetScore {
     pub trials: Vec<TrialScore>,
 }
 
+/// `pred`'s raw deltas `[windows, P, 6]` for windows `(trial, t)`, each told its
+/// description (each distinct sentence embedded once).
+pub fn predict_windows(
+    pred: &Predictor,
+    trials: &[TrialSeries],
+    picks: &[(u32, u32)],
+    descriptions: &[String],
+) -> Result<Vec<f64>> {
+    let (h, p) = (pred.history(), pred.horizon());
+    let mut row_of = BTreeMap::new();
+    for d in descriptions {
+        let n = row_of.len();
+        row_of.entry(d.as_str()).or_insert(n);
+    }
+    let z = match pred.uses_damage() {
+        true => {
+            let mut sentences = vec![String::new(); row_of.len()];
+            for (d, &i) in &row_of {
+                sentences[i] = d.to_string();
+            }
+            Some(pred.embed(&sentences)?)
+        }
+        false => None,
+    };
+    let dim = pred.damage_dim();
+    let mut deltas = Vec::with_capacity(picks.len() * p * 6);
+    for (chunk, told) in picks.chunks(1024).zip(descriptions.chunks(1024)) {
+        let (mut hist, mut fut, mut zb) = (vec![], vec![], vec![]);
+        for (&(ti, t), d) in chunk.iter().zip(told) {
+            let rows = &trials[ti as usize].rows;
+            let t = t as usize;
+            hist.extend(rows[t - h..t].iter().flat_map(|r| r.iter().copied()));
+            fut.extend(rows[t..t + p].iter().flat_map(|r| [r[CHANNELS - 2], r[CHANNELS - 1]]));
+            if let Some(z) = &z {
+                let i = row_of[d.as_str()];
+                zb.extend_from_slice(&z[i * dim..(i + 1) * dim]);
+            }
+        }
+        let y = pred.predict(chunk.len(), &hist, &fut, z.as_ref().map(|_| zb.as_slice()))?;
+        deltas.extend(y.iter().map(|&v| v as f64));
+    }
+    Ok(deltas)
+}
+
 /// Scores `pred` on every `stride`-th window of every trial in `data` (shards, flat).
 pub fn score_set(pred: &Predictor, data: &Path, stride: usize) -> Result<SetScore> {
     let all = crate::data::sets::load_set(data, ".")?;
@@ -57,28 +101,7 @@ pub fn score_set(pred: &Predictor, data: &Path, stride: usize) -> Result<SetScor
     let picks = crate::data::batch::all_windows(&trials, &spec);
     let descriptions: Vec<String> =
         picks.iter().map(|&(t, _)| trials[t as usize].description.clone()).collect();
-    // One embedding per trial, not per window.
-    let z = if pred.uses_damage() {
-        Some(pred.embed(&trials.iter().map(|t| t.description.clone()).collect::<Vec<_>>())?)
-    } else {
-        None
-    };
-    let dim = pred.damage_dim();
-    let mut deltas = Vec::with_capacity(picks.len() * p * 6);
-    for chunk in picks.chunks(1024) {
-        let (mut hist, mut fut, mut zb) = (vec![], vec![], vec![]);
-        for &(ti, t) in chunk {
-            let rows = &trials[ti as usize].rows;
-            let t = t as usize;
-            hist.extend(rows[t - h..t].iter().flat_map(|r| r.iter().copied()));
-            fut.extend(rows[t..t + p].iter().flat_map(|r| [r[CHANNELS - 2], r[CHANNELS - 1]]));
-            if let Some(z) = &z {
-                zb.extend_from_slice(&z[ti as usize * dim..(ti as usize + 1) * dim]);
-            }
-        }
-        let y = pred.predict(chunk.len(), &hist, &fut, z.as_ref().map(|_| zb.as_slice()))?;
-        deltas.extend(y.iter().map(|&v| v as f64));
-    }
+    let deltas = predict_windows(pred, &trials, &picks, &descriptions)?;
     let w = Windows { trials: &trials, picks: &picks, descriptions: &descriptions };
     let scores = score(&deltas, &w, p, &pred.model.norm);
     let mut sq = [0f64; 6];

@@ -175,7 +175,16 @@ impl TrainConfig {
         if !self.clip.is_finite() {
             return Err(c.fail("clip", self.clip, "a finite number (<= 0 disables clipping)"));
         }
-        c.real("val_fraction", self.val_fraction, 0.0, 1.0, false)
+        c.real("val_fraction", self.val_fraction, 0.0, 1.0, false)?;
+        match &self.onset_set {
+            Some(s) if section != "train" => {
+                Err(c.fail("onset_set", format!("{s:?}"), "absent: onset windows join [train] only"))
+            }
+            Some(s) if s.trim().is_empty() => {
+                Err(c.fail("onset_set", "\"\"", "an onset set's folder name, or absent"))
+            }
+            _ => Ok(()),
+        }
     }
 }
 
@@ -235,6 +244,12 @@ pub struct TrainConfig {
     /// paper's method). Damage-conditioned stages only.
     #[serde(default)]
     pub paraphrases: usize,
+    /// Training for the onset (docs/experiments.md, "Training for the onset"): an onset
+    /// copy of the damaged set whose windows straddling t₀ (a healthy history, the
+    /// damaged sentence, a damaged future) join the training windows of ZLIK and
+    /// Monolithic. Absent: off (the paper). `[train]` only.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub onset_set: Option<String>,
 }
 
 /// Which sets of a generated dataset each stage reads.
@@ -346,7 +361,11 @@ mod tests {
         let base = load_named("quick").unwrap();
         base.validate().unwrap();
         type Edit = fn(&mut RunConfig);
-        let cases: [(&str, Edit); 12] = [
+        let cases: [(&str, Edit); 14] = [
+            ("[pretrain] onset_set = \"train_4wd_onset\"", |c| {
+                c.pretrain.onset_set = Some("train_4wd_onset".into())
+            }),
+            ("[train] onset_set = \"\"", |c| c.train.onset_set = Some(" ".into())),
             ("[zlik] heads = 0", |c| c.zlik.heads = 0),
             ("[zlik] seg_len = 0", |c| c.zlik.seg_len = 0),
             ("[zlik] d_model = 0", |c| c.zlik.d_model = 0),

@@ -272,9 +272,9 @@ mod tests {
     #[test]
     fn presets_scale_the_paper_sets_and_name_built_in_vehicles() {
         let counts = |p: &str| preset(p).unwrap().iter().map(|s| s.trials).collect::<Vec<_>>();
-        assert_eq!(counts("paper"), [900, 900, 90, 90, 150, 90, 90, 90]);
-        assert_eq!(counts("quick"), [900, 900, 90, 90, 32, 90, 90, 90]);
-        assert_eq!(counts("tiny"), [10, 10, 6, 6, 32, 6, 6, 6]);
+        assert_eq!(counts("paper"), [900, 900, 90, 90, 150, 90, 90, 90, 900]);
+        assert_eq!(counts("quick"), [900, 900, 90, 90, 32, 90, 90, 90, 900]);
+        assert_eq!(counts("tiny"), [10, 10, 6, 6, 32, 6, 6, 6, 10]);
         for s in preset("paper").unwrap() {
             VehicleConfig::builtin(&s.vehicle).unwrap();
         }

@@ -236,22 +236,18 @@ mod tests {
         };
         write(&sets);
         assert!(matches("tiny", &dir, 0).unwrap());
-        // An older manifest without the derived held-out set still matches; only that
-        // set is then simulated and listed.
-        // An older manifest without the derived sets (held-out wording, onset) still
+        // An older manifest without the derived sets (held-out wording, onsets) still
         // matches; only those sets are then simulated and listed.
-        let derived = sets.split_off(sets.len() - 2);
-        assert_eq!(derived[0]["set"], "test_fwd_heldout_wording");
-        assert_eq!(derived[1]["set"], "test_fwd_onset");
+        let derived = sets.split_off(sets.len() - 3);
+        let names = ["test_fwd_heldout_wording", "test_fwd_onset", "train_4wd_onset"];
+        assert_eq!(derived.iter().map(|s| s["set"].as_str().unwrap()).collect::<Vec<_>>(), names);
         write(&sets);
         assert!(matches("tiny", &dir, 0).unwrap());
         let added = complete_derived("tiny", &dir, 0, None).unwrap();
-        assert_eq!(
-            added.iter().map(|r| r.name.as_str()).collect::<Vec<_>>(),
-            ["test_fwd_heldout_wording", "test_fwd_onset"]
-        );
-        assert!(dir.join("test_fwd_heldout_wording/shard-0000.mcap").exists());
-        assert!(dir.join("test_fwd_onset/shard-0000.mcap").exists());
+        assert_eq!(added.iter().map(|r| r.name.as_str()).collect::<Vec<_>>(), names);
+        for set in names {
+            assert!(dir.join(set).join("shard-0000.mcap").exists(), "{set}");
+        }
         assert!(complete_derived("tiny", &dir, 0, None).unwrap().is_empty(), "listed now");
         sets.extend(derived);
         write(&sets);

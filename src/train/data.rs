@@ -28,6 +28,70 @@ pub fn split(trials: Vec<TrialSeries>, val_fraction: f64, seed: u64) -> Split {
     Split { train: Arc::new(train), val, norm }
 }
 
+/// The part of an onset copy whose windows straddle its onset — first future step t with
+/// 0 ≤ τ = t − t₀ < H: a healthy history turning damaged, the damaged sentence (the
+/// monitor's from t₀ on), a damaged future — as a trial of its own, so every window of it
+/// (at the training stride, the first at τ = max(0, H − t₀)) is one of them. `None` for a
+/// trial without an onset or too short for one such window.
+pub fn straddling(t: &TrialSeries, spec: &WindowSpec) -> Option<TrialSeries> {
+    let o = t.onset.as_ref()?;
+    let (h, p) = (spec.history, spec.horizon);
+    let first = o.row.max(h);
+    let last = (o.row + h - 1).min(t.rows.len().checked_sub(p)?);
+    if first > last {
+        return None;
+    }
+    let (start, end) = (first - h, last + p);
+    Some(TrialSeries {
+        trial_id: format!("{}@onset", t.trial_id),
+        rows: t.rows[start..end].to_vec(),
+        poses: t.poses[start..=end.min(t.poses.len() - 1)].to_vec(),
+        onset: None,
+        ..t.clone()
+    })
+}
+
+/// `[train] onset_set`: the straddling part (`straddling`) of every onset copy whose
+/// source trial trains, appended to the training trials; validation and the normaliser
+/// stay the source set's. A copy follows its source into its split because the split
+/// is seeded over ids sorted by name, and a copy's id differs from its source's by the
+/// set-name prefix alone (`train_4wd_onset-00017` ↔ `train_4wd_damaged-00017`).
+pub fn add_onset_windows(
+    data: &mut Split,
+    copies: Vec<TrialSeries>,
+    (set, dir): (&str, &Path),
+    spec: &WindowSpec,
+    (val_fraction, seed): (f64, u64),
+) -> Result<usize> {
+    if copies.iter().all(|t| t.onset.is_none()) {
+        return Err(Error::data(
+            dir,
+            format!("[train] onset_set = {set:?}: no trial carries an onset record; name an onset set (train_4wd_onset)"),
+        ));
+    }
+    let number = |id: &str| id.rsplit_once('-').map_or(id.to_string(), |(_, n)| n.to_string());
+    let training: std::collections::HashSet<String> =
+        data.train.iter().map(|t| number(&t.trial_id)).collect();
+    let ids: Vec<String> = copies.iter().map(|t| t.trial_id.clone()).collect();
+    let (tr, _, _) = split_trials(&ids, (val_fraction, 0.0), seed);
+    let mut added = vec![];
+    for i in tr {
+        if !training.contains(&number(&ids[i])) {
+            return Err(Error::data(
+                dir,
+                format!(
+                    "trial {} has no training trial of the same number in the damaged set: {set} is                      not an onset copy of it; regenerate it (`zlik generate`) or name its copy",
+                    ids[i]
+                ),
+            ));
+        }
+        added.extend(straddling(&copies[i], spec));
+    }
+    let windows = all_windows(&added, spec).len();
+    Arc::make_mut(&mut data.train).extend(added);
+    Ok(windows)
+}
+
 /// Row `i` = the vector of trial `i`'s description, looked up in `table`.
 pub fn trial_vectors(trials: &[TrialSeries], table: &EmbeddingTable, path: &Path) -> Result<Vec<f32>> {
     text_rows(trials, table, path, 0)
@@ -173,6 +237,66 @@ mod tests {
         }
         assert_ne!(epochs[0], epochs[1]);
         assert_eq!(epochs[2], draw_descriptions(b, n as usize, 9, 2).text, "deterministic");
+    }
+
+    fn trial(id: &str, rows: usize, onset_row: Option<usize>) -> TrialSeries {
+        use crate::data::window::TrialOnset;
+        TrialSeries {
+            trial_id: id.into(),
+            class: crate::data::schema::DamageClass::TirePuncture,
+            description: "The front left tyre is flat.".into(),
+            health: serde_json::Value::Null,
+            // Row k carries k, so a cut shows where it came from.
+            rows: (0..rows).map(|k| [k as f32; 8]).collect(),
+            poses: (0..=rows).map(|k| [k as f64; 6]).collect(),
+            onset: onset_row.map(|row| TrialOnset { row, description_before: "All fine.".into() }),
+        }
+    }
+
+    /// Every window of the cut is one whose first future step lies in [t₀, t₀ + H): its
+    /// history starts H before, and τ runs from max(0, H − t₀) up to H − 1.
+    #[test]
+    fn the_straddling_part_holds_exactly_the_windows_across_the_onset() {
+        let spec = WindowSpec { history: 10, horizon: 3, stride: 1 };
+        for (onset, first_tau) in [(25usize, 0usize), (6, 4)] {
+            let cut = straddling(&trial("a-00001", 60, Some(onset)), &spec).expect("a cut");
+            assert!(cut.onset.is_none() && cut.description == "The front left tyre is flat.");
+            assert_eq!(cut.poses.len(), cut.rows.len() + 1);
+            let taus: Vec<i64> = spec
+                .starts(cut.rows.len())
+                .map(|t| cut.rows[t][0] as i64 - onset as i64) // the source row of the first future step
+                .collect();
+            assert_eq!(taus, (first_tau as i64..10).collect::<Vec<_>>(), "onset {onset}");
+        }
+        assert!(straddling(&trial("a", 60, None), &spec).is_none());
+        assert!(straddling(&trial("a", 12, Some(11)), &spec).is_none(), "too short for one window");
+    }
+
+    /// Only copies of training trials join (never a validation trial's copy), the
+    /// normaliser and validation stay the source's, and a set that is no copy is named.
+    #[test]
+    fn onset_copies_join_training_with_their_sources_split() {
+        let spec = WindowSpec { history: 10, horizon: 3, stride: 4 };
+        let source: Vec<TrialSeries> = (0..20).map(|i| trial(&format!("dmg-{i:05}"), 60, None)).collect();
+        let mut data = split(source, 0.25, 3);
+        let (norm, val) = (data.norm.clone(), data.val.clone());
+        let copies: Vec<TrialSeries> = (0..20).map(|i| trial(&format!("ons-{i:05}"), 60, Some(30))).collect();
+        let dir = Path::new("ons");
+        let n = add_onset_windows(&mut data, copies.clone(), ("ons", dir), &spec, (0.25, 3)).unwrap();
+        assert_eq!(data.train.len(), 15 + 15);
+        assert_eq!(n, 15 * 3, "τ = 0, 4, 8 per copy");
+        assert_eq!((data.norm, data.val.len()), (norm, val.len()));
+        let number = |id: &str| id.rsplit_once('-').unwrap().1.trim_end_matches("@onset").to_string();
+        for v in &val {
+            assert!(data.train.iter().all(|t| number(&t.trial_id) != number(&v.trial_id)), "{}", v.trial_id);
+        }
+        let mut other = split((0..20).map(|i| trial(&format!("dmg-{i:05}"), 60, None)).collect(), 0.25, 4);
+        let e =
+            add_onset_windows(&mut other, copies, ("ons", dir), &spec, (0.25, 3)).unwrap_err().to_string();
+        assert!(e.contains("not an onset copy") && e.contains("ons"), "{e}");
+        let plain: Vec<TrialSeries> = (0..20).map(|i| trial(&format!("ons-{i:05}"), 60, None)).collect();
+        let e = add_onset_windows(&mut other, plain, ("ons", dir), &spec, (0.25, 4)).unwrap_err().to_string();
+        assert!(e.contains("no trial carries an onset record"), "{e}");
     }
 
     #[test]

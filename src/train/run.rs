@@ -1,6 +1,6 @@
 //! The training stages behind `zlik pretrain`, `zlik embed-damage`, `zlik train` and
 //! `zlik finetune`, and loading a trained model back from its checkpoint alone.
-use super::data::{load_set, split, text_rows, trial_vectors, Split};
+use super::data::{add_onset_windows, load_set, split, text_rows, trial_vectors, Split};
 use super::fit::{fit, FitOptions, TrainState};
 use super::tasks::{KinoTask, VicregTask};
 use crate::autograd::{no_grad, Tensor};
@@ -225,9 +225,21 @@ pub fn train(s: &Stage, kind: ModelKind, damage: Option<&Path>) -> Result<TrainS
     cfg.validate()?;
     // SPEC §1.4: models without damage input learn from healthy driving only.
     let set = if kind.uses_damage() { &cfg.data.damaged_set } else { &cfg.data.healthy_set };
-    let data = split(load_set(&s.data, set)?, cfg.train.val_fraction, cfg.train.seed);
+    let mut data = split(load_set(&s.data, set)?, cfg.train.val_fraction, cfg.train.seed);
+    let mut meta = BTreeMap::from([("train_set".to_string(), set.clone())]);
+    match &cfg.train.onset_set {
+        Some(onset) if kind.uses_damage() => {
+            let spec = KinoTask::window_spec(cfg, cfg.train.stride);
+            let dir = super::data::set_dir(&s.data, onset)?;
+            let split_by = (cfg.train.val_fraction, cfg.train.seed);
+            let n = add_onset_windows(&mut data, load_set(&s.data, onset)?, (onset, &dir), &spec, split_by)?;
+            log::info!("[train] onset_set: {n} windows straddling an onset, from {onset}'s training copies");
+            meta.insert("onset_windows".into(), n.to_string());
+        }
+        Some(onset) => log::info!("[train] onset_set = {onset:?}: {kind} reads no description, ignored"),
+        None => {}
+    }
     let model = Model::build(kind, cfg, cfg.train.seed, &s.device)?;
-    let meta = BTreeMap::from([("train_set".to_string(), set.clone())]);
     let mut task = kino_task(cfg, &s.device, (kind, model), data, damage, &cfg.train, meta)?;
     record_relative_encoder(&mut task.meta, &s.fit.run_dir);
     fit(&task, &cfg.train, &s.fit)

@@ -33,7 +33,7 @@ def test_two_runs_are_compared_per_bucket_on_the_validation_copies(tmp_path):
         # The same weights score the same; before t0 "no damage" is what the monitor says.
         assert row[RUN.name]["mse"] == row["twin"]["mse"], bucket
         if bucket == "before":
-            assert row[RUN.name]["mse"] == row["zlik-no-damage"]["mse"]
+            assert row[RUN.name]["mse"] == row[f"{RUN.name} (no damage)"]["mse"]
     assert {"before", "announced", "straddling", "settled"} <= set(s["buckets"])
     families = {c["family"] for c in s["comparisons"]}
     assert families == {"Onset validation", "Onset"}

@@ -5,7 +5,7 @@
 //! training set (docs/experiments.md, "Training for the onset"). Each run is told the
 //! monitor's sentence; the first is also told "no damage". The metric's normaliser is
 //! the first run's, for every run.
-use super::onset::{bucket, descriptions, tabulate, windows, BucketTables, OnsetScores, BUCKETS, NO_DAMAGE};
+use super::onset::{bucket, descriptions, tabulate, windows, BucketTables, OnsetScores, BUCKETS};
 use super::score::{score, Windows};
 use super::set::predict_windows;
 use super::stats::{compare, holm, Comparison};
@@ -24,7 +24,7 @@ pub struct OnsetSetScore {
     /// Only the trials the first run held out for validation (`[train] val_fraction`, `seed`).
     pub validation_only: bool,
     pub trials: usize,
-    /// bucket → class|overall → run (and `zlik-no-damage`) → metrics.
+    /// bucket → class|overall → run (and the first told "no damage", `no_damage`) → metrics.
     pub buckets: BucketTables,
     /// Family *Onset validation*: the first run against each other run, per bucket and
     /// class; family *Onset*: the first run told the truth against told "no damage".
@@ -79,7 +79,7 @@ pub fn score_onset_set(
         sc.models.insert(label.clone(), scored(pred, &told)?);
     }
     if first.uses_damage() {
-        sc.models.insert(NO_DAMAGE.into(), scored(first, &healthy)?);
+        sc.models.insert(no_damage(&runs[0].0), scored(first, &healthy)?);
     }
     let comparisons = paired(runs, &sc, &data.display().to_string());
     Ok(OnsetSetScore {
@@ -92,10 +92,16 @@ pub fn score_onset_set(
     })
 }
 
+/// The label of run `label` told "no damage" on every window.
+pub fn no_damage(label: &str) -> String {
+    format!("{label} (no damage)")
+}
+
 /// Per bucket and class: the first run against each other run and against itself told
 /// "no damage", Holm-corrected within each family.
 fn paired(runs: &[(String, Predictor)], sc: &OnsetScores, set: &str) -> Vec<Comparison> {
     let reference = &runs[0].0;
+    let none = no_damage(reference);
     let truth = &sc.models[reference];
     let classes: Vec<&str> = DamageClass::ALL
         .iter()
@@ -106,7 +112,7 @@ fn paired(runs: &[(String, Predictor)], sc: &OnsetScores, set: &str) -> Vec<Comp
     let rivals = runs[1..]
         .iter()
         .map(|(l, _)| ("Onset validation", l.as_str()))
-        .chain(sc.models.contains_key(NO_DAMAGE).then_some(("Onset", NO_DAMAGE)));
+        .chain(sc.models.contains_key(&none).then_some(("Onset", none.as_str())));
     let mut out = vec![];
     for (family, rival) in rivals {
         for b in BUCKETS {

@@ -16,7 +16,7 @@ import numpy as np
 
 import zlik
 
-DT = 0.05  # the model's and the simulator's 20 Hz (SPEC §2.1)
+DT = 0.05  # the model's and the simulator's 20 Hz (docs/data.md, "Conventions")
 
 
 def lane_change(length=80.0, width=3.5, start=25.0, span=25.0, step=0.5):

@@ -1,4 +1,4 @@
-//! A mutation fuzzer on the stable toolchain (issue #14): every reader of outside input —
+//! A mutation fuzzer on the stable toolchain: every reader of outside input —
 //! shards (raw bytes, and structure-aware: decompress, mutate the JSON records,
 //! recompress), a folder of shards, the predict JSON path with a tiny trained
 //! checkpoint, `.npy`, checkpoint files, configs. Properties: no panic, at most 1 GiB

@@ -1,4 +1,4 @@
-//! Regression tests of the hardening issue (#14), one per fault class that needs a
+//! Regression tests of docs/reliability.md, one per fault class that needs a
 //! trained run: prediction requests, resuming with another config, two trainers on one
 //! run folder. (Shard, set and config faults are unit tests beside their readers.)
 use super::train_runs::{dataset, stage, tiny_config};

@@ -1,6 +1,7 @@
 //! The crate's top-level modules form a DAG: parses every file under `src/` for
 //! `crate::x` paths (in `use` lines and inline, `crate::{a, b}` groups too) and fails
-//! on any cycle between top-level modules, printing it.
+//! on any cycle between top-level modules, printing it. Also: no file cites a reference
+//! a user cannot open (the design document, issue numbers); cite `docs/*.md` or the paper.
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::Path;
 
@@ -104,4 +105,89 @@ fn the_cycle_finder_finds_a_planted_cycle() {
     assert_eq!(cycle_from(&g, "a").map(|c| c.join(" -> ")).as_deref(), Some("a -> b -> c -> a"));
     g.get_mut("c").map(BTreeSet::clear);
     assert_eq!(cycle_from(&g, "a"), None);
+}
+
+/// The references a user cannot follow: the design document by name (its name as a
+/// word), and issue numbers ("issue", "issue-" or "(" before a hash and a digit). The
+/// needles are built at run time so this file does not match itself.
+fn unfollowable(line: &str) -> Option<&'static str> {
+    let spec = ["SP", "EC"].concat();
+    let word = |i: usize, len: usize| {
+        let b = line.as_bytes();
+        let edge = |c: Option<&u8>| c.is_none_or(|c| !c.is_ascii_alphanumeric() && *c != b'_');
+        edge(i.checked_sub(1).and_then(|j| b.get(j))) && edge(b.get(i + len))
+    };
+    if line.match_indices(&spec).any(|(i, _)| word(i, spec.len())) {
+        return Some("the design document");
+    }
+    let low = line.to_ascii_lowercase();
+    for lead in ["issue #", "issue-#", "issues #", "(#"] {
+        let digit_after =
+            |(i, _): (usize, &str)| low[i + lead.len()..].starts_with(|c: char| c.is_ascii_digit());
+        if low.match_indices(lead).any(digit_after) {
+            return Some("an issue number");
+        }
+    }
+    None
+}
+
+/// Every text file of the checkout outside build outputs, data and tools' folders.
+fn repository_text_files(dir: &Path, out: &mut Vec<std::path::PathBuf>) {
+    const SKIP: [&str; 6] = ["target", ".git", "datasets", "runs", "node_modules", "__pycache__"];
+    let Ok(entries) = std::fs::read_dir(dir) else { return };
+    for e in entries.flatten() {
+        let p = e.path();
+        let name = e.file_name().to_string_lossy().into_owned();
+        if p.is_dir() {
+            // Hidden folders are tools' (caches, virtual environments, .git), but .ci.
+            if !SKIP.contains(&name.as_str()) && (!name.starts_with('.') || name == ".ci") {
+                repository_text_files(&p, out);
+            }
+        } else if std::fs::read_to_string(&p).is_ok() {
+            out.push(p);
+        }
+    }
+}
+
+#[test]
+fn no_file_cites_the_design_document_or_an_issue_number() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut files = vec![];
+    repository_text_files(root, &mut files);
+    assert!(files.len() > 100, "the walk found the repository: {} files", files.len());
+    let mut found = vec![];
+    for f in &files {
+        let text = std::fs::read_to_string(f).unwrap_or_default();
+        for (n, line) in text.lines().enumerate() {
+            if let Some(what) = unfollowable(line) {
+                found.push(format!(
+                    "{}:{}: {what}: {}",
+                    f.strip_prefix(root).unwrap_or(f).display(),
+                    n + 1,
+                    line.trim()
+                ));
+            }
+        }
+    }
+    assert!(found.is_empty(), "cite docs/*.md or the paper instead:\n{}", found.join("\n"));
+}
+
+#[test]
+fn the_citation_check_finds_each_form() {
+    let spec = ["SP", "EC"].concat();
+    let n = "#1";
+    for bad in [
+        format!("// {spec} §2.3"),
+        format!("({spec}: H = 200)"),
+        format!("issue {n}9"),
+        format!("the API ({n}6)"),
+        format!("an Issue-{n}2 figure"),
+        format!("# Issues {n}2, {n}5: a check"),
+    ] {
+        assert!(unfollowable(&bad).is_some(), "{bad}");
+    }
+    for fine in ["docs/data.md, \"The simulator\"", "#[test]", "(#anchor)", "SPECTRUM", "spec.stride", "[#3]"]
+    {
+        assert!(unfollowable(fine).is_none(), "{fine}");
+    }
 }

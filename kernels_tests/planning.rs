@@ -1,4 +1,4 @@
-//! The planner API (#16) on a trained tiny ZLIK: K rollouts from one state equal the
+//! The planner API on a trained tiny ZLIK: K rollouts from one state equal the
 //! same windows through `predict` + `rollout_batch`, chained windows equal a by-hand
 //! slide, and the closed loop runs end to end.
 use super::train_runs::{dataset, stage, tiny_config};

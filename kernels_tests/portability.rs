@@ -1,4 +1,4 @@
-//! The binary works outside the checkout, and a run folder travels on its own (#15):
+//! The binary works outside the checkout, and a run folder travels on its own:
 //! configs and vehicles are compiled in, and a format-2 checkpoint carries its z_x rows
 //! and text head.
 use std::path::{Path, PathBuf};

@@ -153,7 +153,7 @@ fn training_inputs_are_checked_with_the_fix_named() {
     let _ = z;
 }
 
-/// Paraphrase augmentation (issue #19): a table without the paraphrases is refused with
+/// Paraphrase augmentation: a table without the paraphrases is refused with
 /// the command that builds one; with them the model trains on other vectors than without,
 /// and a killed run still resumes bit for bit.
 #[test]
@@ -194,7 +194,7 @@ fn paraphrase_augmentation_trains_on_tabled_paraphrases_and_resumes() {
     std::fs::remove_dir_all(&base).ok();
 }
 
-/// Per-trial pooling (`[vicreg] pool`, issue #19): pre-training on runs of windows of one
+/// Per-trial pooling (`[vicreg] pool`): pre-training on runs of windows of one
 /// trial trains to finite losses with fewer, larger examples, differs from single
 /// windows, and resumes bit for bit. The 128-d test table stands in for sentence vectors.
 #[test]

@@ -152,7 +152,7 @@ fn one_submit_per_training_step() {
 }
 
 /// Five training steps of a small ZLIK from one seed: the loss sequence on wgpu matches
-/// the CPU backend within 1e-3 relative (issue #5, item 7, at test size).
+/// the CPU backend within 1e-3 relative (at test size).
 #[test]
 fn zlik_trains_identically_on_both_backends() {
     use zlik::models::{config::ZlikConfig, zlik::Zlik, Ctx};

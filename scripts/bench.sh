@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Kernel, model and encoder benchmarks (SPEC §5) with their baselines measured in the
+# Kernel, model and encoder benchmarks (benches/README.md) with their baselines measured in the
 # same run (numpy/OpenBLAS for matmul, in .venv/).
 set -euo pipefail
 cd "$(dirname "$0")/.."

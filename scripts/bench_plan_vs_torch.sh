@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Issue #16: one planning call (K rollouts from one state, horizon T) in zlik-rs
+# One planning call (K rollouts from one state, horizon T) in zlik-rs
 # (`zlik bench plan`) and in eager PyTorch (python/zlik/torch_ref.py bench-plan), the
 # same untrained ZLIK sizes, alternating processes, 2 threads each.
 #   scripts/bench_plan_vs_torch.sh [CONFIG]   (quick or paper; needs .venv-torch)

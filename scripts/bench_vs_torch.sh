@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Issue #12: zlik-rs's CPU backend vs eager PyTorch on the same model, same machine,
+# zlik-rs's CPU backend vs eager PyTorch on the same model, same machine,
 # same run. Each figure runs in a fresh process per implementation, alternating
 # ours / PyTorch's for ROUNDS rounds; prints min/median/max per figure, the ratio of
 # medians (PyTorch / ours: > 1 means we are faster) and peak RSS (VmHWM).

@@ -24,7 +24,7 @@ def auc(neg, pos):
 def main():
     data = sys.argv[1]
     h = int(sys.argv[2]) if len(sys.argv) > 2 else 100
-    rate = 20.0  # SPEC §2.1: 20 Hz; deltas are per step, in the body frame
+    rate = 20.0  # docs/data.md, "Conventions": 20 Hz; deltas are per step, in the body frame
     feats = {}
     for b in zlik.Dataset(data).windows(H=h, P=1, batch_size=8192, stride=5):
         x = b["history"]

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Embed sentences with Python sentence-transformers into a zlik embedding table (SPEC §2.4).
+"""Embed sentences with Python sentence-transformers into a zlik embedding table (docs/text.md).
 
 Use it for any model you have (e.g. EmbeddingGemma), then `zlik embed --import OUT`.
 We also use it once to make the MiniLM parity fixture (scripts/make_minilm_fixture.sh).

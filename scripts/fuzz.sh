@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# A long run of the mutation fuzzer (issue #14; fuzz/main.rs says what it covers):
+# A long run of the mutation fuzzer (fuzz/main.rs says what it covers):
 #   scripts/fuzz.sh [SECONDS]   (default 600; a fresh seed, printed, unless ZLIK_FUZZ_SEED)
 # The test command runs the same harness for 30 s with seed 0. A failing input is saved
 # under target/fuzz-failures/; an abort (e.g. past the 1 GiB cap) leaves the case that

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# The paper-sized study's cost on this machine, per training stage (issue #19 item 5):
+# The paper-sized study's cost on this machine, per training stage (docs/experiments.md, "The paper-sized study's cost"):
 # each stage of `zlik reproduce --preset paper` trains STEPS steps with the paper config
 # on a generated dataset, and its measured time per step times the steps the config plans
 # (batches per epoch x epochs, from the trainer's log) is the stage's projected time.

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Predict latency of the Python package (issue #7): batch 1 and batch 1024 (an MPPI
+"""Predict latency of the Python package: batch 1 and batch 1024 (an MPPI
 planner's batch), median of repeated calls, after a warm-up.
 
     .venv-py/bin/python scripts/python_bench.py runs/quick/zlik datasets/quick/test_fwd_test

@@ -1,5 +1,5 @@
 """A ≥ 1 GB synthetic rosbag2 recording for `zlik data import-ros2`'s throughput figure
-(issue #17): odometry at 50 Hz and Twist commands at 20 Hz are ~5 % of the bytes, an
+: odometry at 50 Hz and Twist commands at 20 Hz are ~5 % of the bytes, an
 unrelated camera topic (66 kB images at 10 Hz) the rest, interleaved in time as a
 robot would record them. Written by `rosbags` (see scripts/ros2_fixtures.py).
 

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Issues #12, #15: a trained zlik checkpoint of any model kind (ZLIK, CleanTransformer,
+# A trained zlik checkpoint of any model kind (ZLIK, CleanTransformer,
 # Monolithic, AnyCar) predicts the same as python/zlik/torch_ref.py with its weights
 # loaded strictly by name (raw in, raw out: normaliser from the checkpoint's metadata).
 #   scripts/torch_parity.sh RUN DATASET_SET   (e.g. runs/quick/zlik datasets/quick/test_fwd_test)

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Issue #15: a zlik pre-training checkpoint loads strictly into python/zlik/torch_ref.py's
+# A zlik pre-training checkpoint loads strictly into python/zlik/torch_ref.py's
 # TextHead and TrajectoryEncoder (num_batches_tracked included), and the text head gives
 # the z_x rows `zlik embed-damage` wrote.
 #   scripts/torch_vicreg_parity.sh STUDY SENTENCES

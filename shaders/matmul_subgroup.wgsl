@@ -6,6 +6,9 @@
 // (matmul_lanes: 12 gathers). A 64-invocation workgroup covers 32 rows x 64 columns.
 // Measured on a 2-core AVX-512 VM, quick-ZLIK shapes: 1.2-1.8x matmul_lanes.
 // Parameters, bindings and the epilogue in matmul_common.wgsl.
+// WGSL requires the directive for subgroup built-ins; the module is assembled from
+// several files, so `gpu::module_source` moves it to the top.
+enable subgroups;
 
 fn bc8(v: f32) -> array<f32, 8> {
     return array<f32, 8>(subgroupBroadcast(v, 0u), subgroupBroadcast(v, 1u), subgroupBroadcast(v, 2u),

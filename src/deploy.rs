@@ -307,7 +307,7 @@ impl Predictor {
     }
 }
 
-/// World poses `[B, P, 6]` reached from `pose` `[B, 6]` by `deltas` `[B, P, 6]` (SPEC §2.1).
+/// World poses `[B, P, 6]` reached from `pose` `[B, 6]` by `deltas` `[B, P, 6]` (docs/data.md, "Conventions").
 pub fn rollout_batch(pose: &[f64], deltas: &[f32], p: usize) -> Result<Vec<f64>> {
     let b = pose.len() / 6;
     if pose.len() % 6 != 0 || deltas.len() != b * p * 6 {

@@ -1,6 +1,6 @@
 //! Counter-based random numbers: the dropout mask of element `i` is a pure function of
-//! `(seed, i)`, so no mask tensor is stored and the backward pass recomputes it (SPEC §5:
-//! mask generation was 17-49 % of the PyTorch step). `shaders/common.wgsl` holds the
+//! `(seed, i)`, so no mask tensor is stored and the backward pass recomputes it (mask
+//! generation was 17-49 % of the PyTorch step we measured). `shaders/common.wgsl` holds the
 //! bit-identical WGSL twin.
 
 /// PCG hash (Jarzynski & Olano, "Hash Functions for GPU Rendering", JCGT 2020).

@@ -31,7 +31,7 @@ def test_dataset_windows_are_raw_and_labelled(batch):
     assert batch["history"].shape == (6, 40, 8) and batch["history"].dtype == np.float32
     assert batch["future_cmds"].shape == (6, 10, 2) and batch["targets"].shape == (6, 10, 6)
     assert len(batch["classes"]) == 6 and all(isinstance(c, str) for c in batch["classes"])
-    # Future commands are the last two channels of the rows after the history (SPEC §2.1).
+    # Future commands are the last two channels of the rows after the history (docs/data.md, "Conventions").
     assert np.all(np.abs(batch["future_cmds"][:, :, 0]) < 20)
 
 

@@ -107,7 +107,7 @@ class Model:
 
     def rollout(self, pose, history, future_cmds, description: Description = None) -> np.ndarray:
         """World poses `[B, P, 6]` (float64, [x, y, z, roll, pitch, yaw]) reached from the
-        current pose `[6]`/`[B, 6]` by the predicted deltas (SPEC §2.1 conventions)."""
+        current pose `[6]`/`[B, 6]` by the predicted deltas (docs/data.md conventions)."""
         d = self.predict(history, future_cmds, description)
         p = np.asarray(pose, dtype="<f8")
         p = p[None] if p.ndim == 1 else p
@@ -129,7 +129,7 @@ class Model:
         poses `[K, T, 6]`, or `[B, K, T, 6]` for batched histories (float32), with the
         unbatched axes dropped again; a sample whose prediction went non-finite has NaN
         poses from that step on (score it as infinitely costly). The window slides by
-        P steps per model call (SPEC §2.1)."""
+        P steps per model call (docs/data.md, "Conventions")."""
         h = np.ascontiguousarray(history, dtype="<f4")
         batched = h.ndim == 3
         if h.shape[-2:] != (self.history, 8) or h.ndim not in (2, 3) or (batched and h.shape[0] == 0):
@@ -157,7 +157,7 @@ class Model:
 def history_from_poses(poses, cmds) -> np.ndarray:
     """`[H, 8]` history rows (float32) from the last H+1 world poses `[H+1, 6]` and the H
     commands `[H, 2]` driven between them: row k = (delta(pose_k, pose_k+1), cmd_k), the
-    body-frame deltas of SPEC §2.1."""
+    body-frame deltas of docs/data.md, "Conventions"."""
     p = np.asarray(poses, dtype="<f8")
     u = np.asarray(cmds, dtype="<f8")
     if p.ndim != 2 or p.shape[1] != 6 or u.ndim != 2 or u.shape[1] != 2 or p.shape[0] != u.shape[0] + 1:

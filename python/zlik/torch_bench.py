@@ -1,4 +1,4 @@
-"""The benchmark figures of issue #12 in eager PyTorch (`zlik bench figure` is the Rust
+"""The benchmark figures (benches/README.md) in eager PyTorch (`zlik bench figure` is the Rust
 twin): train steps, VICReg steps and predictions of `torch_ref`'s models, and the MPPI
 rollouts of `zlik bench plan`. Run through `python python/zlik/torch_ref.py bench …`.
 """
@@ -11,7 +11,7 @@ import torch.nn.functional as F
 
 from torch_ref import TextHead, TrajectoryEncoder, Zlik, vicreg, zlik_config
 
-# --- the benchmark figures (issue #12; `zlik bench figure` is the Rust twin) -------------
+# --- the benchmark figures (benches/README.md; `zlik bench figure` is the Rust twin) -------------
 
 FIGURES = ("quick-train", "paper-train", "vicreg", "quick-predict", "paper-predict")
 

@@ -1,7 +1,7 @@
-"""PyTorch reference of ZLIK (SPEC §1.3) and of the VICReg pair (SPEC §1.2), written
-from the SPEC, independently of the Rust code, in plain eager PyTorch.
+"""PyTorch reference of ZLIK (docs/method.md step 3) and of the VICReg pair (docs/method.md step 2), written
+from docs/method.md, independently of the Rust code, in plain eager PyTorch.
 
-It is the baseline of `scripts/bench_vs_torch.sh` (issue #12) and the independent
+It is the baseline of `scripts/bench_vs_torch.sh` and the independent
 implementation that checkpoints are checked against. The modules follow the authors'
 released code (Crossformer's FullAttention: einsum, softmax, dropout on the weights;
 `nn.TransformerEncoderLayer` for h_zeta), so the timing is what a PyTorch user of the
@@ -132,7 +132,7 @@ class DecoderLayer(nn.Module):
         self.tsa = Tsa(lo, c["router"], d, c["d_ff"], c["heads"], c["dropout"])
         self.cross = Attention(d, c["heads"], c["dropout"])
         self.norm1, self.norm2 = nn.LayerNorm(d), nn.LayerNorm(d)
-        self.mlp = Mlp(d, d)  # the decoder MLP is d_model wide (SPEC §1.3)
+        self.mlp = Mlp(d, d)  # the decoder MLP is d_model wide (docs/method.md step 3)
         self.head = nn.Linear(d, c["seg_len"])
         self.drop = nn.Dropout(c["dropout"])
 
@@ -184,7 +184,7 @@ class Zlik(nn.Module):
         return steps[:, : c["horizon"], : c["out_channels"]]
 
 
-# --- the baselines (SPEC §1.4), token-per-timestep, post-LN with ReLU FFNs -----------------
+# --- the baselines (docs/method.md step 4), token-per-timestep, post-LN with ReLU FFNs -----------------
 
 
 class TokenEncoderLayer(nn.Module):
@@ -316,7 +316,7 @@ def load_zlik_weights(model, ck):
             p.copy_(src)
 
 
-# --- VICReg pair (SPEC §1.2) ------------------------------------------------------------
+# --- VICReg pair (docs/method.md step 2) ------------------------------------------------------------
 
 
 class TextHead(nn.Module):

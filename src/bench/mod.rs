@@ -189,7 +189,7 @@ fn bench_device(backend: &str, dev: &Device, o: &BenchOptions, out: &mut Vec<Mea
             }
         }
         if o.wants("attention") {
-            // SPEC §5's shape: B·D = 512 sequences of L = 10 segments, d 256, 4 heads.
+            // benches/README.md's shape: B·D = 512 sequences of L = 10 segments, d 256, 4 heads.
             let (bd, l, d, h) = (512, 10, 256, 4);
             let (q, k, v) = (randn(&[bd, l, d], dev)?, randn(&[bd, l, d], dev)?, randn(&[bd, l, d], dev)?);
             let spec = AttnSpec {

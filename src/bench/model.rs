@@ -1,6 +1,6 @@
 //! `zlik bench model` / `zlik bench figure`: one ZLIK training step (forward, backward,
-//! clipping, AdamW), prediction latency and one VICReg step, per backend — the SPEC §5
-//! and issue #12 figures. `python/zlik/torch_ref.py bench FIGURE` is the PyTorch twin of
+//! clipping, AdamW), prediction latency and one VICReg step, per backend — the
+//! figures of benches/README.md. `python/zlik/torch_ref.py bench FIGURE` is the PyTorch twin of
 //! `bench figure`; `scripts/bench_vs_torch.sh` alternates the two.
 use crate::autograd::{no_grad, Tensor};
 use crate::device::Device;
@@ -34,7 +34,7 @@ fn inputs(cfg: &ZlikConfig, b: usize, dev: &Device) -> Result<[Tensor; 4]> {
     ])
 }
 
-/// One training step of `m` (AdamW lr 5e-4, wd 0.03, clip 1.0: SPEC §1.3) as a closure
+/// One training step of `m` (AdamW lr 5e-4, wd 0.03, clip 1.0: docs/method.md step 3) as a closure
 /// over the step index, which seeds dropout; it returns the step's loss (on the device).
 fn train_step<'a>(
     m: &'a Zlik,
@@ -158,7 +158,7 @@ pub fn time_model(
     })
 }
 
-/// One VICReg pre-training step at SPEC §1.2 sizes (H 200, d 128, 8 heads, FFN 512,
+/// One VICReg pre-training step at docs/method.md step 2 sizes (H 200, d 128, 8 heads, FFN 512,
 /// 3 layers; 768-d sentence vectors) as a closure over the step index.
 fn vicreg_step(dev: &Device, batch: usize) -> Result<impl FnMut(u32) -> Result<()> + '_> {
     use crate::models::vicreg::{TextHead, TrajectoryEncoder};
@@ -196,7 +196,7 @@ pub fn time_vicreg(dev: &Device, batch: usize, reps: usize) -> Result<f64> {
     Ok(t0.elapsed().as_secs_f64() / reps as f64)
 }
 
-/// The figures of issue #12, each measured in a process of its own.
+/// The figures of benches/README.md, each measured in a process of its own.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum Figure {
     /// Quick-config ZLIK training step, batch 64.

@@ -1,4 +1,4 @@
-//! `zlik embed`: sentences or dataset descriptions → an embedding table (SPEC §2.4).
+//! `zlik embed`: sentences or dataset descriptions → an embedding table (docs/text.md).
 use crate::device::{Device, DeviceKind};
 use crate::text::{dataset_sentences, embed_table, read_sentences, EmbeddingTable, SentenceEncoder};
 use anyhow::bail;

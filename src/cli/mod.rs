@@ -76,7 +76,7 @@ pub enum Command {
         #[arg(long, alias = "dataset", num_args = 1.., value_name = "DIR")]
         data: Vec<std::path::PathBuf>,
         /// With --data: also K paraphrases of each trial's health, for a config whose
-        /// `paraphrases` is K (issue #19 paraphrase augmentation).
+        /// `paraphrases` is K (paraphrase augmentation, docs/experiments.md).
         #[arg(long, default_value_t = 0, value_name = "K")]
         paraphrases: usize,
         /// Precomputed vectors instead of running a model: a table (.safetensors) or .npy.
@@ -308,7 +308,7 @@ pub enum BenchWhat {
         #[arg(long)]
         json: bool,
     },
-    /// One issue-#12 figure timed in this process, as one JSON line (the Rust side of
+    /// One benchmark figure timed in this process, as one JSON line (the Rust side of
     /// scripts/bench_vs_torch.sh; python/zlik/torch_ref.py is the PyTorch side).
     Figure {
         /// Which figure.
@@ -326,7 +326,7 @@ pub enum BenchWhat {
     },
     /// The same training steps (same init, data and dropout seeds) on a device and on the
     /// CPU backend: both loss curves, their largest relative gap and the step times, as
-    /// one JSON line (the GPU check of issue #13).
+    /// one JSON line (the GPU check, scripts/gpu_check.sh).
     Curve {
         /// A built-in config (paper, quick, tiny; `zlik config list`) or a path.
         #[arg(long, default_value = "paper")]
@@ -377,6 +377,14 @@ pub enum BenchWhat {
         /// Also matmul at 4096³ (for a GPU's fraction of peak).
         #[arg(long)]
         large: bool,
+        /// Measure nothing: write every WGSL module the backend builds, exactly as it is
+        /// compiled (one file each, named by its cache key), and manifest.json with each
+        /// entry point's bindings, to --out (for Dawn: `node scripts/dawn_check.mjs DIR`).
+        #[arg(long, requires = "out")]
+        dump_wgsl: bool,
+        /// The folder --dump-wgsl writes.
+        #[arg(long, value_name = "DIR")]
+        out: Option<std::path::PathBuf>,
     },
 }
 
@@ -591,7 +599,17 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             println!("{}", serde_json::to_string(&t).map_err(|e| crate::Error::Invalid(e.to_string()))?);
             Ok(())
         }
-        Command::Bench { what: BenchWhat::Kernels { json, device, quick, only, large } } => {
+        Command::Bench { what: BenchWhat::Kernels { dump_wgsl: true, out: Some(dir), .. } } => {
+            let modules = crate::gpu::catalog::dump(&dir)?;
+            let entries: usize = modules.iter().map(|m| m.entries.len()).sum();
+            println!(
+                "{} WGSL modules ({entries} entry points) and manifest.json -> {}",
+                modules.len(),
+                dir.display()
+            );
+            Ok(())
+        }
+        Command::Bench { what: BenchWhat::Kernels { json, device, quick, only, large, .. } } => {
             crate::bench::kernels(device, &crate::bench::BenchOptions { json, quick, only, large })
         }
     }

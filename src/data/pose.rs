@@ -1,4 +1,4 @@
-//! Pose conventions of SPEC §2.1, in f64 (positions reach hundreds of metres; f32 would
+//! Pose conventions of docs/data.md, "Conventions", in f64 (positions reach hundreds of metres; f32 would
 //! lose the millimetres a 50 ms delta is made of). World frame ENU, body frame x forward,
 //! y left, z up; Euler angles ZYX (yaw, then pitch, then roll), wrapped to (-π, π].
 use glam::{DMat3, DVec3, EulerRot};

@@ -1,4 +1,4 @@
-//! The two message types of a ZLIK shard (SPEC §2.2), their JSON Schemas (so Foxglove
+//! The two message types of a ZLIK shard (docs/data.md, "Shards (MCAP)"), their JSON Schemas (so Foxglove
 //! and any other MCAP tool can show them), and the checks a reader applies to each.
 use serde::{Deserialize, Serialize};
 

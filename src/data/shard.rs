@@ -1,4 +1,4 @@
-//! MCAP shards (SPEC §2.2): several whole trials per file, JSON messages with JSON
+//! MCAP shards (docs/data.md, "Shards (MCAP)"): several whole trials per file, JSON messages with JSON
 //! Schemas, zstd-compressed chunks. The reader checks every rule and reports a bad
 //! file with the file, trial and field at fault; a bad file is skipped whole, never
 //! half-read, and the rest of the dataset still loads.

@@ -1,4 +1,4 @@
-//! Every rule of SPEC §2.2 the reader enforces, one failure per test.
+//! Every rule of docs/data.md, "Shards (MCAP)" the reader enforces, one failure per test.
 use super::*;
 
 fn trial(id: &str) -> Trial {

@@ -1,4 +1,4 @@
-//! Samples of SPEC §2.1 cut from trials: at time t the history rows t−H … t−1 of
+//! Samples of docs/data.md, "Conventions" cut from trials: at time t the history rows t−H … t−1 of
 //! (delta, cmd), the future commands t … t+P−1 and the target deltas t … t+P−1 (each
 //! future command drives its own target). Splits are by trial, seeded; normalisation
 //! statistics come from the training split only. A trial ends at a watchdog reset, so

@@ -1,4 +1,4 @@
-//! Evaluation (SPEC §3): scoring, the four experiments, and the report.
+//! Evaluation (docs/experiments.md): scoring, the four experiments, and the report.
 pub mod experiments;
 pub mod onset;
 pub mod onset_set;

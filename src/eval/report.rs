@@ -13,7 +13,7 @@ use std::path::Path;
 
 const CHANNELS: [&str; 6] = ["dx", "dy", "dz", "droll", "dpitch", "dyaw"];
 
-/// Paper figures (BeamNG data; only ratios carry over), SPEC §3.
+/// Paper figures (BeamNG data; only ratios carry over), docs/experiments.md.
 const PAPER_OVERALL: [(&str, f64); 4] =
     [("zlik", 0.50), ("clean", 1.59), ("anycar", 2.59), ("monolithic", 0.81)];
 

@@ -1,4 +1,4 @@
-//! Scoring a model on windows (SPEC §3): (a) the paper's metric, MSE of normalised deltas
+//! Scoring a model on windows (docs/experiments.md): (a) the paper's metric, MSE of normalised deltas
 //! over P steps × 6 channels, and per-channel MSE; (b) physical errors after integrating
 //! the predicted deltas from the current pose s_t: position error (m) and yaw error
 //! (rad), averaged over the horizon and at its end (P = 10 steps = 0.5 s).

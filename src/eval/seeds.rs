@@ -1,4 +1,4 @@
-//! Several training seeds of one study (issue #19): `<runs>` holds seed 0's runs (as a
+//! Several training seeds of one study: `<runs>` holds seed 0's runs (as a
 //! one-seed study always has) and `<runs>/seed<i>` seed i's, each with its own
 //! pre-training and z_x table, all on the same data. The seeds score the same windows,
 //! so pooling is a window-by-window mean; every headline number also gets its spread

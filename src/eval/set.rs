@@ -3,7 +3,7 @@
 //! `zlik predict`. Each trial's model is told its own description; sentences outside
 //! the run's table are embedded with the sentence encoder (`--encoder`).
 //!
-//! The metrics are the study's (SPEC §3, `score`), with the model's own normaliser
+//! The metrics are the study's (docs/experiments.md, `score`), with the model's own normaliser
 //! standing in for the study's reference (a lone model has no study), plus the raw delta
 //! RMSE per channel, which needs no normaliser at all. Trials labelled `unknown` count
 //! in `overall` and in their own trial row, never in a per-class row.

@@ -1,4 +1,4 @@
-//! Claims with confidence (issue #19): the paired comparisons the report states in words,
+//! Claims with confidence (docs/experiments.md): the paired comparisons the report states in words,
 //! each as an effect with a 95 % CI and a Holm-corrected p-value, and every headline
 //! number's spread over training seeds.
 //!

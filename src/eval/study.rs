@@ -1,4 +1,4 @@
-//! The four experiments of SPEC §3 over a folder of trained runs, into one results tree:
+//! The four experiments of docs/experiments.md over a folder of trained runs, into one results tree:
 //! experiment → test set → class (or `overall`) → model → metrics.
 use super::experiments::{
     model_order, models_on, Experiment, Scoring, EXPERIMENTS, FWD_SET, HELDOUT_SET, RQ3_SET,
@@ -47,7 +47,7 @@ pub struct Results {
     /// Example trajectories: class → model → (true xy, predicted xy) over the horizon.
     #[serde(skip)]
     pub examples: BTreeMap<String, Vec<Example>>,
-    /// Every comparison the report states in words (issue #19), Holm-corrected per family.
+    /// Every comparison the report states in words, Holm-corrected per family.
     pub comparisons: Vec<super::stats::Comparison>,
     /// The onset experiment: set → time-since-onset bucket → class|overall → model →
     /// metrics (`onset::NO_DAMAGE` is ZLIK told "no damage").

@@ -19,6 +19,8 @@ macro_rules! kernels {
             outputs: $outs,
             first_output: super::FIRST_OUTPUT,
         };)*
+        /// Every kernel of `shaders/`, for the WGSL dump (`super::catalog`).
+        pub(crate) const ALL: &[&Kernel] = &[$(&$name),*];
     };
 }
 
@@ -489,7 +491,7 @@ impl Backend for GpuBackend {
 }
 
 /// An attention kernel for head dim `dh`: attention.wgsl with its `DH` constant defined.
-fn with_head_dim(k: &Kernel, dh: usize) -> Kernel {
+pub(super) fn with_head_dim(k: &Kernel, dh: usize) -> Kernel {
     let (file, src) = super::generated_source(format!("{}+dh{dh}", k.file), || {
         format!("const DH: u32 = {dh}u;\n{}", k.src)
     });

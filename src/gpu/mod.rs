@@ -1,7 +1,8 @@
 //! The wgpu backend. A training step is *recorded*: every kernel launch appends a
 //! dispatch to one open compute pass of one command encoder, and nothing reaches the
-//! GPU until `flush()` (one submit) or a read-back. SPEC §4 measured why: a submit+wait
+//! GPU until `flush()` (one submit) or a read-back. We measured why: a submit+wait
 //! costs 60-90 µs on lavapipe, a dispatch inside an open pass 10-15 µs.
+pub mod catalog;
 pub mod context;
 mod fused;
 mod kernels;
@@ -59,6 +60,7 @@ pub(crate) enum Access {
 
 /// One WGSL entry point. Binding convention of every shader file: 0 = parameter block,
 /// 1..=8 = read-only inputs, 9..=12 = read-write outputs (updated in place or written).
+#[derive(Clone, Copy)]
 pub(crate) struct Kernel {
     pub file: &'static str,
     pub src: &'static str,
@@ -91,8 +93,31 @@ pub(crate) fn generated_source(file: String, make: impl FnOnce() -> String) -> (
     entry
 }
 
+/// Which WGSL front end a module is written for.
+#[derive(Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Compiler {
+    /// The WGSL specification (Dawn, browsers): subgroup built-ins need `enable subgroups;`.
+    Spec,
+    /// naga, which wgpu uses: it still refuses that directive while it accepts the
+    /// built-ins without it (https://github.com/gfx-rs/wgpu/issues/8202).
+    Naga,
+}
+
+/// A kernel's module exactly as it is compiled: its parameter struct, `common.wgsl`,
+/// then its file(s); enable directives first, as WGSL requires.
+pub(crate) fn module_source(k: &Kernel, compiler: Compiler) -> String {
+    let body = format!("{}\n{}\n{}", k.params, include_str!("../../shaders/common.wgsl"), k.src);
+    let (enables, rest): (Vec<&str>, Vec<&str>) =
+        body.lines().partition(|l| l.trim_start().starts_with("enable "));
+    match compiler {
+        Compiler::Naga | Compiler::Spec if enables.is_empty() => body,
+        Compiler::Naga => rest.join("\n"),
+        Compiler::Spec => format!("{}\n{}", enables.join("\n"), rest.join("\n")),
+    }
+}
+
 impl Kernel {
-    fn bindings(&self) -> impl Iterator<Item = (u32, Access)> {
+    pub(crate) fn bindings(&self) -> impl Iterator<Item = (u32, Access)> {
         let first_output = self.first_output;
         (1..=self.inputs)
             .map(|b| (b, Access::Read))
@@ -262,8 +287,7 @@ impl GpuBackend {
             modules
                 .entry(k.file)
                 .or_insert_with(|| {
-                    let src =
-                        format!("{}\n{}\n{}", k.params, include_str!("../../shaders/common.wgsl"), k.src);
+                    let src = module_source(k, Compiler::Naga);
                     self.device.create_shader_module(wgpu::ShaderModuleDescriptor {
                         label: Some(k.file),
                         source: wgpu::ShaderSource::Wgsl(src.into()),

@@ -1,4 +1,4 @@
-//! The baselines of SPEC §1.4, token-per-timestep Transformers:
+//! The baselines of docs/method.md step 4, token-per-timestep Transformers:
 //! - CleanTransformer: encoder over the H history rows, decoder queries from the P future
 //!   commands, no damage input (trained on healthy data).
 //! - Monolithic: the same, plus `W z_x` as one extra encoder token that every history

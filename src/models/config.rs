@@ -5,7 +5,7 @@ use crate::error::{Error, Result};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
-/// The ZLIK Crossformer (SPEC §1.3).
+/// The ZLIK Crossformer (docs/method.md step 3).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ZlikConfig {
@@ -188,11 +188,11 @@ impl TrainConfig {
     }
 }
 
-/// h_ζ and the VICReg pre-training (SPEC §1.2).
+/// h_ζ and the VICReg pre-training (docs/method.md step 2).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct VicregConfig {
-    /// Trajectory steps fed to h_ζ (SPEC: H = 200, 10 s).
+    /// Trajectory steps fed to h_ζ (the paper: H = 200, 10 s; docs/method.md step 2).
     pub history: usize,
     pub d_model: usize,
     pub heads: usize,
@@ -204,7 +204,7 @@ pub struct VicregConfig {
     pub invariance: f32,
     pub variance: f32,
     pub covariance: f32,
-    /// Windows of one trial averaged into one z_τ per VICReg example (issue #19: more
+    /// Windows of one trial averaged into one z_τ per VICReg example (docs/experiments.md: more
     /// driving per sentence; 1 = one window, the paper).
     #[serde(default = "one")]
     pub pool: usize,
@@ -239,7 +239,7 @@ pub struct TrainConfig {
     pub checkpoint_every: usize,
     pub log_every: usize,
     pub seed: u64,
-    /// Paraphrase augmentation (issue #19): each training trial is told one of its stored
+    /// Paraphrase augmentation: each training trial is told one of its stored
     /// description and this many paraphrases of its health, drawn per epoch (0 = off, the
     /// paper's method). Damage-conditioned stages only.
     #[serde(default)]
@@ -290,7 +290,7 @@ impl RunConfig {
         self.monolithic_large.validate("monolithic_large")?;
         self.anycar.validate("anycar")?;
         self.vicreg.validate()?;
-        let why = "[vicreg] out, the width of z_x (SPEC §1.2)";
+        let why = "[vicreg] out, the width of z_x (docs/method.md step 2)";
         Check("zlik").equal("damage_dim", self.zlik.damage_dim, self.vicreg.out, why)?;
         self.train.validate("train")?;
         self.pretrain.validate("pretrain")?;

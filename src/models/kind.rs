@@ -44,7 +44,7 @@ impl ModelKind {
         }
     }
 
-    /// Whether the model reads the damage representation z_x (SPEC §1.4: the
+    /// Whether the model reads the damage representation z_x (docs/method.md step 4: the
     /// CleanTransformer and AnyCar do not, and train on healthy data).
     pub fn uses_damage(self) -> bool {
         matches!(self, ModelKind::Zlik | ModelKind::Monolithic | ModelKind::MonolithicLarge)

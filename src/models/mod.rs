@@ -1,4 +1,4 @@
-//! Kinodynamics models (SPEC §1.3–1.4).
+//! Kinodynamics models (docs/method.md steps 3–4).
 pub mod baselines;
 pub mod config;
 mod kind;

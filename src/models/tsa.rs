@@ -1,5 +1,5 @@
-//! Crossformer's Two-Stage Attention layer (SPEC §1.3, the design card's "windowed
-//! two-stage attention"), on tokens `[B, D, L, d]`: a time stage (attention over the L
+//! Crossformer's Two-Stage Attention layer (docs/method.md step 3:
+//! windowed two-stage attention), on tokens `[B, D, L, d]`: a time stage (attention over the L
 //! segments of each channel) and a dimension stage where c router vectors per segment
 //! gather from the D channel tokens (sender) and are read back by them (receiver).
 use super::config::ZlikConfig;
@@ -92,7 +92,7 @@ impl Tsa {
         // Attention runs along the channel axis of [B, D, L, d] itself (entry b·L + s is
         // segment s of sample b), so neither the input nor the output is permuted.
         let dim_in = t.reshape(&[b, dims, l, d])?;
-        // The router is shared by all samples: project its queries once (SPEC §5: saves
+        // The router is shared by all samples: project its queries once (saves
         // (B−1)·L·c rows of the sender's Q matmul) and let entry b·L + s use query set s,
         // without materialising the broadcast.
         let q = self.sender.q.forward(&self.router)?;

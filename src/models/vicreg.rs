@@ -1,4 +1,4 @@
-//! The damage-representation encoders of SPEC §1.2, trained together with the VICReg
+//! The damage-representation encoders of docs/method.md step 2, trained together with the VICReg
 //! loss (`nn::vicreg`): `h_σ` maps a sentence embedding to z_x, `h_ζ` maps the last
 //! H = 200 steps of (delta, command) to z_τ.
 use super::config::VicregConfig;
@@ -181,7 +181,7 @@ mod tests {
         assert_eq!(h.forward(&e.narrow(0, 0, 1).unwrap(), false).unwrap().shape(), [1, 128]);
         h.set_trainable(false);
         assert!(h.params().iter().all(|p| !p.requires_grad()));
-        // h_ζ at SPEC §1.2 sizes: H 200, d 128, 8 heads, FFN 512, 3 layers.
+        // h_ζ at docs/method.md step 2 sizes: H 200, d 128, 8 heads, FFN 512, 3 layers.
         let v = crate::models::config::load_named("paper").unwrap().vicreg;
         assert_eq!((v.history, v.d_model, v.heads, v.d_ff, v.layers, v.out), (200, 128, 8, 512, 3, 128));
         let t = TrajectoryEncoder::new(8, &v, &mut SplitMix64(4), &dev).unwrap();

@@ -1,4 +1,4 @@
-//! The ZLIK kinodynamics model (SPEC §1.3): a Crossformer encoder-decoder over
+//! The ZLIK kinodynamics model (docs/method.md step 3): a Crossformer encoder-decoder over
 //! dimension-segment tokens, conditioned on the damage representation z_x by adding
 //! `W_d z_x` to every input token. Layer for layer as the authors' modules, so the
 //! paper config has exactly 11,214,096 trainable parameters.
@@ -34,7 +34,7 @@ pub struct DecoderLayer {
     pub cross: MultiHeadAttention,
     pub norm1: LayerNorm,
     pub norm2: LayerNorm,
-    /// d → d → d with GELU (the decoder MLP is d_model wide, not d_ff; SPEC §1.3).
+    /// d → d → d with GELU (the decoder MLP is d_model wide, not d_ff; docs/method.md step 3).
     pub mlp: Mlp,
     pub head: Linear,
 }

@@ -165,7 +165,7 @@ impl Module for BatchNorm1d {
     }
 }
 
-/// Separate Q, K, V, O projections (SPEC §1.3: "separate Q, K, V, O Linear(d→d)") around
+/// Separate Q, K, V, O projections (docs/method.md step 3: "separate Q, K, V, O Linear(d→d)") around
 /// the fused attention kernel; inputs are `[B, L, d]`.
 pub struct MultiHeadAttention {
     pub q: Linear,

@@ -1,4 +1,4 @@
-//! VICReg (Bardes et al. 2022) as configured in ZLIK (SPEC §1.2): invariance = MSE over
+//! VICReg (Bardes et al. 2022) as configured in ZLIK (docs/method.md step 2): invariance = MSE over
 //! batch and features; variance = mean over features of relu(1 − sqrt(var + 1e-4)) with
 //! the unbiased variance, summed over both branches; covariance = Σ off-diagonal C² / K
 //! with C = XᶜᵀXᶜ/(N−1), summed over both branches.
@@ -13,7 +13,7 @@ pub struct VicregWeights {
 }
 
 impl Default for VicregWeights {
-    /// SPEC §1.2 / the authors' config: 25 / 10 / 0.1.
+    /// docs/method.md step 2 / the authors' config: 25 / 10 / 0.1.
     fn default() -> Self {
         Self { invariance: 25.0, variance: 10.0, covariance: 0.1 }
     }

@@ -1,4 +1,4 @@
-//! Checkpoints (SPEC §4): `safetensors` holding named f32 tensors, with string metadata
+//! Checkpoints (docs/reliability.md, "Checkpoints and other files read"): `safetensors` holding named f32 tensors, with string metadata
 //! beside them (config, normalisation statistics, text-encoder identity, trainer state),
 //! written atomically so a killed run leaves the previous checkpoint intact.
 //!

@@ -1,4 +1,4 @@
-//! Closed-loop driving in the simulator (issue #16): a damaged car follows a reference
+//! Closed-loop driving in the simulator: a damaged car follows a reference
 //! course under MPPI whose dynamics is a learned model. Protocol, the same for every
 //! model: the first `warmup_s` are driven by a pure-pursuit path follower (it fills
 //! the model's H-row history), then MPPI replans at `replan_hz`; simulated time stands

@@ -6,8 +6,8 @@ use crate::data::window::{CHANNELS, CMD_DIM, POSE_DIM};
 use crate::deploy::Predictor;
 use crate::error::{Error, Result};
 
-/// Where a planning call starts: the model's history window `[H, 8]` (raw units, SPEC
-/// §2.1: row k = (delta_k, u_k), the last row ending at the current pose) and the
+/// Where a planning call starts: the model's history window `[H, 8]` (raw units,
+/// docs/data.md, "Conventions": row k = (delta_k, u_k), the last row ending at the current pose) and the
 /// current world pose.
 #[derive(Clone, Debug)]
 pub struct PlanState {
@@ -38,7 +38,7 @@ fn input_err(problem: String) -> Error {
 }
 
 /// `[H, 8]` history rows from the last H+1 world poses `[H+1, 6]` and the H commands
-/// `[H, 2]` driven between them: row k = (delta(pose_k, pose_k+1), cmd_k), SPEC §2.1.
+/// `[H, 2]` driven between them: row k = (delta(pose_k, pose_k+1), cmd_k), docs/data.md, "Conventions".
 pub fn history_from_poses(poses: &[Pose], cmds: &[[f64; 2]]) -> Result<Vec<f32>> {
     if poses.len() != cmds.len() + 1 || cmds.is_empty() {
         return Err(input_err(format!(

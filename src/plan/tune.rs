@@ -1,5 +1,5 @@
 //! `zlik drive --tune`: the controller's one tuning, on the healthy car with the
-//! simulator itself as MPPI's model (issue #16: tuned once, then frozen for every model
+//! simulator itself as MPPI's model (tuned once, then frozen for every model
 //! and damage class). Every combination of the `[tune]` grid drives every course; the
 //! settings that finish all of them are ranked by one score, fixed in the config.
 use super::course::Course;

@@ -1,5 +1,5 @@
 //! A simulated car driven one 20 Hz command at a time, for closed-loop control: the
-//! trial generator's vehicle, low-level controller and substeps (SPEC §2.3), with a
+//! trial generator's vehicle, low-level controller and substeps (docs/data.md, "The simulator"), with a
 //! damage state applied after a settle second, as in a logged trial.
 use super::damage::Health;
 use super::driver::{DriverLimits, LowLevel};

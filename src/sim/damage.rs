@@ -1,4 +1,4 @@
-//! The six damage classes of SPEC §2.3 as a per-wheel health state, drawn with seeded
+//! The six damage classes of docs/data.md, "The simulator" as a per-wheel health state, drawn with seeded
 //! severities. The health state is what the simulator applies and what `describe`
 //! turns into a sentence; it is logged as JSON (`health` in `zlik.Trial`).
 use crate::data::schema::{DamageClass, Drivetrain};
@@ -177,7 +177,7 @@ fn broken_suspension(w: &mut WheelHealth, p: f64, s: f64) {
 
 /// Corners whose half-shaft can break and still leave the car able to move: on a FWD
 /// car a broken front shaft leaves nothing driven, so test-set axle damage on FWD cars
-/// goes to the rear (drag and toe only; SPEC §2.3).
+/// goes to the rear (drag and toe only; docs/data.md, "The simulator").
 fn axle_corners(drive: Drivetrain) -> &'static [Corner] {
     match drive {
         Drivetrain::Awd => &CORNERS,
@@ -254,7 +254,7 @@ pub fn draw(class: DamageClass, drive: Drivetrain, rng: &mut SplitMix64) -> Heal
                     any = true;
                 }
             }
-            // A fall always damages something (SPEC: "fall trials always carry damage").
+            // A fall always damages something (docs/data.md: a fall damages what the impact breaks).
             if !any {
                 let c = pick(rng, &CORNERS);
                 h.wheels[c.index()].suspension = 0.3 + 0.7 * g;

@@ -1,9 +1,9 @@
-//! Natural-language damage reports (SPEC §2.3 "Descriptions"): any health state becomes
+//! Natural-language damage reports (docs/data.md, "The simulator"): any health state becomes
 //! a sentence with varied wording — several templates per class, synonyms for tyre,
 //! suspension and axle, all four corners in several word orders, severity words, the
 //! drop height of a fall — deterministic for a seed. Class labels never appear.
 //!
-//! Two disjoint vocabularies (issue #19): `Standard`, which every training set uses, and
+//! Two disjoint vocabularies: `Standard`, which every training set uses, and
 //! `HeldOut`, never used for training, whose templates, synonyms, corner phrases and
 //! severity words share no phrase with it: the wording-robustness test set says the
 //! same damage in words the text head never saw.
@@ -257,7 +257,7 @@ pub fn describe_in(h: &Health, seed: u64, wording: Wording) -> String {
 }
 
 /// `k` more descriptions of `h` in the training vocabulary, for paraphrase augmentation
-/// (issue #19): deterministic in the trial's id, so every stage and the embed step that
+///: deterministic in the trial's id, so every stage and the embed step that
 /// tables them agree without storing them.
 pub fn paraphrases(h: &Health, trial_id: &str, k: usize) -> Vec<String> {
     // FNV-1a of the id, then one SplitMix64 draw per paraphrase.

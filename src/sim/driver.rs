@@ -1,8 +1,8 @@
-//! The random-walk driver of SPEC §2.3 and the low-level controller that turns its
+//! The random-walk driver of docs/data.md, "The simulator" and the low-level controller that turns its
 //! (v, ω) commands into throttle and steering.
 use crate::rng::SplitMix64;
 
-/// Limits of the command random walk (SPEC §2.3).
+/// Limits of the command random walk (docs/data.md, "The simulator").
 #[derive(Clone, Copy, Debug)]
 pub struct DriverLimits {
     pub v_max: f64,
@@ -13,7 +13,7 @@ pub struct DriverLimits {
 }
 
 impl DriverLimits {
-    /// SPEC §2.3 for full-size cars: v in [0, 9] m/s, ω ~ U[−1, 1], a ~ U[−1, 2.5].
+    /// docs/data.md, "The simulator" for full-size cars: v in [0, 9] m/s, ω ~ U[−1, 1], a ~ U[−1, 2.5].
     pub fn full_size() -> Self {
         Self { v_max: 9.0, omega_max: 1.0, accel: (-1.0, 2.5), hold_mean_s: 0.625 }
     }

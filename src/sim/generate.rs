@@ -1,4 +1,4 @@
-//! `zlik generate`: the datasets of SPEC §2.3 / issue #3 as MCAP shards, trials run in
+//! `zlik generate`: the datasets of docs/data.md, "The simulator" as MCAP shards, trials run in
 //! parallel with rayon, byte-identical for a seed.
 use super::damage::{draw, draw_onset, Corner, Health, Onset};
 use super::describe::{describe_in, Wording};
@@ -95,7 +95,7 @@ impl std::fmt::Display for Preset {
     }
 }
 
-/// The preset's sets (`configs/datasets.toml`, built in): `paper` at SPEC §2.3's sizes,
+/// The preset's sets (`configs/datasets.toml`, built in): `paper` at the paper's sizes,
 /// `quick` (a 2-core laptop) with the paper's training and test sets and a 32-trial
 /// fine-tune pool, `tiny` a smoke-test size.
 pub fn preset(name: &str) -> Result<Vec<SetSpec>> {
@@ -306,7 +306,7 @@ mod tests {
         // The shards read back whole, and `inspect`'s figure draws from them.
         let (trials, problems) = crate::data::shard::read_dir(&base.join("a/s"), RATE_HZ).unwrap();
         assert!(problems.is_empty() && trials.len() == 7, "{problems:?}");
-        // SPEC §2.1 on simulated data: integrating a trial's deltas reproduces its poses.
+        // docs/data.md, "Conventions" on simulated data: integrating a trial's deltas reproduces its poses.
         for t in &trials {
             let back = crate::data::pose::rollout(&t.poses[0], &crate::data::pose::deltas(&t.poses));
             for (p, q) in t.poses.iter().zip(&back) {

@@ -1,4 +1,4 @@
-//! Data generation (SPEC §2.3): a damaged-vehicle simulator on rapier3d, the random-walk
+//! Data generation (docs/data.md, "The simulator"): a damaged-vehicle simulator on rapier3d, the random-walk
 //! driver, and damage descriptions.
 pub mod car;
 pub mod damage;

@@ -1,4 +1,4 @@
-//! Physical sanity under straight-line commands (issue #3): the damage signatures the
+//! Physical sanity under straight-line commands: the damage signatures the
 //! model must learn really are in the simulated motion.
 use super::damage::{Corner, Health};
 use super::driver::LowLevel;
@@ -97,7 +97,7 @@ fn broken_axle_on_4wd_reduces_acceleration() {
     assert!(b < 0.8 * a, "broken axle accelerates less: {b} vs {a}");
 }
 
-/// Roll gradient of the healthy 4WD car in a steady turn (issue #3 asks for it): the
+/// Roll gradient of the healthy 4WD car in a steady turn (docs/data.md, "The simulator"): the
 /// roll-torque fix must bring rapier's ~0.8 deg/g up to a car-like figure.
 #[test]
 fn steady_turn_roll_gradient_is_car_like() {

@@ -1,4 +1,4 @@
-//! One trial (SPEC §2.3): damage applied before logging, a settle second whose 20 steps
+//! One trial (docs/data.md, "The simulator"): damage applied before logging, a settle second whose 20 steps
 //! are not logged, then 20 s of driving logged at 20 Hz, ended early by the rollover
 //! watchdog. A fall trial first drops the car from its height and lets it land. A trial
 //! with an onset (docs/data.md, "Damage onset") instead drives healthy and takes its

@@ -1,5 +1,5 @@
 //! A ground vehicle on rapier3d's `DynamicRayCastVehicleController`, with what it lacks
-//! for car-like behaviour (SPEC §2.3): the roll torque that its fixed roll_influence of
+//! for car-like behaviour (docs/data.md, "The simulator"): the roll torque that its fixed roll_influence of
 //! 0.1 removes is added back, bump stops stiffen the last part of the travel, rolling
 //! drag is applied as negative engine force (rapier skips rolling friction whenever an
 //! engine force is set), tyre grip is car-like, FWD/RWD/4WD with open differentials,
@@ -13,7 +13,7 @@ use rapier3d::prelude::*;
 use serde::Deserialize;
 use std::path::Path;
 
-/// Physics step: 10 ms (SPEC §2.3), 5 per logged 20 Hz sample.
+/// Physics step: 10 ms (docs/data.md, "The simulator"), 5 per logged 20 Hz sample.
 pub const PHYSICS_DT: f32 = 0.01;
 const G: f32 = 9.81;
 
@@ -256,7 +256,7 @@ impl Vehicle {
                 self.wheels[i].drive_share = 0.0;
                 self.wheels[partner].drive_share = 0.0;
             }
-            // Pull toward a flat tyre's side (SPEC §2.3): positive steer is left.
+            // Pull toward a flat tyre's side (docs/data.md, "The simulator"): positive steer is left.
             let side = if c.is_left() { 1.0 } else { -1.0 };
             self.pull += 0.012 * p * side;
         }

@@ -1,5 +1,5 @@
-//! The whole study of SPEC §3 as one call: generate → embed → pretrain → embed-damage →
-//! train every model → fine-tune AnyCar → eval → closed-loop drive (issue #16). A stage whose output is already there
+//! The whole study of docs/experiments.md as one call: generate → embed → pretrain → embed-damage →
+//! train every model → fine-tune AnyCar → eval → closed-loop drive. A stage whose output is already there
 //! and valid is skipped; an interrupted training stage resumes from its checkpoint.
 use super::dataset;
 use crate::device::Device;
@@ -113,7 +113,7 @@ pub fn run(plan: &StudyPlan) -> Result<StudyOutcome> {
     let t = Instant::now();
     let table_path = data.join("sentences.safetensors");
     let mut descriptions = dataset_descriptions(&[&data])?;
-    // Paraphrase augmentation (issue #19) trains on sentences no shard holds.
+    // Paraphrase augmentation trains on sentences no shard holds.
     let c = &plan.config;
     let k = c.pretrain.paraphrases.max(c.train.paraphrases);
     descriptions.extend(crate::train::data::paraphrase_sentences(&data, &c.data.damaged_set, k)?);

@@ -1,6 +1,6 @@
 //! A BERT-family sentence encoder (e.g. all-MiniLM-L6-v2) run on our own ops, from a
 //! local Hugging Face folder: `config.json`, `tokenizer.json`, `model.safetensors` and the
-//! sentence-transformers pooling config (SPEC §2.4). Post-LN BERT: embeddings (word +
+//! sentence-transformers pooling config (docs/text.md). Post-LN BERT: embeddings (word +
 //! position + token type, LayerNorm), then per layer self-attention → residual →
 //! LayerNorm → GELU MLP → residual → LayerNorm; then pooling and L2 normalisation.
 use crate::autograd::{no_grad, Tensor};

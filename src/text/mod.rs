@@ -1,4 +1,4 @@
-//! Text embeddings (SPEC §2.4): a BERT-family sentence encoder on our own ops, the
+//! Text embeddings (docs/text.md): a BERT-family sentence encoder on our own ops, the
 //! embedding table format, and import of vectors computed elsewhere.
 mod bert;
 mod table;

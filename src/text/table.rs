@@ -1,4 +1,4 @@
-//! The embedding table of SPEC §2.4: `safetensors` with one tensor `embeddings` [N, dim]
+//! The embedding table of docs/text.md: `safetensors` with one tensor `embeddings` [N, dim]
 //! f32 (rows L2-normalised) and metadata `sentences` (JSON array, row order), `encoder`
 //! (identity of the model that made the vectors) and `dim`.
 use crate::error::{Error, Result};

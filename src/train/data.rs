@@ -97,7 +97,7 @@ pub fn trial_vectors(trials: &[TrialSeries], table: &EmbeddingTable, path: &Path
     text_rows(trials, table, path, 0)
 }
 
-/// Trial `t`'s descriptions: its own, then `k` paraphrases of its stored health (issue #19).
+/// Trial `t`'s descriptions: its own, then `k` paraphrases of its stored health.
 pub fn trial_descriptions(t: &TrialSeries, k: usize) -> Vec<String> {
     with_paraphrases(&t.description, &t.health, &t.trial_id, k)
 }

@@ -60,7 +60,7 @@ pub fn pretrain(s: &Stage, table_path: &Path) -> Result<TrainState> {
     fit(&task, &cfg.pretrain, &s.fit)
 }
 
-/// z_x = h_σ(φ(x)) for every sentence of a table (SPEC §1.2, "the separate pass").
+/// z_x = h_σ(φ(x)) for every sentence of a table (docs/method.md step 2: the separate pass).
 pub fn embed_damage(
     pretrain_dir: &Path,
     table_path: &Path,
@@ -223,7 +223,7 @@ fn record_relative_encoder(meta: &mut BTreeMap<String, String>, run_dir: &Path) 
 pub fn train(s: &Stage, kind: ModelKind, damage: Option<&Path>) -> Result<TrainState> {
     let cfg = &s.cfg;
     cfg.validate()?;
-    // SPEC §1.4: models without damage input learn from healthy driving only.
+    // docs/method.md step 4: models without damage input learn from healthy driving only.
     let set = if kind.uses_damage() { &cfg.data.damaged_set } else { &cfg.data.healthy_set };
     let mut data = split(load_set(&s.data, set)?, cfg.train.val_fraction, cfg.train.seed);
     let mut meta = BTreeMap::from([("train_set".to_string(), set.clone())]);

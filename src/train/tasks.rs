@@ -1,5 +1,5 @@
 //! The two things we train: a kinodynamics model on windows (MSE of normalised deltas,
-//! SPEC §1.3) and the VICReg damage representation (SPEC §1.2).
+//! docs/method.md step 3) and the VICReg damage representation (docs/method.md step 2).
 use super::data::{batches_per_epoch, epoch_stream, eval_batches, gather, grouped_eval_batches, Draw, Split};
 use super::fit::Task;
 use crate::autograd::{no_grad, Tensor};

@@ -1,5 +1,5 @@
 //! `zlik data import-ros2`: a real robot's rosbag2 recording → shards in our format
-//! (SPEC §2.2). Poses come from `nav_msgs/msg/Odometry`, `geometry_msgs/msg/PoseStamped`
+//! (docs/data.md, "Shards (MCAP)"). Poses come from `nav_msgs/msg/Odometry`, `geometry_msgs/msg/PoseStamped`
 //! or `/tf` (`tf2_msgs/msg/TFMessage`, one child frame), in the world frame of REP
 //! 105 (`odom` or `map`); commands from `geometry_msgs/msg/Twist`/`TwistStamped`
 //! (v = linear.x, ω = angular.z) or `ackermann_msgs/msg/AckermannDriveStamped`

@@ -1,4 +1,4 @@
-//! From a recording's own clocks to the 20 Hz grid of SPEC §2.1: poses interpolated
+//! From a recording's own clocks to the 20 Hz grid of docs/data.md, "Conventions": poses interpolated
 //! (position linearly, orientation by slerp), commands held (zero-order: what the driver
 //! last asked for), and a pose gap longer than a threshold ending one trial.
 //!

@@ -325,7 +325,7 @@ fn attention_fused() {
 
 #[test]
 fn attention_along_an_inner_axis() {
-    // [B1, L, B2, H·dh] operands attended along L (entry b1·B2 + b2), no permute: TSA's
+    // [B1, L, B2, NH·dh] operands attended along L (entry b1·B2 + b2), no permute: TSA's
     // dimension stage. Queries 4-D with K/V 3-D, the reverse with shared queries, and
     // all 4-D.
     let devs = every_design();

@@ -3,8 +3,9 @@
 # Uses binaries built beforehand when present (`scripts/gpu_check.sh --prepare` on the
 # build machine puts them in target/gpu-check/), else builds them here. Writes every
 # result under $OUT (default target/gpu-check/out): doctor, the kernel tests on the GPU,
-# `bench kernels` JSON (matmul up to 4096³), `bench model` quick + paper, and 200
-# paper-config training steps on the GPU against the CPU backend's loss curve.
+# `bench kernels` JSON (matmul up to 4096³), `bench model` quick + paper, `bench plan`,
+# the Dawn check where Node.js is there, and 200 paper-config training steps on the GPU
+# against the CPU backend's loss curve.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 export XDG_RUNTIME_DIR=${XDG_RUNTIME_DIR:-/tmp}
@@ -40,5 +41,16 @@ ZLIK_DEVICE=$device "$bin/zlik" bench kernels --json "$sizes" > "$out/bench_kern
 for config in ${GPU_CHECK_CONFIGS:-quick paper}; do
     "$bin/zlik" bench model --config "configs/$config.toml" --device "$device" --reps ${GPU_CHECK_REPS:-10} | tee "$out/bench_model_$config.txt"
 done
+# One planning call per device, beside the CPU backend (benches/README.md, "Planning calls").
+"$bin/zlik" bench plan --config configs/${GPU_CHECK_CURVE:-paper}.toml --device "$device" --reps ${GPU_CHECK_REPS:-10} | tee "$out/bench_plan.txt"
+# Dawn on this machine's adapter (scripts/dawn_check.mjs), where Node.js and the npm
+# package are there (scripts/install_dawn.sh; ZLIK_NODE_MODULES points elsewhere).
+modules=${ZLIK_NODE_MODULES:-.ci-node/node_modules}
+if command -v node >/dev/null && [[ -f "$modules/webgpu/index.js" ]]; then
+    "$bin/zlik" bench kernels --dump-wgsl --out "$out/wgsl" >/dev/null
+    ZLIK_NODE_MODULES=$modules node scripts/dawn_check.mjs "$out/wgsl" 2>&1 | grep -v '^Warning' | tee "$out/dawn_check.txt" || true
+else
+    echo "Dawn check skipped: no node or no $modules/webgpu" | tee "$out/dawn_check.txt"
+fi
 "$bin/zlik" bench curve --config configs/${GPU_CHECK_CURVE:-paper}.toml --device "$device" --steps "$steps" > "$out/curve.json"
 python3 -c 'import json,sys; c=json.load(open(sys.argv[1])); print("curve: %d steps, max relative gap %.2e, %.1f ms/step on the device, %.0f ms/step on the CPU backend" % (c["steps"], c["max_relative_gap"], 1e3*c["device_step_s"], 1e3*c["cpu_step_s"]))' "$out/curve.json" | tee "$out/summary.txt"

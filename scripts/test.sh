@@ -19,12 +19,15 @@ status=0
 cargo test --locked --tests "$@" -- --show-output 2>&1 | tee "$log" || status=$?
 # The Python package: wheel built with maturin, installed in a venv, pytest.
 scripts/python_test.sh 2>&1 | tee -a "$log" || status=$?
-# Dawn, a second WebGPU implementation, compiles every kernel module as our backend
-# builds it (scripts/dawn_check.mjs). Under CI a missing Dawn fails the run.
+# Every kernel module as our backend builds it (`zlik bench kernels --dump-wgsl`), through
+# naga's Metal, DX12 and OpenGL back ends and through Dawn, a second WebGPU
+# implementation (docs/reliability.md, "GPU"). Under CI a missing Dawn fails the run.
 dump=$(mktemp -d)
+cargo run --locked --quiet -- bench kernels --dump-wgsl --out "$dump" || status=1
+cargo test --locked --quiet -p zlik-naga-backends 2>&1 | tee -a "$log" || status=1
+cargo run --locked --quiet -p zlik-naga-backends -- "$dump" || status=1
 if scripts/install_dawn.sh; then
-  { cargo run --locked --quiet -- bench kernels --dump-wgsl --out "$dump" && node scripts/dawn_check.mjs "$dump"; } 2>&1 \
-    | tee -a "$log" || status=1
+  node scripts/dawn_check.mjs "$dump" 2>&1 | grep -v '^Warning: max' || status=1
 elif [ "${CI:-}" = true ]; then
   echo "Dawn could not be installed (scripts/install_dawn.sh): the WGSL check cannot run" >&2; status=1
 else

@@ -6,7 +6,7 @@
 // q_groups, and the Q, O and K/V row layouts: inner, outer, inner and row strides):
 // entry b reads query set b % q_batch; O, dO and LSE are per entry (see AttnSpec).
 // One invocation per query row (forward, dQ) or key row (dK, dV); 64 per workgroup:
-// rows are few (B·D·H·L), and each invocation keeps dh-long rows in registers.
+// rows are few (B·D·NH·L), and each invocation keeps dh-long rows in registers.
 // DH, the head dim, is a constant the host prepends per pipeline (`attention_kernel` in
 // gpu/kernels.rs): loops of constant length over DH-long arrays let the compiler keep
 // them in registers, where a run-time length left llvmpipe indexing per-lane scratch.

@@ -54,12 +54,6 @@ impl Device {
         })
     }
 
-    /// `ZLIK_DEVICE` or `auto`.
-    pub fn from_env() -> Result<Self> {
-        let kind: DeviceKind = std::env::var("ZLIK_DEVICE").unwrap_or_default().parse()?;
-        Self::open(kind)
-    }
-
     pub fn name(&self) -> String {
         self.0.name()
     }

@@ -3,7 +3,8 @@
 //! backend behind the same op interface.
 //!
 //! Shape letters, fixed everywhere: B batch, D channels (6 pose deltas + 2 commands),
-//! L segments, C segment width, H heads, dh head width, d model width.
+//! L segments, C segment width, H history steps, P predicted steps, NH attention heads,
+//! dh head width, d model width.
 pub mod autograd;
 pub mod backend;
 pub mod bench;

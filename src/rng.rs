@@ -17,16 +17,6 @@ pub fn uniform(seed: u32, i: u32) -> f32 {
     (pcg(i ^ pcg(seed)) >> 8) as f32 * (1.0 / 16_777_216.0)
 }
 
-/// Inverted-dropout multiplier of element `i`: 0 or 1/(1-p).
-#[inline(always)]
-pub fn dropout_scale(seed: u32, i: u32, p: f32) -> f32 {
-    if uniform(seed, i) >= p {
-        1.0 / (1.0 - p)
-    } else {
-        0.0
-    }
-}
-
 /// Host-side generator for parameter init and seeds (SplitMix64).
 #[derive(Clone, Debug)]
 pub struct SplitMix64(pub u64);

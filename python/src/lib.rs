@@ -72,8 +72,15 @@ impl Model {
                 path.display()
             )));
         }
-        let kind: DeviceKind =
-            device.parse().map_err(|e: zlik::Error| PyValueError::new_err(e.to_string()))?;
+        // "auto" honours ZLIK_DEVICE, as the CLI's --device does.
+        let chosen = match (device, std::env::var("ZLIK_DEVICE")) {
+            ("auto", Ok(env)) if !env.is_empty() => env,
+            _ => device.to_string(),
+        };
+        let kind: DeviceKind = chosen.parse().map_err(|e: zlik::Error| {
+            let from = if chosen == device { "device" } else { "ZLIK_DEVICE (device=\"auto\")" };
+            PyValueError::new_err(format!("{from}: {e}"))
+        })?;
         let inner = py
             .detach(|| Device::open(kind).and_then(|d| Predictor::load(&path, &d, minilm.as_deref())))
             .map_err(err)?;

@@ -258,3 +258,14 @@ def test_an_imported_ros2_bag_feeds_the_model(tmp_path, model, batch):
     assert s["overall"]["windows"] == len(pred) and list(s["by_class"]) == ["tire_puncture"]
     rmse = np.sqrt(np.mean((pred.astype(np.float64) - got["targets"]) ** 2, axis=(0, 1)))
     np.testing.assert_allclose(s["delta_rmse"], rmse, rtol=1e-4, atol=1e-7)
+
+
+def test_the_device_is_shown_and_auto_honours_zlik_device(monkeypatch):
+    """`device="auto"` reads ZLIK_DEVICE as the CLI's --device does; the model says
+    where it runs; a bad value names where it came from."""
+    assert "cpu" in zlik.Model.load(RUN, device="cpu").device.lower()
+    monkeypatch.setenv("ZLIK_DEVICE", "cpu")
+    assert "cpu" in zlik.Model.load(RUN).device.lower()
+    monkeypatch.setenv("ZLIK_DEVICE", "tpu")
+    with pytest.raises(ValueError, match="ZLIK_DEVICE"):
+        zlik.Model.load(RUN)

@@ -47,7 +47,8 @@ class Model:
     def load(path, device: str = "auto", minilm: Optional[str] = None) -> "Model":
         """Load a run folder (its best.safetensors) or a checkpoint file.
 
-        device: "auto", "cpu", "gpu" or "lavapipe". minilm: the sentence-encoder folder
+        device: "auto" ($ZLIK_DEVICE when set, as the CLI's --device), "cpu", "gpu" or
+        "lavapipe". minilm: the sentence-encoder folder
         for descriptions the model's z_x table lacks (default: the one recorded at
         training time, or $ZLIK_MINILM).
         """
@@ -58,6 +59,7 @@ class Model:
     horizon = property(lambda self: self._m.horizon, doc="P, predicted steps")
     damage_dim = property(lambda self: self._m.damage_dim, doc="width of z_x")
     uses_damage = property(lambda self: self._m.uses_damage, doc="whether the model reads a description")
+    device = property(lambda self: self._m.device, doc="the backend the model runs on, by name")
 
     def state_dict(self) -> "dict[str, np.ndarray]":
         """The model's weights by their PyTorch `state_dict` names (a ZLIK's are those of

@@ -152,11 +152,11 @@ impl Tensor {
         })
     }
 
-    /// Fused multi-head attention along axis 1. Each of `q`, `k`, `v` is `[B, L, H·dh]`
-    /// or `[B1, L, B2, H·dh]` (entry `b1·B2 + b2`: attention along an inner axis with no
+    /// Fused multi-head attention along axis 1. Each of `q`, `k`, `v` is `[B, L, NH·dh]`
+    /// or `[B1, L, B2, NH·dh]` (entry `b1·B2 + b2`: attention along an inner axis with no
     /// permute); `k` and `v` alike. `q` may hold fewer entries than `k` (Bq dividing B,
     /// 3-D): entry b attends with query set b % Bq, queries shared without materialising
-    /// them. Returns `q`'s shape (`[B, Lq, H·dh]` when shared). `dropout` acts on the
+    /// them. Returns `q`'s shape (`[B, Lq, NH·dh]` when shared). `dropout` acts on the
     /// weights.
     pub fn attention(
         q: &Tensor,
@@ -177,7 +177,7 @@ impl Tensor {
             _ => None,
         };
         let (Some((bq, lq, wq, q_layout)), Some((b, lk, wk, kv_layout))) = (rows_of(qs), rows_of(ks)) else {
-            return shape_err("attention", qs, ks, "q, k and v are [B, L, H*dh] or [B1, L, B2, H*dh]");
+            return shape_err("attention", qs, ks, "q, k and v are [B, L, NH*dh] or [B1, L, B2, NH*dh]");
         };
         let shared = bq < b;
         let ok = k.shape() == v.shape()
@@ -192,7 +192,7 @@ impl Tensor {
                 "attention",
                 qs,
                 ks,
-                format!("q [Bq,Lq,H*dh] (Bq dividing B when shared) or as k, k/v alike, H={heads}"),
+                format!("q [Bq,Lq,NH*dh] (Bq dividing B when shared) or as k, k/v alike, NH={heads}"),
             );
         }
         let (o_shape, o_layout) =

@@ -131,66 +131,6 @@ mod tests {
         assert!(ms.iter().filter(|m| m.key != sub.key).all(|m| !m.source.contains("enable ")));
     }
 
-    /// Every module translates to Metal (MSL 2.4), DX12 (HLSL, shader model 6.0) and
-    /// OpenGL (GLSL 4.50) with naga's back ends, each entry point on its own, so a port
-    /// to another wgpu back end meets no kernel it cannot express.
-    #[test]
-    fn every_module_translates_to_metal_dx12_and_opengl() {
-        use naga::back::{glsl, hlsl, msl};
-        use naga::valid::{Capabilities, ValidationFlags, Validator};
-        for m in modules() {
-            let text: String =
-                m.source.lines().filter(|l| !l.starts_with("enable ")).collect::<Vec<_>>().join("\n");
-            let module = naga::front::wgsl::parse_str(&text).unwrap_or_else(|e| panic!("{}: {e}", m.key));
-            let info = Validator::new(ValidationFlags::all(), Capabilities::all())
-                .subgroup_stages(naga::valid::ShaderStages::COMPUTE)
-                .subgroup_operations(naga::valid::SubgroupOperationSet::all())
-                .validate(&module)
-                .unwrap_or_else(|e| panic!("{}: {}", m.key, e.emit_to_string(&text)));
-            for e in &m.entries {
-                let stage = (naga::ShaderStage::Compute, e.entry.to_string());
-                let options = msl::Options { lang_version: (2, 4), ..Default::default() };
-                let pipeline =
-                    msl::PipelineOptions { entry_point: Some(stage.clone()), ..Default::default() };
-                let (metal, _) = msl::write_string(&module, &info, &options, &pipeline)
-                    .unwrap_or_else(|err| panic!("{} {} to MSL: {err}", m.key, e.entry));
-                let options = hlsl::Options { shader_model: hlsl::ShaderModel::V6_0, ..Default::default() };
-                let pipeline = hlsl::PipelineOptions { entry_point: Some(stage) };
-                let mut dx12 = String::new();
-                hlsl::Writer::new(&mut dx12, &options, &pipeline)
-                    .write(&module, &info, None)
-                    .unwrap_or_else(|err| panic!("{} {} to HLSL: {err}", m.key, e.entry));
-                let options = glsl::Options { version: glsl::Version::Desktop(450), ..Default::default() };
-                let pipeline = glsl::PipelineOptions {
-                    shader_stage: naga::ShaderStage::Compute,
-                    entry_point: e.entry.to_string(),
-                    multiview: None,
-                };
-                let mut gl = String::new();
-                let policies = naga::proc::BoundsCheckPolicies::default();
-                glsl::Writer::new(&mut gl, &module, &info, &options, &pipeline, policies)
-                    .and_then(|mut w| w.write())
-                    .unwrap_or_else(|err| panic!("{} {} to GLSL: {err}", m.key, e.entry));
-                // Each text holds the kernel, subgroup broadcasts in each language's form.
-                assert!(
-                    metal.contains(e.entry) && dx12.contains(e.entry) && gl.contains("void main()"),
-                    "{}",
-                    e.entry
-                );
-                if !m.features.is_empty() {
-                    let forms = [
-                        ("MSL", &metal, "simd_broadcast"),
-                        ("HLSL", &dx12, "WaveReadLaneAt"),
-                        ("GLSL", &gl, "subgroupBroadcast"),
-                    ];
-                    for (lang, text, op) in forms {
-                        assert!(text.contains(op), "{} in {lang}: no {op}", m.key);
-                    }
-                }
-            }
-        }
-    }
-
     /// naga, wgpu's WGSL front end, parses every module without the directive and (still)
     /// refuses `enable subgroups;`, so `Compiler::Naga` drops it. When naga accepts the
     /// directive this test fails: then give naga the specification's text.

@@ -574,10 +574,6 @@ impl GpuBackend {
     pub(crate) fn by_kernel_now(&self) -> Vec<(&'static str, u64, f64)> {
         lock(&self.rec).by_kernel.iter().map(|(k, (n, t))| (*k, *n, *t)).collect()
     }
-
-    pub fn pooled_bytes(&self) -> u64 {
-        self.pool.bytes_free()
-    }
 }
 
 /// 1-D launch of `n` workgroups, folded into 2-D past the 65,535-per-dimension limit;

@@ -324,10 +324,6 @@ fn read_config(path: &Path) -> Result<RunConfig> {
     Ok(f)
 }
 
-pub fn load_zlik(path: &Path) -> Result<ZlikConfig> {
-    Ok(read_config(path)?.zlik)
-}
-
 pub fn load(path: &Path) -> Result<RunConfig> {
     read_config(path)
 }

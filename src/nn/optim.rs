@@ -11,7 +11,9 @@ pub struct AdamW {
     pub h: AdamWStep,
     params: Vec<Tensor>,
     moments: Vec<(Tensor, Tensor)>,
-    last_sumsq: Option<Tensor>,
+    /// The last step's gradient-norm slots, held (never read) until the next step so
+    /// their buffer is not reused while the recorded step may still be unsubmitted.
+    _last_sumsq: Option<Tensor>,
 }
 
 impl AdamW {
@@ -22,7 +24,7 @@ impl AdamW {
             .map(|p| Ok((Tensor::zeros(p.shape(), p.device())?, Tensor::zeros(p.shape(), p.device())?)))
             .collect::<Result<_>>()?;
         let h = AdamWStep { lr, beta1: 0.9, beta2: 0.999, eps: 1e-8, weight_decay, t: 0, max_norm: 0.0 };
-        Ok(Self { h, params, moments, last_sumsq: None })
+        Ok(Self { h, params, moments, _last_sumsq: None })
     }
 
     /// One update of every parameter that has a gradient and is not frozen.
@@ -54,7 +56,7 @@ impl AdamW {
                 })
                 .collect();
             dev.0.adamw(&ts, sumsq.data(), &h)?;
-            self.last_sumsq = Some(sumsq);
+            self._last_sumsq = Some(sumsq);
             Ok(())
         })
     }
@@ -63,11 +65,6 @@ impl AdamW {
         for p in &self.params {
             p.zero_grad();
         }
-    }
-
-    /// The global gradient norm before clipping, of the last step (a read-back).
-    pub fn last_grad_norm(&self) -> Result<Option<f32>> {
-        self.last_sumsq.as_ref().map(|s| s.item().map(f32::sqrt)).transpose()
     }
 
     /// First and second moments of every parameter, in `params()` order (checkpoints).

@@ -48,10 +48,6 @@ impl Pool {
             free.entry(buf.size()).or_default().push((buf, now));
         }
     }
-
-    pub(crate) fn bytes_free(&self) -> u64 {
-        self.free.lock().map(|f| f.values().flatten().map(|(b, _)| b.size()).sum()).unwrap_or(0)
-    }
 }
 
 /// A device buffer holding `len` f32 values; goes back to its pool when dropped.

@@ -184,18 +184,23 @@ pub fn tabulate(sc: &OnsetScores) -> BucketTables {
     out
 }
 
+/// The damage classes that `scores` hold, in report order, then `overall`.
+pub fn classes_and_overall(scores: &[WindowScore]) -> Vec<&'static str> {
+    DamageClass::ALL
+        .iter()
+        .filter(|c| scores.iter().any(|w| w.class == **c))
+        .map(|c| c.name())
+        .chain(["overall"])
+        .collect()
+}
+
 /// Two families: *Onset* — ZLIK told the truth against ZLIK told "no damage", per class
 /// and bucket (the paper's promise); *Onset models* — ZLIK told the truth against each
 /// other model, per bucket over every class.
 pub fn comparisons(e: &Experiment, set: &str, sc: &OnsetScores) -> Vec<Comparison> {
     let mut out = vec![];
     let Some(truth) = sc.models.get(e.reference()) else { return out };
-    let classes: Vec<&str> = DamageClass::ALL
-        .iter()
-        .filter(|c| truth.iter().any(|w| w.class == **c))
-        .map(|c| c.name())
-        .chain(["overall"])
-        .collect();
+    let classes = classes_and_overall(truth);
     let fam = family(e, set);
     let in_bucket = |b: &'static str| {
         let tau = &sc.tau;

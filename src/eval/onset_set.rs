@@ -9,7 +9,6 @@ use super::onset::{bucket, descriptions, tabulate, windows, BucketTables, OnsetS
 use super::score::{score, Windows};
 use super::set::predict_windows;
 use super::stats::{compare, holm, Comparison};
-use crate::data::schema::DamageClass;
 use crate::data::window::{split_trials, TrialSeries};
 use crate::deploy::Predictor;
 use crate::error::{Error, Result};
@@ -103,12 +102,7 @@ fn paired(runs: &[(String, Predictor)], sc: &OnsetScores, set: &str) -> Vec<Comp
     let reference = &runs[0].0;
     let none = no_damage(reference);
     let truth = &sc.models[reference];
-    let classes: Vec<&str> = DamageClass::ALL
-        .iter()
-        .filter(|c| truth.iter().any(|w| w.class == **c))
-        .map(|c| c.name())
-        .chain(["overall"])
-        .collect();
+    let classes = super::onset::classes_and_overall(truth);
     let rivals = runs[1..]
         .iter()
         .map(|(l, _)| ("Onset validation", l.as_str()))

@@ -1,14 +1,12 @@
-//! `cargo bench` entry point: the same measurements as `zlik bench kernels`
-//! (flags: --json, --quick, --large, --only SECTION; device from ZLIK_DEVICE).
+//! `cargo bench` entry point: exactly `zlik bench kernels` (same flags: --json, --quick,
+//! --large, --only SECTION, --device; device also from ZLIK_DEVICE). `cargo bench` adds
+//! `--bench`, which is dropped.
+use clap::Parser;
+
 fn main() -> anyhow::Result<()> {
-    let args: Vec<String> = std::env::args().collect();
-    let only = args.iter().position(|a| a == "--only").and_then(|i| args.get(i + 1).cloned());
-    let opts = zlik::bench::BenchOptions {
-        json: args.iter().any(|a| a == "--json"),
-        quick: args.iter().any(|a| a == "--quick"),
-        large: args.iter().any(|a| a == "--large"),
-        only,
-    };
-    let kind = std::env::var("ZLIK_DEVICE").unwrap_or_default().parse()?;
-    zlik::bench::kernels(kind, &opts)
+    let args = std::env::args().skip(1).filter(|a| a != "--bench");
+    let cli =
+        zlik::cli::Cli::parse_from(["zlik", "bench", "kernels"].into_iter().map(String::from).chain(args));
+    zlik::logger::init();
+    zlik::cli::run(cli)
 }

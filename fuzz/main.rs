@@ -1,7 +1,8 @@
 //! A mutation fuzzer on the stable toolchain: every reader of outside input —
 //! shards (raw bytes, and structure-aware: decompress, mutate the JSON records,
 //! recompress), a folder of shards, the predict JSON path with a tiny trained
-//! checkpoint, `.npy`, checkpoint files, configs. Properties: no panic, at most 1 GiB
+//! checkpoint, `.npy`, checkpoint files, configs; and what users bring from elsewhere:
+//! PyTorch state dicts, a checkpoint's metadata, drive configs, ROS 2 bags. Properties: no panic, at most 1 GiB
 //! live per case (an allocator that counts), and anything accepted is valid.
 //!
 //! `cargo test --test fuzz` runs a 30 s smoke pass (part of the test command);
@@ -12,6 +13,7 @@
 mod mutate;
 mod seeds;
 mod targets;
+mod targets_files;
 mod targets_model;
 
 use mutate::Rng;
@@ -93,6 +95,10 @@ fn main() {
     let run = seeds::tiny_run(&targets::scratch().join("run"));
     let pred = zlik::deploy::Predictor::load(&run, &zlik::Device::cpu(), None).expect("tiny run loads");
     let shards = corpus(&corpus_dir.join("shard"));
+    // The tiny run's checkpoint seeds the state-dict and metadata targets (its names
+    // carry `model.`, which import-torch strips, as from a zlik run).
+    let best = std::fs::read(run.join("best.safetensors")).expect("tiny run's checkpoint");
+    let model = zlik::persist::load_model(&run, &zlik::Device::cpu()).expect("tiny run loads");
     let mut all: Vec<(Box<dyn Target>, Pool)> = vec![
         (Box::new(targets::ShardBytes), shards.clone()),
         (Box::new(targets::ShardRecords), shards.clone()),
@@ -104,6 +110,13 @@ fn main() {
         (Box::new(targets_model::Npy), corpus(&corpus_dir.join("npy"))),
         (Box::new(targets_model::CheckpointFile), corpus(&corpus_dir.join("checkpoint"))),
         (Box::new(targets_model::ConfigFile), corpus(&corpus_dir.join("config"))),
+        (Box::new(targets_files::StateDict { model }), vec![best.clone()]),
+        (Box::new(targets_files::CheckpointMeta), vec![best]),
+        (
+            Box::new(targets_files::DriveConfig),
+            zlik::builtin::DRIVE_CONFIGS.iter().map(|(_, t)| t.as_bytes().to_vec()).collect(),
+        ),
+        (Box::new(targets_files::Ros2Bag), targets_files::ros2_seeds(root)),
     ];
     if let Some(only) = env("ZLIK_FUZZ_ONLY") {
         all.retain(|(t, _)| t.name() == only);

@@ -9,6 +9,10 @@ use zlik::{Device, Tensor};
 pub fn gpu() -> Option<Device> {
     static GPU: OnceLock<Option<Device>> = OnceLock::new();
     GPU.get_or_init(|| {
+        // The sink that fails a check on a Vulkan validation error.
+        if zlik::gpu::validation::enabled() {
+            zlik::logger::init();
+        }
         let opened =
             GpuBackend::new(AdapterChoice::Gpu).or_else(|_| GpuBackend::new(AdapterChoice::Software));
         match opened {

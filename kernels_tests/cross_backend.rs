@@ -375,3 +375,19 @@ fn losses() {
         1e-4,
     );
 }
+
+/// Under `ZLIK_VULKAN_VALIDATION=1` (the test command's second pass) the layer really
+/// runs and its messages reach the check: compiling a kernel makes the layer send its
+/// one known, allowed message. Without wgpu's DEBUG instance flag (release builds) the
+/// layer loads but its messages are dropped, and every validated test passes unchecked.
+#[test]
+fn the_validation_layer_is_active_when_asked() {
+    let Some(gpu) = gpu() else { return };
+    if !zlik::gpu::validation::enabled() {
+        return;
+    }
+    let x = tensor(&[1.0, -2.0, 3.0], &[3], &gpu);
+    let y = x.scale(7.0).and_then(|y| y.to_vec()).expect("a kernel runs");
+    assert_eq!(y, vec![7.0, -14.0, 21.0]);
+    assert!(zlik::gpu::validation::allowed_seen() > 0, "no message from the validation layer");
+}

@@ -46,9 +46,10 @@ fn predict_requests_are_checked_row_by_row_and_outputs_must_be_finite() {
     assert!(e.contains("\"history\" row 0") && e.contains(&format!("takes {h}")), "{e}");
     let e = err(&request(1, h, p + 1, 0.1));
     assert!(e.contains("\"future_cmds\" row 0"), "{e}");
-    // Extreme values overflow inside the model: an error, never `null` in the output.
+    // Values no vehicle has are refused before the model (they would overflow in it):
+    // an error, never `null` in the output.
     let e = format!("{:#}", predict_json(&pred, &request(1, h, p, 3e38), file).unwrap_err());
-    assert!(e.contains("not finite"), "{e}");
+    assert!(e.contains("history row 0 step 0 channel 0 is 3") && e.contains("±100 m"), "{e}");
 }
 
 /// Draws a config around `tiny_config` where each size or rate is, one time in 16, a bad
@@ -229,5 +230,30 @@ fn cli_checks_outputs_first_and_fails_when_nothing_was_read() {
     let (code, err) =
         zlik(&["train", "--model", "clean", "--data", &p("set"), "--runs", &p("runs"), "--name", "../../x"]);
     assert!(code != Some(0) && err.contains("plain folder name"), "{code:?} {err}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// A command never writes over what it reads: the refusal names both paths and the
+/// input is left byte for byte, also through another spelling of the same path.
+#[test]
+fn no_command_writes_over_its_own_input() {
+    let run = clean_run();
+    let dir = std::env::temp_dir().join(format!("zlik-hardening-overwrite-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let best = run.join("best.safetensors");
+    let before = std::fs::read(&best).unwrap();
+    let s = |p: &Path| p.display().to_string();
+    let again = run.join("..").join(run.file_name().unwrap());
+    let (code, err) = zlik(&["import-torch", &s(&best), "--run", &s(run), "--out", &s(&again)]);
+    assert!(code != Some(0) && err.contains("--out") && err.contains("--run"), "{code:?} {err}");
+    assert!(std::fs::read(&best).unwrap() == before, "import-torch replaced the run's checkpoint");
+    let pred = Predictor::load(run, &Device::cpu(), None).unwrap();
+    let text = request(1, pred.history(), pred.horizon(), 0.1);
+    let req = dir.join("request.json");
+    std::fs::write(&req, &text).unwrap();
+    let (code, err) = zlik(&["predict", "--run", &s(run), "--input", &s(&req), "--out", &s(&req)]);
+    assert!(code != Some(0) && err.contains("--input"), "{code:?} {err}");
+    assert_eq!(std::fs::read_to_string(&req).unwrap(), text, "predict replaced its input");
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -131,6 +131,14 @@ fn unfollowable(line: &str) -> Option<&'static str> {
     None
 }
 
+/// `line` and `next` as one line, with `next`'s comment or quote marker dropped: a
+/// reference wrapped across two comment lines ("issue" / "#12").
+fn wrapped(line: &str, next: &str) -> String {
+    let tail = next.trim_start().trim_start_matches(['/', '!', '#', '*', '>', '-']);
+    let tail = if tail.len() < next.trim_start().len() && tail.starts_with(' ') { tail } else { next };
+    format!("{} {}", line.trim_end(), tail.trim_start())
+}
+
 /// Every text file of the checkout outside build outputs, data and tools' folders.
 fn repository_text_files(dir: &Path, out: &mut Vec<std::path::PathBuf>) {
     const SKIP: [&str; 6] = ["target", ".git", "datasets", "runs", "node_modules", "__pycache__"];
@@ -158,8 +166,10 @@ fn no_file_cites_the_design_document_or_an_issue_number() {
     let mut found = vec![];
     for f in &files {
         let text = std::fs::read_to_string(f).unwrap_or_default();
-        for (n, line) in text.lines().enumerate() {
-            if let Some(what) = unfollowable(line) {
+        let lines: Vec<&str> = text.lines().collect();
+        for (n, line) in lines.iter().enumerate() {
+            let next = lines.get(n + 1).copied().unwrap_or("");
+            if let Some(what) = unfollowable(line).or_else(|| unfollowable(&wrapped(line, next))) {
                 found.push(format!(
                     "{}:{}: {what}: {}",
                     f.strip_prefix(root).unwrap_or(f).display(),
@@ -186,8 +196,70 @@ fn the_citation_check_finds_each_form() {
     ] {
         assert!(unfollowable(&bad).is_some(), "{bad}");
     }
+    assert!(unfollowable(&wrapped("screened (issue", &format!("/// {n}9), on"))).is_some());
+    assert!(unfollowable(&wrapped("see the", "#[test]")).is_none());
     for fine in ["docs/data.md, \"The simulator\"", "#[test]", "(#anchor)", "SPECTRUM", "spec.stride", "[#3]"]
     {
         assert!(unfollowable(fine).is_none(), "{fine}");
     }
+}
+
+/// Source files under `dir` (recursively) that name clap in code, comments aside.
+fn files_naming_clap(dir: &Path, out: &mut Vec<String>) {
+    let Ok(entries) = std::fs::read_dir(dir) else { return };
+    for e in entries.flatten() {
+        let p = e.path();
+        if p.is_dir() {
+            files_naming_clap(&p, out);
+        } else if p.extension().is_some_and(|x| x == "rs") {
+            let text = std::fs::read_to_string(&p).unwrap_or_default();
+            let names = |l: &str| {
+                let code = l.split("//").next().unwrap_or("");
+                code.contains("clap::") || code.contains("clap_complete") || code.contains("use clap")
+            };
+            if text.lines().any(names) {
+                out.push(p.display().to_string());
+            }
+        }
+    }
+}
+
+/// clap belongs to the command line: `src/main.rs` and `src/cli/` only. Library types a
+/// user picks by name implement `zlik::choice::Choice`, which the CLI turns into parsers.
+#[test]
+fn clap_only_in_the_command_line() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let mut found = vec![];
+    for dir in ["src", "python/src"] {
+        files_naming_clap(&root.join(dir), &mut found);
+    }
+    assert!(found.iter().any(|f| f.ends_with("src/cli/mod.rs")), "the scan sees the CLI: {found:?}");
+    let src = root.join("src");
+    let outside: Vec<&String> = found
+        .iter()
+        .filter(|f| !(f.starts_with(&*src.join("cli").to_string_lossy()) || f.ends_with("src/main.rs")))
+        .collect();
+    assert!(outside.is_empty(), "clap outside src/cli and src/main.rs: {outside:?}");
+}
+
+/// The Python module's dependency tree has no clap (the library without its `cli` feature);
+/// the CLI's tree, as a control, has it.
+#[test]
+fn the_python_module_builds_without_clap() {
+    let cargo = std::env::var("CARGO").unwrap_or_else(|_| "cargo".into());
+    let tree = |package: &str| {
+        let out = std::process::Command::new(&cargo)
+            .args(["tree", "--offline", "-e", "normal", "-i", "clap", "-p", package])
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .output()
+            .expect("cargo runs");
+        (
+            out.status.success(),
+            String::from_utf8_lossy(&out.stdout).into_owned() + &String::from_utf8_lossy(&out.stderr),
+        )
+    };
+    let (found, text) = tree("zlik");
+    assert!(found && text.contains("zlik v"), "the control: the CLI depends on clap:\n{text}");
+    let (found, text) = tree("zlik-python");
+    assert!(!found && text.contains("did not match any packages"), "zlik-python depends on clap:\n{text}");
 }

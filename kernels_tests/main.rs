@@ -3,11 +3,13 @@
 //! backends, the one-submit-per-step counter, and error messages.
 mod checkpoint_format;
 mod common;
+mod config_fields;
 mod cross_backend;
 mod errors;
 mod gradcheck;
 mod hardening;
 mod layering;
+mod load_checks;
 mod planning;
 mod portability;
 mod reproduce;

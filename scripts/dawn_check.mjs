@@ -20,18 +20,14 @@ const say = (...a) => verbose && console.log(...a);
 const root = join(dirname(fileURLToPath(import.meta.url)), '..');
 const modulesDir = process.env.ZLIK_NODE_MODULES ?? join(root, '.ci-node', 'node_modules');
 
-// Entry points that need more than WebGPU's default of 8 storage buffers per stage (one
-// binding per input and output): they run on adapters that grant more (every desktop
-// driver and lavapipe grant 16 or more), not yet on a device with the default limits.
+// Entry points that need more than WebGPU's default of 8 storage buffers per stage (the
+// buffers their code uses, as the manifest lists them): they run on adapters that grant
+// more (every desktop driver and lavapipe grant 16 or more), not yet on a device with
+// the default limits. An entry listed here that fits is a failure too (drop it).
 const OVER_DEFAULT_LIMITS = new Map([
-  ['matmul_tiled', '6 inputs + 3 outputs = 9 storage buffers'],
-  ['matmul_tiled_128', '6 inputs + 3 outputs = 9 storage buffers'],
-  ['matmul_lanes', '6 inputs + 3 outputs = 9 storage buffers'],
-  ['matmul_lanes_vec4', '6 inputs + 3 outputs = 9 storage buffers'],
-  ['matmul_subgroup', '6 inputs + 3 outputs = 9 storage buffers'],
   ['layernorm_backward_dx', '5 inputs + 4 outputs = 9 storage buffers'],
   ['layernorm_backward_dx_lanes', '5 inputs + 4 outputs = 9 storage buffers'],
-  ['attention_backward', '7 inputs + 3 outputs = 10 storage buffers'],
+  ['attention_backward', '6 inputs + 3 outputs = 9 storage buffers'],
 ]);
 
 async function loadDawn() {
@@ -143,12 +139,20 @@ for (const [profile, requiredLimits] of [['adapter limits', limits], ['WebGPU de
     }
     const code = readFileSync(join(dir, m.file), 'utf8');
     say(profile, m.key);
+    const failed = new Set();
     for (const p of await check(device, code, m.entries, m.sized_by_limit)) {
       const entry = p.match(/^pipeline (\w+):/)?.[1];
+      failed.add(entry);
       if (profile !== 'adapter limits' && OVER_DEFAULT_LIMITS.has(entry)) {
         known.push(`${m.key} ${entry} (${OVER_DEFAULT_LIMITS.get(entry)})`);
       } else {
         console.log(`  FAIL ${profile}: ${m.key}: ${p}`);
+        failures++;
+      }
+    }
+    for (const e of m.entries) {
+      if (profile !== 'adapter limits' && OVER_DEFAULT_LIMITS.has(e.entry) && !failed.has(e.entry)) {
+        console.log(`  FAIL ${profile}: ${m.key} ${e.entry} fits the default limits now: drop it from OVER_DEFAULT_LIMITS`);
         failures++;
       }
     }

@@ -13,16 +13,6 @@
 // ZLIK's sequences are short (L ≤ 10 segments, D = 8 channels, c = 10 routers), so the
 // K/V rows of one (batch, head) are a few hundred bytes that every invocation of the
 // pair reads from cache; staging them in workgroup memory would buy nothing here.
-@group(0) @binding(1) var<storage, read> Q: array<f32>;
-@group(0) @binding(2) var<storage, read> K: array<f32>;
-@group(0) @binding(3) var<storage, read> V: array<f32>;
-@group(0) @binding(4) var<storage, read> O: array<f32>;
-@group(0) @binding(5) var<storage, read> LSE: array<f32>;
-@group(0) @binding(6) var<storage, read> DO: array<f32>;
-@group(0) @binding(7) var<storage, read> DI: array<f32>;
-@group(0) @binding(9) var<storage, read_write> R1: array<f32>;
-@group(0) @binding(10) var<storage, read_write> R2: array<f32>;
-@group(0) @binding(11) var<storage, read_write> R3: array<f32>;
 
 fn visible(i: u32, j: u32) -> bool { return P.causal == 0u || j + P.lq <= i + P.lk; }
 fn mask(b: u32, h: u32, i: u32, j: u32) -> f32 {

@@ -1,6 +1,7 @@
-// Prepended to every kernel file, after the file's parameter struct: binding 0 of every
-// kernel is `P`, one slot of the per-step uniform arena, typed per kernel family by
-// src/gpu/params.rs (which generates the WGSL struct from the Rust one).
+// Prepended to every kernel file, after its family's interface: binding 0 of every
+// kernel is `P`, one slot of the per-step uniform arena, typed per kernel family, and
+// the storage buffers follow, all declared by src/gpu/params.rs from the Rust side's
+// one description (a shader file declares no bindings).
 
 // Linear workgroup index of a launch folded into 2-D (more than 65,535 groups).
 fn linear_group(wid: vec3<u32>, nwg: vec3<u32>) -> u32 { return wid.y * nwg.x + wid.x; }

@@ -2,10 +2,7 @@
 // slice, expand, repeat and concat), fill and dropout. 256 invocations per workgroup:
 // a multiple of every subgroup size seen (8 on lavapipe, 32 NVIDIA, 64 AMD), one
 // element each, so loads are coalesced on GPUs and vectorise across lanes on lavapipe.
-// Binding convention (all files): inputs at 1..8, outputs at 9..12.
-@group(0) @binding(1) var<storage, read> A: array<f32>;
-@group(0) @binding(2) var<storage, read> B: array<f32>;
-@group(0) @binding(9) var<storage, read_write> Y: array<f32>;
+// Bindings (A, B in; Y out) are declared from src/gpu/params.rs, as in every file.
 
 const WG: u32 = 256u;
 

@@ -15,15 +15,6 @@
 // rows (software Vulkan: one serial loop per column is cheap on a CPU core). On GPUs
 // (chunk_rows > 0) a column's rows are split over workgroups of chunk_rows rows that
 // write partial sums, O2 = [chunks, 2, cols], and layernorm_params_finish adds them.
-@group(0) @binding(1) var<storage, read> I1: array<f32>;
-@group(0) @binding(2) var<storage, read> I2: array<f32>;
-@group(0) @binding(3) var<storage, read> I3: array<f32>;
-@group(0) @binding(4) var<storage, read> I4: array<f32>;
-@group(0) @binding(5) var<storage, read> I5: array<f32>;
-@group(0) @binding(9) var<storage, read_write> O1: array<f32>;
-@group(0) @binding(10) var<storage, read_write> O2: array<f32>;
-@group(0) @binding(11) var<storage, read_write> O3: array<f32>;
-@group(0) @binding(12) var<storage, read_write> O4: array<f32>;
 
 // The LayerNorm input at element i. The residual form computes and stores it on the
 // first read; later passes read it back from O4 (written by the same invocation).

@@ -1,5 +1,5 @@
-// The matmul designs for GPUs and for software Vulkan without subgroups; parameters,
-// bindings and the epilogue in matmul_common.wgsl.
+// The matmul designs for GPUs and for software Vulkan without subgroups; the epilogue
+// in matmul_common.wgsl, parameters and bindings in src/gpu/params.rs (MatmulParams).
 //
 // matmul_tiled (GPUs): a 64x64 C tile per 256-invocation workgroup (16x16), each
 // invocation a 4x4 register block. A and B tiles of depth 16 are staged in workgroup
@@ -204,9 +204,8 @@ fn matmul_lanes(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) 
 // matmul_lanes_vec4: matmul_lanes for the common aligned case (A not transposed, k and
 // the B row length multiples of 4, batch strides too): A is read as vec4 along k and B
 // as vec4 along k (B transposed, the Linear layout x·Wᵀ) or along columns, so one
-// 16-byte load replaces four scalar ones. I4 = A and I5 = B viewed as vec4 arrays.
-@group(0) @binding(4) var<storage, read> A4: array<vec4<f32>>;
-@group(0) @binding(5) var<storage, read> B4: array<vec4<f32>>;
+// 16-byte load replaces four scalar ones. I4 = A and I5 = B bound again as vec4 arrays
+// (A4, B4).
 
 @compute @workgroup_size(64)
 fn matmul_lanes_vec4(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,

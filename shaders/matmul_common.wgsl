@@ -10,13 +10,6 @@
 // activation's input when `keep_pre`, for its backward; else its output),
 // O2 = row sums of op(A), [batch, m], O3 = act(C) when `keep_pre` (placeholders
 // when unused).
-@group(0) @binding(1) var<storage, read> A: array<f32>;
-@group(0) @binding(2) var<storage, read> B: array<f32>;
-@group(0) @binding(3) var<storage, read> BIAS: array<f32>;
-@group(0) @binding(6) var<storage, read> ACC: array<f32>;
-@group(0) @binding(9) var<storage, read_write> C: array<f32>;
-@group(0) @binding(10) var<storage, read_write> ROWSUM: array<f32>;
-@group(0) @binding(11) var<storage, read_write> POST: array<f32>;
 
 // Store element `i` (column `col`) of the product: bias, then the activation.
 fn store_c(i: u32, v: f32, col: u32) {

@@ -5,7 +5,7 @@
 // while each lane owns 2 columns. Per k step 4 gathers + 16 permutes feed 32 FMAs
 // (matmul_lanes: 12 gathers). A 64-invocation workgroup covers 32 rows x 64 columns.
 // Measured on a 2-core AVX-512 VM, quick-ZLIK shapes: 1.2-1.8x matmul_lanes.
-// Parameters, bindings and the epilogue in matmul_common.wgsl.
+// The epilogue in matmul_common.wgsl; bindings from src/gpu/params.rs (MatmulParams).
 // WGSL requires the directive for subgroup built-ins; the module is assembled from
 // several files, so `gpu::module_source` moves it to the top.
 enable subgroups;

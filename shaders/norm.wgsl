@@ -1,15 +1,6 @@
 // Softmax over the last axis and BatchNorm1d (per channel of [n, c]), forward and
 // backward (LayerNorm: layernorm.wgsl). Row kernels use one 256-wide workgroup per row:
 // rows here are d_model long (64-256), so a row fits one pass of the workgroup.
-@group(0) @binding(1) var<storage, read> I1: array<f32>;
-@group(0) @binding(2) var<storage, read> I2: array<f32>;
-@group(0) @binding(3) var<storage, read> I3: array<f32>;
-@group(0) @binding(4) var<storage, read> I4: array<f32>;
-@group(0) @binding(5) var<storage, read> I5: array<f32>;
-@group(0) @binding(9) var<storage, read_write> O1: array<f32>;
-@group(0) @binding(10) var<storage, read_write> O2: array<f32>;
-@group(0) @binding(11) var<storage, read_write> O3: array<f32>;
-@group(0) @binding(12) var<storage, read_write> O4: array<f32>;
 
 // softmax: P: rows, cols; I1 = x, O1 = y.
 @compute @workgroup_size(256)

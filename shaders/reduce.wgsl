@@ -3,8 +3,6 @@
 // memory, so a long row is read by 256 lanes in parallel and coalesced;
 // cols (inner > 1): one invocation per output, looping over n; neighbouring lanes read
 // neighbouring addresses, which is coalesced without any workgroup memory.
-@group(0) @binding(1) var<storage, read> X: array<f32>;
-@group(0) @binding(9) var<storage, read_write> Y: array<f32>;
 
 // reduce_rows: P: outer, n
 @compute @workgroup_size(256)

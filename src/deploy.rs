@@ -40,18 +40,13 @@ fn embedded(
     file: &Path,
     dev: &Device,
 ) -> Result<(Option<EmbeddingTable>, Option<TextHead>)> {
-    let Some(names) = model.meta.get("damage.sentences") else { return Ok((None, None)) };
-    let bad = |what: &str| Error::checkpoint(file, format!("{what}; the checkpoint is corrupt"));
-    let sentences: Vec<String> =
-        serde_json::from_str(names).map_err(|_| bad("`damage.sentences` unreadable"))?;
-    let (shape, rows) = c.tensors.get("damage.z").ok_or_else(|| bad("tensor `damage.z` is missing"))?;
-    if shape.len() != 2 || shape[0] != sentences.len() {
-        return Err(bad("`damage.z` does not have one row per sentence"));
-    }
-    let mut table =
-        EmbeddingTable::new(model.meta.get("encoder").map_or("unknown", String::as_str), shape[1]);
+    let Some((sentences, rows)) = crate::persist::damage_rows(c, &model.cfg, file)? else {
+        return Ok((None, None));
+    };
+    let dim = model.cfg.zlik.damage_dim;
+    let mut table = EmbeddingTable::new(model.meta.get("encoder").map_or("unknown", String::as_str), dim);
     for (i, s) in sentences.iter().enumerate() {
-        table.push_raw(s, &rows[i * shape[1]..(i + 1) * shape[1]])?;
+        table.push_raw(s, &rows[i * dim..(i + 1) * dim])?;
     }
     let head = match (c.tensors.get("text_head.l1.weight"), c.tensors.get("text_head.l3.weight")) {
         (Some((s1, _)), Some((s3, _))) if s1.len() == 2 && s3.len() == 2 => {
@@ -164,7 +159,11 @@ impl Predictor {
                 };
                 let head = match (&self.head, &self.pretrain) {
                     (Some(_), _) => None,
-                    (None, Some(p)) => Some(load_text_head(p, &self.device).map_err(|e| e.to_string())?.0),
+                    (None, Some(p)) => Some(
+                        load_text_head(p, &self.device)
+                            .map_err(|e| format!("{e} (the text head that embeds new sentences)"))?
+                            .0,
+                    ),
                     (None, None) => {
                         return Err(
                             "this checkpoint carries no text head and names no pre-training run, so new \
@@ -173,7 +172,12 @@ impl Predictor {
                         )
                     }
                 };
-                let enc = SentenceEncoder::load(m, &self.device).map_err(|e| e.to_string())?;
+                let enc = SentenceEncoder::load(m, &self.device).map_err(|e| {
+                    format!(
+                        "{e}; new sentences need the run's sentence encoder: pass --encoder DIR \
+                         (Python: minilm=DIR) or set ZLIK_ENCODER"
+                    )
+                })?;
                 match &self.encoder_content {
                     Some(want) if *want != enc.content => Err(format!(
                         "{}: this sentence encoder is {}, but the model's descriptions were embedded with \
@@ -224,7 +228,12 @@ impl Predictor {
     /// Raw history `[B, H, 8]` and future commands `[B, P, 2]` (+ z `[B, damage_dim]`)
     /// → raw predicted deltas `[B, P, 6]`; the model applies its own statistics. A
     /// non-finite prediction is an error naming its row.
+    /// Inputs no vehicle can produce (`physical_inputs`) are refused by row, step and channel.
     pub fn predict(&self, b: usize, history: &[f32], future: &[f32], z: Option<&[f32]>) -> Result<Vec<f32>> {
+        let (h, p) = (self.history(), self.horizon());
+        if history.len() == b * h * CHANNELS && future.len() == b * p * CMD_DIM {
+            physical_inputs(history, future, h, p)?;
+        }
         let raw = self.predict_unchecked(b, history, future, z)?;
         let p = self.horizon();
         if let Some(i) = raw.iter().position(|x| !x.is_finite()) {
@@ -307,6 +316,52 @@ impl Predictor {
     }
 }
 
+/// The most a ground vehicle moves in one step, any step rate from 1 Hz up (our choice:
+/// 100 m/s is 360 km/h), and the fastest command it takes: past these an input is a unit
+/// or sign error, not a state (docs/reliability.md, "Bad input").
+const MAX_STEP_M: f32 = 100.0;
+const MAX_COMMAND: f32 = 100.0;
+/// A world position beyond 10 000 km, or an angle beyond 10^4 rad (unwrapped yaw after
+/// about 1600 turns), is no pose on Earth a model's deltas can be integrated from.
+const MAX_POSITION_M: f64 = 1e7;
+const MAX_ANGLE_RAD: f64 = 1e4;
+
+/// `|x| <= limit`, false for NaN.
+fn within(x: f64, limit: f64) -> bool {
+    x.abs() <= limit
+}
+
+/// History `[B, H, 8]` and future commands `[B, P, 2]` a vehicle can produce: a
+/// translation delta within ±[`MAX_STEP_M`], a rotation delta wrapped into [−π, π]
+/// (docs/data.md, "Conventions"), commands within ±[`MAX_COMMAND`].
+pub fn physical_inputs(history: &[f32], future: &[f32], h: usize, p: usize) -> Result<()> {
+    let bad = |what: &str, i: usize, steps: usize, width: usize, x: f32, rule: &str| Error::Input {
+        op: "predict",
+        problem: format!(
+            "{what} row {} step {} channel {} is {x}; {rule}",
+            i / (steps * width),
+            i / width % steps,
+            i % width
+        ),
+    };
+    let pi = std::f32::consts::PI * (1.0 + 1e-6);
+    for (i, &x) in history.iter().enumerate() {
+        let c = i % CHANNELS;
+        let (limit, rule) = match c {
+            0..=2 => (MAX_STEP_M, "a step's translation is within ±100 m"),
+            3..=5 => (pi, "a step's rotation is wrapped into [−π, π]"),
+            _ => (MAX_COMMAND, "a command is within ±100"),
+        };
+        if !within(x as f64, limit as f64) {
+            return Err(bad("history", i, h, CHANNELS, x, rule));
+        }
+    }
+    if let Some(i) = future.iter().position(|x| !within(*x as f64, MAX_COMMAND as f64)) {
+        return Err(bad("future_cmds", i, p, CMD_DIM, future[i], "a command is within ±100"));
+    }
+    Ok(())
+}
+
 /// World poses `[B, P, 6]` reached from `pose` `[B, 6]` by `deltas` `[B, P, 6]` (docs/data.md, "Conventions").
 pub fn rollout_batch(pose: &[f64], deltas: &[f32], p: usize) -> Result<Vec<f64>> {
     let b = pose.len() / 6;
@@ -319,6 +374,24 @@ pub fn rollout_batch(pose: &[f64], deltas: &[f32], p: usize) -> Result<Vec<f64>>
                 deltas.len()
             ),
         });
+    }
+    for (i, &x) in pose.iter().enumerate() {
+        let (limit, what) = if i % 6 < 3 {
+            (MAX_POSITION_M, "positions within ±1e7 m")
+        } else {
+            (MAX_ANGLE_RAD, "angles within ±1e4 rad")
+        };
+        if !within(x, limit) {
+            return Err(Error::Input {
+                op: "rollout",
+                problem: format!(
+                    "pose row {} channel {} is {x}; a start pose is [x, y, z, roll, pitch, yaw] with \
+                     {what}",
+                    i / 6,
+                    i % 6
+                ),
+            });
+        }
     }
     let mut out = Vec::with_capacity(b * p * 6);
     for i in 0..b {

@@ -1,5 +1,6 @@
 //! Device selection: `--device gpu|lavapipe|cpu|auto` or `ZLIK_DEVICE`.
 use crate::backend::{Backend, Counters};
+use crate::choice::Choice;
 use crate::cpu::CpuBackend;
 use crate::error::{Error, Result};
 use crate::gpu::{AdapterChoice, GpuBackend};
@@ -9,30 +10,54 @@ use std::sync::Arc;
 #[derive(Clone)]
 pub struct Device(pub Arc<dyn Backend>);
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum DeviceKind {
-    /// The best hardware GPU (Vulkan); an error if there is none.
     Gpu,
-    /// Mesa lavapipe: WGSL kernels on the CPU through software Vulkan.
     Lavapipe,
-    /// The native CPU backend (rayon + gemm).
     Cpu,
-    /// A hardware GPU when there is one, else the native CPU backend.
     Auto,
+}
+
+impl Choice for DeviceKind {
+    const ALL: &'static [Self] = &[Self::Gpu, Self::Lavapipe, Self::Cpu, Self::Auto];
+    fn name(self) -> &'static str {
+        match self {
+            Self::Gpu => "gpu",
+            Self::Lavapipe => "lavapipe",
+            Self::Cpu => "cpu",
+            Self::Auto => "auto",
+        }
+    }
+    fn help(self) -> &'static str {
+        match self {
+            Self::Gpu => "The best hardware GPU (Vulkan); an error if there is none",
+            Self::Lavapipe => "Mesa lavapipe: WGSL kernels on the CPU through software Vulkan",
+            Self::Cpu => "The native CPU backend (rayon + gemm)",
+            Self::Auto => "A hardware GPU when there is one, else the native CPU backend",
+        }
+    }
+    fn aliases(self) -> &'static [&'static str] {
+        match self {
+            Self::Lavapipe => &["software"],
+            _ => &[],
+        }
+    }
 }
 
 impl std::str::FromStr for DeviceKind {
     type Err = Error;
+    /// Any case; an empty value (an empty `ZLIK_DEVICE`) is `auto`.
     fn from_str(s: &str) -> Result<Self> {
-        match s.to_ascii_lowercase().as_str() {
-            "gpu" => Ok(Self::Gpu),
-            "lavapipe" | "software" => Ok(Self::Lavapipe),
-            "cpu" => Ok(Self::Cpu),
-            "auto" | "" => Ok(Self::Auto),
-            other => Err(Error::Invalid(format!(
-                "unknown device `{other}`: use gpu, lavapipe, cpu or auto (flag --device or ZLIK_DEVICE)"
-            ))),
+        let low = s.to_ascii_lowercase();
+        if low.is_empty() {
+            return Ok(Self::Auto);
         }
+        Self::from_name(&low).ok_or_else(|| {
+            Error::Invalid(format!(
+                "unknown device `{s}`: use {} (flag --device or ZLIK_DEVICE)",
+                Self::names()
+            ))
+        })
     }
 }
 

@@ -9,6 +9,10 @@ pub mod autograd;
 pub mod backend;
 pub mod bench;
 pub mod builtin;
+pub mod choice;
+/// The `zlik` command line (the `cli` feature, on by default; the Python module builds
+/// without it, so the library carries no CLI types).
+#[cfg(feature = "cli")]
 pub mod cli;
 pub mod cpu;
 pub mod data;
@@ -17,6 +21,7 @@ pub mod device;
 pub mod error;
 pub mod eval;
 pub mod gpu;
+pub mod logger;
 pub mod models;
 pub mod nn;
 pub mod persist;

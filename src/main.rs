@@ -9,7 +9,7 @@ fn main() -> std::process::ExitCode {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
     let cli = zlik::cli::Cli::parse();
-    zlik::cli::logger::init();
+    zlik::logger::init();
     match zlik::cpu::on_pool(|| zlik::cli::run(cli)) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {

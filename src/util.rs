@@ -77,6 +77,47 @@ pub fn write_atomic(path: &Path, data: &[u8]) -> Result<()> {
     written
 }
 
+/// `p` as the filesystem resolves it (relative to the working folder, through symlinks and
+/// `..`), also when it does not exist yet: its nearest existing ancestor is resolved and
+/// the rest appended.
+fn resolved(p: &Path) -> std::path::PathBuf {
+    let abs = std::env::current_dir().map(|d| d.join(p)).unwrap_or_else(|_| p.to_path_buf());
+    let mut tail = vec![];
+    let mut head = abs.as_path();
+    loop {
+        if let Ok(mut r) = head.canonicalize() {
+            r.extend(tail.iter().rev());
+            return r;
+        }
+        match (head.parent(), head.file_name()) {
+            (Some(parent), Some(name)) => {
+                tail.push(name.to_owned());
+                head = parent;
+            }
+            _ => return abs,
+        }
+    }
+}
+
+/// Refuses a command whose output is one of its own inputs (`import-torch --run a
+/// --out a`, `predict --input r.json --out r.json`): writing over what it reads destroys
+/// the original, and an error half-way would leave neither. `(flag, path)` pairs; the
+/// error names both.
+pub fn refuse_overwriting(outputs: &[(&str, &Path)], inputs: &[(&str, &Path)]) -> Result<()> {
+    for (oflag, o) in outputs {
+        let ro = resolved(o);
+        if let Some((iflag, i)) = inputs.iter().find(|(_, i)| resolved(i) == ro) {
+            return Err(Error::Invalid(format!(
+                "{oflag} {} is the {iflag} {} this command reads: writing it would destroy the input; \
+                 choose another {oflag}",
+                o.display(),
+                i.display()
+            )));
+        }
+    }
+    Ok(())
+}
+
 /// Fails fast, before minutes of work, when the file `out` could not be written at the
 /// end: its folder is created and a probe file written and removed there.
 pub fn ensure_writable(out: &Path) -> Result<()> {
@@ -112,6 +153,61 @@ pub fn run_folder(runs: &Path, name: &str) -> Result<std::path::PathBuf> {
 /// A progress-bar factory the CLI injects into long library calls (training, eval):
 /// the total and a label → an `indicatif` bar. Library callers pass `None`.
 pub type ProgressBarFn = fn(u64, &str) -> indicatif::ProgressBar;
+
+/// The first number in a parsed TOML config that is NaN or infinite, as `[table] key`
+/// (`[mppi.weights] path`, `[tune] temperature[2]`): config validation refuses these
+/// before any range check, so a key added later is covered without code of its own.
+pub fn non_finite_number(v: &toml::Value) -> Option<String> {
+    fn walk(v: &toml::Value, table: &str, key: &str) -> Option<String> {
+        match v {
+            toml::Value::Float(x) if !x.is_finite() => Some(format!("[{table}] {key}")),
+            toml::Value::Table(t) => t.iter().find_map(|(k, v)| {
+                let inner = match (table.is_empty(), v.is_table()) {
+                    (true, true) => (k.clone(), String::new()),
+                    (true, false) => (String::new(), k.clone()),
+                    (false, true) => (format!("{table}.{k}"), String::new()),
+                    (false, false) => (table.to_string(), k.clone()),
+                };
+                walk(v, &inner.0, &inner.1)
+            }),
+            toml::Value::Array(a) => {
+                a.iter().enumerate().find_map(|(i, v)| walk(v, table, &format!("{key}[{i}]")))
+            }
+            _ => None,
+        }
+    }
+    walk(v, "", "")
+}
+
+/// A file written under a temporary name beside its target: renamed into place by
+/// [`TempFile::commit`], removed when dropped uncommitted (an error or a full disk half
+/// way), so a failed writer leaves neither half a file nor a stray temp file.
+pub struct TempFile {
+    pub path: std::path::PathBuf,
+    committed: bool,
+}
+
+impl TempFile {
+    pub fn new(path: std::path::PathBuf) -> Self {
+        Self { path, committed: false }
+    }
+
+    /// Rename onto `target` (atomic on one file system).
+    pub fn commit(mut self, target: &Path) -> Result<()> {
+        std::fs::rename(&self.path, target)
+            .map_err(Error::io(target, "cannot move the finished file into place"))?;
+        self.committed = true;
+        Ok(())
+    }
+}
+
+impl Drop for TempFile {
+    fn drop(&mut self) {
+        if !self.committed {
+            let _ = std::fs::remove_file(&self.path);
+        }
+    }
+}
 
 #[cfg(test)]
 mod tests {

@@ -6,6 +6,7 @@ use pyo3::exceptions::{PyException, PyFileNotFoundError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyByteArray, PyBytes};
 use std::path::PathBuf;
+use std::sync::Arc;
 use zlik::data::window::{assemble, Batch, Normalizer, TrialSeries, WindowSpec};
 use zlik::deploy::{rollout_batch, Predictor};
 use zlik::{Device, DeviceKind};
@@ -219,7 +220,7 @@ fn rollout<'py>(
 
 #[pyclass(module = "zlik._zlik", frozen)]
 struct Dataset {
-    trials: Vec<TrialSeries>,
+    trials: Arc<Vec<TrialSeries>>,
 }
 
 #[pymethods]
@@ -240,34 +241,25 @@ impl Dataset {
                 Ok(out)
             })
             .map_err(err)?;
-        Ok(Self { trials })
+        Ok(Self { trials: Arc::new(trials) })
     }
 
     fn __len__(&self) -> usize {
         self.trials.len()
     }
 
-    /// Every window of the split as raw arrays: (n, history f32 [n,H,8], future f32
-    /// [n,P,2], targets f32 [n,P,6], classes, descriptions, trial ids).
-    #[allow(clippy::type_complexity)]
-    #[pyo3(signature = (history, horizon, split, stride, seed))]
-    fn windows<'py>(
+    /// The split's windows in batches, assembled one batch at a time as Python asks
+    /// (memory: the trials already loaded plus one batch, whatever the window count).
+    #[pyo3(signature = (history, horizon, split, stride, seed, batch_size))]
+    fn batches(
         &self,
-        py: Python<'py>,
         history: usize,
         horizon: usize,
         split: &str,
         stride: usize,
         seed: u64,
-    ) -> PyResult<(
-        usize,
-        Bound<'py, PyBytes>,
-        Bound<'py, PyBytes>,
-        Bound<'py, PyBytes>,
-        Vec<String>,
-        Vec<String>,
-        Vec<String>,
-    )> {
+        batch_size: usize,
+    ) -> PyResult<WindowBatches> {
         let ids: Vec<String> = self.trials.iter().map(|t| t.trial_id.clone()).collect();
         let (tr, va, te) = zlik::data::window::split_trials(&ids, (0.1, 0.1), seed);
         let pick: Vec<usize> = match split {
@@ -279,20 +271,68 @@ impl Dataset {
                 return Err(PyValueError::new_err(format!("split {other:?}: use all, train, val or test")))
             }
         };
-        let trials: Vec<TrialSeries> = pick.iter().map(|&i| self.trials[i].clone()).collect();
+        if history == 0 || horizon == 0 || stride == 0 || batch_size == 0 {
+            return Err(PyValueError::new_err("H, P, batch_size and stride must be positive"));
+        }
         let spec = WindowSpec { history, horizon, stride };
-        let picks = zlik::data::batch::all_windows(&trials, &spec);
+        let picks = pick
+            .iter()
+            .flat_map(|&i| spec.starts(self.trials[i].rows.len()).map(move |k| (i as u32, k as u32)))
+            .collect();
+        Ok(WindowBatches { trials: self.trials.clone(), picks, spec, next: 0, batch_size })
+    }
+}
+
+/// `Dataset.batches`' iterator: window picks (trial, start) made up front, arrays
+/// assembled per batch.
+#[pyclass(module = "zlik._zlik")]
+struct WindowBatches {
+    trials: Arc<Vec<TrialSeries>>,
+    picks: Vec<(u32, u32)>,
+    spec: WindowSpec,
+    next: usize,
+    batch_size: usize,
+}
+
+#[pymethods]
+impl WindowBatches {
+    fn __len__(&self) -> usize {
+        self.picks.len()
+    }
+
+    /// The next batch as raw arrays, or None after the last: (n, history f32 [n,H,8],
+    /// future f32 [n,P,2], targets f32 [n,P,6], classes, descriptions, trial ids).
+    #[allow(clippy::type_complexity)]
+    fn next_batch<'py>(
+        &mut self,
+        py: Python<'py>,
+    ) -> Option<(
+        usize,
+        Bound<'py, PyBytes>,
+        Bound<'py, PyBytes>,
+        Bound<'py, PyBytes>,
+        Vec<String>,
+        Vec<String>,
+        Vec<String>,
+    )> {
+        let end = (self.next + self.batch_size).min(self.picks.len());
+        if self.next >= end {
+            return None;
+        }
+        let picks = &self.picks[self.next..end];
+        self.next = end;
+        let trials = &self.trials;
         // Raw values: the identity normaliser.
         let raw = Normalizer { mean: [0.0; 8], std: [1.0; 8] };
         let mut b = Batch::default();
-        py.detach(|| assemble(&trials, &picks, &spec, &raw, &mut b));
+        py.detach(|| assemble(trials, picks, &self.spec, &raw, &mut b));
         let class = b.trial.iter().map(|&t| trials[t as usize].class.name().to_string()).collect();
         // What the monitor says at each window's first future step (an onset switches it).
         let desc =
             picks.iter().map(|&(t, k)| trials[t as usize].description_at(k as usize).to_string()).collect();
         let tid = b.trial.iter().map(|&t| trials[t as usize].trial_id.clone()).collect();
         let f = |v: &[f32]| bytes_of(py, v, |x: f32| x.to_le_bytes().to_vec());
-        Ok((b.size, f(&b.history), f(&b.future_cmds), f(&b.targets), class, desc, tid))
+        Some((b.size, f(&b.history), f(&b.future_cmds), f(&b.targets), class, desc, tid))
     }
 }
 
@@ -335,9 +375,10 @@ impl Sim {
 #[pymodule]
 fn _zlik(m: &Bound<'_, PyModule>) -> PyResult<()> {
     // Library messages (resumed runs, skipped shards) on stderr, as from the CLI.
-    zlik::cli::logger::init();
+    zlik::logger::init();
     m.add_class::<Model>()?;
     m.add_class::<Dataset>()?;
+    m.add_class::<WindowBatches>()?;
     m.add_class::<Sim>()?;
     m.add_function(wrap_pyfunction!(rollout, m)?)?;
     m.add_function(wrap_pyfunction!(history_from_poses, m)?)?;

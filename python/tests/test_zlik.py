@@ -159,13 +159,15 @@ def test_state_dict_is_the_checkpoint_under_model(model):
 
 def test_planner_rollouts_equal_predict_then_rollout(model, batch):
     """K sequences from one history: one window equals predict + rollout; longer
-    horizons chain windows; unbatched in, unbatched out; writable float32 out."""
+    horizons chain windows; unbatched in, unbatched out; writable float64 out, the
+    dtype of rollout's and Sim's world poses."""
     h, desc = batch["history"][0], batch["descriptions"][0]
     pose = np.array([1.0, 2.0, 0.0, 0.0, 0.0, 0.5])
     cmds = np.stack([batch["future_cmds"][i] for i in range(4)])
     poses = model.rollouts(h, cmds, desc, pose)
-    assert poses.shape == (4, model.horizon, 6) and poses.dtype == np.float32 and poses.flags.writeable
+    assert poses.shape == (4, model.horizon, 6) and poses.dtype == np.float64 and poses.flags.writeable
     want = model.rollout(pose, np.repeat(h[None], 4, axis=0), cmds, desc)
+    assert want.dtype == poses.dtype == zlik.Sim().pose.dtype
     np.testing.assert_allclose(poses, want, rtol=1e-5, atol=1e-4)
     long = model.rollouts(h, np.concatenate([cmds[0]] * 3)[:25], desc, pose)
     assert long.shape == (25, 6) and np.all(np.isfinite(long))
@@ -269,3 +271,39 @@ def test_the_device_is_shown_and_auto_honours_zlik_device(monkeypatch):
     monkeypatch.setenv("ZLIK_DEVICE", "tpu")
     with pytest.raises(ValueError, match="ZLIK_DEVICE"):
         zlik.Model.load(RUN)
+
+
+def test_windows_stream_in_batches_of_any_size():
+    """Batches are assembled one at a time (the iterator holds window picks, not arrays)
+    and concatenate to the same windows whatever the batch size, the last one short."""
+    ds = zlik.Dataset(DATA)
+    n = len(ds._d.batches(40, 10, "val", 5, 0, 1))
+    small = list(ds.windows(H=40, P=10, split="val", batch_size=7, stride=5))
+    (whole,) = ds.windows(H=40, P=10, split="val", batch_size=n, stride=5)
+    assert len(small) == -(-n // 7) and 0 < len(small[-1]["trial_ids"]) <= 7
+    for key in ("history", "future_cmds", "targets"):
+        np.testing.assert_array_equal(np.concatenate([b[key] for b in small]), whole[key])
+    for key in ("classes", "descriptions", "trial_ids"):
+        assert sum((b[key] for b in small), []) == whole[key]
+    with pytest.raises(ValueError, match="split"):
+        next(ds.windows(split="dev"))
+
+
+def test_the_torch_modules_import_as_package_modules_and_as_scripts(tmp_path):
+    """zlik.torch_bench and zlik.torch_ref import from the installed package, and
+    torch_ref.py still runs as a script next to torch_bench.py. torch is not installed
+    here (CI never installs it), so a stand-in package gives the names they use at import."""
+    stub = tmp_path / "torch"
+    (stub / "nn").mkdir(parents=True)
+    (stub / "__init__.py").write_text("from . import nn\n")
+    (stub / "nn" / "__init__.py").write_text("class Module:\n    pass\nfrom . import functional\n")
+    (stub / "nn" / "functional.py").write_text("")
+    env = {**os.environ, "PYTHONPATH": str(tmp_path)}
+    code = "import zlik.torch_bench, zlik.torch_ref; print(zlik.torch_bench.FIGURES[0])"
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert out.returncode == 0 and out.stdout.strip() == "quick-train", out.stderr
+    # As `python torch_ref.py bench` imports it: a top-level module beside torch_ref.py.
+    here = os.path.dirname(zlik.__file__)
+    code = f"import sys; sys.path.insert(0, {here!r}); import torch_bench; print(torch_bench.Zlik.__name__)"
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True)
+    assert out.returncode == 0 and out.stdout.strip() == "Zlik", out.stderr

@@ -128,7 +128,7 @@ class Model:
         states, each rolled out with the same K samples), cmds `[K, T, 2]` (or `[T, 2]`:
         one sequence), pose `[6]` or `[B, 6]` the current world pose(s) (default: zeros,
         so poses are relative to now). The description is embedded once. Returns world
-        poses `[K, T, 6]`, or `[B, K, T, 6]` for batched histories (float32), with the
+        poses `[K, T, 6]`, or `[B, K, T, 6]` for batched histories (float64), with the
         unbatched axes dropped again; a sample whose prediction went non-finite has NaN
         poses from that step on (score it as infinitely costly). The window slides by
         P steps per model call (docs/data.md, "Conventions")."""
@@ -150,7 +150,9 @@ class Model:
             raise ValueError(f"pose: expected {want} for these histories, got {list(p.shape)}")
         z = self._z(description, 1)
         out, _finite = self._m.rollouts(h.tobytes(), p.reshape(b, 6).tolist(), u.tobytes(), k, t, z)
-        poses = np.frombuffer(out, dtype="<f4").reshape(b, k, t, 6)
+        # float64 like every world pose of this API (rollout, Sim.pose); the planner keeps
+        # f32 poses (millimetres at 10 km), so the values are those floats exactly.
+        poses = np.frombuffer(out, dtype="<f4").reshape(b, k, t, 6).astype(np.float64)
         if not batched:
             poses = poses[0]
         return poses[..., 0, :, :] if single else poses
@@ -210,11 +212,11 @@ class Dataset:
         split: all, or train / val / test (a seeded 80/10/10 split by trial)."""
         if H <= 0 or P <= 0 or batch_size <= 0 or stride <= 0:
             raise ValueError("H, P, batch_size and stride must be positive")
-        n, h, u, y, cls, desc, tid = self._d.windows(H, P, split, stride, seed)
-        h = np.frombuffer(h, dtype="<f4").reshape(n, H, 8)
-        u = np.frombuffer(u, dtype="<f4").reshape(n, P, 2)
-        y = np.frombuffer(y, dtype="<f4").reshape(n, P, 6)
-        for s in range(0, n, batch_size):
-            e = min(n, s + batch_size)
-            yield {"history": h[s:e].copy(), "future_cmds": u[s:e].copy(), "targets": y[s:e].copy(),
-                   "classes": cls[s:e], "descriptions": desc[s:e], "trial_ids": tid[s:e]}
+        # Assembled one batch at a time in Rust: memory stays one batch, not every window.
+        it = self._d.batches(H, P, split, stride, seed, batch_size)
+        while (got := it.next_batch()) is not None:
+            n, h, u, y, cls, desc, tid = got
+            yield {"history": np.frombuffer(h, dtype="<f4").reshape(n, H, 8).copy(),
+                   "future_cmds": np.frombuffer(u, dtype="<f4").reshape(n, P, 2).copy(),
+                   "targets": np.frombuffer(y, dtype="<f4").reshape(n, P, 6).copy(),
+                   "classes": cls, "descriptions": desc, "trial_ids": tid}

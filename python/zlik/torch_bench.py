@@ -9,7 +9,10 @@ import time
 import torch
 import torch.nn.functional as F
 
-from torch_ref import TextHead, TrajectoryEncoder, Zlik, vicreg, zlik_config
+try:  # imported as zlik.torch_bench (the installed package)
+    from .torch_ref import TextHead, TrajectoryEncoder, Zlik, vicreg, zlik_config
+except ImportError:  # imported by torch_ref.py run as a script, its sibling
+    from torch_ref import TextHead, TrajectoryEncoder, Zlik, vicreg, zlik_config
 
 # --- the benchmark figures (benches/README.md; `zlik bench figure` is the Rust twin) -------------
 

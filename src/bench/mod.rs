@@ -136,11 +136,9 @@ fn randn(shape: &[usize], dev: &Device) -> Result<Tensor> {
     Tensor::randn(shape, 1.0, &mut rng, dev)
 }
 
-/// What to measure and how to print it.
+/// What to measure.
 #[derive(Clone, Debug, Default)]
 pub struct BenchOptions {
-    /// JSON Lines instead of a table.
-    pub json: bool,
     /// Fewer sizes, shorter timing windows.
     pub quick: bool,
     /// Only the sections whose name starts with this (matmul, attention, layernorm,
@@ -254,7 +252,9 @@ fn bench_device(backend: &str, dev: &Device, o: &BenchOptions, out: &mut Vec<Mea
     })
 }
 
-pub fn kernels(kind: DeviceKind, o: &BenchOptions) -> anyhow::Result<()> {
+/// Every measurement of `zlik bench kernels`: numpy's matmul first (on `cpu`/`auto`),
+/// then each backend's.
+pub fn kernels(kind: DeviceKind, o: &BenchOptions) -> Result<Vec<Measurement>> {
     let mut out = if o.wants("matmul") && matches!(kind, DeviceKind::Cpu | DeviceKind::Auto) {
         numpy_baseline(o.sizes())
     } else {
@@ -264,46 +264,20 @@ pub fn kernels(kind: DeviceKind, o: &BenchOptions) -> anyhow::Result<()> {
         log::info!("benchmarking {backend}: {}", dev.name());
         bench_device(&backend, &dev, o, &mut out)?;
     }
-    if o.json {
-        for m in &out {
-            println!("{}", serde_json::to_string(m)?);
-        }
-        return Ok(());
-    }
-    print_table(&out);
-    Ok(())
+    Ok(out)
 }
 
-fn print_table(out: &[Measurement]) {
-    let numpy_at = |shape: &[usize]| {
-        out.iter().find(|m| m.backend == "numpy" && m.shape == shape).and_then(|m| m.gflops)
-    };
-    println!("{:<24} {:<6} {:<22} {:>14}  {:<44}", "bench", "backend", "shape", "value", "adapter");
-    for m in out {
-        let value = match (m.gflops, m.gbps, m.us) {
-            (Some(g), _, _) => format!("{g:.1} GFLOP/s"),
-            (_, Some(g), _) => format!("{g:.1} GB/s"),
-            (_, _, Some(u)) => format!("{u:.1} µs"),
-            _ => "-".into(),
-        };
-        let vs = match (m.backend.as_str(), m.gflops, numpy_at(&m.shape)) {
-            ("numpy", _, _) | (_, None, _) | (_, _, None) => String::new(),
-            (_, Some(g), Some(np)) => format!(" ({:.0}% of numpy)", 100.0 * g / np),
-        };
-        let adapter: String = m.adapter.chars().take(44).collect();
-        println!(
-            "{:<24} {:<6} {:<22} {:>14}  {adapter}{vs}",
-            m.bench,
-            m.backend,
-            format!("{:?}", m.shape),
-            value
-        );
-    }
+/// One `zlik bench embed` measurement.
+pub struct EmbedRate {
+    pub backend: String,
+    pub adapter: String,
+    pub batch: usize,
+    pub sentences_per_s: f64,
 }
 
 /// `zlik bench embed`: sentences/s of the native sentence encoder on typical damage
 /// descriptions, batch 1 and batch 64, per backend.
-pub fn embed(model: &std::path::Path, kind: DeviceKind) -> anyhow::Result<()> {
+pub fn embed(model: &std::path::Path, kind: DeviceKind) -> Result<Vec<EmbedRate>> {
     let base = [
         "The front left tire is completely flat.",
         "The rear left half-shaft is snapped.",
@@ -311,6 +285,7 @@ pub fn embed(model: &std::path::Path, kind: DeviceKind) -> anyhow::Result<()> {
         "The right rear suspension spring is badly broken and that corner sags.",
     ];
     let sentences: Vec<String> = (0..64).map(|i| format!("{} (report {i})", base[i % base.len()])).collect();
+    let mut out = vec![];
     for (name, dev) in open_devices(kind) {
         let enc = crate::text::SentenceEncoder::load(model, &dev)?;
         for batch in [1usize, 64] {
@@ -320,13 +295,13 @@ pub fn embed(model: &std::path::Path, kind: DeviceKind) -> anyhow::Result<()> {
             let t0 = Instant::now();
             enc.embed(s, batch, &|_| {})?;
             let dt = t0.elapsed().as_secs_f64();
-            println!(
-                "embed {name:<5} batch {batch:>2}: {:>7.1} sentences/s ({:.1} ms per sentence) on {}",
-                n as f64 / dt,
-                dt * 1e3 / n as f64,
-                dev.name()
-            );
+            out.push(EmbedRate {
+                backend: name.clone(),
+                adapter: dev.name(),
+                batch,
+                sentences_per_s: n as f64 / dt,
+            });
         }
     }
-    Ok(())
+    Ok(out)
 }

@@ -197,18 +197,36 @@ pub fn time_vicreg(dev: &Device, batch: usize, reps: usize) -> Result<f64> {
 }
 
 /// The figures of benches/README.md, each measured in a process of its own.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Figure {
-    /// Quick-config ZLIK training step, batch 64.
     QuickTrain,
-    /// Paper-config ZLIK training step, batch 64.
     PaperTrain,
-    /// VICReg step (H 200, d 128), batch 64.
     Vicreg,
-    /// Quick-config prediction at batch 1024 (an MPPI batch).
     QuickPredict,
-    /// Paper-config prediction at batch 1.
     PaperPredict,
+}
+
+impl crate::choice::Choice for Figure {
+    const ALL: &'static [Self] =
+        &[Figure::QuickTrain, Figure::PaperTrain, Figure::Vicreg, Figure::QuickPredict, Figure::PaperPredict];
+    fn name(self) -> &'static str {
+        match self {
+            Figure::QuickTrain => "quick-train",
+            Figure::PaperTrain => "paper-train",
+            Figure::Vicreg => "vicreg",
+            Figure::QuickPredict => "quick-predict",
+            Figure::PaperPredict => "paper-predict",
+        }
+    }
+    fn help(self) -> &'static str {
+        match self {
+            Figure::QuickTrain => "Quick-config ZLIK training step, batch 64",
+            Figure::PaperTrain => "Paper-config ZLIK training step, batch 64",
+            Figure::Vicreg => "VICReg step (H 200, d 128), batch 64",
+            Figure::QuickPredict => "Quick-config prediction at batch 1024 (an MPPI batch)",
+            Figure::PaperPredict => "Paper-config prediction at batch 1",
+        }
+    }
 }
 
 #[derive(Serialize)]
@@ -259,9 +277,8 @@ pub fn time_figure(fig: Figure, dev: &Device, reps: usize, warmup: usize) -> Res
         n if n % 2 == 1 => sorted[n / 2],
         n => 0.5 * (sorted[n / 2 - 1] + sorted[n / 2]),
     };
-    let name = clap::ValueEnum::to_possible_value(&fig).map(|v| v.get_name().to_string()).unwrap_or_default();
     Ok(FigureTimes {
-        figure: name,
+        figure: crate::choice::Choice::name(fig).to_string(),
         implementation: format!("zlik-rs {}", dev.name()),
         median_s: median,
         min_s: sorted.first().copied().unwrap_or(f64::NAN),

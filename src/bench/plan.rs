@@ -61,23 +61,3 @@ pub fn time_plans(
     }
     Ok(out)
 }
-
-/// One line per (K, T): a table row, or a JSON object (`--json`).
-pub fn print(config: &str, dev: &Device, times: &[PlanTime], json: bool) {
-    for r in times {
-        if json {
-            let j = serde_json::json!({"config": config, "device": dev.name(), "k": r.k, "t": r.t,
-                "model_calls": r.model_calls, "ms": r.ms});
-            println!("{j}");
-        } else {
-            println!(
-                "zlik {config} on {}: K {:>5}  T {:>3}  ({} model calls)  {:>8.1} ms per planning call",
-                dev.name(),
-                r.k,
-                r.t,
-                r.model_calls,
-                r.ms
-            );
-        }
-    }
-}

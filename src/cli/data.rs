@@ -1,4 +1,5 @@
 //! `zlik data inspect|import-ros2|export-foxglove` and `zlik bench data --data DIR`.
+use super::choice;
 use crate::data::batch::{all_windows, BatchStream};
 use crate::data::inspect::{class_stats, print_table};
 use crate::data::shard::{read_dir, TrialData};
@@ -14,7 +15,7 @@ pub enum DataWhat {
         #[command(flatten)]
         data: super::DataArg,
         /// Sample rate of the shards' messages.
-        #[arg(long, default_value_t = crate::data::RATE_HZ)]
+        #[arg(long, default_value_t = crate::data::RATE_HZ, value_parser = super::positive)]
         rate_hz: f64,
     },
     /// A real robot's ROS 2 bag (MCAP storage) → shards: odometry and commands at 20 Hz.
@@ -123,16 +124,16 @@ pub struct ImportRos2Args {
     #[arg(long, default_value = "/cmd_vel")]
     pub cmd: String,
     /// The clock that places each message.
-    #[arg(long, value_enum, default_value = "header")]
+    #[arg(long, default_value = "header", value_parser = choice::<crate::data::ros2::Stamps>())]
     pub stamps: crate::data::ros2::Stamps,
     /// A pose gap longer than this many seconds starts a new trial.
-    #[arg(long, default_value_t = 0.5)]
+    #[arg(long, default_value_t = 0.5, value_parser = super::positive)]
     pub gap_s: f64,
     /// Shorter stretches are left out (and reported): 2.5 s = H + P steps at 20 Hz.
-    #[arg(long, default_value_t = 2.5)]
+    #[arg(long, default_value_t = 2.5, value_parser = super::non_negative)]
     pub min_trial_s: f64,
     /// Longer stretches are cut into trials of this many seconds (bounds memory).
-    #[arg(long, default_value_t = 600.0)]
+    #[arg(long, default_value_t = 600.0, value_parser = super::positive)]
     pub max_trial_s: f64,
     /// The robot: a built-in vehicle id (`zlik config list`) or a vehicle TOML.
     #[arg(long, default_value = "scale_10th")]
@@ -218,6 +219,13 @@ pub fn import_ros2(a: &ImportRos2Args) -> anyhow::Result<()> {
         println!(
             "  skipped {} pose messages with a non-finite or zero quaternion or position",
             rep.bad_poses
+        );
+    }
+    if rep.repeated_stamps > 0 {
+        println!(
+            "  dropped {} pose messages stamped like the one before them, the first kept ({} of them \
+             said another pose: two sources on one topic?)",
+            rep.repeated_stamps, rep.repeated_differing
         );
     }
     for (start, len) in &rep.undescribed {

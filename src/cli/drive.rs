@@ -1,5 +1,6 @@
 //! `zlik drive`: closed-loop MPPI with each trained model of a study folder as its
 //! dynamics, on damaged cars in the simulator (`crate::plan::drive_study`).
+use super::choice;
 use crate::device::{Device, DeviceKind};
 use crate::plan::drive::DriveFile;
 use std::path::PathBuf;
@@ -25,7 +26,7 @@ pub struct DriveArgs {
     #[arg(long = "encoder", env = "ZLIK_ENCODER", value_name = "DIR")]
     pub encoder: Option<PathBuf>,
     /// Backend of the models.
-    #[arg(long, env = "ZLIK_DEVICE", default_value = "auto")]
+    #[arg(long, env = "ZLIK_DEVICE", default_value = "auto", value_parser = choice::<DeviceKind>())]
     pub device: DeviceKind,
 }
 

@@ -18,6 +18,11 @@ pub struct EmbedArgs {
 }
 
 pub fn run(a: &EmbedArgs) -> anyhow::Result<()> {
+    let mut inputs: Vec<(&str, &Path)> = a.dataset.iter().map(|d| ("--data", d.as_path())).collect();
+    inputs.extend(a.sentences.as_deref().map(|p| ("--sentences", p)));
+    inputs.extend(a.import.as_deref().map(|p| ("--import", p)));
+    inputs.extend(a.import_sentences.as_deref().map(|p| ("--import-sentences", p)));
+    crate::util::refuse_overwriting(&[("--out", &a.out)], &inputs)?;
     crate::util::ensure_writable(&a.out)?; // before the encoder runs, not after
     if let Some(src) = &a.import {
         let name = a.model.as_ref().map_or_else(|| stem(src), |m| m.display().to_string());

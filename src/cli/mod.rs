@@ -1,10 +1,10 @@
 //! The `zlik` command line.
+mod bench;
 mod config;
 mod data;
 mod doctor;
 mod drive;
 mod embed;
-pub mod logger;
 pub mod predict;
 pub mod reproduce;
 mod train;
@@ -13,9 +13,45 @@ pub use train::{parse_budget, Budget};
 #[cfg(test)]
 mod surface_tests;
 
+use crate::choice::Choice;
 use crate::device::DeviceKind;
 use crate::sim::generate::Preset;
+use clap::builder::{PossibleValue, PossibleValuesParser, TypedValueParser};
 use clap::{Parser, Subcommand};
+
+/// A count that 0 would make meaningless (batch sizes, strides, repetitions, steps,
+/// seeds, caps): refused at parse time, naming the flag. Flags where 0 means something
+/// (`--seed`, `--paraphrases`, `--warmup`) take plain integers.
+pub(crate) fn count() -> clap::builder::RangedU64ValueParser<usize> {
+    clap::builder::RangedU64ValueParser::<usize>::new().range(1..)
+}
+
+/// A finite number > 0 (rates, durations): NaN, infinities, 0 and negatives refused.
+pub(crate) fn positive(s: &str) -> Result<f64, String> {
+    s.parse::<f64>()
+        .ok()
+        .filter(|x| x.is_finite() && *x > 0.0)
+        .ok_or_else(|| format!("{s:?} is not a finite number greater than 0"))
+}
+
+/// A finite number ≥ 0.
+pub(crate) fn non_negative(s: &str) -> Result<f64, String> {
+    s.parse::<f64>()
+        .ok()
+        .filter(|x| x.is_finite() && *x >= 0.0)
+        .ok_or_else(|| format!("{s:?} is not a finite number of at least 0"))
+}
+
+/// The parser of a library enumeration (`--device`, `--model`, `--preset`…): its names,
+/// aliases and help lines come from the type's `Choice` list, so the library needs no
+/// clap and the help cannot drift from what the library accepts.
+pub(crate) fn choice<T: Choice>() -> impl TypedValueParser<Value = T> {
+    let values = T::ALL
+        .iter()
+        .map(|v| PossibleValue::new(v.name()).help(v.help()).aliases(v.aliases().iter().copied()));
+    PossibleValuesParser::new(values)
+        .try_map(|s| T::from_name(&s).ok_or_else(|| format!("unknown value {s:?}; use {}", T::names())))
+}
 
 #[derive(Parser)]
 #[command(
@@ -39,7 +75,7 @@ pub enum Command {
     /// Simulate the datasets of a preset into MCAP shards (docs/data.md).
     Generate {
         /// Dataset size.
-        #[arg(long, value_enum, default_value_t = Preset::Quick)]
+        #[arg(long, default_value = "quick", value_parser = choice::<Preset>())]
         preset: Preset,
         /// The dataset folder to write (one subfolder of shards per set, a manifest).
         #[arg(long, value_name = "DIR")]
@@ -89,10 +125,10 @@ pub enum Command {
         #[arg(long)]
         out: std::path::PathBuf,
         /// Sentences per encoder call.
-        #[arg(long, default_value_t = 64)]
+        #[arg(long, default_value_t = 64, value_parser = count())]
         batch: usize,
         /// Backend of the encoder.
-        #[arg(long, env = "ZLIK_DEVICE", default_value = "auto")]
+        #[arg(long, env = "ZLIK_DEVICE", default_value = "auto", value_parser = choice::<DeviceKind>())]
         device: DeviceKind,
     },
     /// VICReg pre-training of the damage representation (docs/method.md).
@@ -120,13 +156,13 @@ pub enum Command {
         #[arg(long, value_name = "DIR")]
         data: Option<std::path::PathBuf>,
         /// Backend of the text head.
-        #[arg(long, env = "ZLIK_DEVICE", default_value = "auto")]
+        #[arg(long, env = "ZLIK_DEVICE", default_value = "auto", value_parser = choice::<DeviceKind>())]
         device: DeviceKind,
     },
     /// Train a kinodynamics model.
     Train {
         /// The model kind.
-        #[arg(long, value_enum)]
+        #[arg(long, value_parser = choice::<crate::models::ModelKind>())]
         model: crate::models::ModelKind,
         #[command(flatten)]
         common: train::Common,
@@ -169,17 +205,17 @@ pub enum Command {
         #[arg(long, value_name = "DIR")]
         out: std::path::PathBuf,
         /// Score every n-th window of each test trial.
-        #[arg(long, default_value_t = 2)]
+        #[arg(long, default_value_t = 2, value_parser = count())]
         stride: usize,
         /// Backend of the models.
-        #[arg(long, env = "ZLIK_DEVICE", default_value = "auto")]
+        #[arg(long, env = "ZLIK_DEVICE", default_value = "auto", value_parser = choice::<DeviceKind>())]
         device: DeviceKind,
         /// Also print results.json on stdout.
         #[arg(long)]
         json: bool,
         /// Pool this many training seeds (<runs>, <runs>/seed1, …); default: every seed
         /// folder found.
-        #[arg(long)]
+        #[arg(long, value_parser = count())]
         seeds: Option<usize>,
     },
     /// The whole study: generate, embed, pretrain, embed-damage, train all models,
@@ -201,7 +237,7 @@ pub enum Command {
         #[arg(long = "encoder", alias = "minilm", env = "ZLIK_ENCODER", value_name = "DIR")]
         minilm: Option<std::path::PathBuf>,
         /// Backend of the model.
-        #[arg(long, env = "ZLIK_DEVICE", default_value = "auto")]
+        #[arg(long, env = "ZLIK_DEVICE", default_value = "auto", value_parser = choice::<DeviceKind>())]
         device: DeviceKind,
     },
     /// Score one trained run on any dataset folder (a test set, an imported robot
@@ -228,7 +264,7 @@ pub enum Command {
     /// Benchmarks (a baseline is measured in the same run).
     Bench {
         #[command(subcommand)]
-        what: BenchWhat,
+        what: bench::BenchWhat,
     },
     /// Print a shell completion script: `zlik completions bash > /etc/bash_completion.d/zlik`.
     Completions {
@@ -248,143 +284,6 @@ pub enum ModelWhat {
         /// Print one JSON object instead of text.
         #[arg(long)]
         json: bool,
-    },
-}
-
-#[derive(Subcommand)]
-pub enum BenchWhat {
-    /// One VICReg pre-training step at the paper's sizes (docs/method.md step 2).
-    Vicreg {
-        /// Backend.
-        #[arg(long, env = "ZLIK_DEVICE", default_value = "auto")]
-        device: DeviceKind,
-        /// Sentences per step.
-        #[arg(long, default_value_t = 64)]
-        batch: usize,
-        /// Timed steps.
-        #[arg(long, default_value_t = 3)]
-        reps: usize,
-    },
-    /// ZLIK training-step time and prediction latency (benches/README.md).
-    Model {
-        /// A built-in config (paper, quick, tiny; `zlik config list`) or a path.
-        #[arg(long, default_value = "quick")]
-        config: String,
-        /// Backend.
-        #[arg(long, env = "ZLIK_DEVICE", default_value = "auto")]
-        device: DeviceKind,
-        /// Training batch.
-        #[arg(long, default_value_t = 64)]
-        batch: usize,
-        /// Prediction batch (1024 = an MPPI planner's batch).
-        #[arg(long, default_value_t = 1024)]
-        predict_batch: usize,
-        /// Timed steps.
-        #[arg(long, default_value_t = 5)]
-        reps: usize,
-        /// Print one JSON object instead of text.
-        #[arg(long)]
-        json: bool,
-    },
-    /// One planning call's rollouts (K sequences from one state, horizon T) with an
-    /// untrained ZLIK of a config's sizes: median ms per (K, T).
-    Plan {
-        /// A built-in config (paper, quick, tiny; `zlik config list`) or a path.
-        #[arg(long, default_value = "quick")]
-        config: String,
-        /// Backend.
-        #[arg(long, env = "ZLIK_DEVICE", default_value = "auto")]
-        device: DeviceKind,
-        /// Sample counts K, comma-separated.
-        #[arg(long, value_delimiter = ',', default_value = "128,256,1024")]
-        samples: Vec<usize>,
-        /// Horizons T (steps at 20 Hz), comma-separated.
-        #[arg(long, value_delimiter = ',', default_value = "10,20")]
-        horizons: Vec<usize>,
-        /// Timed calls per (K, T), after one untimed.
-        #[arg(long, default_value_t = 3)]
-        reps: usize,
-        /// Print JSON Lines (one object per measurement) instead of a table.
-        #[arg(long)]
-        json: bool,
-    },
-    /// One benchmark figure timed in this process, as one JSON line (the Rust side of
-    /// scripts/bench_vs_torch.sh; python/zlik/torch_ref.py is the PyTorch side).
-    Figure {
-        /// Which figure.
-        #[arg(value_enum)]
-        figure: crate::bench::model::Figure,
-        /// Backend: cpu, gpu, lavapipe, or auto (a hardware GPU if present, else cpu).
-        #[arg(long, env = "ZLIK_DEVICE", default_value = "auto")]
-        device: DeviceKind,
-        /// Timed calls (after the warm-up).
-        #[arg(long, default_value_t = 10)]
-        reps: usize,
-        /// Untimed calls first (pipeline compilation, allocator warm-up).
-        #[arg(long, default_value_t = 2)]
-        warmup: usize,
-    },
-    /// The same training steps (same init, data and dropout seeds) on a device and on the
-    /// CPU backend: both loss curves, their largest relative gap and the step times, as
-    /// one JSON line (the GPU check, scripts/gpu_check.sh).
-    Curve {
-        /// A built-in config (paper, quick, tiny; `zlik config list`) or a path.
-        #[arg(long, default_value = "paper")]
-        config: String,
-        /// Backend held against the CPU: gpu, lavapipe, or auto.
-        #[arg(long, env = "ZLIK_DEVICE", default_value = "auto")]
-        device: DeviceKind,
-        /// Training steps (AdamW lr 5e-4, clip 1.0, one fixed batch).
-        #[arg(long, default_value_t = 200)]
-        steps: usize,
-        /// Training batch.
-        #[arg(long, default_value_t = 64)]
-        batch: usize,
-    },
-    /// Sentences/s of the native sentence encoder, batch 1 and batch 64, on a device and
-    /// (as the baseline) on the CPU backend.
-    Embed {
-        /// A sentence-transformers BERT folder.
-        #[arg(long, alias = "model", env = "ZLIK_ENCODER", value_name = "DIR")]
-        encoder: std::path::PathBuf,
-        /// Backend measured beside the CPU backend (auto: a hardware GPU if present).
-        #[arg(long, env = "ZLIK_DEVICE", default_value = "auto")]
-        device: DeviceKind,
-    },
-    /// Windows/s of the batch scheduler over a dataset.
-    Data {
-        #[command(flatten)]
-        data: DataArg,
-        /// Sample rate of the shards' messages.
-        #[arg(long, default_value_t = crate::data::RATE_HZ)]
-        rate_hz: f64,
-    },
-    /// Matmul GFLOP/s, fused attention, LayerNorm GB/s and dispatch/submit overhead,
-    /// per backend, with numpy/OpenBLAS as the CPU baseline.
-    Kernels {
-        /// Print JSON Lines (one object per measurement) instead of a table.
-        #[arg(long)]
-        json: bool,
-        /// Backend measured beside the CPU backend and numpy (auto: a hardware GPU if present).
-        #[arg(long, env = "ZLIK_DEVICE", default_value = "auto")]
-        device: DeviceKind,
-        /// Fewer sizes and repetitions (CI smoke run).
-        #[arg(long)]
-        quick: bool,
-        /// Only sections starting with this: matmul, attention, layernorm, overhead.
-        #[arg(long)]
-        only: Option<String>,
-        /// Also matmul at 4096³ (for a GPU's fraction of peak).
-        #[arg(long)]
-        large: bool,
-        /// Measure nothing: write every WGSL module the backend builds, exactly as it is
-        /// compiled (one file each, named by its cache key), and manifest.json with each
-        /// entry point's bindings, to --out (for Dawn: `node scripts/dawn_check.mjs DIR`).
-        #[arg(long, requires = "out")]
-        dump_wgsl: bool,
-        /// The folder --dump-wgsl writes.
-        #[arg(long, value_name = "DIR")]
-        out: Option<std::path::PathBuf>,
     },
 }
 
@@ -522,95 +421,6 @@ pub fn run(cli: Cli) -> anyhow::Result<()> {
             }
             Ok(())
         }
-        Command::Bench { what: BenchWhat::Embed { encoder, device } } => {
-            crate::bench::embed(&encoder, device)
-        }
-        Command::Bench { what: BenchWhat::Data { data, rate_hz } } => data::bench(data.path(), rate_hz),
-        Command::Bench { what: BenchWhat::Vicreg { device, batch, reps } } => {
-            let dev = crate::device::Device::open(device)?;
-            let t = crate::bench::model::time_vicreg(&dev, batch, reps)?;
-            println!("vicreg step (batch {batch}, H 200, d 128) on {}: {t:.3} s", dev.name());
-            Ok(())
-        }
-        Command::Bench { what: BenchWhat::Model { config, device, batch, predict_batch, reps, json } } => {
-            let cfg = crate::models::config::load_named(&config).map(|c| c.zlik)?;
-            let dev = crate::device::Device::open(device)?;
-            let t = crate::bench::model::time_model(&cfg, &dev, batch, predict_batch, reps)?;
-            if json {
-                let kernels: Vec<_> = t
-                    .kernels_per_step
-                    .iter()
-                    .map(|(k, n, s)| serde_json::json!({"kernel": k, "dispatches": n, "seconds": s}))
-                    .collect();
-                let j = serde_json::json!({
-                    "config": config, "device": dev.name(), "params": t.params, "batch": batch,
-                    "train_step_s": t.train_step_s, "train_step_cpu_s": t.train_step_cpu_s, "dispatches_per_step": t.dispatches_per_step,
-                    "submits_per_step": t.submits_per_step, "predict_batch": predict_batch,
-                    "predict_s": t.predict_s, "kernels_per_step": kernels,
-                });
-                println!("{j}");
-                return Ok(());
-            }
-            println!(
-                "zlik {config} ({} params) on {}: train step (batch {batch}) {:.3} s{}, {} dispatches and {} \
-                 submits per step; predict (batch {predict_batch}) {:.1} ms",
-                t.params,
-                dev.name(),
-                t.train_step_s,
-                t.train_step_cpu_s.map(|c| format!(" ({c:.3} CPU s)")).unwrap_or_default(),
-                t.dispatches_per_step,
-                t.submits_per_step,
-                t.predict_s * 1e3
-            );
-            if !t.kernels_per_step.is_empty() {
-                let profiled = t.kernels_per_step.iter().any(|e| e.2 > 0.0);
-                let parts: Vec<String> =
-                    t.kernels_per_step
-                        .iter()
-                        .map(|(k, n, s)| {
-                            if profiled {
-                                format!("{k} {n} ({:.1} ms)", s * 1e3)
-                            } else {
-                                format!("{k} {n}")
-                            }
-                        })
-                        .collect();
-                println!("dispatches per step by kernel: {}", parts.join(", "));
-            }
-            Ok(())
-        }
-        Command::Bench { what: BenchWhat::Plan { config, device, samples, horizons, reps, json } } => {
-            let cfg = crate::models::config::load_named(&config)?;
-            let dev = crate::device::Device::open(device)?;
-            let times = crate::bench::plan::time_plans(&cfg, &dev, &samples, &horizons, reps)?;
-            crate::bench::plan::print(&config, &dev, &times, json);
-            Ok(())
-        }
-        Command::Bench { what: BenchWhat::Curve { config, device, steps, batch } } => {
-            let cfg = crate::models::config::load_named(&config).map(|c| c.zlik)?;
-            let dev = crate::device::Device::open(device)?;
-            let c = crate::bench::model::compare_curves(&cfg, &dev, batch, steps)?;
-            println!("{}", serde_json::to_string(&c).map_err(|e| crate::Error::Invalid(e.to_string()))?);
-            Ok(())
-        }
-        Command::Bench { what: BenchWhat::Figure { figure, device, reps, warmup } } => {
-            let dev = crate::device::Device::open(device)?;
-            let t = crate::bench::model::time_figure(figure, &dev, reps, warmup)?;
-            println!("{}", serde_json::to_string(&t).map_err(|e| crate::Error::Invalid(e.to_string()))?);
-            Ok(())
-        }
-        Command::Bench { what: BenchWhat::Kernels { dump_wgsl: true, out: Some(dir), .. } } => {
-            let modules = crate::gpu::catalog::dump(&dir)?;
-            let entries: usize = modules.iter().map(|m| m.entries.len()).sum();
-            println!(
-                "{} WGSL modules ({entries} entry points) and manifest.json -> {}",
-                modules.len(),
-                dir.display()
-            );
-            Ok(())
-        }
-        Command::Bench { what: BenchWhat::Kernels { json, device, quick, only, large, .. } } => {
-            crate::bench::kernels(device, &crate::bench::BenchOptions { json, quick, only, large })
-        }
+        Command::Bench { what } => bench::run(what),
     }
 }

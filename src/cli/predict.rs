@@ -1,5 +1,6 @@
 //! `zlik predict`: one prediction from a JSON file, with the checkpoint alone (the same
 //! path as the Python package, so each can check the other).
+use super::choice;
 use crate::deploy::{rollout_batch, Predictor};
 use crate::device::{Device, DeviceKind};
 use anyhow::{bail, Context};
@@ -32,6 +33,10 @@ pub fn run(
     minilm: Option<&Path>,
     device: DeviceKind,
 ) -> anyhow::Result<()> {
+    crate::util::refuse_overwriting(
+        &[("--out", out)],
+        &[("--input", input), ("--run", model), ("--run checkpoint", &crate::persist::model_file(model))],
+    )?;
     let text = crate::util::read_text(
         input,
         "prediction input",
@@ -132,13 +137,13 @@ pub struct ScoreArgs {
     #[arg(long)]
     pub out: std::path::PathBuf,
     /// Score every n-th window of each trial.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, value_parser = super::count())]
     pub stride: usize,
     /// Sentence-encoder folder for descriptions outside the model's table.
     #[arg(long = "encoder", env = "ZLIK_ENCODER", value_name = "DIR")]
     pub minilm: Option<std::path::PathBuf>,
     /// Backend of the model.
-    #[arg(long, env = "ZLIK_DEVICE", default_value = "auto")]
+    #[arg(long, env = "ZLIK_DEVICE", default_value = "auto", value_parser = choice::<DeviceKind>())]
     pub device: DeviceKind,
 }
 

@@ -1,5 +1,7 @@
 //! `zlik reproduce --preset quick|paper|tiny`: the study pipeline (`crate::study`) with
 //! the CLI's progress bars, its encoder lookup and a table of stage times at the end.
+use super::choice;
+use crate::choice::Choice;
 use crate::device::{Device, DeviceKind};
 use crate::error::{Error, Result};
 use crate::models::config::load_named;
@@ -11,7 +13,7 @@ use std::time::Instant;
 #[derive(clap::Args, Clone)]
 pub struct ReproduceArgs {
     /// Dataset size and config.
-    #[arg(long, value_enum, default_value_t = Preset::Quick)]
+    #[arg(long, default_value = "quick", value_parser = choice::<Preset>())]
     pub preset: Preset,
     /// Config name or path (default: the built-in config named like the preset).
     #[arg(long)]
@@ -27,20 +29,20 @@ pub struct ReproduceArgs {
     #[arg(long = "encoder", alias = "minilm", value_name = "DIR")]
     pub minilm: Option<PathBuf>,
     /// Backend for every stage.
-    #[arg(long, env = "ZLIK_DEVICE", default_value = "auto")]
+    #[arg(long, env = "ZLIK_DEVICE", default_value = "auto", value_parser = choice::<DeviceKind>())]
     pub device: DeviceKind,
     /// Seed of the simulated datasets (training seeds come from the config).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
     /// Repeat every training stage with N seeds (the config's seeds + 0 … N−1: model
     /// init, data order, validation split) on the same data; the report pools them.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, value_parser = super::count())]
     pub seeds: usize,
     /// Cap optimiser steps of every training stage (smoke runs).
-    #[arg(long)]
+    #[arg(long, value_parser = super::count())]
     pub max_steps: Option<usize>,
     /// Score every n-th window of each test trial.
-    #[arg(long, default_value_t = 2)]
+    #[arg(long, default_value_t = 2, value_parser = super::count())]
     pub eval_stride: usize,
     /// Leave out the closed-loop drive stages (`zlik drive`: damaged from the start, and
     /// with the damage striking mid-course).

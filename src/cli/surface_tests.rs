@@ -104,3 +104,42 @@ fn old_spellings_still_parse() {
     assert!(Cli::try_parse_from(["zlik", "train", "--model", "transformer"]).is_err(), "unknown model kind");
     assert!(Cli::try_parse_from(["zlik", "generate", "--preset", "huge", "--out", "x"]).is_err());
 }
+
+/// Every numeric flag refuses what no count or physical quantity can be: NaN, infinity,
+/// a negative number, and 0 unless 0 means something (listed here with its meaning).
+/// Walks the whole tree, so a numeric flag added later is covered.
+#[test]
+fn numeric_flags_refuse_nan_negative_and_meaningless_zero() {
+    const ZERO_MEANS: &[(&str, &str)] = &[
+        ("seed", "the first seed"),
+        ("paraphrases", "no paraphrases"),
+        ("warmup", "no untimed calls"),
+        ("min-trial-s", "keep every stretch"),
+    ];
+    let mut seen = 0;
+    let mut bad = vec![];
+    for (path, a) in all_args().into_iter().filter(|(_, a)| a.get_action().takes_values()) {
+        // The flag's own value parser, on its own (no requires or conflicts).
+        let parser = a.get_value_parser().clone();
+        let accepts = |v: &str| {
+            let probe = Arg::new("x").long("x").value_parser(parser.clone());
+            Command::new("probe").arg(probe).try_get_matches_from(["probe", "--x", v]).is_ok()
+        };
+        // Numeric: takes "1" but not a word (paths and names take both, choices neither).
+        if !accepts("1") || accepts("word") {
+            continue;
+        }
+        seen += 1;
+        let name = a.get_long().unwrap_or(a.get_id().as_str()).to_string();
+        for v in ["nan", "inf", "-1"] {
+            if accepts(v) {
+                bad.push(format!("{path} --{name} {v}"));
+            }
+        }
+        if accepts("0") != ZERO_MEANS.iter().any(|(n, _)| *n == name) {
+            bad.push(format!("{path} --{name} 0 (accepted: {})", accepts("0")));
+        }
+    }
+    assert!(seen > 20, "the walk found the numeric flags: {seen}");
+    assert!(bad.is_empty(), "flags that take a value no count or quantity can be:\n{}", bad.join("\n"));
+}

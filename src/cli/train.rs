@@ -1,4 +1,5 @@
 //! `zlik pretrain`, `zlik embed-damage`, `zlik train`, `zlik finetune`.
+use super::choice;
 use crate::device::{Device, DeviceKind};
 use crate::models::config::{load_named, RunConfig};
 use crate::models::{Model, ModelKind};
@@ -26,13 +27,13 @@ pub struct Common {
     #[arg(long)]
     pub resume: bool,
     /// Backend: a hardware GPU when there is one, else the CPU backend (auto).
-    #[arg(long, env = "ZLIK_DEVICE", default_value = "auto")]
+    #[arg(long, env = "ZLIK_DEVICE", default_value = "auto", value_parser = choice::<DeviceKind>())]
     pub device: DeviceKind,
     /// Cap on optimiser steps (overrides the config; smoke runs).
-    #[arg(long)]
+    #[arg(long, value_parser = super::count())]
     pub max_steps: Option<usize>,
     /// Override the number of epochs.
-    #[arg(long)]
+    #[arg(long, value_parser = super::count())]
     pub epochs: Option<usize>,
 }
 
@@ -96,6 +97,14 @@ pub fn embed_damage(
     data: Option<&Path>,
     device: DeviceKind,
 ) -> anyhow::Result<()> {
+    crate::util::refuse_overwriting(
+        &[("--out", out)],
+        &[
+            ("--table", table),
+            ("--run", pretrain),
+            ("--run checkpoint", &crate::persist::model_file(pretrain)),
+        ],
+    )?;
     let dev = Device::open(device)?;
     let z = run::embed_damage(pretrain, table, out, &dev)?;
     println!("{}: z_x for {} sentences ({}-d) from {}", out.display(), z.len(), z.dim, pretrain.display());

@@ -128,6 +128,21 @@ impl Normalizer {
         Self { mean, std }
     }
 
+    /// What a stored normaliser must be to be used: finite means, finite positive stds
+    /// (`fit` never writes less than 1e-6). The error names the channel.
+    pub fn check(&self) -> std::result::Result<(), String> {
+        for c in 0..CHANNELS {
+            let (m, s) = (self.mean[c], self.std[c]);
+            if !m.is_finite() || !s.is_finite() || s <= 0.0 {
+                return Err(format!(
+                    "channel {c} has mean {m} and std {s}; a std must be finite and above 0 \
+                     (the run's statistics are corrupt: retrain or restore the file)"
+                ));
+            }
+        }
+        Ok(())
+    }
+
     pub fn apply(&self, c: usize, x: f32) -> f32 {
         ((x as f64 - self.mean[c]) / self.std[c]) as f32
     }

@@ -50,8 +50,8 @@ pub fn class_separation(
 }
 
 /// The separation of every class over the pre-training run's own validation trials (its
-/// config's damaged set, split and seed): how a pre-training change is screened (issue
-/// #19), on no test set. `z` holds z_x of those trials' descriptions.
+/// config's damaged set, split and seed): how a pre-training change is screened
+/// (docs/experiments.md), on no test set. `z` holds z_x of those trials' descriptions.
 pub fn validation_separation(
     pretrain_dir: &Path,
     z: &EmbeddingTable,

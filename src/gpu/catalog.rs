@@ -49,20 +49,21 @@ impl Module {
     }
 }
 
-fn entry(k: &Kernel) -> Entry {
-    let storage = k.bindings().map(|(binding, a)| Binding {
+fn entry(k: &Kernel) -> crate::error::Result<Entry> {
+    let storage = k.bindings()?.into_iter().map(|(binding, a)| Binding {
         binding,
         kind: if a == Access::Read { "read-only-storage" } else { "storage" },
     });
-    Entry {
+    Ok(Entry {
         entry: k.entry,
         bindings: std::iter::once(Binding { binding: 0, kind: "uniform" }).chain(storage).collect(),
-    }
+    })
 }
 
 /// Every module, in the WGSL the specification defines (`Compiler::Spec`); the
-/// attention family only specialised (its `DH` is defined per head dim).
-pub fn modules() -> Vec<Module> {
+/// attention family only specialised (its `DH` is defined per head dim). Each entry
+/// point with the bindings the backend's layout gives it.
+pub fn modules() -> crate::error::Result<Vec<Module>> {
     let attention = |k: &Kernel| k.file == "attention.wgsl";
     let mut all: Vec<Kernel> = kernels::ALL.iter().filter(|k| !attention(k)).map(|k| **k).collect();
     for dh in HEAD_DIMS {
@@ -76,16 +77,16 @@ pub fn modules() -> Vec<Module> {
     for k in &all {
         match out.iter_mut().find(|m| m.key == k.file) {
             Some(m) if m.entries.iter().any(|e| e.entry == k.entry) => {}
-            Some(m) => m.entries.push(entry(k)),
+            Some(m) => m.entries.push(entry(k)?),
             None => {
                 let source = module_source(k, Compiler::Spec);
                 let features = if source.contains("enable subgroups;") { vec!["subgroups"] } else { vec![] };
                 let sized_by_limit = k.file.starts_with("optim.wgsl+");
-                out.push(Module { key: k.file, features, sized_by_limit, entries: vec![entry(k)], source });
+                out.push(Module { key: k.file, features, sized_by_limit, entries: vec![entry(k)?], source });
             }
         }
     }
-    out
+    Ok(out)
 }
 
 /// Writes every module to `dir` (one `.wgsl` file each) and `manifest.json` (key, file,
@@ -93,7 +94,7 @@ pub fn modules() -> Vec<Module> {
 pub fn dump(dir: &std::path::Path) -> crate::error::Result<Vec<Module>> {
     use crate::error::Error;
     std::fs::create_dir_all(dir).map_err(Error::io(dir, "cannot create the dump folder"))?;
-    let modules = modules();
+    let modules = modules()?;
     let mut manifest = vec![];
     for m in &modules {
         let path = dir.join(m.file_name());
@@ -116,7 +117,7 @@ mod tests {
     /// and the subgroup matmul with its directive first.
     #[test]
     fn the_dump_covers_every_kernel_once() {
-        let ms = modules();
+        let ms = modules().unwrap();
         let entries: Vec<(&str, &str)> =
             ms.iter().flat_map(|m| m.entries.iter().map(move |e| (m.key, e.entry))).collect();
         let unique: std::collections::BTreeSet<_> = entries.iter().collect();
@@ -137,7 +138,7 @@ mod tests {
     #[test]
     fn naga_parses_every_module_and_refuses_only_the_subgroups_directive() {
         use wgpu::naga::front::wgsl::parse_str;
-        for m in modules() {
+        for m in modules().unwrap() {
             let naga: String =
                 m.source.lines().filter(|l| !l.starts_with("enable ")).collect::<Vec<_>>().join("\n");
             if let Err(e) = parse_str(&naga) {
@@ -145,5 +146,74 @@ mod tests {
             }
             assert_eq!(parse_str(&m.source).is_ok(), m.features.is_empty(), "{}", m.key);
         }
+    }
+
+    /// Each module declares exactly the bindings its entry points' layouts bind (each
+    /// once, with the layout's access), all generated: the shader files declare none.
+    #[test]
+    fn every_module_declares_the_bindings_its_layouts_bind() {
+        use wgpu::naga::{AddressSpace, StorageAccess};
+        for k in kernels::ALL {
+            assert!(k.src.matches("@binding").count() == 0, "{}: declares a binding by hand", k.file);
+            assert!(
+                k.inputs as usize <= k.reads.len() && k.outputs as usize <= k.writes.len(),
+                "{}",
+                k.entry
+            );
+        }
+        for m in modules().unwrap() {
+            let naga: String =
+                m.source.lines().filter(|l| !l.starts_with("enable ")).collect::<Vec<_>>().join("\n");
+            let module = wgpu::naga::front::wgsl::parse_str(&naga).expect("parses (the test above)");
+            let mut declared = std::collections::BTreeMap::new();
+            for (_, g) in module.global_variables.iter() {
+                let Some(b) = &g.binding else { continue };
+                let kind = match g.space {
+                    AddressSpace::Uniform => "uniform",
+                    AddressSpace::Storage { access } if access.contains(StorageAccess::STORE) => "storage",
+                    AddressSpace::Storage { .. } => "read-only-storage",
+                    _ => "other",
+                };
+                assert!(
+                    declared.insert((b.group, b.binding), kind).is_none(),
+                    "{}: binding {} twice",
+                    m.key,
+                    b.binding
+                );
+            }
+            for e in &m.entries {
+                for b in &e.bindings {
+                    match declared.get(&(0, b.binding)) {
+                        Some(kind) => {
+                            assert_eq!(*kind, b.kind, "{} {}: binding {}", m.key, e.entry, b.binding)
+                        }
+                        None => {
+                            panic!("{} {}: binding {} is bound but not declared", m.key, e.entry, b.binding)
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// Layouts bind what the code uses: every matmul design within WebGPU's default of 8
+    /// storage buffers, the attention backward without O; an entry point whose code
+    /// reaches past its descriptor is refused by name.
+    #[test]
+    fn layouts_bind_what_the_code_uses() {
+        for m in modules().unwrap() {
+            for e in &m.entries {
+                let storage = e.bindings.iter().filter(|b| b.kind != "uniform").count();
+                if e.entry.starts_with("matmul") {
+                    assert!(storage <= 8, "{} {}: {storage}", m.key, e.entry);
+                }
+                if e.entry == "attention_backward" {
+                    assert!(!e.bindings.iter().any(|b| b.binding == 4), "{}: binds O", m.key);
+                }
+            }
+        }
+        let short = Kernel { inputs: 1, ..kernels::BINARY };
+        let e = short.bindings().unwrap_err().to_string();
+        assert!(e.contains("binary") && e.contains("uses binding 2"), "{e}");
     }
 }

@@ -70,6 +70,14 @@ pub fn instance() -> wgpu::Instance {
     // GL would silently pick a slower, feature-poor path.
     let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
     desc.backends = wgpu::Backends::VULKAN;
+    // The validation layer only on request: it slows every call, and debug builds
+    // would otherwise load it wherever it is installed. Its messages reach us through
+    // VK_EXT_debug_utils, which wgpu enables with DEBUG.
+    let validate = super::validation::enabled();
+    desc.flags.set(wgpu::InstanceFlags::VALIDATION, validate);
+    if validate {
+        desc.flags.insert(wgpu::InstanceFlags::DEBUG);
+    }
     wgpu::Instance::new(desc)
 }
 

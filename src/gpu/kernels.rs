@@ -11,9 +11,11 @@ macro_rules! kernels {
     ($($name:ident = $params:ident $([$pre:literal])? $file:literal :: $entry:literal ($ins:literal -> $outs:literal);)*) => {
         $(pub(crate) const $name: Kernel = Kernel {
             file: $file,
-            // `[pre] file`: a shared fragment (bindings, helpers) prepended to the file.
+            // `[pre] file`: a shared fragment (helpers) prepended to the file.
             src: concat!($(include_str!(concat!("../../shaders/", $pre)), "\n",)? include_str!(concat!("../../shaders/", $file))),
             params: <$params as KernelParams>::WGSL,
+            reads: <$params as KernelParams>::READS,
+            writes: <$params as KernelParams>::WRITES,
             entry: $entry,
             inputs: $ins,
             outputs: $outs,

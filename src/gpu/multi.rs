@@ -5,7 +5,8 @@
 //! group size that fits the adapter's storage-buffer limit (8 on the most limited
 //! adapters, 48 on lavapipe); the math stays in `shaders/optim.wgsl`.
 use super::params::{KernelParams, OptimParams};
-use super::Kernel;
+use super::pipelines::declare;
+use super::{Access, Kernel};
 use std::fmt::Write;
 
 const OPTIM: &str = include_str!("../../shaders/optim.wgsl");
@@ -28,12 +29,21 @@ pub(crate) fn sumsq_group(max_storage_buffers: u32) -> usize {
 fn cached(entry: &'static str, g: usize, make: impl FnOnce() -> String, inputs: u32, outputs: u32) -> Kernel {
     let (file, src) =
         super::generated_source(format!("optim.wgsl+{entry}x{g}"), || format!("{OPTIM}\n{}", make()));
-    Kernel { file, src, params: OptimParams::WGSL, entry, inputs, outputs, first_output: inputs + 1 }
+    Kernel {
+        file,
+        src,
+        params: OptimParams::WGSL,
+        reads: &[],
+        writes: &[],
+        entry,
+        inputs,
+        outputs,
+        first_output: inputs + 1,
+    }
 }
 
 fn binding(out: &mut String, b: usize, name: &str, rw: bool) {
-    let access = if rw { "read_write" } else { "read" };
-    let _ = writeln!(out, "@group(0) @binding({b}) var<storage, {access}> {name}: array<f32>;");
+    out.push_str(&declare(b as u32, name, "array<f32>", if rw { Access::ReadWrite } else { Access::Read }));
 }
 
 /// I1..=IG = tensors, O1 = slots (see `sumsq_multi` in optim.wgsl).

@@ -1,21 +1,39 @@
-//! Kernel parameters: one `#[repr(C)]` struct per kernel family (one WGSL file), and its
-//! WGSL mirror generated from the same declaration, so a field cannot be renamed, moved
-//! or retyped on one side only. The WGSL text (`struct …` plus the binding-0 uniform `P`)
-//! is prepended to the family's shader source when its module is built; kernels read
+//! A kernel family's interface (one WGSL file): its `#[repr(C)]` parameter struct and
+//! its storage bindings, declared once here, with the WGSL that declares them generated
+//! from the same text, so a field or a binding cannot be renamed, moved or retyped on one
+//! side only and a shader file holds only its code. The WGSL text (`struct …`, the
+//! binding-0 uniform `P`, then the storage buffers) is prepended to the family's shader
+//! source when its module is built (`super::pipelines::module_source`); kernels read
 //! `P.rows`, `P.eps`, … Every field is 4 bytes; arrays are of `vec4<u32>` (uniform
 //! arrays need a 16-byte stride), placed at 16-byte offsets.
+//!
+//! Bindings: `reads` are read-only storage buffers from binding 1, `writes` read-write
+//! ones from binding 9 (`FIRST_OUTPUT`), in the order the launchers pass tensors; each
+//! entry point binds the first `inputs` and `outputs` of them. A type after a name
+//! replaces `array<f32>` (a vec4 view of the same buffer).
+
+/// One storage binding of a kernel family: its WGSL name and type.
+pub(crate) type Binding = (&'static str, &'static str);
 
 /// The parameters a kernel family reads: plain old data that fits one uniform slot.
 pub(crate) trait KernelParams: bytemuck::Pod {
     /// The WGSL declaration of the struct and of `P`.
     const WGSL: &'static str;
+    /// The family's read-only and read-write storage bindings, in binding order (empty
+    /// for the generated many-tensor kernels, which declare theirs: `multi.rs`).
+    const READS: &'static [Binding];
+    const WRITES: &'static [Binding];
     /// (field, byte offset) in declaration order, for the layout test.
     #[cfg(test)]
     const OFFSETS: &'static [(&'static str, usize)];
 }
 
 macro_rules! kernel_params {
-    ($($(#[$doc:meta])* $name:ident { $($(#[$fdoc:meta])* $field:ident : $rty:ty => $wty:literal,)* })*) => {$(
+    (@ty) => { "array<f32>" };
+    (@ty $ty:literal) => { $ty };
+    ($($(#[$doc:meta])* $name:ident
+        reads [$($read:ident $(: $rty_w:literal)?),*] writes [$($write:ident),*]
+        { $($(#[$fdoc:meta])* $field:ident : $rty:ty => $wty:literal,)* })*) => {$(
         $(#[$doc])*
         #[repr(C)]
         #[derive(Clone, Copy, Debug, Default, bytemuck::Pod, bytemuck::Zeroable)]
@@ -28,6 +46,8 @@ macro_rules! kernel_params {
                 $("    ", stringify!($field), ": ", $wty, ",\n",)*
                 "}\n@group(0) @binding(0) var<uniform> P: ", stringify!($name), ";\n"
             );
+            const READS: &'static [Binding] = &[$((stringify!($read), kernel_params!(@ty $($rty_w)?)),)*];
+            const WRITES: &'static [Binding] = &[$((stringify!($write), kernel_params!(@ty)),)*];
             #[cfg(test)]
             const OFFSETS: &'static [(&'static str, usize)] =
                 &[$((stringify!($field), std::mem::offset_of!($name, $field)),)*];
@@ -41,7 +61,7 @@ kernel_params! {
     /// fill (n, a = value), copy_view/copy_into (n, rank, a_off and the first six
     /// `strides` = the view), binary (n, code, rank, contiguous, both offsets, the shared
     /// `shape`; A's strides are `strides` 0..6, B's 6..12).
-    ElementwiseParams {
+    ElementwiseParams reads [A, B] writes [Y] {
         n: u32 => "u32",
         code: u32 => "u32",
         rank: u32 => "u32",
@@ -59,7 +79,7 @@ kernel_params! {
     }
 
     /// reduce.wgsl: sums over `n` of `[outer, n, inner]`.
-    ReduceParams {
+    ReduceParams reads [X] writes [Y] {
         outer: u32 => "u32",
         n: u32 => "u32",
         inner: u32 => "u32",
@@ -68,7 +88,7 @@ kernel_params! {
 
     /// norm.wgsl: softmax over rows of `cols`; BatchNorm1d over `[rows = n, cols = c]`
     /// (`eval` = 1: apply the running statistics).
-    NormParams {
+    NormParams reads [I1, I2, I3, I4, I5] writes [O1, O2, O3, O4] {
         rows: u32 => "u32",
         cols: u32 => "u32",
         eps: f32 => "f32",
@@ -83,7 +103,7 @@ kernel_params! {
     /// = 1) and its dropout (p, seed); the backward's dγ/dβ workgroups start at group
     /// `param_group0`, each over `chunk_rows` rows (0: all rows); the finishing pass adds
     /// `chunks` partial sums.
-    LayerNormParams {
+    LayerNormParams reads [I1, I2, I3, I4, I5] writes [O1, O2, O3, O4] {
         rows: u32 => "u32",
         cols: u32 => "u32",
         eps: f32 => "f32",
@@ -101,7 +121,9 @@ kernel_params! {
     /// matmul_common.wgsl (every matmul design): `C = op(A)·op(B)` per batch entry, the
     /// epilogue flags (bias, activation code + 1 and its affine a, b, row sums of op(A),
     /// keep the activation's input, aux: 1 add, 2 multiply by act'(aux)).
-    MatmulParams {
+    MatmulParams
+        reads [A, B, BIAS, A4: "array<vec4<f32>>", B4: "array<vec4<f32>>", ACC] writes [C, ROWSUM, POST]
+    {
         m: u32 => "u32",
         n: u32 => "u32",
         k: u32 => "u32",
@@ -123,7 +145,7 @@ kernel_params! {
     /// attention.wgsl: `AttnSpec` (entry b reads query set b % q_batch); the backward's
     /// key-row workgroups start at `q_groups`; each layout is (inner, outer stride, inner
     /// stride, row stride) of `RowLayout`.
-    AttentionParams {
+    AttentionParams reads [Q, K, V, O, LSE, DO, DI] writes [R1, R2, R3] {
         batch: u32 => "u32",
         heads: u32 => "u32",
         lq: u32 => "u32",
@@ -144,7 +166,7 @@ kernel_params! {
     /// optim.wgsl (generated many-tensor kernels): AdamW's step constants; Σ g² in
     /// `chunk`-element slices, slot of tensor t's slice c at `slot_base + t·chunks + c`;
     /// `lens` = each tensor's length (up to 24).
-    OptimParams {
+    OptimParams reads [] writes [] {
         lr: f32 => "f32",
         beta1: f32 => "f32",
         beta2: f32 => "f32",

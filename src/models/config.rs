@@ -76,20 +76,21 @@ impl ZlikConfig {
 }
 
 /// Range checks of one config section: the error names `[section] field`, the value and
-/// what is allowed. Sizes are capped so a typo cannot ask for terabytes.
-struct Check(&'static str);
+/// what is allowed. Sizes are capped so a typo cannot ask for terabytes. Used by the run
+/// configs here and the drive configs (`plan::drive`).
+pub struct Check(pub &'static str);
 
 const MAX_SIZE: usize = 1 << 20;
 
 impl Check {
-    fn fail(&self, field: &str, value: impl std::fmt::Display, allowed: &str) -> Error {
+    pub fn fail(&self, field: &str, value: impl std::fmt::Display, allowed: &str) -> Error {
         Error::Config {
             field: format!("[{}] {field}", self.0),
             value: value.to_string(),
             allowed: allowed.into(),
         }
     }
-    fn size(&self, field: &str, v: usize) -> Result<()> {
+    pub fn size(&self, field: &str, v: usize) -> Result<()> {
         if (1..=MAX_SIZE).contains(&v) {
             return Ok(());
         }
@@ -110,7 +111,7 @@ impl Check {
         Ok(())
     }
     /// `lo <= v < hi` (or `<= hi` when `hi_closed`), finite.
-    fn real(&self, field: &str, v: f64, lo: f64, hi: f64, hi_closed: bool) -> Result<()> {
+    pub fn real(&self, field: &str, v: f64, lo: f64, hi: f64, hi_closed: bool) -> Result<()> {
         let ok = v.is_finite() && v >= lo && (v < hi || (hi_closed && v == hi));
         if ok {
             return Ok(());
@@ -121,6 +122,17 @@ impl Check {
             format!("{hi}{}", if hi_closed { "]" } else { ")" })
         };
         Err(self.fail(field, v, &format!("a finite number in [{lo}, {hi_txt}")))
+    }
+    /// Finite and `>= lo`.
+    pub fn at_least(&self, field: &str, v: f64, lo: f64) -> Result<()> {
+        self.real(field, v, lo, f64::INFINITY, false)
+    }
+    /// Finite and `> lo`.
+    pub fn above(&self, field: &str, v: f64, lo: f64) -> Result<()> {
+        if v.is_finite() && v > lo {
+            return Ok(());
+        }
+        Err(self.fail(field, v, &format!("a finite number > {lo}")))
     }
     fn dropout(&self, p: f32) -> Result<()> {
         self.real("dropout", p as f64, 0.0, 1.0, false)
@@ -304,6 +316,15 @@ impl RunConfig {
             if v.trim().is_empty() {
                 return Err(Check("data").fail(f, "\"\"", "a set folder name"));
             }
+            // A set is a folder inside the dataset: never outside it.
+            let p = Path::new(v);
+            if p.is_absolute() || p.components().any(|c| c == std::path::Component::ParentDir) {
+                return Err(Check("data").fail(
+                    f,
+                    format!("{v:?}"),
+                    "a folder inside the dataset (no `..`, not absolute)",
+                ));
+            }
         }
         Ok(())
     }
@@ -319,8 +340,18 @@ fn read_config(path: &Path) -> Result<RunConfig> {
         "config",
         "name one of the built-in configs (paper, quick, tiny; `zlik config list`) or a path",
     )?;
-    let f: RunConfig = toml::from_str(&text).map_err(|e| config_file(&path.display().to_string(), e))?;
-    f.validate().map_err(|e| config_file(&path.display().to_string(), e))?;
+    parse(&text, &path.display().to_string())
+}
+
+/// A run config's text (`label` names it in errors): parsed, every number finite, every
+/// section validated.
+pub fn parse(text: &str, label: &str) -> Result<RunConfig> {
+    let table: toml::Table = toml::from_str(text).map_err(|e| config_file(label, e))?;
+    if let Some(field) = crate::util::non_finite_number(&toml::Value::Table(table.clone())) {
+        return Err(config_file(label, format!("{field} is not finite; give a finite number")));
+    }
+    let f: RunConfig = table.try_into().map_err(|e| config_file(label, e))?;
+    f.validate().map_err(|e| config_file(label, e))?;
     Ok(f)
 }
 
@@ -342,10 +373,7 @@ pub fn load_named(name: &str) -> Result<RunConfig> {
             names(&RUN_CONFIGS)
         )));
     };
-    let label = format!("configs/{name}.toml (built in)");
-    let f: RunConfig = toml::from_str(text).map_err(|e| config_file(&label, e))?;
-    f.validate().map_err(|e| config_file(&label, e))?;
-    Ok(f)
+    parse(text, &format!("configs/{name}.toml (built in)"))
 }
 
 #[cfg(test)]

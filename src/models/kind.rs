@@ -6,23 +6,35 @@ use super::config::RunConfig;
 use super::zlik::Zlik;
 use super::Ctx;
 use crate::autograd::Tensor;
+use crate::choice::Choice;
 use crate::device::Device;
 use crate::error::{Error, Result};
 use crate::nn::Module;
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "kebab-case")]
 pub enum ModelKind {
-    /// ZLIK: two-stage attention conditioned on the damage representation z_x.
     Zlik,
-    /// A token Transformer trained on healthy driving only (no damage input).
     Clean,
-    /// The clean Transformer plus a damage token.
     Monolithic,
-    /// Monolithic widened to about ZLIK's parameter count.
     MonolithicLarge,
-    /// AnyCar: healthy pre-training, then fine-tuning on damaged driving.
     Anycar,
+}
+
+impl Choice for ModelKind {
+    const ALL: &'static [Self] = &Self::ALL;
+    fn name(self) -> &'static str {
+        self.name()
+    }
+    fn help(self) -> &'static str {
+        match self {
+            ModelKind::Zlik => "ZLIK: two-stage attention conditioned on the damage representation z_x",
+            ModelKind::Clean => "A token Transformer trained on healthy driving only (no damage input)",
+            ModelKind::Monolithic => "The clean Transformer plus a damage token",
+            ModelKind::MonolithicLarge => "Monolithic widened to about ZLIK's parameter count",
+            ModelKind::Anycar => "AnyCar: healthy pre-training, then fine-tuning on damaged driving",
+        }
+    }
 }
 
 impl ModelKind {
@@ -54,10 +66,8 @@ impl ModelKind {
 impl std::str::FromStr for ModelKind {
     type Err = Error;
     fn from_str(s: &str) -> Result<Self> {
-        Self::ALL.into_iter().find(|k| k.name() == s).ok_or_else(|| {
-            Error::Invalid(format!(
-                "unknown model {s:?}; choose zlik, clean, monolithic, monolithic-large or anycar"
-            ))
+        Self::from_name(s).ok_or_else(|| {
+            Error::Invalid(format!("unknown model {s:?}; choose {}", <Self as Choice>::names()))
         })
     }
 }

@@ -77,7 +77,7 @@ impl Checkpoint {
         for (i, t) in ts.iter().enumerate() {
             let name = format!("{prefix}.{}", offset + i);
             let why = format!("(the file's `{prefix}.*` names have gaps); the checkpoint is corrupt");
-            assign_checked(&name, self.tensors.get(&name), t, &why, path)?;
+            assign_checked((&name, Role::Param), self.tensors.get(&name), t, &why, path)?;
         }
         Ok(())
     }
@@ -128,7 +128,7 @@ impl Checkpoint {
                 continue;
             }
             let why = "(the checkpoint belongs to another model or config)";
-            assign_checked(name, self.tensors.get(name), t, why, path)?;
+            assign_checked((name, *role), self.tensors.get(name), t, why, path)?;
         }
         let root = |k: &str| k.split('.').next().unwrap_or("").to_string();
         let roots: BTreeSet<String> = named.iter().map(|x| root(&x.0)).collect();
@@ -262,10 +262,12 @@ impl Checkpoint {
     }
 }
 
-/// Copy `stored` (shape, values) into `t`: a missing tensor (`why` says what that means
-/// here) or another shape is an error naming `name` and `path`.
+/// Copy `stored` (shape, values) into `t`, the one gate every stored tensor passes on its
+/// way into a model (checkpoints, resumed runs, imported state dicts): a missing tensor
+/// (`why` says what that means here), another shape, a non-finite value, or a counter
+/// that is not a whole number in [0, 2^24) is an error naming `name` and `path`.
 pub fn assign_checked(
-    name: &str,
+    (name, role): (&str, Role),
     stored: Option<&(Vec<usize>, Vec<f32>)>,
     t: &Tensor,
     why: &str,
@@ -279,6 +281,22 @@ pub fn assign_checked(
             path,
             format!("tensor `{name}` has shape {shape:?}, the model expects {:?}", t.shape()),
         ));
+    }
+    if let Some(i) = v.iter().position(|x| !x.is_finite()) {
+        return Err(Error::checkpoint(
+            path,
+            format!("tensor `{name}` holds {} at element {i}; the weights are unusable", v[i]),
+        ));
+    }
+    // f32 holds every count exactly below 2^24 (the trainer's counts stay far below).
+    let count = |x: &f32| *x >= 0.0 && x.fract() == 0.0 && *x < 16_777_216.0;
+    if role == Role::Counter {
+        if let Some(x) = v.iter().find(|x| !count(x)) {
+            return Err(Error::checkpoint(
+                path,
+                format!("counter `{name}` is {x}; a count is a whole number from 0 to 2^24 - 1"),
+            ));
+        }
     }
     t.assign(v)
 }

@@ -68,9 +68,35 @@ pub fn model_from(c: &Checkpoint, file: &Path, dev: &Device) -> Result<Loaded> {
     }
     let norm: Normalizer =
         serde_json::from_str(c.meta("normalizer", &file)?).map_err(|e| bad("normalizer", e.to_string()))?;
+    norm.check().map_err(|e| bad("normalizer", e))?;
+    damage_rows(c, &cfg, &file)?;
     let model = Model::build(kind, &cfg, 0, dev)?;
     c.take_named(&crate::nn::named_under(&[("model", &model)]), true, &file)?;
     Ok(Loaded { kind, model, cfg, norm, meta: c.meta.clone() })
+}
+
+/// The z_x rows a checkpoint carries (`damage.sentences` and `damage.z`, format 2 on):
+/// `(sentences, rows)`, checked to be one row of the config's `damage_dim` per sentence.
+/// Checked at load, so every entry point (predict, eval, score, import-torch, Python)
+/// refuses the same bad file.
+pub fn damage_rows<'c>(
+    c: &'c Checkpoint,
+    cfg: &RunConfig,
+    file: &Path,
+) -> Result<Option<(Vec<String>, &'c [f32])>> {
+    let Some(names) = c.meta.get("damage.sentences") else { return Ok(None) };
+    let bad = |what: String| Error::checkpoint(file, format!("{what}; the checkpoint is corrupt"));
+    let sentences: Vec<String> =
+        serde_json::from_str(names).map_err(|_| bad("`damage.sentences` unreadable".into()))?;
+    let (shape, rows) =
+        c.tensors.get("damage.z").ok_or_else(|| bad("tensor `damage.z` is missing".into()))?;
+    let want = [sentences.len(), cfg.zlik.damage_dim];
+    if shape[..] != want {
+        return Err(bad(format!(
+            "tensor `damage.z` has shape {shape:?}, one row of damage_dim per sentence is {want:?}"
+        )));
+    }
+    Ok(Some((sentences, rows)))
 }
 
 /// The frozen text head of a pre-training run (BatchNorm in eval mode).

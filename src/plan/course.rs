@@ -156,6 +156,22 @@ impl Course {
     pub fn distance(&self, x: f64, y: f64) -> f64 {
         self.nearest(x, y).0
     }
+
+    /// (distance driven so far, cross-track error) at each point of a driven x-y path:
+    /// distance along the path, not the course, so it only grows (a figure-eight's
+    /// crossing would make the nearest course point jump).
+    pub fn cte_along(&self, path: &[[f32; 2]]) -> Vec<(f64, f64)> {
+        let mut driven = 0.0;
+        path.iter()
+            .enumerate()
+            .map(|(i, p)| {
+                if let Some(q) = i.checked_sub(1).map(|j| path[j]) {
+                    driven += ((p[0] - q[0]) as f64).hypot((p[1] - q[1]) as f64);
+                }
+                (driven, self.distance(p[0] as f64, p[1] as f64))
+            })
+            .collect()
+    }
 }
 
 fn line(a: [f64; 2], b: [f64; 2]) -> Vec<[f64; 2]> {
@@ -194,6 +210,8 @@ mod tests {
         assert!((s.length() - 60.0).abs() < 1e-9);
         assert_eq!(s.point_at(12.25), [12.25, 0.0]);
         assert_eq!(s.point_at(99.0), [60.0, 0.0], "clamped to the end");
+        let along = s.cte_along(&[[0.0, 0.5], [3.0, 0.5], [3.0, -3.5]]);
+        assert_eq!(along, vec![(0.0, 0.5), (3.0, 0.5), (7.0, 3.5)]);
         let c = Course::builtin("corner", 8.0, 1.0).unwrap();
         assert!(c.distance(45.0, 40.0) < 1e-9, "the exit straight runs north at x = 45");
         assert!(Course::builtin("moon", 8.0, 1.0).unwrap_err().to_string().contains("figure-eight"));

@@ -13,6 +13,7 @@ use crate::data::schema::DamageClass;
 use crate::data::RATE_HZ;
 use crate::deploy::Predictor;
 use crate::error::{Error, Result};
+use crate::models::config::Check;
 use crate::sim::car::SimCar;
 use crate::sim::damage::Health;
 use serde::{Deserialize, Serialize};
@@ -76,38 +77,51 @@ impl DriveFile {
     /// only its matrix, and the tuned controller lives in one file).
     pub fn parse(text: &str, label: &str) -> Result<Self> {
         let table = Self::resolve(text, label, 0)?;
-        let f: DriveFile =
-            table.try_into().map_err(|e| Error::ConfigFile { file: label.into(), problem: e.to_string() })?;
+        let f: DriveFile = table
+            .clone()
+            .try_into()
+            .map_err(|e| Error::ConfigFile { file: label.into(), problem: e.to_string() })?;
+        if let Some(field) = crate::util::non_finite_number(&toml::Value::Table(table.clone())) {
+            return Err(Error::Config {
+                field,
+                value: "not finite".into(),
+                allowed: "a finite number".into(),
+            });
+        }
         f.mppi.validate()?;
-        let d = &f.drive;
-        let bad = |field: &str, value: String, allowed: &str| {
-            Err(Error::Config { field: format!("[drive] {field}"), value, allowed: allowed.into() })
-        };
-        if d.courses.is_empty() || d.classes.is_empty() || d.draws == 0 {
-            return bad("courses / classes / draws", "empty".into(), "at least one of each");
-        }
-        for c in &d.courses {
-            Course::builtin(c, 1.0, 1.0)?; // unknown names fail here, before any driving
-        }
-        let steps_per_plan = RATE_HZ / d.replan_hz;
-        if !(steps_per_plan >= 1.0 && steps_per_plan.fract() == 0.0) {
-            return bad(
-                "replan_hz",
-                d.replan_hz.to_string(),
-                "20 Hz divided by a whole number (20, 10, 5, …)",
-            );
-        }
-        if let Some(o) = &d.onset {
-            o.validate()?;
-        }
-        if d.speed.is_nan() || d.speed <= 0.0 || d.off_road_m <= 0.0 || d.time_factor < 1.0 {
-            return bad(
-                "speed / off_road_m / time_factor",
-                format!("{} / {} / {}", d.speed, d.off_road_m, d.time_factor),
-                "> 0, > 0, >= 1",
-            );
+        f.drive.validate()?;
+        if let Some(t) = &f.tune {
+            t.validate()?;
         }
         Ok(f)
+    }
+}
+
+impl DriveConfig {
+    /// Every field in its range; the error names `[drive] field`.
+    pub fn validate(&self) -> Result<()> {
+        let c = Check("drive");
+        if self.courses.is_empty() || self.classes.is_empty() {
+            return Err(c.fail("courses / classes", "[]", "at least one of each"));
+        }
+        c.size("draws", self.draws)?;
+        for name in &self.courses {
+            Course::builtin(name, 1.0, 1.0)?; // unknown names fail here, before any driving
+        }
+        crate::sim::vehicle::VehicleConfig::builtin(&self.vehicle)?;
+        let steps_per_plan = RATE_HZ / self.replan_hz;
+        if !(steps_per_plan >= 1.0 && steps_per_plan.fract() == 0.0) {
+            let allowed = "20 Hz divided by a whole number (20, 10, 5, …)";
+            return Err(c.fail("replan_hz", self.replan_hz, allowed));
+        }
+        c.above("speed", self.speed, 0.0)?;
+        c.at_least("warmup_s", self.warmup_s, 0.0)?;
+        c.above("off_road_m", self.off_road_m, 0.0)?;
+        c.at_least("time_factor", self.time_factor, 1.0)?;
+        match &self.onset {
+            Some(o) => o.validate(),
+            None => Ok(()),
+        }
     }
 }
 

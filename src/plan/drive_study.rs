@@ -6,6 +6,7 @@ use super::drive::{episode, DriveFile, Episode, Planner};
 use crate::data::schema::DamageClass;
 use crate::deploy::Predictor;
 use crate::error::{Error, Result};
+use crate::report::drive_plots::{driven_paths, DrivenRun};
 use crate::rng::SplitMix64;
 use crate::sim::damage::{draw, Health};
 use crate::sim::describe::describe;
@@ -291,13 +292,17 @@ pub fn write_report(f: &DriveFile, drive: &DriveRun, out: &Path) -> Result<()> {
             let car = VehicleConfig::builtin(&d.vehicle)?;
             let scale = car.wheelbase_m / 2.9;
             let course = Course::builtin(first, d.speed, scale)?;
-            let runs: Vec<(String, Vec<[f32; 2]>)> = episodes
+            let runs: Vec<DrivenRun> = episodes
                 .iter()
                 .filter(|e| e.class == class && &e.course == first && e.draw == 0)
-                .map(|e| (e.model.clone(), e.path.clone()))
+                .map(|e| DrivenRun {
+                    label: e.model.clone(),
+                    path: e.path.clone(),
+                    cte: course.cte_along(&e.path),
+                })
                 .collect();
             let title = format!("{} on {first}, draw 0", class.name());
-            crate::report::drive_plots::driven_paths(&figure, &title, &course.points, &runs)?;
+            driven_paths(&figure, &title, &course.points, &runs)?;
             let _ = writeln!(
                 md,
                 "![{}]({})\n",

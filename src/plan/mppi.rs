@@ -9,6 +9,7 @@ use super::course::Course;
 use super::rollout::Rollouts;
 use crate::data::pose::Pose;
 use crate::error::{Error, Result};
+use crate::models::config::Check;
 use crate::rng::SplitMix64;
 use serde::{Deserialize, Serialize};
 
@@ -59,36 +60,31 @@ pub struct CostWeights {
 }
 
 impl MppiConfig {
+    /// Every field finite and in its range; the error names `[mppi] field`.
     pub fn validate(&self) -> Result<()> {
-        let bad = |field: &str, value: String, allowed: &str| {
-            Err(Error::Config { field: format!("[mppi] {field}"), value, allowed: allowed.into() })
-        };
-        if self.samples == 0 {
-            return bad("samples", "0".into(), ">= 1");
+        let c = Check("mppi");
+        c.size("samples", self.samples)?;
+        c.size("horizon", self.horizon)?;
+        c.above("temperature", self.temperature, 0.0)?;
+        for (i, s) in self.noise.iter().enumerate() {
+            c.at_least(["noise[0]", "noise[1]"][i], *s, 0.0)?;
         }
-        if self.horizon == 0 {
-            return bad("horizon", "0".into(), ">= 1");
-        }
-        if self.temperature.is_nan() || self.temperature <= 0.0 {
-            return bad("temperature", self.temperature.to_string(), "> 0");
-        }
-        if self.noise.iter().any(|s| s.is_nan() || *s < 0.0) {
-            return bad("noise", format!("{:?}", self.noise), "two standard deviations >= 0");
-        }
-        if !(0.0..1.0).contains(&self.noise_correlation) {
-            return bad("noise_correlation", self.noise_correlation.to_string(), "0 <= β < 1");
-        }
-        if self.v_min.is_nan()
-            || self.v_max.is_nan()
-            || self.v_min > self.v_max
-            || self.omega_max.is_nan()
-            || self.omega_max < 0.0
-        {
-            return bad(
-                "v_min / v_max / omega_max",
-                format!("{} / {} / {}", self.v_min, self.v_max, self.omega_max),
-                "v_min <= v_max, omega_max >= 0",
-            );
+        c.real("noise_correlation", self.noise_correlation, 0.0, 1.0, false)?;
+        c.real("v_min", self.v_min, -1e3, 1e3, true)?;
+        c.real("v_max", self.v_max, self.v_min, 1e3, true)?;
+        c.real("omega_max", self.omega_max, 0.0, 1e3, true)?;
+        c.above("tilt_limit", self.tilt_limit, 0.0)?;
+        c.at_least("control_cost", self.control_cost, 0.0)?;
+        let w = &self.weights;
+        let c = Check("mppi.weights");
+        for (f, v) in [
+            ("path", w.path),
+            ("speed", w.speed),
+            ("tilt", w.tilt),
+            ("effort", w.effort),
+            ("steer_rate", w.steer_rate),
+        ] {
+            c.at_least(f, v, 0.0)?;
         }
         Ok(())
     }

@@ -48,6 +48,27 @@ pub struct TuneRow {
 }
 
 impl TuneGrid {
+    /// Each list non-empty and every value in its `[mppi]` field's range.
+    pub fn validate(&self) -> Result<()> {
+        let c = crate::models::config::Check("tune");
+        for (f, vs, lo, hi) in [
+            ("temperature", &self.temperature, f64::MIN_POSITIVE, f64::INFINITY),
+            ("noise_omega", &self.noise_omega, 0.0, f64::INFINITY),
+            ("noise_correlation", &self.noise_correlation, 0.0, 1.0),
+            ("steer_rate", &self.steer_rate, 0.0, f64::INFINITY),
+        ] {
+            if vs.is_empty() {
+                return Err(c.fail(f, "[]", "at least one value"));
+            }
+            for &v in vs {
+                c.real(f, v, lo, hi, false)?;
+            }
+        }
+        let c = crate::models::config::Check("tune.score");
+        c.at_least("speed_err", self.score.speed_err, 0.0)?;
+        c.at_least("steer_rate", self.score.steer_rate, 0.0)
+    }
+
     fn settings(&self) -> Vec<[f64; 4]> {
         let mut out = vec![];
         for &a in &self.temperature {

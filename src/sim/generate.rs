@@ -4,6 +4,7 @@ use super::damage::{draw, draw_onset, Corner, Health, Onset};
 use super::describe::{describe_in, Wording};
 use super::trial::{run, TrialSpec};
 use super::vehicle::VehicleConfig;
+use crate::choice::Choice;
 use crate::data::schema::{DamageClass, OnsetRecord, Trial};
 use crate::data::shard::ShardWriter;
 use crate::data::RATE_HZ;
@@ -69,22 +70,31 @@ struct PresetSizes {
 }
 
 /// A dataset size: the sets `preset` simulates and the config `zlik reproduce` trains with.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Preset {
-    /// A 2-core laptop: the paper's training and test sets, the quick config (≤ 45 min).
     Quick,
-    /// The paper's sizes and config (a GPU server).
     Paper,
-    /// A smoke test: a ninetieth of the trials, the tiny config (widths of 16, 9 steps).
     Tiny,
 }
 
-impl Preset {
-    pub fn name(self) -> &'static str {
+impl Choice for Preset {
+    const ALL: &'static [Self] = &[Preset::Quick, Preset::Paper, Preset::Tiny];
+    fn name(self) -> &'static str {
         match self {
             Preset::Quick => "quick",
             Preset::Paper => "paper",
             Preset::Tiny => "tiny",
+        }
+    }
+    fn help(self) -> &'static str {
+        match self {
+            Preset::Quick => {
+                "A 2-core laptop: the paper's training and test sets, the quick config (≤ 45 min)"
+            }
+            Preset::Paper => "The paper's sizes and config (a GPU server)",
+            Preset::Tiny => {
+                "A smoke test: a ninetieth of the trials, the tiny config (widths of 16, 9 steps)"
+            }
         }
     }
 }
@@ -241,11 +251,12 @@ pub fn generate_set(
     let mut steps_total = 0;
     for (k, chunk) in trials.chunks(TRIALS_PER_SHARD).enumerate() {
         let path = out.join(format!("shard-{k:04}.mcap"));
-        let tmp = path.with_extension("mcap.tmp");
+        // Removed if anything below fails (a full disk): a shard is complete or absent.
+        let tmp = crate::util::TempFile::new(path.with_extension("mcap.tmp"));
         let mut w = if set.onset_window_s.is_some() {
-            ShardWriter::create_onset(&tmp)?
+            ShardWriter::create_onset(&tmp.path)?
         } else {
-            ShardWriter::create(&tmp)?
+            ShardWriter::create(&tmp.path)?
         };
         for (j, (meta, steps)) in chunk.iter().enumerate() {
             // Trials are laid end to end in log time, 30 s apart, from a real epoch.
@@ -256,9 +267,7 @@ pub fn generate_set(
             steps_total += steps.len();
         }
         w.finish()?;
-        // Atomic: a shard is either complete or absent.
-        std::fs::rename(&tmp, &path)
-            .map_err(Error::io(&path, "cannot move the finished shard into place"))?;
+        tmp.commit(&path)?;
     }
     Ok((trials.len(), steps_total))
 }

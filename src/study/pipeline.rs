@@ -2,6 +2,7 @@
 //! train every model → fine-tune AnyCar → eval → closed-loop drive. A stage whose output is already there
 //! and valid is skipped; an interrupted training stage resumes from its checkpoint.
 use super::dataset;
+use crate::choice::Choice;
 use crate::device::Device;
 use crate::error::Result;
 use crate::eval::experiments::{Training, MODELS};
@@ -109,6 +110,7 @@ pub fn run(plan: &StudyPlan) -> Result<StudyOutcome> {
     }
     let added = dataset::complete_derived(plan.preset.name(), &data, plan.seed, plan.progress)?;
     record(stages, "generate", t, done && added.is_empty());
+    run::check_sets(&plan.config, &data)?;
 
     let t = Instant::now();
     let table_path = data.join("sentences.safetensors");

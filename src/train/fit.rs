@@ -77,6 +77,37 @@ pub struct TrainState {
     pub epochs: Vec<EpochRecord>,
 }
 
+impl TrainState {
+    /// A state this trainer can have written for `epochs` epochs of `bpe` batches: the
+    /// counters within the plan and agreeing with each other, the losses finite.
+    fn check(&self, epochs: usize, bpe: usize) -> std::result::Result<(), String> {
+        let planned = epochs * bpe;
+        let losses_finite = self.epoch_losses.iter().all(|x| x.is_finite())
+            && self.best_val.is_none_or(f64::is_finite)
+            && self.epochs.iter().all(|e| e.train_loss.is_finite() && e.val_loss.is_none_or(f64::is_finite));
+        let why = if self.step > planned {
+            format!("step {} is past the {planned} steps of the config's plan", self.step)
+        } else if self.epoch > epochs || self.batch_in_epoch > bpe {
+            format!(
+                "epoch {} batch {} is outside {epochs} epochs of {bpe} batches",
+                self.epoch, self.batch_in_epoch
+            )
+        } else if self.step > self.epoch * bpe + self.batch_in_epoch || self.step < self.batch_in_epoch {
+            format!(
+                "step {} cannot follow epoch {} batch {} at {bpe} batches per epoch",
+                self.step, self.epoch, self.batch_in_epoch
+            )
+        } else if self.adam_t as usize > self.step {
+            format!("the optimiser has taken {} steps, the trainer {}", self.adam_t, self.step)
+        } else if !losses_finite {
+            "a recorded loss is not finite".to_string()
+        } else {
+            return Ok(());
+        };
+        Err(why)
+    }
+}
+
 /// A tensor saved as is: name, shape, values.
 pub type Extra = crate::nn::Named;
 
@@ -221,6 +252,11 @@ pub fn fit(task: &dyn Task, cfg: &TrainConfig, o: &FitOptions) -> Result<TrainSt
         return Err(Error::Invalid(
             "no training windows: the training split is empty or trials are shorter than H + P".into(),
         ));
+    }
+    if o.resume {
+        st.check(cfg.epochs, bpe).map_err(|e| {
+            Error::checkpoint(&ckpt_path, format!("trainer state: {e}; the checkpoint is corrupt or edited"))
+        })?;
     }
     let total = match cfg.max_steps {
         0 => cfg.epochs * bpe,

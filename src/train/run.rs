@@ -26,6 +26,20 @@ pub struct Stage {
     pub fit: FitOptions,
 }
 
+/// Every set the config names (`[data]`, `[train] onset_set`) present in the dataset
+/// `data`: a study checks them all before its first stage, so a typo in a set only a
+/// later model reads fails at once, not hours in (docs/reliability.md, "Configs").
+pub fn check_sets(cfg: &RunConfig, data: &Path) -> Result<()> {
+    let d = &cfg.data;
+    let onset = cfg.train.onset_set.as_ref().map(|s| ("[train] onset_set", s));
+    let named = [("[data] damaged_set", &d.damaged_set), ("[data] healthy_set", &d.healthy_set)];
+    let named = named.into_iter().chain([("[data] finetune_set", &d.finetune_set)]).chain(onset);
+    for (key, set) in named {
+        super::data::set_dir(data, set).map_err(|e| Error::Invalid(format!("{key} = {set:?}: {e}")))?;
+    }
+    Ok(())
+}
+
 pub fn pretrain(s: &Stage, table_path: &Path) -> Result<TrainState> {
     let cfg = &s.cfg;
     cfg.validate()?;

@@ -25,9 +25,15 @@ pub fn read_state_dict(path: &Path) -> Result<StateDict> {
                     t.data().chunks_exact(4).map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]])).collect();
                 out.insert(name, (t.shape().to_vec(), v));
             }
-            Dtype::I64 if name.ends_with("num_batches_tracked") && t.data().len() == 8 => {
-                let n = i64::from_le_bytes(t.data().try_into().unwrap_or([0; 8]));
-                out.insert(name, (t.shape().to_vec(), vec![n as f32]));
+            // Decoded at any shape: `assign_checked` refuses a counter that is not 0-d or
+            // not a count, by name.
+            Dtype::I64 if name.ends_with("num_batches_tracked") => {
+                let v = t
+                    .data()
+                    .chunks_exact(8)
+                    .map(|b| i64::from_le_bytes(b.try_into().unwrap_or([0; 8])) as f32)
+                    .collect();
+                out.insert(name, (t.shape().to_vec(), v));
             }
             d => {
                 return Err(Error::Invalid(format!(
@@ -49,7 +55,8 @@ pub fn assign(m: &dyn Module, sd: &StateDict, path: &Path) -> Result<()> {
         if *role == crate::nn::Role::Counter && !sd.contains_key(name) {
             continue; // a count, not a weight: a state dict without it still loads
         }
-        super::checkpoint::assign_checked(name, sd.get(name).copied(), t, "from the state dict", path)?;
+        let why = "from the state dict";
+        super::checkpoint::assign_checked((name, *role), sd.get(name).copied(), t, why, path)?;
     }
     if let Some(extra) = sd.keys().find(|k| !named.iter().any(|(n, _, _)| n == *k)) {
         return Err(Error::Invalid(format!(
@@ -64,6 +71,10 @@ pub fn assign(m: &dyn Module, sd: &StateDict, path: &Path) -> Result<()> {
 /// (config, normaliser, window, z_x rows, text head) from the run `from`.
 pub fn import(state: &Path, from: &Path, out: &Path) -> Result<()> {
     let base = super::run::model_file(from);
+    crate::util::refuse_overwriting(
+        &[("--out", out), ("--out", &out.join(BEST))],
+        &[("STATE", state), ("--run", from), ("--run checkpoint", &base)],
+    )?;
     let mut c = Checkpoint::load(&base)?;
     let l = super::run::model_from(&c, &base, &crate::device::Device::cpu())?;
     assign(&l.model, &read_state_dict(state)?, state)?;

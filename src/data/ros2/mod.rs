@@ -16,10 +16,26 @@ use std::path::{Path, PathBuf};
 
 /// Which clock places a message: its header stamp (when it was measured; the default)
 /// or the bag's log time (when it was recorded).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Stamps {
     Header,
     Log,
+}
+
+impl crate::choice::Choice for Stamps {
+    const ALL: &'static [Self] = &[Stamps::Header, Stamps::Log];
+    fn name(self) -> &'static str {
+        match self {
+            Stamps::Header => "header",
+            Stamps::Log => "log",
+        }
+    }
+    fn help(self) -> &'static str {
+        match self {
+            Stamps::Header => "The message's header stamp: when it was measured",
+            Stamps::Log => "The bag's log time: when it was recorded",
+        }
+    }
 }
 
 pub struct ImportOptions {
@@ -137,6 +153,10 @@ pub struct ImportReport {
     pub undescribed: Vec<(f64, f64)>,
     /// The most pose and command samples held at once while resampling.
     pub peak_held: usize,
+    /// Pose messages that repeat the stamp before them: dropped, the first kept; and how
+    /// many of them said a different pose.
+    pub repeated_stamps: usize,
+    pub repeated_differing: usize,
 }
 
 fn quat(q: &msgs::Quaternion) -> Option<DQuat> {
@@ -226,7 +246,7 @@ fn read_streams(
                     }
                     _ => {
                         let m: msgs::TfMessage = decode(data).map_err(bad)?;
-                        m.transforms.iter().find(|t| t.child_frame_id == o.child_frame).map(|t| {
+                        m.transforms.iter().find(|t| t.child_frame_id.0 == o.child_frame).map(|t| {
                             pose_sample(
                                 clock(&t.header, log),
                                 &t.transform.translation,
@@ -370,12 +390,13 @@ pub fn import(
     crate::util::ensure_writable_dir(out)?;
     let stem = bag.file_stem().and_then(|s| s.to_str()).unwrap_or("bag").to_string();
     let shard = out.join(format!("{stem}.mcap"));
-    let tmp = shard.with_extension("mcap.partial");
+    // Removed on every failure below; renamed into place at the end.
+    let tmp = crate::util::TempFile::new(shard.with_extension("mcap.partial"));
     let mut sink = TrialSink {
         o,
         bag,
         stem,
-        tmp: tmp.clone(),
+        tmp: tmp.path.clone(),
         w: None,
         segments: 0,
         rep: ImportReport { files: files.clone(), ..Default::default() },
@@ -395,7 +416,6 @@ pub fn import(
     let w = sink.w.take();
     if let Err(e) = read {
         drop(w);
-        std::fs::remove_file(&tmp).ok();
         return Err(e);
     }
     let mut rep = ImportReport {
@@ -404,6 +424,8 @@ pub fn import(
         commands: rep.commands,
         bad_poses: rep.bad_poses,
         peak_held: rs.peak_held,
+        repeated_stamps: rs.repeated_stamps,
+        repeated_differing: rs.repeated_differing,
         ..sink.rep
     };
     rep.too_short.append(&mut rs.too_short);
@@ -420,6 +442,6 @@ pub fn import(
         return Err(Error::data(bag, why));
     };
     w.finish()?;
-    std::fs::rename(&tmp, &shard).map_err(Error::io(&shard, "cannot move the finished shard into place"))?;
+    tmp.commit(&shard)?;
     Ok(rep)
 }

@@ -82,6 +82,10 @@ pub struct Resampler {
     pub too_short: Vec<(f64, f64)>,
     /// The most samples held at once (poses + commands): what the streaming costs.
     pub peak_held: usize,
+    /// Pose messages stamped like the one before them, dropped (the first is kept), and
+    /// how many of those said another pose (README, "A real robot's ROS 2 bag").
+    pub repeated_stamps: usize,
+    pub repeated_differing: usize,
 }
 
 impl Resampler {
@@ -108,6 +112,8 @@ impl Resampler {
             done: VecDeque::new(),
             too_short: vec![],
             peak_held: 0,
+            repeated_stamps: 0,
+            repeated_differing: 0,
         }
     }
 
@@ -126,8 +132,15 @@ impl Resampler {
         Ok(true)
     }
 
+    /// Of poses with equal stamps the first is kept; the others are counted, apart
+    /// those that differ from it (two sources on one topic, or a stuck clock).
     pub fn push_pose(&mut self, s: PoseSample) -> Result<()> {
         if !self.accept(0, s.ns, false)? {
+            self.repeated_stamps += 1;
+            let kept = self.poses.back().filter(|p| p.ns == s.ns);
+            if kept.is_some_and(|p| p.position != s.position || p.orientation != s.orientation) {
+                self.repeated_differing += 1;
+            }
             return Ok(());
         }
         if self.first_ns.is_none() {
@@ -348,5 +361,27 @@ mod tests {
         assert_eq!(cut[1].start_ns, cut[0].start_ns + 28 * STEP_NS);
         assert_eq!(cut[1].poses[..], whole[0].poses[28..56]);
         assert_eq!(cut[2].poses[..], whole[1].poses[..28]);
+    }
+
+    /// Poses sharing a stamp: the first is kept (the grid is the one without the
+    /// repeats) and the repeats are counted, apart those that said another pose.
+    #[test]
+    fn repeated_pose_stamps_keep_the_first_and_are_counted() {
+        let (poses, cmds) = recording();
+        let whole = segments(&poses, &cmds, 0.5, 2.5, &mut vec![]).unwrap();
+        let mut r = Resampler::new(["p", "c"], Stamps::Header, 0.5, 2.5, f64::INFINITY);
+        cmds.iter().for_each(|&c| r.push_cmd(c).unwrap());
+        for (i, &p) in poses.iter().enumerate() {
+            r.push_pose(p).unwrap();
+            match i % 10 {
+                3 => r.push_pose(p).unwrap(), // the same message twice
+                7 => r.push_pose(sample(p.ns, p.position[0] + 5.0, 1.0)).unwrap(),
+                _ => {}
+            }
+        }
+        r.finish();
+        assert_eq!(Vec::from(r.done), whole, "the first pose of each stamp is the one used");
+        let every = |k: usize| (0..poses.len()).filter(|i| i % 10 == k).count();
+        assert_eq!((r.repeated_stamps, r.repeated_differing), (every(3) + every(7), every(7)));
     }
 }

@@ -326,9 +326,10 @@ const MAX_COMMAND: f32 = 100.0;
 const MAX_POSITION_M: f64 = 1e7;
 const MAX_ANGLE_RAD: f64 = 1e4;
 
-/// `|x| <= limit`, false for NaN.
+/// `|x| <= limit`; true for NaN and infinities, which `predict_unchecked` refuses as
+/// non-finite with its own message.
 fn within(x: f64, limit: f64) -> bool {
-    x.abs() <= limit
+    !x.is_finite() || x.abs() <= limit
 }
 
 /// History `[B, H, 8]` and future commands `[B, P, 2]` a vehicle can produce: a
@@ -381,7 +382,7 @@ pub fn rollout_batch(pose: &[f64], deltas: &[f32], p: usize) -> Result<Vec<f64>>
         } else {
             (MAX_ANGLE_RAD, "angles within ±1e4 rad")
         };
-        if !within(x, limit) {
+        if !(x.is_finite() && x.abs() <= limit) {
             return Err(Error::Input {
                 op: "rollout",
                 problem: format!(

@@ -256,4 +256,25 @@ mod tests {
         let source = std::error::Error::source(&e).expect("the io::Error is kept");
         assert!(source.is::<std::io::Error>(), "{source}");
     }
+
+    /// A writer that fails half way (here: returns before `commit`) leaves no temp
+    /// file; a committed one is in place (what `generate` and `import-ros2` rely on).
+    #[test]
+    fn an_uncommitted_temp_file_is_removed() {
+        let dir = std::env::temp_dir().join(format!("zlik-tempfile-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let write = |fail: bool| -> Result<()> {
+            let tmp = TempFile::new(dir.join("shard-0000.mcap.tmp"));
+            std::fs::write(&tmp.path, b"half a shard").unwrap();
+            if fail {
+                return Err(Error::Invalid("no space left on device".into()));
+            }
+            tmp.commit(&dir.join("shard-0000.mcap"))
+        };
+        assert!(write(true).is_err());
+        assert!(!dir.join("shard-0000.mcap.tmp").exists() && !dir.join("shard-0000.mcap").exists());
+        write(false).unwrap();
+        assert!(!dir.join("shard-0000.mcap.tmp").exists() && dir.join("shard-0000.mcap").exists());
+        std::fs::remove_dir_all(&dir).ok();
+    }
 }

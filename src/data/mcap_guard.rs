@@ -116,6 +116,47 @@ pub fn messages(bytes: &[u8]) -> Result<Vec<mcap::Message<'static>>, String> {
     Ok(out)
 }
 
+/// The summary section of an MCAP file (found through its footer) with every record's
+/// length fields checked, before a reader that seeks there (the ROS 2 import) parses it.
+/// A file without a summary passes: the reader then says so.
+pub fn check_summary(file: &mut (impl std::io::Read + std::io::Seek)) -> Result<(), String> {
+    use std::io::SeekFrom;
+    // Footer: opcode 0x02, length 20, summary start, summary offset start, CRC; magic.
+    const TAIL: u64 = 1 + 8 + 20 + 8;
+    let io = |e: std::io::Error| e.to_string();
+    let size = file.seek(SeekFrom::End(0)).map_err(io)?;
+    if size < TAIL {
+        return Ok(());
+    }
+    let mut footer = [0u8; TAIL as usize];
+    file.seek(SeekFrom::Start(size - TAIL)).map_err(io)?;
+    file.read_exact(&mut footer).map_err(io)?;
+    let start = u64::from_le_bytes(footer[9..17].try_into().unwrap_or([0; 8]));
+    if footer[0] != 0x02 || start == 0 || start >= size - TAIL {
+        return Ok(());
+    }
+    let len = usize::try_from(size - TAIL - start).map_err(|e| e.to_string())?;
+    if len > MAX_RECORD {
+        return Err(format!("a summary section of {len} bytes, over {MAX_RECORD}"));
+    }
+    let mut section = vec![0u8; len];
+    file.seek(SeekFrom::Start(start)).map_err(io)?;
+    file.read_exact(&mut section).map_err(io)?;
+    let mut at = 0usize;
+    while at < section.len() {
+        let head = section.get(at..at + 9).ok_or("a summary record cut short")?;
+        let n = u64::from_le_bytes(head[1..9].try_into().unwrap_or([0; 8]));
+        let body = usize::try_from(n)
+            .ok()
+            .and_then(|n| section.get(at + 9..(at + 9).checked_add(n)?))
+            .ok_or_else(|| format!("summary record 0x{:02x} is longer than the section", head[0]))?;
+        check_body(head[0], body)?;
+        at += 9 + body.len();
+    }
+    file.seek(SeekFrom::Start(0)).map_err(io)?;
+    Ok(())
+}
+
 /// Walks every record of `bytes` with its length fields checked.
 fn for_each_record(bytes: &[u8], mut f: impl FnMut(u8, &[u8]) -> Result<(), String>) -> Result<(), String> {
     let opts = LinearReaderOptions::default()

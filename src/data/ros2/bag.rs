@@ -69,6 +69,7 @@ pub fn summary(file: &mut std::fs::File, path: &Path) -> Result<mcap::Summary> {
             format!("cannot read the MCAP index ({e}); a recording cut short can be repaired with `mcap recover IN -o OUT`"),
         )
     };
+    crate::data::mcap_guard::check_summary(file).map_err(bad)?;
     while let Some(event) = reader.next_event() {
         match event.map_err(|e| bad(e.to_string()))? {
             SummaryReadEvent::SeekRequest(pos) => {

@@ -270,9 +270,9 @@ fn an_imported_recording_is_scored_by_a_trained_model() {
     std::fs::remove_dir_all(&out).ok();
 }
 
-/// A corrupt string length in the bag's summary (a channel's topic claiming 4 GB) is an
-/// error naming the file, not an abort: the `mcap` crate would reserve the declared
-/// length before reading it (found by the fuzzer's `ros2-bag` target).
+/// A corrupt length in the bag's summary (a channel's topic claiming 4 GB, a chunk of
+/// 15 GB) is an error naming the file, not an abort: the declared length would be
+/// reserved before it is read (both found by the fuzzer's `ros2-bag` target).
 #[test]
 fn a_corrupt_summary_length_is_an_error_not_an_abort() {
     let mut b = std::fs::read(fixture("straight/straight.mcap")).unwrap();
@@ -282,16 +282,31 @@ fn a_corrupt_summary_length_is_an_error_not_an_abort() {
     while b[at] != 0x04 {
         at += 9 + u64::from_le_bytes(b[at + 1..at + 9].try_into().unwrap()) as usize;
     }
+    let original = b.clone();
     // Channel: opcode, length, id u16, schema id u16, then the topic's u32 length.
     b[at + 9 + 4..at + 9 + 8].copy_from_slice(&0xF000_0000u32.to_le_bytes());
     let dir = std::env::temp_dir().join(format!("zlik-ros2-corrupt-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     let bag = dir.join("corrupt.mcap");
-    std::fs::write(&bag, &b).unwrap();
     let o = options("/odom", "/cmd_vel", "scale_10th");
-    let e = import(&bag, &dir.join("out"), &o, &mut |_| {}).unwrap_err().to_string();
+    let import_err = |bytes: &[u8]| {
+        std::fs::write(&bag, bytes).unwrap();
+        let e = import(&bag, &dir.join("out"), &o, &mut |_| {}).unwrap_err().to_string();
+        assert_eq!(std::fs::read_dir(dir.join("out")).map_or(0, |d| d.count()), 0, "nothing left behind");
+        e
+    };
+    let e = import_err(&b);
     assert!(e.contains("corrupt.mcap") && e.contains("length field points past"), "{e}");
-    assert_eq!(std::fs::read_dir(dir.join("out")).map_or(0, |d| d.count()), 0, "nothing left behind");
+    // A chunk index whose chunk runs 15 GB past the file (the chunk would be reserved
+    // before it is read).
+    let mut b = original;
+    let mut at = start;
+    while b[at] != 0x08 {
+        at += 9 + u64::from_le_bytes(b[at + 1..at + 9].try_into().unwrap()) as usize;
+    }
+    b[at + 9 + 24..at + 9 + 32].copy_from_slice(&15_468_750_242u64.to_le_bytes());
+    let e = import_err(&b);
+    assert!(e.contains("corrupt.mcap") && e.contains("index is corrupt"), "{e}");
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -24,11 +24,9 @@ const modulesDir = process.env.ZLIK_NODE_MODULES ?? join(root, '.ci-node', 'node
 // buffers their code uses, as the manifest lists them): they run on adapters that grant
 // more (every desktop driver and lavapipe grant 16 or more), not yet on a device with
 // the default limits. An entry listed here that fits is a failure too (drop it).
-const OVER_DEFAULT_LIMITS = new Map([
-  ['layernorm_backward_dx', '5 inputs + 4 outputs = 9 storage buffers'],
-  ['layernorm_backward_dx_lanes', '5 inputs + 4 outputs = 9 storage buffers'],
-  ['attention_backward', '6 inputs + 3 outputs = 9 storage buffers'],
-]);
+// Empty since the LayerNorm statistics and the attention backward's (D, LSE) travel as
+// pairs in one buffer (shaders/layernorm.wgsl, shaders/attention.wgsl).
+const OVER_DEFAULT_LIMITS = new Map([]);
 
 async function loadDawn() {
   try {

@@ -65,9 +65,11 @@ fn attention_forward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgro
     R2[row] = select(0.0, m + log(l), l > 0.0);
 }
 
-// attention_backward_d: R1 = D_i = dO_i·O_i per (entry, head, query row), the term that
-// replaces Σ_j P_ij dP_ij (dropout too). A dispatch of its own, read by both halves of
-// attention_backward, instead of a dot product per (query, key) pair there.
+// attention_backward_d: R1[2r] = D_i = dO_i·O_i per (entry, head, query row) r, the term
+// that replaces Σ_j P_ij dP_ij (dropout too), and R1[2r + 1] = the row's LSE copied
+// beside it. A dispatch of its own, read by both halves of attention_backward instead of
+// a dot product per (query, key) pair there; the pair keeps that pass at 8 storage
+// buffers, WebGPU's default limit (Q, K, V, dO, the pairs; dQ, dK, dV).
 @compute @workgroup_size(64)
 fn attention_backward_d(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>,
                         @builtin(local_invocation_index) lid: u32) {
@@ -77,10 +79,11 @@ fn attention_backward_d(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_work
     let oa = o_at(row / (lq * heads), row % lq, (row / lq) % heads);
     var di = 0.0;
     for (var d = 0u; d < DH; d++) { di += DO[oa + d] * O[oa + d]; }
-    R1[row] = di;
+    R1[2u * row] = di;
+    R1[2u * row + 1u] = LSE[row];
 }
 
-// attention_backward: one dispatch after attention_backward_d (DI). The first q_groups
+// attention_backward: one dispatch after attention_backward_d (DI: the (D, LSE) pairs). The first q_groups
 // workgroups compute dQ (R1), an invocation per row of a query set (summing over the
 // batch entries that share it); the rest dK (R2) and dV (R3), an invocation per key row.
 @compute @workgroup_size(64)
@@ -105,8 +108,8 @@ fn backward_dq(row: u32) {
         let oa = o_at(b, i, h);
         for (var d = 0u; d < DH; d++) { dorow[d] = DO[oa + d]; }
         let r = (b * heads + h) * lq + i;
-        let lse = LSE[r];
-        let di = DI[r];
+        let di = DI[2u * r];
+        let lse = DI[2u * r + 1u];
         let k0 = k_at(b, 0u, h);
         for (var j = 0u; j < lk; j++) {
             if (!visible(i, j)) { continue; }
@@ -150,9 +153,9 @@ fn backward_dkdv(row: u32) {
             s += qrow[d] * krow[d];
             dp += dorow[d] * vrow[d];
         }
-        let p = exp(s * scale - LSE[r0 + i]);
+        let p = exp(s * scale - DI[2u * (r0 + i) + 1u]);
         let mk = mask(b, h, i, j);
-        let ds = p * (mk * dp - DI[r0 + i]) * scale;
+        let ds = p * (mk * dp - DI[2u * (r0 + i)]) * scale;
         for (var d = 0u; d < DH; d++) {
             dk[d] += ds * qrow[d];
             dv[d] += p * mk * dorow[d];

@@ -5,14 +5,16 @@
 // The dropout mask of element i is dropout_scale(seed, i, p), as `Backend::dropout`.
 //
 // Forward (P: LayerNormParams rows, cols, eps, residual, dropout, seed); I1 = x, I2 = a, I3 = gamma,
-// I4 = beta; O1 = y, O2 = mean, O3 = rstd, O4 = s = x + dropout(a) (kept for the
-// backward; a and s are 1-element placeholders when `residual` = 0).
+// I4 = beta; O1 = y, O2 = the row statistics as (mean, rstd) pairs, O4 = s = x + dropout(a)
+// (kept for the backward; a and s are 1-element placeholders when `residual` = 0).
 // Backward (P: rows, cols, dropout, seed, param_group0 = row_groups, chunk_rows); I1 = s (the LayerNorm
-// input), I2 = gamma, I3 = mean, I4 = rstd, I5 = dy; O1 = ds, O2 = dgamma, O3 = dbeta,
-// O4 = da = dropout(ds) (written only when p > 0). The first `row_groups` workgroups
-// compute ds; the ones after them dγ and dβ, a column per invocation (they read only
-// inputs, so both jobs share one dispatch). With chunk_rows = 0 each column sums all
-// rows (software Vulkan: one serial loop per column is cheap on a CPU core). On GPUs
+// input), I2 = gamma, I3 = the (mean, rstd) pairs, I5 = dy; O1 = ds, O2 = dgamma, O3 = dbeta,
+// O4 = da = dropout(ds) (written only when p > 0). One buffer of pairs rather than two
+// keeps the backward at 8 storage buffers, WebGPU's default limit (I4 is not bound).
+// The first `row_groups` workgroups compute ds; the ones after them dγ and dβ, a column
+// per invocation (they read only inputs, so both jobs share one dispatch). With
+// chunk_rows = 0 each column sums all rows (software Vulkan: one serial loop per column
+// is cheap on a CPU core). On GPUs
 // (chunk_rows > 0) a column's rows are split over workgroups of chunk_rows rows that
 // write partial sums, O2 = [chunks, 2, cols], and layernorm_params_finish adds them.
 
@@ -70,7 +72,7 @@ fn layernorm_forward(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_workgro
     for (var j = lid; j < c; j += 256u) {
         O1[base + j] = (ln_input(base + j) - mean) * rstd * I3[j] + I4[j];
     }
-    if (lid == 0u) { O2[row] = mean; O3[row] = rstd; }
+    if (lid == 0u) { O2[2u * row] = mean; O2[2u * row + 1u] = rstd; }
 }
 
 // layernorm_backward_dx: one workgroup per row, then the parameter workgroups.
@@ -82,8 +84,8 @@ fn layernorm_backward_dx(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_wor
     if (row >= P.rows) { return; }
     let c = P.cols;
     let base = row * c;
-    let m = I3[row];
-    let r = I4[row];
+    let m = I3[2u * row];
+    let r = I3[2u * row + 1u];
     let ab = ln_dx_sums(base, m, r, lid, 256u);
     let a = wg_sum(lid, ab.x) / f32(c);
     let b = wg_sum(lid, ab.y) / f32(c);
@@ -106,8 +108,8 @@ fn layernorm_forward_lanes(@builtin(workgroup_id) wid: vec3<u32>, @builtin(num_w
     for (var j = 0u; j < c; j++) { let d = ln_input(base + j) - mean; v += d * d; }
     let rstd = inverseSqrt(v / f32(c) + P.eps);
     for (var j = 0u; j < c; j++) { O1[base + j] = (ln_input(base + j) - mean) * rstd * I3[j] + I4[j]; }
-    O2[row] = mean;
-    O3[row] = rstd;
+    O2[2u * row] = mean;
+    O2[2u * row + 1u] = rstd;
 }
 
 @compute @workgroup_size(64)
@@ -119,8 +121,8 @@ fn layernorm_backward_dx_lanes(@builtin(workgroup_id) wid: vec3<u32>, @builtin(n
     if (row >= P.rows) { return; }
     let c = P.cols;
     let base = row * c;
-    let m = I3[row];
-    let r = I4[row];
+    let m = I3[2u * row];
+    let r = I3[2u * row + 1u];
     let ab = ln_dx_sums(base, m, r, 0u, 1u) / f32(c);
     let a = ab.x;
     let b = ab.y;
@@ -134,7 +136,7 @@ fn ln_param_sums(j: u32, r0: u32, r1: u32) -> vec2<f32> {
     var db = 0.0;
     for (var r = r0; r < r1; r++) {
         let dy = I5[r * c + j];
-        dg += dy * (I1[r * c + j] - I3[r]) * I4[r];
+        dg += dy * (I1[r * c + j] - I3[2u * r]) * I3[2u * r + 1u];
         db += dy;
     }
     return vec2<f32>(dg, db);

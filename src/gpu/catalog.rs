@@ -209,6 +209,7 @@ mod tests {
                 }
                 if e.entry == "attention_backward" {
                     assert!(!e.bindings.iter().any(|b| b.binding == 4), "{}: binds O", m.key);
+                    assert!(!e.bindings.iter().any(|b| b.binding == 5), "{}: binds LSE", m.key);
                 }
             }
         }

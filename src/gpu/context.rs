@@ -24,9 +24,15 @@ pub struct AdapterReport {
 }
 
 impl AdapterReport {
+    /// The adapter with the limits it offers.
     pub fn of(a: &wgpu::Adapter) -> Self {
+        Self::with_limits(a, &a.limits())
+    }
+
+    /// The adapter with the limits `l` a device of it was granted: what the kernel
+    /// designs are chosen from (`AdapterProfile::for_adapter`).
+    pub fn with_limits(a: &wgpu::Adapter, l: &wgpu::Limits) -> Self {
         let info = a.get_info();
-        let l = a.limits();
         let f = a.features();
         Self {
             name: info.name.clone(),
@@ -129,14 +135,24 @@ pub fn pick(adapters: Vec<wgpu::Adapter>, choice: AdapterChoice) -> Result<wgpu:
     })
 }
 
-/// Open a device asking for the adapter's own limits: the defaults cap storage buffers at
-/// 128 MiB, too small for a paper-sized batch of activations.
-pub fn open(adapter: &wgpu::Adapter) -> Result<(wgpu::Device, wgpu::Queue)> {
+/// The limits a device is opened with: the adapter's own (the default: WebGPU's
+/// defaults cap storage buffers at 128 MiB, too small for a paper-sized batch of
+/// activations), or WebGPU's defaults, what any WebGPU implementation grants
+/// (`ZLIK_GPU_LIMITS=webgpu`: the test command runs the kernel tests so once).
+pub fn requested_limits(adapter: &wgpu::Adapter) -> wgpu::Limits {
+    match std::env::var("ZLIK_GPU_LIMITS").as_deref() {
+        Ok("webgpu") => wgpu::Limits::default(),
+        _ => adapter.limits(),
+    }
+}
+
+/// Open a device with `limits` (see [`requested_limits`]).
+pub fn open(adapter: &wgpu::Adapter, limits: wgpu::Limits) -> Result<(wgpu::Device, wgpu::Queue)> {
     let desc = wgpu::DeviceDescriptor {
         label: Some("zlik"),
         // Subgroup operations where offered: lavapipe's matmul uses them.
         required_features: adapter.features() & wgpu::Features::SUBGROUP,
-        required_limits: adapter.limits(),
+        required_limits: limits,
         experimental_features: wgpu::ExperimentalFeatures::disabled(),
         memory_hints: wgpu::MemoryHints::Performance,
         trace: wgpu::Trace::Off,

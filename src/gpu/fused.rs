@@ -113,7 +113,9 @@ impl GpuBackend {
         r: &ResidualNormSpec,
     ) -> Result<(Storage, Storage, Storage, Option<Storage>)> {
         let (rows, cols) = (r.rows, r.cols);
-        let (y, mean, rstd) = (self.alloc(rows * cols)?, self.alloc(rows)?, self.alloc(rows)?);
+        // The statistics as (mean, rstd) pairs in one buffer, which `mean` and `rstd` both
+        // hold: the backward then fits 8 storage buffers (shaders/layernorm.wgsl).
+        let (y, stats) = (self.alloc(rows * cols)?, self.alloc(2 * rows)?);
         let s = a.map(|_| self.alloc(rows * cols)).transpose()?;
         let (dummy_in, dummy_out) = (self.dummy()?, self.dummy()?);
         let p = LayerNormParams {
@@ -127,8 +129,8 @@ impl GpuBackend {
         };
         let (k, groups) = self.row_kernel(&LAYERNORM, &LAYERNORM_LANES, rows);
         let ins = [x, a.unwrap_or(&dummy_in), gamma, beta];
-        self.dispatch(k, &p, &ins, &[&y, &mean, &rstd, s.as_ref().unwrap_or(&dummy_out)], groups)?;
-        Ok((y, mean, rstd, s))
+        self.dispatch(k, &p, &ins, &[&y, &stats, &dummy_out, s.as_ref().unwrap_or(&dummy_out)], groups)?;
+        Ok((y, stats.clone(), stats, s))
     }
 
     /// LayerNorm backward: row workgroups for dx, then workgroups for dγ/dβ in the same

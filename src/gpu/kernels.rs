@@ -407,7 +407,8 @@ impl Backend for GpuBackend {
         let dq = self.alloc(q.len())?;
         let dk = self.alloc(k.len())?;
         let dv = self.alloc(v.len())?;
-        let di = self.alloc(lse.len())?;
+        // (D_i, LSE_i) per row: see attention_backward_d.
+        let di = self.alloc(2 * lse.len())?;
         let rows = s.batch * s.heads * s.lq;
         let d_kernel = with_head_dim(&ATTENTION_BACKWARD_D, s.dh);
         let ins = [q, k, v, o, lse, dout];

@@ -150,7 +150,9 @@ impl GpuBackend {
     }
 
     pub fn from_adapter(adapter: &wgpu::Adapter) -> Result<Self> {
-        let report = AdapterReport::of(adapter);
+        let limits = context::requested_limits(adapter);
+        // The designs follow what the device was granted, not what the adapter offers.
+        let report = AdapterReport::with_limits(adapter, &limits);
         if validation::enabled() && validation::layer_manifest().is_none() {
             return Err(Error::Gpu {
                 context: format!("opening {} with ZLIK_VULKAN_VALIDATION=1", report.name),
@@ -160,7 +162,7 @@ impl GpuBackend {
                     .into(),
             });
         }
-        let (device, queue) = context::open(adapter)?;
+        let (device, queue) = context::open(adapter, limits)?;
         let errors: Arc<Mutex<Vec<String>>> = Arc::default();
         let sink = errors.clone();
         // Validation/OOM errors arrive here instead of panicking; `check()` turns them

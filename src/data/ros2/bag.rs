@@ -113,9 +113,31 @@ pub fn for_each(
     f: &mut OnMessage,
     read: &mut dyn FnMut(u64),
 ) -> Result<()> {
-    let opts = IndexedReaderOptions::new()
+    // A chunk's sizes come from the index, before the chunk is read: a corrupt one must
+    // not make us (or the reader, decompressing) reserve gigabytes (found by the fuzzer).
+    let file_len = file.metadata().map(|m| m.len()).unwrap_or(u64::MAX);
+    let max = crate::data::mcap_guard::MAX_RECORD;
+    for c in &s.chunk_indexes {
+        let end = c.chunk_start_offset.checked_add(c.chunk_length);
+        if end.is_none_or(|e| e > file_len)
+            || c.compressed_size > c.chunk_length
+            || c.uncompressed_size > max as u64
+        {
+            return Err(Error::data(
+                path,
+                format!(
+                    "the MCAP index lists a chunk at byte {} of {} bytes ({} uncompressed) in a file of \
+                     {file_len} bytes (at most {max} uncompressed); the index is corrupt: `mcap recover \
+                     IN -o OUT` rebuilds it",
+                    c.chunk_start_offset, c.chunk_length, c.uncompressed_size
+                ),
+            ));
+        }
+    }
+    let mut opts = IndexedReaderOptions::new()
         .with_order(ReadOrder::File)
         .include_topics(wanted.iter().map(|t| t.to_string()));
+    opts.record_length_limit = Some(max);
     let mut reader = IndexedReader::new_with_options(s, opts)
         .map_err(|e| Error::data(path, format!("MCAP index: {e}")))?;
     let mut buf = vec![];

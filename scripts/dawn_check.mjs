@@ -8,8 +8,12 @@
 //
 //   node scripts/dawn_check.mjs DIR
 //
-// Fails (exit 1) on any compile error or warning, and on any pipeline that does not
-// create, except the kernels listed in OVER_DEFAULT_LIMITS under the default limits.
+// Fails (exit 1) on any compile error or warning and on any pipeline that does not
+// create. Then, on the default-limits device, it replays the kernel cases the dump wrote
+// (DIR/cases.json, `src/gpu/cases.rs`: matmul in each design, fused attention forward
+// and backward, LayerNorm and its residual form forward and backward, each dispatch as
+// our backend recorded it) on the same inputs, and compares the outputs with the CPU
+// backend's within atol + rtol·|ref|, printing the worst element.
 // First it checks itself on shaders it must reject, so a pass means something.
 import { readFileSync } from 'node:fs';
 import { join, dirname } from 'node:path';
@@ -19,14 +23,6 @@ const verbose = process.env.ZLIK_DAWN_VERBOSE === '1';
 const say = (...a) => verbose && console.log(...a);
 const root = join(dirname(fileURLToPath(import.meta.url)), '..');
 const modulesDir = process.env.ZLIK_NODE_MODULES ?? join(root, '.ci-node', 'node_modules');
-
-// Entry points that need more than WebGPU's default of 8 storage buffers per stage (the
-// buffers their code uses, as the manifest lists them): they run on adapters that grant
-// more (every desktop driver and lavapipe grant 16 or more), not yet on a device with
-// the default limits. An entry listed here that fits is a failure too (drop it).
-// Empty since the LayerNorm statistics and the attention backward's (D, LSE) travel as
-// pairs in one buffer (shaders/layernorm.wgsl, shaders/attention.wgsl).
-const OVER_DEFAULT_LIMITS = new Map([]);
 
 async function loadDawn() {
   try {
@@ -99,6 +95,109 @@ async function selfTest(device) {
   }
 }
 
+/// Replays DIR/cases.json on `device`; returns the number of failures.
+async function replay(device, manifest, features) {
+  let cases;
+  try {
+    cases = JSON.parse(readFileSync(join(dir, 'cases.json'), 'utf8'));
+  } catch (e) {
+    console.log(`  ${process.env.CI === 'true' ? 'FAIL' : 'skipped'}: no kernel cases (${e.message})`);
+    return process.env.CI === 'true' ? 1 : 0;
+  }
+  const byFile = new Map(manifest.modules.map((m) => [m.file, m]));
+  const modules = new Map();
+  const pipelines = new Map();
+  const pipeline = (file, entry) => {
+    const key = `${file} ${entry}`;
+    if (!pipelines.has(key)) {
+      if (!modules.has(file)) modules.set(file, device.createShaderModule({ code: readFileSync(join(dir, file), 'utf8') }));
+      const { bindings } = byFile.get(file).entries.find((e) => e.entry === entry);
+      const layout = device.createBindGroupLayout({
+        entries: bindings.map(({ binding, type }) => ({ binding, visibility: GPUShaderStage.COMPUTE, buffer: { type } })),
+      });
+      const p = device.createComputePipeline({
+        layout: device.createPipelineLayout({ bindGroupLayouts: [layout] }),
+        compute: { module: modules.get(file), entryPoint: entry },
+      });
+      pipelines.set(key, { p, layout });
+    }
+    return pipelines.get(key);
+  };
+  let compared = 0;
+  // One case's dispatches on fresh buffers; the number of outputs off the CPU's.
+  const run = async (c, quiet) => {
+    let failed = 0;
+    const usage = GPUBufferUsage.STORAGE | GPUBufferUsage.COPY_SRC | GPUBufferUsage.COPY_DST;
+    const bufs = c.buffers.map(({ len, init }) => {
+      const b = device.createBuffer({ size: Math.max(4, 4 * len), usage });
+      if (init) device.queue.writeBuffer(b, 0, new Float32Array(init));
+      return b;
+    });
+    device.pushErrorScope('validation');
+    const enc = device.createCommandEncoder();
+    const pass = enc.beginComputePass();
+    for (const d of c.dispatches) {
+      const { p, layout } = pipeline(d.file, d.entry);
+      const params = device.createBuffer({ size: 4 * d.params.length, usage: GPUBufferUsage.UNIFORM | GPUBufferUsage.COPY_DST });
+      device.queue.writeBuffer(params, 0, new Uint32Array(d.params));
+      const entries = [{ binding: 0, resource: { buffer: params } }].concat(
+        d.bindings.map(([binding, i]) => ({ binding, resource: { buffer: bufs[i] } })),
+      );
+      pass.setPipeline(p);
+      pass.setBindGroup(0, device.createBindGroup({ layout, entries }));
+      pass.dispatchWorkgroups(...d.groups);
+    }
+    pass.end();
+    const reads = c.outputs.map((o) => {
+      const r = device.createBuffer({ size: bufs[o.buffer].size, usage: GPUBufferUsage.MAP_READ | GPUBufferUsage.COPY_DST });
+      enc.copyBufferToBuffer(bufs[o.buffer], 0, r, 0, r.size);
+      return r;
+    });
+    device.queue.submit([enc.finish()]);
+    const err = await device.popErrorScope();
+    if (err) {
+      console.log(`  FAIL replay ${c.name}: ${err.message.split('\n')[0]}`);
+      return 1;
+    }
+    for (const [k, o] of c.outputs.entries()) {
+      await reads[k].mapAsync(GPUMapMode.READ);
+      const got = new Float32Array(reads[k].getMappedRange().slice(0));
+      let worst = { excess: -Infinity, i: 0 };
+      for (let i = 0; i < o.expected.length; i++) {
+        const want = o.expected[i];
+        const excess = Math.abs(got[i] - want) - (c.atol + c.rtol * Math.abs(want));
+        if (!(excess <= worst.excess)) worst = { excess: Number.isNaN(excess) ? Infinity : excess, i };
+      }
+      compared += quiet ? 0 : 1;
+      const line = `${c.name} ${o.name}: worst element ${worst.i} Dawn ${got[worst.i]} CPU ${o.expected[worst.i]}`;
+      if (worst.excess > 0) {
+        if (!quiet) console.log(`  FAIL replay ${line} (beyond atol ${c.atol} + rtol ${c.rtol}·|ref|)`);
+        failed++;
+      } else {
+        say(`  replay ${line}`);
+      }
+    }
+    return failed;
+  };
+  // The comparison itself first: an expected value off by 1 must fail.
+  const probe = structuredClone(cases[0]);
+  probe.outputs[0].expected[0] += 1;
+  if ((await run(probe, true)) !== 1) {
+    console.error('dawn_check: the replay check is broken: a wrong expected value passed');
+    return 1;
+  }
+  let failed = 0;
+  for (const c of cases) {
+    if (c.dispatches.some((d) => byFile.get(d.file)?.features.some((f) => !features.includes(f)))) {
+      console.log(`  replay: skipped ${c.name} (the adapter lacks a feature)`);
+      continue;
+    }
+    failed += await run(c, false);
+  }
+  console.log(`dawn_check, replay: ${cases.length} kernel cases, ${compared} outputs compared with the CPU backend, ${failed} failures`);
+  return failed;
+}
+
 const dir = process.argv[2];
 if (!dir) {
   console.error('usage: node scripts/dawn_check.mjs DIR   (DIR from `zlik bench kernels --dump-wgsl --out DIR`)');
@@ -129,7 +228,6 @@ for (const [profile, requiredLimits] of [['adapter limits', limits], ['WebGPU de
   say(profile, 'device ready');
   if (profile === 'adapter limits') await selfTest(device);
   let pipelines = 0;
-  const known = [];
   for (const m of manifest.modules) {
     if (m.features.some((f) => !features.includes(f))) {
       console.log(`  ${profile}: skipped ${m.key} (the adapter lacks ${m.features.join(', ')})`);
@@ -137,27 +235,14 @@ for (const [profile, requiredLimits] of [['adapter limits', limits], ['WebGPU de
     }
     const code = readFileSync(join(dir, m.file), 'utf8');
     say(profile, m.key);
-    const failed = new Set();
     for (const p of await check(device, code, m.entries, m.sized_by_limit)) {
-      const entry = p.match(/^pipeline (\w+):/)?.[1];
-      failed.add(entry);
-      if (profile !== 'adapter limits' && OVER_DEFAULT_LIMITS.has(entry)) {
-        known.push(`${m.key} ${entry} (${OVER_DEFAULT_LIMITS.get(entry)})`);
-      } else {
-        console.log(`  FAIL ${profile}: ${m.key}: ${p}`);
-        failures++;
-      }
-    }
-    for (const e of m.entries) {
-      if (profile !== 'adapter limits' && OVER_DEFAULT_LIMITS.has(e.entry) && !failed.has(e.entry)) {
-        console.log(`  FAIL ${profile}: ${m.key} ${e.entry} fits the default limits now: drop it from OVER_DEFAULT_LIMITS`);
-        failures++;
-      }
+      console.log(`  FAIL ${profile}: ${m.key}: ${p}`);
+      failures++;
     }
     pipelines += m.entries.length;
   }
   console.log(`dawn_check, ${profile}: ${manifest.modules.length} modules, ${pipelines} pipelines`);
-  for (const k of known) console.log(`  known, over the default limits: ${k}`);
+  if (profile !== 'adapter limits') failures += await replay(device, manifest, features);
   device.destroy();
 }
 const info = first.info ?? {};

@@ -21,10 +21,11 @@ log=$(mktemp)
 status=0
 cargo test --locked --tests "$@" -- --show-output 2>&1 | tee "$log" || status=$?
 # The GPU-running tests again under Khronos' Vulkan validation layer (installed by
-# install_deps.sh), and one quick training step: a validation error fails the test that
+# install_deps.sh) on a device with WebGPU's default limits (the first run had the
+# adapter's), and one quick training step: a validation error fails the test that
 # caused it (docs/reliability.md, "GPU"). Under CI a missing layer fails the run.
 if ls /usr/share/vulkan/explicit_layer.d/VkLayer_khronos_validation.json >/dev/null 2>&1; then
-  ZLIK_VULKAN_VALIDATION=1 cargo test --locked --test kernels -- cross_backend gradcheck training:: 2>&1 \
+  ZLIK_VULKAN_VALIDATION=1 ZLIK_GPU_LIMITS=webgpu cargo test --locked --test kernels -- cross_backend gradcheck training:: 2>&1 \
     | tee -a "$log" || status=$?
   ZLIK_VULKAN_VALIDATION=1 cargo run --locked --quiet -- bench model --config quick --device lavapipe --reps 1 \
     --predict-batch 64 || status=1

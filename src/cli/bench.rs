@@ -239,6 +239,12 @@ pub fn run(what: BenchWhat) -> anyhow::Result<()> {
                 modules.len(),
                 dir.display()
             );
+            // The kernels Dawn replays need the software adapter to capture them on.
+            match crate::gpu::cases::write(&dir) {
+                Ok(n) => println!("{n} kernel cases (inputs, dispatches, CPU outputs) -> cases.json"),
+                Err(crate::Error::NoAdapter(e)) => println!("no kernel cases: {e}"),
+                Err(e) => return Err(e.into()),
+            }
             Ok(())
         }
         BenchWhat::Kernels { json, device, quick, only, large, .. } => {

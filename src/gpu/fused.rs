@@ -47,7 +47,8 @@ impl GpuBackend {
         let c = self.alloc(s.batch * s.m * s.n)?;
         let keep_pre = act.is_some_and(|(_, keep)| keep);
         let post = keep_pre.then(|| self.alloc(s.batch * s.m * s.n)).transpose()?;
-        let (dummy_in, dummy_out) = (self.dummy()?, self.dummy()?);
+        // Placeholders: one per writable slot (WebGPU forbids one buffer at two of them).
+        let (dummy_in, dummy_rowsum, dummy_post) = (self.dummy()?, self.dummy()?, self.dummy()?);
         let (act_code, act_a, act_b) = act.map_or((0, 0.0, 0.0), |(op, _)| {
             let (code, a, b) = unary_code(op);
             (code + 1, a, b)
@@ -78,7 +79,7 @@ impl GpuBackend {
             Some(Aux::Add(t) | Aux::ActGrad(t)) => t,
             None => &dummy_in,
         };
-        let outs = [&c, rowsum.unwrap_or(&dummy_out), post.as_ref().unwrap_or(&dummy_out)];
+        let outs = [&c, rowsum.unwrap_or(&dummy_rowsum), post.as_ref().unwrap_or(&dummy_post)];
         let extra = rowsum.is_some() as u32;
         // Workgroup grid per design: (column tiles [+1 for row sums], row tiles, batch).
         let grid = |tn: usize, tm: usize| [u(s.n.div_ceil(tn)) + extra, u(s.m.div_ceil(tm)), u(s.batch)];
@@ -129,7 +130,8 @@ impl GpuBackend {
         };
         let (k, groups) = self.row_kernel(&LAYERNORM, &LAYERNORM_LANES, rows);
         let ins = [x, a.unwrap_or(&dummy_in), gamma, beta];
-        self.dispatch(k, &p, &ins, &[&y, &stats, &dummy_out, s.as_ref().unwrap_or(&dummy_out)], groups)?;
+        let unused = self.dummy()?; // O3: the pairs in O2 replaced it
+        self.dispatch(k, &p, &ins, &[&y, &stats, &unused, s.as_ref().unwrap_or(&dummy_out)], groups)?;
         Ok((y, stats.clone(), stats, s))
     }
 
@@ -147,9 +149,9 @@ impl GpuBackend {
         let (rows, cols) = (r.rows, r.cols);
         let (dx, dgamma, dbeta) = (self.alloc(rows * cols)?, self.alloc(cols)?, self.alloc(cols)?);
         let da = (r.dropout > 0.0).then(|| self.alloc(rows * cols)).transpose()?;
-        let dummy = self.dummy()?;
+        let (dummy, dummy_da) = (self.dummy()?, self.dummy()?);
         let ins = [x, gamma, mean, rstd, dy];
-        let outs = [&dx, &dgamma, &dbeta, da.as_ref().unwrap_or(&dummy)];
+        let outs = [&dx, &dgamma, &dbeta, da.as_ref().unwrap_or(&dummy_da)];
         let base = LayerNormParams {
             rows: u(rows),
             cols: u(cols),
@@ -170,7 +172,7 @@ impl GpuBackend {
             const CHUNK_ROWS: usize = 256;
             let chunks = rows.div_ceil(CHUNK_ROWS).max(1);
             let partials = self.alloc(chunks * 2 * cols)?;
-            let outs = [&dx, &partials, &dummy, da.as_ref().unwrap_or(&dummy)];
+            let outs = [&dx, &partials, &dummy, da.as_ref().unwrap_or(&dummy_da)];
             let p = LayerNormParams { param_group0: u(rows), chunk_rows: u(CHUNK_ROWS), ..base };
             let groups = groups_for(rows + cols.div_ceil(256) * chunks);
             self.dispatch(&LAYERNORM_BACKWARD_DX, &p, &ins, &outs, groups)?;

@@ -10,6 +10,7 @@
 //! `kernels` and `fused` are the op interface's launchers, `params` the kernel
 //! families' interfaces, `multi` the generated many-tensor kernels.
 mod buffers;
+pub mod cases;
 pub mod catalog;
 pub mod context;
 mod fused;
@@ -71,6 +72,8 @@ pub struct GpuBackend {
     pub design: AdapterProfile,
     /// `ZLIK_GPU_PROFILE=1`: time every dispatch on its own (see `profile_last`).
     profile: bool,
+    /// Dispatches kept for a replay on another WebGPU implementation (`cases.rs`).
+    capture: Mutex<Option<Vec<cases::Captured>>>,
 }
 
 /// How a `GpuBackend` shapes its kernels, decided once from the adapter's report (no
@@ -187,6 +190,7 @@ impl GpuBackend {
             errors,
             param_align,
             profile: std::env::var("ZLIK_GPU_PROFILE").is_ok_and(|v| v == "1"),
+            capture: Mutex::default(),
         })
     }
 
@@ -208,4 +212,48 @@ pub(crate) fn groups_for(n: usize) -> [u32; 3] {
     let n = n.max(1) as u32;
     let x = n.min(65_535);
     [x, n.div_ceil(x), 1]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// An adapter as `AdapterReport::with_limits` describes it, granted `l`.
+    fn report(l: &wgpu::Limits, software: bool, subgroup_sizes: (u32, u32)) -> AdapterReport {
+        AdapterReport {
+            name: "test".into(),
+            backend: "Vulkan".into(),
+            device_type: if software { "Cpu" } else { "DiscreteGpu" }.into(),
+            driver: String::new(),
+            driver_info: String::new(),
+            max_workgroup_size: (l.max_compute_workgroup_size_x, l.max_compute_workgroup_size_y, 64),
+            max_invocations: l.max_compute_invocations_per_workgroup,
+            shared_memory_bytes: l.max_compute_workgroup_storage_size,
+            max_storage_buffer_bytes: l.max_storage_buffer_binding_size,
+            max_storage_buffers_per_stage: l.max_storage_buffers_per_shader_stage,
+            subgroup_sizes,
+            subgroups: software,
+            shader_f16: false,
+            timestamps: false,
+            is_software: software,
+        }
+    }
+
+    /// What a device opened with WebGPU's default limits (`ZLIK_GPU_LIMITS=webgpu`, any
+    /// browser) runs: the 128×128 tiles still fit (256 invocations, 16 KiB), and the
+    /// optimizer's generated kernels take 1 tensor (AdamW) and 7 (Σ g²) per dispatch
+    /// within 8 storage buffers. Lavapipe keeps its subgroup and lane designs.
+    #[test]
+    fn designs_at_webgpu_default_limits() {
+        let l = wgpu::Limits::default();
+        assert_eq!(l.max_storage_buffers_per_shader_stage, 8);
+        let gpu = AdapterProfile::for_adapter(&report(&l, false, (32, 32)));
+        assert_eq!((gpu.matmul, gpu.row_lanes, gpu.large_tiles), (MatmulKernel::Tiled, false, true));
+        let soft = AdapterProfile::for_adapter(&report(&l, true, (8, 8)));
+        assert_eq!((soft.matmul, soft.row_lanes), (MatmulKernel::Subgroup, true));
+        assert_eq!((multi::adamw_group(8), multi::sumsq_group(8)), (1, 7));
+        // Less workgroup memory than the defaults: the 64×64 tiles.
+        let small = wgpu::Limits { max_compute_workgroup_storage_size: 8192, ..l };
+        assert!(!AdapterProfile::for_adapter(&report(&small, false, (32, 32))).large_tiles);
+    }
 }

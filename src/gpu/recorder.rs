@@ -1,11 +1,12 @@
 //! Recording: every dispatch joins the one open compute pass; its parameters take the
 //! next slot of the uniform arena, written to the GPU once per submit (one buffer write
 //! instead of one per dispatch).
-use super::pipelines::Kernel;
+use super::pipelines::{Access, Kernel};
 use super::{lock, params, GpuBackend};
 use crate::backend::{Counters, Storage};
 use crate::error::{Error, Result};
 use std::collections::HashMap;
+use std::sync::Arc;
 
 /// Bytes of kernel parameters per dispatch: 32 words, read as `array<vec4<u32>, 8>`.
 /// One uniform slot per dispatch: the largest parameter struct (`OptimParams`, 144 B)
@@ -60,6 +61,19 @@ impl GpuBackend {
                 raw.push((slot, g.clone()));
             }
         }
+        // WebGPU forbids a buffer bound writable at one slot and at any other in the same
+        // dispatch (wgpu checks only read against write); Dawn refuses the bind group.
+        for (i, ((slot, g), (_, a))) in raw.iter().zip(&pipe.bindings).enumerate() {
+            let twice = raw[..i].iter().zip(&pipe.bindings).find(|((_, h), (_, b))| {
+                Arc::ptr_eq(g, h) && (*a == Access::ReadWrite || *b == Access::ReadWrite)
+            });
+            if let Some(((other, _), _)) = twice {
+                return Err(Error::Invalid(format!(
+                    "{}: one buffer at bindings {other} and {slot}, one of them writable (WebGPU forbids it)",
+                    k.entry
+                )));
+            }
+        }
         let mut rec = lock(&self.rec);
         // Parameters go to the uniform arena; the whole arena is written once per flush.
         if rec.chunk >= rec.chunks.len() {
@@ -81,6 +95,17 @@ impl GpuBackend {
         chunk.bytes.resize((offset + self.param_align) as usize, 0);
         if chunk.bytes.len() as u64 + self.param_align > ARENA_CHUNK {
             rec.chunk += 1;
+        }
+        if let Some(c) = lock(&self.capture).as_mut() {
+            let bindings =
+                raw.iter().zip(&pipe.bindings).map(|((b, g), (_, a))| (*b, *a, g.clone())).collect();
+            c.push(super::cases::Captured {
+                module: k.file,
+                entry: k.entry,
+                params: block.to_vec(),
+                bindings,
+                groups,
+            });
         }
         let mut entries = vec![wgpu::BindGroupEntry {
             binding: 0,
@@ -154,5 +179,27 @@ impl GpuBackend {
 
     pub(crate) fn counters_now(&self) -> Counters {
         lock(&self.rec).counters
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::{multi, params::OptimParams, AdapterChoice, GpuBackend};
+
+    /// A buffer at two writable slots of one dispatch is refused before recording (Dawn
+    /// refuses such a bind group; wgpu on lavapipe would run it).
+    #[test]
+    fn one_buffer_at_two_writable_slots_is_refused() {
+        let Ok(g) = GpuBackend::new(AdapterChoice::Software) else {
+            assert!(std::env::var("CI").map_or(true, |v| v != "true"), "CI=true and no lavapipe");
+            return;
+        };
+        let k = multi::adamw_multi(1);
+        let [grad, norm, x, v] = [0; 4].map(|_| g.alloc(4).unwrap());
+        let p = OptimParams::default();
+        let e = g.dispatch(&k, &p, &[&grad, &norm], &[&x, &x, &v], [1, 1, 1]).unwrap_err().to_string();
+        assert!(e.contains("one buffer at bindings") && e.contains("forbids"), "{e}");
+        let m = g.alloc(4).unwrap();
+        g.dispatch(&k, &p, &[&grad, &norm], &[&x, &m, &v], [1, 1, 1]).unwrap();
     }
 }

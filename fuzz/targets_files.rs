@@ -4,24 +4,10 @@
 //! loader promises: whatever is accepted can be used as it is.
 use crate::mutate::{self, Rng};
 use crate::targets::{scratch, Target, Verdict};
+use crate::targets_model::{header, with_header};
 use serde_json::Value;
 use std::path::Path;
 use zlik::nn::Module;
-
-/// The header JSON of a safetensors file and where its data begins.
-fn header(b: &[u8]) -> Option<(Value, usize)> {
-    let n = u64::from_le_bytes(b.get(..8)?.try_into().ok()?) as usize;
-    let v = serde_json::from_slice(b.get(8..8usize.checked_add(n)?)?).ok()?;
-    Some((v, 8 + n))
-}
-
-fn with_header(h: &Value, data: &[u8]) -> Vec<u8> {
-    let text = h.to_string().into_bytes();
-    let mut b = (text.len() as u64).to_le_bytes().to_vec();
-    b.extend(text);
-    b.extend(data);
-    b
-}
 
 /// A state dict for `zlik import-torch`: tensors renamed, reshaped, retyped (int64
 /// counters, f16), values flipped to NaN; then the strict loader into the tiny run's

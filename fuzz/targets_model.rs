@@ -123,8 +123,17 @@ impl Target for Npy {
 /// (the config TOML inside it, sizes capped), then the whole model loader.
 pub struct CheckpointFile;
 
+/// A safetensors file from its header JSON and the data after it.
+pub fn with_header(h: &Value, data: &[u8]) -> Vec<u8> {
+    let text = h.to_string().into_bytes();
+    let mut b = (text.len() as u64).to_le_bytes().to_vec();
+    b.extend(text);
+    b.extend(data);
+    b
+}
+
 /// The header JSON of a safetensors file and where its data begins.
-fn header(b: &[u8]) -> Option<(Value, usize)> {
+pub fn header(b: &[u8]) -> Option<(Value, usize)> {
     let n = u64::from_le_bytes(b.get(..8)?.try_into().ok()?) as usize;
     let v = serde_json::from_slice(b.get(8..8usize.checked_add(n)?)?).ok()?;
     Some((v, 8 + n))
@@ -168,11 +177,7 @@ impl Target for CheckpointFile {
             Some(c) if r.chance(2) => h["__metadata__"]["config"] = Value::from(mutate_config(r, &c)),
             _ => mutate::json(r, &mut h),
         }
-        let text = h.to_string().into_bytes();
-        let mut b = (text.len() as u64).to_le_bytes().to_vec();
-        b.extend(text);
-        b.extend(&input[data_at..]);
-        b
+        with_header(&h, &input[data_at..])
     }
     fn check(&self, input: &[u8]) -> Verdict {
         let path = scratch().join("fuzz.safetensors");

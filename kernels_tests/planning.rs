@@ -64,6 +64,26 @@ fn k_rollouts_equal_predict_and_rollout_batch() {
 
 /// T = 2P + 3: three model calls, the window sliding over predicted deltas and the
 /// commands driven, by hand here.
+/// A planning call encodes the shared history once for all K samples; its rollouts
+/// equal the per-sample path's within 1e-5 (m, rad), over chained windows too.
+#[test]
+fn the_shared_encoder_plan_equals_the_per_sample_plan() {
+    let (mut p, st, z) = setup();
+    let (k, t) = (16, 2 * p.horizon() + 1);
+    let cmds: Vec<f32> = wave(k * t * 2, 0.37, 1.0)
+        .iter()
+        .enumerate()
+        .map(|(i, v)| if i % 2 == 0 { 6.0 + v } else { 0.4 * v })
+        .collect();
+    assert!(p.shared_encoder, "planners share the encoder by default");
+    let shared = p.rollouts(&st, &cmds, k, t, Some(&z)).unwrap();
+    p.shared_encoder = false;
+    let each = p.rollouts(&st, &cmds, k, t, Some(&z)).unwrap();
+    assert_eq!(shared.finite, each.finite);
+    let worst = shared.poses.iter().zip(&each.poses).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+    assert!(worst < 1e-5, "shared encoder vs per sample: max |Δ| {worst}");
+}
+
 #[test]
 fn chained_rollouts_slide_the_window_by_p() {
     let (p, st, z) = setup();

@@ -39,8 +39,8 @@ scripts/python_test.sh 2>&1 | tee -a "$log" || status=$?
 # implementation (docs/reliability.md, "GPU"). Under CI a missing Dawn fails the run.
 dump=$(mktemp -d)
 cargo run --locked --quiet -- bench kernels --dump-wgsl --out "$dump" || status=1
-cargo test --locked --quiet -p zlik-naga-backends 2>&1 | tee -a "$log" || status=1
-cargo run --locked --quiet -p zlik-naga-backends -- "$dump" || status=1
+cargo test --locked --quiet --profile wgsl-check -p zlik-naga-backends 2>&1 | tee -a "$log" || status=1
+cargo run --locked --quiet --profile wgsl-check -p zlik-naga-backends -- "$dump" || status=1
 if scripts/install_dawn.sh; then
   node scripts/dawn_check.mjs "$dump" 2>&1 | grep -v '^Warning: max' || status=1
 elif [ "${CI:-}" = true ]; then

@@ -30,6 +30,9 @@ pub struct Predictor {
     /// trained since it was recorded).
     encoder_content: Option<String>,
     pretrain: Option<PathBuf>,
+    /// Planning calls encode the shared history once (`Predictor::rollouts`); off only
+    /// to compare with the per-sample path (tests, `zlik bench plan`).
+    pub shared_encoder: bool,
 }
 
 /// The z_x rows and text head a format-2 checkpoint carries (`damage.z`,
@@ -115,6 +118,7 @@ impl Predictor {
             minilm,
             encoder_content,
             pretrain,
+            shared_encoder: true,
         })
     }
 
@@ -130,6 +134,7 @@ impl Predictor {
             minilm: None,
             encoder_content: None,
             pretrain: None,
+            shared_encoder: true,
         }
     }
 
@@ -260,6 +265,30 @@ impl Predictor {
         future: &[f32],
         z: Option<&[f32]>,
     ) -> Result<Vec<f32>> {
+        self.infer(b, b, history, future, z)
+    }
+
+    /// [`Predictor::predict_unchecked`] for `k` command sequences `[K, P, 2]` from one
+    /// history `[H, 8]` and z `[damage_dim]`: the encoder runs once (`Model::forward_shared`).
+    pub fn predict_shared_unchecked(
+        &self,
+        k: usize,
+        history: &[f32],
+        future: &[f32],
+        z: Option<&[f32]>,
+    ) -> Result<Vec<f32>> {
+        self.infer(1, k, history, future, z)
+    }
+
+    /// `hb` histories (1, or one per sequence) and `b` command sequences.
+    fn infer(
+        &self,
+        hb: usize,
+        b: usize,
+        history: &[f32],
+        future: &[f32],
+        z: Option<&[f32]>,
+    ) -> Result<Vec<f32>> {
         let (h, p, zd) = (self.history(), self.horizon(), self.damage_dim());
         if b == 0 {
             return Err(Error::Input {
@@ -267,14 +296,14 @@ impl Predictor {
                 problem: "an empty batch (B = 0); give at least one history".into(),
             });
         }
-        if history.len() != b * h * CHANNELS || future.len() != b * p * CMD_DIM {
+        if history.len() != hb * h * CHANNELS || future.len() != b * p * CMD_DIM {
             return Err(Error::Input {
                 op: "predict",
                 problem: format!(
-                "history must be [B, {h}, 8] and future_cmds [B, {p}, 2] for B = {b}; got {} and {} values",
-                history.len(),
-                future.len()
-            ),
+                    "history must be [{hb}, {h}, 8] and future_cmds [{b}, {p}, 2]; got {} and {} values",
+                    history.len(),
+                    future.len()
+                ),
             });
         }
         if let Some(i) = history.iter().chain(future).position(|x| !x.is_finite()) {
@@ -289,7 +318,7 @@ impl Predictor {
             future.iter().enumerate().map(|(i, &x)| n.apply(POSE_DIM + i % CMD_DIM, x)).collect();
         let d = &self.device;
         let zt = match (self.uses_damage(), z) {
-            (true, Some(z)) if z.len() == b * zd => Some(Tensor::from_vec(z.to_vec(), &[b, zd], d)?),
+            (true, Some(z)) if z.len() == hb * zd => Some(Tensor::from_vec(z.to_vec(), &[hb, zd], d)?),
             (true, Some(z)) => {
                 return Err(Error::Input {
                     op: "predict",
@@ -305,9 +334,15 @@ impl Predictor {
             (false, _) => None,
         };
         let y = no_grad(|| -> Result<Vec<f32>> {
-            let ht = Tensor::from_vec(hn, &[b, h, CHANNELS], d)?;
+            let ht = Tensor::from_vec(hn, &[hb, h, CHANNELS], d)?;
             let ft = Tensor::from_vec(fut, &[b, p, 2], d)?;
-            self.model.model.forward(&ht, &ft, zt.as_ref(), &Ctx::eval())?.to_vec()
+            let m = &self.model.model;
+            let y = if hb == b {
+                m.forward(&ht, &ft, zt.as_ref(), &Ctx::eval())?
+            } else {
+                m.forward_shared(&ht, &ft, zt.as_ref(), &Ctx::eval())?
+            };
+            y.to_vec()
         })?;
         Ok(y.iter()
             .enumerate()

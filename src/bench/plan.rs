@@ -18,11 +18,16 @@ pub struct PlanTime {
     pub k: usize,
     pub t: usize,
     pub model_calls: usize,
-    /// Median wall time of one planning call (ms).
+    /// Median wall time of one planning call (ms), the history encoded once for all K
+    /// samples (`Predictor::shared_encoder`, what planners run).
     pub ms: f64,
+    /// The same calls with the encoder run per sample (the path before), alternated
+    /// with the shared ones in one run.
+    pub per_sample_ms: f64,
 }
 
-/// Median of `reps` timed calls (after one untimed) per (K, T).
+/// Median of `reps` timed calls (after one untimed) per (K, T) and path, the two paths
+/// alternating call by call.
 pub fn time_plans(
     cfg: &RunConfig,
     dev: &Device,
@@ -33,7 +38,7 @@ pub fn time_plans(
     let model = Model::build(ModelKind::Zlik, cfg, 0, dev)?;
     let norm = Normalizer { mean: [0.0; CHANNELS], std: [1.0; CHANNELS] };
     let loaded = Loaded { kind: ModelKind::Zlik, model, cfg: cfg.clone(), norm, meta: Default::default() };
-    let p = Predictor::from_loaded(loaded, dev);
+    let mut p = Predictor::from_loaded(loaded, dev);
     let rng = &mut SplitMix64(1);
     let h = cfg.zlik.history;
     let history: Vec<f32> = (0..h * CHANNELS).map(|_| rng.normal() * 0.5).collect();
@@ -43,19 +48,28 @@ pub fn time_plans(
     for &t in ts {
         for &k in ks {
             let cmds: Vec<f32> = (0..k * t * 2).map(|_| rng.normal()).collect();
-            p.rollouts(&state, &cmds, k, t, Some(&z))?;
-            let mut times = Vec::with_capacity(reps);
-            for _ in 0..reps.max(1) {
-                let t0 = Instant::now();
-                p.rollouts(&state, &cmds, k, t, Some(&z))?;
-                times.push(t0.elapsed().as_secs_f64() * 1e3);
+            let mut times = [vec![], vec![]];
+            for rep in 0..=reps.max(1) {
+                for shared in [true, false] {
+                    p.shared_encoder = shared;
+                    let t0 = Instant::now();
+                    p.rollouts(&state, &cmds, k, t, Some(&z))?;
+                    if rep > 0 {
+                        times[usize::from(!shared)].push(t0.elapsed().as_secs_f64() * 1e3);
+                    }
+                }
             }
-            times.sort_by(f64::total_cmp);
+            let median = |v: &mut Vec<f64>| {
+                v.sort_by(f64::total_cmp);
+                v[v.len() / 2]
+            };
+            let [mut a, mut b] = times;
             out.push(PlanTime {
                 k,
                 t,
                 model_calls: t.div_ceil(cfg.zlik.horizon),
-                ms: times[times.len() / 2],
+                ms: median(&mut a),
+                per_sample_ms: median(&mut b),
             });
         }
     }

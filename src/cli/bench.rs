@@ -266,16 +266,18 @@ fn print_plan(config: &str, dev: &Device, times: &[PlanTime], json: bool) {
     for r in times {
         if json {
             let j = serde_json::json!({"config": config, "device": dev.name(), "k": r.k, "t": r.t,
-                "model_calls": r.model_calls, "ms": r.ms});
+                "model_calls": r.model_calls, "ms": r.ms, "per_sample_ms": r.per_sample_ms});
             println!("{j}");
         } else {
             println!(
-                "zlik {config} on {}: K {:>5}  T {:>3}  ({} model calls)  {:>8.1} ms per planning call",
+                "zlik {config} on {}: K {:>5}  T {:>3}  ({} model calls)  {:>8.1} ms per planning call \
+                 ({:.1} ms encoding per sample)",
                 dev.name(),
                 r.k,
                 r.t,
                 r.model_calls,
-                r.ms
+                r.ms,
+                r.per_sample_ms
             );
         }
     }

@@ -151,6 +151,29 @@ impl Model {
             Model::AnyCar(m) => m.forward(history, future_cmds, ctx),
         }
     }
+
+    /// K command sequences `[K, P, 2]` from one history `[1, H, D]` (and z
+    /// `[1, damage_dim]`): what a planning call asks. ZLIK encodes the history once
+    /// (`Zlik::forward_shared`); the other kinds run [`forward`](Self::forward) on K copies.
+    pub fn forward_shared(
+        &self,
+        history: &Tensor,
+        future_cmds: &Tensor,
+        z: Option<&Tensor>,
+        ctx: &Ctx,
+    ) -> Result<Tensor> {
+        let k = future_cmds.shape().first().copied().unwrap_or(0);
+        if let (Model::Zlik(m), Some(z)) = (self, z) {
+            return m.forward_shared(history, future_cmds, z, ctx);
+        }
+        let copies = |t: &Tensor| {
+            let mut shape = t.shape().to_vec();
+            shape[0] = k;
+            t.expand(&shape)
+        };
+        let z = z.map(copies).transpose()?;
+        self.forward(&copies(history)?, future_cmds, z.as_ref(), ctx)
+    }
 }
 
 impl Module for Model {

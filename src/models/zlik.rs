@@ -123,8 +123,47 @@ impl Zlik {
     /// `history` `[B, H, D]`, `future_cmds` `[B, P, 2]`, `z` `[B, damage_dim]` (all
     /// normalised) → predicted normalised deltas `[B, P, out_channels]`.
     pub fn forward(&self, history: &Tensor, future_cmds: &Tensor, z: &Tensor, ctx: &Ctx) -> Result<Tensor> {
-        let c = &self.cfg;
         let b = history.shape()[0];
+        self.check_shapes(history, future_cmds, z, b)?;
+        let memories = self.encode(history, z, ctx)?;
+        self.decode(&memories, future_cmds, ctx)
+    }
+
+    /// [`forward`](Self::forward) for K command sequences from one state: `history`
+    /// `[1, H, D]` and `z` `[1, damage_dim]` shared by `future_cmds` `[K, P, 2]`. The
+    /// encoder and the description's projection run once and their memories are
+    /// broadcast to the K decoder queries, which are all that differ (a planning call).
+    pub fn forward_shared(
+        &self,
+        history: &Tensor,
+        future_cmds: &Tensor,
+        z: &Tensor,
+        ctx: &Ctx,
+    ) -> Result<Tensor> {
+        let k = future_cmds.shape()[0];
+        let c = &self.cfg;
+        if history.shape() != [1, c.history, c.channels] || z.shape() != [1, c.damage_dim] {
+            return shape_err(
+                "zlik",
+                history.shape(),
+                z.shape(),
+                "one history [1, H, D] and z [1, damage_dim]",
+            );
+        }
+        let memories = self.encode(history, z, ctx)?;
+        if future_cmds.shape() != [k, c.horizon, c.command_dim] {
+            return shape_err(
+                "zlik",
+                future_cmds.shape(),
+                &[k, c.horizon, c.command_dim],
+                "future_cmds [K, P, 2]",
+            );
+        }
+        self.decode(&memories, future_cmds, ctx)
+    }
+
+    fn check_shapes(&self, history: &Tensor, future_cmds: &Tensor, z: &Tensor, b: usize) -> Result<()> {
+        let c = &self.cfg;
         if history.shape() != [b, c.history, c.channels] {
             return shape_err("zlik", history.shape(), &[b, c.history, c.channels], "history is [B, H, D]");
         }
@@ -136,13 +175,19 @@ impl Zlik {
                 "future_cmds [B, P, 2], z [B, damage_dim]",
             );
         }
+        Ok(())
+    }
+
+    /// The encoder's memories `[B, D, L_m, d]`: the embedding and each scale block's output.
+    fn encode(&self, history: &Tensor, z: &Tensor, ctx: &Ctx) -> Result<Vec<Tensor>> {
+        let c = &self.cfg;
+        let b = history.shape()[0];
         let (dims, l, d, sl) = (c.channels, c.segments(), c.d_model, c.seg_len);
         // Dimension-segment embedding: each channel cut into L segments of seg_len.
         let segs = history.permute(&[0, 2, 1])?.reshape(&[b, dims, l, sl])?;
         let tokens = self.seg_embed.forward(&segs)?.add(&self.enc_pos)?;
         let damage = self.damage_proj.forward(z)?.reshape(&[b, 1, 1, d])?;
         let x = self.pre_norm.forward(&tokens.add(&damage)?)?;
-        // Encoder: 4 memories (the embedding and each scale block's output).
         let mut memories = vec![x.clone()];
         let mut h = x;
         for (merge, tsa) in &self.blocks {
@@ -152,6 +197,14 @@ impl Zlik {
             h = tsa.forward(&h, ctx)?;
             memories.push(h.clone());
         }
+        Ok(memories)
+    }
+
+    /// The decoder over `memories` (batch B, or 1 broadcast to the commands' B).
+    fn decode(&self, memories: &[Tensor], future_cmds: &Tensor, ctx: &Ctx) -> Result<Tensor> {
+        let c = &self.cfg;
+        let b = future_cmds.shape()[0];
+        let (dims, d, sl) = (c.channels, c.d_model, c.seg_len);
         // Decoder queries: positional tensor + W_u · future-command segments, broadcast
         // over channels (P padded to L_out · seg_len by repeating the last command).
         let lo = c.out_segments();
@@ -160,11 +213,11 @@ impl Zlik {
         let q = self.dec_pos.add(&self.cmd_embed.forward(&cmds)?.reshape(&[b, 1, lo, d])?)?;
         let mut q = q.expand(&[b, dims, lo, d])?;
         let mut forecast: Option<Tensor> = None;
-        for (layer, mem) in self.decoder.iter().zip(&memories) {
+        for (layer, mem) in self.decoder.iter().zip(memories) {
             q = layer.tsa.forward(&q, ctx)?;
             let lm = mem.shape()[2];
             let qf = q.reshape(&[b * dims, lo, d])?;
-            let kv = mem.reshape(&[b * dims, lm, d])?;
+            let kv = mem.expand(&[b, dims, lm, d])?.reshape(&[b * dims, lm, d])?;
             let a = layer.cross.forward(&qf, &kv, false, ctx.training, ctx.next_seed())?;
             let y = layer.norm1.forward_residual(&qf, &a, ctx.dropout(c.dropout), ctx.next_seed())?;
             let y = layer.norm2.forward_residual(&y, &layer.mlp.forward(&y)?, 0.0, 0)?;

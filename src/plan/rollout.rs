@@ -127,7 +127,12 @@ impl Predictor {
                     fut[(e * p + j) * CMD_DIM..][..CMD_DIM].copy_from_slice(&cmds[src..src + CMD_DIM]);
                 }
             }
-            let d = self.predict_unchecked(n, &hist, &fut, z_all.as_deref())?;
+            // All K samples of one state share the first window's history: encode it once.
+            let d = if start == 0 && states.len() == 1 && self.shared_encoder {
+                self.predict_shared_unchecked(n, &states[0].history, &fut, z)?
+            } else {
+                self.predict_unchecked(n, &hist, &fut, z_all.as_deref())?
+            };
             let mut next = Vec::with_capacity(hist.len());
             for s in 0..n {
                 let mut rows: Vec<f32> = Vec::with_capacity(p * CHANNELS);

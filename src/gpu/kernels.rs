@@ -461,18 +461,19 @@ impl Backend for GpuBackend {
         };
         let g = super::multi::adamw_group(self.report.max_storage_buffers_per_stage);
         let k = super::multi::adamw_multi(g);
-        // Unused slots get placeholders: one read-only, and one per read-write slot
-        // (WebGPU forbids one buffer bound both ways, or at two writable slots).
+        // Unused slots get placeholders: one read-only, and one per unused read-write
+        // slot (WebGPU forbids one buffer bound both ways, or at two writable slots).
+        // Only the last group can be short, so these are made once, for it.
         let dummy = self.dummy()?;
-        let dummies_rw = (0..3 * g).map(|_| self.dummy()).collect::<Result<Vec<_>>>()?;
+        let unused = 3 * (g - ts.len() % g) % (3 * g);
+        let dummies_rw = (0..unused).map(|_| self.dummy()).collect::<Result<Vec<_>>>()?;
         for group in ts.chunks(g) {
             let p = OptimParams { lens: lanes(group.iter().map(|t| u(t.param.len()))), ..hyper };
             let mut ins: Vec<&Storage> = group.iter().map(|t| t.grad).collect();
             ins.resize(g, &dummy);
             ins.push(sumsq);
             let mut outs: Vec<&Storage> = group.iter().flat_map(|t| [t.param, t.m, t.v]).collect();
-            let used = outs.len();
-            outs.extend(&dummies_rw[used..]);
+            outs.extend(&dummies_rw[..3 * g - outs.len()]);
             let longest = group.iter().map(|t| t.param.len()).max().unwrap_or(0);
             let [x, y, _] = groups_for(longest.div_ceil(256));
             self.dispatch(&k, &p, &ins, &outs, [x, y, u(group.len())])?;

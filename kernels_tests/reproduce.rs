@@ -48,6 +48,9 @@ fn tiny_reproduction_runs_every_stage_and_reports_finite_numbers() {
         max_steps: Some(3),
         eval_stride: 10,
         no_drive: false,
+        stages: false,
+        json: false,
+        stage: None,
     };
     run(&args).expect("reproduce");
     let study = root.join("runs/tiny");
@@ -60,6 +63,7 @@ fn tiny_reproduction_runs_every_stage_and_reports_finite_numbers() {
     let mut n = 0;
     finite_numbers(&results, "results", &mut n);
     assert!(n > 200, "only {n} numbers in results.json");
+    assert_eq!(results["meta"]["runs"], ".", "the runs are named relative to the study folder");
     let spread = &results["rq3_separation"]["train_4wd_test"]["none"]["none"];
     assert!(spread.as_f64().is_some_and(|v| v >= 0.0), "rq3_separation: {spread}");
     assert!(results["rq3_margin"]["fall"]["std_err"].is_number(), "rq3_margin missing");
@@ -173,4 +177,52 @@ fn tiny_reproduction_runs_every_stage_and_reports_finite_numbers() {
         );
     }
     std::fs::remove_dir_all(&root).ok();
+}
+
+/// The stage graph `zlik reproduce --stages --json` gives the Ray driver: every stage once,
+/// each after the stages it waits for, the per-seed chain, and commands that run one stage
+/// alone; a stage whose inputs are not done is refused naming the one to run first.
+#[test]
+fn the_stage_graph_orders_every_stage_and_one_stage_runs_alone() {
+    let root = std::env::temp_dir().join(format!("zlik-stages-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&root);
+    let zlik = |args: &[&str]| {
+        let mut c = std::process::Command::new(env!("CARGO_BIN_EXE_zlik"));
+        c.args(["reproduce", "--preset", "tiny", "--seeds", "2", "--device", "cpu", "--encoder", "enc"]);
+        c.arg("--datasets").arg(root.join("d")).arg("--runs").arg(root.join("r"));
+        c.args(args).output().expect("zlik runs")
+    };
+    let out = zlik(&["--stages", "--json"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let g: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
+    let stages = g["stages"].as_array().expect("stages");
+    let ids: Vec<&str> = stages.iter().map(|s| s["id"].as_str().unwrap()).collect();
+    let mut seen = std::collections::HashSet::new();
+    for s in stages {
+        for a in s["after"].as_array().unwrap() {
+            assert!(seen.contains(a.as_str().unwrap()), "{} runs before {a}", s["id"]);
+        }
+        assert!(seen.insert(s["id"].as_str().unwrap()), "{} twice", s["id"]);
+        let argv: Vec<&str> = s["argv"].as_array().unwrap().iter().map(|a| a.as_str().unwrap()).collect();
+        assert_eq!(argv[argv.len() - 2..], ["--stage", s["id"].as_str().unwrap()]);
+        // Absolute paths: a worker's working directory is not ours.
+        let after = |flag: &str| argv[argv.iter().position(|a| *a == flag).unwrap() + 1];
+        assert!(["--datasets", "--runs", "--encoder"].iter().all(|f| after(f).starts_with('/')), "{argv:?}");
+    }
+    let models = zlik::eval::experiments::MODELS.len();
+    assert_eq!(ids.len(), 2 + 2 * (2 + models) + 1 + 2, "{ids:?}");
+    assert_eq!(ids[..3], ["generate", "embed", "seed0/pretrain"]);
+    let node = |id: &str| stages.iter().find(|s| s["id"] == id).unwrap_or_else(|| panic!("no {id}"));
+    assert_eq!(node("seed1/anycar-ft-5m")["after"], serde_json::json!(["seed1/anycar"]));
+    assert_eq!(node("eval")["after"].as_array().unwrap().len(), 2 * models);
+    assert_eq!(node("seed0/embed-damage")["needs"], "cpu");
+    let refused = zlik(&["--stage", "seed0/pretrain"]);
+    let err = String::from_utf8_lossy(&refused.stderr);
+    assert!(
+        !refused.status.success() && err.contains("waits for embed") && err.contains("--stage embed"),
+        "{err}"
+    );
+    let unknown = zlik(&["--stage", "seed7/zlik"]);
+    assert!(String::from_utf8_lossy(&unknown.stderr).contains("its stages are: generate, embed"));
+    let _ = std::fs::remove_dir_all(&root);
 }

@@ -21,6 +21,12 @@ pub fn read_text(path: &Path, what: &str, fix: &str) -> Result<String> {
 }
 
 /// `path` made absolute (for provenance recorded in metadata); as given if it does not exist.
+/// 64-bit FNV-1a: a content fingerprint for files a later stage must match (not a
+/// cryptographic hash).
+pub fn fnv1a(b: &[u8]) -> u64 {
+    b.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &x| (h ^ x as u64).wrapping_mul(0x100_0000_01b3))
+}
+
 pub fn absolute(path: &Path) -> String {
     std::fs::canonicalize(path).unwrap_or_else(|_| path.to_path_buf()).display().to_string()
 }

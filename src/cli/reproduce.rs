@@ -48,6 +48,51 @@ pub struct ReproduceArgs {
     /// with the damage striking mid-course).
     #[arg(long)]
     pub no_drive: bool,
+    /// List the study's stages (id, the stages it waits for, device or cpu) instead of
+    /// running them; with --json, as JSON with each stage's full command (what
+    /// `python -m zlik.study` submits to Ray).
+    #[arg(long, conflicts_with = "stage")]
+    pub stages: bool,
+    /// With --stages: JSON on stdout.
+    #[arg(long, requires = "stages")]
+    pub json: bool,
+    /// Run only this stage (an id from --stages); the stages it waits for must be done.
+    #[arg(long, value_name = "ID")]
+    pub stage: Option<String>,
+}
+
+impl ReproduceArgs {
+    /// The flags that make this study, every path absolute and the encoder found, so the
+    /// command means the same from any working directory on any machine that sees the
+    /// same folders.
+    fn study_argv(&self) -> Result<Vec<String>> {
+        let abs = |p: &Path| -> Result<String> {
+            let p = std::path::absolute(p).map_err(Error::io(p, "cannot make the path absolute"))?;
+            Ok(p.display().to_string())
+        };
+        let mut v = vec!["reproduce".to_string(), "--preset".into(), self.preset.name().into()];
+        if let Some(c) = &self.config {
+            // A built-in name stays a name; a file becomes an absolute path.
+            let path = Path::new(c);
+            v.extend(["--config".into(), if path.exists() { abs(path)? } else { c.clone() }]);
+        }
+        v.extend(["--datasets".into(), abs(&self.datasets)?, "--runs".into(), abs(&self.runs)?]);
+        v.extend(["--encoder".into(), abs(&find_encoder(self.minilm.as_deref())?)?]);
+        v.extend(["--device".into(), self.device.name().into(), "--seed".into(), self.seed.to_string()]);
+        v.extend([
+            "--seeds".into(),
+            self.seeds.to_string(),
+            "--eval-stride".into(),
+            self.eval_stride.to_string(),
+        ]);
+        if let Some(m) = self.max_steps {
+            v.extend(["--max-steps".into(), m.to_string()]);
+        }
+        if self.no_drive {
+            v.push("--no-drive".into());
+        }
+        Ok(v)
+    }
 }
 
 /// `--encoder`, else `$ZLIK_ENCODER`/`$ZLIK_MINILM`, else the checkout's fetch script
@@ -84,11 +129,12 @@ fn plan_drive_ran(stages: &[crate::study::StageTime]) -> bool {
     stages.iter().any(|s| s.name == "drive")
 }
 
-pub fn run(a: &ReproduceArgs) -> anyhow::Result<()> {
-    let t_all = Instant::now();
-    if a.seeds == 0 {
-        anyhow::bail!("--seeds 0: give at least one training seed");
-    }
+/// The study `a` describes, on `device`.
+fn plan<'a>(
+    a: &'a ReproduceArgs,
+    device: &'a Device,
+    encoder: &'a dyn Fn() -> Result<PathBuf>,
+) -> Result<StudyPlan<'a>> {
     // Each preset trains with the built-in config of its name.
     let mut config = load_named(a.config.as_deref().unwrap_or(a.preset.name()))?;
     if let Some(m) = a.max_steps {
@@ -96,17 +142,16 @@ pub fn run(a: &ReproduceArgs) -> anyhow::Result<()> {
             t.max_steps = m;
         }
     }
-    let device = Device::open(a.device)?;
-    let plan = StudyPlan {
+    Ok(StudyPlan {
         preset: a.preset,
         config,
         datasets: &a.datasets,
         runs: &a.runs,
-        device: &device,
+        device,
         seed: a.seed,
         seeds: a.seeds,
         eval_stride: a.eval_stride,
-        encoder: &|| find_encoder(a.minilm.as_deref()),
+        encoder,
         progress: Some(super::progress),
         // Tiny drives its smoke-test matrices; quick and paper the full ones; each preset
         // also drives with the damage striking mid-course (docs/experiments.md).
@@ -120,7 +165,70 @@ pub fn run(a: &ReproduceArgs) -> anyhow::Result<()> {
             };
             vec![(plain.to_string(), "drive".to_string()), (onset.to_string(), "drive-onset".to_string())]
         },
-    };
+    })
+}
+
+/// `--stages [--json]`: the graph, each node with the command that runs it alone.
+fn list_stages(a: &ReproduceArgs, plan: &StudyPlan) -> anyhow::Result<()> {
+    let graph = crate::study::graph(plan);
+    if !a.json {
+        println!("{:<28} {:<7} after", "stage", "needs");
+        for n in &graph {
+            let needs = serde_json::to_value(n.needs)?;
+            println!("{:<28} {:<7} {}", n.id, needs.as_str().unwrap_or(""), n.after.join(", "));
+        }
+        return Ok(());
+    }
+    let argv = a.study_argv()?;
+    let nodes: Vec<serde_json::Value> = graph
+        .iter()
+        .map(|n| {
+            let mut cmd = argv.clone();
+            cmd.extend(["--stage".into(), n.id.clone()]);
+            let mut v = serde_json::to_value(n)?;
+            v["argv"] = serde_json::to_value(cmd)?;
+            Ok(v)
+        })
+        .collect::<serde_json::Result<_>>()?;
+    let out = serde_json::json!({
+        "study": plan.study_dir(),
+        "report": plan.study_dir().join("report.md"),
+        "stages": nodes,
+    });
+    println!("{}", serde_json::to_string_pretty(&out)?);
+    Ok(())
+}
+
+/// `--stage ID`: one node, once the nodes it waits for are done.
+fn run_stage(plan: &StudyPlan, id: &str) -> anyhow::Result<()> {
+    let graph = crate::study::graph(plan);
+    let node = crate::study::stages::find(&graph, id)?;
+    for before in &node.after {
+        let b = crate::study::stages::find(&graph, before)?;
+        if !plan.is_done(b)? {
+            anyhow::bail!("stage {id} waits for {before}, which is not done: run `zlik reproduce … --stage {before}` first");
+        }
+    }
+    let (t, _) = plan.run_node(node)?;
+    println!("{} {:.1} s {}", t.name, t.seconds, if t.skipped { "skipped" } else { "ran" });
+    Ok(())
+}
+
+pub fn run(a: &ReproduceArgs) -> anyhow::Result<()> {
+    let t_all = Instant::now();
+    if a.seeds == 0 {
+        anyhow::bail!("--seeds 0: give at least one training seed");
+    }
+    let encoder = || find_encoder(a.minilm.as_deref());
+    if a.stages {
+        // Listing opens no device.
+        return list_stages(a, &plan(a, &Device::cpu(), &encoder)?);
+    }
+    let device = Device::open(a.device)?;
+    let plan = plan(a, &device, &encoder)?;
+    if let Some(id) = &a.stage {
+        return run_stage(&plan, id);
+    }
     let StudyOutcome { stages, results, study } = crate::study::run(&plan)?;
 
     println!("\nstage                      wall s   status");

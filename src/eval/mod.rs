@@ -65,6 +65,12 @@ pub fn evaluate(a: &EvalArgs) -> Result<study::Results> {
     }
     let pooled = seeds::pool(&all)?;
     let mut r = study::tabulate(&pooled);
+    // Runs inside the output folder are named relative to it, so a study's results do not
+    // depend on where it was trained (a cluster's mount point, a copied folder).
+    if let Some(rel) = crate::util::relative_to(a.runs, a.out).filter(|r| !r.starts_with("..")) {
+        let rel = if rel.as_os_str().is_empty() { ".".into() } else { rel.display().to_string() };
+        r.meta.insert("runs".into(), rel);
+    }
     r.comparisons = stats::comparisons(&pooled);
     if all.len() > 1 {
         r.seed_ci = seeds::seed_tables(&all.iter().map(study::tabulate).collect::<Vec<_>>());

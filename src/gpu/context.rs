@@ -123,6 +123,22 @@ pub fn pick(adapters: Vec<wgpu::Adapter>, choice: AdapterChoice) -> Result<wgpu:
         })
         .collect();
     candidates.sort_by_key(rank);
+    // One GPU of several: `ZLIK_GPU=i` takes the i-th hardware adapter in Vulkan's order
+    // (the Ray driver gives each task its own; README, "Running a study on a cluster").
+    if let (AdapterChoice::Gpu, Ok(v)) = (choice, std::env::var("ZLIK_GPU")) {
+        let n = candidates.len();
+        let i: usize = v
+            .trim()
+            .parse()
+            .map_err(|_| Error::Invalid(format!("ZLIK_GPU={v}: give the index of a GPU (0 … {n} − 1)")))?;
+        if i >= n {
+            return Err(Error::NoAdapter(format!(
+                "ZLIK_GPU={i}, but there are {n} hardware GPU adapters: {}",
+                found.join(", ")
+            )));
+        }
+        return Ok(candidates.swap_remove(i));
+    }
     candidates.into_iter().next().ok_or_else(|| {
         let what = match choice {
             AdapterChoice::Gpu => "a hardware GPU adapter",

@@ -1,7 +1,9 @@
 //! A study as a library: the dataset folder a preset makes ([`dataset`]) and the
-//! stage-by-stage pipeline from simulation to report ([`pipeline`]). The CLI's
+//! stage graph from simulation to report ([`stages`], walked by [`pipeline`]). The CLI's
 //! `generate` and `reproduce` are thin callers of these.
 pub mod dataset;
 pub mod pipeline;
+pub mod stages;
 
 pub use pipeline::{run, StageTime, StudyOutcome, StudyPlan};
+pub use stages::{graph, Needs, Node};

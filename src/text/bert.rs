@@ -190,7 +190,7 @@ impl SentenceEncoder {
             cfg.num_hidden_layers,
             pooling,
             bytes.len(),
-            fnv1a(&bytes[..bytes.len().min(1 << 20)])
+            crate::util::fnv1a(&bytes[..bytes.len().min(1 << 20)])
         );
         Ok(Self {
             identity: format!("{name} ({content})"),
@@ -338,10 +338,6 @@ fn model_name(dir: &Path) -> String {
         "model" => abs.parent().map(base).unwrap_or_else(|| "model".into()),
         b => b.to_string(),
     }
-}
-
-fn fnv1a(b: &[u8]) -> u64 {
-    b.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &x| (h ^ x as u64).wrapping_mul(0x100_0000_01b3))
 }
 
 struct Weights<'a> {

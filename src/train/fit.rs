@@ -308,6 +308,7 @@ pub fn fit(task: &dyn Task, cfg: &TrainConfig, o: &FitOptions) -> Result<TrainSt
             bar.set_position(st.step as u64);
             if st.step % cfg.checkpoint_every.max(1) == 0 || stopping {
                 save(task, &opt, &st, &ckpt_path, true)?;
+                super::guard::hold_if_asked(&o.run_dir, st.step);
             }
             if interrupted {
                 bar.abandon();
@@ -364,6 +365,7 @@ pub fn fit(task: &dyn Task, cfg: &TrainConfig, o: &FitOptions) -> Result<TrainSt
         st.epoch_losses.clear();
         t_epoch = Instant::now();
         save(task, &opt, &st, &ckpt_path, true)?;
+        super::guard::hold_if_asked(&o.run_dir, st.step);
     }
     st.finished = true;
     save(task, &opt, &st, &ckpt_path, true)?;

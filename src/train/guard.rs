@@ -43,6 +43,27 @@ impl RunLock {
     }
 }
 
+/// Fault injection for the cluster test (`python/tests/test_study.py`, docs/reliability.md):
+/// with `ZLIK_TEST_HOLD=<run folder suffix>@<step>`, the trainer of a run folder whose path
+/// ends so, having just saved its checkpoint at that step, writes `<run>/held.pid`
+/// ("<pid> <parent pid>") and waits to be killed: a worker dying mid-training at a known
+/// point. Once per folder (the marker stays); after 10 minutes it trains on. Without the
+/// variable: nothing.
+pub fn hold_if_asked(run_dir: &Path, step: usize) {
+    let Ok(v) = std::env::var("ZLIK_TEST_HOLD") else { return };
+    let Some((suffix, at)) = v.rsplit_once('@') else { return };
+    if at.parse() != Ok(step) || !run_dir.ends_with(suffix) {
+        return;
+    }
+    // Once per run folder: the retried trainer finds the marker and trains on.
+    let marker = std::fs::OpenOptions::new().write(true).create_new(true).open(run_dir.join("held.pid"));
+    let me = format!("{} {}", std::process::id(), std::os::unix::process::parent_id());
+    if marker.and_then(|mut f| f.write_all(me.as_bytes())).is_ok() {
+        log::warn!("ZLIK_TEST_HOLD: holding {} at step {step}", run_dir.display());
+        std::thread::sleep(std::time::Duration::from_secs(600));
+    }
+}
+
 /// `*.tmp<pid>` files of `write_atomic` left by a writer that died (kill -9, full disk);
 /// only safe to call while holding the folder's lock. Returns what was removed.
 pub fn remove_stale_temp_files(run_dir: &Path) -> Vec<PathBuf> {

@@ -75,6 +75,17 @@ pub fn pretrain(s: &Stage, table_path: &Path) -> Result<TrainState> {
 }
 
 /// z_x = h_σ(φ(x)) for every sentence of a table (docs/method.md step 2: the separate pass).
+/// The damage table's record of the pre-training it came from (`source.pretrain_content`).
+pub const PRETRAIN_CONTENT: &str = "pretrain_content";
+
+/// `<bytes> bytes, fnv <hash>` of a pre-training's text head (`best.safetensors`): a
+/// damage table built from another pre-training (a rerun, another seed) does not match.
+pub fn pretrain_content(pretrain_dir: &Path) -> Result<String> {
+    let path = pretrain_dir.join(crate::train::fit::BEST);
+    let b = std::fs::read(&path).map_err(Error::io(&path, "cannot read the pre-trained checkpoint"))?;
+    Ok(format!("{} bytes, fnv {:016x}", b.len(), crate::util::fnv1a(&b)))
+}
+
 pub fn embed_damage(
     pretrain_dir: &Path,
     table_path: &Path,
@@ -100,6 +111,7 @@ pub fn embed_damage(
     let mut z = EmbeddingTable::new(&format!("z_x of {} over {}", pretrain_dir.display(), table.encoder), w);
     z.source.insert("pretrain".into(), crate::util::absolute(pretrain_dir));
     z.source.insert("sentence_table".into(), crate::util::absolute(table_path));
+    z.source.insert(PRETRAIN_CONTENT.into(), pretrain_content(pretrain_dir)?);
     // The encoder travels as information with z: its folder and what it is.
     for (from, to) in [("model_path", "encoder_path"), ("model_content", "encoder_content")] {
         if let Some(v) = table.source.get(from) {

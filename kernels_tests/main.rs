@@ -15,5 +15,6 @@ mod portability;
 mod reproduce;
 mod ros2_import;
 mod text;
+mod threads;
 mod train_runs;
 mod training;

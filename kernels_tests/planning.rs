@@ -161,6 +161,7 @@ fn planner_inputs_are_checked_before_the_model_runs() {
 fn a_tiny_closed_loop_drive_writes_its_report() {
     use zlik::plan::drive::DriveFile;
     use zlik::plan::drive_study::{run, write_report, DriveModel, Told};
+    use zlik::plan::realtime::Latency;
     let f = DriveFile::load_named("drive-tiny").unwrap();
     // Each draw's description is a new sentence, which ZLIK embeds with a sentence
     // encoder (the pytest suite drives it with MiniLM); CleanTransformer needs none.
@@ -169,10 +170,13 @@ fn a_tiny_closed_loop_drive_writes_its_report() {
     run::train(&stage(&tiny_config(), &clean_dir, false, None), ModelKind::Clean, Some(&dataset().1))
         .unwrap();
     let clean = Predictor::load(&clean_dir, &Device::cpu(), None).unwrap();
-    let models = [
-        DriveModel { label: "clean".into(), predictor: Some(&clean), told: Told::Truth },
-        DriveModel { label: "oracle".into(), predictor: None, told: Told::Truth },
-    ];
+    let model = |label: &str, predictor, latency| DriveModel {
+        label: label.into(),
+        predictor,
+        told: Told::Truth,
+        latency,
+    };
+    let models = [model("clean", Some(&clean), Latency::Paused), model("oracle", None, Latency::Paused)];
     let drive = run(&f, &models, &|_, _| {}).unwrap();
     let episodes = &drive.episodes;
     assert_eq!(episodes.len(), 4, "1 course x 2 classes x 1 draw x 2 models");
@@ -191,6 +195,42 @@ fn a_tiny_closed_loop_drive_writes_its_report() {
         format!("{:?}", again.episodes.iter().map(|e| e.mean_cte).collect::<Vec<_>>()),
         format!("{:?}", episodes.iter().map(|e| e.mean_cte).collect::<Vec<_>>()),
         "seeded: the same drive again"
+    );
+    // In real time: no latency drives exactly as time paused; 120 ms, past the 100 ms
+    // replanning period, delays every plan, so fewer are made, each one late.
+    let rt = [
+        model("clean", Some(&clean), Latency::Paused),
+        model("clean, real time", Some(&clean), Latency::Fixed(0.12)),
+        model("oracle", None, Latency::Paused),
+        model("oracle, real time", None, Latency::Fixed(0.0)),
+    ];
+    let timed = run(&f, &rt, &|_, _| {}).unwrap();
+    let of = |m: &str| timed.episodes.iter().filter(|e| e.model == m).collect::<Vec<_>>();
+    for (a, b) in of("oracle").iter().zip(of("oracle, real time")) {
+        assert_eq!(
+            (a.mean_cte, a.time_s, a.completed),
+            (b.mean_cte, b.time_s, b.completed),
+            "latency 0 = paused"
+        );
+        assert_eq!((b.latency_ms, b.late_plans), (Some(0.0), 0));
+    }
+    for (a, b) in of("clean").iter().zip(of("clean, real time")) {
+        let plans = |e: &zlik::plan::drive::Episode| e.plan_ms_all.len() as f64 / e.time_s;
+        assert!(b.late_plans > 0 && b.late_plans == b.plan_ms_all.len(), "{b:?}");
+        assert!(plans(b) < plans(a), "late plans delay the next: {} vs {} per s", plans(b), plans(a));
+        assert_eq!(b.latency_ms, Some(120.0));
+        assert!(a.mean_cte != b.mean_cte, "the latency changed nothing: {a:?}");
+    }
+    write_report(&f, &timed, &clean_dir.join("drive-rt")).unwrap();
+    let md = std::fs::read_to_string(clean_dir.join("drive-rt/drive.md")).unwrap();
+    assert!(md.contains("## Latency in the loop") && md.contains("| clean | real time | 120 |"), "{md}");
+    let json: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(clean_dir.join("drive-rt/drive.json")).unwrap())
+            .unwrap();
+    assert!(
+        json["latency"]["clean, real time"]["p99_ms"].as_f64().is_some_and(|p| p > 0.0),
+        "{}",
+        json["latency"]
     );
     let out = clean_dir.join("drive");
     write_report(&f, &drive, &out).unwrap();

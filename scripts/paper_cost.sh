@@ -45,6 +45,7 @@ names = ["pretrain", "zlik", "clean", "monolithic", "monolithic-large", "anycar"
 cfg = (out / "paper.toml").read_text()
 print(f"{'stage':<18} {'s/step':>8} {'planned steps':>14} {'projected':>12}")
 total = 0.0
+hours = {}
 for n in names:
     m = re.search(r"(\d+) batches per epoch x (\d+) epochs = (\d+) steps planned", (out / f"{n}.log").read_text())
     planned = int(m.group(3))
@@ -54,6 +55,11 @@ for n in names:
     sec = sum(batch / r["samples_per_s"] for r in rows) / max(len(rows), 1)
     total += sec * planned
     h = sec * planned / 3600
+    hours[n] = h
     print(f"{n:<18} {sec:8.3f} {planned:14d} {h:10.1f} h")
 print(f"{'all training':<18} {'':8} {'':14} {total / 3600:10.1f} h")
+(out / "hours.json").write_text(json.dumps(hours))
 EOF
+# The same stages as a cluster would run them (`python -m zlik.study`): 3 seeds on 1, 3
+# and 8 workers like this machine, training only (eval and drive are not measured here).
+ZLIK="$Z" python3 "$(dirname "$0")/cluster_projection.py" "$OUT/hours.json" 3 1 3 8

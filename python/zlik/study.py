@@ -157,8 +157,9 @@ def run_study(
         node = running.pop(ready[0])
         try:
             r = ray.get(ready[0])
-        except ray.exceptions.RayError as e:  # retries used up: the worker kept dying
-            r = {"returncode": "none: its worker died on every try", "log": log_path(study, node["id"])}
+        except ray.exceptions.RayError as e:  # the worker kept dying, or Ray could not run the task
+            what = "its worker died on every try" if isinstance(e, ray.exceptions.WorkerCrashedError) else type(e).__name__
+            r = {"returncode": f"none: {what}", "log": log_path(study, node["id"])}
             r["tail"] = f"{_tail(r['log'])}\n--- Ray ---\n{e}"
         if r["returncode"] != 0:
             for ref in running:

@@ -1,6 +1,6 @@
 //! `zlik bench plan`: one planning call's rollouts (K command sequences from one state,
 //! horizon T: ⌈T/P⌉ batched model calls plus the host-side window slides) with an
-//! untrained ZLIK of a config's sizes; timing only.
+//! untrained model of a config's sizes (ZLIK unless `--model`); timing only.
 use crate::data::window::{Normalizer, CHANNELS};
 use crate::deploy::Predictor;
 use crate::device::Device;
@@ -29,15 +29,16 @@ pub struct PlanTime {
 /// Median of `reps` timed calls (after one untimed) per (K, T) and path, the two paths
 /// alternating call by call.
 pub fn time_plans(
+    kind: ModelKind,
     cfg: &RunConfig,
     dev: &Device,
     ks: &[usize],
     ts: &[usize],
     reps: usize,
 ) -> Result<Vec<PlanTime>> {
-    let model = Model::build(ModelKind::Zlik, cfg, 0, dev)?;
+    let model = Model::build(kind, cfg, 0, dev)?;
     let norm = Normalizer { mean: [0.0; CHANNELS], std: [1.0; CHANNELS] };
-    let loaded = Loaded { kind: ModelKind::Zlik, model, cfg: cfg.clone(), norm, meta: Default::default() };
+    let loaded = Loaded { kind, model, cfg: cfg.clone(), norm, meta: Default::default() };
     let mut p = Predictor::from_loaded(loaded, dev);
     let rng = &mut SplitMix64(1);
     let h = cfg.zlik.history;

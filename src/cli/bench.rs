@@ -3,6 +3,7 @@
 use super::{choice, DataArg};
 use crate::bench::{plan::PlanTime, Measurement};
 use crate::device::{Device, DeviceKind};
+use crate::models::ModelKind;
 use clap::Subcommand;
 
 #[derive(Subcommand)]
@@ -46,6 +47,9 @@ pub enum BenchWhat {
         /// A built-in config (paper, quick, tiny; `zlik config list`) or a path.
         #[arg(long, default_value = "quick")]
         config: String,
+        /// The model kind that plans.
+        #[arg(long, default_value = "zlik", value_parser = choice::<ModelKind>())]
+        model: ModelKind,
         /// Backend.
         #[arg(long, env = "ZLIK_DEVICE", default_value = "auto", value_parser = choice::<DeviceKind>())]
         device: DeviceKind,
@@ -211,11 +215,11 @@ pub fn run(what: BenchWhat) -> anyhow::Result<()> {
             }
             Ok(())
         }
-        BenchWhat::Plan { config, device, samples, horizons, reps, json } => {
+        BenchWhat::Plan { config, model, device, samples, horizons, reps, json } => {
             let cfg = crate::models::config::load_named(&config)?;
             let dev = crate::device::Device::open(device)?;
-            let times = crate::bench::plan::time_plans(&cfg, &dev, &samples, &horizons, reps)?;
-            print_plan(&config, &dev, &times, json);
+            let times = crate::bench::plan::time_plans(model, &cfg, &dev, &samples, &horizons, reps)?;
+            print_plan(model, &config, &dev, &times, json);
             Ok(())
         }
         BenchWhat::Curve { config, device, steps, batch } => {
@@ -262,16 +266,17 @@ pub fn run(what: BenchWhat) -> anyhow::Result<()> {
 }
 
 /// One line per (K, T): a table row, or a JSON object (`--json`).
-fn print_plan(config: &str, dev: &Device, times: &[PlanTime], json: bool) {
+fn print_plan(model: ModelKind, config: &str, dev: &Device, times: &[PlanTime], json: bool) {
     for r in times {
         if json {
-            let j = serde_json::json!({"config": config, "device": dev.name(), "k": r.k, "t": r.t,
+            let j = serde_json::json!({"model": model.name(), "config": config, "device": dev.name(), "k": r.k, "t": r.t,
                 "model_calls": r.model_calls, "ms": r.ms, "per_sample_ms": r.per_sample_ms});
             println!("{j}");
         } else {
             println!(
-                "zlik {config} on {}: K {:>5}  T {:>3}  ({} model calls)  {:>8.1} ms per planning call \
+                "{} {config} on {}: K {:>5}  T {:>3}  ({} model calls)  {:>8.1} ms per planning call \
                  ({:.1} ms encoding per sample)",
+                model.name(),
                 dev.name(),
                 r.k,
                 r.t,

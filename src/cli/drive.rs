@@ -3,6 +3,7 @@
 use super::choice;
 use crate::device::{Device, DeviceKind};
 use crate::plan::drive::DriveFile;
+use crate::plan::realtime::Latency;
 use std::path::PathBuf;
 
 #[derive(clap::Args, Clone)]
@@ -28,6 +29,13 @@ pub struct DriveArgs {
     /// Backend of the models.
     #[arg(long, env = "ZLIK_DEVICE", default_value = "auto", value_parser = choice::<DeviceKind>())]
     pub device: DeviceKind,
+    /// Also drive every planner in real time: simulated time runs on while it plans, the
+    /// car driving the previous plan meanwhile. `fixed` (the default): each planner's
+    /// latency from the config's [drive.realtime] (deterministic); `measured`: each
+    /// call's wall time on this machine.
+    #[arg(long, num_args = 0..=1, default_missing_value = "fixed", value_name = "fixed|measured",
+          value_parser = ["fixed", "measured"])]
+    pub realtime: Option<String>,
 }
 
 pub fn drive(a: &DriveArgs) -> anyhow::Result<()> {
@@ -38,11 +46,15 @@ pub fn drive(a: &DriveArgs) -> anyhow::Result<()> {
     let d = &f.drive;
     let bar = super::progress((d.courses.len() * d.classes.len() * d.draws) as u64, "driving");
     let t = std::time::Instant::now();
+    // The fixed latencies themselves come from the config, per planner.
+    let realtime =
+        a.realtime.as_deref().map(|m| if m == "measured" { Latency::Measured } else { Latency::Fixed(0.0) });
+    let tick = |done: usize, total: usize| {
+        bar.set_length(total as u64);
+        bar.set_position(done as u64)
+    };
     let n =
-        crate::plan::drive_study::drive_study(runs, &f, &out, &dev, a.encoder.as_deref(), &|done, total| {
-            bar.set_length(total as u64);
-            bar.set_position(done as u64)
-        })?;
+        crate::plan::drive_study::drive_study(runs, &f, &out, &dev, a.encoder.as_deref(), realtime, &tick)?;
     bar.finish_and_clear();
     println!("{n} episodes in {:.1} s -> {}", t.elapsed().as_secs_f64(), out.join("drive.md").display());
     Ok(())

@@ -15,10 +15,11 @@ use std::mem::MaybeUninit;
 const PAR_GEMM_MIN: usize = 1 << 18;
 /// Output elements per row block: 128 KiB, half of L2 per core.
 const BLOCK_ELEMS: usize = 1 << 15;
+/// Row blocks of a product without epilogue, whatever the thread count (see `matmul`).
+const ROW_BLOCKS: usize = 8;
+const MIN_ROWS_PER_BLOCK: usize = 16;
 /// Fewest rows per block (see `matmul`).
 const MIN_BLOCK_ROWS: usize = 256;
-/// Fewest rows per thread when a product without epilogue is split by rows.
-const MIN_SPLIT_ROWS: usize = 64;
 
 /// `C = op(A)·op(B)` for batch entry `bi`, rows `r0..r0 + c.len() / n`, written to `c`
 /// (read_dst = false: gemm stores every element).
@@ -146,25 +147,20 @@ pub fn matmul(
                     .enumerate()
                     .for_each(|(i, o)| block(0, i * rows_per, o, None, Parallelism::None)),
             }
-        } else if s.batch == 1 && work >= PAR_GEMM_MIN && s.m >= MIN_SPLIT_ROWS * rayon::current_num_threads()
-        {
-            // No epilogue (the backward's dX and dW, k up to B·D·L): one block of rows per
-            // thread, each its own single-threaded gemm. Measured on the paper model's dW
-            // shapes (256×256×5120, 256×512×1536): 1.2–1.4× the GFLOP/s of one gemm call
-            // with gemm's own `Parallelism::Rayon`.
-            let rows_per = s.m.div_ceil(rayon::current_num_threads());
+        } else if s.batch == 1 && work >= PAR_GEMM_MIN {
+            // No epilogue (the backward's dX and dW, k up to B·D·L): ROW_BLOCKS blocks of
+            // rows, each its own single-threaded gemm (on the paper model's dW shapes,
+            // 256×256×5120 and 256×512×1536, one block per thread gave 1.2–1.4× the
+            // GFLOP/s of one gemm call with gemm's own threads). The split depends on the
+            // shape only: gemm's blocking depends on a block's rows, so a split by thread
+            // count (or gemm's threads) changed the bits with the machine, and ZLIK's
+            // training differed at 1 and 2 threads (kernels_tests/threads.rs).
+            let rows_per = s.m.div_ceil(ROW_BLOCKS).max(MIN_ROWS_PER_BLOCK);
             out.par_chunks_mut(rows_per * s.n)
                 .enumerate()
                 .for_each(|(i, o)| block(0, i * rows_per, o, None, Parallelism::None));
-        } else if s.batch == 1 || work >= PAR_GEMM_MIN {
-            // Too few rows to split (or a batch of big products): one gemm call on all
-            // threads packs each operand once.
-            let threads = if work >= PAR_GEMM_MIN { rayon::current_num_threads() } else { 1 };
-            let par = if threads > 1 { Parallelism::Rayon(threads) } else { Parallelism::None };
-            for bi in 0..s.batch {
-                let p = pre_slice.as_mut().map(|p| &mut p[bi * mn..(bi + 1) * mn]);
-                block(bi, 0, &mut out[bi * mn..(bi + 1) * mn], p, par);
-            }
+        } else if s.batch == 1 {
+            block(0, 0, out, pre_slice.take(), Parallelism::None);
         } else {
             match pre_slice.take() {
                 Some(p) => out

@@ -3,9 +3,16 @@
 use super::par::lane_sum;
 use rayon::prelude::*;
 
+/// Below this many `outer` blocks a big sum is split over `n` in fixed chunks. A shape
+/// constant, not the thread count: the summation order, and so every bit of the result,
+/// is the same on any machine (a study on Ray equals `zlik reproduce`, README "Running a
+/// study on a cluster"); it was `outer < threads`, which made ZLIK's quick training
+/// differ at 1 and 2 threads from step 200 on.
+const SPLIT_BELOW_OUTER: usize = 8;
+
 /// Sum `[outer, n, inner]` over `n`, accumulating in f64 (full-tensor sums — losses,
 /// norms — run over ~1e6 terms). Rows of `inner` values are added whole, so memory is
-/// read in order; a single `outer` block is split over `n` with per-thread partials.
+/// read in order; a few big `outer` blocks are each split over `n` in fixed chunks.
 pub fn reduce_sum(x: &[f32], outer: usize, n: usize, inner: usize) -> Vec<f32> {
     let add_rows = |acc: &mut [f64], block: &[f32], rows: std::ops::Range<usize>| {
         for r in rows {
@@ -13,7 +20,7 @@ pub fn reduce_sum(x: &[f32], outer: usize, n: usize, inner: usize) -> Vec<f32> {
         }
     };
     let to_f32 = |acc: Vec<f64>| acc.into_iter().map(|v| v as f32).collect::<Vec<f32>>();
-    if outer >= rayon::current_num_threads() || n * inner < super::PAR_MIN {
+    if outer >= SPLIT_BELOW_OUTER || n * inner < super::PAR_MIN {
         let mut out = vec![0.0f32; outer * inner];
         out.par_chunks_mut(inner.max(1))
             .enumerate()

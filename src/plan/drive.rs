@@ -3,10 +3,12 @@
 //! model: the first `warmup_s` are driven by a pure-pursuit path follower (it fills
 //! the model's H-row history), then MPPI replans at `replan_hz`; simulated time stands
 //! still while the planner thinks (so the comparison is about the model, and planning
-//! latency is reported beside it); the episode ends on completion, a rollover, leaving
-//! the road (> `off_road_m` from the course) or the time limit.
+//! latency is reported beside it), or runs on in real time (`super::realtime`); the
+//! episode ends on completion, a rollover, leaving the road (> `off_road_m` from the
+//! course) or the time limit.
 use super::course::Course;
 use super::mppi::{Dynamics, Mppi, MppiConfig};
+use super::realtime::{Latency, RealtimeConfig};
 use super::rollout::{history_from_poses, PlanState, Rollouts};
 use crate::data::pose::Pose;
 use crate::data::schema::DamageClass;
@@ -41,6 +43,9 @@ pub struct DriveConfig {
     /// every episode is damaged from its start.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub onset: Option<super::drive_onset::DriveOnset>,
+    /// Each planner's fixed latency for `zlik drive --realtime`.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub realtime: Option<RealtimeConfig>,
 }
 
 /// configs/drive.toml: the protocol and the controller.
@@ -118,6 +123,9 @@ impl DriveConfig {
         c.at_least("warmup_s", self.warmup_s, 0.0)?;
         c.above("off_road_m", self.off_road_m, 0.0)?;
         c.at_least("time_factor", self.time_factor, 1.0)?;
+        if let Some(r) = &self.realtime {
+            r.validate()?;
+        }
         match &self.onset {
             Some(o) => o.validate(),
             None => Ok(()),
@@ -225,8 +233,16 @@ pub struct Episode {
     pub left_road: bool,
     /// Simulated seconds until the episode ended.
     pub time_s: f64,
-    /// Wall time of one planning call (ms), mean.
+    /// Wall time of one planning call (ms): mean, median, 99th percentile.
     pub plan_ms: f64,
+    pub plan_ms_p50: f64,
+    pub plan_ms_p99: f64,
+    /// In real time: the latency each planning call took in simulated time (ms; the
+    /// fixed one, or the measured mean); absent: time stood still while it planned.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub latency_ms: Option<f64>,
+    /// Planning calls that ran past the replanning period (delaying the next one).
+    pub late_plans: usize,
     /// When a mid-course onset struck (simulated s), and the cross-track error (m) over
     /// the seconds after it (`[drive.onset] window_s`), mean and max.
     #[serde(skip_serializing_if = "Option::is_none")]
@@ -238,9 +254,13 @@ pub struct Episode {
     /// Driven x-y path (for the figure), one point per step.
     #[serde(skip)]
     pub path: Vec<[f32; 2]>,
+    /// Every planning call's wall time (ms).
+    #[serde(skip)]
+    pub plan_ms_all: Vec<f64>,
 }
 
 impl Episode {
+    #[allow(clippy::too_many_arguments)]
     pub fn new(
         model: String,
         course: &str,
@@ -249,8 +269,10 @@ impl Episode {
         description: Option<String>,
         st: EpisodeStats,
         path: Vec<[f32; 2]>,
+        latency: Latency,
     ) -> Self {
         let n = st.n.max(1) as f64;
+        let plan_ms = 1e3 * st.plan_s / st.plans.max(1) as f64;
         Episode {
             model,
             course: course.into(),
@@ -265,11 +287,16 @@ impl Episode {
             rolled_over: st.rolled_over,
             left_road: st.left_road,
             time_s: st.time_s,
-            plan_ms: 1e3 * st.plan_s / st.plans.max(1) as f64,
+            plan_ms,
+            plan_ms_p50: super::realtime::quantile(&st.plan_ms_all, 0.5),
+            plan_ms_p99: super::realtime::quantile(&st.plan_ms_all, 0.99),
+            latency_ms: latency.reported_ms(plan_ms),
+            late_plans: st.late_plans,
             onset_s: st.onset_step.map(|k| k as f64 / RATE_HZ),
             post_mean_cte: st.onset_step.map(|_| st.post_cte_sum / st.post_n.max(1) as f64),
             post_max_cte: st.onset_step.map(|_| st.post_cte_max),
             path,
+            plan_ms_all: st.plan_ms_all,
         }
     }
 }
@@ -285,6 +312,36 @@ fn pursuit(course: &Course, pose: &Pose, speed: f64) -> [f64; 2] {
     [speed, 2.0 * speed * alpha.sin() / lookahead]
 }
 
+/// The model's history and the pose once the car has driven `committed` from the last
+/// of `poses`, those steps as the model predicts them (none: the history as driven).
+/// A prediction that goes non-finite falls back to planning from now.
+fn history_ahead(
+    predictor: &Predictor,
+    poses: &[Pose],
+    cmds: &[[f64; 2]],
+    committed: &[[f64; 2]],
+    z: Option<&[f32]>,
+) -> Result<(Vec<f32>, Pose)> {
+    let h = predictor.history();
+    let (mut ps, mut cs) = (poses[poses.len() - h - 1..].to_vec(), cmds[cmds.len() - h..].to_vec());
+    let now = *ps.last().unwrap_or(&[0.0; 6]);
+    if !committed.is_empty() {
+        let state = PlanState { history: history_from_poses(&ps, &cs)?, pose: now };
+        let flat: Vec<f32> = committed.iter().flat_map(|u| [u[0] as f32, u[1] as f32]).collect();
+        let r = predictor.rollouts(&state, &flat, 1, committed.len(), z)?;
+        if r.finite[0] {
+            ps.extend((0..committed.len()).map(|j| std::array::from_fn(|c| r.pose(0, j)[c] as f64)));
+            cs.extend_from_slice(committed);
+        } else {
+            log::warn!(
+                "the prediction of the commands driven while planning went non-finite; planning from now"
+            );
+        }
+    }
+    let at = *ps.last().unwrap_or(&now);
+    Ok((history_from_poses(&ps[ps.len() - h - 1..], &cs[cs.len() - h..])?, at))
+}
+
 /// How far along `course` the warm-up leaves the car: pure pursuit on the healthy car
 /// for `warmup_s`, the same for every planner (a mid-course onset must strike later).
 pub fn warmup_end_m(d: &DriveConfig, car_cfg: &crate::sim::vehicle::VehicleConfig, course: &Course) -> f64 {
@@ -298,7 +355,9 @@ pub fn warmup_end_m(d: &DriveConfig, car_cfg: &crate::sim::vehicle::VehicleConfi
 
 /// Drive one episode of `course` with `health` under MPPI over `planner`, for at most
 /// `limit_s` simulated seconds (warm-up included): completion is reaching the end by then.
-/// With `onset` the car starts healthy and `health` strikes mid-course.
+/// With `onset` the car starts healthy and `health` strikes mid-course; `latency` says
+/// whether simulated time runs on while the planner thinks.
+#[allow(clippy::too_many_arguments)]
 pub fn episode(
     f: &DriveFile,
     car_cfg: &crate::sim::vehicle::VehicleConfig,
@@ -307,6 +366,7 @@ pub fn episode(
     planner: Planner,
     limit_s: f64,
     onset: Option<&super::drive_onset::EpisodeOnset>,
+    latency: Latency,
 ) -> Result<(Vec<[f32; 2]>, EpisodeStats)> {
     let d = &f.drive;
     let h = match planner {
@@ -332,6 +392,11 @@ pub fn episode(
     let limit = (limit_s * RATE_HZ).round() as usize;
     let mut st = EpisodeStats::default();
     let mut path = vec![];
+    // A plan being computed: driven from step `ready`, planned to start at `start`.
+    let mut pending: Option<(usize, usize, Vec<[f64; 2]>)> = None;
+    let mut next_plan = warmup;
+    // Measured latency: each call's prefix assumes the previous call's latency.
+    let mut expected = latency.steps(0.0, dt);
     for step in 0..limit {
         let pose = *poses.last().unwrap_or(&[0.0; 6]);
         if let Some(o) = onset.filter(|o| st.onset_step.is_none() && progress >= o.at_m) {
@@ -343,34 +408,62 @@ pub fn episode(
             |k: usize| onset.is_some_and(|o| st.onset_step.is_some_and(|s| k >= s + o.announce_steps));
         let cmd = if step < warmup {
             pursuit(course, &pose, course.speed)
-        } else if (step - warmup) % every == 0 {
-            let t0 = Instant::now();
-            let planned = match planner {
-                Planner::Learned { predictor, z, z_announced } => {
-                    let n = poses.len();
-                    let history = history_from_poses(&poses[n - h - 1..], &cmds[cmds.len() - h..])?;
-                    let state = PlanState { history, pose };
-                    let z = if announced(step) { z_announced.or(z) } else { z };
-                    mppi.plan(&Learned { predictor, state, z }, &pose, course, dt)?
-                }
-                Planner::Oracle => mppi.plan(&Oracle { car: &car }, &pose, course, dt)?,
-            };
-            st.plan_s += t0.elapsed().as_secs_f64();
-            log::trace!(
-                "t {:5.2} s  at {:5.1} m  cte {:.2}  speed {:.2}  cmd [{:.2}, {:+.2}]  plan expects {:.2} m/s  cost {:.1}  void {}",
-                step as f64 * dt,
-                course.nearest(pose[0], pose[1]).1,
-                course.distance(pose[0], pose[1]),
-                car.speed(),
-                planned.cmd[0],
-                planned.cmd[1],
-                planned.best_speed,
-                planned.best_cost,
-                planned.void_samples
-            );
-            st.plans += 1;
-            planned.cmd
         } else {
+            if let Some((_, start, nominal)) = pending.take_if(|p| p.0 <= step) {
+                mppi.install(nominal, step - start);
+            }
+            if step >= next_plan && pending.is_none() {
+                let delay = expected;
+                let t0 = Instant::now();
+                // Planned from where the car will be when the plan is ready: after the
+                // commands it drives meanwhile, as the planner's model predicts them.
+                let committed = mppi.committed(delay);
+                let (planned, nominal) = match planner {
+                    Planner::Learned { predictor, z, z_announced } => {
+                        let z = if announced(step) { z_announced.or(z) } else { z };
+                        let (history, at) = history_ahead(predictor, &poses, &cmds, &committed, z)?;
+                        let state = PlanState { history, pose: at };
+                        mppi.plan_ahead(&Learned { predictor, state, z }, &at, course, dt, delay)?
+                    }
+                    Planner::Oracle => {
+                        let mut ahead = car.clone();
+                        for u in &committed {
+                            ahead.step(*u);
+                        }
+                        mppi.plan_ahead(&Oracle { car: &ahead }, &ahead.pose(), course, dt, delay)?
+                    }
+                };
+                let wall = t0.elapsed().as_secs_f64();
+                st.plan_s += wall;
+                st.plan_ms_all.push(wall * 1e3);
+                let took = latency.steps(wall, dt);
+                if latency == Latency::Measured {
+                    expected = took;
+                }
+                st.late_plans += usize::from(took > every);
+                log::trace!(
+                    "t {:5.2} s  at {:5.1} m  cte {:.2}  speed {:.2}  cmd [{:.2}, {:+.2}]  plan expects {:.2} m/s  cost {:.1}  void {}  ready in {took} steps",
+                    step as f64 * dt,
+                    course.nearest(pose[0], pose[1]).1,
+                    course.distance(pose[0], pose[1]),
+                    car.speed(),
+                    planned.cmd[0],
+                    planned.cmd[1],
+                    planned.best_speed,
+                    planned.best_cost,
+                    planned.void_samples
+                );
+                st.plans += 1;
+                // Driven from when it is ready (never before the step it was planned from).
+                let ready = step + took.max(delay);
+                if ready == step {
+                    mppi.install(nominal, 0);
+                } else {
+                    pending = Some((ready, step + delay, nominal));
+                }
+                // One planner: the next call starts a period later, or when this one is done.
+                next_plan = step + every.max(took);
+            }
             mppi.next_cmd()
         };
         let next = car.step(cmd);
@@ -426,6 +519,10 @@ pub struct EpisodeStats {
     pub time_s: f64,
     pub plan_s: f64,
     pub plans: usize,
+    /// Every planning call's wall time (ms).
+    pub plan_ms_all: Vec<f64>,
+    /// Calls that ran past the replanning period.
+    pub late_plans: usize,
     /// The step at whose start a mid-course onset struck.
     pub onset_step: Option<usize>,
     pub post_cte_sum: f64,

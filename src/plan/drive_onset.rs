@@ -242,6 +242,7 @@ pub fn section(episodes: &[Episode], classes: &[DamageClass], models: &[String],
 mod tests {
     use super::*;
     use crate::plan::drive::{episode, warmup_end_m, DriveFile, EpisodeStats, Planner};
+    use crate::plan::realtime::Latency;
     use crate::sim::damage::draw;
     use crate::sim::vehicle::VehicleConfig;
 
@@ -287,8 +288,10 @@ mod tests {
         )
         .unwrap();
         let (healthy, _) =
-            episode(&f, &car, &course, &Health::default(), Planner::Oracle, 8.0, None).unwrap();
-        let (struck, st) = episode(&f, &car, &course, &health, Planner::Oracle, 8.0, Some(&o)).unwrap();
+            episode(&f, &car, &course, &Health::default(), Planner::Oracle, 8.0, None, Latency::Paused)
+                .unwrap();
+        let (struck, st) =
+            episode(&f, &car, &course, &health, Planner::Oracle, 8.0, Some(&o), Latency::Paused).unwrap();
         let k = st.onset_step.expect("struck");
         assert!(k >= (f.drive.warmup_s * RATE_HZ) as usize, "struck at step {k}, in the warm-up");
         assert_eq!(healthy[..k], struck[..k], "before the strike");
@@ -308,7 +311,16 @@ mod tests {
                 completed: true,
                 ..Default::default()
             };
-            Episode::new(model.into(), "corner", DamageClass::TirePuncture, draw, None, st, vec![])
+            Episode::new(
+                model.into(),
+                "corner",
+                DamageClass::TirePuncture,
+                draw,
+                None,
+                st,
+                vec![],
+                Latency::Paused,
+            )
         };
         let mut episodes = vec![];
         for i in 0..6 {

@@ -3,6 +3,7 @@
 //! and one figure of the driven paths per class.
 use super::course::Course;
 use super::drive::{episode, DriveFile, Episode, Planner};
+use super::realtime::Latency;
 use crate::data::schema::DamageClass;
 use crate::deploy::Predictor;
 use crate::error::{Error, Result};
@@ -28,6 +29,8 @@ pub struct DriveModel<'a> {
     /// `None`: the simulator itself plans (the oracle).
     pub predictor: Option<&'a Predictor>,
     pub told: Told,
+    /// Whether simulated time runs on while it plans.
+    pub latency: Latency,
 }
 
 /// Seed of draw `i` of `class`: the same for every model.
@@ -115,7 +118,8 @@ pub fn run(f: &DriveFile, models: &[DriveModel], progress: &dyn Fn(usize, usize)
                         },
                         None => Planner::Oracle,
                     };
-                    let (path, st) = episode(f, &car, &course, &health, planner, limit_s, onset.as_ref())?;
+                    let (path, st) =
+                        episode(f, &car, &course, &health, planner, limit_s, onset.as_ref(), m.latency)?;
                     let description = announced.unwrap_or(description);
                     out.push(Episode::new(
                         m.label.clone(),
@@ -125,6 +129,7 @@ pub fn run(f: &DriveFile, models: &[DriveModel], progress: &dyn Fn(usize, usize)
                         reads.then_some(description),
                         st,
                         path,
+                        m.latency,
                     ));
                     progress(out.len(), total);
                 }
@@ -138,7 +143,7 @@ pub fn run(f: &DriveFile, models: &[DriveModel], progress: &dyn Fn(usize, usize)
 /// completion. A controller that cannot finish even then is a config error.
 pub fn healthy_reference(f: &DriveFile, car: &VehicleConfig, course: &Course) -> Result<f64> {
     let cap = f.drive.warmup_s + 3.0 * course.length() / course.speed;
-    let (_, st) = episode(f, car, course, &Health::default(), Planner::Oracle, cap, None)?;
+    let (_, st) = episode(f, car, course, &Health::default(), Planner::Oracle, cap, None, Latency::Paused)?;
     if !st.completed {
         return Err(Error::Input {
             op: "drive",
@@ -175,13 +180,16 @@ pub struct DriveRun {
 
 /// Every model of a study folder (`zlik`, told the truth and "no damage"; `clean`;
 /// `anycar`, zero-shot; the simulator as the oracle) over `f`'s matrix, reported in
-/// `out`. Runs not trained are left out with a warning. Returns the episode count.
+/// `out`. Runs not trained are left out with a warning. With `realtime`, each learned
+/// planner also drives in real time (`super::realtime`): `Fixed` takes its latency from
+/// `[drive.realtime]`, `Measured` its measured wall time. Returns the episode count.
 pub fn drive_study(
     runs: &Path,
     f: &DriveFile,
     out: &Path,
     dev: &crate::device::Device,
     encoder: Option<&Path>,
+    realtime: Option<Latency>,
     progress: &dyn Fn(usize, usize),
 ) -> Result<usize> {
     crate::util::ensure_writable_dir(out)?; // before minutes of driving, not after
@@ -200,27 +208,47 @@ pub fn drive_study(
             runs.display()
         )));
     }
-    let mut models = vec![];
+    let paused = Latency::Paused;
+    // (label, the planner's name in [drive.realtime], predictor, told)
+    let mut planners: Vec<(&str, &str, Option<&Predictor>, Told)> = vec![];
     if let Some(p) = &zlik {
-        models.push(DriveModel {
-            label: "zlik (true description)".into(),
-            predictor: Some(p),
-            told: Told::Truth,
-        });
-        models.push(DriveModel {
-            label: "zlik (\"no damage\")".into(),
-            predictor: Some(p),
-            told: Told::NoDamage,
-        });
+        planners.push(("zlik (true description)", "zlik", Some(p), Told::Truth));
+        planners.push(("zlik (\"no damage\")", "zlik", Some(p), Told::NoDamage));
     }
     if let Some(p) = &clean {
-        models.push(DriveModel { label: "clean".into(), predictor: Some(p), told: Told::Truth });
+        planners.push(("clean", "clean", Some(p), Told::Truth));
     }
     if let Some(p) = &anycar {
-        models.push(DriveModel { label: "anycar (zero-shot)".into(), predictor: Some(p), told: Told::Truth });
+        planners.push(("anycar (zero-shot)", "anycar", Some(p), Told::Truth));
     }
     // The ceiling: the simulator itself as the planner's model (the same MPPI).
-    models.push(DriveModel { label: "oracle (simulator)".into(), predictor: None, told: Told::Truth });
+    planners.push(("oracle (simulator)", "oracle", None, Told::Truth));
+    let mut models = vec![];
+    for &(label, name, predictor, told) in &planners {
+        models.push(DriveModel { label: label.into(), predictor, told, latency: paused });
+        // The oracle bounds what a model could do, not what computing costs: it plans
+        // with time paused only.
+        if predictor.is_none() {
+            continue;
+        }
+        let latency = match realtime {
+            None | Some(Latency::Paused) => continue,
+            Some(Latency::Measured) => Latency::Measured,
+            Some(Latency::Fixed(_)) => {
+                let Some(r) = &f.drive.realtime else {
+                    return Err(Error::Config {
+                        field: "[drive.realtime]".into(),
+                        value: "absent".into(),
+                        allowed:
+                            "each planner's latency_ms (configs/drive.toml has them), or --realtime measured"
+                                .into(),
+                    });
+                };
+                Latency::Fixed(r.latency_s(name)?)
+            }
+        };
+        models.push(DriveModel { label: super::realtime::label(label), predictor, told, latency });
+    }
     let drive = run(f, &models, progress)?;
     write_report(f, &drive, out)?;
     Ok(drive.episodes.len())
@@ -315,7 +343,9 @@ pub fn write_report(f: &DriveFile, drive: &DriveRun, out: &Path) -> Result<()> {
     if let Some(o) = &d.onset {
         md.push_str(&super::drive_onset::section(episodes, &d.classes, &models, o));
     }
-    let json = serde_json::json!({"config": f, "references": drive.references, "episodes": episodes});
+    md.push_str(&super::realtime::section(episodes, &models));
+    let latency = super::realtime::latency_summary(episodes);
+    let json = serde_json::json!({"config": f, "references": drive.references, "latency": latency, "episodes": episodes});
     crate::util::write_atomic(&out.join("drive.md"), md.as_bytes())?;
     let text = serde_json::to_string_pretty(&json).map_err(|e| Error::Invalid(format!("drive.json: {e}")))?;
     crate::util::write_atomic(&out.join("drive.json"), text.as_bytes())

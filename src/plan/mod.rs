@@ -6,6 +6,7 @@ pub mod drive;
 pub mod drive_onset;
 pub mod drive_study;
 pub mod mppi;
+pub mod realtime;
 pub mod rollout;
 pub mod tune;
 

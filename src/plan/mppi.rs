@@ -174,7 +174,38 @@ impl Mppi {
         course: &Course,
         dt: f64,
     ) -> Result<PlanStep> {
+        let (mut step, nominal) = self.plan_ahead(dynamics, pose, course, dt, 0)?;
+        self.install(nominal, 0);
+        step.cmd = self.next_cmd();
+        Ok(step)
+    }
+
+    /// The next `delay` commands of the current plan: what the car drives while a plan
+    /// that is ready `delay` steps from now is computed.
+    pub fn committed(&self, delay: usize) -> Vec<[f64; 2]> {
+        let mut plan = self.nominal.clone();
+        (0..delay).map(|_| shift(&mut plan)).collect()
+    }
+
+    /// One MPPI update for a plan that is ready `delay` steps from now (planning takes
+    /// that long; `zlik drive --realtime`). `dynamics` and `pose` are where the car will
+    /// be then, after the [`Mppi::committed`] commands. The warm start is the current
+    /// plan from that step on (the receding-horizon shift). The current plan is not
+    /// changed: [`Mppi::install`] the returned one when it is ready. With `delay` 0 this
+    /// is [`Mppi::plan`]'s update.
+    pub fn plan_ahead(
+        &mut self,
+        dynamics: &dyn Dynamics,
+        pose: &Pose,
+        course: &Course,
+        dt: f64,
+        delay: usize,
+    ) -> Result<(PlanStep, Vec<[f64; 2]>)> {
         let (k, t) = (self.cfg.samples, self.cfg.horizon);
+        let mut base = self.nominal.clone();
+        for _ in 0..delay {
+            shift(&mut base);
+        }
         let sigma = self.cfg.noise;
         // Sample 0 is the nominal itself, so a good plan is never lost to noise.
         let mut eps = vec![[0.0f64; 2]; k * t];
@@ -191,16 +222,16 @@ impl Mppi {
         let mut cmds = vec![0f32; k * t * 2];
         for s in 0..k {
             for j in 0..t {
-                let n = self.nominal[j];
-                let u = self.clamp([n[0] + eps[s * t + j][0], n[1] + eps[s * t + j][1]]);
+                let b = base[j];
+                let u = self.clamp([b[0] + eps[s * t + j][0], b[1] + eps[s * t + j][1]]);
                 // The perturbation actually applied (after clamping) is what is averaged.
-                eps[s * t + j] = [u[0] - n[0], u[1] - n[1]];
+                eps[s * t + j] = [u[0] - b[0], u[1] - b[1]];
                 cmds[(s * t + j) * 2] = u[0] as f32;
                 cmds[(s * t + j) * 2 + 1] = u[1] as f32;
             }
         }
         let r = dynamics.rollouts(&cmds, k, t)?;
-        let mut costs = rollout_costs(&r, &cmds, pose, self.nominal[0], course, &self.cfg, dt);
+        let mut costs = rollout_costs(&r, &cmds, pose, base[0], course, &self.cfg, dt);
         // The information-theoretic term γ·Σ u_nomᵀ Σ⁻¹ ε (Williams et al. 2017, eq. 19).
         let lambda = self.cfg.temperature;
         let gamma = lambda * self.cfg.control_cost;
@@ -209,7 +240,7 @@ impl Mppi {
             for j in 0..t {
                 for ch in 0..2 {
                     if sigma[ch] > 0.0 {
-                        q += self.nominal[j][ch] * eps[s * t + j][ch] / sigma[ch].powi(2);
+                        q += base[j][ch] * eps[s * t + j][ch] / sigma[ch].powi(2);
                     }
                 }
             }
@@ -233,23 +264,38 @@ impl Mppi {
                 du[0] += w * eps[s * t + j][0];
                 du[1] += w * eps[s * t + j][1];
             }
-            let n = self.nominal[j];
-            self.nominal[j] = self.clamp([n[0] + du[0] / total, n[1] + du[1] / total]);
+            let b = base[j];
+            base[j] = self.clamp([b[0] + du[0] / total, b[1] + du[1] / total]);
         }
-        Ok(PlanStep { cmd: self.next_cmd(), best_cost: best, void_samples: void, best_speed })
+        Ok((PlanStep { cmd: base[0], best_cost: best, void_samples: void, best_speed }, base))
+    }
+
+    /// Drive `nominal` from now on, `late` steps into it (a plan that became ready later
+    /// than it was planned for starts that far along, as the clock has moved on).
+    pub fn install(&mut self, mut nominal: Vec<[f64; 2]>, late: usize) {
+        for _ in 0..late {
+            shift(&mut nominal);
+        }
+        self.nominal = nominal;
     }
 
     /// The nominal's first command, shifting the sequence one step (the new last step
     /// repeats the old last one): what a step between two planning calls drives.
     pub fn next_cmd(&mut self) -> [f64; 2] {
-        let cmd = self.nominal[0];
-        let t = self.nominal.len();
-        self.nominal.rotate_left(1);
-        if t >= 2 {
-            self.nominal[t - 1] = self.nominal[t - 2];
-        }
-        cmd
+        shift(&mut self.nominal)
     }
+}
+
+/// A plan's first command, the plan moved one step on (its new last step repeats the
+/// old last one).
+fn shift(nominal: &mut [[f64; 2]]) -> [f64; 2] {
+    let cmd = nominal[0];
+    let t = nominal.len();
+    nominal.rotate_left(1);
+    if t >= 2 {
+        nominal[t - 1] = nominal[t - 2];
+    }
+    cmd
 }
 
 #[cfg(test)]
@@ -381,5 +427,41 @@ mod tests {
         let mut bad = config();
         bad.noise_correlation = 1.0;
         assert!(Mppi::new(&bad, [0.0, 0.0]).err().unwrap().to_string().contains("noise_correlation"));
+    }
+
+    /// A plan ready `delay` steps later: the commands driven meanwhile are the current
+    /// plan's next ones, the warm start is that plan shifted by `delay`, the current plan
+    /// stays in force until the new one is installed, and `delay` 0 is [`Mppi::plan`]'s
+    /// update.
+    #[test]
+    fn a_plan_ready_later_starts_after_the_commands_driven_meanwhile() {
+        let course = Course::builtin("straight", 6.0, 1.0).unwrap();
+        let cfg = config();
+        let (t, delay) = (cfg.horizon, 3);
+        let old: Vec<[f64; 2]> = (0..t).map(|j| [3.0 + 0.1 * j as f64, 0.01 * j as f64]).collect();
+        let mut m = Mppi::new(&cfg, [0.0, 0.0]).unwrap();
+        m.nominal = old.clone();
+        assert_eq!(m.committed(delay), old[..delay]);
+        let rec = Recorder(Default::default());
+        let (_, new) = m.plan_ahead(&rec, &[0.0; 6], &course, 0.05, delay).unwrap();
+        assert_eq!(m.nominal, old, "the current plan is still the one driven");
+        let c = rec.0.borrow();
+        assert_eq!(c.len(), cfg.samples * t * 2);
+        // Sample 0 is the warm start itself: the old plan from step `delay` on.
+        for j in 0..t {
+            let u = old[(j + delay).min(t - 1)];
+            assert_eq!([c[j * 2], c[j * 2 + 1]], [u[0] as f32, u[1] as f32], "warm start step {j}");
+        }
+        assert_eq!(new.len(), t);
+        let mut late = Mppi::new(&cfg, [0.0, 0.0]).unwrap();
+        late.install(new.clone(), 2);
+        assert_eq!(late.next_cmd(), new[2], "installed 2 steps late: 2 steps along");
+        // No delay: plan() is plan_ahead + install + the first command.
+        let car = Unicycle { pose: [0.0, 1.0, 0.0, 0.0, 0.0, 0.0], dt: 0.05 };
+        let (mut a, mut b) = (Mppi::new(&cfg, [2.0, 0.0]).unwrap(), Mppi::new(&cfg, [2.0, 0.0]).unwrap());
+        let step = a.plan(&car, &car.pose.clone(), &course, 0.05).unwrap();
+        let (_, nominal) = b.plan_ahead(&car, &car.pose.clone(), &course, 0.05, 0).unwrap();
+        b.install(nominal, 0);
+        assert_eq!((step.cmd, &a.nominal), (b.next_cmd(), &b.nominal));
     }
 }

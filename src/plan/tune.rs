@@ -4,6 +4,7 @@
 //! settings that finish all of them are ranked by one score, fixed in the config.
 use super::course::Course;
 use super::drive::{episode, DriveFile, Planner};
+use super::realtime::Latency;
 use crate::error::{Error, Result};
 use crate::sim::damage::Health;
 use crate::sim::vehicle::VehicleConfig;
@@ -111,7 +112,8 @@ pub fn sweep(f: &DriveFile, progress: &dyn Fn(usize, usize)) -> Result<Vec<TuneR
         let (mut cte, mut speed, mut chatter, mut all) = (0.0, 0.0, 0.0, true);
         for (j, course) in courses.iter().enumerate() {
             let cap = d.warmup_s + 3.0 * course.length() / course.speed;
-            let (_, st) = episode(&g, &car, course, &Health::default(), Planner::Oracle, cap, None)?;
+            let (_, st) =
+                episode(&g, &car, course, &Health::default(), Planner::Oracle, cap, None, Latency::Paused)?;
             let n = st.n.max(1) as f64;
             cte += st.cte_sum / n;
             speed += st.speed_err_sum / n;

@@ -208,7 +208,15 @@ impl StudyPlan<'_> {
                 };
                 let study = self.study_dir();
                 let out = study.join(folder);
-                crate::plan::drive_study::drive_study(&study, &f, &out, self.device, Some(&encoder), &tick)?;
+                crate::plan::drive_study::drive_study(
+                    &study,
+                    &f,
+                    &out,
+                    self.device,
+                    Some(&encoder),
+                    None,
+                    &tick,
+                )?;
                 bar.finish_and_clear();
             }
             _ => {}

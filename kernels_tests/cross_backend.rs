@@ -347,6 +347,43 @@ fn attention_along_an_inner_axis() {
     }
 }
 
+/// K/V sets read in place (a planning call's one memory for K samples) mean exactly the
+/// broadcast they replace: entry b attends set b % G. On the CPU and every GPU design,
+/// against `Tensor::attention` on the materialised copies; refused while recording.
+#[test]
+fn attention_kv_sets_equal_their_broadcast() {
+    let mut devs = vec![cpu()];
+    devs.extend(every_design());
+    // (B, G, Lq, Lk, H, dh): quick's cross-attention (3 queries, 10 memory segments), a
+    // ragged one, and a set per entry.
+    for (b, g, lq, lk, h, dh) in [(24, 8, 3, 10, 2, 32), (15, 5, 7, 3, 1, 4), (4, 4, 2, 5, 2, 8)] {
+        let w = h * dh;
+        let (q, k, v) = (inp(&[b, lq, w], 51), inp(&[g, lk, w], 52), inp(&[g, lk, w], 53));
+        for dev in &devs {
+            let t = |(d, s): &(Vec<f32>, Vec<usize>)| tensor(d, s, dev);
+            let (qt, kt, vt) = (t(&q), t(&k), t(&v));
+            let sets = zlik::autograd::no_grad(|| Tensor::attention_kv_sets(&qt, &kt, &vt, h)).unwrap();
+            let copies = |x: &Tensor| {
+                x.reshape(&[1, g, lk, w])
+                    .unwrap()
+                    .expand(&[b / g, g, lk, w])
+                    .unwrap()
+                    .reshape(&[b, lk, w])
+                    .unwrap()
+            };
+            let want = Tensor::attention(&qt, &copies(&kt), &copies(&vt), h, false, 0.0, 0).unwrap();
+            let name = format!("attention_kv_sets B{b} G{g} Lq{lq} Lk{lk} on {dev:?}");
+            assert_close(&name, &sets.to_vec().unwrap(), &want.to_vec().unwrap(), 0.0, 0.0);
+        }
+    }
+    let dev = cpu();
+    let k = tensor(&randv(4 * 8, 1), &[1, 4, 8], &dev);
+    k.set_requires_grad(true);
+    let q = tensor(&randv(3 * 2 * 8, 2), &[3, 2, 8], &dev);
+    let e = Tensor::attention_kv_sets(&q, &k, &k, 2).unwrap_err().to_string();
+    assert!(e.contains("no backward"), "{e}");
+}
+
 #[test]
 fn data_movement() {
     check("permute", &[inp(&[2, 3, 4, 5], 27)], &|t| t[0].permute(&[0, 2, 1, 3]), 0.0, 0.0);

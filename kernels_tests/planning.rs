@@ -224,6 +224,10 @@ fn a_tiny_closed_loop_drive_writes_its_report() {
     write_report(&f, &timed, &clean_dir.join("drive-rt")).unwrap();
     let md = std::fs::read_to_string(clean_dir.join("drive-rt/drive.md")).unwrap();
     assert!(md.contains("## Latency in the loop") && md.contains("| clean | real time | 120 |"), "{md}");
+    // The paired difference carries its bootstrap CI and p: "+0.012 [+0.004, +0.020], p = …".
+    let row = md.lines().find(|l| l.starts_with("| clean | real time |")).unwrap_or_default();
+    let cell = row.trim_end_matches(" |").rsplit(" | ").next().unwrap_or_default();
+    assert!(cell.contains(" [") && cell.contains("], p = ") && cell.ends_with("pairs)"), "{row}");
     let json: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(clean_dir.join("drive-rt/drive.json")).unwrap())
             .unwrap();

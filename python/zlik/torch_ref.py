@@ -157,6 +157,10 @@ class Zlik(nn.Module):
         self.decoder = nn.ModuleList(DecoderLayer(lo, c) for _ in range(c["e_layers"] + 1))
 
     def forward(self, history, future_cmds, z):
+        return self.decode(self.encode(history, z), future_cmds)
+
+    def encode(self, history, z):
+        """The memories [B, D, L_m, d]: the embedding and each encoder block's output."""
         c = self.c
         b, dims, sl, d = history.shape[0], c["channels"], c["seg_len"], c["d_model"]
         l = c["history"] // sl
@@ -166,6 +170,13 @@ class Zlik(nn.Module):
         for block in self.encoder:
             x = block(x)
             memories.append(x)
+        return memories
+
+    def decode(self, memories, future_cmds):
+        """The decoder; memories of batch 1 are broadcast to the commands' B (one history
+        shared by K planning samples, as `zlik bench plan` does)."""
+        c = self.c
+        b, dims, sl, d = future_cmds.shape[0], c["channels"], c["seg_len"], c["d_model"]
         lo = self.dec_pos.shape[2]
         pad = lo * sl - c["horizon"]
         cmds = torch.cat([future_cmds, future_cmds[:, -1:].expand(b, pad, -1)], dim=1)
@@ -175,7 +186,7 @@ class Zlik(nn.Module):
         for layer, mem in zip(self.decoder, memories):
             q = layer.tsa(q)
             qf = q.reshape(b * dims, lo, d)
-            kv = mem.reshape(b * dims, mem.shape[2], d)
+            kv = mem.expand(b, -1, -1, -1).reshape(b * dims, mem.shape[2], d)
             y = layer.norm1(qf + layer.drop(layer.cross(qf, kv)))
             y = layer.norm2(y + layer.mlp(y))
             forecast = forecast + layer.head(y)
@@ -470,6 +481,7 @@ def main():
     b.add_argument("--reps", type=int, default=10)
     b.add_argument("--warmup", type=int, default=2)
     b.add_argument("--threads", type=int, default=2)
+    b.add_argument("--compile", action="store_true", help="under torch.compile (inductor)")
     p = sub.add_parser("params", help="parameter count of a ZLIK config")
     p.add_argument("--config", choices=ZLIK_CONFIGS, default="paper")
     q = sub.add_parser("parity", help="compare with zlik-rs's predictions (scripts/torch_parity.sh)")
@@ -487,13 +499,14 @@ def main():
     bp.add_argument("--horizons", type=int, nargs="+", default=[10, 20])
     bp.add_argument("--reps", type=int, default=3)
     bp.add_argument("--threads", type=int, default=2)
+    bp.add_argument("--compile", action="store_true", help="under torch.compile (inductor)")
     args = ap.parse_args()
     torch.manual_seed(0)
     if args.cmd in ("bench", "bench-plan"):
         import torch_bench  # a sibling file: this one runs as a script
     if args.cmd == "bench":
         torch.set_num_threads(args.threads)
-        print(json.dumps(torch_bench.bench(args.figure, args.reps, args.warmup)))
+        print(json.dumps(torch_bench.bench(args.figure, args.reps, args.warmup, args.compile)))
     elif args.cmd == "params":
         print(sum(p.numel() for p in Zlik(zlik_config(args.config)).parameters()))
     elif args.cmd == "bench-plan":

@@ -1,6 +1,6 @@
 //! Functional neural-network ops with fused kernels: softmax, LayerNorm, BatchNorm1d,
 //! dropout, multi-head attention and MSE.
-use super::tensor::{same_device, Tensor};
+use super::tensor::{grad_enabled, same_device, Tensor};
 use crate::backend::{
     AttnSaved, AttnSpec, BatchNormParams, BatchNormSpec, NormSaved, NormSpec, ResidualNormSpec, RowLayout,
 };
@@ -224,6 +224,50 @@ impl Tensor {
                 Some(Tensor::make(dev, dv, vc.shape().to_vec(), None)),
             ])
         })
+    }
+
+    /// Inference-only attention of B query entries `q` `[B, Lq, NH·dh]` against G key/value
+    /// sets `k`, `v` `[G, Lk, NH·dh]` (G dividing B): entry b attends set b % G, read in
+    /// place through a stride-0 layout, so G sets are never copied B/G times (K planning
+    /// samples' decoder queries against one encoder memory). No backward: refused while
+    /// an input records gradients.
+    pub fn attention_kv_sets(q: &Tensor, k: &Tensor, v: &Tensor, heads: usize) -> Result<Tensor> {
+        same_device("attention", q, k)?;
+        same_device("attention", q, v)?;
+        let (qs, ks) = (q.shape(), k.shape());
+        let (&[b, lq, w], &[g, lk, wk]) = (qs, ks) else {
+            return shape_err("attention_kv_sets", qs, ks, "q is [B, Lq, NH*dh], k and v [G, Lk, NH*dh]");
+        };
+        if k.shape() != v.shape() || w != wk || g == 0 || b % g != 0 || heads == 0 || w % heads != 0 {
+            return shape_err(
+                "attention_kv_sets",
+                qs,
+                ks,
+                format!("G dividing B, k and v alike, widths equal and divisible by NH={heads}"),
+            );
+        }
+        if grad_enabled() && [q, k, v].iter().any(|t| t.requires_grad()) {
+            return Err(crate::Error::Invalid(
+                "attention_kv_sets has no backward: call it under no_grad (inference)".into(),
+            ));
+        }
+        let kv_layout = RowLayout { inner: g, outer_stride: 0, inner_stride: lk * w, row_stride: w };
+        let spec = AttnSpec {
+            batch: b,
+            q_batch: b,
+            heads,
+            lq,
+            lk,
+            dh: w / heads,
+            causal: false,
+            dropout: 0.0,
+            seed: 0,
+            q_layout: RowLayout::contiguous(lq, w),
+            o_layout: RowLayout::contiguous(lq, w),
+            kv_layout,
+        };
+        let (o, _) = q.backend().attention(q.data(), k.data(), v.data(), &spec)?;
+        Ok(Tensor::make(q.device(), o, vec![b, lq, w], None))
     }
 
     /// Mean squared error over all elements, shape `[1]`.

@@ -2,6 +2,7 @@
 //! (over the batch axis of `[n, c]`), forward and backward side by side.
 use super::par::lane_sum;
 use rayon::prelude::*;
+use std::mem::MaybeUninit;
 
 /// Below this many `outer` blocks a big sum is split over `n` in fixed chunks. A shape
 /// constant, not the thread count: the summation order, and so every bit of the result,
@@ -86,15 +87,33 @@ pub fn softmax_backward(y: &[f32], dy: &[f32], rows: usize, cols: usize) -> Vec<
 /// LayerNorm of one row `s` into `y` (biased variance, as `torch.nn.LayerNorm`);
 /// returns (mean, rstd). The sums run in 16 lanes (`par::lane_sum`).
 #[inline(always)]
-fn ln_row(s: &[f32], y: &mut [f32], g: &[f32], b: &[f32], eps: f32) -> (f32, f32) {
+fn ln_row(s: &[f32], y: &mut [MaybeUninit<f32>], g: &[f32], b: &[f32], eps: f32) -> (f32, f32) {
     let n = s.len() as f32;
     let m = lane_sum(s, |v| v) / n;
     let var = lane_sum(s, |v| (v - m) * (v - m)) / n;
     let rs = 1.0 / (var + eps).sqrt();
     for (((y, &s), &g), &b) in y.iter_mut().zip(s).zip(g).zip(b) {
-        *y = (s - m) * rs * g + b;
+        y.write((s - m) * rs * g + b);
     }
     (m, rs)
+}
+
+/// `n` floats to be written before they are read: LayerNorm outputs skip the zero fill
+/// (13 % of a quick planning call was memset of fresh `[B·D·L, d]` outputs).
+fn uninit(n: usize) -> Vec<MaybeUninit<f32>> {
+    let mut v = Vec::with_capacity(n);
+    // SAFETY: MaybeUninit<f32> needs no initialisation.
+    unsafe { v.set_len(n) };
+    v
+}
+
+/// # Safety
+/// Every element of `v` has been written.
+unsafe fn init(v: Vec<MaybeUninit<f32>>) -> Vec<f32> {
+    let mut v = std::mem::ManuallyDrop::new(v);
+    // SAFETY: same allocation, length and capacity; MaybeUninit<f32> has f32's layout,
+    // and the caller vouches that every element is initialised.
+    unsafe { Vec::from_raw_parts(v.as_mut_ptr().cast::<f32>(), v.len(), v.capacity()) }
 }
 
 /// A row's LayerNorm statistics and its offset in the flat tensor (the RNG counter base).
@@ -164,7 +183,7 @@ pub fn layernorm(
     cols: usize,
     eps: f32,
 ) -> (Vec<f32>, Vec<f32>, Vec<f32>) {
-    let (mut y, mut mean, mut rstd) = (vec![0.0f32; rows * cols], vec![0.0f32; rows], vec![0.0f32; rows]);
+    let (mut y, mut mean, mut rstd) = (uninit(rows * cols), vec![0.0f32; rows], vec![0.0f32; rows]);
     let per = rows_per_task(cols);
     y.par_chunks_mut(per * cols)
         .zip(mean.par_chunks_mut(per).zip(rstd.par_chunks_mut(per)))
@@ -180,7 +199,8 @@ pub fn layernorm(
                 },
             )
         });
-    (y, mean, rstd)
+    // SAFETY: ln_row wrote every row of y.
+    (unsafe { init(y) }, mean, rstd)
 }
 
 /// `s = x + a·mask`, `y = LayerNorm(s)` row by row (the mask as `Backend::dropout`'s,
@@ -193,7 +213,7 @@ pub fn residual_layernorm(
     r: &crate::backend::ResidualNormSpec,
 ) -> (Vec<f32>, Vec<f32>, Vec<f32>, Vec<f32>) {
     let (rows, cols) = (r.rows, r.cols);
-    let (mut y, mut s) = (vec![0.0f32; rows * cols], vec![0.0f32; rows * cols]);
+    let (mut y, mut s) = (uninit(rows * cols), uninit(rows * cols));
     let (mut mean, mut rstd) = (vec![0.0f32; rows], vec![0.0f32; rows]);
     let keep = 1.0 / (1.0 - r.dropout);
     let per = rows_per_task(cols);
@@ -211,17 +231,22 @@ pub fn residual_layernorm(
                         if r.dropout > 0.0 {
                             for (i, ((s, &x), &a)) in sr.iter_mut().zip(xr).zip(ar).enumerate() {
                                 let kept = crate::rng::uniform(r.seed, (at + i) as u32) >= r.dropout;
-                                *s = x + if kept { a * keep } else { 0.0 };
+                                s.write(x + if kept { a * keep } else { 0.0 });
                             }
                         } else {
-                            sr.iter_mut().zip(xr).zip(ar).for_each(|((s, &x), &a)| *s = x + a);
+                            sr.iter_mut().zip(xr).zip(ar).for_each(|((s, &x), &a)| {
+                                s.write(x + a);
+                            });
                         }
+                        // SAFETY: the loop above wrote every element of the row.
+                        let sr = unsafe { &*(sr as *const [MaybeUninit<f32>] as *const [f32]) };
                         (mb[k], rb[k]) = ln_row(sr, yr, g, b, r.eps);
                     }
                 },
             )
         });
-    (y, s, mean, rstd)
+    // SAFETY: every row of y and s was written above.
+    unsafe { (init(y), init(s), mean, rstd) }
 }
 
 /// Per-row: dx = rstd·(dx̂ − mean(dx̂) − x̂·mean(dx̂∘x̂)), dx̂ = dy∘γ; dγ = Σ dy∘x̂, dβ = Σ dy.

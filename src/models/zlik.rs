@@ -5,7 +5,7 @@
 use super::config::ZlikConfig;
 use super::tsa::{Mlp, Tsa};
 use super::Ctx;
-use crate::autograd::Tensor;
+use crate::autograd::{grad_enabled, Tensor};
 use crate::device::Device;
 use crate::error::{shape_err, Result};
 use crate::nn::{LayerNorm, Linear, Module, MultiHeadAttention, Visitor};
@@ -217,8 +217,15 @@ impl Zlik {
             q = layer.tsa.forward(&q, ctx)?;
             let lm = mem.shape()[2];
             let qf = q.reshape(&[b * dims, lo, d])?;
-            let kv = mem.expand(&[b, dims, lm, d])?.reshape(&[b * dims, lm, d])?;
-            let a = layer.cross.forward(&qf, &kv, false, ctx.training, ctx.next_seed())?;
+            let seed = ctx.next_seed();
+            let a = if mem.shape()[0] == 1 && b > 1 && !ctx.training && !grad_enabled() {
+                // One memory for K planning samples: its keys and values are projected
+                // once per channel and read in place by all K samples' queries.
+                layer.cross.forward_kv_sets(&qf, &mem.reshape(&[dims, lm, d])?)?
+            } else {
+                let kv = mem.expand(&[b, dims, lm, d])?.reshape(&[b * dims, lm, d])?;
+                layer.cross.forward(&qf, &kv, false, ctx.training, seed)?
+            };
             let y = layer.norm1.forward_residual(&qf, &a, ctx.dropout(c.dropout), ctx.next_seed())?;
             let y = layer.norm2.forward_residual(&y, &layer.mlp.forward(&y)?, 0.0, 0)?;
             let out = layer.head.forward(&y)?; // [B·D, L_out, seg_len]

@@ -215,6 +215,18 @@ impl MultiHeadAttention {
             Tensor::attention(q, &self.k.forward(xkv)?, &self.v.forward(xkv)?, self.heads, causal, p, seed)?;
         self.o.forward(&a)
     }
+
+    /// Inference only: B query entries `xq` `[B, Lq, d]` against G key/value inputs
+    /// `xkv` `[G, Lk, d]` (entry b uses b % G), each projected once rather than per entry.
+    pub fn forward_kv_sets(&self, xq: &Tensor, xkv: &Tensor) -> Result<Tensor> {
+        let a = Tensor::attention_kv_sets(
+            &self.q.forward(xq)?,
+            &self.k.forward(xkv)?,
+            &self.v.forward(xkv)?,
+            self.heads,
+        )?;
+        self.o.forward(&a)
+    }
 }
 
 impl Module for MultiHeadAttention {

@@ -7,6 +7,7 @@
 //! so they stay deterministic; the measured wall time of each call is an opt-in.
 use super::drive::Episode;
 use crate::error::{Error, Result};
+use crate::eval::stats::{bootstrap, p_text, RESAMPLES};
 use crate::models::config::Check;
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -123,11 +124,11 @@ pub fn section(episodes: &[Episode], models: &[String]) -> String {
          previous plan, shifted, while the planner computes for its latency, and the new plan starts where the \
          car will be when it is ready. Latency: the fixed one applied (`[drive.realtime]`) or, measured, the \
          mean; wall p50 / p99: every planning call of that row on this machine. Paired Δ CTE: real time − \
-         paused, same course and draw.\n"
+         paused, same course and draw, with a seeded bootstrap 95% CI over the pairs and its two-sided p.\n"
     );
     let _ = writeln!(
         md,
-        "| planner | mode | latency (ms) | wall p50 / p99 (ms) | mean CTE (m) | completed | off road | rolled | late plans | paired Δ CTE (m) |"
+        "| planner | mode | latency (ms) | wall p50 / p99 (ms) | mean CTE (m) | completed | off road | rolled | late plans | paired Δ CTE (m) [95% CI] |"
     );
     let _ = writeln!(md, "|---|---|---|---|---|---|---|---|---|---|");
     for m in paused {
@@ -150,11 +151,9 @@ pub fn section(episodes: &[Episode], models: &[String]) -> String {
                         Some(a.mean_cte - b.mean_cte)
                     })
                     .collect();
-                format!(
-                    "{:+.3} ({} pairs)",
-                    pairs.iter().sum::<f64>() / pairs.len().max(1) as f64,
-                    pairs.len()
-                )
+                // Seeded by the planner's name, so a report is the same on every run.
+                let (mean, lo, hi, p) = bootstrap(&pairs, RESAMPLES, crate::util::fnv1a(m.as_bytes()));
+                format!("{mean:+.3} [{lo:+.3}, {hi:+.3}], p = {} ({} pairs)", p_text(p), pairs.len())
             };
             let _ = writeln!(
                 md,

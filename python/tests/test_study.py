@@ -94,6 +94,10 @@ def test_ray_study_equals_reproduce_with_a_worker_killed_mid_training(cluster, t
     # One line per stage, the report's place last.
     finished = [line.split(":")[0][3:] for line in out.splitlines() if line.startswith("== ")]
     assert sorted(finished) == sorted(n["id"] for n in graph["stages"]), out
+    # A stage running alone (the first, the last) gets the node's 2 CPUs; seeds side by side 1 each.
+    threads = {line.split(":")[0][3:]: line.rsplit(", ", 1)[1] for line in out.splitlines() if line.startswith("== ")}
+    assert threads["generate"] == threads["eval"] == "2 threads)", out
+    assert threads["seed0/zlik"] == threads["seed1/zlik"] == "1 threads)", out
     assert f"report: {tmp_path}/runs/tiny/report.md" in out
     # Bit for bit: results.json, and every trained tensor (1 thread per task here, the
     # reference trained with 2: results do not depend on a worker's core count).

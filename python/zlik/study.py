@@ -97,7 +97,7 @@ def run_one(zlik: str, node: dict, study: str, threads: int, env: Dict[str, str]
         rc = subprocess.call(
             [zlik, *node["argv"]], stdout=f, stderr=subprocess.STDOUT, env=full_env, preexec_fn=_die_with_parent
         )
-    out = {"id": node["id"], "seconds": time.time() - t, "returncode": rc, "log": log}
+    out = {"id": node["id"], "seconds": time.time() - t, "returncode": rc, "log": log, "threads": threads}
     if rc != 0:
         out["tail"] = _tail(log)
     else:
@@ -141,15 +141,22 @@ def run_study(
     results: List[dict] = []
     study = graph["study"]
 
+    # A stage that is ready while nothing else runs stays alone until it ends (nothing can
+    # become ready meanwhile), so it gets one whole node: eval and drive at the end, and
+    # generate and embed at the start, would otherwise idle all but cpus_per_task cores.
+    # Results do not depend on the thread count.
+    node_cpus = max([int(n["Resources"].get("CPU", 0)) for n in ray.nodes() if n.get("Alive")] + [cpus_per_task])
+
     def submit_ready() -> None:
-        for n in graph["stages"]:
-            queued = n["id"] in done or any(r["id"] == n["id"] for r in running.values())
-            if not queued and all(a in done for a in n["after"]):
-                opts = {"num_cpus": cpus_per_task}
-                if n["needs"] == "device" and gpus_there:
-                    opts["num_gpus"] = gpus_per_task
-                ref = task.options(**opts, name=n["id"]).remote(zlik, n, study, cpus_per_task, env or {})
-                running[ref] = n
+        queued = done | {r["id"] for r in running.values()}
+        ready = [n for n in graph["stages"] if n["id"] not in queued and all(a in done for a in n["after"])]
+        for n in ready:
+            cpus = node_cpus if len(ready) == 1 and not running else cpus_per_task
+            opts = {"num_cpus": cpus}
+            if n["needs"] == "device" and gpus_there:
+                opts["num_gpus"] = gpus_per_task
+            ref = task.options(**opts, name=n["id"]).remote(zlik, n, study, cpus, env or {})
+            running[ref] = n
 
     submit_ready()
     while running:
@@ -167,7 +174,7 @@ def run_study(
             raise StageFailed(r, zlik, node)
         done.add(node["id"])
         results.append(r)
-        echo(f"== {node['id']}: {r['status']} ({r['seconds']:.1f} s)")
+        echo(f"== {node['id']}: {r['status']} ({r['seconds']:.1f} s, {r['threads']} threads)")
         submit_ready()
     missing = set(nodes) - done
     if missing:

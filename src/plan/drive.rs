@@ -272,7 +272,7 @@ impl Episode {
         latency: Latency,
     ) -> Self {
         let n = st.n.max(1) as f64;
-        let plan_ms = 1e3 * st.plan_s / st.plans.max(1) as f64;
+        let plan_ms = st.plan_ms_all.iter().sum::<f64>() / st.plan_ms_all.len().max(1) as f64;
         Episode {
             model,
             course: course.into(),
@@ -434,7 +434,6 @@ pub fn episode(
                     }
                 };
                 let wall = t0.elapsed().as_secs_f64();
-                st.plan_s += wall;
                 st.plan_ms_all.push(wall * 1e3);
                 let took = latency.steps(wall, dt);
                 if latency == Latency::Measured {
@@ -453,7 +452,6 @@ pub fn episode(
                     planned.best_cost,
                     planned.void_samples
                 );
-                st.plans += 1;
                 // Driven from when it is ready (never before the step it was planned from).
                 let ready = step + took.max(delay);
                 if ready == step {
@@ -517,8 +515,6 @@ pub struct EpisodeStats {
     pub rolled_over: bool,
     pub left_road: bool,
     pub time_s: f64,
-    pub plan_s: f64,
-    pub plans: usize,
     /// Every planning call's wall time (ms).
     pub plan_ms_all: Vec<f64>,
     /// Calls that ran past the replanning period.

@@ -63,7 +63,7 @@ fn zlik_tensor_names_are_the_pytorch_reference_state_dict_keys() {
 }
 
 #[test]
-fn a_format_1_checkpoint_loads_and_predicts_bit_identically() {
+fn a_format_1_checkpoint_loads_and_predicts_as_when_written() {
     let v1 = fixture_dir().join("zlik-tiny.safetensors");
     let c = zlik::train::checkpoint::Checkpoint::load(&v1).unwrap();
     assert_eq!(c.format(&v1).unwrap(), 1);
@@ -71,8 +71,12 @@ fn a_format_1_checkpoint_loads_and_predicts_bit_identically() {
     let want: Vec<u32> =
         serde_json::from_str(&std::fs::read_to_string(fixture_dir().join("zlik-tiny-outputs.json")).unwrap())
             .unwrap();
-    let bits = |y: Vec<f32>| y.iter().map(|v| v.to_bits()).collect::<Vec<u32>>();
-    assert_eq!(bits(outputs(&v1)), want, "format 1, converted on load by module order");
+    // The outputs saved when the fixture was written, within rounding: inference now folds
+    // projections together (docs/reliability.md), which moves the last bits; a wrong
+    // tensor order would move them all.
+    let want: Vec<f32> = want.into_iter().map(f32::from_bits).collect();
+    let y1 = outputs(&v1);
+    assert_close("format 1, converted on load by module order", &y1, &want);
     // Saved again it is the current format: named, checksummed, and the same model.
     let dev = Device::cpu();
     let l = run::load_model(&v1, &dev).unwrap();
@@ -88,7 +92,8 @@ fn a_format_1_checkpoint_loads_and_predicts_bit_identically() {
         "{:?}",
         back.tensors.keys().take(5).collect::<Vec<_>>()
     );
-    assert_eq!(bits(outputs(&v2)), want);
+    let bits = |y: &[f32]| y.iter().map(|v| v.to_bits()).collect::<Vec<u32>>();
+    assert_eq!(bits(&outputs(&v2)), bits(&y1), "saved again in the current format");
     std::fs::remove_file(&v2).ok();
 }
 

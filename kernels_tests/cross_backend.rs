@@ -348,7 +348,7 @@ fn attention_along_an_inner_axis() {
 }
 
 /// K/V sets read in place (a planning call's one memory for K samples) mean exactly the
-/// broadcast they replace: entry b attends set b % G. On the CPU and every GPU design,
+/// broadcast they replace: entry b attends set b / (B/G). On the CPU and every GPU design,
 /// against `Tensor::attention` on the materialised copies; refused while recording.
 #[test]
 fn attention_kv_sets_equal_their_broadcast() {
@@ -364,9 +364,9 @@ fn attention_kv_sets_equal_their_broadcast() {
             let (qt, kt, vt) = (t(&q), t(&k), t(&v));
             let sets = zlik::autograd::no_grad(|| Tensor::attention_kv_sets(&qt, &kt, &vt, h)).unwrap();
             let copies = |x: &Tensor| {
-                x.reshape(&[1, g, lk, w])
+                x.reshape(&[g, 1, lk, w])
                     .unwrap()
-                    .expand(&[b / g, g, lk, w])
+                    .expand(&[g, b / g, lk, w])
                     .unwrap()
                     .reshape(&[b, lk, w])
                     .unwrap()

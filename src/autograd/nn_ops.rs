@@ -227,10 +227,10 @@ impl Tensor {
     }
 
     /// Inference-only attention of B query entries `q` `[B, Lq, NH·dh]` against G key/value
-    /// sets `k`, `v` `[G, Lk, NH·dh]` (G dividing B): entry b attends set b % G, read in
-    /// place through a stride-0 layout, so G sets are never copied B/G times (K planning
-    /// samples' decoder queries against one encoder memory). No backward: refused while
-    /// an input records gradients.
+    /// sets `k`, `v` `[G, Lk, NH·dh]` (G dividing B): entries are grouped by set, entry b
+    /// attending set b / (B/G), read in place through a stride-0 layout, so G sets are
+    /// never copied B/G times (K planning samples' decoder queries against one encoder
+    /// memory per channel). No backward: refused while an input records gradients.
     pub fn attention_kv_sets(q: &Tensor, k: &Tensor, v: &Tensor, heads: usize) -> Result<Tensor> {
         same_device("attention", q, k)?;
         same_device("attention", q, v)?;
@@ -251,7 +251,7 @@ impl Tensor {
                 "attention_kv_sets has no backward: call it under no_grad (inference)".into(),
             ));
         }
-        let kv_layout = RowLayout { inner: g, outer_stride: 0, inner_stride: lk * w, row_stride: w };
+        let kv_layout = RowLayout { inner: b / g, outer_stride: lk * w, inner_stride: 0, row_stride: w };
         let spec = AttnSpec {
             batch: b,
             q_batch: b,

@@ -120,47 +120,51 @@ pub fn forward(q: &[f32], k: &[f32], v: &[f32], s: &AttnSpec) -> (Vec<f32>, Vec<
     let mut o = vec![0.0f32; s.batch * lq * hd];
     let mut lse = vec![0.0f32; s.batch * s.heads * lq];
     let scale = s.scale();
-    o.par_chunks_mut(lq * hd).zip(lse.par_chunks_mut(s.heads * lq)).enumerate().for_each(|(b, (ob, lb))| {
-        simd(
-            #[inline(always)]
-            || {
-                let mut p = vec![0.0f32; lq * lk];
-                let mut keep = vec![1.0f32; lk];
-                for h in 0..s.heads {
-                    let qh = head(q, &s.q_layout, s, b % s.q_batch, h);
-                    mm((lq, lk, dh), qh, head_t(k, &s.kv_layout, s, b, h), &mut p, 0, lk, scale);
-                    for i in 0..lq {
-                        let row = &mut p[i * lk..][..lk];
-                        if s.causal {
-                            row.iter_mut().enumerate().filter(|(j, _)| !visible(s, i, *j)).for_each(
-                                |(_, x)| {
-                                    *x = f32::NEG_INFINITY;
-                                },
-                            );
+    // Scratch per rayon task, not per entry: an entry of TSA's attention is a few
+    // hundred multiply-adds, and its two allocations showed in the profile.
+    let scratch = || (vec![0.0f32; lq * lk], vec![1.0f32; lk]);
+    o.par_chunks_mut(lq * hd).zip(lse.par_chunks_mut(s.heads * lq)).enumerate().for_each_init(
+        scratch,
+        |(p, keep), (b, (ob, lb))| {
+            simd(
+                #[inline(always)]
+                || {
+                    for h in 0..s.heads {
+                        let qh = head(q, &s.q_layout, s, b % s.q_batch, h);
+                        mm((lq, lk, dh), qh, head_t(k, &s.kv_layout, s, b, h), p, 0, lk, scale);
+                        for i in 0..lq {
+                            let row = &mut p[i * lk..][..lk];
+                            if s.causal {
+                                row.iter_mut().enumerate().filter(|(j, _)| !visible(s, i, *j)).for_each(
+                                    |(_, x)| {
+                                        *x = f32::NEG_INFINITY;
+                                    },
+                                );
+                            }
+                            let m = row.iter().fold(f32::NEG_INFINITY, |a, &x| a.max(x));
+                            if m == f32::NEG_INFINITY {
+                                lb[h * lq + i] = 0.0; // a fully masked row attends to nothing
+                                row.fill(0.0);
+                                continue;
+                            }
+                            row.iter_mut().for_each(|x| *x = exp(*x - m));
+                            let sum: f32 = row.iter().sum();
+                            lb[h * lq + i] = m + sum.ln();
+                            let inv = 1.0 / sum;
+                            if s.dropout > 0.0 {
+                                keep_row(s, b, h, i, keep);
+                                row.iter_mut().zip(keep.iter()).for_each(|(x, k)| *x *= inv * k);
+                            } else {
+                                row.iter_mut().for_each(|x| *x *= inv);
+                            }
                         }
-                        let m = row.iter().fold(f32::NEG_INFINITY, |a, &x| a.max(x));
-                        if m == f32::NEG_INFINITY {
-                            lb[h * lq + i] = 0.0; // a fully masked row attends to nothing
-                            row.fill(0.0);
-                            continue;
-                        }
-                        row.iter_mut().for_each(|x| *x = exp(*x - m));
-                        let sum: f32 = row.iter().sum();
-                        lb[h * lq + i] = m + sum.ln();
-                        let inv = 1.0 / sum;
-                        if s.dropout > 0.0 {
-                            keep_row(s, b, h, i, &mut keep);
-                            row.iter_mut().zip(&keep).for_each(|(x, k)| *x *= inv * k);
-                        } else {
-                            row.iter_mut().for_each(|x| *x *= inv);
-                        }
+                        let pm = Mat { data: p, off: 0, rs: lk, cs: 1 };
+                        mm((lq, dh, lk), pm, head(v, &s.kv_layout, s, b, h), ob, h * dh, hd, 1.0);
                     }
-                    let pm = Mat { data: &p, off: 0, rs: lk, cs: 1 };
-                    mm((lq, dh, lk), pm, head(v, &s.kv_layout, s, b, h), ob, h * dh, hd, 1.0);
-                }
-            },
-        )
-    });
+                },
+            )
+        },
+    );
     (to_layout(o, &s.o_layout, s.batch, lq, hd), lse)
 }
 

@@ -56,17 +56,25 @@ pub fn reduce_sum(x: &[f32], outer: usize, n: usize, inner: usize) -> Vec<f32> {
         .collect()
 }
 
+/// Softmax of each row of `cols` values, its maximum subtracted first.
 pub fn softmax(x: &[f32], rows: usize, cols: usize) -> Vec<f32> {
     let mut y = vec![0.0; rows * cols];
-    y.par_chunks_mut(cols.max(1)).enumerate().for_each(|(r, yr)| {
-        let xr = &x[r * cols..(r + 1) * cols];
-        let m = xr.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b));
-        let mut sum = 0.0;
-        for (o, &v) in yr.iter_mut().zip(xr) {
-            *o = (v - m).exp();
-            sum += *o;
-        }
-        yr.iter_mut().for_each(|o| *o /= sum);
+    let cols = cols.max(1);
+    // Blocks of rows (attention-score rows are 3–25 long), each a vectorised loop.
+    let rows_per = (super::PAR_MIN / cols).max(1);
+    y.par_chunks_mut(rows_per * cols).enumerate().for_each(|(blk, yb)| {
+        super::par::simd(
+            #[inline(always)]
+            || {
+                for (r, yr) in yb.chunks_mut(cols).enumerate() {
+                    let xr = &x[(blk * rows_per + r) * cols..][..cols];
+                    let m = xr.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b));
+                    yr.iter_mut().zip(xr).for_each(|(o, &v)| *o = super::pointwise::exp(v - m));
+                    let inv = 1.0 / yr.iter().sum::<f32>();
+                    yr.iter_mut().for_each(|o| *o *= inv);
+                }
+            },
+        )
     });
     y
 }

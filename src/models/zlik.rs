@@ -159,6 +159,9 @@ impl Zlik {
                 "future_cmds [K, P, 2]",
             );
         }
+        if k > 1 && !ctx.training && !grad_enabled() {
+            return self.decode_shared(&memories, future_cmds, ctx);
+        }
         self.decode(&memories, future_cmds, ctx)
     }
 
@@ -217,15 +220,8 @@ impl Zlik {
             q = layer.tsa.forward(&q, ctx)?;
             let lm = mem.shape()[2];
             let qf = q.reshape(&[b * dims, lo, d])?;
-            let seed = ctx.next_seed();
-            let a = if mem.shape()[0] == 1 && b > 1 && !ctx.training && !grad_enabled() {
-                // One memory for K planning samples: its keys and values are projected
-                // once per channel and read in place by all K samples' queries.
-                layer.cross.forward_kv_sets(&qf, &mem.reshape(&[dims, lm, d])?)?
-            } else {
-                let kv = mem.expand(&[b, dims, lm, d])?.reshape(&[b * dims, lm, d])?;
-                layer.cross.forward(&qf, &kv, false, ctx.training, seed)?
-            };
+            let kv = mem.expand(&[b, dims, lm, d])?.reshape(&[b * dims, lm, d])?;
+            let a = layer.cross.forward(&qf, &kv, false, ctx.training, ctx.next_seed())?;
             let y = layer.norm1.forward_residual(&qf, &a, ctx.dropout(c.dropout), ctx.next_seed())?;
             let y = layer.norm2.forward_residual(&y, &layer.mlp.forward(&y)?, 0.0, 0)?;
             let out = layer.head.forward(&y)?; // [B·D, L_out, seg_len]
@@ -238,6 +234,38 @@ impl Zlik {
         let f = forecast.ok_or_else(|| crate::Error::Invalid("zlik: no decoder layer".into()))?;
         // [B·D, L_out, seg_len] → [B, steps, D] → first P steps, first out_channels.
         let steps = f.reshape(&[b, dims, lo * sl])?.permute(&[0, 2, 1])?;
+        steps.narrow(1, 0, c.horizon)?.narrow(2, 0, c.out_channels)
+    }
+
+    /// [`decode`](Self::decode) for K command sequences against one memory (inference):
+    /// the tokens channel-major, `[D, K, L_out, d]`, so that each channel's K·L_out
+    /// queries are one block against that channel's memory
+    /// (`MultiHeadAttention::forward_kv_sets`, whose keys and values are projected once).
+    fn decode_shared(&self, memories: &[Tensor], future_cmds: &Tensor, ctx: &Ctx) -> Result<Tensor> {
+        let c = &self.cfg;
+        let k = future_cmds.shape()[0];
+        let (dims, d, sl, lo) = (c.channels, c.d_model, c.seg_len, c.out_segments());
+        let pad = lo * sl - c.horizon;
+        let cmds = future_cmds.pad_repeat_last(1, pad)?.reshape(&[k, lo, sl * c.command_dim])?;
+        let e = self.cmd_embed.forward(&cmds)?.reshape(&[1, k, lo, d])?;
+        let mut q = self.dec_pos.reshape(&[dims, 1, lo, d])?.add(&e)?;
+        let mut forecast: Option<Tensor> = None;
+        for (layer, mem) in self.decoder.iter().zip(memories) {
+            q = layer.tsa.forward_channel_major(&q, ctx)?;
+            let lm = mem.shape()[2];
+            let a = layer.cross.forward_kv_sets(&q, &mem.reshape(&[dims, lm, d])?)?;
+            let y = layer.norm1.forward_residual(&q, &a, 0.0, 0)?;
+            let y = layer.norm2.forward_residual(&y, &layer.mlp.forward(&y)?, 0.0, 0)?;
+            let out = layer.head.forward(&y)?; // [D, K, L_out, seg_len]
+            forecast = Some(match forecast {
+                Some(f) => f.add(&out)?,
+                None => out,
+            });
+            q = y;
+        }
+        let f = forecast.ok_or_else(|| crate::Error::Invalid("zlik: no decoder layer".into()))?;
+        // [D, K, L_out·seg_len] → [K, steps, D] → first P steps, first out_channels.
+        let steps = f.reshape(&[dims, k, lo * sl])?.permute(&[1, 2, 0])?;
         steps.narrow(1, 0, c.horizon)?.narrow(2, 0, c.out_channels)
     }
 }

@@ -79,3 +79,41 @@ fn tiny_model_learns_and_every_parameter_gets_a_gradient() {
     }
     assert!(losses[39] < 0.8 * losses[0], "loss {} -> {}", losses[0], losses[39]);
 }
+
+/// Inference folds projections together (the sender's O into the receiver's K/V; the
+/// cross-attention's Q and O into one memory's keys and values): the same forecast as
+/// the recorded path, which runs every projection as written, within rounding. The folds
+/// are remade when a weight changes.
+#[test]
+fn inference_folds_equal_the_recorded_path() {
+    let cfg = tiny();
+    let dev = Device::cpu();
+    let m = Zlik::new(&cfg, 5, &dev).unwrap();
+    let mut rng = SplitMix64(6);
+    let k = 16;
+    let h1 = Tensor::randn(&[1, 12, 8], 1.0, &mut rng, &dev).unwrap();
+    let z1 = Tensor::randn(&[1, 4], 1.0, &mut rng, &dev).unwrap();
+    let u = Tensor::randn(&[k, 5, 2], 1.0, &mut rng, &dev).unwrap();
+    let (h, z) = (h1.expand(&[k, 12, 8]).unwrap(), z1.expand(&[k, 4]).unwrap());
+    let compare = |what: &str| {
+        // Recording (grad enabled, eval mode): no fold runs.
+        let want = m.forward(&h, &u, &z, &Ctx::eval()).unwrap().to_vec().unwrap();
+        let per_sample = crate::autograd::no_grad(|| m.forward(&h, &u, &z, &Ctx::eval())).unwrap();
+        let shared = crate::autograd::no_grad(|| m.forward_shared(&h1, &u, &z1, &Ctx::eval())).unwrap();
+        for (name, got) in [("per sample", per_sample), ("shared", shared)] {
+            let got = got.to_vec().unwrap();
+            let (i, err) = got
+                .iter()
+                .zip(&want)
+                .map(|(g, w)| (g - w).abs() / (1.0 + w.abs()))
+                .enumerate()
+                .fold((0, 0.0f32), |a, (i, e)| if e > a.1 { (i, e) } else { a });
+            assert!(err < 1e-5, "{what}, {name}: element {i}: {} vs {} (rel {err})", got[i], want[i]);
+        }
+    };
+    compare("initial weights");
+    let o = &m.decoder[1].tsa.sender.o.w;
+    let changed: Vec<f32> = o.to_vec().unwrap().iter().map(|x| 1.5 * x + 0.01).collect();
+    o.assign(&changed).unwrap();
+    compare("after a sender weight changed");
+}

@@ -1,13 +1,13 @@
 //! Linear, LayerNorm, BatchNorm1d and multi-head attention with PyTorch's layouts and
 //! default initialisations, so weights copied from the reference code give identical
 //! outputs.
+use super::derived::Derived;
 use super::{Module, Visitor};
-use crate::autograd::{grad_enabled, no_grad, param_epoch, Tensor};
+use crate::autograd::{grad_enabled, Tensor};
 use crate::backend::UnaryOp;
 use crate::device::Device;
 use crate::error::Result;
 use crate::rng::SplitMix64;
-use std::sync::Mutex;
 
 fn param(t: Tensor) -> Tensor {
     t.set_requires_grad(true);
@@ -17,11 +17,11 @@ fn param(t: Tensor) -> Tensor {
 pub struct Linear {
     pub w: Tensor,
     pub b: Option<Tensor>,
-    /// `Wᵀ` (`[in, out]`) for inference on the CPU, with the parameter epoch it was made
-    /// at. gemm packs its right operand on every call; `W` (`[out, in]`) needs a
-    /// strided, scalar gather for that, `Wᵀ` a contiguous copy (perf, paper config at
-    /// batch 1: packing 45–59 % of the prediction time).
-    wt: Mutex<Option<(u64, Tensor)>>,
+    /// `Wᵀ` (`[in, out]`) for inference on the CPU. gemm packs its right operand on
+    /// every call; `W` (`[out, in]`) needs a strided, scalar gather for that, `Wᵀ` a
+    /// contiguous copy (perf, paper config at batch 1: packing 45–59 % of the prediction
+    /// time).
+    wt: Derived<Tensor>,
 }
 
 impl Linear {
@@ -34,7 +34,7 @@ impl Linear {
     }
     /// A layer around existing tensors (`w` is `[out, in]`).
     pub fn from_parts(w: Tensor, b: Option<Tensor>) -> Self {
-        Self { w, b, wt: Mutex::new(None) }
+        Self { w, b, wt: Derived::default() }
     }
     pub fn forward(&self, x: &Tensor) -> Result<Tensor> {
         self.forward_act(x, None)
@@ -59,19 +59,9 @@ impl Linear {
         }
     }
 
-    /// The cached `Wᵀ`, remade when any parameter changed since (optimizer step, load).
+    /// The cached `Wᵀ`.
     fn transposed(&self) -> Result<Tensor> {
-        let epoch = param_epoch();
-        let mut slot =
-            self.wt.lock().map_err(|_| crate::Error::Invalid("linear cache lock poisoned".into()))?;
-        if let Some((e, t)) = slot.as_ref() {
-            if *e == epoch {
-                return Ok(t.clone());
-            }
-        }
-        let t = no_grad(|| self.w.transpose(0, 1))?;
-        *slot = Some((epoch, t.clone()));
-        Ok(t)
+        self.wt.get(|| self.w.transpose(0, 1))
     }
 }
 
@@ -210,22 +200,95 @@ impl MultiHeadAttention {
         training: bool,
         seed: u32,
     ) -> Result<Tensor> {
+        self.o.forward(&self.attend_projected(q, xkv, causal, training, seed)?)
+    }
+
+    /// As `forward_projected` without the O projection: the heads' outputs, concatenated.
+    pub fn attend_projected(
+        &self,
+        q: &Tensor,
+        xkv: &Tensor,
+        causal: bool,
+        training: bool,
+        seed: u32,
+    ) -> Result<Tensor> {
         let p = if training { self.dropout } else { 0.0 };
-        let a =
-            Tensor::attention(q, &self.k.forward(xkv)?, &self.v.forward(xkv)?, self.heads, causal, p, seed)?;
+        Tensor::attention(q, &self.k.forward(xkv)?, &self.v.forward(xkv)?, self.heads, causal, p, seed)
+    }
+
+    /// Inference: queries `xq` against keys and values already projected (by weights
+    /// folded from another layer's, see `models::tsa`).
+    pub fn forward_with_kv(&self, xq: &Tensor, k: &Tensor, v: &Tensor) -> Result<Tensor> {
+        let a = Tensor::attention(&self.q.forward(xq)?, k, v, self.heads, false, 0.0, 0)?;
         self.o.forward(&a)
     }
 
-    /// Inference only: B query entries `xq` `[B, Lq, d]` against G key/value inputs
-    /// `xkv` `[G, Lk, d]` (entry b uses b % G), each projected once rather than per entry.
+    /// Inference only: G groups of query entries `xq` `[G, E, Lq, d]` against G
+    /// key/value inputs `xkv` `[G, Lk, d]`, group g against input g, each input projected
+    /// once rather than per entry (a planning call's decoder: per channel, K samples'
+    /// queries against the one encoder memory). When the keys are few (H·Lk < d), the
+    /// Q and O projections fold into them (`forward_folded_sets`).
     pub fn forward_kv_sets(&self, xq: &Tensor, xkv: &Tensor) -> Result<Tensor> {
-        let a = Tensor::attention_kv_sets(
-            &self.q.forward(xq)?,
-            &self.k.forward(xkv)?,
-            &self.v.forward(xkv)?,
-            self.heads,
-        )?;
-        self.o.forward(&a)
+        let (&[g, e, lq, d], &[gk, lk, dk]) = (xq.shape(), xkv.shape()) else {
+            return crate::error::shape_err(
+                "forward_kv_sets",
+                xq.shape(),
+                xkv.shape(),
+                "[G, E, Lq, d], [G, Lk, d]",
+            );
+        };
+        if g != gk || d != dk {
+            return crate::error::shape_err(
+                "forward_kv_sets",
+                xq.shape(),
+                xkv.shape(),
+                "one key/value input per group",
+            );
+        }
+        // Multiply-adds: Q and O projections plus QKᵀ and PV, against the folds' per-set
+        // setup and the two [rows, H·Lk] products.
+        let rows = g * e * lq;
+        let plain = rows * (2 * d * d + 2 * lk * d);
+        let folded = rows * 2 * self.heads * lk * d + g * 2 * lk * d * d;
+        if folded < plain {
+            return self.forward_folded_sets(xq, xkv);
+        }
+        let q = self.q.forward(&xq.reshape(&[g * e, lq, d])?)?;
+        let a = Tensor::attention_kv_sets(&q, &self.k.forward(xkv)?, &self.v.forward(xkv)?, self.heads)?;
+        self.o.forward(&a)?.reshape(&[g, e, lq, d])
+    }
+
+    /// `forward_kv_sets` with the projections folded into each set's keys and values:
+    /// per head h, scores `scale·(xq·Wq_hᵀ + bq_h)·K_hᵀ = xq·(scale·K_h·Wq_h)ᵀ +
+    /// scale·K_h·bq_h`, and the output `Σ_h P_h·(V_h·Wo_hᵀ) + bo` (Wo_h: the columns of
+    /// head h). A group's queries become one `[rows, d]·[d, H·Lk]` product and the
+    /// output one `[rows, H·Lk]·[H·Lk, d]`, instead of four d-wide products.
+    fn forward_folded_sets(&self, xq: &Tensor, xkv: &Tensor) -> Result<Tensor> {
+        let (g, n, d) = (xq.shape()[0], xq.shape()[1] * xq.shape()[2], xq.shape()[3]);
+        let lk = xkv.shape()[1];
+        let h = self.heads;
+        let dh = d / h;
+        // [G, Lk, d] → per (set, head) `[Lk, dh]` blocks.
+        let per_head =
+            |x: &Tensor| x.reshape(&[g, lk, h, dh])?.permute(&[0, 2, 1, 3])?.reshape(&[g * h, lk, dh]);
+        let per_set =
+            |w: &Tensor| w.reshape(&[1, h, dh, d])?.expand(&[g, h, dh, d])?.reshape(&[g * h, dh, d]);
+        let kh = per_head(&self.k.forward(xkv)?)?;
+        let vh = per_head(&self.v.forward(xkv)?)?;
+        let scale = 1.0 / (dh as f32).sqrt();
+        let keys = kh.bmm(&per_set(&self.q.w)?, false, false)?.scale(scale)?.reshape(&[g, h * lk, d])?;
+        let values = vh.bmm(&per_set(&self.o.w.transpose(0, 1)?)?, false, false)?.reshape(&[g, h * lk, d])?;
+        let mut scores = xq.reshape(&[g, n, d])?.bmm(&keys, false, true)?;
+        if let Some(bq) = &self.q.b {
+            let bq = bq.reshape(&[1, h, dh, 1])?.expand(&[g, h, dh, 1])?.reshape(&[g * h, dh, 1])?;
+            scores = scores.add(&kh.bmm(&bq, false, false)?.scale(scale)?.reshape(&[g, 1, h * lk])?)?;
+        }
+        let p = scores.reshape(&[g, n, h, lk])?.softmax()?.reshape(&[g, n, h * lk])?;
+        let mut out = p.bmm(&values, false, false)?;
+        if let Some(bo) = &self.o.b {
+            out = out.add(bo)?;
+        }
+        out.reshape(xq.shape())
     }
 }
 
@@ -240,6 +303,40 @@ impl Module for MultiHeadAttention {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Grouped K/V sets, folded (few keys) or not (many), equal attention against the
+    /// broadcast copies within rounding.
+    #[test]
+    fn kv_sets_equal_attention_over_copies() {
+        let dev = Device::cpu();
+        let rng = &mut SplitMix64(9);
+        let mha = MultiHeadAttention::new(8, 2, 0.0, rng, &dev).unwrap();
+        let (g, e, lq) = (3, 5, 2);
+        for lk in [2, 6] {
+            let xq = Tensor::randn(&[g, e, lq, 8], 1.0, rng, &dev).unwrap();
+            let xkv = Tensor::randn(&[g, lk, 8], 1.0, rng, &dev).unwrap();
+            let got = crate::autograd::no_grad(|| mha.forward_kv_sets(&xq, &xkv)).unwrap();
+            assert_eq!(got.shape(), [g, e, lq, 8]);
+            let copies = xkv.reshape(&[g, 1, lk, 8]).unwrap().expand(&[g, e, lk, 8]).unwrap();
+            let want = mha
+                .forward(
+                    &xq.reshape(&[g * e, lq, 8]).unwrap(),
+                    &copies.reshape(&[g * e, lk, 8]).unwrap(),
+                    false,
+                    false,
+                    0,
+                )
+                .unwrap();
+            let worst = got
+                .to_vec()
+                .unwrap()
+                .iter()
+                .zip(want.to_vec().unwrap())
+                .map(|(a, b)| (a - b).abs() / (1.0 + b.abs()))
+                .fold(0.0f32, f32::max);
+            assert!(worst < 1e-5, "Lk {lk}: worst relative error {worst}");
+        }
+    }
 
     /// PyTorch counts training-mode batches only; the count is saved by name, as an int.
     #[test]

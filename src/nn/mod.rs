@@ -1,8 +1,10 @@
 //! Layers with parameters, losses and the optimizer, built on the autograd ops.
+mod derived;
 mod layers;
 mod loss;
 mod optim;
 
+pub use derived::Derived;
 pub use layers::{BatchNorm1d, LayerNorm, Linear, MultiHeadAttention};
 pub use loss::{vicreg, VicregTerms, VicregWeights};
 

@@ -84,6 +84,28 @@ fn the_shared_encoder_plan_equals_the_per_sample_plan() {
     assert!(worst < 1e-5, "shared encoder vs per sample: max |Δ| {worst}");
 }
 
+/// The planning call on the wgpu backend (a hardware GPU, else lavapipe): the
+/// channel-major decoder with its folded cross-attention runs on the WGSL kernels and
+/// plans what the CPU plans, within 1e-4 (m, rad).
+#[test]
+fn the_shared_encoder_plan_on_the_gpu_equals_the_cpu_plan() {
+    let Some(gpu) = super::common::gpu() else { return };
+    let (p, st, z) = setup();
+    let (k, t) = (16, p.horizon() + 2);
+    let cmds: Vec<f32> = wave(k * t * 2, 0.23, 1.0)
+        .iter()
+        .enumerate()
+        .map(|(i, v)| if i % 2 == 0 { 6.0 + v } else { 0.4 * v })
+        .collect();
+    let cpu = p.rollouts(&st, &cmds, k, t, Some(&z)).unwrap();
+    let pg = Predictor::load(zlik_run(), &gpu, None).unwrap();
+    assert!(pg.shared_encoder);
+    let on_gpu = pg.rollouts(&st, &cmds, k, t, Some(&z)).unwrap();
+    assert_eq!(cpu.finite, on_gpu.finite);
+    let worst = cpu.poses.iter().zip(&on_gpu.poses).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+    assert!(worst < 1e-4, "GPU vs CPU plan: max |Δ| {worst}");
+}
+
 #[test]
 fn chained_rollouts_slide_the_window_by_p() {
     let (p, st, z) = setup();

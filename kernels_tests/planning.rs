@@ -24,6 +24,15 @@ fn wave(n: usize, k: f32, amp: f32) -> Vec<f32> {
     (0..n).map(|i| ((i as f32) * k).sin() * amp).collect()
 }
 
+/// `n` command pairs: `base` plus a wave on the first channel, 0.4 × the wave on the second.
+fn commands(n: usize, freq: f32, base: f32) -> Vec<f32> {
+    wave(2 * n, freq, 1.0)
+        .iter()
+        .enumerate()
+        .map(|(i, v)| if i % 2 == 0 { base + v } else { 0.4 * v })
+        .collect()
+}
+
 fn setup() -> (Predictor, PlanState, Vec<f32>) {
     let p = Predictor::load(zlik_run(), &Device::cpu(), None).unwrap();
     let sentence = p
@@ -70,11 +79,7 @@ fn k_rollouts_equal_predict_and_rollout_batch() {
 fn the_shared_encoder_plan_equals_the_per_sample_plan() {
     let (mut p, st, z) = setup();
     let (k, t) = (16, 2 * p.horizon() + 1);
-    let cmds: Vec<f32> = wave(k * t * 2, 0.37, 1.0)
-        .iter()
-        .enumerate()
-        .map(|(i, v)| if i % 2 == 0 { 6.0 + v } else { 0.4 * v })
-        .collect();
+    let cmds = commands(k * t, 0.37, 6.0);
     assert!(p.shared_encoder, "planners share the encoder by default");
     let shared = p.rollouts(&st, &cmds, k, t, Some(&z)).unwrap();
     p.shared_encoder = false;
@@ -92,11 +97,7 @@ fn the_shared_encoder_plan_on_the_gpu_equals_the_cpu_plan() {
     let Some(gpu) = super::common::gpu() else { return };
     let (p, st, z) = setup();
     let (k, t) = (16, p.horizon() + 2);
-    let cmds: Vec<f32> = wave(k * t * 2, 0.23, 1.0)
-        .iter()
-        .enumerate()
-        .map(|(i, v)| if i % 2 == 0 { 6.0 + v } else { 0.4 * v })
-        .collect();
+    let cmds = commands(k * t, 0.23, 6.0);
     let cpu = p.rollouts(&st, &cmds, k, t, Some(&z)).unwrap();
     let pg = Predictor::load(zlik_run(), &gpu, None).unwrap();
     assert!(pg.shared_encoder);
@@ -141,11 +142,7 @@ fn chained_rollouts_slide_the_window_by_p() {
 fn batched_states_broadcast_against_the_same_samples() {
     let (p, st, z) = setup();
     let (k, t) = (4, p.horizon() + 2);
-    let cmds: Vec<f32> = wave(k * t * 2, 0.37, 1.0)
-        .iter()
-        .enumerate()
-        .map(|(i, v)| if i % 2 == 0 { 6.5 + v } else { 0.4 * v })
-        .collect();
+    let cmds = commands(k * t, 0.37, 6.5);
     let mut other = st.clone();
     other.history.iter_mut().enumerate().for_each(|(i, x)| *x += 0.05 * ((i % 8) as f32 - 3.0));
     other.pose = [-2.0, 5.0, 0.0, 0.01, 0.0, -1.2];

@@ -113,59 +113,96 @@ fn head_t<'a>(x: &'a [f32], l: &RowLayout, s: &AttnSpec, b: usize, h: usize) -> 
     Mat { rs: 1, cs: m.rs, ..m }
 }
 
-/// Inputs are read where their layouts say; outputs are written per entry contiguously
-/// (parallel chunks) and scattered to their layouts afterwards when those differ.
+/// The output buffer, written through a raw pointer by parallel tasks that each own a
+/// disjoint set of its rows (entries' rows interleave in TSA's channel layout, so no
+/// `par_chunks_mut` split matches them).
+struct RowSink(*mut f32);
+// SAFETY: tasks write disjoint rows (`forward` checks the layout is a bijection).
+unsafe impl Sync for RowSink {}
+
+impl RowSink {
+    /// A method, not a field access: closures then capture the whole (Sync) sink.
+    fn at(&self, i: usize) -> *mut f32 {
+        self.0.wrapping_add(i)
+    }
+}
+
+/// Whether `l` puts the `entries·len` rows of width `w` on distinct rows covering
+/// `[0, entries·len·w)`: the contiguous layout, or an interleaved one whose inner count
+/// divides the entries.
+fn covers_once(l: &RowLayout, entries: usize, len: usize, w: usize) -> bool {
+    *l == RowLayout::contiguous(len, w)
+        || (l.inner > 0 && entries % l.inner == 0 && *l == RowLayout::interleaved(len, l.inner, w))
+}
+
+/// Inputs are read where their layouts say. Each entry's output rows are made in task
+/// scratch and written once, in parallel, where the output layout puts them: no zero
+/// fill and no serial scatter afterwards (that scatter was a whole pass over TSA's
+/// `[B·D·L, d]` receiver output on one core).
 pub fn forward(q: &[f32], k: &[f32], v: &[f32], s: &AttnSpec) -> (Vec<f32>, Vec<f32>) {
     let (hd, dh, lq, lk) = (s.heads * s.dh, s.dh, s.lq, s.lk);
-    let mut o = vec![0.0f32; s.batch * lq * hd];
+    let n = s.batch * lq * hd;
+    let direct = covers_once(&s.o_layout, s.batch, lq, hd);
+    let dest = if direct { s.o_layout } else { RowLayout::contiguous(lq, hd) };
+    let mut o: Vec<f32> = Vec::with_capacity(n);
+    let sink = RowSink(o.as_mut_ptr());
     let mut lse = vec![0.0f32; s.batch * s.heads * lq];
     let scale = s.scale();
     // Scratch per rayon task, not per entry: an entry of TSA's attention is a few
-    // hundred multiply-adds, and its two allocations showed in the profile.
-    let scratch = || (vec![0.0f32; lq * lk], vec![1.0f32; lk]);
-    o.par_chunks_mut(lq * hd).zip(lse.par_chunks_mut(s.heads * lq)).enumerate().for_each_init(
-        scratch,
-        |(p, keep), (b, (ob, lb))| {
-            simd(
-                #[inline(always)]
-                || {
-                    for h in 0..s.heads {
-                        let qh = head(q, &s.q_layout, s, b % s.q_batch, h);
-                        mm((lq, lk, dh), qh, head_t(k, &s.kv_layout, s, b, h), p, 0, lk, scale);
-                        for i in 0..lq {
-                            let row = &mut p[i * lk..][..lk];
-                            if s.causal {
-                                row.iter_mut().enumerate().filter(|(j, _)| !visible(s, i, *j)).for_each(
-                                    |(_, x)| {
-                                        *x = f32::NEG_INFINITY;
-                                    },
-                                );
-                            }
-                            let m = row.iter().fold(f32::NEG_INFINITY, |a, &x| a.max(x));
-                            if m == f32::NEG_INFINITY {
-                                lb[h * lq + i] = 0.0; // a fully masked row attends to nothing
-                                row.fill(0.0);
-                                continue;
-                            }
-                            row.iter_mut().for_each(|x| *x = exp(*x - m));
-                            let sum: f32 = row.iter().sum();
-                            lb[h * lq + i] = m + sum.ln();
-                            let inv = 1.0 / sum;
-                            if s.dropout > 0.0 {
-                                keep_row(s, b, h, i, keep);
-                                row.iter_mut().zip(keep.iter()).for_each(|(x, k)| *x *= inv * k);
-                            } else {
-                                row.iter_mut().for_each(|x| *x *= inv);
-                            }
+    // hundred multiply-adds, and its allocations showed in the profile.
+    let scratch = || (vec![0.0f32; lq * lk], vec![1.0f32; lk], vec![0.0f32; lq * hd]);
+    lse.par_chunks_mut(s.heads * lq).enumerate().for_each_init(scratch, |(p, keep, ob), (b, lb)| {
+        simd(
+            #[inline(always)]
+            || {
+                for h in 0..s.heads {
+                    let qh = head(q, &s.q_layout, s, b % s.q_batch, h);
+                    mm((lq, lk, dh), qh, head_t(k, &s.kv_layout, s, b, h), p, 0, lk, scale);
+                    for i in 0..lq {
+                        let row = &mut p[i * lk..][..lk];
+                        if s.causal {
+                            row.iter_mut().enumerate().filter(|(j, _)| !visible(s, i, *j)).for_each(
+                                |(_, x)| {
+                                    *x = f32::NEG_INFINITY;
+                                },
+                            );
                         }
-                        let pm = Mat { data: p, off: 0, rs: lk, cs: 1 };
-                        mm((lq, dh, lk), pm, head(v, &s.kv_layout, s, b, h), ob, h * dh, hd, 1.0);
+                        let m = row.iter().fold(f32::NEG_INFINITY, |a, &x| a.max(x));
+                        if m == f32::NEG_INFINITY {
+                            lb[h * lq + i] = 0.0; // a fully masked row attends to nothing
+                            row.fill(0.0);
+                            continue;
+                        }
+                        row.iter_mut().for_each(|x| *x = exp(*x - m));
+                        let sum: f32 = row.iter().sum();
+                        lb[h * lq + i] = m + sum.ln();
+                        let inv = 1.0 / sum;
+                        if s.dropout > 0.0 {
+                            keep_row(s, b, h, i, keep);
+                            row.iter_mut().zip(keep.iter()).for_each(|(x, k)| *x *= inv * k);
+                        } else {
+                            row.iter_mut().for_each(|x| *x *= inv);
+                        }
                     }
-                },
-            )
-        },
-    );
-    (to_layout(o, &s.o_layout, s.batch, lq, hd), lse)
+                    let pm = Mat { data: p, off: 0, rs: lk, cs: 1 };
+                    mm((lq, dh, lk), pm, head(v, &s.kv_layout, s, b, h), ob, h * dh, hd, 1.0);
+                }
+                for (i, row) in ob.chunks_exact(hd).enumerate() {
+                    // SAFETY: `dest` maps (b, i) to distinct rows of `n` elements
+                    // (`covers_once`, or the contiguous layout), so the row lies in
+                    // the buffer's capacity and no other task writes it.
+                    unsafe { std::ptr::copy_nonoverlapping(row.as_ptr(), sink.at(dest.row(b, i)), hd) };
+                }
+            },
+        )
+    });
+    // SAFETY: every row of the n elements was written above.
+    unsafe { o.set_len(n) };
+    if direct {
+        (o, lse)
+    } else {
+        (to_layout(o, &s.o_layout, s.batch, lq, hd), lse)
+    }
 }
 
 pub fn backward(
@@ -247,16 +284,29 @@ pub fn backward(
 }
 
 /// `x` as `[entries, len, width]` rows moved to where layout `l` puts them (identity
-/// for the contiguous layout).
+/// for the contiguous layout), in parallel when `l` covers the buffer once.
 fn to_layout(x: Vec<f32>, l: &RowLayout, entries: usize, len: usize, width: usize) -> Vec<f32> {
-    if *l == RowLayout::contiguous(len, width) {
+    if *l == RowLayout::contiguous(len, width) || x.is_empty() {
         return x;
     }
-    let mut out = vec![0.0f32; x.len()];
-    for b in 0..entries {
-        for i in 0..len {
-            out[l.row(b, i)..][..width].copy_from_slice(&x[(b * len + i) * width..][..width]);
+    if !covers_once(l, entries, len, width) {
+        let mut out = vec![0.0f32; x.len()];
+        for b in 0..entries {
+            for i in 0..len {
+                out[l.row(b, i)..][..width].copy_from_slice(&x[(b * len + i) * width..][..width]);
+            }
         }
+        return out;
     }
+    let mut out: Vec<f32> = Vec::with_capacity(x.len());
+    let sink = RowSink(out.as_mut_ptr());
+    x.par_chunks(len * width).enumerate().for_each(|(b, rows)| {
+        for (i, row) in rows.chunks_exact(width).enumerate() {
+            // SAFETY: `covers_once`: distinct rows inside the buffer, one writer each.
+            unsafe { std::ptr::copy_nonoverlapping(row.as_ptr(), sink.at(l.row(b, i)), width) };
+        }
+    });
+    // SAFETY: the layout covers all `x.len()` elements, each written above.
+    unsafe { out.set_len(x.len()) };
     out
 }

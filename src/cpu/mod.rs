@@ -26,6 +26,11 @@ pub struct CpuBackend;
 /// threshold with a fresh mmap and returns them with munmap: every op output then pays
 /// page faults and cross-core TLB shootdowns (measured: fused attention backward
 /// 14 ms with warm heap vs 80 ms cold, the kernel time in `smp_call_function_many`).
+/// One arena: the model runs on rayon workers (`on_pool`), and a worker's own arena
+/// is made of 64 MiB heaps that glibc unmaps whenever one empties, whatever the trim
+/// threshold; a batch-1024 quick prediction then faulted in 170 MB of fresh pages per
+/// call (39k faults; 9k with one arena, one thread 9 % faster). Allocations are per op,
+/// not per element, so the shared arena's lock is not contended.
 pub(crate) fn tune_allocator() {
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
     {
@@ -34,6 +39,7 @@ pub(crate) fn tune_allocator() {
         ONCE.call_once(|| unsafe {
             libc::mallopt(libc::M_MMAP_THRESHOLD, 1 << 30);
             libc::mallopt(libc::M_TRIM_THRESHOLD, 1 << 30);
+            libc::mallopt(libc::M_ARENA_MAX, 1);
         });
     }
 }
@@ -46,6 +52,8 @@ pub(crate) fn tune_allocator() {
 pub fn on_pool<T: Send>(f: impl FnOnce() -> T + Send) -> T {
     static INIT: std::sync::Once = std::sync::Once::new();
     INIT.call_once(|| {
+        // Before the workers start: a thread's arena is chosen at its first allocation.
+        tune_allocator();
         // Fails only when a pool already exists (then it is used as it is).
         let _ = rayon::ThreadPoolBuilder::new().stack_size(16 << 20).build_global();
     });

@@ -7,7 +7,7 @@
 //! `dK = dSᵀQ` backward (P̃ = P with dropout applied). Long sequences (VICReg's 200
 //! steps) run them on `gemm`; TSA's 3–10 segments on loops that vectorise over the head
 //! width (`mm`), where a gemm call would cost more than the product.
-use super::par::{dot, simd};
+use super::par::{dot, simd, Lines};
 use super::pointwise::exp;
 use crate::backend::{AttnSpec, RowLayout};
 use crate::rng::uniform;
@@ -150,7 +150,7 @@ pub fn forward(q: &[f32], k: &[f32], v: &[f32], s: &AttnSpec) -> (Vec<f32>, Vec<
     let scale = s.scale();
     // Scratch per rayon task, not per entry: an entry of TSA's attention is a few
     // hundred multiply-adds, and its allocations showed in the profile.
-    let scratch = || (vec![0.0f32; lq * lk], vec![1.0f32; lk], vec![0.0f32; lq * hd]);
+    let scratch = || (Lines::new(lq * lk, 0.0), Lines::new(lk, 1.0), Lines::new(lq * hd, 0.0));
     lse.par_chunks_mut(s.heads * lq).enumerate().for_each_init(scratch, |(p, keep, ob), (b, lb)| {
         simd(
             #[inline(always)]

@@ -120,3 +120,58 @@ pub(crate) fn dot(a: &[f32], b: &[f32]) -> f32 {
 pub(crate) fn lane_sum(a: &[f32], f: impl Fn(f32) -> f32) -> f32 {
     lane_sum2(a, a, |x, _| f(x))
 }
+
+/// Task scratch that owns whole cache lines: its first element starts a 64-byte line
+/// and its last line holds nothing else. Two workers' scratch allocated at the same
+/// moment otherwise lands side by side in malloc's one arena (`tune_allocator`), and
+/// every write to a shared line bounces it between the cores (measured: the quick
+/// planning call 14.9 → 16.7 ms with one arena until its attention scratch was lined).
+pub(crate) struct Lines {
+    buf: Vec<f32>,
+    start: usize,
+    len: usize,
+}
+
+impl Lines {
+    const LANES: usize = 16; // f32s per 64-byte line
+
+    pub(crate) fn new(len: usize, value: f32) -> Self {
+        let padded = len.div_ceil(Self::LANES) * Self::LANES;
+        let buf = vec![value; padded + Self::LANES - 1];
+        let start = buf.as_ptr().align_offset(64).min(Self::LANES - 1);
+        Lines { buf, start, len }
+    }
+}
+
+impl std::ops::Deref for Lines {
+    type Target = [f32];
+    fn deref(&self) -> &[f32] {
+        &self.buf[self.start..][..self.len]
+    }
+}
+
+impl std::ops::DerefMut for Lines {
+    fn deref_mut(&mut self) -> &mut [f32] {
+        &mut self.buf[self.start..][..self.len]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::Lines;
+
+    #[test]
+    fn lines_start_a_cache_line_and_hold_their_value() {
+        for len in [1, 3, 15, 16, 17, 100, 640] {
+            let mut l = Lines::new(len, 1.5);
+            assert_eq!(l.as_ptr() as usize % 64, 0, "len {len}");
+            assert_eq!(l.len(), len);
+            assert!(l.iter().all(|&x| x == 1.5));
+            // The last line used lies inside the allocation: nothing else shares it.
+            let end = l.as_ptr() as usize + len.div_ceil(16) * 64;
+            assert!(end <= l.buf.as_ptr() as usize + l.buf.len() * 4, "len {len}");
+            l[len - 1] = 2.0;
+            assert_eq!(l[len - 1], 2.0);
+        }
+    }
+}

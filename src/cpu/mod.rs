@@ -30,7 +30,8 @@ pub struct CpuBackend;
 /// is made of 64 MiB heaps that glibc unmaps whenever one empties, whatever the trim
 /// threshold; a batch-1024 quick prediction then faulted in 170 MB of fresh pages per
 /// call (39k faults; 9k with one arena, one thread 9 % faster). Allocations are per op,
-/// not per element, so the shared arena's lock is not contended.
+/// not per element; the shared lock cost the small planning call nothing on a quiet VM
+/// and up to 12 % on a noisy one (benches/README.md, 2026-12-23).
 pub(crate) fn tune_allocator() {
     #[cfg(all(target_os = "linux", target_env = "gnu"))]
     {

@@ -124,8 +124,9 @@ pub(crate) fn lane_sum(a: &[f32], f: impl Fn(f32) -> f32) -> f32 {
 /// Task scratch that owns whole cache lines: its first element starts a 64-byte line
 /// and its last line holds nothing else. Two workers' scratch allocated at the same
 /// moment otherwise lands side by side in malloc's one arena (`tune_allocator`), and
-/// every write to a shared line bounces it between the cores (measured: the quick
-/// planning call 14.9 → 16.7 ms with one arena until its attention scratch was lined).
+/// every write to a shared line bounces it between the cores (measured, 12 alternating
+/// rounds: the quick planning call 12.64 ms with unlined scratch, 12.23 lined;
+/// benches/README.md, 2026-12-23).
 pub(crate) struct Lines {
     buf: Vec<f32>,
     start: usize,

@@ -85,6 +85,8 @@ fn tiny_reproduction_runs_every_stage_and_reports_finite_numbers() {
         "Wording",
         "Onset",
         "Onset models",
+        "Controls",
+        "Onset at k = 0, primary",
     ] {
         assert!(comparisons.iter().any(|c| c["family"] == family), "no {family} comparison");
     }
@@ -164,6 +166,29 @@ fn tiny_reproduction_runs_every_stage_and_reports_finite_numbers() {
         .all(|e| e["onset_s"].as_f64().is_some_and(|t| t > 2.0) && e["post_mean_cte"].is_number()));
     let md = std::fs::read_to_string(study.join("drive-onset/drive.md")).unwrap();
     assert!(md.contains("## Damage onset") && md.contains("all damaged"), "{md}");
+    // The two controls: trained on the damaged set, scored beside ZLIK, and the k-curve.
+    for control in ["zlik-blind", "zlik-health"] {
+        assert!(results["controls"]["test_fwd_test"]["overall"][control]["mse"].is_number(), "{control}");
+        assert!(onset["announced"]["overall"][control]["mse"].is_number(), "onset {control}");
+        let curve = results["onset_k_curve"]["test_fwd_onset"][control].as_array().expect("k-curve");
+        assert!(curve.first().is_some_and(|p| p["k"] == 0 && p["mse"].is_number()), "{control}: {curve:?}");
+    }
+    assert!(report.contains("Where the history catches up"), "report lacks the k-curve");
+    // The latent scenario: one episode per planner, the blind → oracle placement in drive.md.
+    let latent: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(study.join("drive-latent/drive.json")).unwrap())
+            .unwrap();
+    let models: Vec<&str> =
+        latent["episodes"].as_array().unwrap().iter().map(|e| e["model"].as_str().unwrap()).collect();
+    assert_eq!(
+        models,
+        ["zlik (true description)", "zlik-blind", "zlik-health (true health)", "oracle (simulator)"]
+    );
+    let all = &latent["headroom"]["paused"].as_array().expect("headroom rows").last().unwrap().clone();
+    assert_eq!(all["class"], "all damaged");
+    assert!(all["primary"]["effect"].is_number() && all["headroom"]["clusters"] == 1, "{all}");
+    let md = std::fs::read_to_string(study.join("drive-latent/drive.md")).unwrap();
+    assert!(md.contains("## What the description buys"), "{md}");
     // A re-run finds every training stage finished and leaves its checkpoints alone.
     let ckpts = [study.join("zlik/checkpoint.safetensors"), study.join("seed1/clean/checkpoint.safetensors")];
     let before: Vec<_> = ckpts.iter().map(|c| std::fs::metadata(c).unwrap().modified().unwrap()).collect();
@@ -210,7 +235,7 @@ fn the_stage_graph_orders_every_stage_and_one_stage_runs_alone() {
         assert!(["--datasets", "--runs", "--encoder"].iter().all(|f| after(f).starts_with('/')), "{argv:?}");
     }
     let models = zlik::eval::experiments::MODELS.len();
-    assert_eq!(ids.len(), 2 + 2 * (2 + models) + 1 + 2, "{ids:?}");
+    assert_eq!(ids.len(), 2 + 2 * (2 + models) + 1 + 3, "{ids:?}");
     assert_eq!(ids[..3], ["generate", "embed", "seed0/pretrain"]);
     let node = |id: &str| stages.iter().find(|s| s["id"] == id).unwrap_or_else(|| panic!("no {id}"));
     assert_eq!(node("seed1/anycar-ft-5m")["after"], serde_json::json!(["seed1/anycar"]));

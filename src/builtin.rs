@@ -18,13 +18,20 @@ pub const VEHICLES: [(&str, &str); 3] = [
 ];
 
 /// (name, text) of the closed-loop driving configs (`zlik drive --config`).
-pub const DRIVE_CONFIGS: [(&str, &str); 6] = [
+pub const DRIVE_CONFIGS: [(&str, &str); 13] = [
     ("drive", include_str!("../configs/drive.toml")),
     ("drive-tiny", include_str!("../configs/drive-tiny.toml")),
     ("drive-paper", include_str!("../configs/drive-paper.toml")),
     ("drive-onset", include_str!("../configs/drive-onset.toml")),
     ("drive-onset-quick", include_str!("../configs/drive-onset-quick.toml")),
     ("drive-onset-tiny", include_str!("../configs/drive-onset-tiny.toml")),
+    ("drive-latent", include_str!("../configs/drive-latent.toml")),
+    ("drive-latent-quick", include_str!("../configs/drive-latent-quick.toml")),
+    ("drive-latent-paper", include_str!("../configs/drive-latent-paper.toml")),
+    ("drive-latent-tiny", include_str!("../configs/drive-latent-tiny.toml")),
+    ("drive-latent-late", include_str!("../configs/drive-latent-late.toml")),
+    ("drive-preannounced", include_str!("../configs/drive-preannounced.toml")),
+    ("drive-cold", include_str!("../configs/drive-cold.toml")),
 ];
 
 /// The dataset presets and their sets.

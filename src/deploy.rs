@@ -141,14 +141,32 @@ impl Predictor {
     pub fn uses_damage(&self) -> bool {
         self.model.kind.uses_damage()
     }
+    /// Whether a sentence outside the model's table can be embedded (an encoder is known).
+    pub fn can_embed_new(&self) -> bool {
+        self.uses_damage() && self.minilm.is_some()
+    }
     pub fn history(&self) -> usize {
         self.model.cfg.zlik.history
     }
     pub fn horizon(&self) -> usize {
         self.model.cfg.zlik.horizon
     }
+    /// Width of the conditioning input: z_x's, or the health vector's (`zlik-health`).
     pub fn damage_dim(&self) -> usize {
-        self.model.cfg.zlik.damage_dim
+        self.model.kind.condition_dim(&self.model.cfg).unwrap_or(self.model.cfg.zlik.damage_dim)
+    }
+
+    /// The conditioning input for a car in `health` that the monitor describes as
+    /// `sentence`: z_x for a text-conditioned kind, the health vector for `zlik-health`,
+    /// none for the others (a planner's call).
+    pub fn condition(&self, sentence: &str, health: &crate::sim::damage::Health) -> Result<Option<Vec<f32>>> {
+        match self.model.kind.conditioning() {
+            crate::models::Conditioning::Text => self.embed(&[sentence.to_string()]).map(Some),
+            crate::models::Conditioning::Health => {
+                Ok(Some(crate::models::health::health_vector(health).to_vec()))
+            }
+            _ => Ok(None),
+        }
     }
 
     fn encoder(&self) -> Result<(&SentenceEncoder, &TextHead)> {
@@ -203,6 +221,13 @@ impl Predictor {
 
     /// z_x `[n, damage_dim]` of each text: the table's row if present, else encoded now.
     pub fn embed(&self, texts: &[String]) -> Result<Vec<f32>> {
+        if !self.uses_damage() {
+            let what = match self.model.kind.reads_health() {
+                true => "it is told the simulator's health vector (models::health), not a sentence",
+                false => "it reads no description",
+            };
+            return Err(Error::Invalid(format!("{} cannot embed a description: {what}", self.model.kind)));
+        }
         let dim = self.damage_dim();
         let index = self.z_table.as_ref().map(|t| t.index()).unwrap_or_default();
         let missing: Vec<String> =
@@ -317,18 +342,20 @@ impl Predictor {
         let fut: Vec<f32> =
             future.iter().enumerate().map(|(i, &x)| n.apply(POSE_DIM + i % CMD_DIM, x)).collect();
         let d = &self.device;
-        let zt = match (self.uses_damage(), z) {
+        let takes = self.model.kind.condition_dim(&self.model.cfg).is_some();
+        let needs = if self.model.kind.reads_health() { "the health vector" } else { "a damage description" };
+        let zt = match (takes, z) {
             (true, Some(z)) if z.len() == hb * zd => Some(Tensor::from_vec(z.to_vec(), &[hb, zd], d)?),
             (true, Some(z)) => {
                 return Err(Error::Input {
                     op: "predict",
-                    problem: format!("the damage embedding must be [B, {zd}], got {} values", z.len()),
+                    problem: format!("the damage input must be [B, {zd}], got {} values", z.len()),
                 })
             }
             (true, None) => {
                 return Err(Error::Input {
                     op: "predict",
-                    problem: format!("{} needs a damage description", self.model.kind),
+                    problem: format!("{} needs {needs}", self.model.kind),
                 })
             }
             (false, _) => None,

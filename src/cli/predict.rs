@@ -85,6 +85,12 @@ pub fn predict_json(pred: &Predictor, text: &str, input: &Path) -> anyhow::Resul
     let z = match (&texts, pred.uses_damage()) {
         (Some(t), true) => Some(pred.embed(t)?),
         (None, true) => bail!("{}: {} needs \"description\"", input.display(), pred.model.kind),
+        _ if pred.model.kind.reads_health() => bail!(
+            "{}: {} is a study control told the simulator's health state, not a sentence; score it on a \
+             simulated set with `zlik score --run RUN --data SET`",
+            input.display(),
+            pred.model.kind
+        ),
         _ => None,
     };
     let hist: Vec<f32> = inp.history.iter().flatten().flatten().copied().collect();

@@ -158,12 +158,14 @@ fn plan<'a>(
         drives: if a.no_drive {
             vec![]
         } else {
-            let (plain, onset) = match a.preset {
-                Preset::Tiny => ("drive-tiny", "drive-onset-tiny"),
-                Preset::Quick => ("drive", "drive-onset-quick"),
-                Preset::Paper => ("drive-paper", "drive-onset"),
+            let (plain, onset, latent) = match a.preset {
+                Preset::Tiny => ("drive-tiny", "drive-onset-tiny", "drive-latent-tiny"),
+                Preset::Quick => ("drive", "drive-onset-quick", "drive-latent-quick"),
+                Preset::Paper => ("drive-paper", "drive-onset", "drive-latent-paper"),
             };
-            vec![(plain.to_string(), "drive".to_string()), (onset.to_string(), "drive-onset".to_string())]
+            [(plain, "drive"), (onset, "drive-onset"), (latent, "drive-latent")]
+                .map(|(config, folder)| (config.to_string(), folder.to_string()))
+                .to_vec()
         },
     })
 }

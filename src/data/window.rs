@@ -38,6 +38,8 @@ pub struct TrialSeries {
 pub struct TrialOnset {
     pub row: usize,
     pub description_before: String,
+    /// The structured health state before the onset (shard `onset.health_before`).
+    pub health_before: serde_json::Value,
 }
 
 impl TrialSeries {
@@ -74,6 +76,7 @@ impl TrialSeries {
             onset: t.meta.onset.as_ref().map(|o| TrialOnset {
                 row: (o.onset_s * t.meta.rate_hz).round() as usize,
                 description_before: o.description_before.clone(),
+                health_before: o.health_before.clone(),
             }),
         }
     }

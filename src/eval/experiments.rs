@@ -22,7 +22,7 @@ pub struct ModelEntry {
 }
 
 /// Every model of a study, in report (and training) order.
-pub const MODELS: [ModelEntry; 8] = [
+pub const MODELS: [ModelEntry; 10] = [
     ModelEntry { label: "zlik", training: Training::Kind(ModelKind::Zlik) },
     ModelEntry { label: "clean", training: Training::Kind(ModelKind::Clean) },
     ModelEntry { label: "monolithic", training: Training::Kind(ModelKind::Monolithic) },
@@ -32,6 +32,9 @@ pub const MODELS: [ModelEntry; 8] = [
     ModelEntry { label: "anycar-ft-20s", training: Training::Finetune { of: "anycar", seconds: 20.0 } },
     ModelEntry { label: "anycar-ft-5m", training: Training::Finetune { of: "anycar", seconds: 300.0 } },
     ModelEntry { label: "anycar-ft-10m", training: Training::Finetune { of: "anycar", seconds: 600.0 } },
+    // The two controls of "What the description buys" (docs/experiments.md).
+    ModelEntry { label: "zlik-blind", training: Training::Kind(ModelKind::ZlikBlind) },
+    ModelEntry { label: "zlik-health", training: Training::Kind(ModelKind::ZlikHealth) },
 ];
 
 /// Model labels in report order.
@@ -103,7 +106,7 @@ impl Experiment {
 const NO_PARTS: ReportParts = ReportParts { paper_row: false, class_figure: None, channels: &[] };
 
 /// The experiments of docs/experiments.md, in report order.
-pub const EXPERIMENTS: [Experiment; 5] = [
+pub const EXPERIMENTS: [Experiment; 6] = [
     Experiment {
         key: "rq1",
         name: "RQ1",
@@ -153,6 +156,16 @@ pub const EXPERIMENTS: [Experiment; 5] = [
         },
     },
     Experiment {
+        key: "controls",
+        name: "Controls",
+        heading:
+            "what the description buys on `{set}`: ZLIK against ZLIK without it and told the true health",
+        sets: &[FWD_SET],
+        models: &["zlik", "zlik-blind", "zlik-health"],
+        scoring: Scoring::Own,
+        report: NO_PARTS,
+    },
+    Experiment {
         key: "onset",
         name: "Onset",
         heading: "damage that strikes mid-drive, on `{set}`",
@@ -166,6 +179,8 @@ pub const EXPERIMENTS: [Experiment; 5] = [
             "anycar-ft-20s",
             "anycar-ft-5m",
             "anycar-ft-10m",
+            "zlik-blind",
+            "zlik-health",
         ],
         scoring: Scoring::Onset,
         report: NO_PARTS,
@@ -219,7 +234,7 @@ mod tests {
             let n = MODELS.iter().filter(|m| m.training == Training::Kind(k)).count();
             assert_eq!(n, 1, "{k}");
         }
-        assert_eq!(models_on(FWD_SET).len(), 8, "RQ1 and RQ2 together score every model");
+        assert_eq!(models_on(FWD_SET).len(), 10, "RQ1, RQ2 and the controls together score every model");
         assert_eq!(family(&EXPERIMENTS[0], HELDOUT_SET), "RQ1 held-out wording");
         assert_eq!(family(&EXPERIMENTS[2], FWD_SET), "RQ3 on test_fwd_test");
     }

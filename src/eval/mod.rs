@@ -1,5 +1,6 @@
 //! Evaluation (docs/experiments.md): scoring, the four experiments, and the report.
 pub mod experiments;
+pub mod flip;
 pub mod onset;
 pub mod onset_set;
 pub mod report;
@@ -30,6 +31,36 @@ pub struct EvalArgs<'a> {
     /// Training seeds to pool: `runs` and `runs/seed1` … (`seeds::seed_dirs`); `None`:
     /// every seed folder found.
     pub seeds: Option<usize>,
+}
+
+/// The flip test (`flip`) with the first seed's ZLIK on the onset set, when both are
+/// there; it needs the run's sentence encoder for the flipped sentences, and says so in
+/// `meta.flip` when none is known.
+fn flip_on_first_seed(
+    a: &EvalArgs,
+    dir: &Path,
+    reference: &Normalizer,
+    r: &mut study::Results,
+) -> Result<()> {
+    let (run, set) = (dir.join(format!("{}zlik", a.prefix)), experiments::ONSET_SET);
+    if !run.join(crate::persist::BEST).exists() || !a.data.join(set).is_dir() {
+        return Ok(());
+    }
+    let pred = crate::deploy::Predictor::load(&run, a.device, None)?;
+    if !pred.can_embed_new() {
+        let why =
+            "not run: no sentence encoder for the flipped sentences (pass --encoder or set ZLIK_ENCODER)";
+        log::warn!("the flip test is {why}");
+        r.meta.insert("flip".into(), why.into());
+        return Ok(());
+    }
+    let f = flip::flip_test(&pred, a.data, set, reference)?;
+    if f.windows == 0 {
+        return Ok(());
+    }
+    r.comparisons.extend(f.comparisons.iter().cloned());
+    r.flip.insert(set.into(), f);
+    Ok(())
 }
 
 /// Run every experiment and write `report.md`, the figures and `results.json` to `out`.
@@ -72,6 +103,7 @@ pub fn evaluate(a: &EvalArgs) -> Result<study::Results> {
         r.meta.insert("runs".into(), rel);
     }
     r.comparisons = stats::comparisons(&pooled);
+    flip_on_first_seed(a, &dirs[0], &reference, &mut r)?;
     if all.len() > 1 {
         r.seed_ci = seeds::seed_tables(&all.iter().map(study::tabulate).collect::<Vec<_>>());
     }

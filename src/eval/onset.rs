@@ -194,6 +194,45 @@ pub fn classes_and_overall(scores: &[WindowScore]) -> Vec<&'static str> {
         .collect()
 }
 
+/// The models of the k-curve, in plot order: ZLIK told the truth and "no damage", and
+/// the two controls (`zlik-blind` reads no text; `zlik-health` the true health).
+pub const K_CURVE_MODELS: [&str; 4] = ["zlik", NO_DAMAGE, "zlik-blind", "zlik-health"];
+
+/// One point of the k-curve: the damaged windows with `k` damaged history rows.
+#[derive(Clone, Debug, Serialize, PartialEq)]
+pub struct KPoint {
+    pub k: usize,
+    pub windows: usize,
+    pub mse: f64,
+}
+
+/// model → MSE against k, the number of damaged rows in the history (k = τ for
+/// 0 ≤ τ ≤ H): where the history catches up with the sentence
+/// (docs/experiments.md, "What the description buys").
+pub type KCurve = BTreeMap<String, Vec<KPoint>>;
+
+pub fn k_curve(sc: &OnsetScores) -> KCurve {
+    let mut out = KCurve::new();
+    for m in K_CURVE_MODELS {
+        let Some(v) = sc.models.get(m) else { continue };
+        let mut sum = vec![(0.0f64, 0usize); sc.history + 1];
+        for (w, &tau) in v.iter().zip(&sc.tau) {
+            if (0..=sc.history as i64).contains(&tau) && w.class != DamageClass::None {
+                let s = &mut sum[tau as usize];
+                *s = (s.0 + w.mse, s.1 + 1);
+            }
+        }
+        let points = sum
+            .into_iter()
+            .enumerate()
+            .filter(|(_, (_, n))| *n > 0)
+            .map(|(k, (s, n))| KPoint { k, windows: n, mse: s / n as f64 })
+            .collect();
+        out.insert(m.to_string(), points);
+    }
+    out
+}
+
 /// Two families: *Onset* — ZLIK told the truth against ZLIK told "no damage", per class
 /// and bucket (the paper's promise); *Onset models* — ZLIK told the truth against each
 /// other model, per bucket over every class.
@@ -223,6 +262,27 @@ pub fn comparisons(e: &Experiment, set: &str, sc: &OnsetScores) -> Vec<Compariso
             }
         }
     }
+    // At k = 0 (τ = 0: the sentence spoken, no damaged row in the history yet), set
+    // before the run (docs/experiments.md, "What the description buys"): the primary
+    // test is ZLIK against zlik-blind over every class, alone in its family; its class
+    // rows are a Holm family of their own, and so are the health control's.
+    let at_k0 = |i: usize| sc.tau[i] == 0;
+    for (a, b, name) in [
+        ("zlik", "zlik-blind", "primary"),
+        ("zlik-health", "zlik-blind", "health"),
+        ("zlik", "zlik-health", "health"),
+    ] {
+        let (Some(x), Some(y)) = (sc.models.get(a), sc.models.get(b)) else { continue };
+        for class in &classes {
+            let part = match (name, *class) {
+                ("primary", "overall") => "primary",
+                ("primary", _) => "by class",
+                _ => "health",
+            };
+            let family = format!("{fam} at k = 0, {part}");
+            out.push(compare(&family, set, class, Some("k = 0"), &at_k0, (a, x), (b, y)));
+        }
+    }
     let fam_models = format!("{fam} models");
     for b in BUCKETS {
         for rival in e.models[1..].iter().filter_map(|m| sc.models.get_key_value(*m)) {
@@ -247,7 +307,11 @@ mod tests {
             health: serde_json::Value::Null,
             rows: vec![[0.0; 8]; rows],
             poses: vec![],
-            onset: onset_row.map(|row| TrialOnset { row, description_before: "All fine.".into() }),
+            onset: onset_row.map(|row| TrialOnset {
+                row,
+                description_before: "All fine.".into(),
+                health_before: serde_json::json!({}),
+            }),
         }
     }
 
@@ -287,6 +351,37 @@ mod tests {
         );
         assert_eq!(t["before"]["overall"].shift, 0.0);
         assert!(!t.contains_key("settled"));
+    }
+
+    /// k counts damaged history rows (k = τ for 0 ≤ τ ≤ H); windows before the onset,
+    /// past the history and of healthy trials stay out.
+    #[test]
+    fn the_k_curve_averages_damaged_windows_by_damaged_history_rows() {
+        let w = |class: DamageClass, mse: f64| WindowScore {
+            class,
+            trial: 0,
+            t: 0,
+            mse,
+            channel_mse: [mse; 6],
+            pos_mean: 0.0,
+            pos_end: 0.0,
+            yaw_mean: 0.0,
+            yaw_end: 0.0,
+        };
+        let p = DamageClass::TirePuncture;
+        let sc = OnsetScores {
+            models: BTreeMap::from([(
+                "zlik-blind".into(),
+                vec![w(p, 9.0), w(p, 2.0), w(p, 4.0), w(DamageClass::None, 100.0), w(p, 1.0), w(p, 7.0)],
+            )]),
+            tau: vec![-1, 0, 0, 0, 3, 4],
+            history: 3,
+            shift: vec![],
+        };
+        let c = k_curve(&sc);
+        assert_eq!(c.len(), 1, "only the models the scores hold");
+        let got: Vec<(usize, usize, f64)> = c["zlik-blind"].iter().map(|p| (p.k, p.windows, p.mse)).collect();
+        assert_eq!(got, [(0, 2, 3.0), (3, 1, 1.0)]);
     }
 
     #[test]

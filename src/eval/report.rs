@@ -274,6 +274,16 @@ fn onset_sections(md: &mut String, r: &Results, e: &Experiment, dir: &Path) {
         }
         comparisons(md, &r.comparisons, &family(e, set));
         comparisons(md, &r.comparisons, &format!("{} models", family(e, set)));
+        if let Some(f) = r.flip.get(set) {
+            flip_section(md, f);
+            comparisons(md, &r.comparisons, "Flip");
+        }
+        if let Some(curve) = r.onset_k_curve.get(set) {
+            k_curve_section(md, curve, &figure_name("onset_k_curve", set, e.usual_set()), dir);
+            for part in ["primary", "by class", "health"] {
+                comparisons(md, &r.comparisons, &format!("{} at k = 0, {part}", family(e, set)));
+            }
+        }
         let groups: Vec<String> = BUCKETS.iter().map(|b| b.to_string()).collect();
         let overall = |b: &str, m: &str| {
             buckets.get(b).and_then(|t| t.get("overall")?.get(m)).map_or(f64::NAN, |s| s.mse)
@@ -296,6 +306,64 @@ fn onset_sections(md: &mut String, r: &Results, e: &Experiment, dir: &Path) {
             ),
         );
     }
+}
+
+/// The flip test: does ZLIK's prediction follow the side the sentence states?
+fn flip_section(md: &mut String, f: &super::flip::Flip) {
+    let _ = writeln!(md, "Grounding at the moment: on the *announced* windows of one-corner damage ({} windows, {} trials), ZLIK told the true sentence and the same sentence with left and right swapped. *Closer*: the share of windows where the true side's predicted yaw drift over the horizon is closer to the car's than the flipped side's (95 % CI over trials; 50 % = the side does not matter). The side moves the drift by {:.4} rad on average.\n", f.windows, f.trials, f.mean_drift_change_rad);
+    let _ = writeln!(md, "| class | closer |\n|---|---|");
+    for (class, share) in &f.closer_by_class {
+        let ci = match class.as_str() {
+            "overall" => format!(" [{:.0}, {:.0}] %", 100.0 * f.closer_ci.0, 100.0 * f.closer_ci.1),
+            _ => String::new(),
+        };
+        let _ = writeln!(md, "| {class} | {:.0} %{ci} |", 100.0 * share);
+    }
+    let _ = writeln!(md);
+}
+
+/// MSE against k, the damaged rows in the history: a table at a few k and the figure.
+fn k_curve_section(md: &mut String, curve: &super::onset::KCurve, png: &str, dir: &Path) {
+    if curve.is_empty() {
+        return;
+    }
+    let _ = writeln!(md, "Where the history catches up: MSE of the damaged windows against k, the number of damaged rows in the history (k = 0: the sentence is spoken, the history is still healthy). `zlik-blind` is ZLIK trained without the text, `zlik-health` told the true health vector.
+");
+    let ks = [0usize, 1, 2, 5, 10, 20, 40];
+    let models: Vec<&String> = curve.keys().collect();
+    let _ = writeln!(
+        md,
+        "| k | {} |
+|---|{}",
+        models.iter().map(|m| m.as_str()).collect::<Vec<_>>().join(" | "),
+        "---|".repeat(models.len())
+    );
+    for k in ks {
+        let cells: Vec<String> = models
+            .iter()
+            .map(|m| curve[*m].iter().find(|p| p.k == k).map_or("—".into(), |p| format!("{:.3}", p.mse)))
+            .collect();
+        if cells.iter().all(|c| c == "—") {
+            continue;
+        }
+        let _ = writeln!(md, "| {k} | {} |", cells.join(" | "));
+    }
+    let _ = writeln!(md);
+    let series: Vec<(String, Vec<(f64, f64)>)> = super::onset::K_CURVE_MODELS
+        .iter()
+        .filter_map(|m| Some((m.to_string(), curve.get(*m)?.iter().map(|p| (p.k as f64, p.mse)).collect())))
+        .collect();
+    let axes = ("damaged history rows k", "MSE (normalised deltas)");
+    figure(
+        md,
+        png,
+        crate::report::study_plots::lines(
+            &dir.join(png),
+            "Onset: MSE against damaged history rows",
+            axes,
+            &series,
+        ),
+    );
 }
 
 /// How far the sentence moves ZLIK's prediction, beside the error it has to close.

@@ -11,7 +11,8 @@ use crate::data::schema::DamageClass;
 use crate::data::window::{assemble, Batch, Normalizer, TrialSeries, WindowSpec};
 use crate::device::Device;
 use crate::error::Result;
-use crate::models::Ctx;
+use crate::models::health::{told_health, HEALTH_DIM};
+use crate::models::{Conditioning, Ctx};
 use crate::persist::Loaded;
 use crate::text::EmbeddingTable;
 use serde::Serialize;
@@ -87,15 +88,19 @@ pub fn predict(
         let pred = no_grad(|| -> Result<Vec<f32>> {
             let hist = Tensor::from_vec(b.history.clone(), &[n, h, 8], dev)?;
             let fut = Tensor::from_vec(b.future_cmds.clone(), &[n, p, 2], dev)?;
-            let zt = match (m.kind.uses_damage(), z) {
-                (true, Some((t, path))) => {
+            let zt = match (m.kind.conditioning(), z) {
+                (Conditioning::Text, Some((t, path))) => {
                     let dim = t.dim;
                     Some(Tensor::from_vec(t.lookup(descs, path)?, &[n, dim], dev)?)
                 }
-                (true, None) => {
+                (Conditioning::Text, None) => {
                     return Err(crate::Error::Invalid(format!("{}: needs the z_x table (--damage)", m.kind)))
                 }
-                _ => None,
+                (Conditioning::Health, _) => {
+                    let rows = told_healths(w.trials, picks, descs)?;
+                    Some(Tensor::from_vec(rows, &[n, HEALTH_DIM], dev)?)
+                }
+                (Conditioning::Healthy | Conditioning::Blind, _) => None,
             };
             m.model.forward(&hist, &fut, zt.as_ref(), &Ctx::eval())?.to_vec()
         })?;
@@ -103,6 +108,16 @@ pub fn predict(
             let c = i % 6;
             out.push(*v as f64 * m.norm.std[c] + m.norm.mean[c]);
         }
+    }
+    Ok(out)
+}
+
+/// `zlik-health`'s input for each window `(trial, t)`: the health the sentence it is
+/// told stands for on its trial (`models::health::told_health`), `[n, HEALTH_DIM]`.
+pub fn told_healths(trials: &[TrialSeries], picks: &[(u32, u32)], told: &[String]) -> Result<Vec<f32>> {
+    let mut out = Vec::with_capacity(picks.len() * HEALTH_DIM);
+    for (&(ti, _), sentence) in picks.iter().zip(told) {
+        out.extend(told_health(&trials[ti as usize], sentence)?);
     }
     Ok(out)
 }

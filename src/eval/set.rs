@@ -65,10 +65,18 @@ pub fn predict_windows(
         }
         false => None,
     };
+    // zlik-health: each window's true health, by its trial and the sentence it is told.
+    let health = match pred.model.kind.reads_health() {
+        true => Some(super::score::told_healths(trials, picks, descriptions)?),
+        false => None,
+    };
     let dim = pred.damage_dim();
     let mut deltas = Vec::with_capacity(picks.len() * p * 6);
-    for (chunk, told) in picks.chunks(1024).zip(descriptions.chunks(1024)) {
+    for (c, (chunk, told)) in picks.chunks(1024).zip(descriptions.chunks(1024)).enumerate() {
         let (mut hist, mut fut, mut zb) = (vec![], vec![], vec![]);
+        if let Some(rows) = &health {
+            zb.extend_from_slice(&rows[c * 1024 * dim..(c * 1024 + chunk.len()) * dim]);
+        }
         for (&(ti, t), d) in chunk.iter().zip(told) {
             let rows = &trials[ti as usize].rows;
             let t = t as usize;
@@ -79,7 +87,8 @@ pub fn predict_windows(
                 zb.extend_from_slice(&z[i * dim..(i + 1) * dim]);
             }
         }
-        let y = pred.predict(chunk.len(), &hist, &fut, z.as_ref().map(|_| zb.as_slice()))?;
+        let told_z = z.is_some() || health.is_some();
+        let y = pred.predict(chunk.len(), &hist, &fut, told_z.then_some(zb.as_slice()))?;
         deltas.extend(y.iter().map(|&v| v as f64));
     }
     Ok(deltas)

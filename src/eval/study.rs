@@ -57,6 +57,12 @@ pub struct Results {
     /// class|overall → mean shift and both MSEs.
     #[serde(skip_serializing_if = "BTreeMap::is_empty")]
     pub onset_shift: BTreeMap<String, super::onset::ShiftTables>,
+    /// On each onset set: the flip test (the stated side swapped, `eval::flip`).
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    pub flip: BTreeMap<String, super::flip::Flip>,
+    /// On each onset set: model → MSE against the number of damaged history rows.
+    #[serde(skip_serializing_if = "BTreeMap::is_empty")]
+    pub onset_k_curve: BTreeMap<String, super::onset::KCurve>,
     /// With several training seeds: experiment → set → class → model → MSE over seeds.
     #[serde(skip_serializing_if = "BTreeMap::is_empty")]
     pub seed_ci: BTreeMap<String, BTreeMap<String, SeedTable>>,
@@ -422,6 +428,7 @@ pub fn tabulate(sc: &Scores) -> Results {
     let onset_reference = EXPERIMENTS.iter().find(|e| e.scoring == Scoring::Onset).map(|e| e.reference());
     for (set, o) in &sc.onset {
         r.onset.insert(set.clone(), super::onset::tabulate(o));
+        r.onset_k_curve.insert(set.clone(), super::onset::k_curve(o));
         if let Some(reference) = onset_reference {
             r.onset_shift.insert(set.clone(), super::onset::shift_tables(o, reference));
         }

@@ -1,8 +1,9 @@
 //! Kinodynamics models (docs/method.md steps 3–4).
 pub mod baselines;
 pub mod config;
+pub mod health;
 mod kind;
-pub use kind::{param_floor, Model, ModelKind};
+pub use kind::{param_floor, Conditioning, Model, ModelKind};
 pub mod tsa;
 pub mod vicreg;
 pub mod zlik;

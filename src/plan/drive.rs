@@ -7,6 +7,7 @@
 //! episode ends on completion, a rollover, leaving the road (> `off_road_m` from the
 //! course) or the time limit.
 use super::course::Course;
+use super::drive_onset::Announce;
 use super::mppi::{Dynamics, Mppi, MppiConfig};
 use super::realtime::{Latency, RealtimeConfig};
 use super::rollout::{history_from_poses, PlanState, Rollouts};
@@ -46,6 +47,23 @@ pub struct DriveConfig {
     /// Each planner's fixed latency for `zlik drive --realtime`.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub realtime: Option<RealtimeConfig>,
+    /// Every severity of a draw raised to at least this (0: the draws as they are;
+    /// `Health::with_severity_floor`), so a scenario tests damage strong enough to matter.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub severity_min: f64,
+    /// The car stands still through the warm-up (a standstill history), damaged from the
+    /// start, and MPPI drives it away from rest: the post-event metrics cover the first
+    /// `[drive.onset] window_s` (3 s without one) of MPPI's driving.
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub cold_start: bool,
+    /// The planners that drive, by key (`plan::drive_study::PLANNERS`' keys and
+    /// `oracle`); empty: all of them (a pilot drives the two it chooses on).
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub planners: Vec<String>,
+}
+
+fn is_zero(x: &f64) -> bool {
+    *x == 0.0
 }
 
 /// configs/drive.toml: the protocol and the controller.
@@ -126,7 +144,16 @@ impl DriveConfig {
         if let Some(r) = &self.realtime {
             r.validate()?;
         }
+        super::drive_study::check_planners(&self.planners)?;
+        if !(0.0..=1.0).contains(&self.severity_min) {
+            return Err(c.fail("severity_min", self.severity_min, "a severity in [0, 1]"));
+        }
         match &self.onset {
+            Some(_) if self.cold_start => Err(c.fail(
+                "cold_start",
+                true,
+                "false with [drive.onset]: a cold start is damaged from its first step, an onset strikes mid-course",
+            )),
             Some(o) => o.validate(),
             None => Ok(()),
         }
@@ -384,6 +411,8 @@ pub fn episode(
     }
     let healthy = Health::default();
     let mut car = SimCar::new(car_cfg, if onset.is_some() { &healthy } else { health }, 0.0);
+    let cold = d.cold_start;
+    let window_steps = onset.map_or(super::drive_onset::COLD_WINDOW_STEPS, |o| o.window_steps);
     let mut progress = 0.0; // arc length reached (m)
     let mut poses = vec![car.pose()];
     let mut cmds: Vec<[f64; 2]> = vec![];
@@ -403,11 +432,26 @@ pub fn episode(
             car.strike(health, &o.transition);
             st.onset_step = Some(step);
         }
-        // What the planner is told: the announced sentence once the monitor has spoken.
-        let announced =
-            |k: usize| onset.is_some_and(|o| st.onset_step.is_some_and(|s| k >= s + o.announce_steps));
+        if cold && step == warmup {
+            st.onset_step = Some(step); // the event of a cold start: MPPI drives off
+        }
+        // What the planner is told: the announced sentence once the monitor has spoken
+        // (after the strike, or ahead of it at an arc length).
+        if let Some(o) = onset.filter(|_| st.announce_step.is_none()) {
+            let spoken = match o.announce {
+                Announce::After(n) => st.onset_step.is_some_and(|s| step >= s + n),
+                Announce::AheadAt(m) => progress >= m,
+            };
+            if spoken {
+                st.announce_step = Some(step);
+            }
+        }
+        let announced = st.announce_step.is_some();
         let cmd = if step < warmup {
-            pursuit(course, &pose, course.speed)
+            match cold {
+                true => [0.0, 0.0],
+                false => pursuit(course, &pose, course.speed),
+            }
         } else {
             if let Some((_, start, nominal)) = pending.take_if(|p| p.0 <= step) {
                 mppi.install(nominal, step - start);
@@ -420,7 +464,7 @@ pub fn episode(
                 let committed = mppi.committed(delay);
                 let (planned, nominal) = match planner {
                     Planner::Learned { predictor, z, z_announced } => {
-                        let z = if announced(step) { z_announced.or(z) } else { z };
+                        let z = if announced { z_announced.or(z) } else { z };
                         let (history, at) = history_ahead(predictor, &poses, &cmds, &committed, z)?;
                         let state = PlanState { history, pose: at };
                         mppi.plan_ahead(&Learned { predictor, state, z }, &at, course, dt, delay)?
@@ -471,8 +515,8 @@ pub fn episode(
         let (cte, at) = course.nearest(next[0], next[1]);
         progress = at;
         st.time_s = (step + 1) as f64 * dt;
-        if let (Some(k), Some(o)) = (st.onset_step, onset) {
-            if step < k + o.window_steps {
+        if let Some(k) = st.onset_step {
+            if step < k + window_steps {
                 st.post_cte_sum += cte;
                 st.post_cte_max = st.post_cte_max.max(cte);
                 st.post_n += 1;
@@ -519,8 +563,10 @@ pub struct EpisodeStats {
     pub plan_ms_all: Vec<f64>,
     /// Calls that ran past the replanning period.
     pub late_plans: usize,
-    /// The step at whose start a mid-course onset struck.
+    /// The step at whose start a mid-course onset struck (a cold start: MPPI's first).
     pub onset_step: Option<usize>,
+    /// The step from which the planner was told the damaged sentence.
+    pub announce_step: Option<usize>,
     pub post_cte_sum: f64,
     pub post_cte_max: f64,
     pub post_n: usize,
@@ -542,6 +588,28 @@ mod tests {
         assert_eq!(paper.mppi, base.mppi);
         assert_eq!(paper.drive.courses.len(), super::super::course::NAMES.len());
         assert_eq!((paper.drive.draws, paper.drive.speed), (5, base.drive.speed));
+        // The latent family: the pilot's choices, the controls among its planners, and
+        // the announcement before, at and after the strike.
+        let latent = DriveFile::load_named("drive-latent").unwrap();
+        assert!(latent.drive.planners.iter().any(|p| p == "zlik-blind") && latent.drive.onset.is_some());
+        let delay = |n: &str| DriveFile::load_named(n).unwrap().drive.onset.unwrap().announce_delay_s;
+        assert!(
+            delay("drive-preannounced") < 0.0
+                && delay("drive-latent") == 0.0
+                && delay("drive-latent-late") > 0.0
+        );
+        let cold = DriveFile::load_named("drive-cold").unwrap().drive;
+        assert!(cold.cold_start && cold.onset.is_none() && cold.severity_min == latent.drive.severity_min);
+        for name in ["drive-latent-quick", "drive-latent-paper", "drive-latent-tiny"] {
+            assert_eq!(DriveFile::load_named(name).unwrap().mppi.horizon, base.mppi.horizon, "{name}");
+        }
+        let e =
+            DriveFile::parse("base = \"drive\"\n[drive]\nplanners = [\"zlik\", \"zlik-deaf\"]\n", "p.toml")
+                .unwrap_err()
+                .to_string();
+        assert!(e.contains("zlik-deaf") && e.contains("zlik-blind, zlik-health, oracle"), "{e}");
+        let e = DriveFile::parse("base = \"drive\"\n[drive]\nseverity_min = 1.5\n", "s.toml").unwrap_err();
+        assert!(e.to_string().contains("severity_min"), "{e}");
         let e = DriveFile::parse("base = \"moon\"\n[drive]\ndraws = 1\n", "x.toml").unwrap_err().to_string();
         assert!(e.contains("x.toml") && e.contains("drive-tiny"), "{e}");
         let e = DriveFile::parse("base = \"drive\"\n[drive]\ndraws = \"two\"\n", "y.toml").unwrap_err();

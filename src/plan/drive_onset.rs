@@ -21,7 +21,8 @@ use std::fmt::Write;
 pub struct DriveOnset {
     /// Metres of course before the first demanding section where the damage strikes.
     pub lead_m: f64,
-    /// Seconds from the strike until the planner is told the damaged sentence.
+    /// Seconds from the strike until the planner is told the damaged sentence; negative:
+    /// the monitor speaks that long (at the course speed) before the damage strikes.
     #[serde(default)]
     pub announce_delay_s: f64,
     /// Seconds after the strike that the post-onset metrics cover.
@@ -47,9 +48,21 @@ impl DriveOnset {
             })
         };
         finite_at_least("lead_m", self.lead_m, 0.0, true)?;
-        finite_at_least("announce_delay_s", self.announce_delay_s, 0.0, false)?;
+        finite_at_least("announce_delay_s", self.announce_delay_s, -60.0, false)?;
         finite_at_least("window_s", self.window_s, 0.0, true)
     }
+}
+
+/// The post-event window of a cold start (no `[drive.onset]`): 3 s.
+pub const COLD_WINDOW_STEPS: usize = 3 * RATE_HZ as usize;
+
+/// When the planner is told the damaged sentence.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Announce {
+    /// This many steps after the strike.
+    After(usize),
+    /// When the car reaches this arc length (m), before the strike.
+    AheadAt(f64),
 }
 
 /// One episode's onset: where it strikes and how the damage arrives.
@@ -57,7 +70,7 @@ impl DriveOnset {
 pub struct EpisodeOnset {
     pub at_m: f64,
     pub transition: Onset,
-    pub announce_steps: usize,
+    pub announce: Announce,
     pub window_steps: usize,
 }
 
@@ -93,11 +106,24 @@ pub fn place(
             o.announce_delay_s
         )));
     }
+    let announce = match o.announce_delay_s {
+        d if d >= 0.0 => Announce::After((d * RATE_HZ).round() as usize),
+        d => {
+            let ahead_m = at_m + d * course.speed;
+            if ahead_m <= warmup_m {
+                return Err(problem(format!(
+                    "announce_delay_s = {d} announces at {ahead_m:.1} m, inside the warm-up (it ends at {warmup_m:.1} m); \
+                     give a later strike (smaller lead_m) or a shorter lead of the announcement"
+                )));
+            }
+            Announce::AheadAt(ahead_m)
+        }
+    };
     let mut rng = crate::rng::SplitMix64(seed ^ 0x0A5E_7000_0000_0002);
     Ok(EpisodeOnset {
         at_m,
         transition: draw_transition(health, &mut rng),
-        announce_steps: (o.announce_delay_s * RATE_HZ).round() as usize,
+        announce,
         window_steps: (o.window_s * RATE_HZ).round().max(1.0) as usize,
     })
 }
@@ -253,7 +279,7 @@ mod tests {
     #[test]
     fn impossible_onsets_are_named_before_anything_drives() {
         let e =
-            DriveFile::parse("base = \"drive-onset\"\n[drive.onset]\nannounce_delay_s = -0.5\n", "x.toml");
+            DriveFile::parse("base = \"drive-onset\"\n[drive.onset]\nannounce_delay_s = -100\n", "x.toml");
         assert!(e.unwrap_err().to_string().contains("announce_delay_s"));
         let (f, car) = tiny();
         let o = f.drive.onset.clone().unwrap();
@@ -269,6 +295,60 @@ mod tests {
             place(&DriveOnset { announce_delay_s: 30.0, ..o.clone() }, warmup_m, &corner, &health, 1, 20.0);
         assert!(e.unwrap_err().to_string().contains("after the episode's 20.0 s limit"));
         assert!(place(&o, warmup_m, &corner, &health, 1, 20.0).is_ok());
+        let early = DriveOnset { announce_delay_s: -5.0, ..o.clone() };
+        let e = place(&early, warmup_m, &corner, &health, 1, 20.0).unwrap_err().to_string();
+        assert!(e.contains("announce_delay_s = -5") && e.contains("inside the warm-up"), "{e}");
+    }
+
+    /// Told in advance, the planner hears the damaged sentence before the strike, at the
+    /// arc length the delay puts it; told at the strike, on its step; and the car is the
+    /// same either way (only what the planner hears moves).
+    #[test]
+    fn a_pre_announced_onset_is_told_before_the_damage_strikes() {
+        let (f, car) = tiny();
+        let course = Course::builtin("corner", 7.0, 1.0).unwrap();
+        let health = draw(DamageClass::TirePuncture, car.drivetrain, &mut crate::rng::SplitMix64(2));
+        let warmup_m = warmup_end_m(&f.drive, &car, &course);
+        let at = |delay: f64| {
+            let o = DriveOnset { announce_delay_s: delay, ..f.drive.onset.clone().unwrap() };
+            place(&o, warmup_m, &course, &health, 2, 8.0).unwrap()
+        };
+        let (told_at_strike, ahead) = (at(0.0), at(-0.5));
+        assert_eq!(told_at_strike.announce, Announce::After(0));
+        assert_eq!(ahead.announce, Announce::AheadAt(ahead.at_m - 0.5 * 7.0));
+        let drive = |o: &EpisodeOnset| {
+            episode(&f, &car, &course, &health, Planner::Oracle, 8.0, Some(o), Latency::Paused).unwrap()
+        };
+        let ((p0, s0), (p1, s1)) = (drive(&told_at_strike), drive(&ahead));
+        assert_eq!(s0.announce_step, s0.onset_step);
+        let (strike, told) = (s1.onset_step.unwrap(), s1.announce_step.unwrap());
+        assert!(told + 7 <= strike && strike <= told + 13, "told at step {told}, struck at {strike}");
+        assert_eq!(p0, p1, "the oracle reads no sentence: the same drive");
+    }
+
+    /// A cold start stands still through the warm-up (a standstill history), is damaged
+    /// from its first step, and its post-event window starts when MPPI takes over.
+    #[test]
+    fn a_cold_start_waits_at_rest_and_scores_the_drive_away() {
+        let (mut f, car) = tiny();
+        f.drive.onset = None;
+        f.drive.cold_start = true;
+        let course = Course::builtin("corner", 7.0, 1.0).unwrap();
+        let health = draw(DamageClass::TirePuncture, car.drivetrain, &mut crate::rng::SplitMix64(3));
+        let (path, st) =
+            episode(&f, &car, &course, &health, Planner::Oracle, 12.0, None, Latency::Paused).unwrap();
+        let warmup = (f.drive.warmup_s * RATE_HZ) as usize;
+        assert_eq!(st.onset_step, Some(warmup));
+        let moved = |a: [f32; 2], b: [f32; 2]| (a[0] - b[0]).hypot(a[1] - b[1]);
+        assert!(
+            moved(path[0], path[warmup - 1]) < 0.05,
+            "moved {} m at rest",
+            moved(path[0], path[warmup - 1])
+        );
+        assert!(moved(path[warmup], path[warmup + 40]) > 3.0, "MPPI drives it away");
+        assert_eq!(st.post_n, COLD_WINDOW_STEPS);
+        let both = "base = \"drive-onset\"\n[drive]\ncold_start = true\n";
+        assert!(DriveFile::parse(both, "c.toml").unwrap_err().to_string().contains("cold_start"));
     }
 
     /// The oracle drives the same path as on the healthy car until the strike, bit for

@@ -88,9 +88,11 @@ pub fn run(f: &DriveFile, models: &[DriveModel], progress: &dyn Fn(usize, usize)
         for &class in &d.classes {
             for i in 0..d.draws {
                 let s = draw_seed(d.seed, class, i);
-                let health = draw(class, car.drivetrain, &mut SplitMix64(s));
+                let health =
+                    draw(class, car.drivetrain, &mut SplitMix64(s)).with_severity_floor(d.severity_min);
                 let truth = describe(&health, s);
-                let healthy = describe(&Health::default(), s);
+                let no_damage = Health::default();
+                let healthy = describe(&no_damage, s);
                 let onset = d
                     .onset
                     .as_ref()
@@ -103,13 +105,16 @@ pub fn run(f: &DriveFile, models: &[DriveModel], progress: &dyn Fn(usize, usize)
                         (Told::Truth, Some(_)) => (healthy.clone(), Some(truth.clone())),
                         (Told::NoDamage, _) => (healthy.clone(), None),
                     };
-                    let reads = m.predictor.is_some_and(|p| p.uses_damage());
-                    let embed = |text: &String| match m.predictor {
-                        Some(p) if reads => p.embed(std::slice::from_ref(text)).map(Some),
+                    let reads =
+                        m.predictor.is_some_and(|p| p.model.kind.condition_dim(&p.model.cfg).is_some());
+                    // The sentence, or for zlik-health the state it describes.
+                    let state = |text: &String| if *text == truth { &health } else { &no_damage };
+                    let condition = |text: &String| match m.predictor {
+                        Some(p) if reads => p.condition(text, state(text)),
                         _ => Ok(None),
                     };
-                    let z = embed(&description)?;
-                    let z_announced = announced.as_ref().map(embed).transpose()?.flatten();
+                    let z = condition(&description)?;
+                    let z_announced = announced.as_ref().map(condition).transpose()?.flatten();
                     let planner = match m.predictor {
                         Some(predictor) => Planner::Learned {
                             predictor,
@@ -178,8 +183,36 @@ pub struct DriveRun {
     pub episodes: Vec<Episode>,
 }
 
-/// Every model of a study folder (`zlik`, told the truth and "no damage"; `clean`;
-/// `anycar`, zero-shot; the simulator as the oracle) over `f`'s matrix, reported in
+/// The learned planners of a drive study, in report order: (key in `[drive] planners`,
+/// run label, label in drive.md, what it is told). The two controls bracket ZLIK:
+/// `zlik-blind` reads no damage input at all, `zlik-health` the true health vector.
+pub const PLANNERS: [(&str, &str, &str, Told); 6] = [
+    ("zlik", "zlik", "zlik (true description)", Told::Truth),
+    ("zlik-no-damage", "zlik", "zlik (\"no damage\")", Told::NoDamage),
+    ("clean", "clean", "clean", Told::Truth),
+    ("anycar", "anycar", "anycar (zero-shot)", Told::Truth),
+    ("zlik-blind", "zlik-blind", "zlik-blind", Told::Truth),
+    ("zlik-health", "zlik-health", "zlik-health (true health)", Told::Truth),
+];
+
+/// The simulator as the planner's model, the ceiling (`[drive] planners` key).
+pub const ORACLE: &str = "oracle";
+
+/// `[drive] planners`: every key names a planner (empty: all of them).
+pub fn check_planners(keys: &[String]) -> Result<()> {
+    let known: Vec<&str> = PLANNERS.iter().map(|p| p.0).chain([ORACLE]).collect();
+    match keys.iter().find(|k| !known.contains(&k.as_str())) {
+        Some(k) => Err(Error::Config {
+            field: "[drive] planners".into(),
+            value: k.clone(),
+            allowed: known.join(", "),
+        }),
+        None => Ok(()),
+    }
+}
+
+/// Every model of a study folder (`PLANNERS`, then the simulator as the oracle) over
+/// `f`'s matrix, reported in
 /// `out`. Runs not trained are left out with a warning. With `realtime`, each learned
 /// planner also drives in real time (`super::realtime`): `Fixed` takes its latency from
 /// `[drive.realtime]`, `Measured` its measured wall time. Returns the episode count.
@@ -201,28 +234,35 @@ pub fn drive_study(
         }
         Predictor::load(&dir, dev, encoder).map(Some)
     };
-    let (zlik, clean, anycar) = (load("zlik")?, load("clean")?, load("anycar")?);
-    if zlik.is_none() && clean.is_none() && anycar.is_none() {
+    let wanted = |key: &str| f.drive.planners.is_empty() || f.drive.planners.iter().any(|k| k == key);
+    let mut loaded: Vec<(&str, Predictor)> = vec![];
+    for (_, run, ..) in PLANNERS.into_iter().filter(|p| wanted(p.0)) {
+        if !loaded.iter().any(|(r, _)| *r == run) {
+            if let Some(p) = load(run)? {
+                loaded.push((run, p));
+            }
+        }
+    }
+    if loaded.is_empty() {
+        let runs_named: Vec<&str> = PLANNERS.iter().filter(|p| wanted(p.0)).map(|p| p.1).collect();
         return Err(Error::NotFound(format!(
-            "{}: none of zlik, clean, anycar is trained there; run `zlik reproduce` first",
-            runs.display()
+            "{}: none of {} is trained there; run `zlik reproduce` first",
+            runs.display(),
+            runs_named.join(", ")
         )));
     }
     let paused = Latency::Paused;
     // (label, the planner's name in [drive.realtime], predictor, told)
     let mut planners: Vec<(&str, &str, Option<&Predictor>, Told)> = vec![];
-    if let Some(p) = &zlik {
-        planners.push(("zlik (true description)", "zlik", Some(p), Told::Truth));
-        planners.push(("zlik (\"no damage\")", "zlik", Some(p), Told::NoDamage));
-    }
-    if let Some(p) = &clean {
-        planners.push(("clean", "clean", Some(p), Told::Truth));
-    }
-    if let Some(p) = &anycar {
-        planners.push(("anycar (zero-shot)", "anycar", Some(p), Told::Truth));
+    for (key, run, label, told) in PLANNERS {
+        if let Some((_, p)) = loaded.iter().find(|(r, _)| *r == run).filter(|_| wanted(key)) {
+            planners.push((label, run, Some(p), told));
+        }
     }
     // The ceiling: the simulator itself as the planner's model (the same MPPI).
-    planners.push(("oracle (simulator)", "oracle", None, Told::Truth));
+    if wanted(ORACLE) {
+        planners.push(("oracle (simulator)", "oracle", None, Told::Truth));
+    }
     let mut models = vec![];
     for &(label, name, predictor, told) in &planners {
         models.push(DriveModel { label: label.into(), predictor, told, latency: paused });
@@ -343,9 +383,21 @@ pub fn write_report(f: &DriveFile, drive: &DriveRun, out: &Path) -> Result<()> {
     if let Some(o) = &d.onset {
         md.push_str(&super::drive_onset::section(episodes, &d.classes, &models, o));
     }
+    let window_s = d.onset.as_ref().map_or(3.0, |o| o.window_s);
+    let mut headroom = serde_json::Map::new();
+    for (key, realtime) in [("paused", false), ("real_time", true)] {
+        let roles = super::headroom::Roles::new(realtime);
+        if let Some(rows) = super::headroom::rows(episodes, &d.classes, window_s, &roles) {
+            md.push_str(&super::headroom::section(&rows, window_s, &roles));
+            headroom.insert(key.into(), serde_json::json!(rows));
+        }
+    }
     md.push_str(&super::realtime::section(episodes, &models));
     let latency = super::realtime::latency_summary(episodes);
-    let json = serde_json::json!({"config": f, "references": drive.references, "latency": latency, "episodes": episodes});
+    let mut json = serde_json::json!({"config": f, "references": drive.references, "latency": latency, "episodes": episodes});
+    if !headroom.is_empty() {
+        json["headroom"] = serde_json::Value::Object(headroom);
+    }
     crate::util::write_atomic(&out.join("drive.md"), md.as_bytes())?;
     let text = serde_json::to_string_pretty(&json).map_err(|e| Error::Invalid(format!("drive.json: {e}")))?;
     crate::util::write_atomic(&out.join("drive.json"), text.as_bytes())

@@ -5,6 +5,7 @@ pub mod course;
 pub mod drive;
 pub mod drive_onset;
 pub mod drive_study;
+pub mod headroom;
 pub mod mppi;
 pub mod realtime;
 pub mod rollout;

@@ -77,6 +77,44 @@ pub fn grouped_bars(
     root.present().map_err(draw_err)
 }
 
+/// One line per series of (x, y) points, with a legend (the onset k-curve).
+pub fn lines(
+    path: &Path,
+    title: &str,
+    (xlabel, ylabel): (&str, &str),
+    series: &[(String, Vec<(f64, f64)>)],
+) -> Result<()> {
+    ensure_font()?;
+    let pts = || series.iter().flat_map(|s| s.1.iter()).filter(|p| p.0.is_finite() && p.1.is_finite());
+    let (x1, y1) = pts().fold((0.0f64, 0.0f64), |(a, b), p| (a.max(p.0), b.max(p.1)));
+    let root = BitMapBackend::new(path, (1000, 600)).into_drawing_area();
+    root.fill(&WHITE).map_err(draw_err)?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 22))
+        .margin(12)
+        .x_label_area_size(50)
+        .y_label_area_size(70)
+        .build_cartesian_2d(0.0..x1.max(1.0), 0.0..(y1 * 1.1).max(1e-9))
+        .map_err(draw_err)?;
+    chart.configure_mesh().x_desc(xlabel).y_desc(ylabel).draw().map_err(draw_err)?;
+    for (si, (label, v)) in series.iter().enumerate() {
+        let color = PALETTE[si % PALETTE.len()];
+        chart
+            .draw_series(LineSeries::new(v.iter().copied(), color.stroke_width(2)))
+            .map_err(draw_err)?
+            .label(label.clone())
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], color.stroke_width(2)));
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .border_style(BLACK)
+        .background_style(WHITE)
+        .draw()
+        .map_err(draw_err)?;
+    root.present().map_err(draw_err)
+}
+
 /// `values[r][c]`, annotated; rows listed top to bottom.
 pub fn heatmap(
     path: &Path,

@@ -134,6 +134,23 @@ impl Health {
     }
 }
 
+impl Health {
+    /// Every puncture and suspension severity below `floor` raised to it (zero stays
+    /// zero: an undamaged part stays undamaged), so a drive scenario can ask for damage
+    /// strong enough to matter (`[drive] severity_min`).
+    pub fn with_severity_floor(&self, floor: f64) -> Health {
+        let mut h = self.clone();
+        for w in &mut h.wheels {
+            for x in [&mut w.puncture, &mut w.suspension] {
+                if *x > 0.0 {
+                    *x = x.max(floor);
+                }
+            }
+        }
+        h
+    }
+}
+
 /// A seeded onset for a trial of `duration_s` logged seconds: t₀ on a logged step in
 /// [`window.0`, `window.1`] s, deflation over 0.3–1 s, collapse over 0.1–0.3 s (our
 /// choice), everything at once after a fall (its damage is what the fall left).
@@ -282,6 +299,17 @@ mod tests {
             let h = draw(DamageClass::BrokenAxle, Drivetrain::Fwd, &mut rng);
             assert!(h.wheels[0].is_healthy() && h.wheels[1].is_healthy(), "FWD axle damage goes to the rear");
         }
+    }
+
+    #[test]
+    fn a_severity_floor_raises_damaged_parts_only() {
+        let mut h = Health::default();
+        h.wheels[0].puncture = 0.4;
+        h.wheels[1].suspension = 0.9;
+        let f = h.with_severity_floor(0.7);
+        assert_eq!((f.wheels[0].puncture, f.wheels[1].suspension), (0.7, 0.9));
+        assert_eq!((f.wheels[0].suspension, f.wheels[2].puncture), (0.0, 0.0), "healthy parts stay healthy");
+        assert_eq!(h.with_severity_floor(0.0), h);
     }
 
     #[test]

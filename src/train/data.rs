@@ -249,7 +249,11 @@ mod tests {
             // Row k carries k, so a cut shows where it came from.
             rows: (0..rows).map(|k| [k as f32; 8]).collect(),
             poses: (0..=rows).map(|k| [k as f64; 6]).collect(),
-            onset: onset_row.map(|row| TrialOnset { row, description_before: "All fine.".into() }),
+            onset: onset_row.map(|row| TrialOnset {
+                row,
+                description_before: "All fine.".into(),
+                health_before: serde_json::json!({}),
+            }),
         }
     }
 

@@ -10,7 +10,7 @@ use crate::device::Device;
 use crate::error::{Error, Result};
 use crate::models::config::RunConfig;
 use crate::models::vicreg::{TextHead, TrajectoryEncoder};
-use crate::models::{Model, ModelKind};
+use crate::models::{Conditioning, Model, ModelKind};
 pub use crate::persist::{load_model, load_text_head, model_file, model_from, Loaded};
 use crate::rng::SplitMix64;
 use crate::text::EmbeddingTable;
@@ -163,17 +163,19 @@ fn kino_task(
     mut meta: BTreeMap<String, String>,
 ) -> Result<KinoTask> {
     let mut extra = Vec::new();
-    let (z_train, z_val) = if kind.uses_damage() {
-        let (t, p) = damage_table(damage, kind, cfg.zlik.damage_dim)?;
-        meta.insert("encoder".into(), t.encoder.clone());
-        meta.insert("damage_table".into(), crate::util::absolute(&p));
-        extra = embedded_damage(&t, &p, &data, device, &mut meta)?;
-        (
-            Some(text_rows(&data.train, &t, &p, train_cfg.paraphrases)?),
-            Some(trial_vectors(&data.val, &t, &p)?),
-        )
-    } else {
-        (None, None)
+    let (z_train, z_val) = match kind.conditioning() {
+        Conditioning::Text => {
+            let (t, p) = damage_table(damage, kind, cfg.zlik.damage_dim)?;
+            meta.insert("encoder".into(), t.encoder.clone());
+            meta.insert("damage_table".into(), crate::util::absolute(&p));
+            extra = embedded_damage(&t, &p, &data, device, &mut meta)?;
+            (
+                Some(text_rows(&data.train, &t, &p, train_cfg.paraphrases)?),
+                Some(trial_vectors(&data.val, &t, &p)?),
+            )
+        }
+        Conditioning::Health => (Some(health_rows(&data.train)?), Some(health_rows(&data.val)?)),
+        Conditioning::Healthy | Conditioning::Blind => (None, None),
     };
     let mut task = KinoTask {
         kind,
@@ -184,7 +186,7 @@ fn kino_task(
         spec: KinoTask::window_spec(cfg, train_cfg.stride),
         z_train,
         z_val,
-        z_dim: cfg.zlik.damage_dim,
+        z_dim: kind.condition_dim(cfg).unwrap_or(0),
         val_batches: vec![],
         device: device.clone(),
         meta,
@@ -192,6 +194,16 @@ fn kino_task(
     };
     task.build_val();
     Ok(task)
+}
+
+/// Row `i` = trial `i`'s health vector (`zlik-health`): the health it has for all of
+/// its rows (a straddling onset cut is damaged from its first future step on).
+fn health_rows(trials: &[TrialSeries]) -> Result<Vec<f32>> {
+    let mut out = Vec::with_capacity(trials.len() * crate::models::health::HEALTH_DIM);
+    for t in trials {
+        out.extend(crate::models::health::health_json(&t.trial_id, "health", &t.health)?);
+    }
+    Ok(out)
 }
 
 /// What makes a checkpoint predict on its own (format 2): the z_x rows of every
@@ -250,11 +262,11 @@ pub fn train(s: &Stage, kind: ModelKind, damage: Option<&Path>) -> Result<TrainS
     let cfg = &s.cfg;
     cfg.validate()?;
     // docs/method.md step 4: models without damage input learn from healthy driving only.
-    let set = if kind.uses_damage() { &cfg.data.damaged_set } else { &cfg.data.healthy_set };
+    let set = if kind.trains_on_damage() { &cfg.data.damaged_set } else { &cfg.data.healthy_set };
     let mut data = split(load_set(&s.data, set)?, cfg.train.val_fraction, cfg.train.seed);
     let mut meta = BTreeMap::from([("train_set".to_string(), set.clone())]);
     match &cfg.train.onset_set {
-        Some(onset) if kind.uses_damage() => {
+        Some(onset) if kind.trains_on_damage() => {
             let spec = KinoTask::window_spec(cfg, cfg.train.stride);
             let dir = super::data::set_dir(&s.data, onset)?;
             let split_by = (cfg.train.val_fraction, cfg.train.seed);

@@ -22,7 +22,8 @@ pub struct KinoTask {
     pub train_cfg: TrainConfig,
     pub data: Split,
     pub spec: WindowSpec,
-    /// Per training trial z_x rows (damage-conditioned models), and per validation trial.
+    /// Per training trial z_x rows (damage-conditioned models; health vectors for
+    /// `zlik-health`), and per validation trial.
     pub z_train: Option<Vec<f32>>,
     pub z_val: Option<Vec<f32>>,
     pub z_dim: usize,
@@ -60,7 +61,8 @@ impl KinoTask {
 
     fn draw(&self) -> Draw {
         let c = &self.train_cfg;
-        let paraphrases = if self.z_train.is_some() { c.paraphrases } else { 0 };
+        // Paraphrases are other sentences for one trial: only a text-conditioned kind has them.
+        let paraphrases = if self.kind.uses_damage() { c.paraphrases } else { 0 };
         Draw { batch: c.batch, seed: c.seed, paraphrases, group: 1 }
     }
 

@@ -109,7 +109,8 @@ fn a_config_that_validates_builds_every_model_and_runs_a_forward() {
                     let m = Model::build(kind, &cfg, case, &dev)?;
                     let hist = Tensor::from_vec(vec![0.1; 2 * h * 8], &[2, h, 8], &dev)?;
                     let fut = Tensor::from_vec(vec![0.1; 2 * p * 2], &[2, p, 2], &dev)?;
-                    let z = Tensor::from_vec(vec![0.1; 2 * 128], &[2, 128], &dev)?;
+                    let zd = kind.condition_dim(&cfg).unwrap_or(128);
+                    let z = Tensor::from_vec(vec![0.1; 2 * zd], &[2, zd], &dev)?;
                     m.forward(&hist, &fut, Some(&z), &Ctx::train(case as u32))
                 };
                 let out = std::panic::catch_unwind(std::panic::AssertUnwindSafe(run));

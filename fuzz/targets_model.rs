@@ -254,7 +254,8 @@ fn forward_every_model(cfg: &RunConfig) -> Result<(), String> {
             let m = Model::build(kind, cfg, 0, &dev)?;
             let x = Tensor::from_vec(vec![0.1; h * 8], &[1, h, 8], &dev)?;
             let u = Tensor::from_vec(vec![0.1; p * 2], &[1, p, 2], &dev)?;
-            let z = Tensor::from_vec(vec![0.1; cfg.zlik.damage_dim], &[1, cfg.zlik.damage_dim], &dev)?;
+            let zd = kind.condition_dim(cfg).unwrap_or(cfg.zlik.damage_dim);
+            let z = Tensor::from_vec(vec![0.1; zd], &[1, zd], &dev)?;
             Ok(m.forward(&x, &u, Some(&z), &Ctx::train(1))?.shape().to_vec())
         };
         match run() {

@@ -315,16 +315,10 @@ mod tests {
         }
     }
 
-    /// The shift is in the MSE's units: one reference std on every value is 1; the
-    /// tables split it by bucket and class beside both sides' MSE.
-    #[test]
-    fn the_shift_is_normalised_like_the_mse_and_tabulated_per_bucket() {
-        let norm = Normalizer { mean: [0.0; 8], std: [2.0, 1.0, 1.0, 1.0, 1.0, 0.5, 1.0, 1.0] };
-        let a = vec![0.0; 2 * 3 * 6];
-        let b: Vec<f64> = (0..2 * 3 * 6).map(|i| if i < 18 { norm.std[i % 6] } else { 0.0 }).collect();
-        assert_eq!(shift(&a, &b, 3, &norm), vec![1.0, 0.0]);
-        let w = |mse: f64| WindowScore {
-            class: DamageClass::TirePuncture,
+    /// A window of `class` whose every error is `mse`.
+    fn window(class: DamageClass, mse: f64) -> WindowScore {
+        WindowScore {
+            class,
             trial: 0,
             t: 0,
             mse,
@@ -333,7 +327,18 @@ mod tests {
             pos_end: 0.0,
             yaw_mean: 0.0,
             yaw_end: 0.0,
-        };
+        }
+    }
+
+    /// The shift is in the MSE's units: one reference std on every value is 1; the
+    /// tables split it by bucket and class beside both sides' MSE.
+    #[test]
+    fn the_shift_is_normalised_like_the_mse_and_tabulated_per_bucket() {
+        let norm = Normalizer { mean: [0.0; 8], std: [2.0, 1.0, 1.0, 1.0, 1.0, 0.5, 1.0, 1.0] };
+        let a = vec![0.0; 2 * 3 * 6];
+        let b: Vec<f64> = (0..2 * 3 * 6).map(|i| if i < 18 { norm.std[i % 6] } else { 0.0 }).collect();
+        assert_eq!(shift(&a, &b, 3, &norm), vec![1.0, 0.0]);
+        let w = |mse: f64| window(DamageClass::TirePuncture, mse);
         let sc = OnsetScores {
             models: BTreeMap::from([
                 ("zlik".into(), vec![w(1.0), w(0.5)]),
@@ -357,17 +362,7 @@ mod tests {
     /// past the history and of healthy trials stay out.
     #[test]
     fn the_k_curve_averages_damaged_windows_by_damaged_history_rows() {
-        let w = |class: DamageClass, mse: f64| WindowScore {
-            class,
-            trial: 0,
-            t: 0,
-            mse,
-            channel_mse: [mse; 6],
-            pos_mean: 0.0,
-            pos_end: 0.0,
-            yaw_mean: 0.0,
-            yaw_end: 0.0,
-        };
+        let w = window;
         let p = DamageClass::TirePuncture;
         let sc = OnsetScores {
             models: BTreeMap::from([(

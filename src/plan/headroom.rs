@@ -96,13 +96,12 @@ pub struct Row {
     pub recovered: Vec<Share>,
 }
 
+/// (class, draw) → planner → its post-event mean CTE, averaged over courses.
+type Clusters = BTreeMap<(DamageClass, usize), BTreeMap<String, f64>>;
+
 /// Per (class, draw) cluster, the mean over courses of planner `m`'s post-event mean
 /// CTE, for the clusters every planner in `need` was struck in.
-fn clusters(
-    episodes: &[Episode],
-    classes: &[DamageClass],
-    need: &[&str],
-) -> BTreeMap<(DamageClass, usize), BTreeMap<String, f64>> {
+fn clusters(episodes: &[Episode], classes: &[DamageClass], need: &[&str]) -> Clusters {
     let mut sum: BTreeMap<(DamageClass, usize), BTreeMap<String, (f64, usize)>> = BTreeMap::new();
     for e in episodes.iter().filter(|e| classes.contains(&e.class) && need.contains(&e.model.as_str())) {
         if let Some(v) = e.post_mean_cte {
@@ -145,12 +144,7 @@ fn seed_of(label: &str, a: &str, b: &str) -> u64 {
     label.bytes().chain(a.bytes()).chain(b.bytes()).fold(11u64, |h, x| h.wrapping_mul(31) ^ x as u64)
 }
 
-fn compare(
-    label: &str,
-    cl: &BTreeMap<(DamageClass, usize), BTreeMap<String, f64>>,
-    a: &str,
-    b: &str,
-) -> Option<Clustered> {
+fn compare(label: &str, cl: &Clusters, a: &str, b: &str) -> Option<Clustered> {
     let pairs: Vec<(f64, f64)> = cl.values().map(|by| (by[a], by[b])).collect();
     if pairs.is_empty() {
         return None;
@@ -180,12 +174,7 @@ fn compare(
 
 /// (blind − x) / (blind − oracle) over the clusters, with a percentile CI from resampling
 /// clusters (the ratio of resampled means).
-fn share(
-    label: &str,
-    cl: &BTreeMap<(DamageClass, usize), BTreeMap<String, f64>>,
-    r: &Roles,
-    x: &str,
-) -> Option<Share> {
+fn share(label: &str, cl: &Clusters, r: &Roles, x: &str) -> Option<Share> {
     let (b, o) = (r.blind.as_str(), r.oracle.as_str());
     let v: Vec<(f64, f64)> = cl.values().map(|by| (by[b] - by[x], by[b] - by[o])).collect();
     let n = v.len();

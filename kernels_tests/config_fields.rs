@@ -6,8 +6,11 @@
 use zlik::builtin::{DRIVE_CONFIGS, RUN_CONFIGS};
 
 /// Keys a negative value is meant for.
-const NEGATIVE_MEANS_SOMETHING: [(&str, &str); 2] =
-    [("v_min", "reversing (down to -1000 m/s)"), ("clip", "<= 0 turns clipping off")];
+const NEGATIVE_MEANS_SOMETHING: [(&str, &str); 3] = [
+    ("v_min", "reversing (down to -1000 m/s)"),
+    ("clip", "<= 0 turns clipping off"),
+    ("announce_delay_s", "the monitor speaks before the damage strikes (down to -60 s)"),
+];
 
 /// Every numeric leaf of `v` as a path of keys (array elements by index).
 fn numbers(v: &toml::Value, path: &mut Vec<String>, out: &mut Vec<Vec<String>>) {

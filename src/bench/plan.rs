@@ -43,7 +43,8 @@ pub fn time_plans(
     let rng = &mut SplitMix64(1);
     let h = cfg.zlik.history;
     let history: Vec<f32> = (0..h * CHANNELS).map(|_| rng.normal() * 0.5).collect();
-    let z: Vec<f32> = (0..cfg.zlik.damage_dim).map(|_| rng.normal() * 0.1).collect();
+    // The kind's own conditioning width (z_x, or zlik-health's health vector).
+    let z: Vec<f32> = (0..p.damage_dim()).map(|_| rng.normal() * 0.1).collect();
     let state = PlanState { history, pose: [0.0; 6] };
     let mut out = vec![];
     for &t in ts {

@@ -77,3 +77,17 @@ pub fn time_plans(
     }
     Ok(out)
 }
+
+#[cfg(test)]
+mod tests {
+    /// Every kind plans, each handed its own conditioning width.
+    #[test]
+    fn every_kind_times_a_planning_call() {
+        let cfg = crate::models::config::load_named("tiny").unwrap();
+        for kind in crate::models::ModelKind::ALL {
+            let t = super::time_plans(kind, &cfg, &crate::device::Device::cpu(), &[4], &[2], 1)
+                .unwrap_or_else(|e| panic!("{kind}: {e}"));
+            assert!(t.len() == 1 && t[0].ms > 0.0, "{kind}");
+        }
+    }
+}

@@ -267,7 +267,7 @@ pub fn section(rows: &[Row], window_s: f64, r: &Roles) -> String {
     let mut md = String::new();
     let when = if r.truth == TRUTH { "" } else { ", in real time" };
     let _ = writeln!(md, "## What the description buys: the {window_s} s after the event{when}\n");
-    let _ = writeln!(md, "Post-event mean CTE (m) and failures in the window (off road or rolled) per planner; `zlik-blind` is ZLIK without the text, the oracle the ceiling. Tests pair draws (a draw's episodes on every course are one cluster); Δ in mm, 95 % cluster-bootstrap CI; p from an exact sign-flip test under 30 clusters. Primary: ZLIK-truth − `zlik-blind`, all damaged (its class rows Holm-corrected). Recovered: the share of the `zlik-blind` → oracle gap a planner closes.\n");
+    let _ = writeln!(md, "Post-event mean CTE (m) and failures in the window (off road or rolled) per planner; `zlik-blind` is ZLIK without the text, the oracle the ceiling. Tests pair draws (a draw's episodes on every course are one cluster); Δ in mm, 95 % cluster-bootstrap CI; p from a sign-flip test under 30 clusters (every sign pattern up to 20, else 2^20 seeded ones), else the cluster bootstrap. Primary: ZLIK-truth − `zlik-blind`, all damaged (its class rows Holm-corrected). Recovered: the share of the `zlik-blind` → oracle gap a planner closes.\n");
     let names = r.all();
     let _ = writeln!(md, "| class | {} | headroom: blind − oracle | primary: truth − blind | health − blind | recovered (truth; health) |", names.join(" | "));
     let _ = writeln!(md, "|---|{}---|---|---|---|", "---|".repeat(names.len()));

@@ -110,7 +110,7 @@ impl Target for CheckpointMeta {
         if h * p > 1 << 16 {
             return Ok(true);
         }
-        let takes_input = pred.model.kind.condition_dim(&pred.model.cfg).is_some();
+        let takes_input = pred.model.kind.takes_condition();
         let z = takes_input.then(|| vec![0.0; pred.damage_dim()]);
         match pred.predict(1, &vec![0.01; h * 8], &vec![0.5; p * 2], z.as_deref()) {
             Ok(y) if y.len() == p * 6 && y.iter().all(|x| x.is_finite()) => Ok(true),

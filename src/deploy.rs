@@ -342,7 +342,7 @@ impl Predictor {
         let fut: Vec<f32> =
             future.iter().enumerate().map(|(i, &x)| n.apply(POSE_DIM + i % CMD_DIM, x)).collect();
         let d = &self.device;
-        let takes = self.model.kind.condition_dim(&self.model.cfg).is_some();
+        let takes = self.model.kind.takes_condition();
         let needs = if self.model.kind.reads_health() { "the health vector" } else { "a damage description" };
         let zt = match (takes, z) {
             (true, Some(z)) if z.len() == hb * zd => Some(Tensor::from_vec(z.to_vec(), &[hb, zd], d)?),

@@ -92,8 +92,8 @@ impl ModelKind {
         }
     }
 
-    /// Whether the model reads the damage representation z_x (docs/method.md step 4: the
-    /// CleanTransformer and AnyCar do not, and train on healthy data).
+    /// Whether the model reads the description's z_x (so needs a z_x table and a
+    /// sentence encoder); which data it learns from is `trains_on_damage`.
     pub fn uses_damage(self) -> bool {
         self.conditioning() == Conditioning::Text
     }
@@ -106,6 +106,11 @@ impl ModelKind {
     /// Whether it learns from the damaged set (every kind but the healthy-only ones).
     pub fn trains_on_damage(self) -> bool {
         self.conditioning() != Conditioning::Healthy
+    }
+
+    /// Whether it takes a conditioning input at all (z_x or the health vector).
+    pub fn takes_condition(self) -> bool {
+        matches!(self.conditioning(), Conditioning::Text | Conditioning::Health)
     }
 
     /// Width of the conditioning input it takes (`None`: none).

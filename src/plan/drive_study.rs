@@ -105,8 +105,7 @@ pub fn run(f: &DriveFile, models: &[DriveModel], progress: &dyn Fn(usize, usize)
                         (Told::Truth, Some(_)) => (healthy.clone(), Some(truth.clone())),
                         (Told::NoDamage, _) => (healthy.clone(), None),
                     };
-                    let reads =
-                        m.predictor.is_some_and(|p| p.model.kind.condition_dim(&p.model.cfg).is_some());
+                    let reads = m.predictor.is_some_and(|p| p.model.kind.takes_condition());
                     // The sentence, or for zlik-health the state it describes.
                     let state = |text: &String| if *text == truth { &health } else { &no_damage };
                     let condition = |text: &String| match m.predictor {

@@ -3,6 +3,7 @@
 //! ([`mppi`]) that uses any rollout model as its dynamics.
 pub mod course;
 pub mod drive;
+pub mod drive_config;
 pub mod drive_onset;
 pub mod drive_study;
 pub mod headroom;
